@@ -1,0 +1,77 @@
+#pragma once
+// Subcommand registry and the shared flags. A subcommand is one file, cmd_<name>.cpp:
+//
+//   namespace {
+//   void setup(ragruss::app::Command& cmd) {
+//     cmd.add_out("output folder");
+//     cmd.app->add_option("--subjects", subjects, "...");
+//     cmd.run = [&cmd] { ... call one library function ... };
+//   }
+//   const ragruss::app::Registration reg{"phantom", "generate synthetic volunteers", setup, 10};
+//   }
+//
+// Every subcommand gets --config, --set, --threads, --log-level and --quiet.
+#include <CLI/CLI.hpp>
+
+#include <cstdint>
+#include <functional>
+#include <string>
+#include <vector>
+
+#include "ragruss/core/config.h"
+
+namespace ragruss::app {
+
+struct CommonOptions {
+  std::string config_file;            // --config FILE
+  std::vector<std::string> sets;      // --set a.b=value, applied in order after the file
+  std::string out;                    // --out (where the subcommand declares it)
+  std::uint64_t seed = 0;             // --seed (where declared)
+  int threads = 0;                    // --threads; 0 = all cores
+  std::string log_level = "info";
+  bool quiet = false;
+};
+
+struct Command {
+  CLI::App* app = nullptr;
+  CommonOptions common;
+  std::function<void()> run;
+
+  // Shared flags, defined once here.
+  CLI::Option* add_out(const std::string& help, bool required = true);
+  CLI::Option* add_seed(std::uint64_t default_seed, const std::string& help = "random seed (same seed, same outputs)");
+
+  // defaults <- --config file <- --set overrides, as a Document (origins kept for errors).
+  config::Document document() const;
+  // Options struct T filled from document() (or from its `section` when non-empty).
+  template <class T>
+  T options(const std::string& section = "") const {
+    config::Document doc = document();
+    if (!section.empty()) doc = config::section(doc, section);
+    T value;
+    config::read(doc, value);
+    return value;
+  }
+};
+
+using SetupFn = void (*)(Command&);
+
+struct Registration {
+  // `order` sorts subcommands in --help (pipeline order).
+  Registration(const char* name, const char* purpose, SetupFn setup, int order);
+};
+
+struct RegisteredCommand {
+  std::string name, purpose;
+  SetupFn setup;
+  int order;
+};
+std::vector<RegisteredCommand>& registry();
+
+// Runs the CLI; returns the process exit code.
+int main_entry(int argc, char** argv);
+
+// Set in runtime.cpp: torch, OpenMP and OpenCV thread counts; warns about reference BLAS.
+int configure_threads(int requested);
+
+}  // namespace ragruss::app

@@ -1,0 +1,1 @@
+ragruss_add_module(workflow DEPS ragruss::core)

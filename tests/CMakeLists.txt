@@ -1,0 +1,12 @@
+find_package(GTest REQUIRED)
+add_library(ragruss_test_main STATIC support/test_main.cpp support/test_support.cpp)
+target_include_directories(ragruss_test_main PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
+target_link_libraries(ragruss_test_main PUBLIC GTest::gtest ragruss::core)
+
+file(GLOB _test_dirs LIST_DIRECTORIES true CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/*)
+list(SORT _test_dirs)
+foreach(_dir IN LISTS _test_dirs)
+  if(IS_DIRECTORY ${_dir} AND EXISTS ${_dir}/CMakeLists.txt)
+    add_subdirectory(${_dir})
+  endif()
+endforeach()

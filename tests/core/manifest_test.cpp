@@ -1,0 +1,44 @@
+#include "ragruss/core/manifest.h"
+
+#include <gtest/gtest.h>
+
+#include "ragruss/core/fileio.h"
+#include "support/test_support.h"
+
+namespace fs = std::filesystem;
+
+namespace ragruss {
+namespace {
+
+TEST(Manifest, RecordsRunFactsAndHashes) {
+  test::TempDir dir;
+  write_file_atomic(dir / "input.txt", "abc");
+  set_process_info({{"ragruss", "phantom", "--out", "x"}, 2});
+  RunManifest m("phantom", dir / "out", 17);
+  YAML::Node cfg;
+  cfg["subjects"] = 3;
+  m.write_config(cfg);
+  write_file_atomic(dir / "out" / "result.bin", "abc");
+  EXPECT_FALSE(fs::exists(dir / "out" / "manifest.json")) << "manifest must only appear when the run completes";
+  m.add_input(dir / "input.txt");
+  m.add_output(dir / "out");
+  m.info()["subjects"] = 3;
+  const auto j = m.finish();
+  const auto back = nlohmann::json::parse(read_text_file(dir / "out" / "manifest.json"));
+  EXPECT_EQ(back, j);
+  EXPECT_EQ(j["format"], "ragruss.manifest");
+  EXPECT_EQ(j["step"], "phantom");
+  EXPECT_EQ(j["seed"], 17);
+  EXPECT_EQ(j["threads"], 2);
+  EXPECT_EQ(j["command_line"][1], "phantom");
+  EXPECT_TRUE(j.contains("git") && j.contains("version") && j.contains("started") && j.contains("finished"));
+  const std::string abc = sha256_hex("abc");
+  ASSERT_EQ(j["outputs"].size(), 2u);  // result.bin and config.yaml
+  EXPECT_EQ(j["outputs"]["result.bin"], abc);
+  ASSERT_EQ(j["inputs"].size(), 1u);
+  EXPECT_EQ(j["inputs"].begin().value(), abc);
+  EXPECT_TRUE(fs::exists(dir / "out" / "config.yaml"));
+}
+
+}  // namespace
+}  // namespace ragruss
