@@ -1,0 +1,5 @@
+# Header-only: the one place where code differs between libtorch 1.13 (Debian) and 2.x.
+add_library(ragruss_compat INTERFACE)
+add_library(ragruss::compat ALIAS ragruss_compat)
+target_include_directories(ragruss_compat INTERFACE ${CMAKE_CURRENT_SOURCE_DIR}/include)
+target_link_libraries(ragruss_compat INTERFACE ${TORCH_LIBRARIES})
