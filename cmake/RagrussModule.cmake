@@ -4,6 +4,12 @@
 function(ragruss_add_module name)
   cmake_parse_arguments(M "TORCH;PCH" "" "DEPS;PRIVATE_DEPS" ${ARGN})
   file(GLOB _srcs CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/src/*.cpp)
+  if(NOT _srcs)
+    # A module whose sources are still being written: configure the rest of the tree anyway.
+    message(WARNING "module ${name} has no sources yet")
+    file(WRITE ${CMAKE_CURRENT_BINARY_DIR}/empty_${name}.cpp "// placeholder translation unit: module has no sources yet\n")
+    set(_srcs ${CMAKE_CURRENT_BINARY_DIR}/empty_${name}.cpp)
+  endif()
   add_library(ragruss_${name} STATIC ${_srcs})
   add_library(ragruss::${name} ALIAS ragruss_${name})
   target_include_directories(ragruss_${name} PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
