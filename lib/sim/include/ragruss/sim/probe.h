@@ -6,6 +6,7 @@
 // (image x = world x lateral, image y = world y depth, elevation along the vessel, world z).
 #include <Eigen/Geometry>
 #include <cstdint>
+#include <string>
 #include <vector>
 
 #include "ragruss/volume/volume.h"
@@ -23,12 +24,28 @@ struct ProbeOptions {
   void fields(V& v);
 };
 
-// Loads configs/probe/linear.yaml-style files (strict).
+// Loads configs/probe/linear.yaml-style files (strict): a top-level `probe:` mapping holding the
+// ProbeOptions fields. Unknown keys, wrong types and out-of-range values throw ragruss::Error naming
+// the file and key path ("linear.yaml: probe.depth_mm: expected a number, got \"deep\"").
+// `sets` are "probe.key=value" overrides applied after the file (as --set does).
 ProbeOptions load_probe_options(const std::string& file);
+ProbeOptions load_probe_options(const std::string& file, const std::vector<std::string>& sets);
+// Throws ragruss::Error naming the field when a value is outside the documented range (for options
+// built in code rather than read from a file).
+void check_probe_options(const ProbeOptions& options);
 
 // Transverse pose at footprint centre `p_world` rotated by `rotation_deg` about the probe's depth
 // axis (0 = transverse, 90 = longitudinal, image x along +z).
+// Sign convention ("rotation clockwise" in the workflow): a positive angle turns the image x axis
+// from world +x towards world +z, i.e. R = rotation by -rotation_deg about +y (right-handed), so
+// probe x = (cos a, 0, sin a), probe y = world +y, probe z = (-sin a, 0, cos a). Seen along -y (from
+// deep tissue up towards the probe, lateral +x to the right) the footprint turns clockwise.
 Eigen::Isometry3d probe_pose(const Eigen::Vector3d& p_world, double rotation_deg);
+
+// Elevation offsets (probe z, mm) of the planes averaged for one frame: the centres of
+// `elevation_planes` equal sub-slabs of the thickness (midpoint rule); {0} when the thickness is 0
+// or there is one plane.
+std::vector<double> elevation_offsets_mm(const ProbeOptions& options);
 
 struct RenderResult {
   double coverage = 0.0;  // fraction of pixels whose sample lies inside the volume, [0, 1]
@@ -40,16 +57,22 @@ class Slicer {
 
   const ProbeOptions& options() const { return options_; }
   // B-mode frame: rows x columns uint8, row-major, trilinear; outside the volume renders 0.
+  // Values are rounded to nearest; with elevation planes, the mean of the planes (outside = 0).
+  // Safe to call concurrently from several threads.
   RenderResult render(const Eigen::Isometry3d& probe_to_world, std::uint8_t* out) const;
-  // Label frame (nearest neighbour) of a label volume on the same grid.
+  // Same frame without rounding: out holds rows x columns float32 grey levels in [0, 255].
+  RenderResult render(const Eigen::Isometry3d& probe_to_world, float* out) const;
+  // Label frame (nearest neighbour) of a label volume: rows x columns uint8 ids, 0 outside. Same
+  // sampling positions and coverage as render() on a volume with the same grid.
   static RenderResult render_labels(const volume::VolumeU8& labels, const ProbeOptions& options,
                                     const Eigen::Isometry3d& probe_to_world, std::uint8_t* out);
-  // Many frames: out holds poses.size() * rows * columns bytes. threads <= 0: all cores.
+  // Many frames: out holds poses.size() * rows * columns bytes (frame i at i * rows * columns),
+  // each identical to render(poses[i]). threads <= 0: all cores.
   std::vector<RenderResult> render_batch(const std::vector<Eigen::Isometry3d>& poses, std::uint8_t* out,
                                          int threads) const;
 
  private:
-  const volume::VolumeU8& image_;
+  const volume::VolumeU8& image_;  // not owned: must outlive the Slicer
   ProbeOptions options_;
 };
 
