@@ -1,0 +1,79 @@
+#pragma once
+// Dataset recipes (datasets/*.yaml): windowing, the subject split, triplet sampling and the
+// question/answer texts of datasets B and C. Stage names, explanations and APIs come from the
+// workflow file; the recipe only adds phrasings and anatomical answers keyed by stage name.
+#include <cstdint>
+#include <filesystem>
+#include <map>
+#include <string>
+#include <vector>
+
+namespace ragruss::workflow {
+class Workflow;
+}
+
+namespace ragruss::dataset {
+
+inline constexpr const char* kRecipeFormat = "ragruss.dataset_recipe";
+inline constexpr int kRecipeFormatVersion = 1;
+
+struct SplitOptions {
+  // With no explicit lists: a seeded shuffle of the demos' subjects, the first test_count are test,
+  // the next train_count train; the two must add up to the number of subjects.
+  int train_count = 28;                     // [0, 100000]
+  int test_count = 4;                       // [0, 100000]
+  std::vector<std::string> train_subjects;  // explicit train subjects (subject ids)
+  std::vector<std::string> test_subjects;   // explicit test subjects; alone: train = every other subject
+  template <class V>
+  void fields(V& v);
+};
+
+struct TripletOptions {
+  int per_entry = 20;                     // triplets per dataset-A training entry, [1, 10000]
+  double adjacent_negative_fraction = 0;  // share of negatives drawn from the adjacent stages (harder), [0, 1]
+  template <class V>
+  void fields(V& v);
+};
+
+struct StageQA {
+  std::vector<std::string> questions;  // several phrasings, one drawn per sample
+  std::string answer;                  // the stage's anatomical features
+  template <class V>
+  void fields(V& v);
+};
+
+struct DatasetCOptions {
+  // Phrasings; "{previous_stage}" is replaced by the previous stage's name (or no_previous_stage).
+  std::vector<std::string> stage_questions;
+  std::vector<std::string> explanation_questions;
+  std::vector<std::string> api_questions;
+  std::string no_previous_stage = "No previous stage";
+  int contexts_k = 2;  // retrieved contexts per sample the retriever fills in later, [0, 64]
+  template <class V>
+  void fields(V& v);
+};
+
+struct Recipe {
+  std::string format = kRecipeFormat;
+  int format_version = kRecipeFormatVersion;
+  std::string name = "carotid";
+  std::string workflow = "configs/workflow/carotid.yaml";
+  std::uint64_t seed = 0;  // split, triplets and question choice (--seed overrides)
+  int window_frames = 5;   // frames per sliding window, [2, 1000]
+  int deflate_level = 4;   // zlib level of the frame store's images, [1, 9]
+  SplitOptions split;
+  TripletOptions triplets;
+  std::map<std::string, StageQA> dataset_b;  // stage name -> question phrasings and answer
+  DatasetCOptions dataset_c;
+  template <class V>
+  void fields(V& v);
+
+  // Every workflow stage has dataset B texts, no unknown stage names, no empty phrasing lists.
+  // Throws Error naming `where` and the key.
+  void check_against(const workflow::Workflow& wf, const std::string& where) const;
+};
+
+// Strict load: defaults <- file <- each --set assignment.
+Recipe load_recipe(const std::filesystem::path& file, const std::vector<std::string>& sets = {});
+
+}  // namespace ragruss::dataset

@@ -1,0 +1,193 @@
+#include <algorithm>
+#include <map>
+#include <numeric>
+#include <set>
+
+#include "ragruss/core/error.h"
+#include "ragruss/core/rng.h"
+#include "ragruss/dataset/dataset.h"
+#include "ragruss/workflow/workflow.h"
+
+namespace ragruss::dataset {
+
+namespace {
+// Stream keys: each random choice of the dataset step draws from its own stream.
+constexpr std::uint64_t kSplitKey = 0x5350'4c49'54ULL;    // "SPLIT"
+constexpr std::uint64_t kTripletKey = 0x5452'4950'4cULL;  // "TRIPL"
+
+std::string join(const std::vector<std::string>& v) {
+  std::string s;
+  for (const auto& x : v) s += (s.empty() ? "" : ", ") + x;
+  return s;
+}
+}  // namespace
+
+const char* split_name(Split s) { return s == Split::train ? "train" : s == Split::test ? "test" : "unused"; }
+
+std::vector<Split> resolve_split(const std::vector<std::string>& subjects, const SplitOptions& o, std::uint64_t seed) {
+  const std::size_t n = subjects.size();
+  std::map<std::string, std::size_t> by_name;
+  for (std::size_t i = 0; i < n; ++i) by_name[subjects[i]] = i;
+  auto check_known = [&](const std::vector<std::string>& list, const char* key) {
+    for (std::size_t i = 0; i < list.size(); ++i)
+      RAGRUSS_CHECK(by_name.count(list[i]), "split." << key << "[" << i << "]: unknown subject \"" << list[i]
+                                                     << "\" (the demos hold: " << join(subjects) << ")");
+  };
+  check_known(o.train_subjects, "train_subjects");
+  check_known(o.test_subjects, "test_subjects");
+  // -1: in neither split (only possible with two explicit lists).
+  std::vector<int> assigned(n, -1);
+  if (!o.test_subjects.empty() || !o.train_subjects.empty()) {
+    for (const auto& s : o.test_subjects) assigned[by_name[s]] = 1;
+    for (const auto& s : o.train_subjects) {
+      RAGRUSS_CHECK(assigned[by_name[s]] != 1, "split: subject \"" << s << "\" is in both train_subjects and test_subjects");
+      assigned[by_name[s]] = 0;
+    }
+    if (o.train_subjects.empty())
+      for (auto& a : assigned)
+        if (a < 0) a = 0;
+    if (o.test_subjects.empty())
+      for (auto& a : assigned)
+        if (a < 0) a = 1;
+  } else {
+    RAGRUSS_CHECK(static_cast<std::size_t>(o.train_count + o.test_count) == n,
+                  "split: train_count " << o.train_count << " + test_count " << o.test_count << " = "
+                                        << o.train_count + o.test_count << " subjects, but the demos hold " << n
+                                        << " (set split.train_count and split.test_count, or list the subjects)");
+    std::vector<std::size_t> order(n);
+    std::iota(order.begin(), order.end(), 0);
+    Rng rng(seed, {kSplitKey});
+    for (std::size_t i = n; i > 1; --i) std::swap(order[i - 1], order[rng.uniform_int(i)]);  // Fisher-Yates
+    for (std::size_t k = 0; k < n; ++k) assigned[order[k]] = k < static_cast<std::size_t>(o.test_count) ? 1 : 0;
+  }
+  const auto train = std::count(assigned.begin(), assigned.end(), 0);
+  const auto test = std::count(assigned.begin(), assigned.end(), 1);
+  RAGRUSS_CHECK(train > 0, "split: the train split is empty");
+  RAGRUSS_CHECK(test > 0, "split: the test split is empty");
+  std::vector<Split> out;
+  for (int a : assigned) out.push_back(a == 1 ? Split::test : a == 0 ? Split::train : Split::unused);
+  return out;
+}
+
+std::vector<Triplet> sample_triplets(const std::vector<TripletEntry>& entries, const TripletOptions& o,
+                                     std::uint64_t seed) {
+  const std::size_t n = entries.size();
+  // Entries sorted by (stage, subject): each stage and each (stage, subject) is one contiguous block,
+  // so "same stage, other subject" and "other stage" are two blocks each, sampled without rejection.
+  std::vector<std::int64_t> sorted(n);
+  std::iota(sorted.begin(), sorted.end(), 0);
+  std::stable_sort(sorted.begin(), sorted.end(), [&](std::int64_t a, std::int64_t b) {
+    return std::tie(entries[a].stage, entries[a].subject) < std::tie(entries[b].stage, entries[b].subject);
+  });
+  std::map<int, std::pair<std::size_t, std::size_t>> stage_block;
+  std::map<std::pair<int, int>, std::pair<std::size_t, std::size_t>> subject_block;
+  for (std::size_t k = 0; k < n; ++k) {
+    const auto& e = entries[sorted[k]];
+    auto [it, fresh] = stage_block.try_emplace(e.stage, k, k + 1);
+    if (!fresh) it->second.second = k + 1;
+    auto [jt, fresh2] = subject_block.try_emplace({e.stage, e.subject}, k, k + 1);
+    if (!fresh2) jt->second.second = k + 1;
+  }
+  // Uniform pick from [0, total) minus the block [b, e).
+  auto pick_outside = [&](Rng& rng, std::size_t b, std::size_t e, std::size_t lo, std::size_t hi) {
+    const std::size_t outside = (hi - lo) - (e - b);
+    const std::size_t k = rng.uniform_int(outside);
+    return sorted[k < b - lo ? lo + k : e + (k - (b - lo))];
+  };
+  std::vector<Triplet> out(n * o.per_entry);
+  for (std::size_t i = 0; i < n; ++i) {
+    const auto& a = entries[i];
+    const auto [sb, se] = stage_block.at(a.stage);
+    const auto [vb, ve] = subject_block.at({a.stage, a.subject});
+    RAGRUSS_CHECK(se - sb > ve - vb, "triplets: every training entry of stage " << a.stage
+                                         << " comes from one subject; positives need the same stage from another volume");
+    RAGRUSS_CHECK(n > se - sb, "triplets: every training entry has stage " << a.stage << "; negatives need another stage");
+    // Adjacent stages (harder negatives): the blocks of stage - 1 and stage + 1 that exist.
+    std::vector<std::pair<std::size_t, std::size_t>> adjacent;
+    for (int s : {a.stage - 1, a.stage + 1}) {
+      auto it = stage_block.find(s);
+      if (it != stage_block.end()) adjacent.push_back(it->second);
+    }
+    Rng rng(seed, {kTripletKey, static_cast<std::uint64_t>(i)});
+    for (int t = 0; t < o.per_entry; ++t) {
+      Triplet& tr = out[i * o.per_entry + t];
+      tr.positive = pick_outside(rng, vb, ve, sb, se);
+      if (!adjacent.empty() && rng.bernoulli(o.adjacent_negative_fraction)) {
+        std::size_t total = 0;
+        for (const auto& b : adjacent) total += b.second - b.first;
+        std::size_t k = rng.uniform_int(total);
+        for (const auto& b : adjacent) {
+          if (k < b.second - b.first) {
+            tr.negative = sorted[b.first + k];
+            break;
+          }
+          k -= b.second - b.first;
+        }
+      } else {
+        tr.negative = pick_outside(rng, sb, se, 0, n);
+      }
+    }
+  }
+  return out;
+}
+
+DatasetIndex build_index(const std::vector<demo::SubjectFrames>& demos_in, const Recipe& recipe,
+                         const workflow::Workflow& wf, std::uint64_t seed) {
+  RAGRUSS_CHECK(!demos_in.empty(), "dataset: no demonstrations");
+  std::vector<const demo::SubjectFrames*> demos;
+  for (const auto& d : demos_in) demos.push_back(&d);
+  std::sort(demos.begin(), demos.end(), [](auto* a, auto* b) { return a->subject < b->subject; });
+  DatasetIndex idx;
+  for (int s = 1; s <= wf.stage_count(); ++s) idx.stage_names.push_back(wf.stage(s).name);
+  for (const auto& a : wf.apis()) idx.api_names.push_back(a.name);
+  for (std::size_t i = 0; i < demos.size(); ++i) {
+    const auto& d = *demos[i];
+    RAGRUSS_CHECK(i == 0 || d.subject != demos[i - 1]->subject, "dataset: subject \"" << d.subject << "\" appears twice");
+    RAGRUSS_CHECK(d.stage_names == idx.stage_names,
+                  "subject " << d.subject << ": its demonstrations were made with other workflow stages ("
+                             << join(d.stage_names) << "); rerun `ragruss demos` with this workflow");
+    RAGRUSS_CHECK(d.api_names == idx.api_names, "subject " << d.subject << ": its demonstrations use other workflow APIs ("
+                                                           << join(d.api_names) << ")");
+    idx.subjects.push_back(d.subject);
+  }
+  idx.subject_split = resolve_split(idx.subjects, recipe.split, seed);
+  idx.window_frames = recipe.window_frames;
+  const int n = recipe.window_frames;
+  for (std::size_t si = 0; si < demos.size(); ++si) {
+    const auto& d = *demos[si];
+    const Split split = idx.subject_split[si];
+    if (split == Split::unused) continue;
+    for (const auto& scan : d.scans) {
+      RAGRUSS_CHECK(scan.frame_count >= n, "subject " << d.subject << ": scan " << scan.id << " has " << scan.frame_count
+                                                      << " frames, shorter than the window (window_frames = " << n
+                                                      << ")");
+      const std::int64_t base = static_cast<std::int64_t>(idx.frames.size());
+      for (int k = 0; k < scan.frame_count; ++k) {
+        StoreFrame f;
+        f.subject = static_cast<int>(si);
+        f.source_row = scan.first_frame + k;
+        f.record = d.frames[scan.first_frame + k];
+        idx.frames.push_back(f);
+      }
+      for (int start = 0; start + n <= scan.frame_count; ++start) {
+        Window w;
+        w.first_frame = base + start;
+        w.last_frame = base + start + n - 1;
+        w.previous_stage = idx.frames[w.last_frame - 1].record.stage;
+        w.stage = idx.frames[w.last_frame].record.stage;
+        w.next_api = idx.frames[w.last_frame].record.next_api;
+        w.subject = static_cast<int>(si);
+        w.scan = scan.id;
+        w.start_step = start;
+        (split == Split::train ? idx.train : idx.test).push_back(w);
+      }
+    }
+  }
+  std::vector<TripletEntry> entries;
+  for (const auto& w : idx.train) entries.push_back({w.stage, w.subject});
+  idx.triplets = sample_triplets(entries, recipe.triplets, seed);
+  idx.triplets_per_entry = recipe.triplets.per_entry;
+  return idx;
+}
+
+}  // namespace ragruss::dataset

@@ -1,0 +1,131 @@
+#pragma once
+// Expert demonstrations (DESIGN section 5): probe trajectories over a subject, with per-step
+// perturbations, every frame labelled with the stage rules (stages.h) and rendered by the virtual
+// probe. `ragruss demos` runs run_demos() over a folder of subjects.
+#include <cstdint>
+#include <filesystem>
+#include <map>
+#include <string>
+#include <vector>
+
+#include "ragruss/demo/frames.h"
+#include "ragruss/demo/stages.h"
+#include "ragruss/sim/probe.h"
+
+namespace ragruss::volume {
+struct Subject;
+}
+namespace ragruss::workflow {
+class Workflow;
+}
+
+namespace ragruss::demo {
+
+struct PerturbationOptions {
+  double along_mm = 0.3;    // per step, uniform in +-along_mm along the scan, mm, >= 0
+  double lateral_mm = 0.2;  // per step, uniform in +-lateral_mm across the vessel, mm, >= 0
+  template <class V>
+  void fields(V& v);
+};
+
+// Short scans concentrate on under-represented stages: each is a cut of a freshly perturbed
+// complete trajectory around the first frame of its target stage.
+struct ShortScanOptions {
+  int count = 20;  // per subject, [0, 1000]; assigned to `stages` in turn
+  std::vector<std::string> stages = {"Transverse scan completed", "Return completed", "Longitudinal scan completed"};
+  int steps_before = 8;  // frames kept before the target stage's first frame, [0, 1000]
+  int steps_after = 8;   // frames kept after it, [0, 1000]
+  int jitter_steps = 3;  // each end moves out by a uniform extra 0..jitter_steps frames, [0, 1000]
+  template <class V>
+  void fields(V& v);
+};
+
+struct ExpertOptions {
+  int complete_scans = 3;            // per subject, [0, 100]
+  double forward_beyond_mm = 2.0;    // the forward scan continues this far past the stage-4 waypoint, mm, >= 0
+  int longitudinal_frames = 4;       // frames held at the longitudinal view after the rotation, [0, 1000]
+  double start_jitter_mm = 0.5;      // each scan starts uniformly within +-start_jitter_mm of the first waypoint, mm, >= 0
+  double track_step_mm = 0.25;       // spacing of the lumen-centroid track the probe follows, mm, > 0
+  int max_steps = 2000;              // safety limit per phase, [1, 100000]
+  PerturbationOptions perturbation;
+  ShortScanOptions short_scans;
+  template <class V>
+  void fields(V& v);
+};
+
+// Where the probe would sit on the skin to centre the lumen, as a function of the position along
+// the scan: waypoints refined to the lumen-mask centroid, plus a re-centred track between them.
+class LumenTrack {
+ public:
+  // Refines every waypoint (rotation 0 slice through it) and samples the track every
+  // track_step_mm over [start_mm, end_mm]. Throws Error naming the subject and stage when the
+  // slice through a waypoint holds no lumen.
+  LumenTrack(const volume::Subject& subject, const StageRegions& regions, const sim::ProbeOptions& probe,
+             double start_mm, double end_mm, double track_step_mm);
+  // Refined footprint centre of waypoint `stage` (1-based), world mm.
+  const Eigen::Vector3d& refined_waypoint(int stage) const { return refined_[stage - 1]; }
+  // Footprint centre (world mm) that centres the lumen at `position_mm` along the scan.
+  Eigen::Vector3d centre_at(double position_mm) const;
+
+ private:
+  Eigen::Vector3d axis_;
+  std::vector<Eigen::Vector3d> refined_;
+  double start_mm_ = 0.0, step_mm_ = 1.0;
+  std::vector<Eigen::Vector3d> track_;
+};
+
+// The lumen centroid offset of one label slice, along the probe's lateral axis (mm from the
+// footprint centre). False when the slice holds no pixel of `lumen_label`.
+// labels: (rows, columns) uint8, row-major.
+bool lumen_centroid_offset_mm(const std::uint8_t* labels, const sim::ProbeOptions& probe, int lumen_label,
+                              double& offset_mm);
+
+// One probe step of a trajectory before rendering.
+struct PlannedStep {
+  Eigen::Vector3d position_mm;  // footprint centre, world
+  double rotation_deg = 0.0;
+  MotionPhase phase = MotionPhase::forward;
+  int stage = 0;
+};
+
+// A complete expert trajectory (forward, return, rotation, longitudinal) with perturbations drawn
+// from `rng`-independent per-(seed, subject, scan) streams: the same arguments give the same steps.
+std::vector<PlannedStep> plan_complete_scan(const LumenTrack& track, const StageRegions& regions,
+                                            const workflow::Workflow& wf, const ExpertOptions& options,
+                                            std::uint64_t seed, std::uint64_t subject_index, std::uint64_t scan_index);
+
+// Every scan of one subject (complete scans, then short scans), rendered. Frames are labelled
+// with stage_at() on the perturbed pose and the motion phase; next API from the workflow table.
+SubjectFrames make_subject_demos(const volume::Subject& subject, const workflow::Workflow& wf,
+                                 const sim::ProbeOptions& probe, const ExpertOptions& options, std::uint64_t seed,
+                                 std::uint64_t subject_index);
+
+// ---- the `ragruss demos` step ---------------------------------------------------------------------
+struct DemosOptions {
+  std::string workflow = "configs/workflow/carotid.yaml";  // the stage table (shipped resource or path)
+  sim::ProbeOptions probe;
+  ExpertOptions expert;
+  int deflate_level = 4;     // zlib level of frames.h5 images, [1, 9]
+  int plot_width_px = 900;   // trajectory.png size, [200, 8000]
+  int plot_height_px = 420;  // [150, 8000]
+  template <class V>
+  void fields(V& v);
+};
+
+struct DemosSummary {
+  int subjects = 0;
+  long frames = 0;
+  long scans = 0;
+  std::vector<long> stage_counts;  // index s - 1
+};
+
+// For every subject folder under subjects_dir: out_dir/<subject>/frames.h5 and trajectory.png,
+// out_dir/summary.csv, config.yaml and manifest.json (counts per stage). Parallel over subjects.
+DemosSummary run_demos(const std::filesystem::path& subjects_dir, const std::filesystem::path& out_dir,
+                       const DemosOptions& options, std::uint64_t seed, int threads);
+
+// The trajectory plot (position along the vessel vs step, coloured by stage), PNG.
+void write_trajectory_png(const std::filesystem::path& path, const SubjectFrames& frames, const StageRegions& regions,
+                          int width_px, int height_px);
+
+}  // namespace ragruss::demo

@@ -1,0 +1,178 @@
+#include <gtest/gtest.h>
+
+#include <set>
+
+#include "dataset/synthetic.h"
+#include "ragruss/core/error.h"
+#include "ragruss/dataset/dataset.h"
+#include "support/test_support.h"
+
+namespace ragruss::dataset {
+namespace {
+
+Recipe test_recipe(int train, int test) {
+  Recipe r = load_recipe(test::source_dir() / "datasets/carotid.yaml");
+  r.split.train_count = train;
+  r.split.test_count = test;
+  return r;
+}
+
+std::vector<demo::SubjectFrames> synthetic_demos(const workflow::Workflow& wf, int n) {
+  std::vector<demo::SubjectFrames> v;
+  for (int i = n - 1; i >= 0; --i) v.push_back(testing::synthetic_subject(wf, "vol_" + std::to_string(100 + i), i % 2));
+  return v;
+}
+
+std::string error_of(const std::function<void()>& f) {
+  try {
+    f();
+  } catch (const Error& e) {
+    return e.what();
+  }
+  return "(no error)";
+}
+
+TEST(Split, CountsListsAndErrors) {
+  const std::vector<std::string> subjects = {"a", "b", "c", "d", "e"};
+  SplitOptions o;
+  o.train_count = 3;
+  o.test_count = 2;
+  const auto s1 = resolve_split(subjects, o, 7);
+  EXPECT_EQ(std::count(s1.begin(), s1.end(), Split::test), 2);
+  EXPECT_EQ(resolve_split(subjects, o, 7), s1);  // seeded
+  o.test_subjects = {"b"};
+  const auto s2 = resolve_split(subjects, o, 7);
+  EXPECT_EQ(s2, (std::vector<Split>{Split::train, Split::test, Split::train, Split::train, Split::train}));
+  o.train_subjects = {"a", "c"};
+  const auto s3 = resolve_split(subjects, o, 7);
+  EXPECT_EQ(s3[3], Split::unused);
+  SplitOptions bad;
+  bad.test_subjects = {"zz"};
+  EXPECT_NE(error_of([&] { resolve_split(subjects, bad, 0); }).find("split.test_subjects[0]: unknown subject \"zz\""),
+            std::string::npos);
+  SplitOptions empty;
+  empty.train_count = 5;
+  empty.test_count = 0;
+  EXPECT_NE(error_of([&] { resolve_split(subjects, empty, 0); }).find("the test split is empty"), std::string::npos);
+  SplitOptions all_test;
+  all_test.test_subjects = subjects;
+  EXPECT_NE(error_of([&] { resolve_split(subjects, all_test, 0); }).find("the train split is empty"), std::string::npos);
+  SplitOptions mismatch;  // defaults 28 + 4
+  EXPECT_NE(error_of([&] { resolve_split(subjects, mismatch, 0); }).find("the demos hold 5"), std::string::npos);
+}
+
+TEST(Index, WindowsStagesAndNoLeakage) {
+  const auto wf = workflow::Workflow::load_default();
+  const auto demos = synthetic_demos(wf, 6);
+  const Recipe recipe = test_recipe(4, 2);
+  const DatasetIndex idx = build_index(demos, recipe, wf, 3);
+  ASSERT_EQ(idx.subjects.size(), 6u);
+  EXPECT_TRUE(std::is_sorted(idx.subjects.begin(), idx.subjects.end()));
+  // Windows: L - N + 1 per scan; every frame stored once.
+  long expected = 0, frames = 0;
+  for (const auto& d : demos)
+    for (const auto& s : d.scans) {
+      expected += s.frame_count - recipe.window_frames + 1;
+      frames += s.frame_count;
+    }
+  EXPECT_EQ(static_cast<long>(idx.train.size() + idx.test.size()), expected);
+  EXPECT_EQ(static_cast<long>(idx.frames.size()), frames);
+  for (const auto* split : {&idx.train, &idx.test})
+    for (const auto& w : *split) {
+      EXPECT_EQ(w.last_frame - w.first_frame, recipe.window_frames - 1);
+      EXPECT_EQ(idx.frames[w.last_frame].record.stage, w.stage);
+      EXPECT_EQ(idx.frames[w.last_frame - 1].record.stage, w.previous_stage);
+      EXPECT_EQ(idx.frames[w.first_frame].subject, w.subject);
+      EXPECT_EQ(idx.frames[w.last_frame].record.scan, w.scan);
+      EXPECT_EQ(idx.api_names[w.next_api], wf.stage(w.stage).next_api);
+    }
+  std::set<int> test_subjects;
+  for (std::size_t i = 0; i < idx.subjects.size(); ++i)
+    if (idx.subject_split[i] == Split::test) test_subjects.insert(static_cast<int>(i));
+  EXPECT_EQ(test_subjects.size(), 2u);
+  for (const auto& w : idx.train) EXPECT_EQ(test_subjects.count(w.subject), 0u);
+  for (const auto& w : idx.test) EXPECT_EQ(test_subjects.count(w.subject), 1u);
+  ASSERT_EQ(idx.triplets.size(), idx.train.size() * 20);
+  for (const auto& t : idx.triplets) {
+    ASSERT_LT(t.positive, static_cast<std::int64_t>(idx.train.size()));
+    ASSERT_LT(t.negative, static_cast<std::int64_t>(idx.train.size()));
+  }
+  // Same inputs in another order, same seed: the same index.
+  auto shuffled = demos;
+  std::reverse(shuffled.begin(), shuffled.end());
+  const DatasetIndex again = build_index(shuffled, recipe, wf, 3);
+  ASSERT_EQ(again.triplets.size(), idx.triplets.size());
+  for (std::size_t i = 0; i < idx.triplets.size(); ++i) {
+    EXPECT_EQ(again.triplets[i].positive, idx.triplets[i].positive);
+    EXPECT_EQ(again.triplets[i].negative, idx.triplets[i].negative);
+  }
+}
+
+TEST(Index, WindowLongerThanAScanIsAClearError) {
+  const auto wf = workflow::Workflow::load_default();
+  Recipe recipe = test_recipe(4, 2);
+  recipe.window_frames = 7;  // the short scan has 6 frames
+  const auto msg = error_of([&] { build_index(synthetic_demos(wf, 6), recipe, wf, 0); });
+  EXPECT_NE(msg.find("scan 2 has 6 frames, shorter than the window (window_frames = 7)"), std::string::npos) << msg;
+}
+
+TEST(Index, WorkflowMismatchIsAClearError) {
+  const auto wf = workflow::Workflow::load_default();
+  auto demos = synthetic_demos(wf, 6);
+  demos[2].stage_names[0] = "Something else";
+  EXPECT_NE(error_of([&] { build_index(demos, test_recipe(4, 2), wf, 0); }).find("other workflow stages"), std::string::npos);
+}
+
+TEST(Triplets, PositivesFromOtherVolumesNegativesFromOtherStages) {
+  std::vector<TripletEntry> entries;
+  for (int subject = 0; subject < 5; ++subject)
+    for (int k = 0; k < 40; ++k) entries.push_back({1 + (k * 7 + subject) % 8, subject});
+  TripletOptions o;
+  const auto t = sample_triplets(entries, o, 11);
+  ASSERT_EQ(t.size(), entries.size() * 20);
+  std::set<int> negative_subjects_same;
+  for (std::size_t i = 0; i < t.size(); ++i) {
+    const auto& a = entries[i / 20];
+    const auto& p = entries[t[i].positive];
+    const auto& n = entries[t[i].negative];
+    EXPECT_EQ(p.stage, a.stage);
+    EXPECT_NE(p.subject, a.subject);
+    EXPECT_NE(n.stage, a.stage);
+    if (n.subject == a.subject) negative_subjects_same.insert(n.subject);
+  }
+  EXPECT_FALSE(negative_subjects_same.empty());  // negatives also come from the same volume
+  const auto again = sample_triplets(entries, o, 11);
+  for (std::size_t i = 0; i < t.size(); ++i) EXPECT_EQ(again[i].negative, t[i].negative);
+  // Harder negatives: all from the adjacent stages.
+  o.adjacent_negative_fraction = 1.0;
+  const auto hard = sample_triplets(entries, o, 11);
+  for (std::size_t i = 0; i < hard.size(); ++i)
+    EXPECT_EQ(std::abs(entries[hard[i].negative].stage - entries[i / 20].stage), 1);
+}
+
+TEST(Triplets, StageFromOneVolumeOnlyIsAClearError) {
+  std::vector<TripletEntry> entries = {{1, 0}, {1, 1}, {2, 0}, {2, 0}};
+  const auto msg = error_of([&] { sample_triplets(entries, TripletOptions{}, 0); });
+  EXPECT_NE(msg.find("every training entry of stage 2 comes from one subject"), std::string::npos) << msg;
+}
+
+TEST(Recipe, BadRecipesNameTheKey) {
+  const auto wf = workflow::Workflow::load_default();
+  test::TempDir dir;
+  const std::string base = test::source_dir() / "datasets/carotid.yaml";
+  EXPECT_NE(error_of([&] { load_recipe(base, {"window_frames=1"}); }).find("window_frames: value 1 is out of range"),
+            std::string::npos);
+  EXPECT_NE(error_of([&] { load_recipe(base, {"triplets.bogus=1"}); }).find("triplets.bogus"), std::string::npos);
+  Recipe r = load_recipe(base);
+  r.dataset_b.erase("Return completed");
+  EXPECT_NE(error_of([&] { r.check_against(wf, "x.yaml"); }).find("x.yaml: dataset_b: stage 6 \"Return completed\" has no"),
+            std::string::npos);
+  Recipe u = load_recipe(base);
+  u.dataset_b["Examine the heart"] = u.dataset_b.begin()->second;
+  EXPECT_NE(error_of([&] { u.check_against(wf, "x.yaml"); }).find("dataset_b.Examine the heart: unknown stage"),
+            std::string::npos);
+  EXPECT_NE(error_of([&] { load_recipe(dir / "none.yaml"); }).find("recipe not found"), std::string::npos);
+}
+
+}  // namespace
+}  // namespace ragruss::dataset

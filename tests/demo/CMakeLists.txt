@@ -1,0 +1,1 @@
+ragruss_add_test(demo_test SOURCES stages_test.cpp h5_test.cpp DEPS ragruss::demo ragruss::workflow)

@@ -1,0 +1,141 @@
+#include "ragruss/demo/h5.h"
+
+#include <gtest/gtest.h>
+
+#include "ragruss/core/error.h"
+#include "ragruss/core/fileio.h"
+#include "ragruss/demo/frames.h"
+#include "support/test_support.h"
+
+namespace ragruss::demo {
+namespace {
+
+SubjectFrames synthetic_frames(int n, int scans) {
+  SubjectFrames sf;
+  sf.subject = "vol_x";
+  sf.rows = 16;
+  sf.columns = 12;
+  sf.stage_names = {"a", "b", "c"};
+  sf.api_names = {"go", "stop"};
+  int per = n / scans;
+  for (int s = 0; s < scans; ++s) {
+    ScanInfo info{s, s == 0 ? "complete" : "short", s == 0 ? 0 : 2, s * per, s == scans - 1 ? n - s * per : per, s};
+    sf.scans.push_back(info);
+    for (int k = 0; k < info.frame_count; ++k) {
+      FrameRecord r;
+      r.scan = s;
+      r.step = k;
+      r.stage = 1 + (k % 3);
+      r.next_api = k % 2;
+      r.phase = static_cast<MotionPhase>(k % 4);
+      r.rotation_deg = k * 1.5;
+      r.position_mm = {double(k), 2.0 * k, -1.0};
+      for (int i = 0; i < 16; ++i) r.probe_to_world[i] = i + k;
+      r.coverage = 0.5f;
+      sf.frames.push_back(r);
+    }
+  }
+  sf.images.resize(sf.frames.size() * sf.frame_bytes());
+  for (std::size_t i = 0; i < sf.images.size(); ++i) sf.images[i] = static_cast<std::uint8_t>((i * 7) % 251);
+  return sf;
+}
+
+TEST(Frames, RoundTripAndByteIdentical) {
+  test::TempDir dir;
+  const SubjectFrames sf = synthetic_frames(23, 3);
+  write_subject_frames(dir / "a.h5", sf);
+  FramesWriteOptions two;
+  two.threads = 2;
+  write_subject_frames(dir / "b.h5", sf, two);
+  EXPECT_EQ(sha256_file(dir / "a.h5"), sha256_file(dir / "b.h5"));
+  const SubjectFrames back = read_subject_frames(dir / "a.h5");
+  EXPECT_EQ(back.subject, "vol_x");
+  EXPECT_EQ(back.images, sf.images);
+  ASSERT_EQ(back.frames.size(), sf.frames.size());
+  for (std::size_t i = 0; i < sf.frames.size(); ++i) {
+    EXPECT_EQ(back.frames[i].stage, sf.frames[i].stage);
+    EXPECT_EQ(back.frames[i].phase, sf.frames[i].phase);
+    EXPECT_EQ(back.frames[i].probe_to_world, sf.frames[i].probe_to_world);
+    EXPECT_EQ(back.frames[i].position_mm, sf.frames[i].position_mm);
+  }
+  ASSERT_EQ(back.scans.size(), 3u);
+  EXPECT_EQ(back.scans[1].kind, "short");
+  EXPECT_EQ(back.scans[2].frame_count, 23 - 14);
+  EXPECT_EQ(back.stage_names, sf.stage_names);
+  EXPECT_EQ(back.api_names, sf.api_names);
+  const SubjectFrames meta = read_subject_frames(dir / "a.h5", false);
+  EXPECT_TRUE(meta.images.empty());
+}
+
+TEST(Frames, H5pyReadsTheFile) {
+  if (!test::python_has("h5py")) GTEST_SKIP() << "h5py not available under /usr/bin/python3";
+  test::TempDir dir;
+  write_subject_frames(dir / "f.h5", synthetic_frames(10, 2));
+  const auto r = test::run_shell("/usr/bin/python3 -c \"import h5py; f = h5py.File('" + (dir / "f.h5").string() +
+                                 "', 'r'); im = f['images']; print(im.shape, im.dtype, int(im[3].sum()), "
+                                 "f.attrs['format'], list(f.attrs['stage_names']), f['pose'].shape, "
+                                 "list(f['scans/kind'].asstr()[:]))\"");
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  const SubjectFrames sf = synthetic_frames(10, 2);
+  long sum = 0;
+  for (std::size_t i = 3 * sf.frame_bytes(); i < 4 * sf.frame_bytes(); ++i) sum += sf.images[i];
+  EXPECT_NE(r.output.find("(10, 16, 12) uint8 " + std::to_string(sum) + " ragruss.demo_frames ['a', 'b', 'c'] (10, 4, 4) ['complete', 'short']"),
+            std::string::npos)
+      << r.output;
+}
+
+TEST(H5, ErrorsNameFileAndDataset) {
+  test::TempDir dir;
+  {
+    h5::File f = h5::File::create(dir / "x.h5");
+    f.write<std::int32_t>("v", {3}, {1, 2, 3});
+    f.close();
+  }
+  h5::File f = h5::File::open(dir / "x.h5");
+  try {
+    f.read<double>("v");
+    FAIL();
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("x.h5: v: expected float64, stored as int32"), std::string::npos) << e.what();
+  }
+  EXPECT_THROW(f.read<std::int32_t>("missing/thing"), Error);
+  EXPECT_THROW(f.require_format("ragruss.demo_frames", 1), Error);
+  EXPECT_THROW(h5::File::open(dir / "none.h5"), Error);
+  test::write_text(dir / "text.h5", "not hdf5");
+  EXPECT_THROW(h5::File::open(dir / "text.h5"), Error);
+  EXPECT_THROW(read_subject_frames(dir / "x.h5"), Error);
+}
+
+TEST(H5, RawChunkCopy) {
+  test::TempDir dir;
+  std::vector<std::uint8_t> data(4 * 6 * 5);
+  for (std::size_t i = 0; i < data.size(); ++i) data[i] = static_cast<std::uint8_t>(i);
+  {
+    h5::File f = h5::File::create(dir / "src.h5");
+    h5::DatasetOptions o;
+    o.chunk = {1, 6, 5};
+    o.deflate_level = 3;
+    f.write("images", {4, 6, 5}, data, o);
+  }
+  h5::File src = h5::File::open(dir / "src.h5");
+  h5::Dataset s = src.open_dataset("images");
+  EXPECT_TRUE(s.one_row_chunks());
+  EXPECT_TRUE(s.deflate_only());
+  {
+    h5::File dst = h5::File::create(dir / "dst.h5");
+    h5::DatasetOptions o;
+    o.chunk = {1, 6, 5};
+    o.deflate_level = 3;
+    h5::Dataset d = dst.create_dataset("images", h5::DType::u8, {2, 6, 5}, o);
+    d.write_chunk_raw(0, s.read_chunk_raw(3));
+    d.write_chunk_raw(1, s.read_chunk_raw(1));
+  }
+  std::vector<std::uint64_t> shape;
+  const auto back = h5::File::open(dir / "dst.h5").read<std::uint8_t>("images", &shape);
+  ASSERT_EQ(shape, (std::vector<std::uint64_t>{2, 6, 5}));
+  EXPECT_TRUE(std::equal(back.begin(), back.begin() + 30, data.begin() + 90));
+  EXPECT_TRUE(std::equal(back.begin() + 30, back.end(), data.begin() + 30));
+}
+
+}  // namespace
+}  // namespace ragruss::demo
