@@ -1,6 +1,8 @@
 // Independent readers (VTK's vtkMetaImageReader, h5py) see the same voxels and geometry as ragruss.
 #include <gtest/gtest.h>
 
+#include <cstring>
+#include <map>
 #include <sstream>
 
 #include "ragruss/core/fileio.h"
@@ -31,11 +33,17 @@ std::map<std::string, std::vector<double>> parse_report(const std::string& text)
   return out;
 }
 
+// One VTK case: a volume written by ragruss, read back by vtkMetaImageReader in one Python run.
+struct VtkCase {
+  std::string name;
+  std::size_t pixel_bytes = 1;
+  std::vector<char> voxels;  // what ragruss wrote, raw bytes
+};
+
 template <class T>
-void check_vtk_reads(const fs::path& dir, const std::string& name, bool compress) {
-  SCOPED_TRACE(name);
-  // VTK's image data has no direction in its MetaImage reader, so this grid is axis-aligned; the
-  // direction path is covered by the h5py test and the round trips.
+VtkCase write_vtk_case(const fs::path& dir, const std::string& name, bool compress) {
+  // VTK's MetaImage reader ignores the direction (vtkImageData here is axis-aligned), so this grid is
+  // axis-aligned with a non-trivial origin and spacing; directions are covered by the h5py test.
   Geometry g;
   g.size = {7, 5, 4};
   g.spacing_mm = Eigen::Vector3d(0.3, 0.45, 1.25);
@@ -43,43 +51,53 @@ void check_vtk_reads(const fs::path& dir, const std::string& name, bool compress
   const Volume<T> v = pattern_volume<T>(g);
   WriteOptions opt;
   opt.compress = compress;
-  const fs::path mha = dir / (name + ".mha");
-  const fs::path raw = dir / (name + ".vtk.bin");
-  write_volume(mha, v, opt);
-  const std::string script =
-      "import vtk, sys\n"
-      "from vtk.util.numpy_support import vtk_to_numpy\n"
-      "r = vtk.vtkMetaImageReader()\n"
-      "r.SetFileName(sys.argv[1])\n"
-      "r.Update()\n"
-      "im = r.GetOutput()\n"
-      "print('dims', *im.GetDimensions())\n"
-      "print('spacing', *['%.17g' % x for x in im.GetSpacing()])\n"
-      "print('origin', *['%.17g' % x for x in im.GetOrigin()])\n"
-      "print('scalar_size', im.GetScalarSize())\n"
-      "open(sys.argv[2], 'wb').write(vtk_to_numpy(im.GetPointData().GetScalars()).tobytes())\n";
-  test::write_text(dir / "vtk_read.py", script);
-  const auto r = test::run_shell("/usr/bin/python3 '" + (dir / "vtk_read.py").string() + "' '" + mha.string() + "' '" +
-                                 raw.string() + "'");
-  ASSERT_EQ(r.exit_code, 0) << r.output;
-  const auto rep = parse_report(r.output);
-  EXPECT_EQ(rep.at("dims"), (std::vector<double>{7, 5, 4}));
-  EXPECT_EQ(rep.at("spacing"), (std::vector<double>{0.3, 0.45, 1.25}));
-  EXPECT_EQ(rep.at("origin"), (std::vector<double>{-12.5, 3.25, 100.0}));
-  EXPECT_EQ(rep.at("scalar_size"), (std::vector<double>{double(sizeof(T))}));
-  const std::string bytes = read_text_file(raw);
-  ASSERT_EQ(bytes.size(), v.voxels.size() * sizeof(T));
-  EXPECT_EQ(std::memcmp(bytes.data(), v.voxels.data(), bytes.size()), 0) << "VTK read different voxels";
+  write_volume(dir / (name + ".mha"), v, opt);
+  VtkCase c;
+  c.name = name;
+  c.pixel_bytes = sizeof(T);
+  c.voxels.resize(v.voxels.size() * sizeof(T));
+  std::memcpy(c.voxels.data(), v.voxels.data(), c.voxels.size());
+  return c;
 }
 
 TEST(Interop, VtkReadsOurMetaImage) {
   if (!test::python_has("vtk")) GTEST_SKIP() << "/usr/bin/python3 has no vtk";
   test::TempDir dir;
-  check_vtk_reads<std::uint8_t>(dir.path(), "u8_raw", false);
-  check_vtk_reads<std::uint8_t>(dir.path(), "u8_zlib", true);
-  check_vtk_reads<std::int16_t>(dir.path(), "i16_raw", false);
-  check_vtk_reads<std::uint16_t>(dir.path(), "u16_zlib", true);
-  check_vtk_reads<float>(dir.path(), "f32_raw", false);
+  const std::vector<VtkCase> cases = {
+      write_vtk_case<std::uint8_t>(dir.path(), "u8_raw", false),   write_vtk_case<std::uint8_t>(dir.path(), "u8_zlib", true),
+      write_vtk_case<std::int16_t>(dir.path(), "i16_raw", false),  write_vtk_case<std::uint16_t>(dir.path(), "u16_zlib", true),
+      write_vtk_case<float>(dir.path(), "f32_raw", false)};
+  const std::string script =
+      "import vtk, sys, os\n"
+      "from vtk.util.numpy_support import vtk_to_numpy\n"
+      "folder = sys.argv[1]\n"
+      "for name in sys.argv[2:]:\n"
+      "    r = vtk.vtkMetaImageReader()\n"
+      "    r.SetFileName(os.path.join(folder, name + '.mha'))\n"
+      "    r.Update()\n"
+      "    im = r.GetOutput()\n"
+      "    print(name + '.dims', *im.GetDimensions())\n"
+      "    print(name + '.spacing', *['%.17g' % x for x in im.GetSpacing()])\n"
+      "    print(name + '.origin', *['%.17g' % x for x in im.GetOrigin()])\n"
+      "    print(name + '.scalar_size', im.GetScalarSize())\n"
+      "    open(os.path.join(folder, name + '.vtk.bin'), 'wb').write(vtk_to_numpy(im.GetPointData().GetScalars()).tobytes())\n";
+  test::write_text(dir / "vtk_read.py", script);
+  std::string args;
+  for (const auto& c : cases) args += " " + c.name;
+  const auto r = test::run_shell("/usr/bin/python3 '" + (dir / "vtk_read.py").string() + "' '" + dir.path().string() + "'" + args);
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  const auto rep = parse_report(r.output);
+  for (const auto& c : cases) {
+    SCOPED_TRACE(c.name);
+    ASSERT_TRUE(rep.count(c.name + ".dims")) << r.output;
+    EXPECT_EQ(rep.at(c.name + ".dims"), (std::vector<double>{7, 5, 4}));
+    EXPECT_EQ(rep.at(c.name + ".spacing"), (std::vector<double>{0.3, 0.45, 1.25}));
+    EXPECT_EQ(rep.at(c.name + ".origin"), (std::vector<double>{-12.5, 3.25, 100.0}));
+    EXPECT_EQ(rep.at(c.name + ".scalar_size"), (std::vector<double>{double(c.pixel_bytes)}));
+    const std::string bytes = read_text_file(dir / (c.name + ".vtk.bin"));
+    ASSERT_EQ(bytes.size(), c.voxels.size());
+    EXPECT_EQ(std::memcmp(bytes.data(), c.voxels.data(), bytes.size()), 0) << "VTK read different voxels";
+  }
 }
 
 TEST(Interop, H5pyReadsOurHdf5Volume) {
