@@ -145,3 +145,53 @@ TEST(Interop, H5pyReadsOurHdf5Volume) {
 
 }  // namespace
 }  // namespace ragruss::volume
+
+namespace ragruss::volume {
+namespace {
+
+// The other direction: files written by VTK's vtkMetaImageWriter (detached .mhd + .raw/.zraw).
+TEST(Interop, WeReadVtkWrittenMetaImage) {
+  if (!test::python_has("vtk")) GTEST_SKIP() << "/usr/bin/python3 has no vtk";
+  test::TempDir dir;
+  const std::string script =
+      "import vtk, sys, os, numpy as np\n"
+      "from vtk.util.numpy_support import numpy_to_vtk\n"
+      "folder = sys.argv[1]\n"
+      "for name, dtype, compress in [('u8', np.uint8, False), ('i16', np.int16, True), ('f32', np.float32, True)]:\n"
+      "    a = (np.arange(6 * 5 * 4) * 37 % 251).astype(dtype)\n"
+      "    if dtype == np.int16: a = a - 100\n"
+      "    if dtype == np.float32: a = a * 0.25\n"
+      "    im = vtk.vtkImageData()\n"
+      "    im.SetDimensions(6, 5, 4)\n"
+      "    im.SetSpacing(0.25, 0.5, 1.5)\n"
+      "    im.SetOrigin(-3.0, 7.5, 42.0)\n"
+      "    im.GetPointData().SetScalars(numpy_to_vtk(a, deep=1))\n"
+      "    w = vtk.vtkMetaImageWriter()\n"
+      "    w.SetInputData(im)\n"
+      "    w.SetFileName(os.path.join(folder, name + '.mhd'))\n"
+      "    w.SetRAWFileName(os.path.join(folder, name + ('.zraw' if compress else '.raw')))\n"
+      "    w.SetCompression(compress)\n"
+      "    w.Write()\n";
+  test::write_text(dir / "vtk_write.py", script);
+  const auto r = test::run_shell("/usr/bin/python3 '" + (dir / "vtk_write.py").string() + "' '" + dir.path().string() + "'");
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  for (const char* name : {"u8", "i16", "f32"}) {
+    SCOPED_TRACE(name);
+    const AnyVolume v = read_volume(dir / (std::string(name) + ".mhd"));
+    EXPECT_EQ(v.geometry.size, (std::array<int, 3>{6, 5, 4}));
+    EXPECT_EQ(v.geometry.spacing_mm, Eigen::Vector3d(0.25, 0.5, 1.5));
+    EXPECT_EQ(v.geometry.origin_mm, Eigen::Vector3d(-3.0, 7.5, 42.0));
+    const VolumeF32 f = v.to_f32();
+    for (int n = 0; n < 120; ++n) {
+      double expect = n * 37 % 251;
+      if (std::string(name) == "i16") expect -= 100;
+      if (std::string(name) == "f32") expect *= 0.25;
+      ASSERT_EQ(f.voxels[n], static_cast<float>(expect)) << "voxel " << n;
+    }
+  }
+  EXPECT_EQ(read_volume(dir / "u8.mhd").type, PixelType::u8);
+  EXPECT_EQ(read_volume(dir / "i16.mhd").type, PixelType::i16);
+}
+
+}  // namespace
+}  // namespace ragruss::volume

@@ -79,7 +79,9 @@ TEST(Subject, LoadsAndReordersWaypoints) {
 
 TEST(Subject, AnnotationRoundTripIsHumanReadable) {
   test::TempDir tmp;
-  write_annotation(tmp / "a.yaml", good_annotation());
+  Annotation original = good_annotation();
+  original.waypoints[0].position_mm = {1.0 / 3.0, 0.1 + 0.2, 50.0 + 1e-9};  // full precision survives
+  write_annotation(tmp / "a.yaml", original);
   const std::string text = read_text_file(tmp / "a.yaml");
   EXPECT_NE(text.find("format: ragruss.annotation"), std::string::npos) << text;
   EXPECT_NE(text.find("{stage: Examine CCA proximal, position_mm: [4.5, 0, 52]"), std::string::npos) << text;
@@ -87,6 +89,8 @@ TEST(Subject, AnnotationRoundTripIsHumanReadable) {
   EXPECT_EQ(a.labels, good_annotation().labels);
   EXPECT_EQ(a.waypoints.front().stage, "Examine CCA proximal");  // workflow order
   EXPECT_EQ(a.centreline, good_annotation().centreline);
+  EXPECT_EQ(a.waypoints.back().position_mm, original.waypoints[0].position_mm);
+  EXPECT_EQ(a.waypoints.back().stage, "Longitudinal scan completed");
 }
 
 class BadSubject : public ::testing::Test {
