@@ -73,15 +73,27 @@ void read_mha(benchmark::State& state, bool compress) {
 
 void BM_ReadMetaImageRaw(benchmark::State& state) { read_mha(state, false); }
 void BM_ReadMetaImageZlib(benchmark::State& state) { read_mha(state, true); }
+// The typed path subjects use: read + hand the bytes to a VolumeU8 without a copy.
+void BM_ReadVolumeU8Raw(benchmark::State& state) {
+  const fs::path& path = volume_file(false);
+  std::size_t bytes = 0;
+  for (auto _ : state) {
+    const VolumeU8 v = read_volume_u8(path);
+    bytes = v.voxels.size();
+    benchmark::DoNotOptimize(v.voxels.data());
+  }
+  state.SetBytesProcessed(static_cast<std::int64_t>(bytes) * state.iterations());
+}
 void BM_WriteMetaImageRaw(benchmark::State& state) {
   const VolumeU8 v = make_volume(BenchOptions{});
   for (auto _ : state) write_volume(bench_dir() / "w.mha", v);
   state.SetBytesProcessed(static_cast<std::int64_t>(v.voxels.size()) * state.iterations());
 }
 
-BENCHMARK(BM_ReadMetaImageRaw)->Unit(benchmark::kMillisecond);
-BENCHMARK(BM_ReadMetaImageZlib)->Unit(benchmark::kMillisecond);
-BENCHMARK(BM_WriteMetaImageRaw)->Unit(benchmark::kMillisecond);
+BENCHMARK(BM_ReadMetaImageRaw)->Unit(benchmark::kMillisecond)->UseRealTime();
+BENCHMARK(BM_ReadMetaImageZlib)->Unit(benchmark::kMillisecond)->UseRealTime();
+BENCHMARK(BM_ReadVolumeU8Raw)->Unit(benchmark::kMillisecond)->UseRealTime();
+BENCHMARK(BM_WriteMetaImageRaw)->Unit(benchmark::kMillisecond)->UseRealTime();
 
 }  // namespace
 

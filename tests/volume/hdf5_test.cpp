@@ -1,6 +1,8 @@
 #include <gtest/gtest.h>
 #include <hdf5.h>
 
+#include <tuple>
+
 #include "ragruss/volume/io.h"
 #include "support/test_support.h"
 #include "volume_test_util.h"
@@ -89,6 +91,45 @@ TEST(Hdf5Volume, BadInput) {
     H5Fclose(f);
   }
   expect_error([&] { read_volume(good); }, {"good.h5: volume: format: expected \"ragruss.volume\", got \"other.x\""});
+
+  // A chunked dataset declaring 8 GB that was never written: rejected before allocating.
+  const fs::path empty = dir / "empty.h5";
+  {
+    hid_t f = H5Fcreate(empty.c_str(), H5F_ACC_TRUNC, H5P_DEFAULT, H5P_DEFAULT);
+    const hsize_t dims[3] = {2000, 2000, 2000}, chunk[3] = {1, 64, 64};
+    hid_t s = H5Screate_simple(3, dims, nullptr);
+    hid_t p = H5Pcreate(H5P_DATASET_CREATE);
+    H5Pset_chunk(p, 3, chunk);
+    hid_t d = H5Dcreate2(f, "volume", H5T_STD_U8LE, s, H5P_DEFAULT, p, H5P_DEFAULT);
+    hid_t t = H5Tcopy(H5T_C_S1);
+    H5Tset_size(t, 15);
+    hid_t sc = H5Screate(H5S_SCALAR);
+    hid_t a = H5Acreate2(d, "format", t, sc, H5P_DEFAULT, H5P_DEFAULT);
+    H5Awrite(a, t, "ragruss.volume");
+    H5Aclose(a);
+    const int one = 1;
+    a = H5Acreate2(d, "format_version", H5T_STD_I32LE, sc, H5P_DEFAULT, H5P_DEFAULT);
+    H5Awrite(a, H5T_NATIVE_INT, &one);
+    H5Aclose(a);
+    const double v3[3] = {1, 1, 1}, zero3[3] = {0, 0, 0}, eye[9] = {1, 0, 0, 0, 1, 0, 0, 0, 1};
+    const hsize_t n3 = 3, n9 = 9;
+    hid_t s3 = H5Screate_simple(1, &n3, nullptr), s9 = H5Screate_simple(1, &n9, nullptr);
+    for (auto [name, values, space] : {std::tuple{"spacing_mm", v3, s3}, std::tuple{"origin_mm", zero3, s3},
+                                       std::tuple{"direction", eye, s9}}) {
+      a = H5Acreate2(d, name, H5T_IEEE_F64LE, space, H5P_DEFAULT, H5P_DEFAULT);
+      H5Awrite(a, H5T_NATIVE_DOUBLE, values);
+      H5Aclose(a);
+    }
+    H5Sclose(s3);
+    H5Sclose(s9);
+    H5Sclose(sc);
+    H5Tclose(t);
+    H5Dclose(d);
+    H5Pclose(p);
+    H5Sclose(s);
+    H5Fclose(f);
+  }
+  expect_error([&] { read_volume(empty); }, {"empty.h5: volume", "declares 8000000000 bytes", "stores only 0"});
 }
 
 }  // namespace

@@ -268,7 +268,12 @@ AnyVolume read_hdf5_volume(const fs::path& path, const std::string& dataset) {
   AnyVolume out;
   out.type = pt;
   out.geometry = g;
-  out.bytes.resize(bytes);
+  // Stored bytes bound the declared size (deflate cannot beat zlib's ratio), so a corrupt extent
+  // cannot trigger a giant allocation; an unwritten dataset stores nothing.
+  const hsize_t stored = H5Dget_storage_size(dset.get());
+  RAGRUSS_CHECK(bytes / detail::kMaxInflateRatio <= stored,
+                key << ": the dataset declares " << bytes << " bytes of voxels but stores only " << stored);
+  out.bytes = detail::allocate_bytes(bytes, key);
   RAGRUSS_CHECK(H5Dread(dset.get(), native_type(pt), H5S_ALL, H5S_ALL, H5P_DEFAULT, out.bytes.data()) >= 0,
                 key << ": cannot read the voxel data (corrupt or truncated file)");
   return out;

@@ -45,7 +45,17 @@ void for_each_value(const std::vector<std::uint8_t>& bytes, F&& f) {
 }
 }  // namespace
 
-VolumeU8 AnyVolume::to_u8() const {
+VolumeU8 AnyVolume::to_u8() && {
+  if (type != PixelType::u8) return static_cast<const AnyVolume&>(*this).to_u8();
+  RAGRUSS_CHECK(bytes.size() == geometry.voxel_count(),
+                "volume holds " << bytes.size() << " bytes, its geometry needs " << geometry.voxel_count());
+  VolumeU8 v;
+  v.geometry = geometry;
+  v.voxels = std::move(bytes);
+  return v;
+}
+
+VolumeU8 AnyVolume::to_u8() const& {
   if (type == PixelType::u8) return as<std::uint8_t>();
   RAGRUSS_CHECK(bytes.size() == geometry.voxel_count() * pixel_size(type),
                 "volume holds " << bytes.size() << " bytes, its geometry needs " << geometry.voxel_count() * pixel_size(type));
@@ -133,8 +143,8 @@ AnyVolume read_volume(const std::filesystem::path& path) {
 }
 
 VolumeU8 read_volume_u8(const std::filesystem::path& path) {
-  const AnyVolume any = read_volume(path);
-  return with_context(path.string(), [&] { return any.to_u8(); });
+  AnyVolume any = read_volume(path);
+  return with_context(path.string(), [&] { return std::move(any).to_u8(); });
 }
 
 VolumeF32 read_volume_f32(const std::filesystem::path& path) { return read_volume(path).to_f32(); }

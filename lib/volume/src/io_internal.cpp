@@ -9,6 +9,8 @@
 #include <cstdlib>
 #include <cstring>
 #include <limits>
+#include <new>
+#include <stdexcept>
 
 #include "ragruss/core/error.h"
 
@@ -47,12 +49,21 @@ std::string InputFile::read_prefix(std::size_t n) {
   return out;
 }
 
+std::vector<std::uint8_t> allocate_bytes(std::uint64_t n, const std::string& where) {
+  try {
+    return std::vector<std::uint8_t>(static_cast<std::size_t>(n));
+  } catch (const std::bad_alloc&) {
+  } catch (const std::length_error&) {
+  }
+  RAGRUSS_FAIL(where << ": cannot allocate " << n << " bytes for the voxel data");
+}
+
 std::vector<std::uint8_t> inflate_exact(const std::uint8_t* src, std::size_t n, std::size_t expected, bool gzip,
                                         const std::string& where) {
   const char* kind = gzip ? "gzip" : "zlib";
   RAGRUSS_CHECK(expected / kMaxInflateRatio <= n,
                 where << ": " << n << " compressed bytes cannot hold " << expected << " bytes of voxel data");
-  std::vector<std::uint8_t> out(expected);
+  std::vector<std::uint8_t> out = allocate_bytes(expected, where);
   z_stream zs;
   std::memset(&zs, 0, sizeof(zs));
   // 15 + 16: gzip wrapper only; 15: zlib wrapper only.

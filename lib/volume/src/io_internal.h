@@ -40,6 +40,9 @@ inline constexpr std::uint64_t kMaxInflateRatio = 1100;
 // bytes. `where` prefixes every message ("a.mha: CompressedData").
 std::vector<std::uint8_t> inflate_exact(const std::uint8_t* src, std::size_t n, std::size_t expected, bool gzip,
                                         const std::string& where);
+// A zero-filled buffer of n bytes; an allocation failure becomes an Error naming `where` (a file's
+// declared sizes are checked before this, so it only fires for genuinely huge volumes).
+std::vector<std::uint8_t> allocate_bytes(std::uint64_t n, const std::string& where);
 // zlib stream of `bytes` at `level` [1, 9].
 std::string deflate_zlib(const std::uint8_t* bytes, std::size_t n, int level);
 

@@ -282,7 +282,7 @@ AnyVolume read_metaimage(const fs::path& path) {
                   data_where << ": header/data size mismatch: DimSize " << dims[0] << " " << dims[1] << " " << dims[2]
                              << " " << et << " needs " << data_bytes << " bytes, " << available
                              << " bytes follow the header");
-    out.bytes.resize(data_bytes);
+    out.bytes = detail::allocate_bytes(data_bytes, data_where);
     src.read_at(offset, out.bytes.data(), data_bytes, "voxel data");
   } else {
     const std::uint64_t n = compressed_size ? *compressed_size : available;
@@ -294,7 +294,7 @@ AnyVolume read_metaimage(const fs::path& path) {
     RAGRUSS_CHECK(data_bytes / detail::kMaxInflateRatio <= n,
                   data_where << ": CompressedDataSize: " << n << " compressed bytes cannot hold the " << data_bytes
                              << " bytes DimSize declares");
-    std::vector<std::uint8_t> packed(n);
+    std::vector<std::uint8_t> packed = detail::allocate_bytes(n, data_where);
     src.read_at(offset, packed.data(), n, "compressed voxel data");
     out.bytes = detail::inflate_exact(packed.data(), packed.size(), data_bytes, false, data_where + ": CompressedData");
   }

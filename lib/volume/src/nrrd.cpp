@@ -280,13 +280,13 @@ AnyVolume read_nrrd(const fs::path& path) {
     RAGRUSS_CHECK(available == data_bytes || byte_skip != 0,
                   data_where << ": header/data size mismatch: sizes " << dims[0] << " " << dims[1] << " " << dims[2] << " "
                              << type_text << " need " << data_bytes << " bytes, " << available << " bytes of data follow");
-    out.bytes.resize(data_bytes);
+    out.bytes = detail::allocate_bytes(data_bytes, data_where);
     src.read_at(offset, out.bytes.data(), data_bytes, "voxel data");
   } else {
     RAGRUSS_CHECK(data_bytes / detail::kMaxInflateRatio <= available,
                   data_where << ": truncated data: " << available << " gzip bytes cannot hold the " << data_bytes
                              << " bytes the sizes declare");
-    std::vector<std::uint8_t> packed(available);
+    std::vector<std::uint8_t> packed = detail::allocate_bytes(available, data_where);
     src.read_at(offset, packed.data(), packed.size(), "gzip voxel data");
     out.bytes = detail::inflate_exact(packed.data(), packed.size(), data_bytes, true, data_where + ": encoding gzip");
   }

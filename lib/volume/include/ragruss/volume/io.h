@@ -27,7 +27,8 @@ struct AnyVolume {
   static AnyVolume from(const Volume<T>& v);
   // Exact conversions: to_u8 throws Error when a value is not an integer in [0, 255] (int16 -1, float
   // 0.5); to_f32 is always exact for these pixel types.
-  VolumeU8 to_u8() const;
+  VolumeU8 to_u8() const&;
+  VolumeU8 to_u8() &&;  // moves the voxel bytes when the volume already is uint8
   VolumeF32 to_f32() const;
   // Typed view when the pixel type matches T exactly (throws Error otherwise).
   template <class T>
