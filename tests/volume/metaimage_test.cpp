@@ -212,6 +212,8 @@ TEST_F(BadMetaImage, GarbageValues) {
   expect_bad(header("Offset", "0 0") + data(24), {"bad.mha", "Offset", "3 numbers"});
   expect_bad(header("CompressedData", "Maybe") + data(24), {"bad.mha", "CompressedData", "True or False"});
   expect_bad(header("ObjectType", "Mesh") + data(24), {"bad.mha", "ObjectType"});
+  expect_bad(header("Offset", "0 0 0\nOrigin = 1 1 1") + data(24), {"bad.mha", "Origin", "disagrees with Offset"});
+  EXPECT_NO_THROW(read_volume(write(header("Offset", "0 0 0\nPosition = 0  0 0\nElementByteOrderMSB = False") + data(24))));
   expect_bad("this is not a header\n" + header() + data(24), {"bad.mha", "line 1"});
   expect_bad(header("DimSize", "100000 100000 10") + data(24), {"bad.mha", "truncated data"});
   expect_bad(header("DimSize", "4000000000 1 1") + data(24), {"bad.mha", "DimSize", "out of range"});

@@ -146,7 +146,10 @@ class Fields {
     const char* found = nullptr;
     for (const char* k : keys) {
       if (!find(k)) continue;
-      if (found) fail(k, std::string("conflicts with ") + found + " (both give the same value)");
+      // Some writers repeat a value under two aliases; only a disagreement is an error.
+      if (found && detail::split_ws(*find(k)) != detail::split_ws(*find(found)))
+        fail(k, std::string("disagrees with ") + found + " (" + quote(*find(k)) + " vs " + quote(*find(found)) + ")");
+      if (found) continue;
       found = k;
     }
     return found;
