@@ -26,6 +26,8 @@ struct SafetensorsFile {
 };
 // Validates as the reference reader does; every violation throws ragruss::Error naming the file.
 SafetensorsFile read_safetensors(const std::filesystem::path& path);
+// The same from a whole file's bytes held in memory (tensors view the buffer); `what` names it in errors.
+SafetensorsFile read_safetensors_bytes(std::string bytes, const std::string& what);
 // Tensors are written contiguous, in key order; atomic.
 void write_safetensors(const std::filesystem::path& path, const TensorMap& tensors,
                        const std::map<std::string, std::string>& metadata = {});
@@ -46,11 +48,16 @@ struct HfFolder {
   nlohmann::json config;                    // config.json
   std::vector<std::filesystem::path> weight_files;  // resolved: safetensors preferred over .bin
   bool safetensors = false;
+  std::map<std::string, std::string> weight_map;    // tensor -> shard file name, from the index (empty: one file)
 };
 // Finds config.json and the weights (model.safetensors, model.safetensors.index.json,
 // pytorch_model.bin, pytorch_model.bin.index.json, in that order of preference).
 HfFolder open_hf_folder(const std::filesystem::path& dir);
+// Every shard's tensors, selected, renamed and converted by `options`. Throws when a tensor is in two
+// shards, when a shard disagrees with the index, or when a prefix matches nothing.
 TensorMap load_hf_weights(const HfFolder& folder, const HfLoadOptions& options = {});
+// One weights file by its extension: `.safetensors` through read_safetensors, anything else as torch.save zip.
+TensorMap read_weights_file(const std::filesystem::path& path);
 
 // ---- loading into modules ----------------------------------------------------------------------
 struct LoadReport {
