@@ -133,6 +133,19 @@ TEST(Fuzz, MutatedMetaImageNeverCrashes) {
   }
 }
 
+// Detached header: mutations reach the data file name (missing files, long names, folders).
+TEST(Fuzz, MutatedDetachedHeaderNeverCrashes) {
+  ScratchDir dir;
+  const auto v = testing::pattern_volume<float>(testing::rotated_geometry(4, 3, 2));
+  write_volume(dir / "mutant.mhd", v);
+  const std::string original = read_text_file(dir / "mutant.mhd");
+  FuzzStats s;
+  fuzz(dir / "mutant.mhd", original, original.size(), 800, 5, s);
+  if (HasFatalFailure()) return;
+  EXPECT_GT(s.ok, 0);
+  EXPECT_GT(s.rejected, 200);
+}
+
 TEST(Fuzz, MutatedNrrdNeverCrashes) {
   ScratchDir dir;
   std::string data;

@@ -249,7 +249,8 @@ AnyVolume read_metaimage(const fs::path& path) {
     if (data_file == "LIST" || data_file.find('%') != std::string::npos)
       f.fail("ElementDataFile", "file lists and patterns (" + quote(data_file) + ") are not supported");
     const fs::path data_path = path.parent_path() / data_file;
-    if (!fs::exists(data_path))
+    std::error_code ec;
+    if (!fs::exists(data_path, ec))
       f.fail("ElementDataFile", "detached data file " + data_path.string() + " not found");
     detached.emplace(data_path);
     data_where = data_path.string();

@@ -237,7 +237,8 @@ AnyVolume read_nrrd(const fs::path& path) {
     if (data_file->rfind("LIST", 0) == 0 || data_file->find('%') != std::string::npos)
       fail("data file", "file lists and patterns (" + quote(*data_file) + ") are not supported");
     const fs::path data_path = path.parent_path() / *data_file;
-    if (!fs::exists(data_path)) fail("data file", "detached data file " + data_path.string() + " not found");
+    std::error_code ec;
+    if (!fs::exists(data_path, ec)) fail("data file", "detached data file " + data_path.string() + " not found");
     detached.emplace(data_path);
     data_where = data_path.string();
   } else {

@@ -137,14 +137,15 @@ void write_annotation(const fs::path& file, const Annotation& annotation) {
 }
 
 Subject load_subject(const fs::path& dir, const workflow::Workflow& wf) {
-  RAGRUSS_CHECK(fs::is_directory(dir), dir.string() << ": subject folder not found");
+  std::error_code ec;
+  RAGRUSS_CHECK(fs::is_directory(dir, ec), dir.string() << ": subject folder not found");
   Subject s;
   s.dir = dir;
   const fs::path annotation_file = dir / "annotation.yaml";
   const fs::path volume_file = dir / "volume.mha";
   const fs::path labels_file = dir / "labels.mha";
   for (const fs::path& p : {annotation_file, volume_file, labels_file})
-    RAGRUSS_CHECK(fs::exists(p), p.string() << ": file not found (a subject folder holds volume.mha, labels.mha and annotation.yaml)");
+    RAGRUSS_CHECK(fs::exists(p, ec), p.string() << ": file not found (a subject folder holds volume.mha, labels.mha and annotation.yaml)");
   s.annotation = parse_annotation(annotation_file, wf);
   s.image = read_volume_u8(volume_file);
   s.labels = read_volume_u8(labels_file);
@@ -172,10 +173,13 @@ Subject load_subject(const fs::path& dir, const workflow::Workflow& wf) {
 }
 
 std::vector<fs::path> list_subjects(const fs::path& root) {
-  RAGRUSS_CHECK(fs::is_directory(root), root.string() << ": subjects folder not found");
+  std::error_code ec;
+  RAGRUSS_CHECK(fs::is_directory(root, ec), root.string() << ": subjects folder not found");
   std::vector<fs::path> out;
-  for (const auto& e : fs::directory_iterator(root))
-    if (e.is_directory() && fs::exists(e.path() / "annotation.yaml")) out.push_back(e.path());
+  fs::directory_iterator it(root, ec);
+  RAGRUSS_CHECK(!ec, root.string() << ": cannot list: " << ec.message());
+  for (const auto& e : it)
+    if (e.is_directory(ec) && fs::exists(e.path() / "annotation.yaml", ec)) out.push_back(e.path());
   std::sort(out.begin(), out.end());
   return out;
 }
