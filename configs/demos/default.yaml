@@ -1,0 +1,30 @@
+# `ragruss demos` options (DESIGN section 5). These are the built-in defaults; pass this file (or a
+# copy) with --config, override single keys with --set expert.complete_scans=1. Read strictly:
+# unknown keys, wrong types and out-of-range values are errors naming this file and the key.
+workflow: configs/workflow/carotid.yaml   # the stage table: stage names, phases, APIs and their step sizes
+probe:                                    # the virtual probe (as configs/probe/linear.yaml)
+  footprint_width_mm: 40.0
+  depth_mm: 40.0
+  columns: 224
+  rows: 224
+  elevation_thickness_mm: 0.0
+  elevation_planes: 1
+expert:
+  complete_scans: 3          # per subject: forward, return, rotation, longitudinal
+  forward_beyond_mm: 2.0     # the forward scan continues this far past the stage-4 waypoint, mm
+  longitudinal_frames: 4     # frames held at the longitudinal view after the rotation
+  start_jitter_mm: 0.5       # each scan starts within +-0.5 mm of the first waypoint (along the scan)
+  track_step_mm: 0.25        # the lumen-centroid track the probe follows is sampled every 0.25 mm
+  max_steps: 2000            # safety limit per phase
+  perturbation:              # per step, uniform
+    along_mm: 0.3            # +-0.3 mm along the scan direction
+    lateral_mm: 0.2          # +-0.2 mm laterally
+  short_scans:               # extra scans over the under-represented stages, assigned in turn
+    count: 20
+    stages: [Transverse scan completed, Return completed, Longitudinal scan completed]
+    steps_before: 8          # frames kept before the target stage's first frame
+    steps_after: 8           # frames kept after it (clipped at the end of the trajectory)
+    jitter_steps: 3          # each end moves out by 0..3 extra frames
+deflate_level: 4             # zlib level of the images in frames.h5, [1, 9]
+plot_width_px: 900           # trajectory.png
+plot_height_px: 420

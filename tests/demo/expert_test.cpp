@@ -1,0 +1,190 @@
+#include "ragruss/demo/expert.h"
+
+#include <gtest/gtest.h>
+
+#include <cmath>
+
+#include "ragruss/core/error.h"
+#include "ragruss/volume/subject.h"
+#include "ragruss/workflow/workflow.h"
+#include "support/test_support.h"
+
+namespace ragruss::demo {
+namespace {
+
+// A controlled subject: a CCA of radius 3 mm drifting laterally (x = 2 + 0.05 z), 15 mm deep,
+// dividing into two lumens 4 mm either side from z = 52 on, on a 0.5 mm grid, z in [0, 80] mm.
+// Waypoints: 1 at z 5, 2 at 25, 3 at 40, 4/5 at 55, 6/7/8 at 48 (8 at 90 degrees).
+volume::Subject synthetic_subject(const workflow::Workflow& wf) {
+  volume::Geometry g;
+  g.size = {100, 70, 161};
+  g.spacing_mm = Eigen::Vector3d(0.5, 0.5, 0.5);
+  g.origin_mm = Eigen::Vector3d(-25.0, 0.0, 0.0);
+  volume::Subject s;
+  s.dir = "synthetic";
+  s.labels = volume::VolumeU8(g, 0);
+  s.image = volume::VolumeU8(g, 120);
+  for (int k = 0; k < g.size[2]; ++k)
+    for (int j = 0; j < g.size[1]; ++j)
+      for (int i = 0; i < g.size[0]; ++i) {
+        const Eigen::Vector3d p = g.index_to_world(Eigen::Vector3d(i, j, k));
+        const double cx = 2.0 + 0.05 * p.z(), dy = p.y() - 15.0;
+        bool lumen = false;
+        if (p.z() < 52.0) {
+          lumen = std::hypot(p.x() - cx, dy) < 3.0;
+        } else {
+          lumen = std::hypot(p.x() - cx - 4.0, dy) < 2.5 || std::hypot(p.x() - cx + 4.0, dy) < 2.5;
+        }
+        if (lumen) {
+          s.labels.at(i, j, k) = 1;
+          s.image.at(i, j, k) = 5;
+        } else if (p.z() < 25.0 && p.x() < cx - 6.0 && p.x() > cx - 14.0 && dy > -4 && dy < 4) {
+          s.labels.at(i, j, k) = 4;  // thyroid
+          s.image.at(i, j, k) = 200;
+        }
+      }
+  s.annotation.subject = "synthetic";
+  s.annotation.labels = {{"lumen", 1}, {"thyroid", 4}};
+  const double z[8] = {5, 25, 40, 55, 55, 48, 48, 48};
+  for (int st = 1; st <= 8; ++st)
+    s.annotation.waypoints.push_back({wf.stage(st).name, {0.0, 0.0, z[st - 1]}, st == 8 ? 90.0 : 0.0});
+  return s;
+}
+
+struct Fixture {
+  workflow::Workflow wf = workflow::Workflow::load_default();
+  volume::Subject subject = synthetic_subject(wf);
+  sim::ProbeOptions probe;
+  StageRegions regions = StageRegions::from_annotation(subject.annotation, wf);
+  ExpertOptions options;
+};
+
+TEST(Expert, WaypointsAreRefinedToTheLumenCentroid) {
+  Fixture fx;
+  const LumenTrack track(fx.subject, fx.regions, fx.probe, 0.0, 70.0, 0.25);
+  const double pixel_mm = fx.probe.footprint_width_mm / fx.probe.columns;
+  for (int s = 1; s <= 8; ++s) {
+    const Eigen::Vector3d p = track.refined_waypoint(s);
+    const double z = fx.regions.start_mm[s - 1];
+    EXPECT_NEAR(p.x(), 2.0 + 0.05 * z, 0.5 + pixel_mm) << "stage " << s;  // centroid of one or both lumens
+    EXPECT_DOUBLE_EQ(p.z(), z);
+    EXPECT_NEAR(track.centre_at(z).x(), 2.0 + 0.05 * z, 0.5 + pixel_mm);
+  }
+  // The track re-centres between waypoints (the drift is linear, so interpolation would too; check
+  // far from any waypoint).
+  EXPECT_NEAR(track.centre_at(15.0).x(), 2.75, 0.5 + pixel_mm);
+}
+
+TEST(Expert, CompleteScanFollowsTheWorkflow) {
+  Fixture fx;
+  const LumenTrack track(fx.subject, fx.regions, fx.probe, -5.0, 70.0, 0.25);
+  const auto steps = plan_complete_scan(track, fx.regions, fx.wf, fx.options, 42, 0, 0);
+  ASSERT_GT(steps.size(), 60u);
+  const double tol = 2 * fx.options.perturbation.along_mm + 1e-9;
+  int last_stage = 0;
+  std::size_t i = 0;
+  // Forward: 1 mm steps from the first waypoint to beyond the stage-4 waypoint.
+  EXPECT_NEAR(steps[0].position_mm.z(), 5.0, fx.options.start_jitter_mm + fx.options.perturbation.along_mm + 1e-9);
+  for (; i < steps.size() && steps[i].phase == MotionPhase::forward; ++i) {
+    if (i > 0) EXPECT_NEAR(steps[i].position_mm.z() - steps[i - 1].position_mm.z(), 1.0, tol);
+    EXPECT_GE(steps[i].stage, last_stage);
+    last_stage = steps[i].stage;
+  }
+  EXPECT_EQ(last_stage, 4);
+  EXPECT_GE(steps[i - 1].position_mm.z(), 55.0 + fx.options.forward_beyond_mm - 1.0 - 0.3);
+  // Return: 2 mm, then 1.5 mm, until the lumens have converged (stage 6 reached, then stop).
+  const std::size_t return_start = i;
+  for (; i < steps.size() && steps[i].phase == MotionPhase::return_; ++i) {
+    const double d = steps[i - 1].position_mm.z() - steps[i].position_mm.z();
+    EXPECT_NEAR(d, i == return_start ? 2.0 : 1.5, tol);
+    EXPECT_EQ(steps[i].stage, steps[i].position_mm.z() <= 48.0 ? 6 : 5);
+  }
+  EXPECT_EQ(steps[i - 1].stage, 6);
+  EXPECT_GT(steps[i - 2].position_mm.z(), 48.0);  // stops at the first converged frame
+  // Rotation in 10-degree steps to 90 (stage 7, the last at 90 is 8), then longitudinal frames.
+  for (int k = 1; k <= 9; ++k, ++i) {
+    ASSERT_LT(i, steps.size());
+    EXPECT_EQ(steps[i].phase, MotionPhase::rotation);
+    EXPECT_DOUBLE_EQ(steps[i].rotation_deg, 10.0 * k);
+    EXPECT_EQ(steps[i].stage, k < 9 ? 7 : 8);
+  }
+  for (int k = 0; k < fx.options.longitudinal_frames; ++k, ++i) {
+    ASSERT_LT(i, steps.size());
+    EXPECT_EQ(steps[i].phase, MotionPhase::longitudinal);
+    EXPECT_EQ(steps[i].stage, 8);
+  }
+  EXPECT_EQ(i, steps.size());
+  // Every label is the stage rule applied to the actual (perturbed) pose and the phase; the probe
+  // stays within the lateral perturbation of the lumen centre.
+  for (const auto& s : steps) {
+    EXPECT_EQ(s.stage, stage_at(fx.regions, {s.position_mm.z(), s.rotation_deg, s.phase}));
+    EXPECT_LE(std::abs(s.position_mm.x() - track.centre_at(s.position_mm.z()).x()), 0.2 + 1e-9);
+  }
+}
+
+TEST(Expert, PerturbationsAreSeededPerSubjectAndScan) {
+  Fixture fx;
+  const LumenTrack track(fx.subject, fx.regions, fx.probe, -5.0, 70.0, 0.25);
+  const auto a = plan_complete_scan(track, fx.regions, fx.wf, fx.options, 42, 3, 1);
+  const auto b = plan_complete_scan(track, fx.regions, fx.wf, fx.options, 42, 3, 1);
+  const auto c = plan_complete_scan(track, fx.regions, fx.wf, fx.options, 42, 3, 2);
+  ASSERT_EQ(a.size(), b.size());
+  for (std::size_t i = 0; i < a.size(); ++i) EXPECT_EQ(a[i].position_mm, b[i].position_mm);
+  EXPECT_NE(a[0].position_mm, c[0].position_mm);
+  ExpertOptions still = fx.options;
+  still.perturbation = {0.0, 0.0};
+  still.start_jitter_mm = 0.0;
+  const auto d = plan_complete_scan(track, fx.regions, fx.wf, still, 42, 3, 1);
+  EXPECT_DOUBLE_EQ(d[1].position_mm.z() - d[0].position_mm.z(), fx.wf.api("tracking forward").step_mm);
+}
+
+TEST(Expert, SubjectDemosRenderEveryFrame) {
+  Fixture fx;
+  fx.options.short_scans.count = 6;
+  const SubjectFrames sf = make_subject_demos(fx.subject, fx.wf, fx.probe, fx.options, 7, 0);
+  ASSERT_EQ(sf.scans.size(), 9u);
+  EXPECT_EQ(sf.images.size(), sf.frames.size() * 224 * 224);
+  for (int s = 0; s < 3; ++s) EXPECT_EQ(sf.scans[s].kind, "complete");
+  for (int j = 0; j < 6; ++j) {
+    const ScanInfo& info = sf.scans[3 + j];
+    EXPECT_EQ(info.kind, "short");
+    const int target = fx.wf.stage_number(fx.options.short_scans.stages[j % 3]);
+    EXPECT_EQ(info.target_stage, target);
+    int hits = 0;
+    for (int k = 0; k < info.frame_count; ++k) hits += sf.frames[info.first_frame + k].stage == target;
+    EXPECT_GT(hits, 0);
+    EXPECT_GE(info.frame_count, 5);
+  }
+  for (std::size_t i = 0; i < sf.frames.size(); ++i) {
+    const FrameRecord& r = sf.frames[i];
+    EXPECT_EQ(sf.api_names[r.next_api], fx.wf.stage(r.stage).next_api);
+    EXPECT_EQ(r.probe_to_world[3], r.position_mm[0]);
+    EXPECT_EQ(r.probe_to_world[11], r.position_mm[2]);
+    // The lumen (dark) sits at the image centre column at 15 mm depth in transverse frames.
+    if (r.rotation_deg == 0.0 && r.position_mm[2] < 50.0) {
+      const std::uint8_t* img = sf.images.data() + i * sf.frame_bytes();
+      EXPECT_LT(img[84 * 224 + 112], 60) << "frame " << i;
+      EXPECT_GT(img[30 * 224 + 112], 60) << "frame " << i;
+    }
+  }
+  const auto counts = sf.stage_counts();
+  for (int s = 0; s < 8; ++s) EXPECT_GT(counts[s], 0) << "stage " << s + 1;
+}
+
+TEST(Expert, WaypointOffTheArteryIsAClearError) {
+  Fixture fx;
+  fx.subject.annotation.waypoints[2].position_mm = {0.0, 0.0, 100.0};  // beyond the volume
+  fx.subject.annotation.waypoints[3].position_mm = {0.0, 0.0, 100.0};
+  fx.subject.annotation.waypoints[4].position_mm = {0.0, 0.0, 100.0};
+  try {
+    make_subject_demos(fx.subject, fx.wf, fx.probe, fx.options, 7, 0);
+    FAIL();
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("the slice through the waypoint of stage 3 \"Examine bifurcation\" shows no lumen"),
+              std::string::npos)
+        << e.what();
+  }
+}
+
+}  // namespace
+}  // namespace ragruss::demo
