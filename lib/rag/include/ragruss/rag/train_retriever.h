@@ -1,0 +1,69 @@
+#pragma once
+// Retriever training (DESIGN 7): AdamW, cosine decay with warm-up, triplet loss over the dataset's
+// sampled triplets (optionally mined within the batch), validation on held-out subjects every epoch,
+// metrics as JSONL, checkpoints every N steps and at the end, exact resume, data-parallel over c10d.
+#include <ATen/core/Tensor.h>
+
+#include <cstdint>
+#include <filesystem>
+#include <nlohmann/json.hpp>
+#include <string>
+#include <vector>
+
+#include "ragruss/rag/retriever.h"
+
+namespace ragruss::train {
+class ProcessGroup;
+}
+
+namespace ragruss::rag {
+
+struct RetrieverTrainOptions {
+  ResMlpOptions model;
+  double lr = 3e-6;                  // AdamW peak learning rate, > 0
+  double weight_decay = 1e-5;        // AdamW decoupled weight decay, >= 0
+  int epochs = 100;                  // passes over the anchors, >= 1
+  int batch_size = 32;               // anchors per optimiser step (over all processes), >= 1
+  int val_batch_size = 64;           // validation batch, >= 1
+  double warmup_fraction = 0.1;      // of all steps, [0, 1)
+  double margin = 0.75;              // triplet margin (L2), > 0
+  std::string mining = "none";       // none (dataset triplets) | batch_hard | semi_hard (added to the triplet loss)
+  int checkpoint_every_steps = 500;  // >= 1
+  int top_k = 2;                     // validation Top@k, >= 1
+  std::uint64_t seed = 0;            // batch order, triplet choice and dropout
+  template <class V>
+  void fields(V& v);
+};
+
+// One split, in memory. Row i is dataset A entry i.
+struct RetrieverData {
+  at::Tensor inputs;    // (N, input_dim) float32: retriever_input rows
+  at::Tensor stages;    // (N) int64, 1-based stage of the last frame
+  at::Tensor subjects;  // (N) int64 subject index
+  at::Tensor triplets;  // (N, K, 2) int64: K sampled [positive, negative] rows per anchor (training split)
+  std::int64_t size() const { return inputs.defined() ? inputs.size(0) : 0; }
+  void validate(const std::string& name) const;
+};
+
+struct RetrieverTrainResult {
+  std::int64_t steps = 0;
+  double final_train_loss = 0.0;
+  nlohmann::json last_validation;  // {"val_loss", "val_top1", ...} or null
+  bool resumed = false;
+};
+
+// Trains into out_dir: checkpoint/ (resumable state), metrics.jsonl, retriever.safetensors (weights)
+// and retriever.yaml (model options) at the end. Only rank 0 writes. `max_steps` >= 0 stops early
+// after that many total steps with a checkpoint (for tests of resume).
+RetrieverTrainResult train_retriever(const RetrieverTrainOptions& options, const RetrieverData& train,
+                                     const RetrieverData* validation, const std::filesystem::path& out_dir,
+                                     train::ProcessGroup& group, std::int64_t max_steps = -1);
+
+// Embeds rows (N, input_dim) in batches without autograd -> (N, output_dim).
+at::Tensor embed_all(ResMlp& model, const at::Tensor& inputs, int batch_size);
+
+// Loads retriever.safetensors + retriever.yaml from a training output folder.
+ResMlp load_retriever(const std::filesystem::path& dir);
+void save_retriever(const std::filesystem::path& dir, ResMlp& model);
+
+}  // namespace ragruss::rag

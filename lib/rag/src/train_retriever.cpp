@@ -1,0 +1,250 @@
+#include "ragruss/rag/train_retriever.h"
+
+#include <torch/torch.h>
+
+#include "ragruss/checkpoint/checkpoint.h"
+#include "ragruss/core/config.h"
+#include "ragruss/core/error.h"
+#include "ragruss/core/fileio.h"
+#include "ragruss/core/log.h"
+#include "ragruss/core/progress.h"
+#include "ragruss/core/rng.h"
+#include "ragruss/train/distributed.h"
+#include "ragruss/train/schedule.h"
+#include "ragruss/train/state.h"
+
+namespace fs = std::filesystem;
+
+namespace ragruss::rag {
+
+template <class V>
+void RetrieverTrainOptions::fields(V& v) {
+  v("model", model);
+  v("lr", lr, config::positive());
+  v("weight_decay", weight_decay, config::non_negative());
+  v("epochs", epochs, config::between(1, 1000000));
+  v("batch_size", batch_size, config::between(1, 1 << 20));
+  v("val_batch_size", val_batch_size, config::between(1, 1 << 20));
+  v("warmup_fraction", warmup_fraction, config::Range{0.0, 1.0, false, true});
+  v("margin", margin, config::positive());
+  v("mining", mining, config::one_of({"none", "batch_hard", "semi_hard"}));
+  v("checkpoint_every_steps", checkpoint_every_steps, config::between(1, 1 << 30));
+  v("top_k", top_k, config::between(1, 64));
+  v("seed", seed);
+}
+template void RetrieverTrainOptions::fields(config::detail::Reader&);
+template void RetrieverTrainOptions::fields(config::detail::Writer&);
+
+void RetrieverData::validate(const std::string& name) const {
+  RAGRUSS_CHECK(size() > 0, name << " split is empty");
+  RAGRUSS_CHECK(inputs.dim() == 2, name << ": inputs must be (N, D)");
+  RAGRUSS_CHECK(stages.dim() == 1 && stages.size(0) == size(), name << ": stages must be (N)");
+  RAGRUSS_CHECK(subjects.dim() == 1 && subjects.size(0) == size(), name << ": subjects must be (N)");
+  if (triplets.defined()) {
+    RAGRUSS_CHECK(triplets.dim() == 3 && triplets.size(0) == size() && triplets.size(2) == 2 && triplets.size(1) >= 1,
+                  name << ": triplets must be (N, K, 2), got " << triplets.sizes());
+    RAGRUSS_CHECK(triplets.min().item<std::int64_t>() >= 0 && triplets.max().item<std::int64_t>() < size(),
+                  name << ": triplet index out of range");
+  }
+}
+
+at::Tensor embed_all(ResMlp& model, const at::Tensor& inputs, int batch_size) {
+  torch::NoGradGuard no_grad;
+  const bool was_training = model->is_training();
+  model->eval();
+  std::vector<at::Tensor> parts;
+  for (std::int64_t i = 0; i < inputs.size(0); i += batch_size)
+    parts.push_back(model->forward(inputs.narrow(0, i, std::min<std::int64_t>(batch_size, inputs.size(0) - i))));
+  if (was_training) model->train();
+  return torch::cat(parts, 0);
+}
+
+namespace {
+
+// Anchor order for an epoch and the triplet picked for each anchor: a function of (seed, epoch) only.
+struct EpochPlan {
+  std::vector<std::int64_t> order;
+  std::vector<std::int64_t> choice;
+};
+EpochPlan plan_epoch(std::uint64_t seed, std::int64_t epoch, std::int64_t n, std::int64_t k) {
+  EpochPlan p;
+  Rng rng(seed, {0x7472706cULL, static_cast<std::uint64_t>(epoch)});
+  p.order.resize(n);
+  for (std::int64_t i = 0; i < n; ++i) p.order[i] = i;
+  for (std::int64_t i = n - 1; i > 0; --i) std::swap(p.order[i], p.order[rng.uniform_int(i + 1)]);
+  p.choice.resize(n);
+  for (std::int64_t i = 0; i < n; ++i) p.choice[i] = static_cast<std::int64_t>(rng.uniform_int(k));
+  return p;
+}
+
+nlohmann::json validate_epoch(ResMlp& model, const RetrieverTrainOptions& o, const RetrieverData& train,
+                              const RetrieverData& val) {
+  torch::NoGradGuard no_grad;
+  const at::Tensor db = embed_all(model, train.inputs, o.val_batch_size);
+  const at::Tensor q = embed_all(model, val.inputs, o.val_batch_size);
+  nlohmann::json out;
+  if (val.triplets.defined()) {
+    const at::Tensor pos = q.index_select(0, val.triplets.select(1, 0).select(1, 0));
+    const at::Tensor neg = q.index_select(0, val.triplets.select(1, 0).select(1, 1));
+    out["val_loss"] = triplet_loss(q, pos, neg, o.margin).item<double>();
+  }
+  const int k = static_cast<int>(std::min<std::int64_t>(o.top_k, db.size(0)));
+  const at::Tensor scores = torch::matmul(torch::nn::functional::normalize(q, torch::nn::functional::NormalizeFuncOptions().dim(1)),
+                                          torch::nn::functional::normalize(db, torch::nn::functional::NormalizeFuncOptions().dim(1)).t());
+  const at::Tensor idx = std::get<1>(torch::topk(scores, k, 1));
+  const at::Tensor retrieved = train.stages.index({idx});
+  const at::Tensor hit_raw = (retrieved == val.stages.unsqueeze(1)).to(at::kFloat);
+  const at::Tensor hit = std::get<0>(torch::cummax(hit_raw, 1));
+  for (int j = 0; j < k; ++j) out["val_top" + std::to_string(j + 1)] = hit.select(1, j).mean().item<double>();
+  return out;
+}
+
+}  // namespace
+
+RetrieverTrainResult train_retriever(const RetrieverTrainOptions& o, const RetrieverData& train,
+                                     const RetrieverData* validation, const fs::path& out_dir,
+                                     train::ProcessGroup& group, std::int64_t max_steps) {
+  train.validate("training");
+  RAGRUSS_CHECK(train.triplets.defined(), "training split has no triplets");
+  if (validation) validation->validate("validation");
+  RAGRUSS_CHECK(train.inputs.size(1) == o.model.input_dim,
+                "features give " << train.inputs.size(1) << "-d retriever inputs, model.input_dim is " << o.model.input_dim
+                                 << " (set model.input_dim = 2 x vision width + stage embedding width)");
+  const auto& env = group.env();
+  RAGRUSS_CHECK(o.batch_size >= env.world_size,
+                "batch_size " << o.batch_size << " is smaller than the " << env.world_size << " processes");
+  const bool writer = env.is_main();
+  const fs::path ckpt_dir = out_dir / "checkpoint";
+  if (writer) ensure_output_dir(out_dir);
+
+  torch::manual_seed(static_cast<std::uint64_t>(mix64(o.seed)));
+  ResMlp model(o.model);
+  {
+    std::vector<at::Tensor> params;
+    for (auto& p : model->parameters()) params.push_back(p);
+    group.broadcast(params, 0);  // identical start on every rank
+  }
+  torch::optim::AdamW optimizer(model->parameters(), torch::optim::AdamWOptions(o.lr).weight_decay(o.weight_decay));
+
+  const std::int64_t n = train.size();
+  const std::int64_t steps_per_epoch = (n + o.batch_size - 1) / o.batch_size;
+  train::CosineSchedule schedule{o.lr, 0.0, o.warmup_fraction, steps_per_epoch * o.epochs};
+  train::MetricsLog metrics(out_dir / "metrics.jsonl", writer);
+
+  RetrieverTrainResult result;
+  std::int64_t step = 0;
+  if (auto p = train::load_state(ckpt_dir, *model, optimizer)) {
+    step = p->step;
+    result.resumed = true;
+    metrics.truncate_after(step);
+    RAGRUSS_LOG(info, "resuming retriever training at step " << step << " from " << ckpt_dir.string());
+  }
+  const std::int64_t total = steps_per_epoch * o.epochs;
+  const std::int64_t stop = max_steps >= 0 ? std::min(total, max_steps) : total;
+  Progress progress("train-retriever", static_cast<std::uint64_t>(total), "steps");
+  progress.tick(static_cast<std::uint64_t>(step));
+  const std::int64_t k_triplets = train.triplets.size(1);
+  auto trip = train.triplets.contiguous();
+  auto trip_a = trip.accessor<std::int64_t, 3>();
+
+  model->train();
+  double epoch_loss = 0.0;
+  std::int64_t epoch_batches = 0;
+  EpochPlan plan;
+  std::int64_t plan_epoch_index = -1;
+  while (step < stop) {
+    const std::int64_t epoch = step / steps_per_epoch, batch = step % steps_per_epoch;
+    if (plan_epoch_index != epoch) {
+      plan = plan_epoch(o.seed, epoch, n, k_triplets);
+      plan_epoch_index = epoch;
+    }
+    const std::int64_t begin = batch * o.batch_size, end = std::min(n, begin + o.batch_size);
+    const std::int64_t global = end - begin;
+    // This rank's shard of the global batch.
+    const std::int64_t lo = begin + global * env.rank / env.world_size;
+    const std::int64_t hi = begin + global * (env.rank + 1) / env.world_size;
+    std::vector<std::int64_t> a, p, ng;
+    for (std::int64_t i = lo; i < hi; ++i) {
+      const std::int64_t anchor = plan.order[i], c = plan.choice[anchor];
+      a.push_back(anchor);
+      p.push_back(trip_a[anchor][c][0]);
+      ng.push_back(trip_a[anchor][c][1]);
+    }
+    for (auto& g : optimizer.param_groups()) g.options().set_lr(schedule.lr(step));
+    torch::manual_seed(mix64(o.seed ^ (0x5eedULL + static_cast<std::uint64_t>(step) * 0x9e37ULL)));
+    optimizer.zero_grad();
+    at::Tensor loss_sum = torch::zeros({});
+    if (!a.empty()) {
+      auto idx = [](const std::vector<std::int64_t>& v) { return torch::tensor(v, torch::kLong); };
+      const at::Tensor ea = model->forward(train.inputs.index_select(0, idx(a)));
+      const at::Tensor ep = model->forward(train.inputs.index_select(0, idx(p)));
+      const at::Tensor en = model->forward(train.inputs.index_select(0, idx(ng)));
+      // Sum over the shard / global batch: averaged gradients x world size = the full-batch gradient.
+      loss_sum = triplet_loss(ea, ep, en, o.margin) * static_cast<double>(a.size()) / static_cast<double>(global);
+      if (o.mining != "none") {
+        const at::Tensor all = torch::cat({ea, ep, en});
+        const at::Tensor all_idx = torch::cat({idx(a), idx(p), idx(ng)});
+        loss_sum = loss_sum + mined_triplet_loss(all, train.stages.index_select(0, all_idx),
+                                                 train.subjects.index_select(0, all_idx), o.margin, o.mining) *
+                                  static_cast<double>(a.size()) / static_cast<double>(global);
+      }
+      loss_sum.backward();
+    }
+    if (env.enabled()) {
+      std::vector<at::Tensor> grads;
+      for (auto& prm : model->parameters()) {
+        if (!prm.grad().defined()) prm.mutable_grad() = torch::zeros_like(prm);
+        grads.push_back(prm.grad());
+      }
+      group.allreduce_mean(grads);
+      for (auto& g : grads) g.mul_(env.world_size);
+    }
+    optimizer.step();
+    ++step;
+    progress.tick();
+    epoch_loss += loss_sum.item<double>() * env.world_size;
+    ++epoch_batches;
+    result.final_train_loss = loss_sum.item<double>() * env.world_size;
+    const bool epoch_end = step % steps_per_epoch == 0;
+    if (epoch_end) {
+      nlohmann::json rec{{"epoch", epoch + 1}, {"step", step}, {"lr", schedule.lr(step - 1)},
+                         {"train_loss", epoch_batches ? epoch_loss / epoch_batches : 0.0}};
+      if (validation && writer) {
+        const auto v = validate_epoch(model, o, train, *validation);
+        rec.update(v);
+        result.last_validation = v;
+      }
+      metrics.write(rec);
+      RAGRUSS_LOG(debug, rec.dump());
+      epoch_loss = 0.0;
+      epoch_batches = 0;
+    }
+    if (writer && (step % o.checkpoint_every_steps == 0 || step == stop))
+      train::save_state(ckpt_dir, *model, optimizer, {step, step / steps_per_epoch, {}});
+  }
+  progress.finish();
+  result.steps = step;
+  if (writer && step == total) save_retriever(out_dir, model);
+  group.barrier();
+  return result;
+}
+
+void save_retriever(const fs::path& dir, ResMlp& model) {
+  ensure_output_dir(dir);
+  checkpoint::write_safetensors(dir / "retriever.safetensors", checkpoint::state_of(*model),
+                                {{"format", "ragruss.retriever"}, {"format_version", "1"}});
+  config::write_yaml(dir / "retriever.yaml", config::to_yaml(model->options()));
+}
+
+ResMlp load_retriever(const fs::path& dir) {
+  return with_context("loading retriever " + dir.string(), [&] {
+    ResMlpOptions options;
+    config::read(config::load_file(dir / "retriever.yaml"), options);
+    ResMlp model(options);
+    checkpoint::load_into(*model, checkpoint::read_safetensors(dir / "retriever.safetensors").tensors);
+    model->eval();
+    return model;
+  });
+}
+
+}  // namespace ragruss::rag

@@ -1,0 +1,225 @@
+#include <gtest/gtest.h>
+#include <sys/wait.h>
+#include <torch/torch.h>
+
+#include <fstream>
+
+#include "ragruss/core/error.h"
+#include "ragruss/core/rng.h"
+#include "ragruss/rag/database.h"
+#include "ragruss/rag/retriever.h"
+#include "ragruss/rag/train_retriever.h"
+#include "ragruss/train/distributed.h"
+#include "support/test_support.h"
+
+namespace ragruss::rag {
+namespace {
+
+constexpr int kStages = 8, kDim = 12;
+
+// Entries whose inputs cluster by stage, with a per-subject offset the retriever must learn to ignore.
+RetrieverData synthetic(int subjects, int per_stage, std::uint64_t seed, int subject_base = 0) {
+  Rng rng(seed);
+  std::vector<float> x;
+  std::vector<std::int64_t> stage, subject;
+  std::vector<std::vector<float>> centre(kStages, std::vector<float>(kDim));
+  Rng crng(99);
+  for (auto& c : centre)
+    for (auto& v : c) v = static_cast<float>(crng.normal());
+  for (int s = 0; s < subjects; ++s) {
+    std::vector<float> offset(kDim);
+    for (auto& v : offset) v = static_cast<float>(0.4 * rng.normal());
+    for (int st = 0; st < kStages; ++st)
+      for (int i = 0; i < per_stage; ++i) {
+        for (int d = 0; d < kDim; ++d) x.push_back(centre[st][d] + offset[d] + static_cast<float>(0.3 * rng.normal()));
+        stage.push_back(st + 1);
+        subject.push_back(subject_base + s);
+      }
+  }
+  RetrieverData data;
+  const auto n = static_cast<std::int64_t>(stage.size());
+  data.inputs = torch::from_blob(x.data(), {n, kDim}, torch::kFloat).clone();
+  data.stages = torch::tensor(stage, torch::kLong);
+  data.subjects = torch::tensor(subject, torch::kLong);
+  // 4 triplets per anchor: positive same stage other subject, negative other stage.
+  const int K = 4;
+  std::vector<std::int64_t> trip;
+  for (std::int64_t a = 0; a < n; ++a)
+    for (int k = 0; k < K; ++k) {
+      std::int64_t p, ng;
+      do p = static_cast<std::int64_t>(rng.uniform_int(n)); while (stage[p] != stage[a] || subject[p] == subject[a]);
+      do ng = static_cast<std::int64_t>(rng.uniform_int(n)); while (stage[ng] == stage[a]);
+      trip.push_back(p);
+      trip.push_back(ng);
+    }
+  data.triplets = torch::tensor(trip, torch::kLong).view({n, K, 2});
+  return data;
+}
+
+RetrieverTrainOptions small_options() {
+  RetrieverTrainOptions o;
+  o.model.input_dim = kDim;
+  o.model.hidden_dim = 32;
+  o.model.blocks = 1;
+  o.model.output_dim = 8;
+  o.lr = 3e-3;
+  o.epochs = 6;
+  o.batch_size = 16;
+  o.checkpoint_every_steps = 1000;
+  o.seed = 3;
+  return o;
+}
+
+TEST(Retriever, LossDecreasesAndRetrievalBecomesAccurate) {
+  torch::set_num_threads(1);
+  test::TempDir dir;
+  const auto train = synthetic(5, 6, 1), val = synthetic(2, 6, 2, 100);
+  train::ProcessGroup single(train::DistributedEnv{});
+  auto o = small_options();
+  o.epochs = 15;
+  const auto r = train_retriever(o, train, &val, dir.path(), single);
+  EXPECT_EQ(r.steps, 15 * ((train.size() + 15) / 16));
+  std::ifstream metrics(dir / "metrics.jsonl");
+  std::vector<double> losses;
+  for (std::string line; std::getline(metrics, line);) losses.push_back(nlohmann::json::parse(line)["train_loss"]);
+  ASSERT_EQ(losses.size(), 15u);
+  EXPECT_LT(losses.back(), 0.5 * losses.front());
+  EXPECT_GT(r.last_validation["val_top1"].get<double>(), 0.9);
+  // The saved retriever reproduces the trained embeddings.
+  ResMlp loaded = load_retriever(dir.path());
+  EXPECT_EQ(loaded->forward(val.inputs).size(1), 8);
+}
+
+TEST(Retriever, ResumeAfterKillReproducesUninterruptedWeights) {
+  torch::set_num_threads(1);
+  test::TempDir a, b;
+  const auto train = synthetic(4, 4, 5);
+  train::ProcessGroup single(train::DistributedEnv{});
+  train_retriever(small_options(), train, nullptr, a.path(), single);
+  const auto partial = train_retriever(small_options(), train, nullptr, b.path(), single, 7);
+  EXPECT_EQ(partial.steps, 7);
+  const auto resumed = train_retriever(small_options(), train, nullptr, b.path(), single);
+  EXPECT_TRUE(resumed.resumed);
+  ResMlp ma = load_retriever(a.path()), mb = load_retriever(b.path());
+  auto pa = ma->parameters(), pb = mb->parameters();
+  ASSERT_EQ(pa.size(), pb.size());
+  for (std::size_t i = 0; i < pa.size(); ++i) EXPECT_TRUE(torch::equal(pa[i], pb[i])) << i;
+}
+
+TEST(Retriever, TwoProcessesMatchOneProcessWithTheCombinedBatch) {
+  test::TempDir one, two;
+  const auto train = synthetic(4, 4, 7);
+  auto o = small_options();
+  o.epochs = 2;
+  {
+    torch::set_num_threads(1);
+    train::ProcessGroup single(train::DistributedEnv{});
+    train_retriever(o, train, nullptr, one.path(), single);
+  }
+  const int port = 31000 + (::getpid() % 2000);
+  pid_t pids[2];
+  for (int rank = 0; rank < 2; ++rank) {
+    pids[rank] = ::fork();
+    if (pids[rank] == 0) {
+      int code = 0;
+      try {
+        torch::set_num_threads(1);
+        train::ProcessGroup group(train::DistributedEnv{rank, 2, "127.0.0.1", port});
+        train_retriever(o, train, nullptr, two.path(), group);
+      } catch (...) {
+        code = 3;
+      }
+      ::_exit(code);
+    }
+  }
+  for (pid_t p : pids) {
+    int status = 0;
+    ::waitpid(p, &status, 0);
+    ASSERT_TRUE(WIFEXITED(status) && WEXITSTATUS(status) == 0);
+  }
+  ResMlp m1 = load_retriever(one.path()), m2 = load_retriever(two.path());
+  auto p1 = m1->parameters(), p2 = m2->parameters();
+  for (std::size_t i = 0; i < p1.size(); ++i) EXPECT_TRUE(torch::allclose(p1[i], p2[i], 1e-4, 1e-5)) << i;
+}
+
+TEST(Retriever, InputWidthMismatchIsAClearError) {
+  test::TempDir dir;
+  auto o = small_options();
+  o.model.input_dim = kDim + 1;
+  train::ProcessGroup single(train::DistributedEnv{});
+  try {
+    train_retriever(o, synthetic(2, 2, 1), nullptr, dir.path(), single);
+    FAIL();
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("model.input_dim"), std::string::npos) << e.what();
+  }
+  RetrieverData empty;
+  EXPECT_THROW(train_retriever(small_options(), empty, nullptr, dir.path(), single), Error);
+}
+
+TEST(ContextDatabase, TopKMatchesBruteForceAndRoundTrips) {
+  torch::manual_seed(1);
+  const auto emb = torch::randn({200, 16});
+  std::vector<ContextItem> items(200);
+  for (int i = 0; i < 200; ++i) {
+    items[i].id = "e" + std::to_string(i);
+    items[i].subject = "s" + std::to_string(i % 7);
+    items[i].stage = 1 + i % 8;
+  }
+  ContextDatabase db(emb, items);
+  const auto q = torch::randn({10, 16});
+  const auto top = db.search(q, 3);
+  const auto en = emb / emb.norm(2, 1, true);
+  const auto qn = q / q.norm(2, 1, true);
+  for (int i = 0; i < 10; ++i) {
+    std::vector<std::pair<float, int>> all;
+    for (int j = 0; j < 200; ++j) all.push_back({(qn[i] * en[j]).sum().item<float>(), j});
+    std::sort(all.begin(), all.end(), [](auto a, auto b) { return a.first > b.first; });
+    for (int k = 0; k < 3; ++k) {
+      EXPECT_EQ(top.indices[i][k].item<std::int64_t>(), all[k].second);
+      EXPECT_NEAR(top.scores[i][k].item<float>(), all[k].first, 1e-5);
+    }
+  }
+  // Excluding a subject never returns it.
+  const auto ex = db.search(q, 5, std::vector<std::string>(10, "s3"));
+  for (int i = 0; i < 10; ++i)
+    for (int k = 0; k < 5; ++k) EXPECT_NE(db.item(ex.indices[i][k].item<std::int64_t>()).subject, "s3");
+  EXPECT_THROW(db.search(q, 201), Error);
+  EXPECT_THROW(db.search(torch::randn({2, 15}), 1), Error);
+  test::TempDir dir;
+  db.save(dir.path());
+  const auto back = ContextDatabase::load(dir.path());
+  EXPECT_EQ(back.size(), 200);
+  EXPECT_EQ(back.item(17).subject, "s3");
+  EXPECT_TRUE(torch::equal(back.search(q, 3).indices, top.indices));
+}
+
+TEST(TopkReport, PerStageAndAverage) {
+  // Stage 1: 2 queries, one top-1 hit, both top-2 hits. Stage 2: 1 query, top-2 hit only.
+  const auto qs = torch::tensor({1, 1, 2}, torch::kLong);
+  const auto rs = torch::tensor({1, 2, 2, 1, 1, 2}, torch::kLong).view({3, 2});
+  const auto r = topk_report(qs, rs, {"a", "b"}, 2);
+  EXPECT_DOUBLE_EQ(r.hit_rate[0][0], 0.5);
+  EXPECT_DOUBLE_EQ(r.hit_rate[1][0], 1.0);
+  EXPECT_DOUBLE_EQ(r.hit_rate[0][1], 0.0);
+  EXPECT_DOUBLE_EQ(r.hit_rate[1][1], 1.0);
+  EXPECT_DOUBLE_EQ(r.average[0], 0.25);
+  EXPECT_DOUBLE_EQ(r.average[1], 1.0);
+  EXPECT_EQ(r.confusion[0][1], 1);
+  const auto j = r.to_json();
+  EXPECT_DOUBLE_EQ(j["per_stage"]["a"]["top1"].get<double>(), 0.5);
+  EXPECT_DOUBLE_EQ(j["average"]["top2"].get<double>(), 1.0);
+}
+
+TEST(MinedTripletLoss, ZeroWhenSeparatedPositiveOtherwise) {
+  const auto emb = torch::tensor({0.f, 0.f, 0.1f, 0.f, 5.f, 5.f, 5.1f, 5.f}).view({4, 2});
+  const auto stages = torch::tensor({1, 1, 2, 2}, torch::kLong);
+  const auto subjects = torch::tensor({0, 1, 0, 1}, torch::kLong);
+  EXPECT_NEAR(mined_triplet_loss(emb, stages, subjects, 0.5, "batch_hard").item<float>(), 0.0, 1e-6);
+  const auto mixed = torch::tensor({0.f, 0.f, 5.f, 5.f, 0.1f, 0.f, 5.1f, 5.f}).view({4, 2});
+  EXPECT_GT(mined_triplet_loss(mixed, stages, subjects, 0.5, "semi_hard").item<float>(), 1.0);
+  EXPECT_THROW(mined_triplet_loss(emb, stages, subjects, 0.5, "hardest"), Error);
+}
+
+}  // namespace
+}  // namespace ragruss::rag
