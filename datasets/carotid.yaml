@@ -8,7 +8,7 @@ name: carotid
 workflow: configs/workflow/carotid.yaml
 seed: 0                       # split, triplets and question choice; `--seed` overrides
 window_frames: 5              # sliding window of N steps (ours: N = 5)
-deflate_level: 4              # zlib level of the frame store's images (frames are copied compressed)
+deflate_level: 1              # zlib level of the frame store images when not copied compressed from the demos
 split:                        # by subject; test subjects never reach training or the retrieval database
   train_count: 28
   test_count: 4

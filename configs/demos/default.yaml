@@ -11,7 +11,7 @@ probe:                                    # the virtual probe (as configs/probe/
   elevation_planes: 1
 expert:
   complete_scans: 3          # per subject: forward, return, rotation, longitudinal
-  forward_beyond_mm: 2.0     # the forward scan continues this far past the stage-4 waypoint, mm
+  forward_beyond_mm: 4.0     # the forward scan continues this far past the stage-4 waypoint, mm (the return then has a few stage-5 frames)
   longitudinal_frames: 4     # frames held at the longitudinal view after the rotation
   start_jitter_mm: 0.5       # each scan starts within +-0.5 mm of the first waypoint (along the scan)
   track_step_mm: 0.25        # the lumen-centroid track the probe follows is sampled every 0.25 mm
@@ -25,6 +25,6 @@ expert:
     steps_before: 8          # frames kept before the target stage's first frame
     steps_after: 8           # frames kept after it (clipped at the end of the trajectory)
     jitter_steps: 3          # each end moves out by 0..3 extra frames
-deflate_level: 4             # zlib level of the images in frames.h5, [1, 9]
+deflate_level: 1             # zlib level of the images in frames.h5, [1, 9]; speckle compresses ~0.7x at any level, 1 is fastest
 plot_width_px: 900           # trajectory.png
 plot_height_px: 420

@@ -4,6 +4,7 @@
 
 #include <cmath>
 
+#include "ragruss/core/config.h"
 #include "ragruss/core/error.h"
 #include "ragruss/volume/subject.h"
 #include "ragruss/workflow/workflow.h"
@@ -184,6 +185,13 @@ TEST(Expert, WaypointOffTheArteryIsAClearError) {
               std::string::npos)
         << e.what();
   }
+}
+
+TEST(DemosOptions, ShippedConfigEqualsTheDefaults) {
+  const auto file = config::load<DemosOptions>(test::source_dir() / "configs/demos/default.yaml");
+  EXPECT_EQ(YAML::Dump(config::to_yaml(file)), YAML::Dump(config::to_yaml(DemosOptions{})));
+  EXPECT_THROW(config::load<DemosOptions>(test::source_dir() / "configs/demos/default.yaml", {"expert.bogus=1"}), Error);
+  EXPECT_THROW(config::load<DemosOptions>("", {"expert.perturbation.along_mm=-1"}), Error);
 }
 
 }  // namespace

@@ -185,13 +185,25 @@ DatasetCounts run_dataset(const RunOptions& o) {
   const std::uint64_t seed = recipe.seed;
 
   RAGRUSS_CHECK(fs::is_directory(o.demos_dir), o.demos_dir.string() << ": demos folder not found");
+  std::vector<fs::path> sources;
   RAGRUSS_CHECK(fs::exists(o.demos_dir / "manifest.json"),
                 o.demos_dir.string() << ": no manifest.json (an unfinished `ragruss demos` run, or not a demos folder)");
-  std::vector<fs::path> sources;
-  for (const auto& e : fs::directory_iterator(o.demos_dir))
-    if (e.is_directory() && fs::exists(e.path() / "frames.h5")) sources.push_back(e.path() / "frames.h5");
+  {
+    const auto m = nlohmann::json::parse(read_text_file(o.demos_dir / "manifest.json"), nullptr, false);
+    const std::string step = m.is_object() && m.contains("step") && m["step"].is_string() ? m["step"].get<std::string>() : "";
+    RAGRUSS_CHECK(step == "demos", o.demos_dir.string() << ": manifest.json is from step \"" << step
+                                                        << "\", not `ragruss demos` (pass the demos output folder)");
+    // The subjects of that run (not whatever folders lie around from earlier runs).
+    RAGRUSS_CHECK(m["info"].contains("per_subject") && m["info"]["per_subject"].is_object(),
+                  o.demos_dir.string() << ": manifest.json: info.per_subject is missing");
+    for (const auto& [name, _] : m["info"]["per_subject"].items()) {
+      const fs::path f = o.demos_dir / name / "frames.h5";
+      RAGRUSS_CHECK(fs::exists(f), f.string() << ": file not found (listed in " << (o.demos_dir / "manifest.json").string() << ")");
+      sources.push_back(f);
+    }
+  }
   std::sort(sources.begin(), sources.end());
-  RAGRUSS_CHECK(!sources.empty(), o.demos_dir.string() << ": no <subject>/frames.h5 (run `ragruss demos` first)");
+  RAGRUSS_CHECK(!sources.empty(), o.demos_dir.string() << ": the demos run holds no subjects");
 
   std::vector<demo::SubjectFrames> meta(sources.size());
   parallel_for(sources.size(), o.threads, [&](std::size_t i, int) { meta[i] = demo::read_subject_frames(sources[i], false); });
@@ -210,7 +222,8 @@ DatasetCounts run_dataset(const RunOptions& o) {
   RunManifest manifest("dataset", o.out_dir, seed);
   manifest.write_config(config::to_yaml(recipe));
   manifest.add_input(recipe_path);
-  manifest.add_input(o.demos_dir);
+  manifest.add_input(o.demos_dir / "manifest.json");
+  for (const auto& f : sorted_sources) manifest.add_input(f);
 
   write_frame_store(o.out_dir / "frames.h5", idx, sorted_sources, rows, columns, recipe.deflate_level, o.threads);
   write_dataset_a(o.out_dir / "a.h5", idx);

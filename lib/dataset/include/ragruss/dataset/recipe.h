@@ -60,7 +60,7 @@ struct Recipe {
   std::string workflow = "configs/workflow/carotid.yaml";
   std::uint64_t seed = 0;  // split, triplets and question choice (--seed overrides)
   int window_frames = 5;   // frames per sliding window, [2, 1000]
-  int deflate_level = 4;   // zlib level of the frame store's images, [1, 9]
+  int deflate_level = 1;   // zlib level of the frame store's images when they cannot be copied compressed, [1, 9]
   SplitOptions split;
   TripletOptions triplets;
   std::map<std::string, StageQA> dataset_b;  // stage name -> question phrasings and answer

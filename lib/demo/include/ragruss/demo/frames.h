@@ -52,7 +52,7 @@ struct SubjectFrames {
 };
 
 struct FramesWriteOptions {
-  int deflate_level = 4;  // zlib level of the image chunks, [1, 9]
+  int deflate_level = 1;  // zlib level of the image chunks, [1, 9]
   int threads = 1;        // threads compressing image chunks (the file is the same for any count)
 };
 
