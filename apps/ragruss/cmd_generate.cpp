@@ -1,0 +1,97 @@
+// `ragruss generate`: greedy (or sampled) continuation of token ids with a Hugging Face LLaMA folder,
+// for inspecting a model; optionally dumps the prompt's logits.
+#include <ATen/ATen.h>
+
+#include <filesystem>
+#include <iostream>
+#include <sstream>
+#include <string>
+#include <vector>
+
+#include "cli.h"
+#include "ragruss/checkpoint/checkpoint.h"
+#include "ragruss/core/error.h"
+#include "ragruss/core/fileio.h"
+#include "ragruss/llm/generate.h"
+#include "ragruss/llm/llama.h"
+
+namespace {
+
+namespace fs = std::filesystem;
+
+struct GenerateArgs {
+  std::string model;
+  std::string ids;
+  std::int64_t max_new_tokens = 16;
+  bool no_cache = false;
+  std::string dump_logits;
+  std::string precision = "fp32";
+  double temperature = 0.0;
+  double top_p = 1.0;
+};
+
+std::vector<std::int64_t> parse_ids(const std::string& text) {
+  std::vector<std::int64_t> ids;
+  std::stringstream ss(text);
+  std::string item;
+  while (std::getline(ss, item, ',')) {
+    std::size_t used = 0;
+    long long v = 0;
+    try {
+      v = std::stoll(item, &used);
+    } catch (const std::exception&) {
+      used = 0;
+    }
+    RAGRUSS_CHECK(used == item.size() && !item.empty(), "--ids: \"" << item << "\" is not an integer (expected 1,2,3)");
+    ids.push_back(v);
+  }
+  RAGRUSS_CHECK(!ids.empty(), "--ids: no token ids given");
+  return ids;
+}
+
+void setup(ragruss::app::Command& cmd) {
+  static GenerateArgs args;
+  cmd.app->add_option("--model", args.model, "Hugging Face LLaMA folder (config.json + safetensors or .bin)")->required();
+  cmd.app->add_option("--ids", args.ids, "prompt token ids, comma-separated (BOS included if wanted)")->required();
+  cmd.app->add_option("--max-new-tokens", args.max_new_tokens, "tokens to generate")->capture_default_str();
+  cmd.app->add_flag("--no-cache", args.no_cache, "recompute the whole sequence every step (verifies the KV cache)");
+  cmd.app->add_option("--dump-logits", args.dump_logits, "write the prompt's logits (1, T, V) float32 as tensor `logits`");
+  cmd.app->add_option("--precision", args.precision, "fp32 or bf16")->capture_default_str()->check(CLI::IsMember({"fp32", "bf16"}));
+  cmd.app->add_option("--temperature", args.temperature, "0 = greedy")->capture_default_str();
+  cmd.app->add_option("--top-p", args.top_p, "nucleus sampling mass")->capture_default_str();
+  cmd.add_seed(0);
+  cmd.run = [&cmd] {
+    RAGRUSS_CHECK(args.max_new_tokens >= 0, "--max-new-tokens " << args.max_new_tokens << " must be >= 0");
+    if (!args.dump_logits.empty())
+      RAGRUSS_CHECK(fs::path(args.dump_logits).extension() == ".safetensors",
+                    "--dump-logits " << args.dump_logits << ": the file name must end in .safetensors");
+    ragruss::llm::LlamaLoadOptions load;
+    load.precision = args.precision;
+    ragruss::llm::LlamaForCausalLM model = ragruss::llm::load_llama(args.model, load);
+    const auto ids = parse_ids(args.ids);
+    at::Tensor prompt = at::tensor(ids, at::kLong).view({1, -1});
+    ragruss::llm::GenerateOptions options;
+    options.max_new_tokens = args.max_new_tokens;
+    options.use_cache = !args.no_cache;
+    options.temperature = args.temperature;
+    options.top_p = args.top_p;
+    options.seed = cmd.common.seed;
+    options.keep_prompt_logits = !args.dump_logits.empty();
+    const ragruss::llm::GenerateResult result = ragruss::llm::generate(model, prompt, {}, options);
+    std::cout << "generated:";
+    for (auto id : result.new_tokens[0]) std::cout << ' ' << id;
+    std::cout << "\n";
+    if (!args.dump_logits.empty()) {
+      const fs::path out(args.dump_logits);
+      ragruss::ensure_output_dir(out.has_parent_path() ? out.parent_path() : fs::path("."));
+      ragruss::checkpoint::write_safetensors(out, {{"logits", result.prompt_logits.to(at::kCPU).contiguous()}},
+                                             {{"format", "ragruss.prompt_logits"}, {"format_version", "1"},
+                                              {"model", args.model}});
+      std::cout << "logits: " << out.string() << "\n";
+    }
+  };
+}
+
+const ragruss::app::Registration reg{"generate", "continue token ids with a LLaMA folder (inspection)", setup, 910};
+
+}  // namespace
