@@ -253,12 +253,17 @@ struct ColumnPlan {
   std::vector<std::uint32_t> packed;  // scratch: the 4 corners of each column, one byte each
   // Two cached lines Q_j (columns floats each), keyed by j.
   int key[2] = {-1, -1};
+  // Lines are computed in row order; the voxels of line j + prefetch_lines are prefetched meanwhile
+  // (strided and diagonal walks defeat the hardware prefetcher). 0: contiguous, no prefetch.
+  int prefetch_lines = 0;
   std::vector<float> q[2];
 };
 
 // Plans the columns of one plane; returns false when the plane is entirely outside.
 bool plan_columns(const Grid& g, const Frame& f, const Plane& p, int columns, ColumnPlan& plan) {
   const int b = f.row_axis;
+  const int prefetch_distance = 2;  // lines ahead: about one line computation plus two rows of work
+  plan.prefetch_lines = p.dv[b] >= 0 ? prefetch_distance : -prefetch_distance;
   Row row = make_row(p, 0);
   row.base[b] = 0.0f;  // only the column axes decide the column interval
   row.step[b] = 0.0f;
@@ -287,6 +292,7 @@ bool plan_columns(const Grid& g, const Frame& f, const Plane& p, int columns, Co
       last = std::max(last, i);
     }
     for (int c = plan.lo; c < plan.hi; ++c) plan.entry[c] -= first;
+    if (g.stride[a] == 1) plan.prefetch_lines = 0;  // contiguous lines: the hardware prefetches them
     plan.line_first = first;
     plan.line_length = last - first + 2;
     plan.line.assign(plan.line_length, 0.0f);
@@ -318,6 +324,9 @@ bool plan_columns(const Grid& g, const Frame& f, const Plane& p, int columns, Co
 void compute_line(const Grid& g, ColumnPlan& plan, int j, int row_axis, float* __restrict q) {
   const std::uint8_t* base = g.data + std::int64_t(j) * g.stride[row_axis];
   const int lo = plan.lo, hi = plan.hi;
+  const int ahead = j + plan.prefetch_lines;
+  const bool prefetch = plan.prefetch_lines != 0 && ahead >= 0 && ahead < g.size[row_axis];
+  const std::ptrdiff_t ahead_offset = std::ptrdiff_t(plan.prefetch_lines) * g.stride[row_axis];
   if (plan.on_one_axis) {
     // Blend the two voxel lines (fixed axis lower / upper corner), then interpolate per column.
     const int a = plan.column_axis;
@@ -331,6 +340,11 @@ void compute_line(const Grid& g, ColumnPlan& plan, int j, int row_axis, float* _
       for (int t = 0; t < available; ++t) line[t] = float(p0[t]) + we * (float(p1[t]) - float(p0[t]));
     } else {
       const std::int32_t sa = g.stride[a];
+      if (prefetch)
+        for (int t = 0; t < available; ++t) {
+          __builtin_prefetch(p0 + ahead_offset + std::int64_t(t) * sa);
+          __builtin_prefetch(p1 + ahead_offset + std::int64_t(t) * sa);
+        }
       for (int t = 0; t < available; ++t) {
         const float v0 = p0[std::int64_t(t) * sa], v1 = p1[std::int64_t(t) * sa];
         line[t] = v0 + we * (v1 - v0);
@@ -351,6 +365,11 @@ void compute_line(const Grid& g, ColumnPlan& plan, int j, int row_axis, float* _
   const std::int32_t o1 = g.step[plan.axis1], o2 = g.step[plan.axis2];
   if (o1 == 1) {
     // The axis1 corners are adjacent bytes: two 16-bit loads per column.
+    if (prefetch)
+      for (int c = lo; c < hi; ++c) {
+        __builtin_prefetch(base + ahead_offset + offset[c]);
+        __builtin_prefetch(base + ahead_offset + offset[c] + o2);
+      }
     for (int c = lo; c < hi; ++c) {
       const std::uint8_t* p = base + offset[c];
       std::uint16_t lower, upper;
@@ -359,6 +378,11 @@ void compute_line(const Grid& g, ColumnPlan& plan, int j, int row_axis, float* _
       packed[c] = std::uint32_t(lower) | (std::uint32_t(upper) << 16);
     }
   } else {
+    if (prefetch)
+      for (int c = lo; c < hi; ++c) {
+        __builtin_prefetch(base + ahead_offset + offset[c]);
+        __builtin_prefetch(base + ahead_offset + offset[c] + o2);
+      }
     for (int c = lo; c < hi; ++c) {
       const std::uint8_t* p = base + offset[c];
       packed[c] = std::uint32_t(p[0]) | (std::uint32_t(p[o1]) << 8) | (std::uint32_t(p[o2]) << 16) |
@@ -386,11 +410,48 @@ const float* cached_line(const Grid& g, ColumnPlan& plan, int j, int keep, int r
   return plan.q[slot].data();
 }
 
-// Renders all rows into `emit(r, acc)` (acc: columns floats, summed over the planes); returns the
-// coverage.
-template <class Emit>
+// Where rows go. emit() takes a row summed over the planes; blend() writes a single-plane row
+// straight from its two voxel lines (no accumulator pass); clear() blanks a row outside the volume.
+struct U8Sink {
+  std::uint8_t* out;
+  int columns;
+  float scale;  // 1 / planes
+  // Samples are convex combinations of uint8 values: in [0, 255] up to rounding; round to nearest.
+  static std::uint8_t to_u8(float v) { return static_cast<std::uint8_t>(static_cast<std::int32_t>(std::min(v + 0.5f, 255.0f))); }
+  void emit(int r, const float* __restrict acc) const {
+    std::uint8_t* __restrict dst = out + std::size_t(r) * columns;
+    for (int c = 0; c < columns; ++c) dst[c] = to_u8(acc[c] * scale);
+  }
+  void blend(int r, const float* __restrict q0, const float* __restrict q1, float wy, int lo, int hi) const {
+    std::uint8_t* __restrict dst = out + std::size_t(r) * columns;
+    std::fill(dst, dst + lo, std::uint8_t(0));
+    for (int c = lo; c < hi; ++c) dst[c] = to_u8(q0[c] + wy * (q1[c] - q0[c]));
+    std::fill(dst + hi, dst + columns, std::uint8_t(0));
+  }
+  void clear(int r) const { std::fill(out + std::size_t(r) * columns, out + std::size_t(r + 1) * columns, std::uint8_t(0)); }
+};
+
+struct F32Sink {
+  float* out;
+  int columns;
+  float scale;
+  void emit(int r, const float* __restrict acc) const {
+    float* __restrict dst = out + std::size_t(r) * columns;
+    for (int c = 0; c < columns; ++c) dst[c] = acc[c] * scale;
+  }
+  void blend(int r, const float* __restrict q0, const float* __restrict q1, float wy, int lo, int hi) const {
+    float* __restrict dst = out + std::size_t(r) * columns;
+    std::fill(dst, dst + lo, 0.0f);
+    for (int c = lo; c < hi; ++c) dst[c] = q0[c] + wy * (q1[c] - q0[c]);
+    std::fill(dst + hi, dst + columns, 0.0f);
+  }
+  void clear(int r) const { std::fill(out + std::size_t(r) * columns, out + std::size_t(r + 1) * columns, 0.0f); }
+};
+
+// Renders every row into `sink`; returns the coverage.
+template <class Sink>
 double render_rows(const Grid& g, const ProbeOptions& o, const Eigen::Isometry3d& pose, const Geometry& geometry,
-                   Emit&& emit) {
+                   const Sink& sink) {
   const Frame f = make_frame(geometry, o, pose);
   Scratch s(o.columns);
   std::size_t inside_samples = 0;
@@ -398,26 +459,40 @@ double render_rows(const Grid& g, const ProbeOptions& o, const Eigen::Isometry3d
     const int b = f.row_axis;
     std::vector<ColumnPlan> plans(f.planes.size());
     std::vector<char> active(f.planes.size(), 0);
-    for (std::size_t e = 0; e < f.planes.size(); ++e) {
-      active[e] = plan_columns(g, f, f.planes[e], o.columns, plans[e]);
-    }
-    for (int r = 0; r < o.rows; ++r) {
-      float* __restrict acc = s.acc.data();
-      std::fill(s.acc.begin(), s.acc.end(), 0.0f);
-      for (std::size_t e = 0; e < f.planes.size(); ++e) {
-        if (!active[e]) continue;
-        ColumnPlan& plan = plans[e];
-        const float y = make_row(f.planes[e], r).base[b];
-        if (!(y >= 0.0f && y <= g.upper[b])) continue;
-        const int j0 = std::min(static_cast<int>(y), g.max_corner[b]);
-        const int j1 = g.size[b] > 1 ? j0 + 1 : j0;
-        const float wy = y - float(j0);
-        const float* __restrict q0 = cached_line(g, plan, j0, j1, b);
-        const float* __restrict q1 = cached_line(g, plan, j1, j0, b);
-        for (int c = plan.lo; c < plan.hi; ++c) acc[c] += q0[c] + wy * (q1[c] - q0[c]);
-        inside_samples += plan.hi - plan.lo;
+    for (std::size_t e = 0; e < f.planes.size(); ++e) active[e] = plan_columns(g, f, f.planes[e], o.columns, plans[e]);
+    // Row r of plane e: the two voxel lines around it and the weight between them; false outside.
+    auto lines = [&](std::size_t e, int r, const float*& q0, const float*& q1, float& wy) {
+      if (!active[e]) return false;
+      const float y = make_row(f.planes[e], r).base[b];
+      if (!(y >= 0.0f && y <= g.upper[b])) return false;
+      const int j0 = std::min(static_cast<int>(y), g.max_corner[b]);
+      const int j1 = g.size[b] > 1 ? j0 + 1 : j0;
+      wy = y - float(j0);
+      q0 = cached_line(g, plans[e], j0, j1, b);
+      q1 = cached_line(g, plans[e], j1, j0, b);
+      inside_samples += plans[e].hi - plans[e].lo;
+      return true;
+    };
+    const float* q0 = nullptr;
+    const float* q1 = nullptr;
+    float wy = 0.0f;
+    if (f.planes.size() == 1) {
+      for (int r = 0; r < o.rows; ++r) {
+        if (lines(0, r, q0, q1, wy))
+          sink.blend(r, q0, q1, wy, plans[0].lo, plans[0].hi);
+        else
+          sink.clear(r);
       }
-      emit(r, s.acc.data());
+    } else {
+      for (int r = 0; r < o.rows; ++r) {
+        float* __restrict acc = s.acc.data();
+        std::fill(s.acc.begin(), s.acc.end(), 0.0f);
+        for (std::size_t e = 0; e < f.planes.size(); ++e) {
+          if (!lines(e, r, q0, q1, wy)) continue;
+          for (int c = plans[e].lo; c < plans[e].hi; ++c) acc[c] += q0[c] + wy * (q1[c] - q0[c]);
+        }
+        sink.emit(r, s.acc.data());
+      }
     }
   } else {
     for (int r = 0; r < o.rows; ++r) {
@@ -429,7 +504,7 @@ double render_rows(const Grid& g, const ProbeOptions& o, const Eigen::Isometry3d
         if (lo < hi) trilinear_row(g, row, lo, hi, s);
         inside_samples += hi - lo;
       }
-      emit(r, s.acc.data());
+      sink.emit(r, s.acc.data());
     }
   }
   const double total = double(o.rows) * o.columns * f.planes.size();
@@ -444,30 +519,18 @@ Slicer::Slicer(const volume::VolumeU8& image, const ProbeOptions& options) : ima
 }
 
 RenderResult Slicer::render(const Eigen::Isometry3d& probe_to_world, std::uint8_t* out) const {
-  const Grid g = make_grid(image_);
-  const int columns = options_.columns;
   const float scale = 1.0f / float(elevation_offsets_mm(options_).size());
   RenderResult result;
-  result.coverage = render_rows(g, options_, probe_to_world, image_.geometry, [&](int r, const float* acc) {
-    std::uint8_t* __restrict dst = out + std::size_t(r) * columns;
-    for (int c = 0; c < columns; ++c) {
-      // Samples are convex combinations of uint8 values: in [0, 255] up to rounding.
-      const float v = std::min(acc[c] * scale + 0.5f, 255.0f);
-      dst[c] = static_cast<std::uint8_t>(static_cast<std::int32_t>(v));
-    }
-  });
+  result.coverage =
+      render_rows(make_grid(image_), options_, probe_to_world, image_.geometry, U8Sink{out, options_.columns, scale});
   return result;
 }
 
 RenderResult Slicer::render(const Eigen::Isometry3d& probe_to_world, float* out) const {
-  const Grid g = make_grid(image_);
-  const int columns = options_.columns;
   const float scale = 1.0f / float(elevation_offsets_mm(options_).size());
   RenderResult result;
-  result.coverage = render_rows(g, options_, probe_to_world, image_.geometry, [&](int r, const float* acc) {
-    float* __restrict dst = out + std::size_t(r) * columns;
-    for (int c = 0; c < columns; ++c) dst[c] = acc[c] * scale;
-  });
+  result.coverage =
+      render_rows(make_grid(image_), options_, probe_to_world, image_.geometry, F32Sink{out, options_.columns, scale});
   return result;
 }
 
