@@ -308,6 +308,20 @@ with zipfile.ZipFile(src) as zin, zipfile.ZipFile(dst, 'w') as zout:
   EXPECT_NE(msg.find("evil.bin"), std::string::npos) << msg;
 }
 
+TEST(TorchZip, ReadsTorchPickleSaveOutput) {
+  // torch::pickle_save (how C++ writes for Python) wraps typed dicts in restore_type_tag.
+  c10::Dict<std::string, at::Tensor> dict;
+  dict.insert("w", torch::arange(12, torch::kFloat).reshape({3, 4}));
+  dict.insert("h", torch::ones({2}, torch::kHalf));
+  dict.insert("ids", torch::tensor({std::int64_t{3}, std::int64_t{-1}}));
+  const std::vector<char> bytes = torch::pickle_save(dict);
+  test::TempDir dir;
+  test::write_text(dir / "cpp.bin", std::string(bytes.begin(), bytes.end()));
+  const TensorMap m = read_torch_zip(dir / "cpp.bin");
+  ASSERT_EQ(m.size(), 3u);
+  for (const auto& item : dict) EXPECT_TRUE(torch::equal(m.at(item.key()), item.value())) << item.key();
+}
+
 TEST(TorchZip, NonZipAndTruncatedFilesAreRejected) {
   test::TempDir dir;
   test::write_text(dir / "text.bin", "hello world");

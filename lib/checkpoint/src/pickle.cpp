@@ -75,6 +75,7 @@ const char* const kCallables[] = {
     "torch._utils._rebuild_tensor_v2",
     "torch._utils._rebuild_parameter",
     "torch._utils._rebuild_parameter_with_state",
+    "torch.jit._pickle.restore_type_tag",  // torch::pickle_save's typed containers: (value, type name)
 };
 
 bool is_allowed_global(const std::string& name) {
@@ -543,6 +544,11 @@ class Unpickler {
       const std::size_t n = callable == "torch._utils._rebuild_parameter" ? 3 : 4;
       RAGRUSS_CHECK(args.size() == n, callable << " with " << args.size() << " arguments");
       as(args[0], Kind::Tensor, "parameter data");
+      return args[0];
+    }
+    if (callable == "torch.jit._pickle.restore_type_tag") {
+      RAGRUSS_CHECK(args.size() == 2, "restore_type_tag with " << args.size() << " arguments");
+      as(args[1], Kind::Str, "restore_type_tag type name");
       return args[0];
     }
     RAGRUSS_FAIL("pickle calls '" << callable << "', which is not callable here");

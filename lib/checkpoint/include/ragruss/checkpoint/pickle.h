@@ -2,9 +2,10 @@
 // The restricted unpickler behind read_torch_zip, exposed for tests and for other containers of the
 // same pickle (a bare data.pkl plus storage records). It understands the opcodes torch.save emits
 // (protocols 2 to 4) and accepts only these globals: collections.OrderedDict,
-// torch._utils._rebuild_tensor / _rebuild_tensor_v2 / _rebuild_parameter / _rebuild_parameter_with_state
-// and the typed storages torch.{Float,Half,BFloat16,Double,Long,Int,Short,Char,Byte,Bool}Storage.
-// Anything else throws ragruss::Error naming the global. No Python object is ever constructed.
+// torch._utils._rebuild_tensor / _rebuild_tensor_v2 / _rebuild_parameter / _rebuild_parameter_with_state,
+// torch.jit._pickle.restore_type_tag (an identity on its value; torch::pickle_save emits it) and the typed storages
+// torch.{Float,Half,BFloat16,Double,Long,Int,Short,Char,Byte,Bool}Storage. Anything else throws ragruss::Error naming
+// the global. No Python object is ever constructed.
 #include <ATen/core/Tensor.h>
 
 #include <cstdint>
