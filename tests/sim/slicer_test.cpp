@@ -335,6 +335,12 @@ TEST(Slicer, BadInputIsAnError) {
   VolumeU8 broken = v;
   broken.voxels.pop_back();
   EXPECT_THROW(Slicer(broken, small_probe()), Error);
+  VolumeU8 skewed = v;
+  skewed.geometry.direction(0, 1) = 0.3;  // not orthonormal
+  EXPECT_THROW(Slicer(skewed, small_probe()), Error);
+  EXPECT_THROW(Slicer::render_labels(skewed, small_probe(), probe_pose(Eigen::Vector3d(0, 0, 10), 0.0),
+                                     std::vector<std::uint8_t>(24 * 32).data()),
+               Error);
   const Slicer slicer(v, small_probe());
   std::vector<std::uint8_t> frame(small_probe().rows * small_probe().columns);
   Eigen::Isometry3d bad = probe_pose(Eigen::Vector3d(0, 0, 10), 0.0);

@@ -40,12 +40,12 @@ struct Grid {
 
 Grid make_grid(const volume::VolumeU8& v) {
   const Geometry& g = v.geometry;
-  for (int a = 0; a < 3; ++a) RAGRUSS_CHECK(g.size[a] > 0, "slicer: volume size along axis " << a << " is " << g.size[a]);
+  // world -> index uses direction^T, which needs an orthonormal direction.
+  with_context("slicer: volume geometry", [&] { g.validate(); });
   RAGRUSS_CHECK(v.voxels.size() == g.voxel_count(),
                 "slicer: volume holds " << v.voxels.size() << " voxels, its geometry needs " << g.voxel_count());
   RAGRUSS_CHECK(g.voxel_count() < std::size_t(std::numeric_limits<std::int32_t>::max()),
                 "slicer: volumes above 2^31 voxels are not supported (" << g.voxel_count() << ")");
-  RAGRUSS_CHECK(g.spacing_mm.minCoeff() > 0 && g.spacing_mm.allFinite(), "slicer: volume spacing must be positive");
   Grid grid;
   grid.data = v.voxels.data();
   const std::int32_t strides[3] = {1, g.size[0], g.size[0] * g.size[1]};
