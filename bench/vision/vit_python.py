@@ -1,0 +1,107 @@
+"""The bench_vit architecture in plain PyTorch (CLIP ViT-B/32 vision tower through hidden_states[-2]),
+timed the same way, printed next to bench_vit's JSON results.
+
+usage: vit_python.py THREADS BATCH OURS.json
+"""
+import json
+import sys
+import time
+
+import torch
+import torch.nn as nn
+
+threads, batch, ours_json = int(sys.argv[1]), int(sys.argv[2]), sys.argv[3]
+torch.set_num_threads(threads)
+D, LAYERS, HEADS, MLP, PATCH, IMAGE = 768, 12, 12, 3072, 32, 224
+RUN_LAYERS = LAYERS - 1  # hidden_states[-2]
+MIN_TIME_S = 5.0
+
+
+class Layer(nn.Module):
+    def __init__(self):
+        super().__init__()
+        self.layer_norm1, self.layer_norm2 = nn.LayerNorm(D), nn.LayerNorm(D)
+        self.q, self.k, self.v, self.o = (nn.Linear(D, D) for _ in range(4))
+        self.fc1, self.fc2 = nn.Linear(D, MLP), nn.Linear(MLP, D)
+
+    def forward(self, x):
+        b, t, _ = x.shape
+        h = self.layer_norm1(x)
+        hd = D // HEADS
+        q = (self.q(h) * hd ** -0.5).view(b, t, HEADS, hd).transpose(1, 2)
+        k = self.k(h).view(b, t, HEADS, hd).transpose(1, 2)
+        v = self.v(h).view(b, t, HEADS, hd).transpose(1, 2)
+        a = torch.softmax(q @ k.transpose(-1, -2), dim=-1) @ v
+        x = x + self.o(a.transpose(1, 2).reshape(b, t, D))
+        h = self.fc1(self.layer_norm2(x))
+        h = h * torch.sigmoid(1.702 * h)  # quick_gelu
+        return x + self.fc2(h)
+
+
+class Vit(nn.Module):
+    def __init__(self):
+        super().__init__()
+        self.patch_embedding = nn.Conv2d(3, D, PATCH, PATCH, bias=False)
+        self.class_embedding = nn.Parameter(torch.randn(D))
+        self.position_embedding = nn.Embedding((IMAGE // PATCH) ** 2 + 1, D)
+        self.pre_layrnorm = nn.LayerNorm(D)
+        self.layers = nn.ModuleList(Layer() for _ in range(LAYERS))
+
+    def forward(self, x, layers=RUN_LAYERS):
+        e = self.patch_embedding(x).flatten(2).transpose(1, 2)
+        h = torch.cat([self.class_embedding.to(e.dtype).expand(x.shape[0], 1, -1), e], 1)
+        h = self.pre_layrnorm(h + self.position_embedding.weight.to(e.dtype))
+        for layer in self.layers[:layers]:
+            h = layer(h)
+        return h
+
+
+def time_forward(model, x, layers=RUN_LAYERS, min_time=MIN_TIME_S):
+    model(x, layers)  # warm-up
+    n, start = 0, time.perf_counter()
+    while True:
+        model(x, layers)
+        n += 1
+        elapsed = time.perf_counter() - start
+        if elapsed >= min_time:
+            return elapsed / n
+
+
+def bf16_gemm_gflops():
+    a, w = torch.randn(64, D, dtype=torch.bfloat16), torch.randn(D, D, dtype=torch.bfloat16)
+    torch.nn.functional.linear(a, w)
+    start = time.perf_counter()
+    for _ in range(3):
+        torch.nn.functional.linear(a, w)
+    return 3 * 2 * 64 * D * D / (time.perf_counter() - start) / 1e9
+
+
+torch.manual_seed(11)
+rows = {}
+with torch.inference_mode():
+    model = Vit().eval()
+    x = torch.randn(batch, 3, IMAGE, IMAGE)
+    rows["fp32"] = (batch / time_forward(model, x), "")
+    model = model.to(torch.bfloat16)
+    if bf16_gemm_gflops() > 5.0:
+        rows["bf16"] = (batch / time_forward(model, x.to(torch.bfloat16)), "")
+    else:
+        # libtorch's bf16 GEMM is a scalar fallback on this CPU (no AVX512): a full batch would take
+        # minutes. Time a 2-image batch through 0 and 1 layers and extrapolate to RUN_LAYERS.
+        xs = x[:2].to(torch.bfloat16)
+        t0 = time_forward(model, xs, 0, 1.0)
+        t1 = time_forward(model, xs, 1, 1.0)
+        rows["bf16"] = (2 / (t0 + RUN_LAYERS * (t1 - t0)), "extrapolated: 2 images, 1 layer")
+
+ours = {}
+with open(ours_json) as f:
+    for b in json.load(f)["benchmarks"]:
+        precision = b["name"].split("/")[1]
+        ours[precision] = (b["items_per_second"], b.get("label", ""))
+
+print(f"ViT-B/32 to hidden_states[-2], batch {batch}, {threads} threads, images/s")
+print(f"{'precision':<10} {'ragruss (C++)':>14} {'PyTorch (Python)':>17}  ratio   notes")
+for p in ("fp32", "bf16"):
+    c = ours.get(p, (float("nan"), ""))
+    py = rows[p]
+    print(f"{p:<10} {c[0]:>14.2f} {py[0]:>17.2f}  {c[0] / py[0]:5.2f}x  C++: {c[1]}; Python: {py[1] or 'full batch'}")

@@ -1,0 +1,149 @@
+#include "ragruss/vision/encoder.h"
+
+#include <c10/core/InferenceMode.h>
+
+#include <nlohmann/json.hpp>
+
+#include "ragruss/checkpoint/checkpoint.h"
+#include "ragruss/core/error.h"
+#include "ragruss/core/fileio.h"
+#include "ragruss/vision/clip_vision.h"
+#include "ragruss/vision/preprocess.h"
+
+namespace fs = std::filesystem;
+
+namespace ragruss::vision {
+
+bool cpu_has_fast_bf16() {
+#if defined(__x86_64__) || defined(__i386__)
+  __builtin_cpu_init();
+  return __builtin_cpu_supports("avx512bw") && __builtin_cpu_supports("avx512vl") &&
+         __builtin_cpu_supports("avx512dq");
+#else
+  return false;
+#endif
+}
+
+struct VisionEncoder::Impl {
+  VisionConfig config;
+  PreprocessConfig preprocess;
+  EncoderOptions options;
+  ClipVisionTransformer model{nullptr};
+};
+
+VisionEncoder::VisionEncoder(std::shared_ptr<Impl> impl) : impl_(std::move(impl)) {}
+
+namespace {
+
+Precision resolve_precision(const EncoderOptions& o) {
+  RAGRUSS_CHECK(o.precision == "fp32" || o.precision == "bf16",
+                "vision encoder: precision \"" << o.precision << "\" is not one of: fp32, bf16");
+  RAGRUSS_CHECK(o.bf16_matmul == "auto" || o.bf16_matmul == "native" || o.bf16_matmul == "emulated",
+                "vision encoder: bf16_matmul \"" << o.bf16_matmul << "\" is not one of: auto, native, emulated");
+  RAGRUSS_CHECK(o.batch_size >= 1, "vision encoder: batch_size must be >= 1, got " << o.batch_size);
+  if (o.precision == "fp32") return Precision::fp32;
+  if (o.bf16_matmul == "native") return Precision::bf16_native;
+  if (o.bf16_matmul == "emulated") return Precision::bf16_emulated;
+  return cpu_has_fast_bf16() ? Precision::bf16_native : Precision::bf16_emulated;
+}
+
+}  // namespace
+
+VisionEncoder VisionEncoder::load(const fs::path& dir, const EncoderOptions& options) {
+  return with_context("loading vision encoder " + dir.string(), [&] {
+    auto impl = std::make_shared<Impl>();
+    impl->options = options;
+    const Precision precision = resolve_precision(options);
+    const checkpoint::HfFolder folder = checkpoint::open_hf_folder(dir);
+    impl->config = vision_config_from_json(folder.config, (dir / "config.json").string());
+    impl->preprocess = PreprocessConfig::for_image_size(impl->config.image_size);
+    const fs::path pp = dir / "preprocessor_config.json";
+    if (fs::exists(pp)) {
+      nlohmann::json j;
+      try {
+        j = nlohmann::json::parse(read_text_file(pp));
+      } catch (const nlohmann::json::exception& e) {
+        RAGRUSS_FAIL(pp.string() << ": malformed JSON: " << e.what());
+      }
+      impl->preprocess = preprocess_config_from_json(j, pp.string(), impl->preprocess);
+    }
+    impl->model = ClipVisionTransformer(impl->config);
+    checkpoint::HfLoadOptions lo;
+    lo.prefix = "vision_model.";  // CLIPVisionModel and CLIPModel both keep the tower under it
+    lo.skip_suffixes = {"position_ids"};
+    lo.dtype = at::kFloat;
+    const checkpoint::TensorMap tensors = checkpoint::load_hf_weights(folder, lo);
+    RAGRUSS_CHECK(!tensors.empty(), "no tensors named vision_model.* in the weights (not a CLIP vision checkpoint?)");
+    checkpoint::load_into(*impl->model, tensors);
+    impl->model->eval();
+    impl->model->set_precision(precision);
+    return VisionEncoder(impl);
+  });
+}
+
+VisionEncoder VisionEncoder::random(const VisionConfig& config, std::uint64_t seed, const EncoderOptions& options) {
+  auto impl = std::make_shared<Impl>();
+  impl->options = options;
+  const Precision precision = resolve_precision(options);
+  impl->config = config;
+  impl->preprocess = PreprocessConfig::for_image_size(config.image_size);
+  impl->model = ClipVisionTransformer(config);
+  impl->model->init_random(seed);
+  impl->model->eval();
+  impl->model->set_precision(precision);
+  return VisionEncoder(impl);
+}
+
+EncodedImages VisionEncoder::encode(const at::Tensor& pixels, int layer) const {
+  const VisionConfig& c = impl_->config;
+  RAGRUSS_CHECK(pixels.defined() && pixels.dim() == 4 && pixels.scalar_type() == at::kFloat,
+                "vision encoder: expected (N, C, H, W) float32 pixels, got "
+                    << (pixels.defined() ? std::string(c10::toString(pixels.scalar_type())) + " of shape " +
+                                               c10::str(pixels.sizes())
+                                         : std::string("nothing")));
+  impl_->model->resolve_layer(layer);  // range check before any work
+  const int64_t n = pixels.size(0);
+  const int64_t batch = impl_->options.batch_size;
+  std::vector<at::Tensor> cls, patches;
+  // Pure inference: no autograd graph, no version counters.
+  c10::InferenceMode inference;
+  for (int64_t start = 0; start < n; start += batch) {
+    const int64_t len = std::min(batch, n - start);
+    const at::Tensor h = impl_->model->hidden_state(pixels.narrow(0, start, len), layer);  // (b, 1 + P, D)
+    cls.push_back(h.select(1, 0).to(at::kFloat).contiguous());
+    patches.push_back(h.narrow(1, 1, c.num_patches()).to(at::kFloat).contiguous());
+  }
+  EncodedImages out;
+  if (cls.empty()) {
+    out.cls = at::empty({0, c.hidden_size}, at::kFloat);
+    out.patches = at::empty({0, c.num_patches(), c.hidden_size}, at::kFloat);
+  } else {
+    out.cls = cls.size() == 1 ? cls[0] : at::cat(cls, 0);
+    out.patches = patches.size() == 1 ? patches[0] : at::cat(patches, 0);
+  }
+  return out;
+}
+
+at::Tensor VisionEncoder::preprocess(const std::vector<at::Tensor>& images_u8) const {
+  return preprocess_images(images_u8, impl_->preprocess);
+}
+
+EncodedImages VisionEncoder::encode_images(const std::vector<at::Tensor>& images_u8, int layer) const {
+  return encode(preprocess(images_u8), layer);
+}
+
+const VisionConfig& VisionEncoder::config() const { return impl_->config; }
+const PreprocessConfig& VisionEncoder::preprocess_config() const { return impl_->preprocess; }
+const EncoderOptions& VisionEncoder::options() const { return impl_->options; }
+ClipVisionTransformerImpl& VisionEncoder::model() const { return *impl_->model; }
+
+std::string VisionEncoder::precision_description() const {
+  switch (impl_->model->precision()) {
+    case Precision::fp32: return "fp32";
+    case Precision::bf16_native: return "bf16 (native)";
+    case Precision::bf16_emulated: return "bf16 (emulated: bf16 operands, fp32 products)";
+  }
+  return "?";
+}
+
+}  // namespace ragruss::vision
