@@ -282,7 +282,7 @@ TEST(PhantomCues, AttenuationIsVisibleWithDepth) {
     if (n[0] < 300 || n[1] < 300) continue;  // this subject has too little clear background tissue
     const double measured_db = 20 * std::log10((env[1] / n[1]) / (env[0] / n[0]));
     const double expected_db = -2 * s.parameters.attenuation_db_cm_mhz * o.acoustics.frequency_mhz * (y_b - y_a) / 10;
-    EXPECT_NEAR(measured_db, expected_db, 2.0) << s.id;
+    EXPECT_NEAR(measured_db, expected_db, 1.0) << s.id;
     EXPECT_LT(img[1] / n[1], img[0] / n[0]) << s.id << ": TGC compensates only partly";
     ++checked;
   }

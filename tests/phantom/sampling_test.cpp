@@ -54,7 +54,8 @@ TEST(PhantomSampling, ParametersWithinConfiguredRanges) {
     in_uniform(p.ijv_aspect, o.jugular.aspect, "ijv aspect");
     in_uniform(p.ijv_gap_mm, o.jugular.gap_mm, "ijv gap");
     EXPECT_GT(p.ijv_centre_dx_mm, 0) << "IJV lateral";
-    EXPECT_LE(p.ijv_centre_dy_mm, 1e-9) << "IJV anterior or level";
+    EXPECT_LE(std::atan2(p.ijv_centre_dy_mm, p.ijv_centre_dx_mm) * 180 / M_PI, o.jugular.max_turn_azimuth_deg + 1e-6)
+        << "IJV anterolateral, turned at most to max_turn_azimuth_deg";
     EXPECT_LE(p.ijv_height_mm, p.ijv_width_mm * o.jugular.aspect.max + 1e-9);
     in_normal(p.thyroid_length_mm, o.thyroid.length_mm, k, "thyroid length");
     in_normal(p.thyroid_width_mm, o.thyroid.width_mm, k, "thyroid width");

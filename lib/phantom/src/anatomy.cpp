@@ -28,6 +28,8 @@ double branch_offset(double s, double tan_angle, double curve_mm) {
   return tan_angle * curve_mm * (1.0 - std::exp(-s / curve_mm));
 }
 
+using detail::Circle;
+
 struct Radii {
   double ica, eca;
 };
@@ -391,6 +393,7 @@ SubjectParameters sample_parameters(const PhantomOptions& o, std::uint64_t seed,
     p.vertebra_period_mm = draw(r, l.vertebra_period_mm);
     p.vertebra_phase_mm = r.uniform(0, p.vertebra_period_mm);
   }
+  with_context("subject " + subject_id(index), [&] { detail::solve_branch_point(o, p); });
   const double r_outer = p.cca_diameter_mm / 2 + p.intima_media_mm + p.adventitia_mm;
   {
     Rng r = root.child(detail::kStreamJugular);
@@ -418,6 +421,31 @@ SubjectParameters sample_parameters(const PhantomOptions& o, std::uint64_t seed,
     }
     if (p.cca_depth_mm + cy - b < min_top) {
       b = std::max(0.2 * a, p.cca_depth_mm + cy - min_top);
+      place();
+    }
+    // Keep the vein clear of the ICA and ECA up to the top of the volume (a variant ECA runs
+    // anterolaterally, where the vein is): turn it further lateral/posterior while they would touch.
+    auto collides = [&] {
+      const double wall = p.intima_media_mm + p.adventitia_mm, r0 = p.cca_diameter_mm / 2;
+      const double s_top = p.flow_divider_z_mm + o.grid.above_fd_mm - p.branch_point_z_mm;
+      const double ux = std::cos(deg2rad(p.ica_azimuth_deg)), uy = std::sin(deg2rad(p.ica_azimuth_deg));
+      const double ea = a + 0.5, eb = b + 0.5;
+      for (int q = 1; q <= 4; ++q) {
+        const double s = s_top * q / 4;
+        const double oi = branch_offset(s, std::tan(deg2rad(p.ica_angle_deg)), o.vessels.branch_curve_mm);
+        const double oe = branch_offset(s, std::tan(deg2rad(p.eca_angle_deg)), o.vessels.branch_curve_mm);
+        const Circle branches[2] = {{ux * oi, uy * oi, r0 * p.bulb_max_ratio + wall}, {-ux * oe, -uy * oe, r0 + wall}};
+        for (const Circle& c : branches)
+          for (int t = 0; t < 16; ++t) {
+            const double px = c.cx + c.r * std::cos(t * kPi / 8) - cx, py = c.cy + c.r * std::sin(t * kPi / 8) - cy;
+            if ((px / ea) * (px / ea) + (py / eb) * (py / eb) < 1) return true;
+          }
+      }
+      return false;
+    };
+    const double az_limit = std::max(az, j.max_turn_azimuth_deg);
+    while (collides() && az < az_limit) {
+      az = std::min(az + 1.0, az_limit);
       place();
     }
     p.ijv_centre_dx_mm = cx;
@@ -462,7 +490,6 @@ SubjectParameters sample_parameters(const PhantomOptions& o, std::uint64_t seed,
     p.attenuation_db_cm_mhz = draw(r, o.acoustics.attenuation_db_cm_mhz);
     p.dynamic_range_db = draw(r, o.acoustics.dynamic_range_db);
   }
-  with_context("subject " + subject_id(index), [&] { detail::solve_branch_point(o, p); });
   return p;
 }
 

@@ -52,6 +52,7 @@ void JugularOptions::fields(V& v) {
   v("azimuth_deg", azimuth_deg);
   v("gap_mm", gap_mm);
   v("min_depth_below_fat_mm", min_depth_below_fat_mm, c::non_negative());
+  v("max_turn_azimuth_deg", max_turn_azimuth_deg, c::between(-90.0, 90.0));
 }
 
 template <class V>

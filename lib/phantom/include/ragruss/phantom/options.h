@@ -79,6 +79,7 @@ struct JugularOptions {
   Uniform azimuth_deg{-60.0, -25.0}; // direction from the CCA axis: 0 = lateral, -90 = anterior
   Uniform gap_mm{0.0, 3.0};          // gap between the CCA adventitia and the IJV, mm
   double min_depth_below_fat_mm = 1.0;  // the IJV stays this far below the fat layer, mm
+  double max_turn_azimuth_deg = 30.0;   // turned up to this azimuth to clear the ICA/ECA, degrees
   template <class V>
   void fields(V& v);
 };
