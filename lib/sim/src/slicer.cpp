@@ -547,23 +547,57 @@ RenderResult Slicer::render_labels(const volume::VolumeU8& labels, const ProbeOp
   const std::int32_t sy = g.stride[1], sz = g.stride[2];
   std::vector<std::int32_t> offset(columns);
   std::size_t inside_samples = 0;
-  for (int r = 0; r < options.rows; ++r) {
-    std::uint8_t* __restrict dst = out + std::size_t(r) * columns;
-    const Row row = make_row(f.planes[0], r);
-    int lo = 0, hi = 0;
-    row_interval(row, g, columns, lo, hi);
-    inside_samples += hi - lo;
-    std::fill(dst, dst + lo, std::uint8_t(0));
-    std::fill(dst + hi, dst + columns, std::uint8_t(0));
-    // Nearest voxel: round half up; the same positions (and inside test) as the trilinear render.
+  // Nearest voxel: round half up, at the same positions and with the same inside test as render().
+  if (f.row_axis >= 0) {
+    // Rows along one index axis: per column the nearest voxel in the other two axes, once per frame;
+    // per row one voxel line.
+    const int b = f.row_axis;
+    ColumnPlan plan;  // only its column interval and prefetch direction are used
+    const bool active = plan_columns(g, f, f.planes[0], columns, plan);
+    const Row row0 = make_row(f.planes[0], 0);
     std::int32_t* __restrict off = offset.data();
-    for (int c = lo; c < hi; ++c) {
-      const std::int32_t ix = std::min(static_cast<std::int32_t>(index_at(row, 0, c) + 0.5f), g.size[0] - 1);
-      const std::int32_t iy = std::min(static_cast<std::int32_t>(index_at(row, 1, c) + 0.5f), g.size[1] - 1);
-      const std::int32_t iz = std::min(static_cast<std::int32_t>(index_at(row, 2, c) + 0.5f), g.size[2] - 1);
-      off[c] = ix + iy * sy + iz * sz;
+    for (int c = plan.lo; c < plan.hi; ++c) {
+      std::int32_t o = 0;
+      for (int a = 0; a < 3; ++a)
+        if (a != b) o += std::min(static_cast<std::int32_t>(index_at(row0, a, c) + 0.5f), g.size[a] - 1) * g.stride[a];
+      off[c] = o;
     }
-    for (int c = lo; c < hi; ++c) dst[c] = g.data[off[c]];
+    for (int r = 0; r < options.rows; ++r) {
+      std::uint8_t* __restrict dst = out + std::size_t(r) * columns;
+      const float y = make_row(f.planes[0], r).base[b];
+      if (!active || !(y >= 0.0f && y <= g.upper[b])) {
+        std::fill(dst, dst + columns, std::uint8_t(0));
+        continue;
+      }
+      const int j = std::min(static_cast<int>(y + 0.5f), g.size[b] - 1);
+      const std::uint8_t* line = g.data + std::int64_t(j) * g.stride[b];
+      if (plan.prefetch_lines != 0 && j + plan.prefetch_lines >= 0 && j + plan.prefetch_lines < g.size[b]) {
+        const std::uint8_t* ahead = line + std::ptrdiff_t(plan.prefetch_lines) * g.stride[b];
+        for (int c = plan.lo; c < plan.hi; ++c) __builtin_prefetch(ahead + off[c]);
+      }
+      std::fill(dst, dst + plan.lo, std::uint8_t(0));
+      for (int c = plan.lo; c < plan.hi; ++c) dst[c] = line[off[c]];
+      std::fill(dst + plan.hi, dst + columns, std::uint8_t(0));
+      inside_samples += plan.hi - plan.lo;
+    }
+  } else {
+    for (int r = 0; r < options.rows; ++r) {
+      std::uint8_t* __restrict dst = out + std::size_t(r) * columns;
+      const Row row = make_row(f.planes[0], r);
+      int lo = 0, hi = 0;
+      row_interval(row, g, columns, lo, hi);
+      inside_samples += hi - lo;
+      std::fill(dst, dst + lo, std::uint8_t(0));
+      std::fill(dst + hi, dst + columns, std::uint8_t(0));
+      std::int32_t* __restrict off = offset.data();
+      for (int c = lo; c < hi; ++c) {
+        const std::int32_t ix = std::min(static_cast<std::int32_t>(index_at(row, 0, c) + 0.5f), g.size[0] - 1);
+        const std::int32_t iy = std::min(static_cast<std::int32_t>(index_at(row, 1, c) + 0.5f), g.size[1] - 1);
+        const std::int32_t iz = std::min(static_cast<std::int32_t>(index_at(row, 2, c) + 0.5f), g.size[2] - 1);
+        off[c] = ix + iy * sy + iz * sz;
+      }
+      for (int c = lo; c < hi; ++c) dst[c] = g.data[off[c]];
+    }
   }
   RenderResult result;
   result.coverage = double(inside_samples) / (double(options.rows) * columns);
