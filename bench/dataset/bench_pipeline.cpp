@@ -3,6 +3,7 @@
 //   RAGRUSS_BENCH_THREADS (default 2). Phantoms are generated once into
 //   $TMPDIR/ragruss_bench_dataset_<preset>_<n>/phantoms and reused by later runs.
 #include <benchmark/benchmark.h>
+#include <sys/resource.h>
 
 #include <cstdlib>
 #include <filesystem>
@@ -26,6 +27,14 @@ int env_int(const char* name, int fallback) {
 std::string env_str(const char* name, const char* fallback) {
   const char* v = std::getenv(name);
   return v ? v : fallback;
+}
+
+// CPU seconds of the whole process (all threads): on a shared machine this, divided by the cores,
+// bounds the wall time an idle machine would need.
+double process_cpu_s() {
+  rusage u{};
+  getrusage(RUSAGE_SELF, &u);
+  return u.ru_utime.tv_sec + u.ru_stime.tv_sec + 1e-6 * (u.ru_utime.tv_usec + u.ru_stime.tv_usec);
 }
 
 struct Setup {
@@ -55,8 +64,10 @@ Setup& setup() {
 void BM_Demos(benchmark::State& state) {
   Setup& s = setup();
   ragruss::demo::DemosSummary summary;
+  const double cpu0 = process_cpu_s();
   for (auto _ : state)
     summary = ragruss::demo::run_demos(s.root / "phantoms", s.root / "demos", ragruss::demo::DemosOptions{}, 0, s.threads);
+  state.counters["process_cpu_s"] = process_cpu_s() - cpu0;
   state.counters["subjects"] = summary.subjects;
   state.counters["frames"] = static_cast<double>(summary.frames);
   state.counters["frames_per_s"] = benchmark::Counter(static_cast<double>(summary.frames) * state.iterations(),
@@ -75,7 +86,9 @@ void BM_Dataset(benchmark::State& state) {
   o.out_dir = s.root / "dataset";
   o.threads = s.threads;
   ragruss::dataset::DatasetCounts c;
+  const double cpu0 = process_cpu_s();
   for (auto _ : state) c = ragruss::dataset::run_dataset(o);
+  state.counters["process_cpu_s"] = process_cpu_s() - cpu0;
   state.counters["windows"] = static_cast<double>(c.windows);
   state.counters["train_windows"] = static_cast<double>(c.train_windows);
   state.counters["frames"] = static_cast<double>(c.frames);

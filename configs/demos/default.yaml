@@ -22,8 +22,8 @@ expert:
   short_scans:               # extra scans over the under-represented stages, assigned in turn
     count: 20
     stages: [Transverse scan completed, Return completed, Longitudinal scan completed]
-    steps_before: 8          # frames kept before the target stage's first frame
-    steps_after: 8           # frames kept after it (clipped at the end of the trajectory)
+    steps_before: 6          # frames kept before the target stage's first frame
+    steps_after: 5           # frames kept after it (clipped at the end of the trajectory); 6/5 put 32 default phantoms near the paper's 15,459 windows
     jitter_steps: 3          # each end moves out by 0..3 extra frames
 deflate_level: 1             # zlib level of the images in frames.h5, [1, 9]; speckle compresses ~0.7x at any level, 1 is fastest
 plot_width_px: 900           # trajectory.png

@@ -33,8 +33,8 @@ struct PerturbationOptions {
 struct ShortScanOptions {
   int count = 20;  // per subject, [0, 1000]; assigned to `stages` in turn
   std::vector<std::string> stages = {"Transverse scan completed", "Return completed", "Longitudinal scan completed"};
-  int steps_before = 8;  // frames kept before the target stage's first frame, [0, 1000]
-  int steps_after = 8;   // frames kept after it, [0, 1000]
+  int steps_before = 6;  // frames kept before the target stage's first frame, [0, 1000]
+  int steps_after = 5;   // frames kept after it, [0, 1000]
   int jitter_steps = 3;  // each end moves out by a uniform extra 0..jitter_steps frames, [0, 1000]
   template <class V>
   void fields(V& v);
