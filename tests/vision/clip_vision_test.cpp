@@ -138,6 +138,25 @@ TEST(ClipVision, Bf16IsCloseToFp32) {
   }
 }
 
+TEST(ClipVision, Fp16AndUnknownPrecisionsAreRejected) {
+  VisionConfig c;
+  c.hidden_size = 32;
+  c.intermediate_size = 64;
+  c.num_hidden_layers = 1;
+  c.num_attention_heads = 2;
+  EncoderOptions o;
+  o.precision = "fp16";  // no fp16 GELU/LayerNorm/softmax kernels on CPU
+  EXPECT_NE(error_of([&] { VisionEncoder::random(c, 1, o); }).find("precision \"fp16\" is not one of: fp32, bf16"),
+            std::string::npos);
+  o.precision = "bf16";
+  o.bf16_matmul = "fast";
+  EXPECT_NE(error_of([&] { VisionEncoder::random(c, 1, o); }).find("bf16_matmul"), std::string::npos);
+  o.bf16_matmul = "emulated";
+  EXPECT_EQ(VisionEncoder::random(c, 1, o).precision_description().rfind("bf16 (emulated", 0), 0u);
+  auto doc = config::load_string("precision: fp16\n", "enc.yaml");
+  EXPECT_NE(error_of([&] { config::read(doc, o); }).find("enc.yaml: precision: \"fp16\" is not one of"), std::string::npos);
+}
+
 TEST(ClipVision, ShapeMismatchIsOneClearError) {
   RAGRUSS_REQUIRE_SHARED(fixture, test::kClipFixture);
   test::TempDir tmp;
