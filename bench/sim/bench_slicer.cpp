@@ -6,6 +6,7 @@
 //                                      bench/sim/slicer_vs_vtk.py, then exits
 #include <benchmark/benchmark.h>
 
+#include <cmath>
 #include <cstdio>
 #include <cstring>
 #include <filesystem>
@@ -68,9 +69,11 @@ std::vector<Eigen::Isometry3d> bench_poses(double rotation_deg) {
   return poses;
 }
 
-void run_frames(benchmark::State& state, double rotation_deg, const ProbeOptions& options) {
+void run_frames(benchmark::State& state, double rotation_deg, const ProbeOptions& options, double tilt_deg = 0.0) {
   const Slicer slicer(bench_volume(), options);
-  const auto poses = bench_poses(rotation_deg);
+  auto poses = bench_poses(rotation_deg);
+  // A tilt about the probe's lateral axis leaves no index axis in the plane: the general path.
+  for (auto& p : poses) p.linear() = p.linear() * Eigen::AngleAxisd(tilt_deg * M_PI / 180.0, Eigen::Vector3d::UnitX()).toRotationMatrix();
   std::vector<std::uint8_t> frame(std::size_t(options.rows) * options.columns);
   std::size_t i = 0;
   double coverage = 0.0;
@@ -87,6 +90,7 @@ void run_frames(benchmark::State& state, double rotation_deg, const ProbeOptions
 void BM_SlicerTransverse(benchmark::State& state) { run_frames(state, 0.0, ProbeOptions{}); }
 void BM_SlicerOblique45(benchmark::State& state) { run_frames(state, 45.0, ProbeOptions{}); }
 void BM_SlicerLongitudinal(benchmark::State& state) { run_frames(state, 90.0, ProbeOptions{}); }
+void BM_SlicerTilted(benchmark::State& state) { run_frames(state, 45.0, ProbeOptions{}, 10.0); }
 void BM_SlicerTransverseSlab3(benchmark::State& state) {
   ProbeOptions o;
   o.elevation_thickness_mm = 1.0;
@@ -124,6 +128,7 @@ void BM_SlicerBatch(benchmark::State& state) {
 BENCHMARK(BM_SlicerTransverse)->Unit(benchmark::kMicrosecond);
 BENCHMARK(BM_SlicerOblique45)->Unit(benchmark::kMicrosecond);
 BENCHMARK(BM_SlicerLongitudinal)->Unit(benchmark::kMicrosecond);
+BENCHMARK(BM_SlicerTilted)->Unit(benchmark::kMicrosecond);
 BENCHMARK(BM_SlicerTransverseSlab3)->Unit(benchmark::kMicrosecond);
 BENCHMARK(BM_SlicerLabels)->Arg(0)->Arg(45)->Unit(benchmark::kMicrosecond);
 BENCHMARK(BM_SlicerBatch)->Arg(1)->Arg(2)->Unit(benchmark::kMillisecond)->UseRealTime();

@@ -5,12 +5,16 @@
 //  - the in-volume column interval of a row is solved analytically per axis and then made exact
 //    against the very float expression the inner loops use, so inner loops carry no bounds checks
 //    (an index is inside when 0 <= index <= size - 1 on every axis, as Geometry::contains_index);
-//  - general (oblique) planes: a vectorisable pass computes voxel offsets and fractions for the row,
-//    then a scalar pass gathers the 8 corners;
-//  - axis-aligned planes (transverse and longitudinal poses in the phantom frame) are separable:
-//    per row, the two lines of voxels along the column axis are blended over the row and plane axes
-//    once (contiguous and vectorisable for the transverse view), then each pixel interpolates
-//    between two entries of that line with per-column weights computed once per frame.
+//  - rows along one index axis (every probe_pose in the phantom frame: depth = world y = index j, at
+//    any rotation about the depth axis) make the frame separable: the column positions in the other
+//    two axes are computed once per frame; each voxel line j is sampled once into Q_j (for the
+//    transverse view from one contiguous, vectorised blend of two voxel rows); each image row is
+//    then a contiguous, vectorised blend of two Q lines written straight to the frame. Voxel lines
+//    walked with a stride or diagonally are software-prefetched a few lines ahead;
+//  - general planes (tilted probes): a vectorisable pass computes voxel offsets and fractions for
+//    the row, then a scalar pass gathers the 8 corners.
+// The vectorised loops are plain C++ that GCC vectorises at -O3 (Release) with baseline SSE2
+// (checked with -fopt-info-vec); the gathers are scalar.
 #include <algorithm>
 #include <cmath>
 #include <cstdint>
@@ -182,7 +186,7 @@ void row_interval(const Row& row, const Grid& g, int columns, int& lo, int& hi) 
 
 // Per-row scratch, sized once per call (calls may run concurrently, so nothing is shared).
 struct Scratch {
-  std::vector<float> acc, fx, fy, fz, line;
+  std::vector<float> acc, fx, fy, fz;
   std::vector<std::int32_t> offset;
   explicit Scratch(int columns) : acc(columns), fx(columns), fy(columns), fz(columns), offset(columns) {}
 };
