@@ -5,6 +5,7 @@
 #include <torch/torch.h>
 #include <unistd.h>
 
+#include <cstdlib>
 #include <filesystem>
 #include <fstream>
 
@@ -52,8 +53,16 @@ const TensorMap& state() {
   return m;
 }
 
+// RAGRUSS_BENCH_CHECKPOINT_DIR (set by load_vs_python.sh) points at model.safetensors and
+// pytorch_model.bin written by Python, so both sides read the same files.
+fs::path external_file(const char* name) {
+  const char* dir = std::getenv("RAGRUSS_BENCH_CHECKPOINT_DIR");
+  return dir && *dir ? fs::path(dir) / name : fs::path();
+}
+
 const fs::path& safetensors_file() {
   static const fs::path p = [] {
+    if (fs::path e = external_file("model.safetensors"); !e.empty()) return e;
     const fs::path f = bench_dir() / "model.safetensors";
     write_safetensors(f, state());
     return f;
@@ -63,6 +72,7 @@ const fs::path& safetensors_file() {
 
 const fs::path& bin_file() {
   static const fs::path p = [] {
+    if (fs::path e = external_file("pytorch_model.bin"); !e.empty()) return e;
     // torch::pickle_save writes the zip layout torch.save uses, with a plain dict.
     c10::Dict<std::string, at::Tensor> dict;
     for (const auto& [k, v] : state()) dict.insert(k, v);

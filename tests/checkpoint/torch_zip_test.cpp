@@ -322,6 +322,42 @@ TEST(TorchZip, ReadsTorchPickleSaveOutput) {
   for (const auto& item : dict) EXPECT_TRUE(torch::equal(m.at(item.key()), item.value())) << item.key();
 }
 
+// Random byte mutations of a whole small zip (headers, directory, records): load or Error, never a crash.
+TEST(TorchZip, FuzzedZipsNeverCrash) {
+  c10::Dict<std::string, at::Tensor> dict;
+  dict.insert("w", torch::arange(6, torch::kFloat).reshape({2, 3}));
+  dict.insert("b", torch::ones({2}, torch::kBFloat16));
+  const std::vector<char> seed = torch::pickle_save(dict);
+  const std::string original(seed.begin(), seed.end());
+  test::TempDir dir;
+  const fs::path path = dir / "m.bin";
+  Rng rng(42, {3});
+  int loaded = 0, rejected = 0;
+  const int trials = 400;
+  for (int trial = 0; trial < trials; ++trial) {
+    std::string bytes = original;
+    const int edits = 1 + static_cast<int>(rng.uniform_int(3));
+    for (int e = 0; e < edits; ++e) {
+      const std::size_t pos = rng.uniform_int(bytes.size());
+      if (rng.bernoulli(0.8)) {
+        bytes[pos] = static_cast<char>(rng.uniform_int(256));
+      } else {
+        bytes.resize(std::max<std::size_t>(4, pos));
+      }
+    }
+    test::write_text(path, bytes);
+    try {
+      const TensorMap m = read_torch_zip(path);
+      for (const auto& [n, t] : m) (void)t.sum().item<double>();
+      ++loaded;
+    } catch (const Error&) {
+      ++rejected;
+    }
+  }
+  EXPECT_GT(rejected, 0);
+  EXPECT_EQ(loaded + rejected, trials);
+}
+
 TEST(TorchZip, NonZipAndTruncatedFilesAreRejected) {
   test::TempDir dir;
   test::write_text(dir / "text.bin", "hello world");

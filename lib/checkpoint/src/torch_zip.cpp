@@ -69,6 +69,9 @@ TensorMap read_torch_zip(const fs::path& path) {
       return unpickle_state_dict(bytes, loader, "data.pkl");
     } catch (const c10::Error& e) {
       RAGRUSS_FAIL("not a readable torch.save zip: " << first_line(e.what_without_backtrace()));
+    } catch (const std::bad_alloc&) {
+      // A zip entry can claim any uncompressed size; the reader allocates it before reading.
+      RAGRUSS_FAIL("not enough memory for a record of this zip (corrupt or hostile size?)");
     }
   });
 }
