@@ -4,3 +4,5 @@ if(TARGET ragruss_phantom)
   ragruss_add_test(dataset_pipeline_test SOURCES pipeline_test.cpp
     DEPS ragruss::dataset ragruss::demo ragruss::phantom ragruss::workflow ragruss::volume)
 endif()
+# Through the ragruss binary (run via ctest, which points RAGRUSS_BINARY at it).
+ragruss_add_test(dataset_cli_test SOURCES cli_test.cpp DEPS ragruss::core)
