@@ -191,8 +191,9 @@ struct Scratch {
   explicit Scratch(int columns) : acc(columns), fx(columns), fy(columns), fz(columns), offset(columns) {}
 };
 
-// General plane: acc[c] += trilinear sample for c in [lo, hi).
-void trilinear_row(const Grid& g, const Row& row, int lo, int hi, Scratch& s) {
+// General plane: acc[c] += trilinear sample for c in [lo, hi). `ahead` is the voxel offset of the
+// same pixels a few rows further down (prefetched: a tilted plane walks the volume diagonally).
+void trilinear_row(const Grid& g, const Row& row, int lo, int hi, std::ptrdiff_t ahead, Scratch& s) {
   const float bx = row.base[0], by = row.base[1], bz = row.base[2];
   const float dx = row.step[0], dy = row.step[1], dz = row.step[2];
   const int mx = g.max_corner[0], my = g.max_corner[1], mz = g.max_corner[2];
@@ -217,6 +218,17 @@ void trilinear_row(const Grid& g, const Row& row, int lo, int hi, Scratch& s) {
   // Pass 2: gather the 8 corners and interpolate along x, then y, then z.
   const std::uint8_t* data = g.data;
   const std::int32_t ox = g.step[0], oy = g.step[1], oz = g.step[2];
+  if (ahead != 0) {
+    // Addresses only: prefetching never faults, even past the volume's ends.
+    const std::uintptr_t first = reinterpret_cast<std::uintptr_t>(data) + ahead;
+    for (int c = lo; c < hi; ++c) {
+      const std::uintptr_t p = first + off[c];
+      __builtin_prefetch(reinterpret_cast<const void*>(p));
+      __builtin_prefetch(reinterpret_cast<const void*>(p + oy));
+      __builtin_prefetch(reinterpret_cast<const void*>(p + oz));
+      __builtin_prefetch(reinterpret_cast<const void*>(p + oy + oz));
+    }
+  }
   float* __restrict acc = s.acc.data();
   for (int c = lo; c < hi; ++c) {
     const std::uint8_t* p = data + off[c];
@@ -499,13 +511,18 @@ double render_rows(const Grid& g, const ProbeOptions& o, const Eigen::Isometry3d
       }
     }
   } else {
+    const int prefetch_rows = 2;  // about two rows of work ahead
+    const Eigen::Vector3d dv = f.planes[0].dv * prefetch_rows;
+    const std::ptrdiff_t ahead = std::ptrdiff_t(std::lround(dv[0])) * g.stride[0] +
+                                 std::ptrdiff_t(std::lround(dv[1])) * g.stride[1] +
+                                 std::ptrdiff_t(std::lround(dv[2])) * g.stride[2];
     for (int r = 0; r < o.rows; ++r) {
       std::fill(s.acc.begin(), s.acc.end(), 0.0f);
       for (const Plane& p : f.planes) {
         const Row row = make_row(p, r);
         int lo = 0, hi = 0;
         row_interval(row, g, o.columns, lo, hi);
-        if (lo < hi) trilinear_row(g, row, lo, hi, s);
+        if (lo < hi) trilinear_row(g, row, lo, hi, ahead, s);
         inside_samples += hi - lo;
       }
       sink.emit(r, s.acc.data());
