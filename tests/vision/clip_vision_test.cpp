@@ -250,6 +250,21 @@ TEST(ClipVision, RandomEncoderIsSeededAndHasHfNames) {
   EXPECT_EQ(state.count("embeddings.patch_embedding.bias"), 0u);
 }
 
+TEST(ClipVision, TokensCanFeedTrainingCode) {
+  VisionConfig c;
+  c.hidden_size = 32;
+  c.intermediate_size = 64;
+  c.num_hidden_layers = 1;
+  c.num_attention_heads = 2;
+  const EncodedImages e = VisionEncoder::random(c, 1).encode(at::randn({3, 3, 224, 224}));
+  EXPECT_FALSE(e.cls.is_inference());
+  EXPECT_TRUE(e.cls.is_contiguous());
+  EXPECT_TRUE(e.patches.is_contiguous());
+  const at::Tensor w = at::randn({4, 32}).requires_grad_(true);
+  at::linear(e.cls, w).sum().backward();  // saving an inference tensor for backward would throw
+  EXPECT_TRUE(w.grad().defined());
+}
+
 TEST(ClipVision, WrongPixelShapeIsAClearError) {
   VisionConfig c;
   c.hidden_size = 32;

@@ -105,21 +105,25 @@ EncodedImages VisionEncoder::encode(const at::Tensor& pixels, int layer) const {
   const int64_t n = pixels.size(0);
   const int64_t batch = impl_->options.batch_size;
   std::vector<at::Tensor> cls, patches;
-  // Pure inference: no autograd graph, no version counters.
-  c10::InferenceMode inference;
-  for (int64_t start = 0; start < n; start += batch) {
-    const int64_t len = std::min(batch, n - start);
-    const at::Tensor h = impl_->model->hidden_state(pixels.narrow(0, start, len), layer);  // (b, 1 + P, D)
-    cls.push_back(h.select(1, 0).to(at::kFloat).contiguous());
-    patches.push_back(h.narrow(1, 1, c.num_patches()).to(at::kFloat).contiguous());
+  {
+    // Pure inference: no autograd graph, no version counters.
+    c10::InferenceMode inference;
+    for (int64_t start = 0; start < n; start += batch) {
+      const int64_t len = std::min(batch, n - start);
+      const at::Tensor h = impl_->model->hidden_state(pixels.narrow(0, start, len), layer);  // (b, 1 + P, D)
+      cls.push_back(h.select(1, 0));
+      patches.push_back(h.narrow(1, 1, c.num_patches()));
+    }
   }
+  // Concatenated outside inference mode: ordinary tensors, usable as inputs of code that trains
+  // (inference tensors cannot be saved for backward).
   EncodedImages out;
   if (cls.empty()) {
     out.cls = at::empty({0, c.hidden_size}, at::kFloat);
     out.patches = at::empty({0, c.num_patches(), c.hidden_size}, at::kFloat);
   } else {
-    out.cls = cls.size() == 1 ? cls[0] : at::cat(cls, 0);
-    out.patches = patches.size() == 1 ? patches[0] : at::cat(patches, 0);
+    out.cls = at::cat(cls, 0).to(at::kFloat);
+    out.patches = at::cat(patches, 0).to(at::kFloat);
   }
   return out;
 }
