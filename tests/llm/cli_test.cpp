@@ -1,4 +1,5 @@
 // `ragruss tokenize` and `ragruss generate` end to end.
+#include <ATen/ATen.h>
 #include <gtest/gtest.h>
 
 #include "ragruss/checkpoint/checkpoint.h"

@@ -260,3 +260,26 @@ TEST(Llama, CausalLmLossIgnoresLabels) {
 
 }  // namespace
 }  // namespace ragruss::llm
+
+namespace ragruss::llm {
+namespace {
+
+TEST(LlamaConfigYaml, ShippedTinyConfigLoads) {
+  const auto file = ragruss::test::source_dir() / "configs" / "models" / "llm_tiny.yaml";
+  LlamaConfig c = config::load<LlamaConfig>(file);
+  EXPECT_EQ(c.hidden_size, 256);
+  EXPECT_EQ(c.vocab_size, 1000);
+  // config.json round trip of the same architecture.
+  LlamaConfig back = config_from_hf_json(config_to_hf_json(c, "float32"), "export");
+  EXPECT_EQ(config::to_yaml(back).size(), config::to_yaml(c).size());
+  EXPECT_EQ(back.intermediate_size, c.intermediate_size);
+  EXPECT_EQ(back.kv_heads(), c.kv_heads());
+  // Strict: a head count that does not divide the width names the key path.
+  config::Document doc = config::load_file(file);
+  config::apply_set(doc, "num_attention_heads=5");
+  LlamaConfig bad;
+  EXPECT_THROW(config::read(doc, bad), Error);
+}
+
+}  // namespace
+}  // namespace ragruss::llm
