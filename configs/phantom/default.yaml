@@ -38,7 +38,9 @@ jugular:
   azimuth_deg: {min: -60.0, max: -25.0}           # anterolateral of the CCA
   gap_mm: {min: 0.0, max: 3.0}
   min_depth_below_fat_mm: 1.0
-  max_turn_azimuth_deg: 30.0                      # turned lateral up to this to clear the ICA/ECA
+  clearance_mm: 0.3                               # from the bulb, ICA and ECA walls
+  max_push_mm: 4.0                                # moved outward up to this to stay clear,
+  max_turn_azimuth_deg: 30.0                      # then turned lateral up to this
 thyroid:
   length_mm: {mean: 45.0, sd: 5.0}                # z
   width_mm: {mean: 17.0, sd: 3.0}                 # x
@@ -112,4 +114,5 @@ waypoints:
   centreline_step_mm: 1.0
 output:
   compress: true
+  compression_level: 1
   previews: true

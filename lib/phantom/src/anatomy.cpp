@@ -423,18 +423,28 @@ SubjectParameters sample_parameters(const PhantomOptions& o, std::uint64_t seed,
       b = std::max(0.2 * a, p.cca_depth_mm + cy - min_top);
       place();
     }
-    // Keep the vein clear of the ICA and ECA up to the top of the volume (a variant ECA runs
-    // anterolaterally, where the vein is): turn it further lateral/posterior while they would touch.
+    // Keep the vein clear of the bulb, the ICA and the ECA up to the top of the volume: first move
+    // it outward along its azimuth (the bulb dilates into a small gap), then, where a branch crosses
+    // its place (a variant ECA runs anterolaterally), turn it lateral/posterior.
     auto collides = [&] {
       const double wall = p.intima_media_mm + p.adventitia_mm, r0 = p.cca_diameter_mm / 2;
+      const double z_bulb = p.flow_divider_z_mm - p.bulb_start_below_fd_mm;
       const double s_top = p.flow_divider_z_mm + o.grid.above_fd_mm - p.branch_point_z_mm;
       const double ux = std::cos(deg2rad(p.ica_azimuth_deg)), uy = std::sin(deg2rad(p.ica_azimuth_deg));
-      const double ea = a + 0.5, eb = b + 0.5;
-      for (int q = 1; q <= 4; ++q) {
-        const double s = s_top * q / 4;
-        const double oi = branch_offset(s, std::tan(deg2rad(p.ica_angle_deg)), o.vessels.branch_curve_mm);
-        const double oe = branch_offset(s, std::tan(deg2rad(p.eca_angle_deg)), o.vessels.branch_curve_mm);
-        const Circle branches[2] = {{ux * oi, uy * oi, r0 * p.bulb_max_ratio + wall}, {-ux * oe, -uy * oe, r0 + wall}};
+      const double tan_i = std::tan(deg2rad(p.ica_angle_deg)), tan_e = std::tan(deg2rad(p.eca_angle_deg));
+      const double ea = a + j.clearance_mm, eb = b + j.clearance_mm;
+      const int samples = 24;
+      for (int q = 0; q <= samples; ++q) {
+        // Below the branch point: the dilating CCA; above: the two branches.
+        const double z = q < samples / 4 ? z_bulb + (p.branch_point_z_mm - z_bulb) * q / (samples / 4)
+                                         : p.branch_point_z_mm + s_top * (q - samples / 4) / (samples - samples / 4);
+        const double s = std::max(0.0, z - p.branch_point_z_mm);
+        const double bulb = bulb_factor_of(p, o.vessels.bulb_peak_fraction, z);
+        const Radii r = branch_radii(r0, r0 * p.ica_diameter_ratio, r0 * p.eca_diameter_ratio, bulb, s,
+                                     o.vessels.branch_blend_mm);
+        const double oi = branch_offset(s, tan_i, o.vessels.branch_curve_mm);
+        const double oe = branch_offset(s, tan_e, o.vessels.branch_curve_mm);
+        const Circle branches[2] = {{ux * oi, uy * oi, r.ica + wall}, {-ux * oe, -uy * oe, r.eca + wall}};
         for (const Circle& c : branches)
           for (int t = 0; t < 16; ++t) {
             const double px = c.cx + c.r * std::cos(t * kPi / 8) - cx, py = c.cy + c.r * std::sin(t * kPi / 8) - cy;
@@ -443,11 +453,26 @@ SubjectParameters sample_parameters(const PhantomOptions& o, std::uint64_t seed,
       }
       return false;
     };
+    // Moving outward along an anterior azimuth lifts the vein: it may not rise above where the
+    // fat rule put it.
+    const double top_floor = std::min(min_top, p.cca_depth_mm + cy - b);
+    auto fits = [&] { return p.cca_depth_mm + cy - b >= top_floor - 1e-9 && !collides(); };
+    const double gap = p.ijv_gap_mm;
     const double az_limit = std::max(az, j.max_turn_azimuth_deg);
-    while (collides() && az < az_limit) {
+    bool clear = fits();
+    while (!clear) {
+      for (double extra = 0.25; extra <= j.max_push_mm + 1e-9 && !clear; extra += 0.25) {
+        p.ijv_gap_mm = gap + extra;
+        place();
+        clear = fits();
+      }
+      if (clear || az >= az_limit) break;
+      p.ijv_gap_mm = gap;
       az = std::min(az + 1.0, az_limit);
       place();
+      clear = fits();
     }
+    p.ijv_gap_mm = gap;  // the sampled gap; the centre below is where the vein was placed
     p.ijv_centre_dx_mm = cx;
     p.ijv_centre_dy_mm = cy;
     p.ijv_height_mm = 2 * b;

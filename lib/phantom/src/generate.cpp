@@ -360,7 +360,9 @@ void compute_annotation(const PhantomOptions& o, const detail::Anatomy& anatomy,
   for (int s = 0; s < 8; ++s) {
     volume::Waypoint wp;
     wp.stage = wf.stage(s + 1).name;
-    wp.position_mm = {stats[ks[s]].centroid_x, 0.0, z_of(ks[s])};
+    // Rounded to 1 nm so the annotation reads cleanly; nearest-neighbour lookups are unaffected.
+    auto tidy = [](double v) { return std::round(v * 1e6) / 1e6; };
+    wp.position_mm = {tidy(stats[ks[s]].centroid_x), 0.0, tidy(z_of(ks[s]))};
     wp.rotation_deg = s == 7 ? 90.0 : 0.0;
     a.waypoints.push_back(wp);
   }

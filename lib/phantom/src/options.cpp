@@ -52,6 +52,8 @@ void JugularOptions::fields(V& v) {
   v("azimuth_deg", azimuth_deg);
   v("gap_mm", gap_mm);
   v("min_depth_below_fat_mm", min_depth_below_fat_mm, c::non_negative());
+  v("clearance_mm", clearance_mm, c::non_negative());
+  v("max_push_mm", max_push_mm, c::between(0.0, 50.0));
   v("max_turn_azimuth_deg", max_turn_azimuth_deg, c::between(-90.0, 90.0));
 }
 
@@ -144,6 +146,7 @@ void WaypointOptions::fields(V& v) {
 template <class V>
 void OutputOptions::fields(V& v) {
   v("compress", compress);
+  v("compression_level", compression_level, c::between(1, 9));
   v("previews", previews);
 }
 

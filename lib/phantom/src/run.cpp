@@ -58,6 +58,7 @@ void write_subject(const fs::path& dir, const GeneratedSubject& subject, const P
     ensure_output_dir(dir);
     volume::WriteOptions w;
     w.compress = options.output.compress;
+    w.compression_level = options.output.compression_level;
     volume::write_volume(dir / "volume.mha", subject.image, w);
     volume::write_volume(dir / "labels.mha", subject.labels, w);
     volume::write_annotation(dir / "annotation.yaml", subject.annotation);

@@ -79,7 +79,9 @@ struct JugularOptions {
   Uniform azimuth_deg{-60.0, -25.0}; // direction from the CCA axis: 0 = lateral, -90 = anterior
   Uniform gap_mm{0.0, 3.0};          // gap between the CCA adventitia and the IJV, mm
   double min_depth_below_fat_mm = 1.0;  // the IJV stays this far below the fat layer, mm
-  double max_turn_azimuth_deg = 30.0;   // turned up to this azimuth to clear the ICA/ECA, degrees
+  double clearance_mm = 0.3;            // the IJV keeps this far from the bulb, ICA and ECA walls, mm
+  double max_push_mm = 4.0;             // moved outward up to this to stay clear, mm
+  double max_turn_azimuth_deg = 30.0;   // then turned up to this azimuth, degrees
   template <class V>
   void fields(V& v);
 };
@@ -178,7 +180,8 @@ struct WaypointOptions {
 };
 
 struct OutputOptions {
-  bool compress = true;   // zlib MetaImage volumes
+  bool compress = true;        // zlib MetaImage volumes
+  int compression_level = 1;   // zlib level, [1, 9]: speckle hardly compresses, so favour speed
   bool previews = true;   // preview/stage_<n>.png per subject
   template <class V>
   void fields(V& v);
