@@ -1,7 +1,6 @@
 // The `ragruss dataset` step (files and manifest) and the LLaVA export.
 #include <algorithm>
 #include <map>
-#include <mutex>
 #include <opencv2/core.hpp>
 #include <opencv2/imgcodecs.hpp>
 
@@ -52,7 +51,7 @@ void write_root_attributes(demo::h5::File& f, const char* format, int version, c
 
 // The frame store: every frame referenced by a window, once; images copied chunk by chunk.
 void write_frame_store(const fs::path& path, const DatasetIndex& idx, const std::vector<fs::path>& sources, int rows,
-                       int columns, int deflate_level, int threads) {
+                       int columns, int deflate_level) {
   write_atomically(path, [&](const fs::path& tmp) {
     demo::h5::File f = demo::h5::File::create(tmp);
     write_root_attributes(f, kFrameStoreFormat, kFrameStoreFormatVersion, idx);
@@ -89,7 +88,6 @@ void write_frame_store(const fs::path& path, const DatasetIndex& idx, const std:
       i = end;
     }
     progress.finish();
-    (void)threads;
     auto col = [&](auto get, auto tag) {
       using T = decltype(tag);
       std::vector<T> v;
@@ -225,7 +223,7 @@ DatasetCounts run_dataset(const RunOptions& o) {
   manifest.add_input(o.demos_dir / "manifest.json");
   for (const auto& f : sorted_sources) manifest.add_input(f);
 
-  write_frame_store(o.out_dir / "frames.h5", idx, sorted_sources, rows, columns, recipe.deflate_level, o.threads);
+  write_frame_store(o.out_dir / "frames.h5", idx, sorted_sources, rows, columns, recipe.deflate_level);
   write_dataset_a(o.out_dir / "a.h5", idx);
 
   // Datasets B (every frame) and C (every window), per split.

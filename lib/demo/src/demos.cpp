@@ -1,7 +1,6 @@
 // The `ragruss demos` step: every subject's demonstrations, plots, summary and manifest.
 #include <algorithm>
 #include <cmath>
-#include <mutex>
 #include <opencv2/core.hpp>
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>

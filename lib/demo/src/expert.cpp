@@ -2,7 +2,6 @@
 
 #include <algorithm>
 #include <cmath>
-#include <mutex>
 
 #include "ragruss/core/config.h"
 #include "ragruss/core/error.h"

@@ -339,7 +339,6 @@ Dataset File::create_dataset(const std::string& name, DType dtype, const std::ve
   Id space(H5Screate_simple(static_cast<int>(dims.size()), dims.data(), nullptr), H5Sclose);
   Id dcpl = untimed(H5P_DATASET_CREATE);
   bool one_row = false;
-  std::uint64_t rows = shape[0];
   // HDF5 refuses chunked layouts for zero-sized dimensions without an unlimited maximum; an empty
   // table is stored contiguous.
   std::uint64_t total = 1;
@@ -356,7 +355,6 @@ Dataset File::create_dataset(const std::string& name, DType dtype, const std::ve
   } else {
     RAGRUSS_CHECK(options.deflate_level == 0 || total == 0, where << ": compression needs a chunk shape");
   }
-  (void)rows;
   Dataset d;
   d.id_ = H5Dcreate2(id_, name.c_str(), native_type(dtype), space.get(), H5P_DEFAULT, dcpl.get(), H5P_DEFAULT);
   RAGRUSS_CHECK(d.id_ >= 0, where << ": cannot create dataset");

@@ -89,7 +89,8 @@ struct PlannedStep {
 };
 
 // A complete expert trajectory (forward, return, rotation, longitudinal) with perturbations drawn
-// from `rng`-independent per-(seed, subject, scan) streams: the same arguments give the same steps.
+// from Rng(seed, {subject_index, scan_index}): the same arguments give the same steps, whatever the
+// thread or call order.
 std::vector<PlannedStep> plan_complete_scan(const LumenTrack& track, const StageRegions& regions,
                                             const workflow::Workflow& wf, const ExpertOptions& options,
                                             std::uint64_t seed, std::uint64_t subject_index, std::uint64_t scan_index);
