@@ -81,6 +81,7 @@ int main(int argc, char** argv) {
   for (const char* p : {"fp32", "bf16"})
     benchmark::RegisterBenchmark((std::string("BM_VitB32/") + p).c_str(), BM_Vit, std::string(p))
         ->Unit(benchmark::kMillisecond)
+        ->MeasureProcessCPUTime()  // all threads' CPU time: comparable when the machine is shared
         ->UseRealTime()
         ->MinTime(5.0);
   int n = static_cast<int>(rest.size());

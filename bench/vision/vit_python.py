@@ -57,14 +57,15 @@ class Vit(nn.Module):
 
 
 def time_forward(model, x, layers=RUN_LAYERS, min_time=MIN_TIME_S):
+    """(wall s, process CPU s) per forward pass."""
     model(x, layers)  # warm-up
-    n, start = 0, time.perf_counter()
+    n, start, cpu_start = 0, time.perf_counter(), time.process_time()
     while True:
         model(x, layers)
         n += 1
         elapsed = time.perf_counter() - start
         if elapsed >= min_time:
-            return elapsed / n
+            return elapsed / n, (time.process_time() - cpu_start) / n
 
 
 def bf16_gemm_gflops():
@@ -81,27 +82,34 @@ rows = {}
 with torch.inference_mode():
     model = Vit().eval()
     x = torch.randn(batch, 3, IMAGE, IMAGE)
-    rows["fp32"] = (batch / time_forward(model, x), "")
+    wall, cpu = time_forward(model, x)
+    rows["fp32"] = (batch / wall, cpu / batch, "")
     model = model.to(torch.bfloat16)
     if bf16_gemm_gflops() > 5.0:
-        rows["bf16"] = (batch / time_forward(model, x.to(torch.bfloat16)), "")
+        wall, cpu = time_forward(model, x.to(torch.bfloat16))
+        rows["bf16"] = (batch / wall, cpu / batch, "")
     else:
         # libtorch's bf16 GEMM is a scalar fallback on this CPU (no AVX512): a full batch would take
         # minutes. Time a 2-image batch through 0 and 1 layers and extrapolate to RUN_LAYERS.
         xs = x[:2].to(torch.bfloat16)
-        t0 = time_forward(model, xs, 0, 1.0)
-        t1 = time_forward(model, xs, 1, 1.0)
-        rows["bf16"] = (2 / (t0 + RUN_LAYERS * (t1 - t0)), "extrapolated: 2 images, 1 layer")
+        w0, c0 = time_forward(model, xs, 0, 1.0)
+        w1, c1 = time_forward(model, xs, 1, 1.0)
+        rows["bf16"] = (2 / (w0 + RUN_LAYERS * (w1 - w0)), (c0 + RUN_LAYERS * (c1 - c0)) / 2,
+                        "extrapolated: 2 images, 1 layer")
 
 ours = {}
 with open(ours_json) as f:
     for b in json.load(f)["benchmarks"]:
         precision = b["name"].split("/")[1]
-        ours[precision] = (b["items_per_second"], b.get("label", ""))
+        # cpu_time: process CPU time per iteration (all threads), in the benchmark's time unit (ms).
+        ours[precision] = (b["items_per_second"], b["cpu_time"] / 1000.0 / batch, b.get("label", ""))
 
-print(f"ViT-B/32 to hidden_states[-2], batch {batch}, {threads} threads, images/s")
-print(f"{'precision':<10} {'ragruss (C++)':>14} {'PyTorch (Python)':>17}  ratio   notes")
+print(f"ViT-B/32 to hidden_states[-2], batch {batch}, {threads} threads")
+print("images/s (wall clock) and CPU seconds per image (all threads; fairer when the machine is shared)")
+print(f"{'precision':<10} {'C++ img/s':>10} {'Python img/s':>13} {'ratio':>6} {'C++ CPU s/img':>14} "
+      f"{'Python CPU s/img':>17} {'ratio':>6}  notes")
 for p in ("fp32", "bf16"):
-    c = ours.get(p, (float("nan"), ""))
+    c = ours.get(p, (float("nan"), float("nan"), ""))
     py = rows[p]
-    print(f"{p:<10} {c[0]:>14.2f} {py[0]:>17.2f}  {c[0] / py[0]:5.2f}x  C++: {c[1]}; Python: {py[1] or 'full batch'}")
+    print(f"{p:<10} {c[0]:>10.2f} {py[0]:>13.2f} {c[0] / py[0]:>5.2f}x {c[1]:>14.3f} {py[1]:>17.3f} "
+          f"{py[1] / c[1]:>5.2f}x  C++: {c[2]}; Python: {py[2] or 'full batch'}")
