@@ -1,7 +1,9 @@
 // The ragruss executable as a user meets it: help, version, and one clear line for bad input.
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <regex>
+#include <sstream>
 
 #include "support/test_support.h"
 
@@ -30,7 +32,8 @@ TEST(Cli, HelpListsEverySubcommandWithAPurpose) {
   const auto r = run_ragruss("--help");
   EXPECT_EQ(r.exit_code, 0);
   const auto names = listed_subcommands();
-  for (const char* expected : {"info"}) {
+  for (const char* expected : {"phantom", "slice", "demos", "dataset", "pretrain-encoder", "features", "encode",
+                               "train-retriever", "eval-topk", "tokenize", "generate", "launch", "info"}) {
     EXPECT_NE(std::find(names.begin(), names.end(), expected), names.end()) << expected << " missing in\n" << r.output;
   }
   // Each subcommand's --help teaches the shared flags.
@@ -73,6 +76,51 @@ TEST(Cli, ThreadsFlagReachesTorch) {
   const auto r = run_ragruss("info --threads 2");
   EXPECT_EQ(r.exit_code, 0) << r.output;
   EXPECT_NE(r.output.find("torch intra-op threads: 2"), std::string::npos) << r.output;
+}
+
+// Config problems through a real subcommand: one line naming the file (or --set) and the key path.
+class CliConfig : public ::testing::Test {
+ protected:
+  test::TempDir dir;
+  test::CommandResult phantom(const std::string& extra) {
+    return run_ragruss("phantom --subjects 1 --preset fast --out " + (dir / "out").string() + " " + extra);
+  }
+  static void expect_one_line(const test::CommandResult& r, const std::string& needle) {
+    EXPECT_NE(r.exit_code, 0) << r.output;
+    EXPECT_NE(r.output.find(needle), std::string::npos) << "expected \"" << needle << "\" in:\n" << r.output;
+    EXPECT_EQ(std::count(r.output.begin(), r.output.end(), '\n'), 1) << r.output;
+  }
+};
+
+TEST_F(CliConfig, MalformedYaml) {
+  test::write_text(dir / "bad.yaml", "anatomy: [1, 2\n");
+  expect_one_line(phantom("--config " + (dir / "bad.yaml").string()), "bad.yaml: malformed YAML at line");
+}
+
+TEST_F(CliConfig, UnknownKeyNamesFileAndPath) {
+  test::write_text(dir / "typo.yaml", "no_such_option: 3\n");
+  expect_one_line(phantom("--config " + (dir / "typo.yaml").string()), "typo.yaml: no_such_option: unknown key");
+}
+
+TEST_F(CliConfig, WrongTypeFromSet) {
+  expect_one_line(phantom("--set grid.spacing_mm=deep"),
+                  "--set grid.spacing_mm=deep: grid.spacing_mm: expected a number, got \"deep\"");
+  expect_one_line(phantom("--set grid.spacing_mm=-1"), "grid.spacing_mm: value -1 is out of range");
+}
+
+TEST_F(CliConfig, BadSetSyntax) { expect_one_line(phantom("--set novalue"), "expected key.path=value"); }
+
+TEST_F(CliConfig, OutputFolderNotWritable) {
+  test::write_text(dir / "file", "x");
+  const auto r = run_ragruss("phantom --subjects 1 --preset fast --out " + (dir / "file").string() + "/sub");
+  EXPECT_NE(r.exit_code, 0) << r.output;
+  EXPECT_EQ(std::count(r.output.begin(), r.output.end(), '\n'), 1) << r.output;
+}
+
+TEST_F(CliConfig, UnreadableConfigFile) {
+  const auto r = phantom("--config " + (dir / "missing.yaml").string());
+  EXPECT_NE(r.exit_code, 0);
+  EXPECT_NE(r.output.find("missing.yaml"), std::string::npos) << r.output;
 }
 
 }  // namespace

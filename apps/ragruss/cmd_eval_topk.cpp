@@ -1,0 +1,45 @@
+// `ragruss eval-topk`: the paper's retrieval table (Top@k per stage, test subjects vs training database).
+#include <iostream>
+
+#include "cli.h"
+#include "ragruss/core/manifest.h"
+#include "ragruss/rag/pipeline.h"
+
+namespace {
+
+struct Args {
+  std::string retriever, dataset, features, workflow;
+  int k = 2;
+};
+
+void setup(ragruss::app::Command& cmd) {
+  static Args args;
+  cmd.app->add_option("--retriever", args.retriever, "train-retriever output folder")->required()->check(CLI::ExistingDirectory);
+  cmd.app->add_option("--dataset", args.dataset, "dataset folder (a.h5: its test split gives the queries)")
+      ->required()
+      ->check(CLI::ExistingDirectory);
+  cmd.app->add_option("--features", args.features, "features.h5 of that dataset")->required()->check(CLI::ExistingFile);
+  cmd.app->add_option("-k,--top-k", args.k, "report Top@1 .. Top@k")->capture_default_str()->check(CLI::PositiveNumber);
+  cmd.app->add_option("--workflow", args.workflow, "workflow file (default: configs/workflow/carotid.yaml)");
+  cmd.add_out("output folder: topk.md, topk.json, confusion.csv");
+  cmd.run = [&cmd] {
+    ragruss::rag::EvalTopkRequest r{args.retriever, args.dataset, args.features, cmd.common.out, args.k, args.workflow};
+    ragruss::RunManifest manifest("eval-topk", r.out_dir, 0);
+    YAML::Node cfg;
+    cfg["k"] = args.k;
+    manifest.write_config(cfg);
+    const auto report = ragruss::rag::run_eval_topk(r);
+    manifest.add_input(std::filesystem::path(args.retriever) / "retriever.safetensors");
+    manifest.add_input(std::filesystem::path(args.dataset) / "a.h5");
+    manifest.add_output(r.out_dir / "topk.json");
+    manifest.add_output(r.out_dir / "topk.md");
+    manifest.add_output(r.out_dir / "confusion.csv");
+    manifest.info() = report.to_json();
+    manifest.finish();
+    std::cout << report.to_markdown("Retrieval Top@k");
+  };
+}
+
+const ragruss::app::Registration reg{"eval-topk", "retrieval Top@k per stage on test subjects (the paper's table)", setup, 55};
+
+}  // namespace

@@ -1,0 +1,48 @@
+// `ragruss features`: frozen CLIP ViT features (CLS + patch tokens) for every frame of a dataset.
+#include <algorithm>
+#include <iostream>
+#include <memory>
+
+#include "cli.h"
+#include "ragruss/core/config.h"
+#include "ragruss/core/manifest.h"
+#include "ragruss/features/features.h"
+
+namespace {
+
+struct Args {
+  std::string dataset, encoder;
+};
+
+void setup(ragruss::app::Command& cmd) {
+  static Args args;
+  cmd.app->add_option("--dataset", args.dataset, "dataset folder (holds frames.h5)")->required()->check(CLI::ExistingDirectory);
+  cmd.app->add_option("--encoder", args.encoder,
+                      "Hugging Face CLIP folder (CLIPVisionModel or a full CLIPModel such as PubMedCLIP), or a YAML "
+                      "architecture such as configs/models/tiny.yaml (seeded random weights)")
+      ->required();
+  cmd.add_out("features file to write (features.h5); work in progress lives in <out>.parts/ and resumes");
+  cmd.app->footer("Options (--config/--set): configs/features/default.yaml");
+  cmd.run = [&cmd] {
+    ragruss::features::FeaturesRequest r;
+    r.dataset_dir = args.dataset;
+    r.encoder = args.encoder;
+    r.out_file = cmd.common.out;
+    r.options = cmd.options<ragruss::features::FeaturesOptions>();
+    const std::filesystem::path out_dir = r.out_file.has_parent_path() ? r.out_file.parent_path() : ".";
+    ragruss::RunManifest manifest("features", out_dir, r.options.seed);
+    manifest.write_config(ragruss::config::to_yaml(r.options));
+    const auto s = ragruss::features::run_features(r);
+    manifest.add_input(std::filesystem::path(args.dataset) / "frames.h5");
+    manifest.add_output(r.out_file);
+    manifest.info() = {{"frames", s.frames}, {"encoded_now", s.encoded_now}, {"dim", s.dim}, {"patches", s.patches},
+                       {"seconds", s.seconds}, {"frames_per_second", s.encoded_now / std::max(1e-9, s.seconds)}};
+    manifest.finish();
+    std::cout << "features: " << s.frames << " frames (" << s.encoded_now << " encoded now), D = " << s.dim
+              << ", P = " << s.patches << " -> " << r.out_file.string() << "\n";
+  };
+}
+
+const ragruss::app::Registration reg{"features", "encode every dataset frame with the frozen vision encoder (HDF5 cache)", setup, 40};
+
+}  // namespace

@@ -1,0 +1,45 @@
+// `ragruss pretrain-encoder`: the embedded default vision encoder (no CLIP weights available here).
+#include <iostream>
+
+#include "cli.h"
+#include "ragruss/core/config.h"
+#include "ragruss/core/manifest.h"
+#include "ragruss/features/pretrain.h"
+
+namespace {
+
+struct Args {
+  std::string dataset;
+};
+
+void setup(ragruss::app::Command& cmd) {
+  static Args args;
+  cmd.app->add_option("--dataset", args.dataset, "dataset folder (frames.h5: training-subject frames are used)")
+      ->required()
+      ->check(CLI::ExistingDirectory);
+  cmd.add_out("encoder folder to write (Hugging Face layout: config.json, model.safetensors)");
+  cmd.add_seed(0, "weights, frame sampling and batch order (overrides the config's seed)");
+  cmd.app->footer("Options (--config/--set): configs/train/encoder.yaml");
+  cmd.run = [&cmd] {
+    auto o = cmd.options<ragruss::features::PretrainEncoderOptions>();
+    if (cmd.app->count("--seed")) o.seed = cmd.common.seed;
+    ragruss::RunManifest manifest("pretrain-encoder", cmd.common.out, o.seed);
+    manifest.write_config(ragruss::config::to_yaml(o));
+    const auto r = ragruss::features::pretrain_encoder(args.dataset, cmd.common.out, o);
+    manifest.add_input(std::filesystem::path(args.dataset) / "frames.h5");
+    manifest.add_output(cmd.common.out);
+    manifest.info() = {{"train_frames", r.train_frames},
+                       {"final_loss", r.final_loss},
+                       {"linear_probe_train_accuracy", r.probe_train_accuracy},
+                       {"linear_probe_test_accuracy", r.probe_test_accuracy},
+                       {"seconds", r.seconds}};
+    manifest.finish();
+    std::cout << "pretrain-encoder: " << r.train_frames << " frames, final loss " << r.final_loss
+              << "; linear-probe stage accuracy train " << r.probe_train_accuracy << ", test subjects "
+              << r.probe_test_accuracy << " -> " << cmd.common.out << "\n";
+  };
+}
+
+const ragruss::app::Registration reg{"pretrain-encoder", "train the embedded default ViT encoder on dataset B images", setup, 35};
+
+}  // namespace

@@ -1,0 +1,8 @@
+# `ragruss features`: frozen encoder over every frame of a dataset.
+encoder:
+  precision: fp32          # fp32 | bf16
+  bf16_matmul: auto
+  layer: -2                # HF hidden_states[-2]: second-last layer, before post_layernorm
+  batch_size: 32
+shard_frames: 1024         # frames per resumable shard
+seed: 0                    # only used when --encoder names an architecture YAML (random weights)

@@ -1,0 +1,14 @@
+# `ragruss pretrain-encoder`: the embedded default vision encoder, trained when no CLIP weights are given.
+architecture: configs/models/tiny.yaml
+layer: -2                  # the hidden state the pipeline reads (features, projector)
+epochs: 2
+max_frames: 6000           # training-subject frames sampled (0 = all)
+batch_size: 64
+lr: 5.0e-4
+weight_decay: 0.05
+warmup_fraction: 0.1
+projection_dim: 128
+temperature: 0.07
+probe_frames: 3000         # linear-probe frames per split (0 = all)
+probe_steps: 300
+seed: 0

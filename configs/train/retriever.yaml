@@ -1,0 +1,19 @@
+# Retriever training (DESIGN section 7), the paper's schedule. `ragruss train-retriever --config this`.
+model:
+  input_dim: 1552          # 2 x vision width + stage embedding width (PubMedCLIP: 2 x 768 + 16)
+  hidden_dim: 512
+  blocks: 2
+  output_dim: 256
+  dropout: 0.0
+  normalize_output: true
+lr: 3.0e-6                 # AdamW
+weight_decay: 1.0e-5
+epochs: 100
+batch_size: 32
+val_batch_size: 64
+warmup_fraction: 0.1       # cosine decay after a 10 % warm-up
+margin: 0.75               # triplet margin, L2
+mining: none               # none | batch_hard | semi_hard (added to the dataset's triplets)
+checkpoint_every_steps: 500
+top_k: 2
+seed: 0

@@ -1,0 +1,20 @@
+# Retriever training for the embedded default (tiny encoder, width 256): input 2 x 256 + 16 = 528.
+# A larger learning rate and fewer epochs than the paper's, so the default pipeline trains in minutes.
+model:
+  input_dim: 528
+  hidden_dim: 512
+  blocks: 2
+  output_dim: 256
+  dropout: 0.0
+  normalize_output: true
+lr: 3.0e-4
+weight_decay: 1.0e-5
+epochs: 20
+batch_size: 32
+val_batch_size: 64
+warmup_fraction: 0.1
+margin: 0.75
+mining: none
+checkpoint_every_steps: 500
+top_k: 2
+seed: 0

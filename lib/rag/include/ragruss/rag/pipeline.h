@@ -1,0 +1,46 @@
+#pragma once
+// The retriever's pipeline steps over files: dataset A (a.h5) + features.h5 -> RetrieverData, and
+// the `train-retriever` / `eval-topk` runs with their outputs and manifests.
+#include <filesystem>
+#include <string>
+#include <vector>
+
+#include "ragruss/rag/database.h"
+#include "ragruss/rag/train_retriever.h"
+
+namespace ragruss::workflow {
+class Workflow;
+}
+
+namespace ragruss::rag {
+
+struct RetrieverSplits {
+  RetrieverData train, test;
+  std::vector<ContextItem> train_items, test_items;
+  std::vector<std::string> stage_names;
+  std::string features_encoder_id;
+};
+
+// Reads <dataset>/a.h5 and the features file; checks every frame of the dataset has features and the
+// widths agree. Row i of each split is a.h5's row i.
+RetrieverSplits load_retriever_splits(const std::filesystem::path& dataset_dir, const std::filesystem::path& features_file,
+                                      const workflow::Workflow& wf);
+
+struct TrainRetrieverRequest {
+  std::filesystem::path dataset_dir, features_file, out_dir;
+  RetrieverTrainOptions options;
+  std::filesystem::path workflow_file;  // empty = the shipped carotid workflow
+};
+// Trains (resuming when out_dir/checkpoint holds a run) and writes out_dir/database/ (the training
+// entries' embeddings and context items) plus retriever weights; returns the result.
+RetrieverTrainResult run_train_retriever(const TrainRetrieverRequest& request, train::ProcessGroup& group);
+
+struct EvalTopkRequest {
+  std::filesystem::path retriever_dir, dataset_dir, features_file, out_dir;
+  int k = 2;
+  std::filesystem::path workflow_file;
+};
+// Test-subject queries against the training database: topk.json, topk.md, confusion.csv.
+TopkReport run_eval_topk(const EvalTopkRequest& request);
+
+}  // namespace ragruss::rag

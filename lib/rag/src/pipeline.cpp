@@ -1,0 +1,160 @@
+#include "ragruss/rag/pipeline.h"
+
+#include <torch/torch.h>
+
+#include "ragruss/core/error.h"
+#include "ragruss/core/fileio.h"
+#include "ragruss/core/log.h"
+#include "ragruss/dataset/dataset.h"
+#include "ragruss/demo/h5.h"
+#include "ragruss/features/features.h"
+#include "ragruss/train/distributed.h"
+#include "ragruss/workflow/workflow.h"
+
+namespace fs = std::filesystem;
+namespace h5 = ragruss::demo::h5;
+
+namespace ragruss::rag {
+
+namespace {
+
+workflow::Workflow load_workflow(const fs::path& file) {
+  return file.empty() ? workflow::Workflow::load_default() : workflow::Workflow::load(file);
+}
+
+at::Tensor stage_embedding_table(const workflow::Workflow& wf) {
+  std::vector<float> rows;
+  for (int s = 0; s <= wf.stage_count(); ++s) {
+    const auto e = wf.embedding(s);
+    rows.insert(rows.end(), e.begin(), e.end());
+  }
+  return torch::tensor(rows).view({wf.stage_count() + 1, wf.embedding_dim()});
+}
+
+at::Tensor as_long(const std::vector<std::int32_t>& v) {
+  std::vector<std::int64_t> w(v.begin(), v.end());
+  return torch::tensor(w, torch::kLong);
+}
+
+void read_split(const h5::File& a, const std::string& group, const at::Tensor& cls, const at::Tensor& stage_table,
+                const std::vector<std::string>& subjects, RetrieverData& data, std::vector<ContextItem>& items) {
+  const auto first = a.read<std::int64_t>(group + "/first_frame");
+  const auto last = a.read<std::int64_t>(group + "/last_frame");
+  const auto prev = a.read<std::int32_t>(group + "/previous_stage");
+  const auto stage = a.read<std::int32_t>(group + "/stage");
+  const auto subject = a.read<std::int32_t>(group + "/subject");
+  const auto n = static_cast<std::int64_t>(first.size());
+  RAGRUSS_CHECK(last.size() == first.size() && prev.size() == first.size() && stage.size() == first.size() &&
+                    subject.size() == first.size(),
+                a.path().string() << ": " << group << ": tables of different lengths");
+  const auto frames = cls.size(0);
+  for (std::int64_t i = 0; i < n; ++i)
+    RAGRUSS_CHECK(first[i] >= 0 && first[i] < frames && last[i] >= 0 && last[i] < frames,
+                  "features file holds " << frames << " frames but dataset A " << group << " row " << i
+                                         << " references frame " << std::max(first[i], last[i])
+                                         << " (features computed for another dataset?)");
+  const at::Tensor f = torch::tensor(first, torch::kLong), l = torch::tensor(last, torch::kLong);
+  data.stages = as_long(stage);
+  data.subjects = as_long(subject);
+  data.inputs = n ? retriever_input(cls.index_select(0, l), cls.index_select(0, f), as_long(prev), stage_table)
+                  : torch::empty({0, 2 * cls.size(1) + stage_table.size(1)});
+  items.resize(static_cast<std::size_t>(n));
+  for (std::int64_t i = 0; i < n; ++i) {
+    auto& it = items[static_cast<std::size_t>(i)];
+    it.id = group + "_" + std::to_string(i);
+    RAGRUSS_CHECK(subject[i] >= 0 && static_cast<std::size_t>(subject[i]) < subjects.size(),
+                  a.path().string() << ": " << group << "/subject row " << i << " out of range");
+    it.subject = subjects[static_cast<std::size_t>(subject[i])];
+    it.frame_first = std::to_string(first[i]);
+    it.frame_last = std::to_string(last[i]);
+    it.prev_stage = prev[i];
+    it.stage = stage[i];
+  }
+}
+
+}  // namespace
+
+RetrieverSplits load_retriever_splits(const fs::path& dataset_dir, const fs::path& features_file, const workflow::Workflow& wf) {
+  return with_context("loading dataset A from " + dataset_dir.string(), [&] {
+    const fs::path a_path = dataset_dir / "a.h5";
+    RAGRUSS_CHECK(fs::exists(a_path), a_path.string() << ": no such file (run ragruss dataset first)");
+    auto a = h5::File::open(a_path);
+    a.require_format(dataset::kDatasetAFormat, dataset::kDatasetAFormatVersion);
+    RetrieverSplits s;
+    s.stage_names = a.attribute_strings("/", "stage_names");
+    std::vector<std::string> wf_names;
+    for (int i = 1; i <= wf.stage_count(); ++i) wf_names.push_back(wf.stage(i).name);
+    RAGRUSS_CHECK(s.stage_names == wf_names, a_path.string() << ": stage_names differ from the workflow's stages");
+    const auto subjects = a.attribute_strings("/", "subjects");
+    auto store = h5::File::open(dataset_dir / "frames.h5");
+    const auto store_frames = static_cast<std::int64_t>(store.open_dataset("images").shape().at(0));
+    const auto features = features::FeatureFile::open(features_file);
+    RAGRUSS_CHECK(features.frames() == store_frames,
+                  features_file.string() << ": holds features of " << features.frames() << " frames, the dataset has "
+                                         << store_frames << " (run ragruss features on this dataset)");
+    s.features_encoder_id = features.encoder_id();
+    const at::Tensor cls = features.cls();
+    const at::Tensor table = stage_embedding_table(wf);
+    read_split(a, "train", cls, table, subjects, s.train, s.train_items);
+    read_split(a, "test", cls, table, subjects, s.test, s.test_items);
+    std::vector<std::uint64_t> shape;
+    const auto trip = a.read<std::int64_t>("train/triplets", &shape);
+    RAGRUSS_CHECK(shape.size() == 3 && shape[0] == static_cast<std::uint64_t>(s.train.size()) && shape[2] == 2,
+                  a_path.string() << ": train/triplets: expected (W_train, K, 2)");
+    s.train.triplets = torch::tensor(trip, torch::kLong).view({static_cast<std::int64_t>(shape[0]),
+                                                               static_cast<std::int64_t>(shape[1]), 2});
+    return s;
+  });
+}
+
+RetrieverTrainResult run_train_retriever(const TrainRetrieverRequest& r, train::ProcessGroup& group) {
+  const auto wf = load_workflow(r.workflow_file);
+  auto splits = load_retriever_splits(r.dataset_dir, r.features_file, wf);
+  RAGRUSS_CHECK(splits.train.size() > 0, r.dataset_dir.string() << "/a.h5: the training split is empty");
+  const RetrieverData* val = splits.test.size() > 0 ? &splits.test : nullptr;
+  auto result = train_retriever(r.options, splits.train, val, r.out_dir, group);
+  if (group.env().is_main()) {
+    ResMlp model = load_retriever(r.out_dir);
+    const at::Tensor emb = embed_all(model, splits.train.inputs, r.options.val_batch_size);
+    ContextDatabase(emb, splits.train_items).save(r.out_dir / "database");
+    write_file_atomic(r.out_dir / "features_encoder_id.txt", splits.features_encoder_id + "\n");
+  }
+  return result;
+}
+
+TopkReport run_eval_topk(const EvalTopkRequest& r) {
+  const auto wf = load_workflow(r.workflow_file);
+  auto splits = load_retriever_splits(r.dataset_dir, r.features_file, wf);
+  RAGRUSS_CHECK(splits.test.size() > 0, r.dataset_dir.string() << "/a.h5: the test split is empty: nothing to query");
+  const fs::path id_file = r.retriever_dir / "features_encoder_id.txt";
+  if (fs::exists(id_file)) {
+    std::string id = read_text_file(id_file);
+    while (!id.empty() && (id.back() == '\n' || id.back() == '\r')) id.pop_back();
+    RAGRUSS_CHECK(id == splits.features_encoder_id,
+                  r.features_file.string() << ": features come from another encoder than the retriever was trained on");
+  }
+  ResMlp model = load_retriever(r.retriever_dir);
+  const auto db = ContextDatabase::load(r.retriever_dir / "database");
+  RAGRUSS_CHECK(r.k >= 1 && r.k <= db.size(), "k = " << r.k << " is out of range: the database holds " << db.size() << " contexts");
+  const at::Tensor q = embed_all(model, splits.test.inputs, 256);
+  const auto top = db.search(q, r.k);
+  std::vector<std::int64_t> db_stages;
+  for (const auto& it : db.items()) db_stages.push_back(it.stage);
+  const at::Tensor retrieved = torch::tensor(db_stages, torch::kLong).index({top.indices});
+  auto report = topk_report(splits.test.stages, retrieved, splits.stage_names, r.k);
+  ensure_output_dir(r.out_dir);
+  write_file_atomic(r.out_dir / "topk.json", report.to_json().dump(2) + "\n");
+  write_file_atomic(r.out_dir / "topk.md", report.to_markdown("Retrieval Top@k (test subjects vs training database)"));
+  std::string csv = "query_stage";
+  for (const auto& n : splits.stage_names) csv += ",\"" + n + "\"";
+  csv += "\n";
+  for (std::size_t s = 0; s < report.confusion.size(); ++s) {
+    csv += "\"" + splits.stage_names[s] + "\"";
+    for (auto c : report.confusion[s]) csv += "," + std::to_string(c);
+    csv += "\n";
+  }
+  write_file_atomic(r.out_dir / "confusion.csv", csv);
+  return report;
+}
+
+}  // namespace ragruss::rag

@@ -1,0 +1,53 @@
+#!/usr/bin/env bash
+# `make demo`: the default pipeline end to end on synthetic volunteers, as far as it is built:
+#   phantom -> demos -> dataset -> pretrain-encoder -> features -> train-retriever -> eval-topk
+# A step whose output folder already holds manifest.json (a completed run) is skipped; delete the
+# folder to redo it. SUBJECTS / TEST_SUBJECTS / PRESET override the size (default: the paper's 32
+# volunteers, 28 train / 4 test, default phantom preset).
+set -euo pipefail
+bin=${1:?usage: demo.sh RAGRUSS_BINARY OUT_DIR}
+out=${2:?usage: demo.sh RAGRUSS_BINARY OUT_DIR}
+subjects=${SUBJECTS:-32}
+test_subjects=${TEST_SUBJECTS:-4}
+preset=${PRESET:-default}
+train_subjects=$((subjects - test_subjects))
+mkdir -p "$out"
+start=$(date +%s)
+
+step() {  # step NAME OUTPUT_FOLDER -- ragruss arguments...
+  local name=$1 folder=$2
+  shift 3
+  if [ -f "$folder/manifest.json" ]; then
+    echo "== $name: done before ($folder/manifest.json); skipped"
+    return
+  fi
+  echo "== $name"
+  local t0
+  t0=$(date +%s)
+  "$bin" "$@"
+  echo "   ($name took $(( $(date +%s) - t0 )) s)"
+}
+
+step phantom "$out/phantoms" -- phantom --out "$out/phantoms" --subjects "$subjects" --preset "$preset" --seed 0
+step demos "$out/demos" -- demos --subjects "$out/phantoms" --out "$out/demos"
+step dataset "$out/dataset" -- dataset --demos "$out/demos" --recipe datasets/carotid.yaml --out "$out/dataset" \
+  --set split.train_count="$train_subjects" --set split.test_count="$test_subjects"
+step pretrain-encoder "$out/encoder" -- pretrain-encoder --dataset "$out/dataset" --out "$out/encoder" \
+  --config configs/train/encoder.yaml
+step features "$out/features" -- features --dataset "$out/dataset" --encoder "$out/encoder" \
+  --config configs/features/default.yaml --out "$out/features/features.h5"
+step train-retriever "$out/retriever" -- train-retriever --dataset "$out/dataset" --features "$out/features/features.h5" \
+  --config configs/train/retriever_tiny.yaml --out "$out/retriever"
+step eval-topk "$out/topk" -- eval-topk --retriever "$out/retriever" --dataset "$out/dataset" \
+  --features "$out/features/features.h5" --out "$out/topk"
+
+echo
+echo "demo finished in $(( $(date +%s) - start )) s; outputs under $out:"
+echo "  phantoms/   subject folders, subjects.csv, previews"
+echo "  demos/      expert demonstrations (frames.h5, trajectory.png per subject)"
+echo "  dataset/    frame store, datasets A (a.h5), B and C (JSONL, LLaVA format)"
+echo "  encoder/    the embedded default ViT (Hugging Face layout)"
+echo "  features/   CLS + patch tokens per frame"
+echo "  retriever/  ResMLP weights, context database, metrics.jsonl"
+echo "  topk/       retrieval Top@k table (topk.md, topk.json, confusion.csv)"
+[ -f "$out/topk/topk.md" ] && cat "$out/topk/topk.md"

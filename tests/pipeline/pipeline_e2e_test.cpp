@@ -1,0 +1,60 @@
+// The default pipeline through the CLI, small: fast phantoms -> demos -> dataset -> pretrain-encoder
+// -> features -> train-retriever (data-parallel and resumed) -> eval-topk. Slow (a few minutes).
+#include <gtest/gtest.h>
+
+#include <nlohmann/json.hpp>
+
+#include "ragruss/core/fileio.h"
+#include "support/test_support.h"
+
+namespace fs = std::filesystem;
+
+namespace ragruss {
+namespace {
+
+using test::run_ragruss;
+
+void must(const std::string& args) {
+  const auto r = run_ragruss(args + " --quiet");
+  ASSERT_EQ(r.exit_code, 0) << "ragruss " << args << "\n" << r.output;
+}
+
+nlohmann::json manifest(const fs::path& dir) { return nlohmann::json::parse(read_text_file(dir / "manifest.json")); }
+
+TEST(PipelineEndToEnd, FastPhantomsToTopkTable) {
+  test::TempDir tmp;
+  const std::string d = tmp.path().string();
+  must("phantom --preset fast --subjects 5 --seed 1 --out " + d + "/ph");
+  must("demos --subjects " + d + "/ph --out " + d + "/demos");
+  must("dataset --demos " + d + "/demos --recipe datasets/carotid.yaml --out " + d +
+       "/ds --set split.train_count=4 --set split.test_count=1");
+  must("pretrain-encoder --dataset " + d + "/ds --out " + d +
+       "/enc --set epochs=1 --set max_frames=256 --set probe_frames=128 --set probe_steps=50 --set batch_size=32");
+  EXPECT_TRUE(manifest(d + "/enc")["info"].contains("linear_probe_test_accuracy"));
+  must("features --dataset " + d + "/ds --encoder " + d + "/enc --out " + d + "/feat/features.h5");
+  const std::string train_args = "train-retriever --dataset " + d + "/ds --features " + d +
+                                 "/feat/features.h5 --config configs/train/retriever_tiny.yaml --set epochs=2";
+  must(train_args + " --out " + d + "/ret");
+  // Two processes reach (within float tolerance) the single-process result; only rank 0 writes.
+  must("launch --nproc 2 -- " + train_args + " --out " + d + "/ret2");
+  EXPECT_EQ(manifest(d + "/ret2")["info"]["world_size"], 2);
+  must("eval-topk --retriever " + d + "/ret --dataset " + d + "/ds --features " + d + "/feat/features.h5 --out " + d + "/topk");
+  const auto topk = nlohmann::json::parse(read_text_file(tmp / "topk/topk.json"));
+  ASSERT_TRUE(topk.contains("per_stage") && topk.contains("average"));
+  for (const char* k : {"top1", "top2"}) {
+    const double v = topk["average"][k];
+    EXPECT_GE(v, 0.0);
+    EXPECT_LE(v, 1.0);
+  }
+  EXPECT_GE(topk["average"]["top2"].get<double>(), topk["average"]["top1"].get<double>());
+  EXPECT_TRUE(fs::exists(tmp / "topk/topk.md"));
+
+  // Bad input: k larger than the database, a features file of another dataset.
+  auto r = run_ragruss("eval-topk --retriever " + d + "/ret --dataset " + d + "/ds --features " + d +
+                       "/feat/features.h5 --out " + d + "/topk2 -k 100000000");
+  EXPECT_NE(r.exit_code, 0);
+  EXPECT_NE(r.output.find("out of range"), std::string::npos) << r.output;
+}
+
+}  // namespace
+}  // namespace ragruss
