@@ -1,7 +1,8 @@
 // LLaMA speed on a ~134M-parameter config (hidden 768, 12 layers, 12 heads, SwiGLU 2048, vocab 32000,
 // untied output; random weights), 2 threads, fp32 and bf16: prefill tokens/s at 512 tokens, and
 // decode tokens/s at 512 tokens of context with the KV cache and without it (recomputing the
-// whole sequence every step). Goal: cached decode >= 10x the recomputing decode.
+// whole sequence every step). Goal: cached decode >= 10x the recomputing decode. Rates use wall
+// time (torch runs two threads). bf16 is only fast where the CPU has AVX512-BF16/AMX.
 #include <benchmark/benchmark.h>
 #include <torch/torch.h>
 
@@ -86,12 +87,12 @@ void BM_DecodeRecompute(benchmark::State& state, const std::string& precision) {
 
 }  // namespace
 
-BENCHMARK_CAPTURE(BM_Prefill, fp32, std::string("fp32"))->Iterations(kOptions.prefill_repeats)->Unit(benchmark::kMillisecond);
-BENCHMARK_CAPTURE(BM_Prefill, bf16, std::string("bf16"))->Iterations(kOptions.prefill_repeats)->Unit(benchmark::kMillisecond);
-BENCHMARK_CAPTURE(BM_DecodeCached, fp32, std::string("fp32"))->Iterations(kOptions.cached_steps)->Unit(benchmark::kMillisecond);
-BENCHMARK_CAPTURE(BM_DecodeCached, bf16, std::string("bf16"))->Iterations(kOptions.cached_steps)->Unit(benchmark::kMillisecond);
-BENCHMARK_CAPTURE(BM_DecodeRecompute, fp32, std::string("fp32"))->Iterations(kOptions.recompute_steps)->Unit(benchmark::kMillisecond);
-BENCHMARK_CAPTURE(BM_DecodeRecompute, bf16, std::string("bf16"))->Iterations(kOptions.recompute_steps)->Unit(benchmark::kMillisecond);
+BENCHMARK_CAPTURE(BM_Prefill, fp32, std::string("fp32"))->Iterations(kOptions.prefill_repeats)->UseRealTime()->Unit(benchmark::kMillisecond);
+BENCHMARK_CAPTURE(BM_Prefill, bf16, std::string("bf16"))->Iterations(kOptions.prefill_repeats)->UseRealTime()->Unit(benchmark::kMillisecond);
+BENCHMARK_CAPTURE(BM_DecodeCached, fp32, std::string("fp32"))->Iterations(kOptions.cached_steps)->UseRealTime()->Unit(benchmark::kMillisecond);
+BENCHMARK_CAPTURE(BM_DecodeCached, bf16, std::string("bf16"))->Iterations(kOptions.cached_steps)->UseRealTime()->Unit(benchmark::kMillisecond);
+BENCHMARK_CAPTURE(BM_DecodeRecompute, fp32, std::string("fp32"))->Iterations(kOptions.recompute_steps)->UseRealTime()->Unit(benchmark::kMillisecond);
+BENCHMARK_CAPTURE(BM_DecodeRecompute, bf16, std::string("bf16"))->Iterations(kOptions.recompute_steps)->UseRealTime()->Unit(benchmark::kMillisecond);
 
 int main(int argc, char** argv) {
   torch::set_num_threads(kOptions.threads);
