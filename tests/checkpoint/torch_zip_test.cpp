@@ -260,7 +260,7 @@ TEST_F(TorchSaveFiles, ValuesMatchWhatPythonSaved) {
       const std::string raw = testing::read_bytes(dir() / (name + ".raw"));
       const at::Tensor bytes = as_bytes(t);
       ASSERT_EQ(static_cast<std::size_t>(bytes.numel()), raw.size()) << name;
-      EXPECT_EQ(std::memcmp(bytes.data_ptr(), raw.data(), raw.size()), 0) << name;
+      if (!raw.empty()) EXPECT_EQ(std::memcmp(bytes.data_ptr(), raw.data(), raw.size()), 0) << name;
     }
     // Views keep sharing their storage, as in Python.
     EXPECT_EQ(m.at("row").storage().data(), m.at("base").storage().data());
