@@ -9,6 +9,7 @@
 #include "ragruss/core/log.h"
 #include "ragruss/core/manifest.h"
 #include "ragruss/core/progress.h"
+#include "ragruss/core/resources.h"
 #include "ragruss/core/version.h"
 
 namespace ragruss::app {
@@ -34,7 +35,8 @@ CLI::Option* Command::add_seed(std::uint64_t default_seed, const std::string& he
 }
 
 config::Document Command::document() const {
-  config::Document doc = common.config_file.empty() ? config::empty_document() : config::load_file(common.config_file);
+  config::Document doc =
+      common.config_file.empty() ? config::empty_document() : config::load_file(resolve_path(common.config_file));
   for (const auto& s : common.sets) config::apply_set(doc, s);
   return doc;
 }
@@ -42,8 +44,9 @@ config::Document Command::document() const {
 namespace {
 
 void add_common_flags(Command& cmd) {
-  cmd.app->add_option("-c,--config", cmd.common.config_file, "YAML options file (keys as in configs/; unknown keys are errors)")
-      ->check(CLI::ExistingFile);
+  cmd.app->add_option("-c,--config", cmd.common.config_file,
+                      "YAML options file (keys as in configs/; unknown keys are errors); a path, or a shipped file "
+                      "such as configs/train/retriever.yaml");
   cmd.app->add_option("--set", cmd.common.sets, "override one option, key.path=value (repeatable, applied after --config)")
       ->type_name("KEY=VALUE")
       ->allow_extra_args(false);
@@ -109,6 +112,8 @@ int main_entry(int argc, char** argv) {
     info.threads = configure_threads(chosen->common.threads);
     set_process_info(info);
     if (!chosen->run) throw InternalError("subcommand " + name + " has no run function");
+    // Every command checks its --config file and --set syntax up front, even one that reads no options.
+    (void)chosen->document();
     chosen->run();
   } catch (const Error& e) {
     std::cerr << "ragruss " << name << ": error: " << e.what() << "\n";

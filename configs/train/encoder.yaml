@@ -1,8 +1,9 @@
 # `ragruss pretrain-encoder`: the embedded default vision encoder, trained when no CLIP weights are given.
 architecture: configs/models/tiny.yaml
 layer: -2                  # the hidden state the pipeline reads (features, projector)
-epochs: 2
-max_frames: 6000           # training-subject frames sampled (0 = all)
+epochs: 3
+max_frames: 3000           # training-subject frames sampled (0 = all)
+balance_stages: true       # spread them evenly over stages
 batch_size: 64
 lr: 5.0e-4
 weight_decay: 0.05

@@ -38,6 +38,7 @@ TEST(Manifest, RecordsRunFactsAndHashes) {
   ASSERT_EQ(j["inputs"].size(), 1u);
   EXPECT_EQ(j["inputs"].begin().value(), abc);
   EXPECT_TRUE(fs::exists(dir / "out" / "config.yaml"));
+  EXPECT_NE(read_text_file(dir / "out" / "log.txt").find("phantom: writing to"), std::string::npos);
 }
 
 }  // namespace

@@ -24,16 +24,20 @@ nlohmann::json manifest(const fs::path& dir) { return nlohmann::json::parse(read
 TEST(PipelineEndToEnd, FastPhantomsToTopkTable) {
   test::TempDir tmp;
   const std::string d = tmp.path().string();
-  must("phantom --preset fast --subjects 5 --seed 1 --out " + d + "/ph");
+  must("phantom --preset fast --subjects 4 --seed 1 --out " + d + "/ph");
   must("demos --subjects " + d + "/ph --out " + d + "/demos");
   must("dataset --demos " + d + "/demos --recipe datasets/carotid.yaml --out " + d +
-       "/ds --set split.train_count=4 --set split.test_count=1");
-  must("pretrain-encoder --dataset " + d + "/ds --out " + d +
-       "/enc --set epochs=1 --set max_frames=256 --set probe_frames=128 --set probe_steps=50 --set batch_size=32");
+       "/ds --set split.train_count=3 --set split.test_count=1");
+  // A narrow ViT keeps the test quick; the default (configs/models/tiny.yaml) runs in make demo.
+  test::write_text(tmp / "arch.yaml",
+                   "hidden_size: 64\nintermediate_size: 128\nnum_hidden_layers: 3\nnum_attention_heads: 2\n"
+                   "image_size: 224\npatch_size: 32\nnum_channels: 3\nhidden_act: quick_gelu\nlayer_norm_eps: 1.0e-5\n");
+  must("pretrain-encoder --dataset " + d + "/ds --out " + d + "/enc --set architecture=" + d +
+       "/arch.yaml --set epochs=1 --set max_frames=256 --set probe_frames=128 --set probe_steps=50 --set batch_size=32");
   EXPECT_TRUE(manifest(d + "/enc")["info"].contains("linear_probe_test_accuracy"));
   must("features --dataset " + d + "/ds --encoder " + d + "/enc --out " + d + "/feat/features.h5");
   const std::string train_args = "train-retriever --dataset " + d + "/ds --features " + d +
-                                 "/feat/features.h5 --config configs/train/retriever_tiny.yaml --set epochs=2";
+                                 "/feat/features.h5 --config configs/train/retriever_tiny.yaml --set epochs=2 --set model.input_dim=144";
   must(train_args + " --out " + d + "/ret");
   // Two processes reach (within float tolerance) the single-process result; only rank 0 writes.
   must("launch --nproc 2 -- " + train_args + " --out " + d + "/ret2");

@@ -6,6 +6,7 @@
 #include "ragruss/core/config.h"
 #include "ragruss/core/error.h"
 #include "ragruss/core/fileio.h"
+#include "ragruss/core/log.h"
 #include "ragruss/core/version.h"
 
 namespace fs = std::filesystem;
@@ -36,7 +37,11 @@ RunManifest::RunManifest(std::string step, fs::path out_dir, std::uint64_t seed)
   ensure_output_dir(out_dir_);
   std::error_code ec;
   fs::remove(out_dir_ / "manifest.json", ec);  // a rerun is unfinished until it completes
+  log::set_file(out_dir_ / "log.txt");         // this step's messages also go to its folder
+  RAGRUSS_LOG(info, step_ << ": writing to " << out_dir_.string());
 }
+
+RunManifest::~RunManifest() { log::set_file({}); }
 
 void RunManifest::write_config(const YAML::Node& resolved) { config::write_yaml(out_dir_ / "config.yaml", resolved); }
 

@@ -2,6 +2,7 @@
 
 #include <torch/torch.h>
 
+#include <algorithm>
 #include <chrono>
 #include <nlohmann/json.hpp>
 
@@ -58,6 +59,40 @@ std::vector<std::int64_t> sample_frames(const FrameStore& s, int which, int limi
     ids.resize(static_cast<std::size_t>(limit));
     std::sort(ids.begin(), ids.end());
   }
+  return ids;
+}
+
+// Training frames spread evenly over stages: each stage gets limit / stages frames (all of a rarer
+// stage's frames, the remainder shared by the others), so rare stages shape the features too.
+std::vector<std::int64_t> sample_balanced(const FrameStore& s, int limit, std::uint64_t seed) {
+  std::vector<std::vector<std::int64_t>> per(static_cast<std::size_t>(s.stages));
+  for (std::size_t i = 0; i < s.split.size(); ++i)
+    if (s.split[i] == 0 && s.stage[i] >= 1 && s.stage[i] <= s.stages) per[s.stage[i] - 1].push_back(static_cast<std::int64_t>(i));
+  std::size_t total = 0;
+  for (const auto& p : per) total += p.size();
+  if (limit <= 0 || total <= static_cast<std::size_t>(limit)) return sample_frames(s, 0, 0, seed);
+  // Water-filling: the quota rises until the limit is used.
+  std::vector<std::size_t> take(per.size(), 0);
+  std::size_t left = static_cast<std::size_t>(limit);
+  while (left > 0) {
+    std::size_t open = 0;
+    for (std::size_t k = 0; k < per.size(); ++k) open += take[k] < per[k].size();
+    if (!open) break;
+    const std::size_t share = std::max<std::size_t>(1, left / open);
+    for (std::size_t k = 0; k < per.size() && left > 0; ++k) {
+      const std::size_t add = std::min({share, per[k].size() - take[k], left});
+      take[k] += add;
+      left -= add;
+    }
+  }
+  std::vector<std::int64_t> ids;
+  Rng rng(seed, {0x62616c61ULL});
+  for (std::size_t k = 0; k < per.size(); ++k) {
+    auto& p = per[k];
+    for (std::size_t i = p.size() - 1; i > 0 && !p.empty(); --i) std::swap(p[i], p[rng.uniform_int(i + 1)]);
+    ids.insert(ids.end(), p.begin(), p.begin() + static_cast<std::ptrdiff_t>(take[k]));
+  }
+  std::sort(ids.begin(), ids.end());
   return ids;
 }
 
@@ -147,7 +182,8 @@ PretrainEncoderResult pretrain_encoder(const fs::path& dataset_dir, const fs::pa
   FrameStore store = open_store(dataset_dir);
   const vision::VisionConfig vc = vision::load_vision_config_yaml(resolve_path(o.architecture));
   const auto pre = vision::PreprocessConfig::for_image_size(vc.image_size);
-  const auto train_ids = sample_frames(store, 0, o.max_frames, o.seed);
+  const auto train_ids = o.balance_stages ? sample_balanced(store, o.max_frames, o.seed)
+                                          : sample_frames(store, 0, o.max_frames, o.seed);
   RAGRUSS_CHECK(!train_ids.empty(), dataset_dir.string() << "/frames.h5: no training-subject frames");
   RAGRUSS_LOG(info, "pretrain-encoder: " << train_ids.size() << " training frames, " << o.epochs << " epochs");
 

@@ -28,7 +28,11 @@ class RunManifest {
   static constexpr int kFormatVersion = 1;
 
   // `step` names the operation ("phantom", "dataset", ...). Creates out_dir (checking it is writable).
+  // Also sends log messages to <out>/log.txt until destroyed.
   RunManifest(std::string step, std::filesystem::path out_dir, std::uint64_t seed);
+  ~RunManifest();
+  RunManifest(const RunManifest&) = delete;
+  RunManifest& operator=(const RunManifest&) = delete;
 
   // Writes <out>/config.yaml now, so a failed run still shows what it was asked to do.
   void write_config(const YAML::Node& resolved);

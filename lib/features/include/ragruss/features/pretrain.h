@@ -17,8 +17,9 @@ namespace ragruss::features {
 struct PretrainEncoderOptions {
   std::string architecture = "configs/models/tiny.yaml";  // VisionConfig YAML (shipped path or file)
   int layer = -2;                 // hidden state whose CLS is trained (the one features use)
-  int epochs = 2;                 // passes over the sampled training frames, >= 1
-  int max_frames = 6000;          // training frames sampled per run (0 = all), >= 0
+  int epochs = 3;                 // passes over the sampled training frames, >= 1
+  int max_frames = 3000;          // training frames sampled per run (0 = all), >= 0
+  bool balance_stages = true;     // sample max_frames evenly over stages (rare stages fully kept)
   int batch_size = 64;            // >= 2
   double lr = 5e-4;               // AdamW peak, > 0
   double weight_decay = 0.05;     // >= 0
@@ -34,6 +35,7 @@ struct PretrainEncoderOptions {
     v("layer", layer);
     v("epochs", epochs, config::between(1, 100000));
     v("max_frames", max_frames, config::non_negative());
+    v("balance_stages", balance_stages);
     v("batch_size", batch_size, config::between(2, 1 << 16));
     v("lr", lr, config::positive());
     v("weight_decay", weight_decay, config::non_negative());
