@@ -208,4 +208,16 @@ std::uint64_t checked_byte_count(const std::array<long long, 3>& size, PixelType
   return bytes;
 }
 
+HeaderLines::Next HeaderLines::next(std::string_view& line) {
+  if (pos_ >= text_.size()) return whole_file_ ? Next::end_of_file : Next::need_more;
+  const std::size_t nl = text_.find('\n', pos_);
+  if (nl == std::string::npos && !whole_file_) return Next::need_more;
+  const std::size_t end = nl == std::string::npos ? text_.size() : nl;
+  line = std::string_view(text_.data() + pos_, end - pos_);
+  pos_ = nl == std::string::npos ? text_.size() : nl + 1;
+  ++line_no_;
+  if (!line.empty() && line.back() == '\r') line.remove_suffix(1);
+  return Next::line;
+}
+
 }  // namespace ragruss::volume::detail

@@ -50,6 +50,24 @@ std::string deflate_zlib(const std::uint8_t* bytes, std::size_t n, int level);
 void swap_bytes(std::uint8_t* data, std::size_t n, std::size_t element_size);
 bool host_is_little_endian();
 
+// The lines of a text header read as a prefix of its file (MetaImage, NRRD): next() yields each
+// complete line with any '\r' removed, and says when the prefix ran out, either at the end of the
+// file or mid-line (the caller then reads a longer prefix and starts again).
+class HeaderLines {
+ public:
+  enum class Next { line, end_of_file, need_more };
+  HeaderLines(const std::string& text, bool whole_file) : text_(text), whole_file_(whole_file) {}
+  Next next(std::string_view& line);
+  std::size_t offset() const { return pos_; }  // just past the last line's newline
+  int line_number() const { return line_no_; }  // 1-based number of the last line
+
+ private:
+  const std::string& text_;
+  bool whole_file_;
+  std::size_t pos_ = 0;
+  int line_no_ = 0;
+};
+
 // Lower-case extension with a leading dot (".mha").
 std::string lower_extension(const std::filesystem::path& path);
 std::string trim(std::string_view s);

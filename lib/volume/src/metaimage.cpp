@@ -55,25 +55,18 @@ Header parse_header(detail::InputFile& file) {
     const std::string text = file.read_prefix(prefix_bytes);
     const bool whole_file = text.size() >= file.size();
     Header h;
-    std::size_t pos = 0;
-    int line_no = 0;
+    detail::HeaderLines lines(text, whole_file);
     bool need_more = false;
     while (true) {
-      if (pos >= text.size()) {
-        if (whole_file) RAGRUSS_FAIL(where << ": ElementDataFile: required key is missing (the header must end with it)");
+      std::string_view line;
+      const auto next = lines.next(line);
+      if (next == detail::HeaderLines::Next::end_of_file)
+        RAGRUSS_FAIL(where << ": ElementDataFile: required key is missing (the header must end with it)");
+      if (next == detail::HeaderLines::Next::need_more) {
         need_more = true;
         break;
       }
-      const std::size_t nl = text.find('\n', pos);
-      if (nl == std::string::npos && !whole_file) {
-        need_more = true;
-        break;
-      }
-      const std::size_t end = nl == std::string::npos ? text.size() : nl;
-      std::string_view line(text.data() + pos, end - pos);
-      pos = nl == std::string::npos ? text.size() : nl + 1;
-      ++line_no;
-      if (!line.empty() && line.back() == '\r') line.remove_suffix(1);
+      const int line_no = lines.line_number();
       if (detail::trim(line).empty()) continue;
       const std::size_t eq = line.find('=');
       if (eq == std::string_view::npos) {
@@ -91,7 +84,7 @@ Header parse_header(detail::InputFile& file) {
       RAGRUSS_CHECK(h.values.emplace(key, value).second, where << ": " << key << ": duplicate key (line " << line_no << ")");
       h.lines[key] = line_no;
       if (key == "ElementDataFile") {
-        h.data_offset = pos;
+        h.data_offset = lines.offset();
         return h;
       }
     }

@@ -32,29 +32,21 @@ NrrdHeader parse_nrrd_header(detail::InputFile& file) {
                   where << ": not a NRRD file (expected the magic NRRD0001..NRRD0005, got "
                         << quote(text.substr(0, std::min<std::size_t>(text.size(), 8))) << ")");
     NrrdHeader h;
-    std::size_t pos = 0;
-    int line_no = 0;
+    detail::HeaderLines lines(text, whole_file);
     bool need_more = false;
     while (true) {
-      if (pos >= text.size()) {
-        if (whole_file) return h;  // detached header without a blank line
+      std::string_view line;
+      const auto next = lines.next(line);
+      if (next == detail::HeaderLines::Next::end_of_file) return h;  // detached header without a blank line
+      if (next == detail::HeaderLines::Next::need_more) {
         need_more = true;
         break;
       }
-      const std::size_t nl = text.find('\n', pos);
-      if (nl == std::string::npos && !whole_file) {
-        need_more = true;
-        break;
-      }
-      const std::size_t end = nl == std::string::npos ? text.size() : nl;
-      std::string_view line(text.data() + pos, end - pos);
-      pos = nl == std::string::npos ? text.size() : nl + 1;
-      ++line_no;
-      if (!line.empty() && line.back() == '\r') line.remove_suffix(1);
+      const int line_no = lines.line_number();
       if (line_no == 1) continue;  // magic
       if (line.empty()) {
         h.attached = true;
-        h.data_offset = pos;
+        h.data_offset = lines.offset();
         return h;
       }
       if (line[0] == '#') continue;
