@@ -51,16 +51,22 @@ void write_tiny_architecture(const fs::path& file) {
                    "image_size: 224\npatch_size: 32\nnum_channels: 3\nhidden_act: quick_gelu\nlayer_norm_eps: 1.0e-5\n");
 }
 
-TEST(Features, EncodesEveryFrameOnceAndResumes) {
-  torch::set_num_threads(1);
-  test::TempDir dir;
+// A 10-frame store, the tiny architecture and a request over them, shards of 4 frames.
+FeaturesRequest small_request(const test::TempDir& dir, const std::string& out_name) {
   write_store(dir / "ds", 10, 3);
   write_tiny_architecture(dir / "arch.yaml");
   FeaturesRequest r;
   r.dataset_dir = dir / "ds";
   r.encoder = (dir / "arch.yaml").string();
-  r.out_file = dir / "features.h5";
+  r.out_file = dir / out_name;
   r.options.shard_frames = 4;
+  return r;
+}
+
+TEST(Features, EncodesEveryFrameOnce) {
+  torch::set_num_threads(1);
+  test::TempDir dir;
+  FeaturesRequest r = small_request(dir, "features.h5");
   r.options.seed = 5;
   const auto s = run_features(r);
   EXPECT_EQ(s.frames, 10);
@@ -79,19 +85,12 @@ TEST(Features, EncodesEveryFrameOnceAndResumes) {
   EXPECT_TRUE(torch::allclose(ff.cls()[7], direct.cls[0], 1e-5, 1e-5));
   EXPECT_TRUE(torch::allclose(ff.patch_tokens({7})[0], direct.patches[0], 1e-5, 1e-5));
   EXPECT_THROW(ff.patch_tokens({10}), Error);
-
 }
 
 TEST(Features, ResumeAfterKillEncodesOnlyTheMissingShards) {
   torch::set_num_threads(1);
   test::TempDir dir;
-  write_store(dir / "ds", 10, 3);
-  write_tiny_architecture(dir / "arch.yaml");
-  FeaturesRequest r;
-  r.dataset_dir = dir / "ds";
-  r.encoder = (dir / "arch.yaml").string();
-  r.out_file = dir / "straight.h5";
-  r.options.shard_frames = 4;
+  FeaturesRequest r = small_request(dir, "straight.h5");
   run_features(r);
   r.out_file = dir / "features.h5";
   r.stop_after_shards = 2;
