@@ -180,6 +180,8 @@ TEST(ContextDatabase, TopKMatchesBruteForceAndRoundTrips) {
       EXPECT_NEAR(top.scores[i][k].item<float>(), all[k].first, 1e-5);
     }
   }
+  // A single query (its own code path) ranks as in the batch.
+  EXPECT_TRUE(torch::equal(db.search(q.narrow(0, 3, 1), 3).indices[0], top.indices[3]));
   // Excluding a subject never returns it.
   const auto ex = db.search(q, 5, std::vector<std::string>(10, "s3"));
   for (int i = 0; i < 10; ++i)

@@ -33,7 +33,11 @@ TopK ContextDatabase::search(const at::Tensor& queries, int k, const std::vector
   RAGRUSS_CHECK(queries.dim() == 2 && queries.size(1) == dim(),
                 "queries have shape " << queries.sizes() << ", the database holds " << dim() << "-d embeddings");
   torch::NoGradGuard no_grad;
-  at::Tensor scores = torch::matmul(normalise(queries), embeddings_.t());  // (Q, N)
+  // One query (the closed loop's case): a gemv over contiguous rows, twice as fast as q x E^T, which
+  // stays the faster form for batches. Both are bound by reading the N x E floats.
+  const at::Tensor qn = normalise(queries);
+  at::Tensor scores = qn.size(0) == 1 ? at::mv(embeddings_, qn[0]).unsqueeze(0)
+                                      : torch::matmul(qn, embeddings_.t());  // (Q, N)
   if (!exclude_subject.empty()) {
     RAGRUSS_CHECK(static_cast<std::int64_t>(exclude_subject.size()) == queries.size(0), "exclude_subject: one per query");
     auto acc = scores.accessor<float, 2>();
