@@ -111,6 +111,27 @@ TEST(Features, ResumeAfterKillEncodesOnlyTheMissingShards) {
   EXPECT_EQ(run_features(r).encoded_now, 10);
 }
 
+TEST(Features, Fp16StorageHalvesTheFileAndReadsBackAsFloat32) {
+  torch::set_num_threads(1);
+  test::TempDir dir;
+  FeaturesRequest r = small_request(dir, "f32.h5");
+  run_features(r);
+  r.out_file = dir / "f16.h5";
+  r.options.dtype = "fp16";
+  run_features(r);
+  const auto a = FeatureFile::open(dir / "f32.h5"), b = FeatureFile::open(dir / "f16.h5");
+  EXPECT_TRUE(torch::allclose(b.cls(), a.cls(), 2e-3, 2e-3));
+  EXPECT_TRUE(torch::allclose(b.patch_tokens({3, 9}), a.patch_tokens({3, 9}), 2e-3, 2e-3));
+  EXPECT_EQ(b.cls().scalar_type(), torch::kFloat);
+  EXPECT_LT(fs::file_size(dir / "f16.h5"), 0.6 * fs::file_size(dir / "f32.h5"));
+  if (test::python_has("h5py")) {
+    const auto py = test::run_shell("/usr/bin/python3 -c \"import h5py; f = h5py.File('" + (dir / "f16.h5").string() +
+                                    "', 'r'); print(f['cls'].dtype, f['patches'].dtype, f['cls'].shape)\"");
+    EXPECT_EQ(py.exit_code, 0) << py.output;
+    EXPECT_NE(py.output.find("float16 float16 (10, 32)"), std::string::npos) << py.output;
+  }
+}
+
 TEST(Features, MissingStoreAndBadEncoderAreClearErrors) {
   test::TempDir dir;
   FeaturesRequest r;

@@ -36,8 +36,21 @@ class Id {
   herr_t (*close_)(hid_t);
 };
 
+// IEEE binary16, little endian: built once, as HDF5 has no predefined half type before 1.14.4.
+hid_t half_type() {
+  static const hid_t t = [] {
+    hid_t h = H5Tcopy(H5T_IEEE_F32LE);
+    H5Tset_fields(h, 15, 10, 5, 0, 10);
+    H5Tset_size(h, 2);
+    H5Tset_ebias(h, 15);
+    return h;
+  }();
+  return t;
+}
+
 hid_t native_type(DType t) {
   switch (t) {
+    case DType::f16: return half_type();
     case DType::u8: return H5T_NATIVE_UINT8;
     case DType::i8: return H5T_NATIVE_INT8;
     case DType::i32: return H5T_NATIVE_INT32;
@@ -67,6 +80,10 @@ bool stored_dtype(hid_t type, DType& out) {
       return true;
     }
   } else if (cls == H5T_FLOAT) {
+    if (size == 2) {
+      out = DType::f16;
+      return true;
+    }
     if (size == 4) {
       out = DType::f32;
       return true;
@@ -148,6 +165,7 @@ const char* dtype_name(DType t) {
     case DType::i8: return "int8";
     case DType::i32: return "int32";
     case DType::i64: return "int64";
+    case DType::f16: return "float16";
     case DType::f32: return "float32";
     case DType::f64: return "float64";
   }
@@ -158,6 +176,7 @@ std::size_t dtype_size(DType t) {
   switch (t) {
     case DType::u8:
     case DType::i8: return 1;
+    case DType::f16: return 2;
     case DType::i32:
     case DType::f32: return 4;
     case DType::i64:

@@ -127,20 +127,24 @@ FeaturesSummary run_features(const FeaturesRequest& r) {
     out.set_attribute("/", "layer", static_cast<std::int64_t>(r.options.encoder.layer));
     out.set_attribute("/", "precision", encoder.precision_description());
     const auto d = static_cast<std::uint64_t>(summary.dim), p = static_cast<std::uint64_t>(summary.patches);
-    auto cls = out.create_dataset("cls", h5::DType::f32, {static_cast<std::uint64_t>(frames), d});
+    const bool half = r.options.dtype == "fp16";
+    const h5::DType stored = half ? h5::DType::f16 : h5::DType::f32;
+    auto cls = out.create_dataset("cls", stored, {static_cast<std::uint64_t>(frames), d});
     h5::DatasetOptions popt;
     popt.chunk = {1, p, d};
-    auto patches = out.create_dataset("patches", h5::DType::f32, {static_cast<std::uint64_t>(frames), p, d}, popt);
-    std::vector<float> rows;
+    auto patches = out.create_dataset("patches", stored, {static_cast<std::uint64_t>(frames), p, d}, popt);
+    // Copies rows of a shard (float32) into the final dataset, rounded to half when asked.
+    auto copy_rows = [&](const h5::Dataset& src, h5::Dataset& dst, std::int64_t first, std::int64_t n, std::int64_t row) {
+      at::Tensor rows = torch::empty({n, row}, torch::kFloat);
+      src.read_rows(0, static_cast<std::uint64_t>(n), rows.data_ptr<float>());
+      if (half) rows = rows.to(torch::kHalf).contiguous();
+      dst.write_rows(static_cast<std::uint64_t>(first), static_cast<std::uint64_t>(n), rows.data_ptr());
+    };
     for (std::int64_t s = 0; s < shards; ++s) {
       const std::int64_t first = s * shard, n = std::min(shard, frames - first);
       auto in = h5::File::open(parts / ("shard_" + std::to_string(s) + ".h5"));
-      rows.resize(static_cast<std::size_t>(n) * d);
-      in.open_dataset("cls").read_rows(0, static_cast<std::uint64_t>(n), rows.data());
-      cls.write_rows(static_cast<std::uint64_t>(first), static_cast<std::uint64_t>(n), rows.data());
-      rows.resize(static_cast<std::size_t>(n) * p * d);
-      in.open_dataset("patches").read_rows(0, static_cast<std::uint64_t>(n), rows.data());
-      patches.write_rows(static_cast<std::uint64_t>(first), static_cast<std::uint64_t>(n), rows.data());
+      copy_rows(in.open_dataset("cls"), cls, first, n, static_cast<std::int64_t>(d));
+      copy_rows(in.open_dataset("patches"), patches, first, n, static_cast<std::int64_t>(p * d));
     }
     out.close();
   });
@@ -165,6 +169,9 @@ FeatureFile FeatureFile::open(const fs::path& path) {
     ff.dim_ = static_cast<int>(cls.shape()[1]);
     ff.patches_ = static_cast<int>(patches.shape()[1]);
     ff.layer_ = static_cast<int>(f.attribute_int("/", "layer"));
+    RAGRUSS_CHECK(cls.dtype() == patches.dtype() && (cls.dtype() == h5::DType::f32 || cls.dtype() == h5::DType::f16),
+                  "cls and patches must both be float32 or both float16");
+    ff.half_ = cls.dtype() == h5::DType::f16;
     ff.encoder_id_ = f.attribute_string("/", "encoder_id");
     return ff;
   });
@@ -172,21 +179,22 @@ FeatureFile FeatureFile::open(const fs::path& path) {
 
 at::Tensor FeatureFile::cls() const {
   auto f = h5::File::open(path_);
-  at::Tensor out = torch::empty({frames_, dim_}, torch::kFloat);
-  if (frames_) f.open_dataset("cls").read_rows(0, static_cast<std::uint64_t>(frames_), out.data_ptr<float>());
-  return out;
+  at::Tensor out = torch::empty({frames_, dim_}, half_ ? torch::kHalf : torch::kFloat);
+  if (frames_) f.open_dataset("cls").read_rows(0, static_cast<std::uint64_t>(frames_), out.data_ptr());
+  return out.to(torch::kFloat);
 }
 
 at::Tensor FeatureFile::patch_tokens(const std::vector<std::int64_t>& frame_ids) const {
   auto f = h5::File::open(path_);
   auto d = f.open_dataset("patches");
-  at::Tensor out = torch::empty({static_cast<std::int64_t>(frame_ids.size()), patches_, dim_}, torch::kFloat);
+  at::Tensor out =
+      torch::empty({static_cast<std::int64_t>(frame_ids.size()), patches_, dim_}, half_ ? torch::kHalf : torch::kFloat);
   for (std::size_t i = 0; i < frame_ids.size(); ++i) {
     RAGRUSS_CHECK(frame_ids[i] >= 0 && frame_ids[i] < frames_,
                   path_.string() << ": frame " << frame_ids[i] << " is not in the features file (" << frames_ << " frames)");
-    d.read_rows(static_cast<std::uint64_t>(frame_ids[i]), 1, out[static_cast<std::int64_t>(i)].data_ptr<float>());
+    d.read_rows(static_cast<std::uint64_t>(frame_ids[i]), 1, out[static_cast<std::int64_t>(i)].data_ptr());
   }
-  return out;
+  return out.to(torch::kFloat);
 }
 
 }  // namespace ragruss::features

@@ -14,8 +14,9 @@
 
 namespace ragruss::demo::h5 {
 
-enum class DType { u8, i8, i32, i64, f32, f64 };
-const char* dtype_name(DType t);  // "uint8", "int8", "int32", "int64", "float32", "float64"
+// f16: IEEE half (h5py reads it as numpy float16); data buffers hold its 16-bit patterns.
+enum class DType { u8, i8, i32, i64, f16, f32, f64 };
+const char* dtype_name(DType t);  // "uint8", "int8", "int32", "int64", "float16", "float32", "float64"
 std::size_t dtype_size(DType t);
 
 template <class T>

@@ -1,8 +1,9 @@
 #pragma once
 // `ragruss features`: the frozen vision encoder over every unique frame of a dataset's frame store,
 // once. features.h5 (format ragruss.features v1) holds, per frame id (row):
-//   cls      (F, D)     float32   token 0 of hidden state `layer`
-//   patches  (F, P, D)  float32   tokens 1..P of the same hidden state
+//   cls      (F, D)     float32 or float16 (option `dtype`)   token 0 of hidden state `layer`
+//   patches  (F, P, D)  float32 or float16                    tokens 1..P of the same hidden state
+// Readers always return float32.
 // Work is done in shards under <out>.parts/ (each written atomically), so an interrupted run resumes
 // where it stopped; the shards are merged into <out> at the end.
 #include <ATen/core/Tensor.h>
@@ -22,11 +23,13 @@ inline constexpr int kFeaturesFormatVersion = 1;
 struct FeaturesOptions {
   vision::EncoderOptions encoder;  // precision, layer (-2), batch size
   int shard_frames = 1024;         // frames per resumable shard, >= 1
+  std::string dtype = "fp32";      // stored precision: fp32 | fp16 (half the size; ~1e-3 relative rounding)
   std::uint64_t seed = 0;          // weights when --encoder is a YAML architecture (random encoder)
   template <class V>
   void fields(V& v) {
     v("encoder", encoder);
     v("shard_frames", shard_frames, config::at_least(1));
+    v("dtype", dtype, config::one_of({"fp32", "fp16"}));
     v("seed", seed);
   }
 };
@@ -68,6 +71,7 @@ class FeatureFile {
   std::filesystem::path path_;
   std::int64_t frames_ = 0;
   int dim_ = 0, patches_ = 0, layer_ = -2;
+  bool half_ = false;  // stored as float16
   std::string encoder_id_;
 };
 
