@@ -5,6 +5,7 @@
 #include <nlohmann/json.hpp>
 
 #include "ragruss/checkpoint/checkpoint.h"
+#include "ragruss/compat/cpu.h"
 #include "ragruss/core/error.h"
 #include "ragruss/core/fileio.h"
 #include "ragruss/vision/clip_vision.h"
@@ -14,15 +15,7 @@ namespace fs = std::filesystem;
 
 namespace ragruss::vision {
 
-bool cpu_has_fast_bf16() {
-#if defined(__x86_64__) || defined(__i386__)
-  __builtin_cpu_init();
-  return __builtin_cpu_supports("avx512bw") && __builtin_cpu_supports("avx512vl") &&
-         __builtin_cpu_supports("avx512dq");
-#else
-  return false;
-#endif
-}
+bool cpu_has_fast_bf16() { return compat::cpu_has_fast_bf16(); }
 
 struct VisionEncoder::Impl {
   VisionConfig config;

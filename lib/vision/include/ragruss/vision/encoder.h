@@ -54,7 +54,7 @@ class VisionEncoder {
 };
 
 // True when libtorch's bf16 matmul kernels are fast on this CPU (AVX512-BW/VL/DQ, which oneDNN's
-// bf16 GEMM requires in libtorch 1.13).
+// bf16 GEMM requires in libtorch 1.13): compat::cpu_has_fast_bf16, which lib/llm uses too.
 bool cpu_has_fast_bf16();
 
 }  // namespace ragruss::vision
