@@ -12,6 +12,7 @@
 #include "ragruss/checkpoint/checkpoint.h"
 #include "ragruss/core/error.h"
 #include "ragruss/core/fileio.h"
+#include "ragruss/core/log.h"
 #include "ragruss/llm/generate.h"
 #include "ragruss/llm/llama.h"
 
@@ -26,6 +27,7 @@ struct GenerateArgs {
   bool no_cache = false;
   std::string dump_logits;
   std::string precision = "fp32";
+  std::string bf16_matmul = "auto";
   double temperature = 0.0;
   double top_p = 1.0;
 };
@@ -56,18 +58,29 @@ void setup(ragruss::app::Command& cmd) {
   cmd.app->add_option("--max-new-tokens", args.max_new_tokens, "tokens to generate")->capture_default_str();
   cmd.app->add_flag("--no-cache", args.no_cache, "recompute the whole sequence every step (verifies the KV cache)");
   cmd.app->add_option("--dump-logits", args.dump_logits, "write the prompt's logits (1, T, V) float32 as tensor `logits`");
-  cmd.app->add_option("--precision", args.precision, "fp32 or bf16")->capture_default_str()->check(CLI::IsMember({"fp32", "bf16"}));
+  auto* precision_opt = cmd.app->add_option("--precision", args.precision, "fp32 or bf16")
+                            ->capture_default_str()
+                            ->check(CLI::IsMember({"fp32", "bf16"}));
+  auto* matmul_opt =
+      cmd.app->add_option("--bf16-matmul", args.bf16_matmul,
+                          "bf16 matrix products: native (libtorch bf16 kernels), emulated (bf16 values, fp32 GEMM) or "
+                          "auto (native where the CPU/device has fast bf16 kernels)")
+          ->capture_default_str()
+          ->check(CLI::IsMember({"auto", "native", "emulated"}));
   cmd.app->add_option("--temperature", args.temperature, "0 = greedy")->capture_default_str();
   cmd.app->add_option("--top-p", args.top_p, "nucleus sampling mass")->capture_default_str();
   cmd.add_seed(0);
-  cmd.run = [&cmd] {
+  cmd.run = [&cmd, precision_opt, matmul_opt] {
     RAGRUSS_CHECK(args.max_new_tokens >= 0, "--max-new-tokens " << args.max_new_tokens << " must be >= 0");
     if (!args.dump_logits.empty())
       RAGRUSS_CHECK(fs::path(args.dump_logits).extension() == ".safetensors",
                     "--dump-logits " << args.dump_logits << ": the file name must end in .safetensors");
-    ragruss::llm::LlamaLoadOptions load;
-    load.precision = args.precision;
+    // --config/--set give LlamaLoadOptions (precision, bf16_matmul, device); flags win.
+    ragruss::llm::LlamaLoadOptions load = cmd.options<ragruss::llm::LlamaLoadOptions>();
+    if (precision_opt->count() > 0) load.precision = args.precision;
+    if (matmul_opt->count() > 0) load.bf16_matmul = args.bf16_matmul;
     ragruss::llm::LlamaForCausalLM model = ragruss::llm::load_llama(args.model, load);
+    RAGRUSS_LOG(info, "generate: " << args.model << ", " << model->precision_description());
     const auto ids = parse_ids(args.ids);
     at::Tensor prompt = at::tensor(ids, at::kLong).view({1, -1});
     ragruss::llm::GenerateOptions options;

@@ -45,5 +45,33 @@ TEST(GenerateCommand, GreedyIdsAndLogitsDump) {
   EXPECT_NE(bad.output.find("--ids"), std::string::npos) << bad.output;
 }
 
+TEST(GenerateCommand, Bf16PrecisionModes) {
+  RAGRUSS_REQUIRE_SHARED(dir, "fixtures/hf_tiny/llama");
+  auto expected = checkpoint::read_safetensors(dir / "expected.safetensors").tensors;
+  const at::Tensor prompt = expected.at("input_ids"), greedy = expected.at("greedy_ids");
+  std::string ids, want;
+  for (std::int64_t i = 0; i < prompt.size(1); ++i) ids += (i ? "," : "") + std::to_string(prompt[0][i].item<std::int64_t>());
+  for (std::int64_t i = prompt.size(1); i < greedy.size(1); ++i) want += " " + std::to_string(greedy[0][i].item<std::int64_t>());
+  const std::string base = "generate --model " + dir.string() + " --ids " + ids + " --max-new-tokens " +
+                           std::to_string(greedy.size(1) - prompt.size(1)) + " --precision bf16";
+  // bf16 reproduces the fp32 greedy tokens on this fixture (llm_test PrecisionFixture); the flag and
+  // --set choose the matmul kernels, the log line says which ran.
+  for (auto [extra, mode] : {std::pair<std::string, std::string>{" --bf16-matmul emulated", "bf16 (emulated"},
+                             {" --bf16-matmul native", "bf16 (native)"},
+                             {" --set bf16_matmul=native", "bf16 (native)"},
+                             {" --set bf16_matmul=native --bf16-matmul emulated", "bf16 (emulated"}}) {
+    auto r = test::run_ragruss(base + extra);
+    ASSERT_EQ(r.exit_code, 0) << r.output;
+    EXPECT_NE(r.output.find("generated:" + want + "\n"), std::string::npos) << extra << ": " << r.output;
+    EXPECT_NE(r.output.find(mode), std::string::npos) << extra << ": " << r.output;
+  }
+  auto bad = test::run_ragruss(base + " --bf16-matmul fast");
+  EXPECT_NE(bad.exit_code, 0);
+  EXPECT_NE(bad.output.find("--bf16-matmul"), std::string::npos) << bad.output;
+  bad = test::run_ragruss(base + " --set bf16_matmul=fast");
+  EXPECT_NE(bad.exit_code, 0);
+  EXPECT_NE(bad.output.find("bf16_matmul"), std::string::npos) << bad.output;
+}
+
 }  // namespace
 }  // namespace ragruss

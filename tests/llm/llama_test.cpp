@@ -80,6 +80,7 @@ TEST(LlamaFixture, SingleSafetensorsFileAndBf16) {
 
   LlamaLoadOptions bf16_options;
   bf16_options.precision = "bf16";
+  bf16_options.bf16_matmul = "native";  // libtorch bf16 kernels (emulated mode: precision_test.cpp)
   LlamaForCausalLM bf16 = load_llama(tmp / "single", bf16_options);
   EXPECT_EQ(bf16->dtype(), at::kBFloat16);
   at::Tensor logits = bf16->forward(expected.at("input_ids"));

@@ -6,6 +6,7 @@
 #include <limits>
 
 #include "ragruss/checkpoint/checkpoint.h"
+#include "ragruss/compat/cpu.h"
 #include "ragruss/compat/torch.h"
 #include "ragruss/core/error.h"
 #include "ragruss/core/rng.h"
@@ -133,10 +134,46 @@ at::ScalarType precision_dtype(const std::string& precision) {
   RAGRUSS_FAIL("precision \"" << precision << "\" is not supported (expected fp32 or bf16)");
 }
 
+Precision resolve_precision(const LlamaLoadOptions& o) {
+  RAGRUSS_CHECK(o.precision == "fp32" || o.precision == "bf16",
+                "LLaMA options: precision \"" << o.precision << "\" is not one of: fp32, bf16");
+  RAGRUSS_CHECK(o.bf16_matmul == "auto" || o.bf16_matmul == "native" || o.bf16_matmul == "emulated",
+                "LLaMA options: bf16_matmul \"" << o.bf16_matmul << "\" is not one of: auto, native, emulated");
+  if (o.precision == "fp32") return Precision::fp32;
+  if (o.bf16_matmul == "native") return Precision::bf16_native;
+  if (o.bf16_matmul == "emulated") return Precision::bf16_emulated;
+  // Accelerators (CUDA, MPS) have bf16 kernels; on the CPU it depends on the instruction set.
+  const bool fast = !torch::Device(o.device).is_cpu() || compat::cpu_has_fast_bf16();
+  return fast ? Precision::bf16_native : Precision::bf16_emulated;
+}
+
+std::string precision_name(Precision precision) {
+  switch (precision) {
+    case Precision::fp32: return "fp32";
+    case Precision::bf16_native: return "bf16 (native)";
+    case Precision::bf16_emulated: return "bf16 (emulated: bf16 operands, fp32 products)";
+  }
+  return "?";
+}
+
+at::Tensor Bf16Emulation::round(const at::Tensor& x) const {
+  // Round-to-nearest-even, as libtorch stores every bf16 result.
+  return emulate_bf16 ? x.to(at::kBFloat16).to(at::kFloat) : x;
+}
+
 // ---- KV cache ----------------------------------------------------------------------------------
 KvCache::KvCache(std::int64_t num_layers, std::int64_t capacity)
     : k_(static_cast<std::size_t>(num_layers)), v_(static_cast<std::size_t>(num_layers)), capacity_(capacity) {
   RAGRUSS_CHECK(num_layers > 0 && capacity >= 0, "KV cache: " << num_layers << " layers, capacity " << capacity);
+}
+
+std::pair<at::Tensor, at::Tensor> KvCache::layer(std::int64_t layer) const {
+  RAGRUSS_CHECK(layer >= 0 && layer < static_cast<std::int64_t>(k_.size()),
+                "KV cache: layer " << layer << " out of range [0, " << k_.size() << ")");
+  const auto& k = k_[static_cast<std::size_t>(layer)];
+  const auto& v = v_[static_cast<std::size_t>(layer)];
+  if (!k.defined()) return {};
+  return {k.narrow(2, 0, length_), v.narrow(2, 0, length_)};
 }
 
 void KvCache::clear() {
@@ -186,7 +223,7 @@ ProjectionImpl::ProjectionImpl(std::int64_t in, std::int64_t out) : in_features(
 }
 
 at::Tensor ProjectionImpl::forward(const at::Tensor& x) {
-  at::Tensor y = torch::linear(x, weight);
+  at::Tensor y = round(torch::linear(x, weight));
   if (!has_lora()) return y;
   at::Tensor xd = x;
   if (is_training() && lora_dropout_ > 0.0) {
@@ -198,7 +235,7 @@ at::Tensor ProjectionImpl::forward(const at::Tensor& x) {
       xd = torch::dropout(x, lora_dropout_, true);
     }
   }
-  return y + lora_B(lora_A(xd)) * lora_scaling_;
+  return round(y + round(round(lora_B(round(lora_A(xd)))) * lora_scaling_));
 }
 
 void ProjectionImpl::add_lora(std::int64_t r, double alpha, double dropout, std::uint64_t seed) {
@@ -228,7 +265,7 @@ void ProjectionImpl::merge_lora() {
   {
     torch::NoGradGuard no_grad;
     at::Tensor delta = at::matmul(lora_B->weight.to(at::kFloat), lora_A->weight.to(at::kFloat)) * lora_scaling_;
-    weight.copy_((weight.to(at::kFloat) + delta).to(weight.scalar_type()));
+    weight.copy_(round(weight.to(at::kFloat) + delta).to(weight.scalar_type()));  // stays bf16 values
   }
   unregister_module("lora_A");
   unregister_module("lora_B");
@@ -247,13 +284,28 @@ at::Tensor RmsNormImpl::forward(const at::Tensor& x) {
   at::Tensor h = x.to(at::kFloat);
   at::Tensor variance = h.pow(2).mean(-1, /*keepdim=*/true);
   h = h * at::rsqrt(variance + eps);
-  return weight * h.to(input_dtype);
+  return round(weight * round(h.to(input_dtype)));
 }
 
 namespace {
 at::Tensor rotate_half(const at::Tensor& x) {
   const auto half = x.size(-1) / 2;
   return at::cat({-x.narrow(-1, half, half), x.narrow(-1, 0, half)}, -1);
+}
+
+// compat::scaled_dot_product_attention (causal, additive float32 mask) as its bf16 kernels round:
+// the scores, the scaled scores and the probabilities are stored as bf16, softmax runs in fp32.
+// q (B, H, Tq, Dh), k and v (B, H, Tk, Dh), float32 tensors holding bf16 values.
+at::Tensor emulated_attention(const at::Tensor& q, const at::Tensor& k, const at::Tensor& v, const at::Tensor& mask,
+                              double scale, const Bf16Emulation& r) {
+  const auto tq = q.size(-2), tk = k.size(-2);
+  at::Tensor scores = r.round(r.round(at::matmul(q, k.transpose(-2, -1))) * scale);
+  if (tq > 1) {
+    auto upper = torch::ones({tq, tk}, torch::TensorOptions().dtype(torch::kBool).device(q.device())).triu(tk - tq + 1);
+    scores = scores.masked_fill(upper, -std::numeric_limits<float>::infinity());
+  }
+  if (mask.defined()) scores = scores + mask;  // bf16 + float32 mask is float32 in native mode too
+  return r.round(at::matmul(r.round(at::softmax(scores, -1)), v));
 }
 }  // namespace
 
@@ -272,8 +324,8 @@ at::Tensor LlamaAttentionImpl::forward(const at::Tensor& x, const at::Tensor& co
   at::Tensor k = k_proj(x).view({b, t, kv_heads, head_dim}).transpose(1, 2);
   at::Tensor v = v_proj(x).view({b, t, kv_heads, head_dim}).transpose(1, 2);
   const at::Tensor c = cos.unsqueeze(1), s = sin.unsqueeze(1);  // (B, 1, T, Dh)
-  q = q * c + rotate_half(q) * s;
-  k = k * c + rotate_half(k) * s;
+  q = round(round(q * c) + round(rotate_half(q) * s));
+  k = round(round(k * c) + round(rotate_half(k) * s));
   if (cache) std::tie(k, v) = cache->append(layer, k, v);
   if (kv_heads != heads) {
     // Grouped-query attention: each key/value head serves heads / kv_heads query heads (HF repeat_kv).
@@ -281,8 +333,9 @@ at::Tensor LlamaAttentionImpl::forward(const at::Tensor& x, const at::Tensor& co
     k = k.unsqueeze(2).expand({b, kv_heads, groups, tk, head_dim}).reshape({b, heads, tk, head_dim});
     v = v.unsqueeze(2).expand({b, kv_heads, groups, tk, head_dim}).reshape({b, heads, tk, head_dim});
   }
-  at::Tensor out = compat::scaled_dot_product_attention(q, k, v, mask, /*causal=*/true,
-                                                        1.0 / std::sqrt(static_cast<double>(head_dim)));
+  const double scale = 1.0 / std::sqrt(static_cast<double>(head_dim));
+  at::Tensor out = emulate_bf16 ? emulated_attention(q, k, v, mask, scale, *this)
+                                : compat::scaled_dot_product_attention(q, k, v, mask, /*causal=*/true, scale);
   return o_proj(out.transpose(1, 2).reshape({b, t, heads * head_dim}));
 }
 
@@ -292,7 +345,9 @@ LlamaMlpImpl::LlamaMlpImpl(const LlamaConfig& c) {
   down_proj = register_module("down_proj", Projection(c.intermediate_size, c.hidden_size));
 }
 
-at::Tensor LlamaMlpImpl::forward(const at::Tensor& x) { return down_proj(at::silu(gate_proj(x)) * up_proj(x)); }
+at::Tensor LlamaMlpImpl::forward(const at::Tensor& x) {
+  return down_proj(round(round(at::silu(gate_proj(x))) * up_proj(x)));
+}
 
 LlamaDecoderLayerImpl::LlamaDecoderLayerImpl(const LlamaConfig& c) {
   self_attn = register_module("self_attn", LlamaAttention(c));
@@ -303,8 +358,8 @@ LlamaDecoderLayerImpl::LlamaDecoderLayerImpl(const LlamaConfig& c) {
 
 at::Tensor LlamaDecoderLayerImpl::forward(const at::Tensor& x, const at::Tensor& cos, const at::Tensor& sin,
                                           const at::Tensor& mask, KvCache* cache, std::int64_t layer) {
-  at::Tensor h = x + self_attn(input_layernorm(x), cos, sin, mask, cache, layer);
-  return h + mlp(post_attention_layernorm(h));
+  at::Tensor h = round(x + self_attn(input_layernorm(x), cos, sin, mask, cache, layer));
+  return round(h + mlp(post_attention_layernorm(h)));
 }
 
 LlamaModelImpl::LlamaModelImpl(const LlamaConfig& c) : config(c) {
@@ -347,7 +402,7 @@ at::Tensor LlamaModelImpl::forward(const at::Tensor& embeds, const at::Tensor& a
                         static_cast<double>(dh));
   at::Tensor freqs = positions.unsqueeze(-1) * inv_freq;  // (B, T, Dh/2)
   at::Tensor emb = at::cat({freqs, freqs}, -1);
-  at::Tensor cos = emb.cos().to(embeds.scalar_type()), sin = emb.sin().to(embeds.scalar_type());
+  at::Tensor cos = round(emb.cos().to(embeds.scalar_type())), sin = round(emb.sin().to(embeds.scalar_type()));
 
   // Padding keys get the lowest finite value (not -inf), so fully padded query rows stay finite.
   at::Tensor additive;
@@ -355,7 +410,7 @@ at::Tensor LlamaModelImpl::forward(const at::Tensor& embeds, const at::Tensor& a
     additive = (1 - full_mask).to(at::kFloat).mul(std::numeric_limits<float>::lowest()).view({b, 1, 1, -1});
   }
   if (cache) cache->append_mask(mask_step);
-  at::Tensor h = embeds;
+  at::Tensor h = round(embeds);  // spliced-in embeddings (visual tokens) arrive unrounded
   for (std::int64_t i = 0; i < static_cast<std::int64_t>(layers->size()); ++i)
     h = layers[i]->as<LlamaDecoderLayer>()->forward(h, cos, sin, additive, cache, i);
   if (cache) cache->advance(t);
@@ -382,7 +437,7 @@ at::Tensor LlamaForCausalLMImpl::hidden(const at::Tensor& inputs_embeds, const a
 }
 
 at::Tensor LlamaForCausalLMImpl::logits_from_hidden(const at::Tensor& h) {
-  at::Tensor out = lm_head.is_empty() ? torch::linear(h, model->embed_tokens->weight) : lm_head(h);
+  at::Tensor out = lm_head.is_empty() ? model->round(torch::linear(h, model->embed_tokens->weight)) : lm_head(h);
   return out.to(at::kFloat);
 }
 
@@ -397,11 +452,28 @@ at::Tensor LlamaForCausalLMImpl::forward(const at::Tensor& input_ids, const at::
 }
 
 at::ScalarType LlamaForCausalLMImpl::dtype() const { return model->norm->weight.scalar_type(); }
+
+void LlamaForCausalLMImpl::set_precision(Precision precision) {
+  torch::NoGradGuard no_grad;
+  switch (precision) {
+    case Precision::fp32: to(at::kFloat); break;
+    case Precision::bf16_native: to(at::kBFloat16); break;
+    case Precision::bf16_emulated:
+      for (auto& t : parameters()) t.set_data(t.to(at::kBFloat16).to(at::kFloat));
+      break;
+  }
+  const bool emulate = precision == Precision::bf16_emulated;
+  for (const auto& m : modules(/*include_self=*/false))
+    if (auto* e = dynamic_cast<Bf16Emulation*>(m.get())) e->emulate_bf16 = emulate;
+  precision_ = precision;
+}
+
+std::string LlamaForCausalLMImpl::precision_description() const { return precision_name(precision_); }
 at::Device LlamaForCausalLMImpl::device() const { return model->norm->weight.device(); }
 
 // ---- construction and loading -------------------------------------------------------------------
 LlamaForCausalLM make_llama(const LlamaConfig& config, std::uint64_t seed, const LlamaLoadOptions& options) {
-  const auto dtype = precision_dtype(options.precision);
+  const Precision precision = resolve_precision(options);
   LlamaForCausalLM model(config);
   at::Generator gen = at::detail::createCPUGenerator(seed);
   {
@@ -412,13 +484,16 @@ LlamaForCausalLM make_llama(const LlamaConfig& config, std::uint64_t seed, const
     }
     model->model->embed_tokens->weight[config.pad_token_id].zero_();
   }
-  model->to(torch::Device(options.device), dtype);
+  model->set_precision(precision);
+  model->to(torch::Device(options.device));
   return model;
 }
 
 LlamaForCausalLM load_llama(const std::filesystem::path& dir, const LlamaLoadOptions& options) {
   return with_context("loading LLaMA from " + dir.string(), [&] {
-    const auto dtype = precision_dtype(options.precision);
+    const Precision precision = resolve_precision(options);
+    // Emulated bf16 loads fp32 and rounds; native loads bf16 directly.
+    const auto dtype = precision == Precision::bf16_native ? at::kBFloat16 : at::kFloat;
     checkpoint::HfFolder folder = checkpoint::open_hf_folder(dir);
     LlamaConfig config = config_from_hf_json(folder.config, (dir / "config.json").string());
     LlamaForCausalLM model(config);
@@ -429,6 +504,7 @@ LlamaForCausalLM load_llama(const std::filesystem::path& dir, const LlamaLoadOpt
     checkpoint::TensorMap tensors = checkpoint::load_hf_weights(folder, load);
     if (config.tie_word_embeddings) tensors.erase("lm_head.weight");  // some tied checkpoints store the copy
     checkpoint::load_into(*model, tensors);
+    model->set_precision(precision);
     model->to(torch::Device(options.device));
     model->eval();
     return model;

@@ -3,6 +3,21 @@
 // embeddings with rope_theta, grouped-query attention, SwiGLU MLP, tied or untied output embeddings.
 // Parameter names equal the Hugging Face keys ("model.layers.0.self_attn.q_proj.weight"), so a
 // checkpoint loads without renaming. Device-agnostic: every tensor is created on the weights' device.
+//
+// Precision (set_precision, LlamaLoadOptions):
+//   fp32           every weight and activation float32.
+//   bf16_native    every weight and activation bfloat16, libtorch's bf16 kernels: what HF's
+//                  model.to(torch.bfloat16) computes (RMSNorm statistics and softmax in fp32). Fast on
+//                  CUDA and on CPUs with AVX512 (oneDNN; AVX512-BF16/AMX), a scalar loop elsewhere.
+//   bf16_emulated  the same numbers without bf16 kernels: float32 tensors that hold bf16 values.
+//                  Weights are rounded to bf16 once; every activation is rounded to bf16 where native
+//                  mode would store a bf16 result (matmul and attention outputs, residual sums, the
+//                  RMSNorm output, rotary products, SwiGLU), so the matmul inputs are bf16 values;
+//                  products are accumulated by the fp32 GEMM. For CPUs without fast bf16 kernels.
+//                  Products accumulate in fp32 as in oneDNN's and CUDA's bf16 kernels; libtorch 1.13's
+//                  CPU fallback differs in two places (measured): probabilities @ V accumulates in bf16
+//                  (each product and partial sum rounded) and bf16 silu rounds exp, 1 + . and the
+//                  quotient, so there native and emulated logits differ by about one bf16 ulp.
 #include <torch/torch.h>
 
 #include <cstdint>
@@ -74,6 +89,8 @@ class KvCache {
   bool empty() const { return length_ == 0; }
   // (B, T) int64 1 = real token, 0 = padding; undefined while empty.
   const at::Tensor& mask() const { return mask_; }
+  // Cached keys and values of `layer`, each (B, Hkv, length(), Dh); undefined while empty.
+  std::pair<at::Tensor, at::Tensor> layer(std::int64_t layer) const;
   void clear();
 
   // Internal to the model: append this step's keys/values of `layer` and return the full views.
@@ -88,10 +105,19 @@ class KvCache {
   std::int64_t capacity_ = 0;
 };
 
+enum class Precision { fp32, bf16_native, bf16_emulated };
+
+// Mixed into every LLaMA module: set by LlamaForCausalLMImpl::set_precision.
+struct Bf16Emulation {
+  bool emulate_bf16 = false;
+  // x rounded to bf16 and kept float32 when emulating; x itself otherwise.
+  at::Tensor round(const at::Tensor& x) const;
+};
+
 // Linear projection without bias whose weight is the HF key "<name>.weight", with an optional LoRA
 // adapter: y = x W^T + scaling * dropout(x) A^T B^T, A (r, in) as "<name>.lora_A.weight",
 // B (out, r) as "<name>.lora_B.weight".
-class ProjectionImpl : public torch::nn::Module {
+class ProjectionImpl : public torch::nn::Module, public Bf16Emulation {
  public:
   ProjectionImpl(std::int64_t in_features, std::int64_t out_features);
   at::Tensor forward(const at::Tensor& x);  // (..., in) -> (..., out)
@@ -116,7 +142,7 @@ class ProjectionImpl : public torch::nn::Module {
 };
 TORCH_MODULE(Projection);
 
-class RmsNormImpl : public torch::nn::Module {
+class RmsNormImpl : public torch::nn::Module, public Bf16Emulation {
  public:
   RmsNormImpl(std::int64_t dim, double eps);
   at::Tensor forward(const at::Tensor& x);  // (..., D)
@@ -125,7 +151,7 @@ class RmsNormImpl : public torch::nn::Module {
 };
 TORCH_MODULE(RmsNorm);
 
-class LlamaAttentionImpl : public torch::nn::Module {
+class LlamaAttentionImpl : public torch::nn::Module, public Bf16Emulation {
  public:
   explicit LlamaAttentionImpl(const LlamaConfig& config);
   // x (B, T, D); cos/sin (B, T, Dh) in x's dtype; mask additive (B, 1, T, Tk) float32 or undefined.
@@ -136,7 +162,7 @@ class LlamaAttentionImpl : public torch::nn::Module {
 };
 TORCH_MODULE(LlamaAttention);
 
-class LlamaMlpImpl : public torch::nn::Module {
+class LlamaMlpImpl : public torch::nn::Module, public Bf16Emulation {
  public:
   explicit LlamaMlpImpl(const LlamaConfig& config);
   at::Tensor forward(const at::Tensor& x);  // down(silu(gate(x)) * up(x))
@@ -144,7 +170,7 @@ class LlamaMlpImpl : public torch::nn::Module {
 };
 TORCH_MODULE(LlamaMlp);
 
-class LlamaDecoderLayerImpl : public torch::nn::Module {
+class LlamaDecoderLayerImpl : public torch::nn::Module, public Bf16Emulation {
  public:
   explicit LlamaDecoderLayerImpl(const LlamaConfig& config);
   at::Tensor forward(const at::Tensor& x, const at::Tensor& cos, const at::Tensor& sin,
@@ -156,7 +182,7 @@ class LlamaDecoderLayerImpl : public torch::nn::Module {
 TORCH_MODULE(LlamaDecoderLayer);
 
 // The decoder stack ("model." in HF keys).
-class LlamaModelImpl : public torch::nn::Module {
+class LlamaModelImpl : public torch::nn::Module, public Bf16Emulation {
  public:
   explicit LlamaModelImpl(const LlamaConfig& config);
   // inputs_embeds (B, T, D) in the model dtype; attention_mask (B, T) of this step's tokens
@@ -188,33 +214,56 @@ class LlamaForCausalLMImpl : public torch::nn::Module {
   at::Tensor embed(const at::Tensor& input_ids);
 
   const LlamaConfig& config() const { return model->config; }
+  // The dtype of weights and activations: kBFloat16 for bf16_native, kFloat otherwise (bf16_emulated
+  // holds bf16 values in float32 tensors).
   at::ScalarType dtype() const;
+  // Converts every weight (and LoRA adapter) for `precision` and switches the activation rounding.
+  // Call after loading weights: rounding to bf16 is one-way (fp32 after bf16 keeps the bf16 values).
+  void set_precision(Precision precision);
+  Precision precision() const { return precision_; }
+  // "fp32", "bf16 (native)" or "bf16 (emulated: bf16 operands, fp32 products)".
+  std::string precision_description() const;
   at::Device device() const;
   // A cache sized for this model (capacity 0 = growing).
   KvCache make_cache(std::int64_t capacity = 0) const { return KvCache(model->config.num_hidden_layers, capacity); }
 
   LlamaModel model{nullptr};
   Projection lm_head{nullptr};  // null when tie_word_embeddings
+
+ private:
+  Precision precision_ = Precision::fp32;
 };
 TORCH_MODULE(LlamaForCausalLM);
 
 struct LlamaLoadOptions {
-  std::string precision = "fp32";  // fp32 | bf16: dtype of every weight
+  std::string precision = "fp32";  // fp32 | bf16: weights and activations rounded to bf16
+  // bf16 matrix products: native (libtorch's bf16 kernels: CUDA, CPUs with AVX512/AMX), emulated
+  // (bf16 values in float32 tensors, fp32 GEMM: the same rounding on CPUs whose bf16 GEMM is a slow
+  // scalar loop), auto (native on non-CPU devices and on CPUs with fast bf16 kernels, see
+  // compat::cpu_has_fast_bf16; emulated otherwise). Ignored for fp32.
+  std::string bf16_matmul = "auto";
   std::string device = "cpu";      // torch device string ("cpu", "cuda:0")
   template <class V>
   void fields(V& v) {
     v("precision", precision, config::one_of({"fp32", "bf16"}));
+    v("bf16_matmul", bf16_matmul, config::one_of({"auto", "native", "emulated"}));
     v("device", device);
   }
 };
 // "fp32" -> kFloat, "bf16" -> kBFloat16; anything else throws.
 at::ScalarType precision_dtype(const std::string& precision);
+// What `options` mean on its device and this CPU (auto resolved); bad strings throw naming the key.
+Precision resolve_precision(const LlamaLoadOptions& options);
+// "fp32", "bf16 (native)", "bf16 (emulated: bf16 operands, fp32 products)".
+std::string precision_name(Precision precision);
 
 // Builds the model from <dir>/config.json and loads its weights (model.safetensors, sharded
 // safetensors, pytorch_model.bin or sharded .bin; rotary_emb.inv_freq buffers skipped). Missing
 // keys, unexpected keys and shapes that disagree with config.json throw one Error naming the folder.
+// The model is in eval mode, in resolve_precision(options), on options.device.
 LlamaForCausalLM load_llama(const std::filesystem::path& dir, const LlamaLoadOptions& options = {});
-// A freshly initialised model (weights N(0, 0.02) as HF's initializer_range, norms 1), seeded.
+// A freshly initialised model (weights N(0, 0.02) as HF's initializer_range, norms 1), seeded; drawn
+// in fp32, then converted to resolve_precision(options).
 LlamaForCausalLM make_llama(const LlamaConfig& config, std::uint64_t seed, const LlamaLoadOptions& options = {});
 
 // Next-token cross entropy: logits (B, T, V) float32, labels (B, T) int64 with -100 = ignored;
