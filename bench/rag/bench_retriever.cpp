@@ -31,20 +31,72 @@ void BM_TrainStep(benchmark::State& state) {
 }
 BENCHMARK(BM_TrainStep)->Arg(1)->Arg(2)->Unit(benchmark::kMillisecond)->UseRealTime();
 
-void BM_Top2Query(benchmark::State& state) {
-  at::set_num_threads(1);
-  const std::int64_t n = 13608, dim = 256;
-  torch::manual_seed(1);
-  std::vector<ContextItem> items(static_cast<std::size_t>(n));
-  ContextDatabase db(torch::randn({n, dim}), items);
-  const auto q = torch::randn({state.range(0), dim});
-  for (auto _ : state) benchmark::DoNotOptimize(db.search(q, 2));
-  state.SetItemsProcessed(state.iterations() * state.range(0));
-  state.counters["s_per_query"] = benchmark::Counter(
-      static_cast<double>(state.iterations() * state.range(0)),
-      benchmark::Counter::kIsRate | benchmark::Counter::kInvert);
+// Top-2 search over the default database size, same data for every method:
+//   OldGemv: the previous search (one query: at::mv over the fp32 rows; a batch: q x E^T; then
+//            torch::topk), 14 MB of fp32 read per query;
+//   Compact / Dense / Auto: ContextDatabase::search (exact; see database.h).
+// Arg = queries per call. One thread. `rescored` = rows scored exactly per query.
+// The Cold variants evict the caches (a 64 MB sweep, not timed) before every call, as happens when the
+// search runs between LLM steps.
+const ContextDatabase& default_database() {
+  static const ContextDatabase db = [] {
+    torch::manual_seed(1);
+    const std::int64_t n = 13608, dim = 256;
+    return ContextDatabase(torch::randn({n, dim}), std::vector<ContextItem>(static_cast<std::size_t>(n)));
+  }();
+  return db;
 }
-BENCHMARK(BM_Top2Query)->Arg(1)->Arg(64)->Unit(benchmark::kMicrosecond)->UseRealTime();
+
+TopK old_gemv_search(const ContextDatabase& db, const at::Tensor& queries, int k) {
+  torch::NoGradGuard no_grad;
+  const at::Tensor qn =
+      torch::nn::functional::normalize(queries, torch::nn::functional::NormalizeFuncOptions().dim(1));
+  const at::Tensor scores = qn.size(0) == 1 ? at::mv(db.embeddings(), qn[0]).unsqueeze(0)
+                                            : torch::matmul(qn, db.embeddings().t());
+  auto [values, indices] = torch::topk(scores, k, 1, true, true);
+  return {indices, values};
+}
+
+void evict_caches() {
+  static std::vector<char> sweep(64 << 20, 1);
+  volatile char sink = 0;
+  for (std::size_t i = 0; i < sweep.size(); i += 64) sweep[i] = static_cast<char>(sweep[i] + 1);
+  sink = sweep[sweep.size() / 2];
+  (void)sink;
+}
+
+template <int Method, bool Cold>
+void BM_Top2(benchmark::State& state) {
+  at::set_num_threads(1);
+  const auto& db = default_database();
+  torch::manual_seed(2);
+  const auto q = torch::randn({state.range(0), db.dim()});
+  SearchStats stats;
+  for (auto _ : state) {
+    if (Cold) {
+      state.PauseTiming();
+      evict_caches();
+      state.ResumeTiming();
+    }
+    if (Method < 0)
+      benchmark::DoNotOptimize(old_gemv_search(db, q, 2));
+    else
+      benchmark::DoNotOptimize(db.search(q, 2, {}, static_cast<SearchMethod>(Method), &stats));
+  }
+  state.SetItemsProcessed(state.iterations() * state.range(0));
+  state.counters["s_per_query"] = benchmark::Counter(static_cast<double>(state.iterations() * state.range(0)),
+                                                     benchmark::Counter::kIsRate | benchmark::Counter::kInvert);
+  if (stats.queries) state.counters["rescored"] = static_cast<double>(stats.rescored) / stats.queries;
+}
+constexpr int kOld = -1;
+constexpr int kAuto = static_cast<int>(SearchMethod::kAuto), kCompact = static_cast<int>(SearchMethod::kCompact),
+              kDense = static_cast<int>(SearchMethod::kDense);
+BENCHMARK_TEMPLATE(BM_Top2, kOld, false)->Name("Top2/OldGemv")->Arg(1)->Arg(8)->Arg(64)->Unit(benchmark::kMicrosecond)->UseRealTime();
+BENCHMARK_TEMPLATE(BM_Top2, kCompact, false)->Name("Top2/Compact")->Arg(1)->Arg(8)->Arg(64)->Unit(benchmark::kMicrosecond)->UseRealTime();
+BENCHMARK_TEMPLATE(BM_Top2, kDense, false)->Name("Top2/Dense")->Arg(1)->Arg(8)->Arg(64)->Unit(benchmark::kMicrosecond)->UseRealTime();
+BENCHMARK_TEMPLATE(BM_Top2, kAuto, false)->Name("Top2/Auto")->Arg(1)->Arg(64)->Unit(benchmark::kMicrosecond)->UseRealTime();
+BENCHMARK_TEMPLATE(BM_Top2, kOld, true)->Name("Top2Cold/OldGemv")->Arg(1)->Unit(benchmark::kMicrosecond)->UseRealTime();
+BENCHMARK_TEMPLATE(BM_Top2, kAuto, true)->Name("Top2Cold/Auto")->Arg(1)->Unit(benchmark::kMicrosecond)->UseRealTime();
 
 }  // namespace
 

@@ -2,7 +2,13 @@
 
 #include <torch/torch.h>
 
+#include <algorithm>
+#include <cmath>
+#include <functional>
 #include <iomanip>
+#include <limits>
+#include <memory>
+#include <queue>
 #include <sstream>
 
 #include "ragruss/checkpoint/checkpoint.h"
@@ -17,38 +23,191 @@ namespace {
 at::Tensor normalise(const at::Tensor& x) {
   return torch::nn::functional::normalize(x.to(at::kFloat), torch::nn::functional::NormalizeFuncOptions().dim(1));
 }
+
+struct Ranked {
+  float score;
+  std::int64_t index;
+};
+// The ranking: score descending, then index ascending.
+bool before(const Ranked& a, const Ranked& b) { return a.score > b.score || (a.score == b.score && a.index < b.index); }
+
+// One query's top-k from approximate scores approx (N) with |approx[r] - exact(r)| <= bound(r):
+// tau = the k-th largest lower bound over eligible rows; every eligible row whose upper bound reaches
+// tau is scored exactly (a row below it scores strictly less than the k-th exact score, so it cannot
+// be in the top-k, nor tie with it). Writes k (index, score) pairs; returns the rows rescored.
+// lower, upper: scratch of N floats each.
+template <class Bound, class Exact, class Eligible>
+std::int64_t select_topk(const float* approx, std::int64_t n, int k, Bound bound, Exact exact, Eligible eligible,
+                         float* lower, float* upper, std::int64_t* out_index, float* out_score) {
+  for (std::int64_t r = 0; r < n; ++r) {  // vectorised
+    const float b = bound(r);
+    lower[r] = approx[r] - b;
+    upper[r] = approx[r] + b;
+  }
+  // Blocks of 16 rows are skipped with one vectorised count when none reaches the threshold.
+  constexpr std::int64_t kBlock = 16;
+  auto any_reach = [](const float* x, std::int64_t r0, std::int64_t r1, float t) {
+    int c = 0;
+    if (r1 - r0 == kBlock) {
+      for (std::int64_t i = 0; i < kBlock; ++i) c += x[r0 + i] >= t;
+    } else {
+      for (std::int64_t r = r0; r < r1; ++r) c += x[r] >= t;
+    }
+    return c > 0;
+  };
+  std::priority_queue<float, std::vector<float>, std::greater<float>> best;  // the k largest lower bounds
+  float tau = -std::numeric_limits<float>::infinity();
+  for (std::int64_t r0 = 0; r0 < n; r0 += kBlock) {
+    const std::int64_t r1 = std::min(n, r0 + kBlock);
+    if (static_cast<int>(best.size()) == k && !any_reach(lower, r0, r1, tau)) continue;
+    for (std::int64_t r = r0; r < r1; ++r) {
+      if (lower[r] <= tau || !eligible(r)) continue;
+      best.push(lower[r]);
+      if (static_cast<int>(best.size()) > k) best.pop();
+      if (static_cast<int>(best.size()) == k) tau = best.top();
+    }
+  }
+  std::vector<Ranked> ranked;
+  for (std::int64_t r0 = 0; r0 < n; r0 += kBlock) {
+    const std::int64_t r1 = std::min(n, r0 + kBlock);
+    if (!any_reach(upper, r0, r1, tau)) continue;
+    for (std::int64_t r = r0; r < r1; ++r)
+      if (upper[r] >= tau && eligible(r)) ranked.push_back({exact(r), r});
+  }
+  const auto rescored = static_cast<std::int64_t>(ranked.size());
+  const auto take = std::min<std::size_t>(static_cast<std::size_t>(k), ranked.size());
+  std::partial_sort(ranked.begin(), ranked.begin() + static_cast<std::ptrdiff_t>(take), ranked.end(), before);
+  std::size_t filled = 0;
+  for (; filled < take; ++filled) {
+    out_index[filled] = ranked[filled].index;
+    out_score[filled] = ranked[filled].score;
+  }
+  // Fewer than k eligible rows: the excluded ones follow at -inf, in index order.
+  for (std::int64_t r = 0; r < n && filled < static_cast<std::size_t>(k); ++r)
+    if (!eligible(r)) {
+      out_index[filled] = r;
+      out_score[filled++] = -std::numeric_limits<float>::infinity();
+    }
+  return rescored;
+}
+
+// Unit roundoff of fp32 and the worst-case relative error of a dim-term fp32 dot product (any order).
+constexpr double kUnitRoundoff = 1.0 / (1 << 24);
+double gamma(std::int64_t dim) { return dim * kUnitRoundoff / (1.0 - dim * kUnitRoundoff); }
 }  // namespace
 
 ContextDatabase::ContextDatabase(at::Tensor embeddings, std::vector<ContextItem> items) : items_(std::move(items)) {
   RAGRUSS_CHECK(embeddings.dim() == 2 && embeddings.size(0) == static_cast<std::int64_t>(items_.size()),
                 "context database: " << embeddings.sizes() << " embeddings for " << items_.size() << " items");
+  RAGRUSS_CHECK(embeddings.size(1) >= 1 && embeddings.size(1) <= 65536,
+                "context database: embedding width " << embeddings.size(1) << " is out of range [1, 65536]");
+  torch::NoGradGuard no_grad;
   embeddings_ = normalise(embeddings).contiguous();
+  RAGRUSS_CHECK(embeddings_.numel() == 0 || torch::isfinite(embeddings_).all().item<bool>(),
+                "context database: embeddings contain NaN or infinity");
+  compact_ = kernel::build_compact(embeddings_.data_ptr<float>(), embeddings_.size(0), embeddings_.size(1));
+  subject_id_.reserve(items_.size());
+  for (const auto& it : items_)
+    subject_id_.push_back(subject_index_.emplace(it.subject, static_cast<std::int32_t>(subject_index_.size())).first->second);
 }
 
 std::int64_t ContextDatabase::dim() const { return embeddings_.defined() ? embeddings_.size(1) : 0; }
 
-TopK ContextDatabase::search(const at::Tensor& queries, int k, const std::vector<std::string>& exclude_subject) const {
+at::Tensor ContextDatabase::exact_scores(const at::Tensor& queries) const {
+  RAGRUSS_CHECK(queries.dim() == 2 && queries.size(1) == dim(),
+                "queries have shape " << queries.sizes() << ", the database holds " << dim() << "-d embeddings");
+  torch::NoGradGuard no_grad;
+  const at::Tensor qn = normalise(queries).contiguous();
+  auto out = torch::empty({qn.size(0), size()}, torch::kFloat);
+  const auto isa = kernel::best_isa();
+  const float* e = embeddings_.data_ptr<float>();
+  for (std::int64_t q = 0; q < qn.size(0); ++q) {
+    const float* qp = qn.data_ptr<float>() + q * dim();
+    float* o = out.data_ptr<float>() + q * size();
+    for (std::int64_t r = 0; r < size(); ++r) o[r] = kernel::exact_dot(qp, e + r * dim(), dim(), isa);
+  }
+  return out;
+}
+
+TopK ContextDatabase::search(const at::Tensor& queries, int k, const std::vector<std::string>& exclude_subject,
+                             SearchMethod method, SearchStats* stats) const {
   RAGRUSS_CHECK(size() > 0, "context database is empty");
   RAGRUSS_CHECK(k >= 1 && k <= size(), "k = " << k << " is out of range: the database holds " << size() << " contexts");
   RAGRUSS_CHECK(queries.dim() == 2 && queries.size(1) == dim(),
                 "queries have shape " << queries.sizes() << ", the database holds " << dim() << "-d embeddings");
+  RAGRUSS_CHECK(exclude_subject.empty() || static_cast<std::int64_t>(exclude_subject.size()) == queries.size(0),
+                "exclude_subject: one per query (" << exclude_subject.size() << " for " << queries.size(0) << " queries)");
   torch::NoGradGuard no_grad;
-  // One query (the closed loop's case): a gemv over contiguous rows, twice as fast as q x E^T, which
-  // stays the faster form for batches. Both are bound by reading the N x E floats.
-  const at::Tensor qn = normalise(queries);
-  at::Tensor scores = qn.size(0) == 1 ? at::mv(embeddings_, qn[0]).unsqueeze(0)
-                                      : torch::matmul(qn, embeddings_.t());  // (Q, N)
-  if (!exclude_subject.empty()) {
-    RAGRUSS_CHECK(static_cast<std::int64_t>(exclude_subject.size()) == queries.size(0), "exclude_subject: one per query");
-    auto acc = scores.accessor<float, 2>();
-    for (std::int64_t q = 0; q < scores.size(0); ++q) {
-      if (exclude_subject[q].empty()) continue;
-      for (std::int64_t i = 0; i < size(); ++i)
-        if (items_[i].subject == exclude_subject[q]) acc[q][i] = -std::numeric_limits<float>::infinity();
-    }
+  const at::Tensor qn = normalise(queries).contiguous();  // (Q, E) float32
+  {
+    const float* p = qn.data_ptr<float>();
+    bool finite = true;
+    for (std::int64_t i = 0; i < qn.numel(); ++i) finite = finite && std::isfinite(p[i]);
+    RAGRUSS_CHECK(finite, "queries contain NaN or infinity");
   }
-  auto [values, indices] = torch::topk(scores, k, 1, /*largest=*/true, /*sorted=*/true);
-  return {indices, values};
+  const std::int64_t nq = qn.size(0), n = size(), d = dim();
+  if (method == SearchMethod::kAuto) method = SearchMethod::kCompact;
+  // Excluded subject per query as an id (-1: none, or a subject the database does not hold).
+  std::vector<std::int32_t> excluded(static_cast<std::size_t>(nq), -1);
+  for (std::size_t q = 0; q < exclude_subject.size(); ++q)
+    if (auto it = subject_index_.find(exclude_subject[q]); !exclude_subject[q].empty() && it != subject_index_.end())
+      excluded[q] = it->second;
+
+  at::Tensor dense;  // (Q, N) fp32 BLAS scores for kDense
+  if (method == SearchMethod::kDense) dense = torch::matmul(qn, embeddings_.t()).contiguous();
+  auto indices = torch::empty({nq, k}, torch::kLong);
+  auto scores = torch::empty({nq, k}, torch::kFloat);
+  std::vector<std::int64_t> rescored(static_cast<std::size_t>(nq), 0);
+  const auto isa = kernel::best_isa();
+  const float* e = embeddings_.data_ptr<float>();
+  const double gamma_d = gamma(d);
+
+  at::parallel_for(0, nq, 1, [&](std::int64_t q0, std::int64_t q1) {
+    const std::unique_ptr<float[]> scratch(new float[static_cast<std::size_t>(3 * n)]);  // uninitialised
+    float* approx = scratch.get();
+    float* lower = approx + n;
+    float* upper = lower + n;
+    for (std::int64_t q = q0; q < q1; ++q) {
+      const float* qp = qn.data_ptr<float>() + q * d;
+      const std::int32_t ex = excluded[static_cast<std::size_t>(q)];
+      auto eligible = [&](std::int64_t r) { return ex < 0 || subject_id_[static_cast<std::size_t>(r)] != ex; };
+      auto exact = [&](std::int64_t r) { return kernel::exact_dot(qp, e + r * d, d, isa); };
+      std::int64_t* oi = indices.data_ptr<std::int64_t>() + q * k;
+      float* os = scores.data_ptr<float>() + q * k;
+      auto& count = rescored[static_cast<std::size_t>(q)];
+      if (method == SearchMethod::kCompact) {
+        const auto cq = kernel::quantise_query(qp, d, compact_.stride);
+        kernel::approx_scores(compact_, cq, approx, isa);
+        const float slack = kernel::rounding_slack(compact_, cq);
+        const float* err = compact_.err_norm.data();
+        const float* code = compact_.code_norm.data();
+        const float qnorm = cq.norm, qerr = cq.err_norm;  // by value: no aliasing with the scratch
+        count = select_topk(
+            approx, n, k, [=](std::int64_t r) { return qnorm * err[r] + qerr * code[r] + slack; },
+            exact, eligible, lower, upper, oi, os);
+      } else if (method == SearchMethod::kDense) {
+        // |fl(q . e) - q . e| <= gamma_E sum |q_j e_j| <= gamma_E ||q|| ||e||, plus the rounding slack.
+        double qnorm2 = 0.0;
+        for (std::int64_t j = 0; j < d; ++j) qnorm2 += static_cast<double>(qp[j]) * qp[j];
+        const double qnorm = std::sqrt(qnorm2) * (1.0 + 1e-12);
+        const auto b = static_cast<float>(gamma_d * qnorm * compact_.max_row_norm * 1.0001 +
+                                          1e-6 * (1.0 + 4.0 * qnorm * compact_.max_row_norm));
+        count = select_topk(
+            dense.data_ptr<float>() + q * n, n, k, [&](std::int64_t) { return b; }, exact, eligible, lower, upper, oi, os);
+      } else {  // kExhaustive: approx = exact with a zero bound, so every row is scored once.
+        for (std::int64_t r = 0; r < n; ++r) approx[r] = exact(r);
+        count = select_topk(
+            approx, n, k, [](std::int64_t) { return 0.0f; }, [&](std::int64_t r) { return approx[r]; },
+            eligible, lower, upper, oi, os);
+        count = n;
+      }
+    }
+  });
+  if (stats) {
+    stats->queries += nq;
+    for (auto c : rescored) stats->rescored += c;
+  }
+  return {indices, scores};
 }
 
 void ContextDatabase::save(const fs::path& dir) const {

@@ -1,13 +1,27 @@
 #pragma once
 // The context database: L2-normalised retriever embeddings of every training entry, plus what each
 // context needs later (frame ids, stages, its QA). Exact cosine top-k for batches of queries.
+//
+// Exact means: the scores are the canonical fp32 cosines (kernel::exact_dot: products and sums in
+// double in one fixed order, rounded once) and the ranking is by score descending, then index
+// ascending. Every method returns the same indices and the same score bits as scoring every row that
+// way and sorting (SearchMethod::kExhaustive, the brute-force reference). The fast methods only prune:
+//  - kCompact scans an int8 copy of the rows (3.5 MB at 13,608 x 256, built at construction, never
+//    saved), bounds |approx - exact| per row, and re-scores exactly every row whose upper bound reaches
+//    the k-th best lower bound, so no row that can be in the top-k (ties at the k-th score included)
+//    is skipped;
+//  - kDense does the same from an fp32 GEMM (q x E^T through BLAS) with the worst-case rounding bound
+//    gamma_E ||q|| ||e|| as the error (for CPUs where the GEMM beats the int8 scan).
 #include <ATen/core/Tensor.h>
 
 #include <cstdint>
 #include <filesystem>
 #include <nlohmann/json.hpp>
 #include <string>
+#include <unordered_map>
 #include <vector>
+
+#include "ragruss/rag/search_kernel.h"
 
 namespace ragruss::rag {
 
@@ -26,7 +40,19 @@ struct ContextItem {
 
 struct TopK {
   at::Tensor indices;  // (Q, k) int64 into the database
-  at::Tensor scores;   // (Q, k) float32 cosine similarity, descending
+  at::Tensor scores;   // (Q, k) float32 cosine similarity, descending (ties: lower index first)
+};
+
+enum class SearchMethod {
+  kAuto,        // kCompact (faster than kDense at every batch size measured, 1 .. 1024, on AVX2)
+  kCompact,     // int8 scan + exact re-scoring of the rows the error bound cannot rule out
+  kDense,       // fp32 GEMM scan + exact re-scoring (the BLAS rounding bound)
+  kExhaustive,  // every row scored exactly, then sorted: the reference the others must equal
+};
+
+struct SearchStats {
+  std::int64_t queries = 0;
+  std::int64_t rescored = 0;  // rows scored exactly, summed over queries
 };
 
 class ContextDatabase {
@@ -41,17 +67,26 @@ class ContextDatabase {
   const std::vector<ContextItem>& items() const { return items_; }
   const at::Tensor& embeddings() const { return embeddings_; }
 
-  // queries: (Q, E) float32 (normalised here). k in [1, size()], else a clear error.
-  // `exclude_subject` (optional, one per query) drops contexts of that subject.
-  TopK search(const at::Tensor& queries, int k, const std::vector<std::string>& exclude_subject = {}) const;
+  // queries: (Q, E) float32, finite (normalised here). k in [1, size()], else a clear error.
+  // `exclude_subject` (optional, one per query; "" = none) drops contexts of that subject; when fewer
+  // than k remain, the excluded ones fill the tail with score -inf in index order.
+  // Runs on at::get_num_threads() threads across queries; results do not depend on the thread count.
+  TopK search(const at::Tensor& queries, int k, const std::vector<std::string>& exclude_subject = {},
+              SearchMethod method = SearchMethod::kAuto, SearchStats* stats = nullptr) const;
+  // The canonical exact scores of every row for each query: (Q, N) float32.
+  at::Tensor exact_scores(const at::Tensor& queries) const;
+  const kernel::CompactRows& compact() const { return compact_; }
 
   // <dir>/embeddings.safetensors + <dir>/items.jsonl + <dir>/database.json
   void save(const std::filesystem::path& dir) const;
   static ContextDatabase load(const std::filesystem::path& dir);
 
  private:
-  at::Tensor embeddings_;
+  at::Tensor embeddings_;                 // (N, E) float32, rows L2-normalised, contiguous
   std::vector<ContextItem> items_;
+  kernel::CompactRows compact_;           // int8 copy of embeddings_ (built here, not saved)
+  std::vector<std::int32_t> subject_id_;  // (N) index into subject_index_
+  std::unordered_map<std::string, std::int32_t> subject_index_;
 };
 
 // Retrieval quality as the paper reports it: relevant = same stage; Top@k = share of queries with a

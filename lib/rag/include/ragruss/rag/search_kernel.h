@@ -1,0 +1,64 @@
+#pragma once
+// Kernels behind ContextDatabase::search (no torch here). Two kinds of dot products:
+//  - the canonical exact score: fp32 inputs, products and sums in double in one fixed order (16 lanes,
+//    then a fixed tree), rounded to float once. The same bits on every CPU, for every batch size and
+//    row position (a BLAS gemv/gemm is not: its rounding depends on the row's position and the call).
+//  - a compact approximate score: int8 codes of rows and query (one scale each), an exact int32 dot,
+//    and a rigorous bound on |approx - exact| that the search uses to decide which rows to re-score.
+// Each has an AVX2 version (compiled with target attributes, chosen at run time) and a portable
+// scalar one; both return identical results (the int dot is exact, the double sums use one order).
+#include <cstdint>
+#include <vector>
+
+namespace ragruss::rag::kernel {
+
+enum class Isa { kScalar, kAvx2 };
+Isa best_isa();              // kAvx2 when the CPU has AVX2 + FMA (x86-64 builds), else kScalar
+const char* isa_name(Isa isa);
+
+// Canonical exact score <a, b> of two dim-long fp32 vectors.
+float exact_dot(const float* a, const float* b, std::int64_t dim, Isa isa);
+
+// int8 copy of N rows: row r ~= scale[r] * (codes[r * stride + j] - 128), codes - 128 in [-127, 127]
+// (stored offset by 128 as uint8 so AVX2 multiplies them unsigned x signed query codes directly),
+// padding = 128 (zero).
+struct CompactRows {
+  std::int64_t rows = 0;
+  std::int64_t dim = 0;
+  std::int64_t stride = 0;           // dim rounded up to 64 (bytes per row)
+  std::vector<std::uint8_t> codes;   // (rows, stride), value + 128
+  std::vector<float> scale;          // (rows) >= 0
+  std::vector<float> err_norm;       // (rows) upper bound on ||row - scale * codes||_2
+  std::vector<float> code_norm;      // (rows) upper bound on ||scale * codes||_2
+  float max_row_norm = 0.0f;         // upper bound on every ||row||_2
+  std::size_t bytes() const { return codes.size() + 3 * sizeof(float) * scale.size(); }
+};
+// rows: (n, dim) fp32, finite. dim in [1, 65536] (int32 sums stay exact).
+CompactRows build_compact(const float* rows, std::int64_t n, std::int64_t dim);
+
+// The query's codes are in [-32, 32]: four products (255 x 32) still fit vpmaddubsw's int16 lanes.
+struct CompactQuery {
+  std::vector<std::int8_t> codes;      // (stride) signed codes in [-32, 32], zero padded
+  std::int32_t code_sum = 0;           // sum of codes (removes the rows' +128 offset)
+  float scale = 0.0f;                  // query ~= scale * codes
+  float norm = 0.0f;                   // upper bound on ||query||_2
+  float err_norm = 0.0f;               // upper bound on ||query - scale * codes||_2
+};
+CompactQuery quantise_query(const float* query, std::int64_t dim, std::int64_t stride);
+
+// out[r] = q.scale * rows.scale[r] * <q.codes, codes_r> for r in [0, rows.rows); out: (rows) float.
+void approx_scores(const CompactRows& rows, const CompactQuery& q, float* out, Isa isa);
+
+// Bound on |approx_scores(r) - exact_dot(query, row r)|, both as computed, all rounding included:
+// q.norm * err_norm[r] + q.err_norm * code_norm[r] (quantisation, Cauchy-Schwarz) + slack, where slack
+// (rounding_slack) is 1e-6 x (1 + 4 ||q|| max||row||): the float rounding of the approximate score
+// (<= 3u |approx|), of the exact score (<= u |exact|) and of the bound itself is below 4e-7 x that.
+inline float rounding_slack(const CompactRows& rows, const CompactQuery& q) {
+  return 1e-6f * (1.0f + 4.0f * q.norm * rows.max_row_norm);
+}
+inline float approx_error_bound(const CompactRows& rows, const CompactQuery& q, std::int64_t r, float slack) {
+  const auto i = static_cast<std::size_t>(r);
+  return q.norm * rows.err_norm[i] + q.err_norm * rows.code_norm[i] + slack;
+}
+
+}  // namespace ragruss::rag::kernel
