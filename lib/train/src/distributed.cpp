@@ -12,6 +12,11 @@
 #include <torch/csrc/distributed/c10d/TCPStore.hpp>
 #include <torch/torch.h>
 
+#ifdef RAGRUSS_HAVE_NCCL
+#include <c10/cuda/CUDAFunctions.h>
+#include <torch/csrc/distributed/c10d/ProcessGroupNCCL.hpp>
+#endif
+
 #include "ragruss/core/error.h"
 #include "ragruss/core/log.h"
 
@@ -38,12 +43,49 @@ DistributedEnv DistributedEnv::from_environment() {
   return env;
 }
 
+Backend parse_backend(const std::string& name, const std::string& key) {
+  if (name == "auto") return Backend::kAuto;
+  if (name == "gloo") return Backend::kGloo;
+  if (name == "nccl") return Backend::kNccl;
+  throw Error(key + ": unknown data-parallel backend \"" + name + "\" (expected auto, gloo or nccl)");
+}
+
+const char* backend_name(Backend backend) {
+  switch (backend) {
+    case Backend::kAuto: return "auto";
+    case Backend::kGloo: return "gloo";
+    case Backend::kNccl: return "nccl";
+  }
+  return "?";
+}
+
+bool nccl_available() {
+#ifdef RAGRUSS_HAVE_NCCL
+  return true;
+#else
+  return false;
+#endif
+}
+
+Backend resolve_backend(Backend requested, bool tensors_on_cuda) {
+  switch (requested) {
+    case Backend::kAuto: return tensors_on_cuda && nccl_available() ? Backend::kNccl : Backend::kGloo;
+    case Backend::kGloo: return Backend::kGloo;
+    case Backend::kNccl:
+      RAGRUSS_CHECK(nccl_available(), "backend: nccl was requested but this build has no NCCL (libtorch without CUDA); use gloo or auto");
+      RAGRUSS_CHECK(tensors_on_cuda, "backend: nccl needs the training tensors on CUDA, they are on the CPU; use gloo or auto");
+      return Backend::kNccl;
+  }
+  return Backend::kGloo;
+}
+
 struct ProcessGroup::Impl {
   c10::intrusive_ptr<c10d::Store> store;
-  c10::intrusive_ptr<c10d::ProcessGroupGloo> group;
+  c10::intrusive_ptr<c10d::ProcessGroup> group;  // ProcessGroupGloo or ProcessGroupNCCL
 };
 
-ProcessGroup::ProcessGroup(const DistributedEnv& env) : env_(env), impl_(std::make_unique<Impl>()) {
+ProcessGroup::ProcessGroup(const DistributedEnv& env, const ProcessGroupOptions& options)
+    : env_(env), backend_(resolve_backend(options.backend, options.cuda)), impl_(std::make_unique<Impl>()) {
   if (!env.enabled()) return;
   try {
     c10d::TCPStoreOptions opts;
@@ -53,23 +95,34 @@ ProcessGroup::ProcessGroup(const DistributedEnv& env) : env_(env), impl_(std::ma
     opts.waitWorkers = true;
     opts.timeout = std::chrono::seconds(120);
     impl_->store = c10::make_intrusive<c10d::TCPStore>(env.master_addr, opts);
-    auto options = c10d::ProcessGroupGloo::Options::create();
-    options->devices.push_back(c10d::ProcessGroupGloo::createDeviceForHostname(env.master_addr));
-    options->timeout = std::chrono::seconds(120);
-    impl_->group = c10::make_intrusive<c10d::ProcessGroupGloo>(impl_->store, env.rank, env.world_size, options);
+    if (backend_ == Backend::kGloo) {
+      auto o = c10d::ProcessGroupGloo::Options::create();
+      o->devices.push_back(c10d::ProcessGroupGloo::createDeviceForHostname(env.master_addr));
+      o->timeout = std::chrono::seconds(120);
+      impl_->group = c10::make_intrusive<c10d::ProcessGroupGloo>(impl_->store, env.rank, env.world_size, o);
+    } else {
+#ifdef RAGRUSS_HAVE_NCCL
+      // Communicators are created lazily on the device of the first collective's tensors; pin this
+      // rank's device first so ranks sharing a host do not all land on device 0.
+      if (options.cuda_device >= 0) c10::cuda::set_device(static_cast<c10::DeviceIndex>(options.cuda_device));
+      auto o = c10d::ProcessGroupNCCL::Options::create();
+      o->timeout = std::chrono::seconds(120);
+      impl_->group = c10::make_intrusive<c10d::ProcessGroupNCCL>(impl_->store, env.rank, env.world_size, o);
+#endif
+    }
   } catch (const std::exception& e) {
-    throw Error("starting data-parallel group (rank " + std::to_string(env.rank) + " of " +
-                std::to_string(env.world_size) + " at " + env.master_addr + ":" + std::to_string(env.master_port) +
-                "): " + e.what());
+    throw Error("starting data-parallel group (" + std::string(backend_name(backend_)) + ", rank " +
+                std::to_string(env.rank) + " of " + std::to_string(env.world_size) + " at " + env.master_addr + ":" +
+                std::to_string(env.master_port) + "): " + e.what());
   }
-  RAGRUSS_LOG(info, "data-parallel rank " << env.rank << " of " << env.world_size);
+  RAGRUSS_LOG(info, "data-parallel rank " << env.rank << " of " << env.world_size << " (" << backend_name(backend_) << ")");
 }
 
 ProcessGroup::~ProcessGroup() = default;
 
 void ProcessGroup::allreduce_mean(std::vector<at::Tensor>& tensors) {
   if (!env_.enabled() || tensors.empty()) return;
-  // One flat fp32 buffer: one collective per step, and bf16 is not reduced by Gloo.
+  // One flat fp32 buffer (on the tensors' device): one collective per step, and bf16 is not reduced by Gloo.
   std::vector<at::Tensor> flat_parts;
   for (auto& t : tensors) flat_parts.push_back(t.detach().to(at::kFloat).reshape({-1}));
   std::vector<at::Tensor> buffer{at::cat(flat_parts)};
