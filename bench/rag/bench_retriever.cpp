@@ -38,6 +38,9 @@ BENCHMARK(BM_TrainStep)->Arg(1)->Arg(2)->Unit(benchmark::kMillisecond)->UseRealT
 // Arg = queries per call. One thread. `rescored` = rows scored exactly per query.
 // The Cold variants evict the caches (a 64 MB sweep, not timed) before every call, as happens when the
 // search runs between LLM steps.
+// Measured 2026-12-12 (AMD EPYC, 2 vCPUs, AVX2; load average 4.7, so CPU time is the figure), median
+// of 3, CPU time per call: OldGemv/1 1349 us, Compact/1 182 us (59 rows rescored); OldGemv/64
+// 18.85 ms, Compact/64 12.85 ms; Cold: OldGemv/1 1787 us, Auto/1 669 us.
 const ContextDatabase& default_database() {
   static const ContextDatabase db = [] {
     torch::manual_seed(1);
