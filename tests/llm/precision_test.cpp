@@ -88,6 +88,26 @@ TEST(Precision, ResolvesOptions) {
   EXPECT_EQ(precision_name(Precision::bf16_native), "bf16 (native)");
 }
 
+TEST(Precision, RoundToBf16EqualsLibtorchConversion) {
+  const float inf = std::numeric_limits<float>::infinity(), nan = std::numeric_limits<float>::quiet_NaN();
+  // Ties (1 + 2^-8 rounds to even 1, 1 + 3 * 2^-8 up), the largest finite float (rounds to inf),
+  // denormals, signed zeros, infinities.
+  std::vector<float> special = {0.0f, -0.0f, 1.0f + 1.0f / 256, 1.0f + 3.0f / 256, -1.0f - 3.0f / 256,
+                                std::numeric_limits<float>::max(), std::numeric_limits<float>::denorm_min(),
+                                -1e-40f, inf, -inf, 65504.0f, 3.14159265f};
+  at::Tensor x = at::cat({at::tensor(special), torch::randn({100000}) * 100, torch::randn({7, 33}).t().reshape(-1)});
+  const at::Tensor want = x.to(at::kBFloat16).to(at::kFloat);
+  const at::Tensor got = round_to_bf16(x);
+  EXPECT_TRUE(at::equal(got.view(at::kInt), want.view(at::kInt)));
+  EXPECT_TRUE(round_to_bf16(at::tensor({nan})).isnan().item<bool>());
+  // Non-contiguous input, and a tensor autograd tracks (gradient passes unchanged).
+  at::Tensor m = torch::randn({40, 30});
+  EXPECT_TRUE(at::equal(round_to_bf16(m.t()), m.t().to(at::kBFloat16).to(at::kFloat)));
+  at::Tensor w = torch::randn({5}, at::TensorOptions().requires_grad(true));
+  round_to_bf16(w).sum().backward();
+  EXPECT_TRUE(at::equal(w.grad(), torch::ones({5})));
+}
+
 TEST(Precision, EmulatedHoldsBf16ValuesInFloat) {
   LlamaForCausalLM e = make_llama(tiny_config(), 31, bf16("emulated"));
   EXPECT_EQ(e->precision(), Precision::bf16_emulated);

@@ -1,8 +1,11 @@
 #include "ragruss/llm/llama.h"
 
 #include <ATen/CPUGeneratorImpl.h>
+#include <ATen/Parallel.h>
 
 #include <cmath>
+#include <cstdint>
+#include <cstring>
 #include <limits>
 
 #include "ragruss/checkpoint/checkpoint.h"
@@ -156,10 +159,30 @@ std::string precision_name(Precision precision) {
   return "?";
 }
 
-at::Tensor Bf16Emulation::round(const at::Tensor& x) const {
-  // Round-to-nearest-even, as libtorch stores every bf16 result.
-  return emulate_bf16 ? x.to(at::kBFloat16).to(at::kFloat) : x;
+at::Tensor round_to_bf16(const at::Tensor& x) {
+  // Tensors that autograd tracks, other devices and dtypes: through libtorch's conversions.
+  if (x.requires_grad() || !x.is_cpu() || x.scalar_type() != at::kFloat) return x.to(at::kBFloat16).to(at::kFloat);
+  // One pass over the bits instead of two conversions (libtorch 1.13, 2 threads, 512 x 2048: 0.6 ms
+  // instead of 13-16 ms):
+  // c10::BFloat16's round-to-nearest-even (add 0x7fff plus the lowest kept bit, drop the low 16
+  // bits), NaN -> the quiet NaN 0x7fc0.
+  const at::Tensor src = x.contiguous();
+  at::Tensor out = at::empty_like(src);
+  const float* in = src.data_ptr<float>();
+  float* dst = out.data_ptr<float>();
+  at::parallel_for(0, src.numel(), 1 << 15, [&](std::int64_t begin, std::int64_t end) {
+    for (std::int64_t i = begin; i < end; ++i) {
+      std::uint32_t u;
+      std::memcpy(&u, in + i, 4);
+      std::uint32_t r = (u + 0x7fffu + ((u >> 16) & 1u)) & 0xffff0000u;
+      r = (u & 0x7fffffffu) > 0x7f800000u ? 0x7fc00000u : r;
+      std::memcpy(dst + i, &r, 4);
+    }
+  });
+  return out;
 }
+
+at::Tensor Bf16Emulation::round(const at::Tensor& x) const { return emulate_bf16 ? round_to_bf16(x) : x; }
 
 // ---- KV cache ----------------------------------------------------------------------------------
 KvCache::KvCache(std::int64_t num_layers, std::int64_t capacity)
@@ -459,7 +482,7 @@ void LlamaForCausalLMImpl::set_precision(Precision precision) {
     case Precision::fp32: to(at::kFloat); break;
     case Precision::bf16_native: to(at::kBFloat16); break;
     case Precision::bf16_emulated:
-      for (auto& t : parameters()) t.set_data(t.to(at::kBFloat16).to(at::kFloat));
+      for (auto& t : parameters()) t.set_data(round_to_bf16(t.detach().to(at::kFloat)));
       break;
   }
   const bool emulate = precision == Precision::bf16_emulated;

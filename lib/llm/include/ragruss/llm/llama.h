@@ -107,10 +107,15 @@ class KvCache {
 
 enum class Precision { fp32, bf16_native, bf16_emulated };
 
+// x rounded to the nearest bf16 values, returned as float32, bit for bit as
+// x.to(kBFloat16).to(kFloat) (round-to-nearest-even; NaN stays NaN). x float32 (other dtypes are
+// converted); differentiable as the conversions (the gradient passes unchanged).
+at::Tensor round_to_bf16(const at::Tensor& x);
+
 // Mixed into every LLaMA module: set by LlamaForCausalLMImpl::set_precision.
 struct Bf16Emulation {
   bool emulate_bf16 = false;
-  // x rounded to bf16 and kept float32 when emulating; x itself otherwise.
+  // round_to_bf16(x) when emulating; x itself otherwise.
   at::Tensor round(const at::Tensor& x) const;
 };
 
