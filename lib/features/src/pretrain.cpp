@@ -96,13 +96,38 @@ std::vector<std::int64_t> sample_balanced(const FrameStore& s, int limit, std::u
   return ids;
 }
 
-// (n, 3, S, S) float32 preprocessed pixels of the given frames.
-at::Tensor load_pixels(FrameStore& s, const std::vector<std::int64_t>& ids, const vision::PreprocessConfig& pre) {
+// One training image, augmented in place: (H, W) uint8.
+void augment(at::Tensor& img, const PretrainEncoderOptions& o, Rng rng) {
+  const std::int64_t h = img.size(0), w = img.size(1);
+  const bool flip = o.augment_flip && rng.bernoulli(0.5);
+  const auto shift = [&] {
+    return o.augment_shift_px ? static_cast<std::int64_t>(rng.uniform_int(2 * o.augment_shift_px + 1)) - o.augment_shift_px
+                              : std::int64_t{0};
+  };
+  const std::int64_t dy = shift(), dx = shift();
+  const double gain = o.augment_gain > 0 ? rng.uniform(1.0 - o.augment_gain, 1.0 + o.augment_gain) : 1.0;
+  if (!flip && dy == 0 && dx == 0 && gain == 1.0) return;
+  const at::Tensor src = img.clone();
+  const std::uint8_t* s = src.data_ptr<std::uint8_t>();
+  std::uint8_t* d = img.data_ptr<std::uint8_t>();
+  for (std::int64_t y = 0; y < h; ++y)
+    for (std::int64_t x = 0; x < w; ++x) {
+      const std::int64_t sy = y - dy, sx0 = x - dx, sx = flip ? w - 1 - sx0 : sx0;
+      const double v = (sy >= 0 && sy < h && sx >= 0 && sx < w) ? s[sy * w + sx] * gain : 0.0;
+      d[y * w + x] = static_cast<std::uint8_t>(std::min(255.0, v + 0.5));
+    }
+}
+
+// (n, 3, S, S) float32 preprocessed pixels of the given frames; augmented when `options` is given
+// (a stream per frame from `rng`).
+at::Tensor load_pixels(FrameStore& s, const std::vector<std::int64_t>& ids, const vision::PreprocessConfig& pre,
+                       const PretrainEncoderOptions* options = nullptr, const Rng* rng = nullptr) {
   auto images = s.file.open_dataset("images");
   std::vector<at::Tensor> imgs;
   for (auto id : ids) {
     at::Tensor img = torch::empty({s.height, s.width}, torch::kUInt8);
     images.read_rows(static_cast<std::uint64_t>(id), 1, img.data_ptr<std::uint8_t>());
+    if (options) augment(img, *options, rng->child(static_cast<std::uint64_t>(id)));
     imgs.push_back(img);
   }
   return vision::preprocess_images(imgs, pre);
@@ -218,7 +243,8 @@ PretrainEncoderResult pretrain_encoder(const fs::path& dataset_dir, const fs::pa
       std::sort(ids.begin(), ids.end());  // sequential reads
       std::vector<std::int64_t> labels;
       for (auto id : ids) labels.push_back(store.stage[static_cast<std::size_t>(id)] - 1);
-      const at::Tensor pixels = load_pixels(store, ids, pre);
+      const Rng augment_rng(o.seed, {0x61756721ULL, static_cast<std::uint64_t>(epoch)});
+      const at::Tensor pixels = load_pixels(store, ids, pre, &o, &augment_rng);
       for (auto& g : opt.param_groups()) g.options().set_lr(schedule.lr(step));
       const at::Tensor z = torch::nn::functional::normalize(head(model->hidden_state(pixels, layer).select(1, 0)),
                                                            torch::nn::functional::NormalizeFuncOptions().dim(1));

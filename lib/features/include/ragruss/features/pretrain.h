@@ -26,6 +26,12 @@ struct PretrainEncoderOptions {
   double warmup_fraction = 0.1;   // [0, 1)
   int projection_dim = 128;       // contrastive embedding width, >= 2
   double temperature = 0.07;      // InfoNCE temperature, > 0
+  // Augmentation of training images (uint8, before preprocessing), drawn per (epoch, frame) from the
+  // seed: mirror left-right (a left neck seen as a right one; stage cues are symmetric), shift by up
+  // to augment_shift_px in each direction (zero fill, as outside the volume), gain x U(1 - g, 1 + g).
+  bool augment_flip = true;       // random left-right mirror
+  int augment_shift_px = 16;      // max |shift| per axis in pixels, [0, 112]
+  double augment_gain = 0.2;      // g in [0, 1)
   int probe_frames = 3000;        // frames per split for the linear probe (0 = all), >= 0
   int probe_steps = 300;          // full-batch optimiser steps of the linear probe, >= 1
   std::uint64_t seed = 0;         // weights, frame sampling, batch order
@@ -42,6 +48,9 @@ struct PretrainEncoderOptions {
     v("warmup_fraction", warmup_fraction, config::Range{0.0, 1.0, false, true});
     v("projection_dim", projection_dim, config::between(2, 1 << 16));
     v("temperature", temperature, config::positive());
+    v("augment_flip", augment_flip);
+    v("augment_shift_px", augment_shift_px, config::between(0, 112));
+    v("augment_gain", augment_gain, config::Range{0.0, 1.0, false, true});
     v("probe_frames", probe_frames, config::non_negative());
     v("probe_steps", probe_steps, config::between(1, 1 << 20));
     v("seed", seed);
