@@ -33,7 +33,9 @@ void setup(ragruss::app::Command& cmd) {
     r.workflow_file = args.workflow;
     r.options = cmd.options<ragruss::rag::RetrieverTrainOptions>();
     if (cmd.app->count("--seed")) r.options.seed = cmd.common.seed;
-    ragruss::train::ProcessGroup group(ragruss::train::DistributedEnv::from_environment());
+    ragruss::train::ProcessGroupOptions pg;
+    pg.backend = ragruss::train::parse_backend(r.options.backend, "backend");
+    ragruss::train::ProcessGroup group(ragruss::train::DistributedEnv::from_environment(), pg);
     const bool main_rank = group.env().is_main();
     std::unique_ptr<ragruss::RunManifest> manifest;
     if (main_rank) {

@@ -6,6 +6,7 @@ model:
   output_dim: 256
   dropout: 0.0
   normalize_output: true
+  standardize_input: false  # the paper feeds raw features (ours: true in retriever_tiny.yaml)
 lr: 3.0e-6                 # AdamW
 weight_decay: 1.0e-5
 epochs: 100
@@ -16,4 +17,5 @@ margin: 0.75               # triplet margin, L2
 mining: none               # none | batch_hard | semi_hard (added to the dataset's triplets)
 checkpoint_every_steps: 500
 top_k: 2
+backend: auto             # data-parallel c10d backend: auto (nccl for CUDA tensors, else gloo) | gloo | nccl
 seed: 0

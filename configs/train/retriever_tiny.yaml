@@ -7,6 +7,7 @@ model:
   output_dim: 256
   dropout: 0.0
   normalize_output: true
+  standardize_input: true   # per-dimension mean/std of the training inputs (stage embedding on the features' scale)
 lr: 3.0e-4
 weight_decay: 1.0e-5
 epochs: 20
@@ -17,4 +18,5 @@ margin: 0.75
 mining: none
 checkpoint_every_steps: 500
 top_k: 2
+backend: auto
 seed: 0

@@ -4,6 +4,7 @@
 
 #include <fstream>
 
+#include "ragruss/checkpoint/checkpoint.h"
 #include "ragruss/core/error.h"
 #include "ragruss/core/rng.h"
 #include "ragruss/rag/database.h"
@@ -104,6 +105,74 @@ TEST(Retriever, ResumeAfterKillReproducesUninterruptedWeights) {
   auto pa = ma->parameters(), pb = mb->parameters();
   ASSERT_EQ(pa.size(), pb.size());
   for (std::size_t i = 0; i < pa.size(); ++i) EXPECT_TRUE(torch::equal(pa[i], pb[i])) << i;
+}
+
+TEST(Retriever, StandardizedInputsUseTrainingStatisticsAndSurviveSaveLoadAndResume) {
+  torch::set_num_threads(1);
+  test::TempDir a, b;
+  auto train = synthetic(4, 4, 5);
+  // One dimension on a tiny scale (like the stage embedding beside raw CLS features), one constant.
+  train.inputs.select(1, 0).mul_(1e-3);
+  train.inputs.select(1, 1).fill_(0.25);
+  auto o = small_options();
+  o.model.standardize_input = true;
+  train::ProcessGroup single(train::DistributedEnv{});
+  train_retriever(o, train, nullptr, a.path(), single);
+  ResMlp m = load_retriever(a.path());
+  ASSERT_TRUE(m->options().standardize_input);
+  const auto buffers = m->named_buffers();
+  const at::Tensor mean = buffers["input_mean"], sd = buffers["input_std"];
+  const at::Tensor x = train.inputs.to(torch::kDouble);
+  EXPECT_TRUE(torch::allclose(mean, x.mean(0).to(torch::kFloat), 1e-5, 1e-7));
+  EXPECT_TRUE(torch::allclose(sd.narrow(0, 2, kDim - 2), x.std(0, false).narrow(0, 2, kDim - 2).to(torch::kFloat), 1e-5, 1e-7));
+  EXPECT_NEAR(sd[0].item<double>(), x.select(1, 0).std(false).item<double>(), 1e-7);
+  EXPECT_EQ(sd[1].item<float>(), 1.0f);  // no spread: left at 1, no division by zero
+  // Standardisation is part of the model: scaling every input dimension leaves the embedding alone
+  // once the statistics are recomputed.
+  ResMlp fresh(o.model);
+  fresh->set_input_statistics(train.inputs * 3.0);
+  ResMlp same(o.model);
+  same->set_input_statistics(train.inputs);
+  {
+    torch::NoGradGuard no_grad;
+    auto fp = fresh->parameters(), sp = same->parameters();
+    for (std::size_t i = 0; i < fp.size(); ++i) fp[i].copy_(sp[i]);
+    EXPECT_TRUE(torch::allclose(fresh->forward(train.inputs * 3.0), same->forward(train.inputs), 1e-4, 1e-5));
+  }
+  // A killed and resumed run ends with the same weights and buffers.
+  train_retriever(o, train, nullptr, b.path(), single, 5);
+  train_retriever(o, train, nullptr, b.path(), single);
+  ResMlp r = load_retriever(b.path());
+  const auto sm = checkpoint::state_of(*m), sr = checkpoint::state_of(*r);
+  ASSERT_EQ(sm.size(), sr.size());
+  for (const auto& [name, t] : sm) EXPECT_TRUE(torch::equal(t, sr.at(name))) << name;
+}
+
+TEST(Retriever, NearestNegativeMiningLearnsAndResumesExactly) {
+  torch::set_num_threads(1);
+  test::TempDir a, b, c;
+  const auto train = synthetic(5, 6, 1), val = synthetic(2, 6, 2, 100);
+  auto o = small_options();
+  o.nearest_negatives = 4;
+  o.epochs = 10;
+  o.checkpoint_every_steps = 7;  // inside an epoch (15 steps each)
+  train::ProcessGroup single(train::DistributedEnv{});
+  const auto r = train_retriever(o, train, &val, a.path(), single);
+  EXPECT_GT(r.last_validation["val_top1"].get<double>(), 0.9);
+  const auto f = checkpoint::read_safetensors(a / "checkpoint" / "mined_negatives.safetensors");
+  const at::Tensor neg = f.tensors.at("negatives");
+  ASSERT_EQ(neg.size(0), train.size());
+  EXPECT_FALSE((train.stages.index_select(0, neg) == train.stages).any().item<bool>());  // never the anchor's stage
+  // Killed at step 22 (mid-epoch 2) and resumed: the same final weights as the uninterrupted run.
+  train_retriever(o, train, &val, b.path(), single, 22);
+  train_retriever(o, train, &val, b.path(), single);
+  const auto sa = checkpoint::state_of(*load_retriever(a.path())), sb = checkpoint::state_of(*load_retriever(b.path()));
+  for (const auto& [name, t] : sa) EXPECT_TRUE(torch::equal(t, sb.at(name))) << name;
+  // Mining changes training (it is not the dataset's negatives under another name).
+  o.nearest_negatives = 0;
+  train_retriever(o, train, &val, c.path(), single);
+  const auto sc = checkpoint::state_of(*load_retriever(c.path()));
+  EXPECT_FALSE(torch::equal(sa.begin()->second, sc.at(sa.begin()->first)));
 }
 
 TEST(Retriever, TwoProcessesMatchOneProcessWithTheCombinedBatch) {

@@ -15,6 +15,7 @@ void ResMlpOptions::fields(V& v) {
   v("output_dim", output_dim, config::between(2, 16384));
   v("dropout", dropout, config::Range{0.0, 1.0, false, true});
   v("normalize_output", normalize_output);
+  v("standardize_input", standardize_input);
 }
 template void ResMlpOptions::fields(config::detail::Reader&);
 template void ResMlpOptions::fields(config::detail::Writer&);
@@ -35,12 +36,27 @@ ResMlpImpl::ResMlpImpl(const ResMlpOptions& options) : options_(options) {
   blocks = register_module("blocks", torch::nn::ModuleList());
   for (int i = 0; i < options.blocks; ++i) blocks->push_back(ResBlock(options.hidden_dim, options.dropout));
   output = register_module("output", torch::nn::Linear(options.hidden_dim, options.output_dim));
+  if (options.standardize_input) {
+    input_mean = register_buffer("input_mean", torch::zeros({options.input_dim}));
+    input_std = register_buffer("input_std", torch::ones({options.input_dim}));
+  }
+}
+
+void ResMlpImpl::set_input_statistics(const at::Tensor& inputs) {
+  if (!options_.standardize_input) return;
+  RAGRUSS_CHECK(inputs.dim() == 2 && inputs.size(1) == options_.input_dim && inputs.size(0) > 0,
+                "retriever input statistics: expected (N > 0, " << options_.input_dim << ") inputs, got " << inputs.sizes());
+  torch::NoGradGuard no_grad;
+  const at::Tensor x = inputs.to(torch::kDouble);
+  const at::Tensor sd = x.std(0, /*unbiased=*/false);
+  input_mean.copy_(x.mean(0));
+  input_std.copy_(torch::where(sd > 1e-8, sd, torch::ones_like(sd)));
 }
 
 at::Tensor ResMlpImpl::forward(const at::Tensor& x) {
   RAGRUSS_CHECK(x.dim() == 2 && x.size(1) == options_.input_dim,
                 "retriever input has shape " << x.sizes() << ", expected (B, " << options_.input_dim << ")");
-  at::Tensor h = input(x);
+  at::Tensor h = input(options_.standardize_input ? (x - input_mean) / input_std : x);
   for (const auto& b : *blocks) h = b->as<ResBlock>()->forward(h);
   h = output(torch::gelu(h));
   return options_.normalize_output ? torch::nn::functional::normalize(h, torch::nn::functional::NormalizeFuncOptions().dim(1))

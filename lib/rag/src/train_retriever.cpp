@@ -2,6 +2,9 @@
 
 #include <torch/torch.h>
 
+#include <cmath>
+#include <limits>
+
 #include "ragruss/checkpoint/checkpoint.h"
 #include "ragruss/core/config.h"
 #include "ragruss/core/error.h"
@@ -28,8 +31,10 @@ void RetrieverTrainOptions::fields(V& v) {
   v("warmup_fraction", warmup_fraction, config::Range{0.0, 1.0, false, true});
   v("margin", margin, config::positive());
   v("mining", mining, config::one_of({"none", "batch_hard", "semi_hard"}));
+  v("nearest_negatives", nearest_negatives, config::between(0, 4096));
   v("checkpoint_every_steps", checkpoint_every_steps, config::between(1, 1 << 30));
   v("top_k", top_k, config::between(1, 64));
+  v("backend", backend, config::one_of({"auto", "gloo", "nccl"}));
   v("seed", seed);
 }
 template void RetrieverTrainOptions::fields(config::detail::Reader&);
@@ -77,6 +82,37 @@ EpochPlan plan_epoch(std::uint64_t seed, std::int64_t epoch, std::int64_t n, std
   return p;
 }
 
+// For each anchor, a negative drawn uniformly from its `pool` most similar entries (cosine of the
+// current embeddings) of another stage; a function of (weights, seed, epoch) only, so every rank
+// and a resumed run draw the same. Returns (N) int64.
+at::Tensor mine_nearest_negatives(ResMlp& model, const RetrieverData& train, int pool, int batch_size,
+                                  std::uint64_t seed, std::int64_t epoch) {
+  torch::NoGradGuard no_grad;
+  const at::Tensor emb = torch::nn::functional::normalize(embed_all(model, train.inputs, batch_size),
+                                                          torch::nn::functional::NormalizeFuncOptions().dim(1));
+  const std::int64_t n = emb.size(0), chunk = 1024;
+  const std::int64_t k = std::min<std::int64_t>(pool, n);
+  at::Tensor out = torch::empty({n}, torch::kLong);
+  auto out_a = out.accessor<std::int64_t, 1>();
+  Rng rng(seed, {0x6d696e65ULL, static_cast<std::uint64_t>(epoch)});
+  for (std::int64_t lo = 0; lo < n; lo += chunk) {
+    const std::int64_t m = std::min(chunk, n - lo);
+    at::Tensor s = torch::matmul(emb.narrow(0, lo, m), emb.t());  // (m, N)
+    const at::Tensor same = train.stages.narrow(0, lo, m).unsqueeze(1) == train.stages.unsqueeze(0);
+    s.masked_fill_(same, -std::numeric_limits<float>::infinity());
+    const auto [val, idx] = torch::topk(s, k, 1);
+    auto val_a = val.accessor<float, 2>();
+    auto idx_a = idx.accessor<std::int64_t, 2>();
+    for (std::int64_t i = 0; i < m; ++i) {
+      std::int64_t valid = 0;
+      while (valid < k && std::isfinite(val_a[i][valid])) ++valid;
+      RAGRUSS_CHECK(valid > 0, "training entry " << lo + i << ": no entry of another stage to mine a negative from");
+      out_a[lo + i] = idx_a[i][static_cast<std::int64_t>(rng.uniform_int(static_cast<std::uint64_t>(valid)))];
+    }
+  }
+  return out;
+}
+
 nlohmann::json validate_epoch(ResMlp& model, const RetrieverTrainOptions& o, const RetrieverData& train,
                               const RetrieverData& val) {
   torch::NoGradGuard no_grad;
@@ -119,6 +155,7 @@ RetrieverTrainResult train_retriever(const RetrieverTrainOptions& o, const Retri
 
   torch::manual_seed(static_cast<std::uint64_t>(mix64(o.seed)));
   ResMlp model(o.model);
+  model->set_input_statistics(train.inputs);  // the same data on every rank: identical buffers
   {
     std::vector<at::Tensor> params;
     for (auto& p : model->parameters()) params.push_back(p);
@@ -152,11 +189,28 @@ RetrieverTrainResult train_retriever(const RetrieverTrainOptions& o, const Retri
   std::int64_t epoch_batches = 0;
   EpochPlan plan;
   std::int64_t plan_epoch_index = -1;
+  // Mined negatives of the current epoch; saved beside each checkpoint, because a run resumed in the
+  // middle of an epoch must use the ones mined from the epoch's starting weights.
+  at::Tensor mined;
+  const fs::path mined_file = ckpt_dir / "mined_negatives.safetensors";
+  if (o.nearest_negatives > 0 && result.resumed && step % steps_per_epoch != 0) {
+    RAGRUSS_CHECK(fs::exists(mined_file), mined_file.string() << ": missing (the checkpoint was written without mining?)");
+    const auto f = checkpoint::read_safetensors(mined_file);
+    RAGRUSS_CHECK(f.metadata.count("epoch") && std::stoll(f.metadata.at("epoch")) == step / steps_per_epoch,
+                  mined_file.string() << ": belongs to another epoch than the checkpoint");
+    mined = f.tensors.at("negatives").clone();
+    RAGRUSS_CHECK(mined.size(0) == n, mined_file.string() << ": " << mined.size(0) << " negatives for " << n << " entries");
+  }
+  std::int64_t mined_epoch = mined.defined() ? step / steps_per_epoch : -1;
   while (step < stop) {
     const std::int64_t epoch = step / steps_per_epoch, batch = step % steps_per_epoch;
     if (plan_epoch_index != epoch) {
       plan = plan_epoch(o.seed, epoch, n, k_triplets);
       plan_epoch_index = epoch;
+    }
+    if (o.nearest_negatives > 0 && mined_epoch != epoch) {
+      mined = mine_nearest_negatives(model, train, o.nearest_negatives, o.val_batch_size, o.seed, epoch);
+      mined_epoch = epoch;
     }
     const std::int64_t begin = batch * o.batch_size, end = std::min(n, begin + o.batch_size);
     const std::int64_t global = end - begin;
@@ -168,7 +222,7 @@ RetrieverTrainResult train_retriever(const RetrieverTrainOptions& o, const Retri
       const std::int64_t anchor = plan.order[i], c = plan.choice[anchor];
       a.push_back(anchor);
       p.push_back(trip_a[anchor][c][0]);
-      ng.push_back(trip_a[anchor][c][1]);
+      ng.push_back(mined.defined() ? mined[anchor].item<std::int64_t>() : trip_a[anchor][c][1]);
     }
     for (auto& g : optimizer.param_groups()) g.options().set_lr(schedule.lr(step));
     torch::manual_seed(mix64(o.seed ^ (0x5eedULL + static_cast<std::uint64_t>(step) * 0x9e37ULL)));
@@ -219,8 +273,12 @@ RetrieverTrainResult train_retriever(const RetrieverTrainOptions& o, const Retri
       epoch_loss = 0.0;
       epoch_batches = 0;
     }
-    if (writer && (step % o.checkpoint_every_steps == 0 || step == stop))
+    if (writer && (step % o.checkpoint_every_steps == 0 || step == stop)) {
+      if (mined.defined())
+        checkpoint::write_safetensors(mined_file, {{"negatives", mined}},
+                                      {{"format", "ragruss.mined_negatives"}, {"epoch", std::to_string(mined_epoch)}});
       train::save_state(ckpt_dir, *model, optimizer, {step, step / steps_per_epoch, {}});
+    }
   }
   progress.finish();
   result.steps = step;

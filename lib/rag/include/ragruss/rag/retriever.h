@@ -19,6 +19,11 @@ struct ResMlpOptions {
   int output_dim = 256;          // embedding width, [2, 16384]
   double dropout = 0.0;          // inside blocks, [0, 1)
   bool normalize_output = true;  // L2-normalise embeddings (cosine retrieval; triplet margin on the sphere)
+  // (ours) Standardise each input dimension with the training split's mean and standard deviation,
+  // kept as buffers `input_mean` / `input_std` in the weights file. Raw CLS features and the 16-d
+  // stage embedding (entries 0.1 apart) differ in scale by orders of magnitude; without this the
+  // previous stage barely reaches the first layer.
+  bool standardize_input = false;
   template <class V>
   void fields(V& v);
 };
@@ -42,9 +47,13 @@ class ResMlpImpl : public torch::nn::Module {
   // x: (B, input_dim) float32 -> (B, output_dim) float32 (unit norm when normalize_output)
   at::Tensor forward(const at::Tensor& x);
   const ResMlpOptions& options() const { return options_; }
+  // Sets input_mean / input_std from training inputs (N, input_dim) float32 (a dimension with no
+  // spread keeps std 1). No-op unless standardize_input.
+  void set_input_statistics(const at::Tensor& inputs);
 
  private:
   ResMlpOptions options_;
+  at::Tensor input_mean, input_std;  // (input_dim) float32 buffers, when standardize_input
   torch::nn::Linear input{nullptr}, output{nullptr};
   torch::nn::ModuleList blocks{nullptr};
 };

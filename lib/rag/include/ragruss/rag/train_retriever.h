@@ -28,8 +28,14 @@ struct RetrieverTrainOptions {
   double warmup_fraction = 0.1;      // of all steps, [0, 1)
   double margin = 0.75;              // triplet margin (L2), > 0
   std::string mining = "none";       // none (dataset triplets) | batch_hard | semi_hard (added to the triplet loss)
+  // (ours) Negatives mined by current embedding distance over the whole training split: at the start
+  // of each epoch every entry is embedded and each anchor's negative is drawn from its
+  // `nearest_negatives` most similar entries of another stage (0 = off: the dataset's negative).
+  // Positives stay the dataset's (same stage, another volume).
+  int nearest_negatives = 0;         // pool size, [0, 4096]
   int checkpoint_every_steps = 500;  // >= 1
   int top_k = 2;                     // validation Top@k, >= 1
+  std::string backend = "auto";      // data-parallel c10d backend: auto | gloo | nccl (auto: nccl for CUDA tensors)
   std::uint64_t seed = 0;            // batch order, triplet choice and dropout
   template <class V>
   void fields(V& v);
