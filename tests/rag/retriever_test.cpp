@@ -2,6 +2,7 @@
 #include <sys/wait.h>
 #include <torch/torch.h>
 
+#include <algorithm>
 #include <fstream>
 
 #include "ragruss/checkpoint/checkpoint.h"
@@ -173,6 +174,30 @@ TEST(Retriever, NearestNegativeMiningLearnsAndResumesExactly) {
   train_retriever(o, train, &val, c.path(), single);
   const auto sc = checkpoint::state_of(*load_retriever(c.path()));
   EXPECT_FALSE(torch::equal(sa.begin()->second, sc.at(sa.begin()->first)));
+}
+
+TEST(Retriever, BalancedAnchorsDrawEveryStageEquallyOften) {
+  // 8 stages, one of them 40x rarer than the others.
+  std::vector<std::int64_t> st;
+  for (int s = 1; s <= 8; ++s)
+    for (int i = 0; i < (s == 6 ? 25 : 1000); ++i) st.push_back(s);
+  const at::Tensor stages = torch::tensor(st, torch::kLong);
+  const auto plain = epoch_anchor_order(stages, 7, 0, false);
+  std::vector<std::int64_t> sorted(plain);
+  std::sort(sorted.begin(), sorted.end());
+  for (std::size_t i = 0; i < sorted.size(); ++i) ASSERT_EQ(sorted[i], static_cast<std::int64_t>(i));  // a permutation
+  const auto balanced = epoch_anchor_order(stages, 7, 0, true);
+  ASSERT_EQ(balanced.size(), st.size());
+  EXPECT_EQ(balanced, epoch_anchor_order(stages, 7, 0, true));
+  EXPECT_NE(balanced, epoch_anchor_order(stages, 7, 1, true));
+  std::vector<int> per(9, 0);
+  for (auto a : balanced) {
+    ASSERT_GE(a, 0);
+    ASSERT_LT(a, stages.size(0));
+    ++per[st[a]];
+  }
+  const double expected = static_cast<double>(st.size()) / 8;  // 878
+  for (int s = 1; s <= 8; ++s) EXPECT_NEAR(per[s], expected, 0.15 * expected) << "stage " << s;
 }
 
 TEST(Retriever, TwoProcessesMatchOneProcessWithTheCombinedBatch) {

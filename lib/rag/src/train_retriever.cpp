@@ -4,6 +4,8 @@
 
 #include <cmath>
 #include <limits>
+#include <map>
+#include <algorithm>
 
 #include "ragruss/checkpoint/checkpoint.h"
 #include "ragruss/core/config.h"
@@ -32,6 +34,7 @@ void RetrieverTrainOptions::fields(V& v) {
   v("margin", margin, config::positive());
   v("mining", mining, config::one_of({"none", "batch_hard", "semi_hard"}));
   v("nearest_negatives", nearest_negatives, config::between(0, 4096));
+  v("balance_stages", balance_stages);
   v("checkpoint_every_steps", checkpoint_every_steps, config::between(1, 1 << 30));
   v("top_k", top_k, config::between(1, 64));
   v("backend", backend, config::one_of({"auto", "gloo", "nccl"}));
@@ -71,13 +74,29 @@ struct EpochPlan {
   std::vector<std::int64_t> order;
   std::vector<std::int64_t> choice;
 };
-EpochPlan plan_epoch(std::uint64_t seed, std::int64_t epoch, std::int64_t n, std::int64_t k) {
+EpochPlan plan_epoch(std::uint64_t seed, std::int64_t epoch, const at::Tensor& stages, std::int64_t k, bool balance) {
   EpochPlan p;
+  const std::int64_t n = stages.size(0);
   Rng rng(seed, {0x7472706cULL, static_cast<std::uint64_t>(epoch)});
   p.order.resize(n);
-  for (std::int64_t i = 0; i < n; ++i) p.order[i] = i;
-  for (std::int64_t i = n - 1; i > 0; --i) std::swap(p.order[i], p.order[rng.uniform_int(i + 1)]);
-  p.choice.resize(n);
+  if (balance) {
+    // n anchors drawn with replacement, each stage equally likely: P(a) = 1 / (S * count(stage[a])).
+    auto st = stages.accessor<std::int64_t, 1>();
+    std::map<std::int64_t, double> count;
+    for (std::int64_t i = 0; i < n; ++i) count[st[i]] += 1.0;
+    std::vector<double> cumulative(n);
+    double total = 0.0;
+    for (std::int64_t i = 0; i < n; ++i) cumulative[i] = total += 1.0 / count[st[i]];
+    for (std::int64_t i = 0; i < n; ++i) {
+      const double u = rng.uniform() * total;
+      const auto it = std::upper_bound(cumulative.begin(), cumulative.end(), u);
+      p.order[i] = std::min<std::int64_t>(n - 1, it - cumulative.begin());
+    }
+  } else {
+    for (std::int64_t i = 0; i < n; ++i) p.order[i] = i;
+    for (std::int64_t i = n - 1; i > 0; --i) std::swap(p.order[i], p.order[rng.uniform_int(i + 1)]);
+  }
+  p.choice.resize(n);  // the dataset triplet used at each position
   for (std::int64_t i = 0; i < n; ++i) p.choice[i] = static_cast<std::int64_t>(rng.uniform_int(k));
   return p;
 }
@@ -112,6 +131,15 @@ at::Tensor mine_nearest_negatives(ResMlp& model, const RetrieverData& train, int
   }
   return out;
 }
+
+}  // namespace
+
+std::vector<std::int64_t> epoch_anchor_order(const at::Tensor& stages, std::uint64_t seed, std::int64_t epoch,
+                                             bool balance_stages) {
+  return plan_epoch(seed, epoch, stages, 1, balance_stages).order;
+}
+
+namespace {
 
 nlohmann::json validate_epoch(ResMlp& model, const RetrieverTrainOptions& o, const RetrieverData& train,
                               const RetrieverData& val) {
@@ -205,7 +233,7 @@ RetrieverTrainResult train_retriever(const RetrieverTrainOptions& o, const Retri
   while (step < stop) {
     const std::int64_t epoch = step / steps_per_epoch, batch = step % steps_per_epoch;
     if (plan_epoch_index != epoch) {
-      plan = plan_epoch(o.seed, epoch, n, k_triplets);
+      plan = plan_epoch(o.seed, epoch, train.stages, k_triplets, o.balance_stages);
       plan_epoch_index = epoch;
     }
     if (o.nearest_negatives > 0 && mined_epoch != epoch) {
@@ -219,7 +247,7 @@ RetrieverTrainResult train_retriever(const RetrieverTrainOptions& o, const Retri
     const std::int64_t hi = begin + global * (env.rank + 1) / env.world_size;
     std::vector<std::int64_t> a, p, ng;
     for (std::int64_t i = lo; i < hi; ++i) {
-      const std::int64_t anchor = plan.order[i], c = plan.choice[anchor];
+      const std::int64_t anchor = plan.order[i], c = plan.choice[i];
       a.push_back(anchor);
       p.push_back(trip_a[anchor][c][0]);
       ng.push_back(mined.defined() ? mined[anchor].item<std::int64_t>() : trip_a[anchor][c][1]);

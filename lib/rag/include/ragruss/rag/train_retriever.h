@@ -33,6 +33,9 @@ struct RetrieverTrainOptions {
   // `nearest_negatives` most similar entries of another stage (0 = off: the dataset's negative).
   // Positives stay the dataset's (same stage, another volume).
   int nearest_negatives = 0;         // pool size, [0, 4096]
+  // (ours) Draw each epoch's anchors with replacement so that every stage is equally likely (the
+  // rarest stage, Return completed, is ~2 % of dataset A); false: every entry once, shuffled.
+  bool balance_stages = false;
   int checkpoint_every_steps = 500;  // >= 1
   int top_k = 2;                     // validation Top@k, >= 1
   std::string backend = "auto";      // data-parallel c10d backend: auto | gloo | nccl (auto: nccl for CUDA tensors)
@@ -50,6 +53,12 @@ struct RetrieverData {
   std::int64_t size() const { return inputs.defined() ? inputs.size(0) : 0; }
   void validate(const std::string& name) const;
 };
+
+// The anchors of one training epoch, in order: (N) stages int64 -> N row indices. A permutation of
+// 0..N-1, or with balance_stages N draws with replacement, every stage equally likely. A function of
+// (stages, seed, epoch) only.
+std::vector<std::int64_t> epoch_anchor_order(const at::Tensor& stages, std::uint64_t seed, std::int64_t epoch,
+                                             bool balance_stages);
 
 struct RetrieverTrainResult {
   std::int64_t steps = 0;
