@@ -15,6 +15,8 @@ val_batch_size: 64
 warmup_fraction: 0.1       # cosine decay after a 10 % warm-up
 margin: 0.75               # triplet margin, L2
 mining: none               # none | batch_hard | semi_hard (added to the dataset's triplets)
+nearest_negatives: 0       # (ours) > 0: each epoch, negatives from the N nearest other-stage entries
+balance_stages: false      # (ours) true: every stage equally likely as an anchor
 checkpoint_every_steps: 500
 top_k: 2
 backend: auto             # data-parallel c10d backend: auto (nccl for CUDA tensors, else gloo) | gloo | nccl

@@ -1,13 +1,13 @@
-# Retriever training for the embedded default (tiny encoder, width 256): input 2 x 256 + 16 = 528.
+# Retriever training for the embedded default (tiny encoder, width 128): input 2 x 128 + 16 = 272.
 # A larger learning rate and fewer epochs than the paper's, so the default pipeline trains in minutes.
 model:
-  input_dim: 528
+  input_dim: 272
   hidden_dim: 512
   blocks: 2
   output_dim: 256
   dropout: 0.0
   normalize_output: true
-  standardize_input: true   # per-dimension mean/std of the training inputs (stage embedding on the features' scale)
+  standardize_input: false  # true: per-dimension mean/std of the training inputs (measured: no gain here, see experiments/README.md)
 lr: 3.0e-4
 weight_decay: 1.0e-5
 epochs: 20
@@ -16,6 +16,8 @@ val_batch_size: 64
 warmup_fraction: 0.1
 margin: 0.75
 mining: none
+nearest_negatives: 0       # > 0: negatives mined from the N nearest other-stage entries each epoch
+balance_stages: false      # true: every stage equally likely as an anchor
 checkpoint_every_steps: 500
 top_k: 2
 backend: auto
