@@ -6,6 +6,7 @@
 #include "ragruss/dataset/dataset.h"
 #include "ragruss/demo/h5.h"
 #include "ragruss/features/features.h"
+#include "ragruss/core/fileio.h"
 #include "ragruss/features/pretrain.h"
 #include "ragruss/vision/encoder.h"
 #include "support/test_support.h"
@@ -170,6 +171,28 @@ TEST(PretrainEncoder, LearnsStageFeaturesAndWritesAnHfFolder) {
   const auto enc = vision::VisionEncoder::load(dir / "enc");
   EXPECT_EQ(enc.config().hidden_size, 32);
   EXPECT_EQ(enc.config().num_hidden_layers, 2);
+}
+
+TEST(PretrainEncoder, AugmentationIsSeededAndChangesTraining) {
+  torch::set_num_threads(1);
+  test::TempDir dir;
+  write_store(dir / "ds", 24, 3);
+  write_tiny_architecture(dir / "arch.yaml");
+  PretrainEncoderOptions o;
+  o.architecture = (dir / "arch.yaml").string();
+  o.epochs = 1;
+  o.batch_size = 8;
+  o.probe_frames = 8;
+  o.probe_steps = 2;
+  pretrain_encoder(dir / "ds", dir / "a", o);
+  pretrain_encoder(dir / "ds", dir / "b", o);
+  o.augment_flip = false;
+  o.augment_shift_px = 0;
+  o.augment_gain = 0.0;
+  pretrain_encoder(dir / "ds", dir / "plain", o);
+  const auto bytes = [&](const char* name) { return read_text_file(dir / name / "model.safetensors"); };
+  EXPECT_EQ(bytes("a"), bytes("b"));      // same seed, same augmentations, same weights
+  EXPECT_NE(bytes("a"), bytes("plain"));  // the augmentations reach the training images
 }
 
 }  // namespace
