@@ -151,13 +151,20 @@ TEST(Features, MissingStoreAndBadEncoderAreClearErrors) {
   EXPECT_FALSE(fs::exists(r.out_file));
 }
 
-TEST(PretrainEncoder, LearnsStageFeaturesAndWritesAnHfFolder) {
-  torch::set_num_threads(2);
-  test::TempDir dir;
-  write_store(dir / "ds", 60, 3);
+// A frame store of `frames` frames over 3 stages and the tiny architecture under `dir`; options that
+// train on them.
+PretrainEncoderOptions tiny_pretraining(const fs::path& dir, int frames) {
+  write_store(dir / "ds", frames, 3);
   write_tiny_architecture(dir / "arch.yaml");
   PretrainEncoderOptions o;
   o.architecture = (dir / "arch.yaml").string();
+  return o;
+}
+
+TEST(PretrainEncoder, LearnsStageFeaturesAndWritesAnHfFolder) {
+  torch::set_num_threads(2);
+  test::TempDir dir;
+  auto o = tiny_pretraining(dir.path(), 60);
   o.epochs = 3;
   o.batch_size = 16;
   o.lr = 2e-3;
@@ -176,10 +183,7 @@ TEST(PretrainEncoder, LearnsStageFeaturesAndWritesAnHfFolder) {
 TEST(PretrainEncoder, AugmentationIsSeededAndChangesTraining) {
   torch::set_num_threads(1);
   test::TempDir dir;
-  write_store(dir / "ds", 24, 3);
-  write_tiny_architecture(dir / "arch.yaml");
-  PretrainEncoderOptions o;
-  o.architecture = (dir / "arch.yaml").string();
+  auto o = tiny_pretraining(dir.path(), 24);
   o.epochs = 1;
   o.batch_size = 8;
   o.probe_frames = 8;

@@ -246,11 +246,12 @@ RetrieverTrainResult train_retriever(const RetrieverTrainOptions& o, const Retri
     const std::int64_t lo = begin + global * env.rank / env.world_size;
     const std::int64_t hi = begin + global * (env.rank + 1) / env.world_size;
     std::vector<std::int64_t> a, p, ng;
+    const std::int64_t* mined_row = mined.defined() ? mined.data_ptr<std::int64_t>() : nullptr;  // (N) int64
     for (std::int64_t i = lo; i < hi; ++i) {
       const std::int64_t anchor = plan.order[i], c = plan.choice[i];
       a.push_back(anchor);
       p.push_back(trip_a[anchor][c][0]);
-      ng.push_back(mined.defined() ? mined[anchor].item<std::int64_t>() : trip_a[anchor][c][1]);
+      ng.push_back(mined_row ? mined_row[anchor] : trip_a[anchor][c][1]);
     }
     for (auto& g : optimizer.param_groups()) g.options().set_lr(schedule.lr(step));
     torch::manual_seed(mix64(o.seed ^ (0x5eedULL + static_cast<std::uint64_t>(step) * 0x9e37ULL)));
