@@ -1,9 +1,13 @@
 #!/usr/bin/env bash
 # `make demo`: the default pipeline end to end on synthetic volunteers, as far as it is built:
 #   phantom -> demos -> dataset -> pretrain-encoder -> features -> train-retriever -> eval-topk
+# The embedded default encoder is pretrained on its own synthetic cohort (phantom seed 1, never the
+# experiment's subjects; as PubMedCLIP was trained on other images than the paper's volunteers):
+#   phantom -> demos -> dataset under encoder_cohort/, then pretrain-encoder on that dataset.
 # A step whose output folder already holds manifest.json (a completed run) is skipped; delete the
 # folder to redo it. SUBJECTS / TEST_SUBJECTS / PRESET override the size (default: the paper's 32
-# volunteers, 28 train / 4 test, default phantom preset).
+# volunteers, 28 train / 4 test, default phantom preset); ENCODER_SUBJECTS the cohort (default
+# 3 x SUBJECTS; 0 pretrains on the experiment's own training subjects instead).
 set -euo pipefail
 bin=${1:?usage: demo.sh RAGRUSS_BINARY OUT_DIR}
 out=${2:?usage: demo.sh RAGRUSS_BINARY OUT_DIR}
@@ -11,6 +15,7 @@ subjects=${SUBJECTS:-32}
 test_subjects=${TEST_SUBJECTS:-4}
 preset=${PRESET:-default}
 train_subjects=$((subjects - test_subjects))
+encoder_subjects=${ENCODER_SUBJECTS:-$((3 * subjects))}
 mkdir -p "$out"
 start=$(date +%s)
 
@@ -32,7 +37,18 @@ step phantom "$out/phantoms" -- phantom --out "$out/phantoms" --subjects "$subje
 step demos "$out/demos" -- demos --subjects "$out/phantoms" --out "$out/demos"
 step dataset "$out/dataset" -- dataset --demos "$out/demos" --recipe datasets/carotid.yaml --out "$out/dataset" \
   --set split.train_count="$train_subjects" --set split.test_count="$test_subjects"
-step pretrain-encoder "$out/encoder" -- pretrain-encoder --dataset "$out/dataset" --out "$out/encoder" \
+encoder_dataset="$out/dataset"
+if [ "$encoder_subjects" -gt 0 ]; then
+  cohort="$out/encoder_cohort"
+  cohort_test=$(( encoder_subjects >= 16 ? 4 : 1 ))
+  step encoder-phantoms "$cohort/phantoms" -- phantom --out "$cohort/phantoms" --subjects "$encoder_subjects" \
+    --preset "$preset" --seed 1
+  step encoder-demos "$cohort/demos" -- demos --subjects "$cohort/phantoms" --out "$cohort/demos"
+  step encoder-dataset "$cohort/dataset" -- dataset --demos "$cohort/demos" --recipe datasets/carotid.yaml \
+    --out "$cohort/dataset" --set split.train_count=$((encoder_subjects - cohort_test)) --set split.test_count="$cohort_test"
+  encoder_dataset="$cohort/dataset"
+fi
+step pretrain-encoder "$out/encoder" -- pretrain-encoder --dataset "$encoder_dataset" --out "$out/encoder" \
   --config configs/train/encoder.yaml
 step features "$out/features" -- features --dataset "$out/dataset" --encoder "$out/encoder" \
   --config configs/features/default.yaml --out "$out/features/features.h5"
@@ -46,6 +62,7 @@ echo "demo finished in $(( $(date +%s) - start )) s; outputs under $out:"
 echo "  phantoms/   subject folders, subjects.csv, previews"
 echo "  demos/      expert demonstrations (frames.h5, trajectory.png per subject)"
 echo "  dataset/    frame store, datasets A (a.h5), B and C (JSONL, LLaVA format)"
+echo "  encoder_cohort/  the encoder's own synthetic volunteers (phantoms, demos, dataset)"
 echo "  encoder/    the embedded default ViT (Hugging Face layout)"
 echo "  features/   CLS + patch tokens per frame"
 echo "  retriever/  ResMLP weights, context database, metrics.jsonl"

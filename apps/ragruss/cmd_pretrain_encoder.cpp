@@ -14,7 +14,7 @@ struct Args {
 
 void setup(ragruss::app::Command& cmd) {
   static Args args;
-  cmd.app->add_option("--dataset", args.dataset, "dataset folder (frames.h5: training-subject frames are used)")
+  cmd.app->add_option("--dataset", args.dataset, "dataset folder (frames.h5: training-subject frames; a.h5 too when window_weight > 0)")
       ->required()
       ->check(CLI::ExistingDirectory);
   cmd.add_out("encoder folder to write (Hugging Face layout: config.json, model.safetensors)");
@@ -27,16 +27,29 @@ void setup(ragruss::app::Command& cmd) {
     manifest.write_config(ragruss::config::to_yaml(o));
     const auto r = ragruss::features::pretrain_encoder(args.dataset, cmd.common.out, o);
     manifest.add_input(std::filesystem::path(args.dataset) / "frames.h5");
+    if (o.window_weight > 0) manifest.add_input(std::filesystem::path(args.dataset) / "a.h5");
     manifest.add_output(cmd.common.out);
     manifest.info() = {{"train_frames", r.train_frames},
+                       {"train_windows", r.train_windows},
                        {"final_loss", r.final_loss},
+                       {"final_window_loss", r.final_window_loss},
+                       {"final_position_loss", r.final_position_loss},
+                       {"final_displacement_loss", r.final_displacement_loss},
                        {"linear_probe_train_accuracy", r.probe_train_accuracy},
                        {"linear_probe_test_accuracy", r.probe_test_accuracy},
+                       {"window_probe_train_accuracy", r.window_probe_train_accuracy},
+                       {"window_probe_test_accuracy", r.window_probe_test_accuracy},
                        {"seconds", r.seconds}};
     manifest.finish();
-    std::cout << "pretrain-encoder: " << r.train_frames << " frames, final loss " << r.final_loss
-              << "; linear-probe stage accuracy train " << r.probe_train_accuracy << ", test subjects "
-              << r.probe_test_accuracy << " -> " << cmd.common.out << "\n";
+    std::cout << "pretrain-encoder: ";
+    if (r.train_windows)
+      std::cout << r.train_windows << " windows, final loss " << r.final_loss << " + window loss " << r.final_window_loss;
+    else
+      std::cout << r.train_frames << " frames, final loss " << r.final_loss;
+    std::cout << "; linear-probe stage accuracy train " << r.probe_train_accuracy << ", test subjects "
+              << r.probe_test_accuracy;
+    if (r.train_windows) std::cout << "; window probe on test subjects (mean over stages) " << r.window_probe_test_accuracy;
+    std::cout << " -> " << cmd.common.out << "\n";
   };
 }
 

@@ -1,6 +1,8 @@
 #include <gtest/gtest.h>
 #include <torch/torch.h>
 
+#include <cmath>
+
 #include "ragruss/core/error.h"
 #include "ragruss/core/rng.h"
 #include "ragruss/dataset/dataset.h"
@@ -197,6 +199,183 @@ TEST(PretrainEncoder, AugmentationIsSeededAndChangesTraining) {
   const auto bytes = [&](const char* name) { return read_text_file(dir / name / "model.safetensors"); };
   EXPECT_EQ(bytes("a"), bytes("b"));      // same seed, same augmentations, same weights
   EXPECT_NE(bytes("a"), bytes("plain"));  // the augmentations reach the training images
+}
+
+// A frame store whose images show a bright band at one of 4 depths (frame i: depth i % 4; stage 1 for
+// the upper two, 2 for the lower two), and a.h5 windows over pairs of them whose stage is the
+// direction of the band's move (1 = down, 2 = up): a decision no single frame's stage shows.
+void write_motion_dataset(const fs::path& dir) {
+  fs::create_directories(dir);
+  const int frames = 60;
+  {
+    auto f = h5::File::create(dir / "frames.h5");
+    f.set_attribute("/", "format", std::string(dataset::kFrameStoreFormat));
+    f.set_attribute("/", "format_version", std::int64_t{dataset::kFrameStoreFormatVersion});
+    f.set_attribute("/", "stage_names", std::vector<std::string>{"down", "up"});
+    std::vector<std::uint8_t> images(static_cast<std::size_t>(frames) * 224 * 224);
+    std::vector<std::int8_t> split(frames);
+    std::vector<std::int32_t> stage(frames);
+    Rng rng(2);
+    for (int i = 0; i < frames; ++i) {
+      const int depth = i % 4;
+      stage[i] = depth < 2 ? 1 : 2;
+      split[i] = i >= 48 ? 1 : 0;
+      const int band = 20 + 50 * depth;
+      for (int r = 0; r < 224; ++r)
+        for (int c = 0; c < 224; ++c) {
+          const double base = (r >= band && r < band + 30) ? 200 : 60;
+          images[(static_cast<std::size_t>(i) * 224 + r) * 224 + c] =
+              static_cast<std::uint8_t>(std::clamp(base + 20 * rng.normal(), 0.0, 255.0));
+        }
+    }
+    f.write("images", {static_cast<std::uint64_t>(frames), 224, 224}, images);
+    f.write("split", {static_cast<std::uint64_t>(frames)}, split);
+    f.write("stage", {static_cast<std::uint64_t>(frames)}, stage);
+  }
+  auto a = h5::File::create(dir / "a.h5");
+  a.set_attribute("/", "format", std::string(dataset::kDatasetAFormat));
+  a.set_attribute("/", "format_version", std::int64_t{dataset::kDatasetAFormatVersion});
+  for (const std::string split : {"train", "test"}) {
+    std::vector<std::int64_t> first, last;
+    std::vector<std::int32_t> prev, stage;
+    const int lo = split == "train" ? 0 : 48, hi = split == "train" ? 48 : 60;
+    for (int i = lo; i < hi; ++i)
+      for (int j = lo; j < hi; ++j) {
+        const int di = i % 4, dj = j % 4;
+        if (di == dj || (i / 4 + j / 4) % 3) continue;
+        first.push_back(i);
+        last.push_back(j);
+        prev.push_back(1);
+        stage.push_back(dj > di ? 1 : 2);
+      }
+    a.create_group(split);
+    const auto n = static_cast<std::uint64_t>(first.size());
+    a.write(split + "/first_frame", {n}, first);
+    a.write(split + "/last_frame", {n}, last);
+    a.write(split + "/previous_stage", {n}, prev);
+    a.write(split + "/stage", {n}, stage);
+  }
+}
+
+TEST(PretrainEncoder, WindowObjectiveLearnsTheDirectionOfMotion) {
+  torch::set_num_threads(2);
+  test::TempDir dir;
+  write_motion_dataset(dir / "ds");
+  write_tiny_architecture(dir / "arch.yaml");
+  PretrainEncoderOptions o;
+  o.architecture = (dir / "arch.yaml").string();
+  o.window_weight = 1.0;
+  o.max_windows = 160;
+  o.epochs = 12;
+  o.batch_size = 32;
+  o.lr = 1e-3;
+  o.augment_shift_px = 0;
+  o.probe_frames = 160;
+  o.probe_steps = 300;
+  const auto r = pretrain_encoder(dir / "ds", dir / "enc", o);
+  EXPECT_EQ(r.train_windows, 160);
+  EXPECT_EQ(r.train_frames, 0);
+  EXPECT_LT(r.final_window_loss, 0.5 * std::log(2.0));  // well below chance
+  EXPECT_GT(r.window_probe_test_accuracy, 0.9);         // the direction is in the frozen feature token
+  const auto enc = vision::VisionEncoder::load(dir / "enc");
+  EXPECT_EQ(enc.config().hidden_size, 32);
+}
+
+TEST(PretrainEncoder, InitStartsFromAnEncoderFolder) {
+  torch::set_num_threads(1);
+  test::TempDir dir;
+  auto o = tiny_pretraining(dir.path(), 24);
+  o.epochs = 1;
+  o.batch_size = 8;
+  o.probe_frames = 8;
+  o.probe_steps = 2;
+  pretrain_encoder(dir / "ds", dir / "first", o);
+  // Barely any step: a fine-tuned copy keeps the initial weights; a fresh model of another seed does not.
+  o.lr = 1e-12;
+  o.weight_decay = 0.0;
+  o.seed = 7;
+  o.init = (dir / "first").string();
+  o.architecture = (dir / "missing.yaml").string();  // ignored: the init folder's architecture wins
+  pretrain_encoder(dir / "ds", dir / "tuned", o);
+  const auto a = vision::VisionEncoder::load(dir / "first"), b = vision::VisionEncoder::load(dir / "tuned");
+  const at::Tensor pixels = torch::rand({2, 3, 224, 224});
+  EXPECT_LT((a.encode(pixels).cls - b.encode(pixels).cls).abs().max().item<double>(), 1e-4);
+  o.init.clear();
+  o.architecture = (dir / "arch.yaml").string();
+  pretrain_encoder(dir / "ds", dir / "fresh", o);
+  const auto c = vision::VisionEncoder::load(dir / "fresh");
+  EXPECT_GT((a.encode(pixels).cls - c.encode(pixels).cls).abs().max().item<double>(), 1e-2);
+}
+
+TEST(PretrainEncoder, WindowObjectiveWithoutDatasetAIsAClearError) {
+  test::TempDir dir;
+  auto o = tiny_pretraining(dir.path(), 12);
+  o.window_weight = 1.0;
+  EXPECT_THROW(
+      {
+        try {
+          pretrain_encoder(dir / "ds", dir / "enc", o);
+        } catch (const Error& e) {
+          EXPECT_NE(std::string(e.what()).find("a.h5"), std::string::npos) << e.what();
+          throw;
+        }
+      },
+      Error);
+  EXPECT_FALSE(fs::exists(dir / "enc" / "model.safetensors"));
+  o.window_weight = 0.0;
+  o.displacement_weight = 1.0;  // needs windows
+  EXPECT_THROW(pretrain_encoder(dir / "ds", dir / "enc", o), Error);
+}
+
+TEST(PretrainEncoder, BoundaryOffsetsComeFromTheStageCrossingsOfEachSubject) {
+  FrameTrack t;
+  auto frame = [&](int subject, int scan, int step, int phase, int stage, double z) {
+    t.subject.push_back(subject);
+    t.scan.push_back(scan);
+    t.step.push_back(step);
+    t.phase.push_back(phase);
+    t.stage.push_back(stage);
+    t.position_mm.push_back(z);
+  };
+  // Subject 0, scan 0: forward through stages 1, 2, 3 (crossings at 1.5 and 3.5), then the return
+  // starts with stage 4 (a phase change: no positional crossing) and a rotation frame.
+  frame(0, 0, 0, 0, 1, 0.0);
+  frame(0, 0, 1, 0, 1, 1.0);
+  frame(0, 0, 2, 0, 2, 2.0);
+  frame(0, 0, 3, 0, 2, 3.0);
+  frame(0, 0, 4, 0, 3, 4.0);
+  frame(0, 0, 5, 1, 4, 5.0);
+  frame(0, 0, 6, 2, 5, 5.0);
+  // Subject 0, scan 1, stored out of order: crosses 1 -> 2 at 1.0.
+  frame(0, 1, 1, 0, 2, 1.5);
+  frame(0, 1, 0, 0, 1, 0.5);
+  // Subject 1: a gap in the steps is no crossing.
+  frame(1, 0, 0, 0, 1, 0.0);
+  frame(1, 0, 2, 0, 2, 2.0);
+  const auto b = boundary_offsets(t, 5, 2.0);
+  ASSERT_EQ(b.boundaries, 4);
+  ASSERT_EQ(b.offset.size(), t.stage.size() * 4);
+  auto at = [&](const std::vector<float>& v, std::size_t frame_row, int k) { return v[frame_row * 4 + static_cast<std::size_t>(k)]; };
+  // Boundary 1|2 of subject 0: mean of 1.5 and 1.0 = 1.25.
+  EXPECT_FLOAT_EQ(at(b.offset, 0, 0), (0.0 - 1.25) / 2.0);
+  EXPECT_FLOAT_EQ(at(b.offset, 2, 0), (2.0 - 1.25) / 2.0);
+  EXPECT_FLOAT_EQ(at(b.offset, 4, 0), 1.0f);  // (4 - 1.25) / 2 clipped
+  // Boundary 2|3 at 3.5.
+  EXPECT_FLOAT_EQ(at(b.offset, 2, 1), -0.75f);
+  EXPECT_FLOAT_EQ(at(b.offset, 5, 1), 0.75f);  // return frames are translating too
+  EXPECT_FLOAT_EQ(at(b.mask, 5, 1), 1.0f);
+  // No crossing of 3|4 (phase change) or 4|5; the rotation frame and subject 1 get nothing.
+  for (std::size_t i = 0; i < t.stage.size(); ++i) {
+    EXPECT_EQ(at(b.mask, i, 2), 0.0f);
+    EXPECT_EQ(at(b.mask, i, 3), 0.0f);
+  }
+  for (int k = 0; k < 4; ++k) {
+    EXPECT_EQ(at(b.mask, 6, k), 0.0f);
+    EXPECT_EQ(at(b.mask, 9, k), 0.0f);
+    EXPECT_EQ(at(b.mask, 10, k), 0.0f);
+  }
+  t.scan.pop_back();
+  EXPECT_THROW(boundary_offsets(t, 5, 2.0), Error);
 }
 
 }  // namespace

@@ -5,6 +5,9 @@
 #include <algorithm>
 #include <chrono>
 #include <nlohmann/json.hpp>
+#include <map>
+#include <optional>
+#include <tuple>
 
 #include "ragruss/checkpoint/checkpoint.h"
 #include "ragruss/core/error.h"
@@ -17,6 +20,7 @@
 #include "ragruss/demo/h5.h"
 #include "ragruss/train/schedule.h"
 #include "ragruss/vision/clip_vision.h"
+#include "ragruss/vision/encoder.h"
 #include "ragruss/vision/preprocess.h"
 
 namespace fs = std::filesystem;
@@ -32,6 +36,12 @@ struct FrameStore {
   std::vector<std::int32_t> stage;
   std::int64_t height = 0, width = 0;
   int stages = 0;
+  // (frames, stages - 1) float32: position of each frame relative to each of its subject's stage
+  // boundaries, scaled and clipped to [-1, 1], with a 0/1 mask (see position_targets); undefined
+  // until read.
+  at::Tensor boundary_offset, boundary_mask;
+  std::vector<double> position_mm;  // per frame along the scan (world z); empty until read
+  std::vector<std::int32_t> phase;  // per frame; empty until read
 };
 
 FrameStore open_store(const fs::path& dataset_dir) {
@@ -48,6 +58,28 @@ FrameStore open_store(const fs::path& dataset_dir) {
   return s;
 }
 
+void read_position_targets(FrameStore& s, double scale_mm) {
+  FrameTrack t;
+  t.stage = s.stage;
+  t.phase = s.file.read<std::int32_t>("phase");
+  t.subject = s.file.read<std::int32_t>("subject");
+  t.scan = s.file.read<std::int32_t>("scan");
+  t.step = s.file.read<std::int32_t>("step");
+  std::vector<std::uint64_t> shape;
+  const auto position = s.file.read<double>("position_mm", &shape);
+  const std::size_t n = s.stage.size();
+  RAGRUSS_CHECK(t.phase.size() == n && t.subject.size() == n && t.scan.size() == n && t.step.size() == n &&
+                    shape.size() == 2 && shape[0] == n && shape[1] == 3,
+                s.file.path().string() << ": phase, subject, scan, step and position_mm (frames x 3) must match stage in length");
+  for (std::size_t i = 0; i < n; ++i) t.position_mm.push_back(position[3 * i + 2]);
+  const BoundaryOffsets b = boundary_offsets(t, s.stages, scale_mm);
+  s.position_mm = t.position_mm;
+  s.phase = t.phase;
+  const std::vector<std::int64_t> dims{static_cast<std::int64_t>(n), b.boundaries};
+  s.boundary_offset = torch::tensor(b.offset, torch::kFloat).view(dims);
+  s.boundary_mask = torch::tensor(b.mask, torch::kFloat).view(dims);
+}
+
 // Up to `limit` frame ids of split `which` (0 train, 1 test), a seeded sample in ascending order.
 std::vector<std::int64_t> sample_frames(const FrameStore& s, int which, int limit, std::uint64_t seed) {
   std::vector<std::int64_t> ids;
@@ -62,27 +94,32 @@ std::vector<std::int64_t> sample_frames(const FrameStore& s, int which, int limi
   return ids;
 }
 
-// Training frames spread evenly over stages: each stage gets limit / stages frames (all of a rarer
-// stage's frames, the remainder shared by the others), so rare stages shape the features too.
-std::vector<std::int64_t> sample_balanced(const FrameStore& s, int limit, std::uint64_t seed) {
-  std::vector<std::vector<std::int64_t>> per(static_cast<std::size_t>(s.stages));
-  for (std::size_t i = 0; i < s.split.size(); ++i)
-    if (s.split[i] == 0 && s.stage[i] >= 1 && s.stage[i] <= s.stages) per[s.stage[i] - 1].push_back(static_cast<std::int64_t>(i));
+// Up to `limit` of the items whose label is in 1..classes, spread evenly over labels: each label gets
+// limit / classes items (all of a rarer label's items, the remainder shared by the others), so rare
+// stages shape the features too. A seeded sample in ascending order; every item when limit <= 0 or
+// there are no more than limit.
+std::vector<std::int64_t> sample_balanced(const std::vector<std::int32_t>& label, int classes, int limit, std::uint64_t seed) {
+  std::vector<std::vector<std::int64_t>> per(static_cast<std::size_t>(classes));
+  for (std::size_t i = 0; i < label.size(); ++i)
+    if (label[i] >= 1 && label[i] <= classes) per[static_cast<std::size_t>(label[i] - 1)].push_back(static_cast<std::int64_t>(i));
   std::size_t total = 0;
   for (const auto& p : per) total += p.size();
-  if (limit <= 0 || total <= static_cast<std::size_t>(limit)) return sample_frames(s, 0, 0, seed);
-  // Water-filling: the quota rises until the limit is used.
   std::vector<std::size_t> take(per.size(), 0);
-  std::size_t left = static_cast<std::size_t>(limit);
-  while (left > 0) {
-    std::size_t open = 0;
-    for (std::size_t k = 0; k < per.size(); ++k) open += take[k] < per[k].size();
-    if (!open) break;
-    const std::size_t share = std::max<std::size_t>(1, left / open);
-    for (std::size_t k = 0; k < per.size() && left > 0; ++k) {
-      const std::size_t add = std::min({share, per[k].size() - take[k], left});
-      take[k] += add;
-      left -= add;
+  if (limit <= 0 || total <= static_cast<std::size_t>(limit)) {
+    for (std::size_t k = 0; k < per.size(); ++k) take[k] = per[k].size();
+  } else {
+    // Water-filling: the quota rises until the limit is used.
+    std::size_t left = static_cast<std::size_t>(limit);
+    while (left > 0) {
+      std::size_t open = 0;
+      for (std::size_t k = 0; k < per.size(); ++k) open += take[k] < per[k].size();
+      if (!open) break;
+      const std::size_t share = std::max<std::size_t>(1, left / open);
+      for (std::size_t k = 0; k < per.size() && left > 0; ++k) {
+        const std::size_t add = std::min({share, per[k].size() - take[k], left});
+        take[k] += add;
+        left -= add;
+      }
     }
   }
   std::vector<std::int64_t> ids;
@@ -94,6 +131,48 @@ std::vector<std::int64_t> sample_balanced(const FrameStore& s, int limit, std::u
   }
   std::sort(ids.begin(), ids.end());
   return ids;
+}
+
+// Training-subject frames, balanced over stages.
+std::vector<std::int64_t> sample_balanced_frames(const FrameStore& s, int limit, std::uint64_t seed) {
+  std::vector<std::int32_t> label(s.stage);
+  for (std::size_t i = 0; i < label.size(); ++i)
+    if (s.split[i] != 0) label[i] = 0;
+  return sample_balanced(label, s.stages, limit, seed);
+}
+
+// Dataset A's windows of one split (a.h5): the frames the retriever sees and the stages it decides.
+struct WindowSet {
+  std::vector<std::int64_t> first, last;  // frame-store rows of I_t-D and I_t
+  std::vector<std::int32_t> prev, stage;  // previous stage (0 = none), stage of the last frame
+  std::size_t size() const { return stage.size(); }
+};
+
+WindowSet read_windows(const fs::path& dataset_dir, const std::string& split, const FrameStore& store) {
+  const fs::path path = dataset_dir / "a.h5";
+  RAGRUSS_CHECK(fs::exists(path), path.string() << ": no such file (window_weight > 0 trains on dataset A's windows; "
+                                                   "run ragruss dataset, or set window_weight: 0)");
+  auto a = h5::File::open(path);
+  a.require_format(dataset::kDatasetAFormat, dataset::kDatasetAFormatVersion);
+  WindowSet w{a.read<std::int64_t>(split + "/first_frame"), a.read<std::int64_t>(split + "/last_frame"),
+              a.read<std::int32_t>(split + "/previous_stage"), a.read<std::int32_t>(split + "/stage")};
+  RAGRUSS_CHECK(w.first.size() == w.size() && w.last.size() == w.size() && w.prev.size() == w.size(),
+                path.string() << ": " << split << ": first_frame, last_frame, previous_stage and stage differ in length");
+  const auto frames = static_cast<std::int64_t>(store.stage.size());
+  for (std::size_t i = 0; i < w.size(); ++i) {
+    RAGRUSS_CHECK(w.first[i] >= 0 && w.first[i] < frames && w.last[i] >= 0 && w.last[i] < frames,
+                  path.string() << ": " << split << " window " << i << " names a frame outside frames.h5 (0.." << frames - 1 << ")");
+    RAGRUSS_CHECK(w.stage[i] >= 1 && w.stage[i] <= store.stages && w.prev[i] >= 0 && w.prev[i] <= store.stages,
+                  path.string() << ": " << split << " window " << i << ": stage or previous_stage out of range");
+  }
+  return w;
+}
+
+// The window head's input: [h(I_t), h(I_t-D), one-hot previous stage (index 0 = none)].
+at::Tensor window_input(const at::Tensor& last, const at::Tensor& first, const std::vector<std::int64_t>& prev, int stages) {
+  const at::Tensor onehot =
+      torch::nn::functional::one_hot(torch::tensor(prev, torch::kLong), stages + 1).to(torch::kFloat);
+  return torch::cat({last, first, onehot}, 1);
 }
 
 // One training image, augmented in place: (H, W) uint8.
@@ -118,16 +197,19 @@ void augment(at::Tensor& img, const PretrainEncoderOptions& o, Rng rng) {
     }
 }
 
-// (n, 3, S, S) float32 preprocessed pixels of the given frames; augmented when `options` is given
-// (a stream per frame from `rng`).
+// (n, 3, S, S) float32 preprocessed pixels of the given frames; augmented when `options` is given, by
+// the stream rng.child(key) with key = keys[i] when given (frames of one window share a transform),
+// else the frame id.
 at::Tensor load_pixels(FrameStore& s, const std::vector<std::int64_t>& ids, const vision::PreprocessConfig& pre,
-                       const PretrainEncoderOptions* options = nullptr, const Rng* rng = nullptr) {
+                       const PretrainEncoderOptions* options = nullptr, const Rng* rng = nullptr,
+                       const std::vector<std::int64_t>* keys = nullptr) {
   auto images = s.file.open_dataset("images");
   std::vector<at::Tensor> imgs;
-  for (auto id : ids) {
+  for (std::size_t i = 0; i < ids.size(); ++i) {
+    const std::int64_t id = ids[i];
     at::Tensor img = torch::empty({s.height, s.width}, torch::kUInt8);
     images.read_rows(static_cast<std::uint64_t>(id), 1, img.data_ptr<std::uint8_t>());
-    if (options) augment(img, *options, rng->child(static_cast<std::uint64_t>(id)));
+    if (options) augment(img, *options, rng->child(static_cast<std::uint64_t>(keys ? (*keys)[i] : id)));
     imgs.push_back(img);
   }
   return vision::preprocess_images(imgs, pre);
@@ -144,9 +226,14 @@ at::Tensor feature_tokens(vision::ClipVisionTransformer& model, const at::Tensor
   return torch::cat(parts);
 }
 
-// Multinomial logistic regression on standardised features; returns (train, test) accuracy.
-std::pair<double, double> linear_probe(const at::Tensor& xtr, const at::Tensor& ytr, const at::Tensor& xte,
-                                       const at::Tensor& yte, int classes, int steps) {
+struct ProbeResult {
+  double train = 0.0, test = 0.0;  // accuracy
+  double test_balanced = 0.0;      // test accuracy averaged over the classes present
+};
+
+// Multinomial logistic regression on standardised features.
+ProbeResult linear_probe(const at::Tensor& xtr, const at::Tensor& ytr, const at::Tensor& xte, const at::Tensor& yte,
+                         int classes, int steps) {
   const at::Tensor mean = xtr.mean(0, true), sd = xtr.std(0, true, true) + 1e-6;
   const at::Tensor a = (xtr - mean) / sd, b = (xte - mean) / sd;
   torch::manual_seed(0);
@@ -159,9 +246,22 @@ std::pair<double, double> linear_probe(const at::Tensor& xtr, const at::Tensor& 
     opt.step();
   }
   torch::NoGradGuard no_grad;
-  const double tr = (probe(a).argmax(1) == ytr).to(torch::kFloat).mean().item<double>();
-  const double te = b.size(0) ? (probe(b).argmax(1) == yte).to(torch::kFloat).mean().item<double>() : 0.0;
-  return {tr, te};
+  ProbeResult r;
+  r.train = (probe(a).argmax(1) == ytr).to(torch::kFloat).mean().item<double>();
+  if (b.size(0)) {
+    const at::Tensor hit = (probe(b).argmax(1) == yte).to(torch::kFloat);
+    r.test = hit.mean().item<double>();
+    int present = 0;
+    for (int c = 0; c < classes; ++c) {
+      const at::Tensor m = yte == c;
+      if (m.any().item<bool>()) {
+        r.test_balanced += hit.masked_select(m).mean().item<double>();
+        ++present;
+      }
+    }
+    r.test_balanced /= std::max(present, 1);
+  }
+  return r;
 }
 
 void write_hf_folder(const fs::path& dir, vision::ClipVisionTransformer& model, const vision::VisionConfig& c,
@@ -201,89 +301,274 @@ void write_hf_folder(const fs::path& dir, vision::ClipVisionTransformer& model, 
 
 }  // namespace
 
+BoundaryOffsets boundary_offsets(const FrameTrack& t, int stages, double scale_mm) {
+  const std::size_t n = t.stage.size();
+  RAGRUSS_CHECK(t.phase.size() == n && t.subject.size() == n && t.scan.size() == n && t.step.size() == n &&
+                    t.position_mm.size() == n,
+                "boundary_offsets: stage, phase, subject, scan, step and position_mm differ in length");
+  RAGRUSS_CHECK(scale_mm > 0, "boundary_offsets: scale_mm must be > 0");
+  auto moving = [&](std::size_t i) { return t.phase[i] == 0 || t.phase[i] == 1; };  // forward, return
+  std::vector<std::size_t> order(n);
+  for (std::size_t i = 0; i < n; ++i) order[i] = i;
+  std::sort(order.begin(), order.end(), [&](std::size_t a, std::size_t b) {
+    return std::tie(t.subject[a], t.scan[a], t.step[a]) < std::tie(t.subject[b], t.scan[b], t.step[b]);
+  });
+  BoundaryOffsets r;
+  r.boundaries = std::max(stages - 1, 1);
+  std::map<std::pair<int, int>, std::pair<double, int>> crossing;  // (subject, k) -> (sum of midpoints, count)
+  for (std::size_t j = 1; j < n; ++j) {
+    const std::size_t a = order[j - 1], b = order[j];
+    if (t.subject[a] != t.subject[b] || t.scan[a] != t.scan[b] || t.step[b] != t.step[a] + 1) continue;
+    if (!moving(a) || t.phase[a] != t.phase[b] || t.stage[b] != t.stage[a] + 1 || t.stage[a] < 1 || t.stage[a] > r.boundaries)
+      continue;
+    auto& c = crossing[{t.subject[a], t.stage[a] - 1}];
+    c.first += 0.5 * (t.position_mm[a] + t.position_mm[b]);
+    c.second += 1;
+  }
+  r.offset.assign(n * static_cast<std::size_t>(r.boundaries), 0.0f);
+  r.mask.assign(r.offset.size(), 0.0f);
+  for (const auto& [key, c] : crossing) {
+    const double boundary = c.first / c.second;
+    for (std::size_t i = 0; i < n; ++i)
+      if (t.subject[i] == key.first && moving(i)) {
+        const std::size_t at = i * static_cast<std::size_t>(r.boundaries) + static_cast<std::size_t>(key.second);
+        r.offset[at] = static_cast<float>(std::clamp((t.position_mm[i] - boundary) / scale_mm, -1.0, 1.0));
+        r.mask[at] = 1.0f;
+      }
+  }
+  return r;
+}
+
 PretrainEncoderResult pretrain_encoder(const fs::path& dataset_dir, const fs::path& out_dir,
                                        const PretrainEncoderOptions& o) {
   const auto t0 = std::chrono::steady_clock::now();
   FrameStore store = open_store(dataset_dir);
-  const vision::VisionConfig vc = vision::load_vision_config_yaml(resolve_path(o.architecture));
-  const auto pre = vision::PreprocessConfig::for_image_size(vc.image_size);
-  const auto train_ids = o.balance_stages ? sample_balanced(store, o.max_frames, o.seed)
-                                          : sample_frames(store, 0, o.max_frames, o.seed);
-  RAGRUSS_CHECK(!train_ids.empty(), dataset_dir.string() << "/frames.h5: no training-subject frames");
-  RAGRUSS_LOG(info, "pretrain-encoder: " << train_ids.size() << " training frames, " << o.epochs << " epochs");
+  const bool windows = o.window_weight > 0;
+  const bool positions = o.position_weight > 0;
+  const bool displacements = windows && o.displacement_weight > 0;
+  RAGRUSS_CHECK(windows || o.displacement_weight == 0,
+                "displacement_weight: " << o.displacement_weight << " needs the window objective (window_weight > 0)");
+  if (positions || displacements) read_position_targets(store, o.position_scale_mm);
 
+  // The model: a fresh one of `architecture`, or a copy of the `init` encoder (its own architecture).
+  std::optional<vision::VisionEncoder> init;
+  if (!o.init.empty()) init = vision::VisionEncoder::load(o.init);
+  const vision::VisionConfig vc = init ? init->config() : vision::load_vision_config_yaml(resolve_path(o.architecture));
+  const auto pre = vision::PreprocessConfig::for_image_size(vc.image_size);
   vision::ClipVisionTransformer model(vc);
   model->init_random(o.seed);
+  if (init) checkpoint::load_into(*model, checkpoint::state_of(init->model()));
+  init.reset();
   const int layer = model->resolve_layer(o.layer);
+
+  // Training items: frames, or dataset A windows (two frames each: I_t and I_t-D).
+  WindowSet wtrain;
+  std::vector<std::int64_t> items;
+  if (windows) {
+    wtrain = read_windows(dataset_dir, "train", store);
+    if (o.balance_stages) {
+      items = sample_balanced(wtrain.stage, store.stages, o.max_windows, o.seed);
+    } else {
+      const std::vector<std::int32_t> one(wtrain.size(), 1);  // a single class: a plain seeded sample
+      items = sample_balanced(one, 1, o.max_windows, o.seed);
+    }
+    RAGRUSS_CHECK(!items.empty(), dataset_dir.string() << "/a.h5: no training windows");
+  } else {
+    items = o.balance_stages ? sample_balanced_frames(store, o.max_frames, o.seed) : sample_frames(store, 0, o.max_frames, o.seed);
+    RAGRUSS_CHECK(!items.empty(), dataset_dir.string() << "/frames.h5: no training-subject frames");
+  }
+  const std::int64_t per_step = windows ? std::max(1, o.batch_size / 2) : o.batch_size;
+  RAGRUSS_LOG(info, "pretrain-encoder: " << items.size() << (windows ? " training windows (2 frames each), " : " training frames, ")
+                                         << o.epochs << " epochs" << (o.init.empty() ? "" : ", from " + o.init));
+
   torch::manual_seed(mix64(o.seed ^ 0x68656164ULL));
   torch::nn::Linear head(vc.hidden_size, o.projection_dim);
   at::Tensor texts = torch::randn({store.stages, o.projection_dim}) * 0.02;
   texts.set_requires_grad(true);
+  const std::int64_t window_in = 2 * vc.hidden_size + store.stages + 1;
+  torch::nn::Sequential window_head(torch::nn::LayerNorm(torch::nn::LayerNormOptions({window_in})),
+                                    torch::nn::Linear(window_in, o.window_hidden), torch::nn::GELU(),
+                                    torch::nn::Linear(o.window_hidden, store.stages));
   std::vector<at::Tensor> params = model->parameters();
   for (auto& p : head->parameters()) params.push_back(p);
   params.push_back(texts);
+  if (windows)
+    for (auto& p : window_head->parameters()) params.push_back(p);
+  torch::nn::Linear position_head(vc.hidden_size, std::max(store.stages - 1, 1));
+  torch::nn::Linear side_head(vc.hidden_size, std::max(store.stages - 1, 1));
+  if (positions)
+    for (auto* m : {&position_head, &side_head})
+      for (auto& p : (*m)->parameters()) params.push_back(p);
+  torch::nn::Linear displacement_head(torch::nn::LinearOptions(vc.hidden_size, 1).bias(false));
+  if (displacements)
+    for (auto& p : displacement_head->parameters()) params.push_back(p);
   torch::optim::AdamW opt(params, torch::optim::AdamWOptions(o.lr).weight_decay(o.weight_decay));
 
-  const std::int64_t n = static_cast<std::int64_t>(train_ids.size());
-  const std::int64_t steps_per_epoch = (n + o.batch_size - 1) / o.batch_size;
+  const std::int64_t n = static_cast<std::int64_t>(items.size());
+  const std::int64_t steps_per_epoch = (n + per_step - 1) / per_step;
   train::CosineSchedule schedule{o.lr, 0.0, o.warmup_fraction, steps_per_epoch * o.epochs};
   Progress progress("pretrain-encoder", static_cast<std::uint64_t>(steps_per_epoch * o.epochs), "steps");
   PretrainEncoderResult result;
-  result.train_frames = n;
+  (windows ? result.train_windows : result.train_frames) = n;
   std::int64_t step = 0;
   model->train();
   for (int epoch = 0; epoch < o.epochs; ++epoch) {
-    std::vector<std::int64_t> order(train_ids);
+    std::vector<std::int64_t> order(items);
     Rng rng(o.seed, {0x65706f63ULL, static_cast<std::uint64_t>(epoch)});
     for (std::size_t i = order.size() - 1; i > 0; --i) std::swap(order[i], order[rng.uniform_int(i + 1)]);
-    double epoch_loss = 0;
+    double epoch_loss = 0, epoch_window_loss = 0, epoch_position_loss = 0, epoch_displacement_loss = 0;
     for (std::int64_t b = 0; b < steps_per_epoch; ++b, ++step) {
-      const std::int64_t lo = b * o.batch_size, hi = std::min(n, lo + o.batch_size);
+      const std::int64_t lo = b * per_step, hi = std::min(n, lo + per_step);
       std::vector<std::int64_t> ids(order.begin() + lo, order.begin() + hi);
       std::sort(ids.begin(), ids.end());  // sequential reads
+      // Frames of the batch: the items themselves, or every window's I_t then every window's I_t-D.
+      std::vector<std::int64_t> frames, keys, prev, window_labels;
+      if (windows) {
+        for (auto id : ids) frames.push_back(wtrain.last[static_cast<std::size_t>(id)]);
+        for (auto id : ids) frames.push_back(wtrain.first[static_cast<std::size_t>(id)]);
+        for (int r = 0; r < 2; ++r) keys.insert(keys.end(), ids.begin(), ids.end());
+        for (auto id : ids) {
+          prev.push_back(wtrain.prev[static_cast<std::size_t>(id)]);
+          window_labels.push_back(wtrain.stage[static_cast<std::size_t>(id)] - 1);
+        }
+      } else {
+        frames = ids;
+      }
       std::vector<std::int64_t> labels;
-      for (auto id : ids) labels.push_back(store.stage[static_cast<std::size_t>(id)] - 1);
+      for (auto f : frames) labels.push_back(store.stage[static_cast<std::size_t>(f)] - 1);
       const Rng augment_rng(o.seed, {0x61756721ULL, static_cast<std::uint64_t>(epoch)});
-      const at::Tensor pixels = load_pixels(store, ids, pre, &o, &augment_rng);
+      const at::Tensor pixels = load_pixels(store, frames, pre, &o, &augment_rng, windows ? &keys : nullptr);
       for (auto& g : opt.param_groups()) g.options().set_lr(schedule.lr(step));
-      const at::Tensor z = torch::nn::functional::normalize(head(model->hidden_state(pixels, layer).select(1, 0)),
-                                                           torch::nn::functional::NormalizeFuncOptions().dim(1));
+      const at::Tensor h = model->hidden_state(pixels, layer).select(1, 0);
+      const at::Tensor z = torch::nn::functional::normalize(head(h), torch::nn::functional::NormalizeFuncOptions().dim(1));
       const at::Tensor t = torch::nn::functional::normalize(texts, torch::nn::functional::NormalizeFuncOptions().dim(1));
-      const at::Tensor loss =
+      at::Tensor loss =
           torch::nn::functional::cross_entropy(torch::matmul(z, t.t()) / o.temperature, torch::tensor(labels, torch::kLong));
+      epoch_loss += loss.item<double>();
+      if (windows) {
+        const std::int64_t m = static_cast<std::int64_t>(ids.size());
+        const at::Tensor logits = window_head->forward(window_input(h.narrow(0, 0, m), h.narrow(0, m, m), prev, store.stages));
+        const at::Tensor wl = torch::nn::functional::cross_entropy(logits, torch::tensor(window_labels, torch::kLong));
+        epoch_window_loss += wl.item<double>();
+        loss = loss + o.window_weight * wl;
+        if (displacements) {
+          // Probe displacement along the scan from I_t-D to I_t, read off the feature difference.
+          std::vector<float> target, mask;
+          for (std::int64_t i = 0; i < m; ++i) {
+            const auto last = static_cast<std::size_t>(frames[static_cast<std::size_t>(i)]);
+            const auto first = static_cast<std::size_t>(frames[static_cast<std::size_t>(m + i)]);
+            const bool moving = store.phase[last] <= 1 && store.phase[first] <= 1;
+            target.push_back(static_cast<float>(
+                std::clamp((store.position_mm[last] - store.position_mm[first]) / o.position_scale_mm, -1.0, 1.0)));
+            mask.push_back(moving ? 1.0f : 0.0f);
+          }
+          const at::Tensor pred = displacement_head(h.narrow(0, 0, m) - h.narrow(0, m, m)).squeeze(1);
+          const at::Tensor err = torch::nn::functional::smooth_l1_loss(
+              pred, torch::tensor(target), torch::nn::functional::SmoothL1LossFuncOptions().reduction(torch::kNone).beta(0.05));
+          const at::Tensor mk = torch::tensor(mask);
+          const at::Tensor dl = (err * mk).sum() / mk.sum().clamp_min(1.0);
+          epoch_displacement_loss += dl.item<double>();
+          loss = loss + o.displacement_weight * dl;
+        }
+      }
+      if (positions) {
+        const at::Tensor rows = torch::tensor(frames, torch::kLong);
+        const at::Tensor target = store.boundary_offset.index_select(0, rows), mask = store.boundary_mask.index_select(0, rows);
+        const at::Tensor err = torch::nn::functional::smooth_l1_loss(
+            position_head(h), target, torch::nn::functional::SmoothL1LossFuncOptions().reduction(torch::kNone).beta(0.1));
+        // ... and which side of each boundary the frame is on (the decision the stage rules make).
+        const at::Tensor side = torch::nn::functional::binary_cross_entropy_with_logits(
+            side_head(h), (target > 0).to(torch::kFloat),
+            torch::nn::functional::BinaryCrossEntropyWithLogitsFuncOptions().reduction(torch::kNone));
+        const at::Tensor pl = ((err + side) * mask).sum() / mask.sum().clamp_min(1.0);
+        epoch_position_loss += pl.item<double>();
+        loss = loss + o.position_weight * pl;
+      }
       opt.zero_grad();
       loss.backward();
       opt.step();
-      epoch_loss += loss.item<double>();
       progress.tick();
     }
     result.final_loss = epoch_loss / steps_per_epoch;
-    RAGRUSS_LOG(info, "pretrain-encoder: epoch " << epoch + 1 << " loss " << result.final_loss);
+    result.final_window_loss = epoch_window_loss / steps_per_epoch;
+    result.final_position_loss = epoch_position_loss / steps_per_epoch;
+    result.final_displacement_loss = epoch_displacement_loss / steps_per_epoch;
+    RAGRUSS_LOG(info, "pretrain-encoder: epoch " << epoch + 1 << " loss " << result.final_loss
+                                                 << (windows ? " window loss " + std::to_string(result.final_window_loss) : "")
+                                                 << (positions ? " position loss " + std::to_string(result.final_position_loss) : "")
+                                                 << (displacements ? " displacement loss " + std::to_string(result.final_displacement_loss) : ""));
   }
   progress.finish();
 
-  // Linear probe of the frozen feature token: training subjects vs test subjects.
-  const auto probe_train = sample_frames(store, 0, o.probe_frames, o.seed + 1);
-  const auto probe_test = sample_frames(store, 1, o.probe_frames, o.seed + 1);
-  auto labels_of = [&](const std::vector<std::int64_t>& ids) {
+  // Linear probes of the frozen feature token, fit on training subjects, scored on test subjects:
+  // per frame (stage of the image) and, on dataset A, per window (the retriever's decision).
+  auto stages_of = [&](const std::vector<std::int64_t>& frames) {
     std::vector<std::int64_t> y;
-    for (auto id : ids) y.push_back(store.stage[static_cast<std::size_t>(id)] - 1);
+    for (auto f : frames) y.push_back(store.stage[static_cast<std::size_t>(f)] - 1);
     return torch::tensor(y, torch::kLong);
   };
+  const auto probe_train = sample_frames(store, 0, o.probe_frames, o.seed + 1);
+  const auto probe_test = sample_frames(store, 1, o.probe_frames, o.seed + 1);
   const at::Tensor xtr = feature_tokens(model, load_pixels(store, probe_train, pre), layer, o.batch_size);
   const at::Tensor xte = probe_test.empty() ? torch::empty({0, vc.hidden_size})
                                             : feature_tokens(model, load_pixels(store, probe_test, pre), layer, o.batch_size);
-  std::tie(result.probe_train_accuracy, result.probe_test_accuracy) =
-      linear_probe(xtr, labels_of(probe_train), xte, probe_test.empty() ? torch::empty({0}, torch::kLong) : labels_of(probe_test),
+  const ProbeResult frame_probe =
+      linear_probe(xtr, stages_of(probe_train), xte, probe_test.empty() ? torch::empty({0}, torch::kLong) : stages_of(probe_test),
                    store.stages, o.probe_steps);
+  result.probe_train_accuracy = frame_probe.train;
+  result.probe_test_accuracy = frame_probe.test;
+  if (windows) {
+    const WindowSet wtest = read_windows(dataset_dir, "test", store);
+    auto window_features = [&](const WindowSet& w, const std::vector<std::int64_t>& ids, std::vector<std::int64_t>& y) {
+      std::vector<std::int64_t> frames, prev;
+      for (auto id : ids) frames.push_back(w.last[static_cast<std::size_t>(id)]);
+      for (auto id : ids) frames.push_back(w.first[static_cast<std::size_t>(id)]);
+      for (auto id : ids) {
+        prev.push_back(w.prev[static_cast<std::size_t>(id)]);
+        y.push_back(w.stage[static_cast<std::size_t>(id)] - 1);
+      }
+      const at::Tensor f = feature_tokens(model, load_pixels(store, frames, pre), layer, o.batch_size);
+      const std::int64_t m = static_cast<std::int64_t>(ids.size());
+      return window_input(f.narrow(0, 0, m), f.narrow(0, m, m), prev, store.stages);
+    };
+    auto all_or_sample = [&](const WindowSet& w) { return sample_balanced(w.stage, store.stages, o.probe_frames, o.seed + 2); };
+    std::vector<std::int64_t> ytr, yte;
+    const at::Tensor wxtr = window_features(wtrain, all_or_sample(wtrain), ytr);
+    const auto test_ids = all_or_sample(wtest);
+    const at::Tensor wxte = test_ids.empty() ? torch::empty({0, wxtr.size(1)}) : window_features(wtest, test_ids, yte);
+    const ProbeResult wp = linear_probe(wxtr, torch::tensor(ytr, torch::kLong), wxte, torch::tensor(yte, torch::kLong),
+                                        store.stages, o.probe_steps);
+    result.window_probe_train_accuracy = wp.train;
+    result.window_probe_test_accuracy = wp.test_balanced;
+    RAGRUSS_LOG(info, "pretrain-encoder: window probe, test subjects: accuracy " << wp.test << ", averaged over stages "
+                                                                                  << wp.test_balanced);
+  }
   result.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-  write_hf_folder(out_dir, model, vc,
-                  {{"objective", "image-to-stage-text InfoNCE"},
-                   {"layer", o.layer},
-                   {"train_frames", n},
-                   {"final_loss", result.final_loss},
-                   {"probe_train_accuracy", result.probe_train_accuracy},
-                   {"probe_test_accuracy", result.probe_test_accuracy}});
+  nlohmann::json training{{"objective", windows ? "image-to-stage-text InfoNCE + window stage cross-entropy"
+                                                : "image-to-stage-text InfoNCE"},
+                          {"layer", o.layer},
+                          {"final_loss", result.final_loss},
+                          {"probe_train_accuracy", result.probe_train_accuracy},
+                          {"probe_test_accuracy", result.probe_test_accuracy}};
+  if (windows) {
+    training["train_windows"] = n;
+    training["window_weight"] = o.window_weight;
+    training["final_window_loss"] = result.final_window_loss;
+    training["window_probe_test_accuracy"] = result.window_probe_test_accuracy;
+  } else {
+    training["train_frames"] = n;
+  }
+  if (positions) {
+    training["position_weight"] = o.position_weight;
+    training["position_scale_mm"] = o.position_scale_mm;
+    training["final_position_loss"] = result.final_position_loss;
+  }
+  if (displacements) {
+    training["displacement_weight"] = o.displacement_weight;
+    training["final_displacement_loss"] = result.final_displacement_loss;
+  }
+  if (!o.init.empty()) training["init"] = o.init;
+  write_hf_folder(out_dir, model, vc, training);
   return result;
 }
 

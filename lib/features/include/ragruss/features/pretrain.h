@@ -3,7 +3,12 @@
 // A small CLIP ViT (configs/models/tiny.yaml) is trained on the training-subject frames of a dataset
 // (dataset B's images) with a contrastive objective between each image's feature token (CLS of the
 // hidden state the pipeline uses, through a projection head) and learned embeddings of the answer
-// texts (one per stage): InfoNCE, image -> text, temperature tau. It is written as a Hugging Face
+// texts (one per stage): InfoNCE, image -> text, temperature tau. With window_weight > 0 it trains on
+// dataset A's windows instead (a.h5, training split): both frames of each window take the InfoNCE
+// term, and a small head on [h(I_t), h(I_t-D), one-hot previous stage] -> stage adds a cross-entropy
+// term, so the feature token learns what the retriever must tell apart from two frames: which way
+// the probe moves (Transverse scan completed vs Return to carotid bulb look alike) and where a lumen
+// splits or converges. The heads are dropped afterwards. It is written as a Hugging Face
 // folder (config.json, model.safetensors with `vision_model.` keys, preprocessor_config.json) that
 // every --encoder option accepts; downstream it is frozen like PubMedCLIP.
 #include <cstdint>
@@ -16,6 +21,7 @@ namespace ragruss::features {
 
 struct PretrainEncoderOptions {
   std::string architecture = "configs/models/tiny.yaml";  // VisionConfig YAML (shipped path or file)
+  std::string init;               // encoder folder to start from (its architecture wins); "" = random
   int layer = -2;                 // hidden state whose CLS is trained (the one features use)
   int epochs = 3;                 // passes over the sampled training frames, >= 1
   int max_frames = 3000;          // training frames sampled per run (0 = all), >= 0
@@ -25,6 +31,20 @@ struct PretrainEncoderOptions {
   double weight_decay = 0.05;     // >= 0
   double warmup_fraction = 0.1;   // [0, 1)
   int projection_dim = 128;       // contrastive embedding width, >= 2
+  double window_weight = 0.0;     // weight of the window stage term; 0 = frames only (no a.h5 needed)
+  int max_windows = 4000;         // training windows sampled per run when window_weight > 0 (0 = all)
+  int window_hidden = 256;        // width of the window head's hidden layer, >= 1
+  // Weight of the boundary-offset term: linear heads on the feature token regress, per stage
+  // boundary crossed within a translating phase (forward 1|2, 2|3, 3|4; return 5|6 on the carotid),
+  // where the frame lies along the scan relative to its subject's crossing of that boundary, in
+  // units of position_scale_mm, clipped to [-1, 1] (smooth L1), and classify which side of it the
+  // frame is on (logistic). 0 = off.
+  double position_weight = 0.0;
+  double position_scale_mm = 8.0;  // > 0
+  // Window objective only: weight of the displacement term, a linear map of h(I_t) - h(I_t-D)
+  // regressing the probe's move along the scan between the two frames (recorded positions, in
+  // units of position_scale_mm, clipped to [-1, 1]; translating phases only). 0 = off.
+  double displacement_weight = 0.0;
   double temperature = 0.07;      // InfoNCE temperature, > 0
   // Augmentation of training images (uint8, before preprocessing), drawn per (epoch, frame) from the
   // seed: mirror left-right (a left neck seen as a right one; stage cues are symmetric), shift by up
@@ -32,12 +52,13 @@ struct PretrainEncoderOptions {
   bool augment_flip = true;       // random left-right mirror
   int augment_shift_px = 16;      // max |shift| per axis in pixels, [0, 112]
   double augment_gain = 0.2;      // g in [0, 1)
-  int probe_frames = 3000;        // frames per split for the linear probe (0 = all), >= 0
+  int probe_frames = 3000;        // frames (windows) per split for the linear probes (0 = all), >= 0
   int probe_steps = 300;          // full-batch optimiser steps of the linear probe, >= 1
   std::uint64_t seed = 0;         // weights, frame sampling, batch order
   template <class V>
   void fields(V& v) {
     v("architecture", architecture);
+    v("init", init);
     v("layer", layer);
     v("epochs", epochs, config::between(1, 100000));
     v("max_frames", max_frames, config::non_negative());
@@ -48,6 +69,12 @@ struct PretrainEncoderOptions {
     v("warmup_fraction", warmup_fraction, config::Range{0.0, 1.0, false, true});
     v("projection_dim", projection_dim, config::between(2, 1 << 16));
     v("temperature", temperature, config::positive());
+    v("window_weight", window_weight, config::non_negative());
+    v("max_windows", max_windows, config::non_negative());
+    v("window_hidden", window_hidden, config::between(1, 1 << 16));
+    v("position_weight", position_weight, config::non_negative());
+    v("position_scale_mm", position_scale_mm, config::positive());
+    v("displacement_weight", displacement_weight, config::non_negative());
     v("augment_flip", augment_flip);
     v("augment_shift_px", augment_shift_px, config::between(0, 112));
     v("augment_gain", augment_gain, config::Range{0.0, 1.0, false, true});
@@ -58,14 +85,40 @@ struct PretrainEncoderOptions {
 };
 
 struct PretrainEncoderResult {
-  std::int64_t train_frames = 0;
-  double final_loss = 0.0;
+  std::int64_t train_frames = 0;   // frame objective: frames sampled
+  std::int64_t train_windows = 0;  // window objective: windows sampled (two frames each)
+  double final_loss = 0.0;         // InfoNCE, last epoch's mean
+  double final_window_loss = 0.0;  // window cross-entropy, last epoch's mean
+  double final_position_loss = 0.0;  // boundary-offset smooth L1 + side logistic, last epoch's mean
+  double final_displacement_loss = 0.0;  // window displacement smooth L1, last epoch's mean
   double probe_train_accuracy = 0.0;  // linear probe on the feature token, training subjects
   double probe_test_accuracy = 0.0;   // the same probe on test subjects
+  // Window objective only: a linear probe on [h(I_t), h(I_t-D), one-hot previous stage] -> stage,
+  // fit on training windows; on test windows its accuracy averaged over stages (as Top@1's average).
+  double window_probe_train_accuracy = 0.0;
+  double window_probe_test_accuracy = 0.0;
   double seconds = 0.0;
 };
 
-// dataset_dir holds frames.h5 (frame store with `split` and `stage`). Writes the encoder folder.
+// The boundary-offset targets (position_weight > 0), computed from what the demonstrations recorded
+// per frame (no annotation needed). For stage boundary k (0-based: between stages k + 1 and k + 2),
+// a subject's crossing is the mean, over its scans, of the midpoint between the last frame of the
+// earlier stage and the next step's frame of the later stage, both in the same translating phase
+// (0 forward or 1 return) of one scan. Every translating-phase frame of a subject with that crossing
+// gets offset (position - crossing) / scale_mm clipped to [-1, 1] and mask 1; other entries are 0.
+// Position along the scan is world z (DESIGN section 2: the transverse scans run along it).
+struct FrameTrack {
+  std::vector<std::int32_t> stage, phase, subject, scan, step;  // per frame, as frames.h5 stores them
+  std::vector<double> position_mm;                               // per frame, along the scan
+};
+struct BoundaryOffsets {
+  int boundaries = 0;                // stages - 1 (at least 1)
+  std::vector<float> offset, mask;   // frames x boundaries, row-major
+};
+BoundaryOffsets boundary_offsets(const FrameTrack& track, int stages, double scale_mm);
+
+// dataset_dir holds frames.h5 (frame store with `split` and `stage`) and, for the window objective,
+// a.h5. Writes the encoder folder.
 PretrainEncoderResult pretrain_encoder(const std::filesystem::path& dataset_dir, const std::filesystem::path& out_dir,
                                        const PretrainEncoderOptions& options);
 
