@@ -1,13 +1,13 @@
 #!/usr/bin/env bash
 # `make demo`: the default pipeline end to end on synthetic volunteers, as far as it is built:
 #   phantom -> demos -> dataset -> pretrain-encoder -> features -> train-retriever -> eval-topk
-# The embedded default encoder is pretrained on its own synthetic cohort (phantom seed 1, never the
-# experiment's subjects; as PubMedCLIP was trained on other images than the paper's volunteers):
-#   phantom -> demos -> dataset under encoder_cohort/, then pretrain-encoder on that dataset.
+# ENCODER_SUBJECTS=N > 0 pretrains the encoder on its own synthetic cohort instead (phantom seed 1,
+# never the experiment's subjects, as PubMedCLIP was trained on other images than the paper's
+# volunteers): phantom -> demos -> dataset under encoder_cohort/, then pretrain-encoder on it.
 # A step whose output folder already holds manifest.json (a completed run) is skipped; delete the
 # folder to redo it. SUBJECTS / TEST_SUBJECTS / PRESET override the size (default: the paper's 32
-# volunteers, 28 train / 4 test, default phantom preset); ENCODER_SUBJECTS the cohort (default
-# 3 x SUBJECTS; 0 pretrains on the experiment's own training subjects instead).
+# volunteers, 28 train / 4 test, default phantom preset); ENCODER_SUBJECTS the cohort (default 0:
+# the experiment's own training subjects).
 set -euo pipefail
 bin=${1:?usage: demo.sh RAGRUSS_BINARY OUT_DIR}
 out=${2:?usage: demo.sh RAGRUSS_BINARY OUT_DIR}
@@ -15,7 +15,7 @@ subjects=${SUBJECTS:-32}
 test_subjects=${TEST_SUBJECTS:-4}
 preset=${PRESET:-default}
 train_subjects=$((subjects - test_subjects))
-encoder_subjects=${ENCODER_SUBJECTS:-$((3 * subjects))}
+encoder_subjects=${ENCODER_SUBJECTS:-0}
 mkdir -p "$out"
 start=$(date +%s)
 
@@ -62,7 +62,7 @@ echo "demo finished in $(( $(date +%s) - start )) s; outputs under $out:"
 echo "  phantoms/   subject folders, subjects.csv, previews"
 echo "  demos/      expert demonstrations (frames.h5, trajectory.png per subject)"
 echo "  dataset/    frame store, datasets A (a.h5), B and C (JSONL, LLaVA format)"
-echo "  encoder_cohort/  the encoder's own synthetic volunteers (phantoms, demos, dataset)"
+[ "$encoder_subjects" -gt 0 ] && echo "  encoder_cohort/  the encoder's own synthetic volunteers"
 echo "  encoder/    the embedded default ViT (Hugging Face layout)"
 echo "  features/   CLS + patch tokens per frame"
 echo "  retriever/  ResMLP weights, context database, metrics.jsonl"

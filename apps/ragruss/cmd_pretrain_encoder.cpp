@@ -19,7 +19,11 @@ void setup(ragruss::app::Command& cmd) {
       ->check(CLI::ExistingDirectory);
   cmd.add_out("encoder folder to write (Hugging Face layout: config.json, model.safetensors)");
   cmd.add_seed(0, "weights, frame sampling and batch order (overrides the config's seed)");
-  cmd.app->footer("Options (--config/--set): configs/train/encoder.yaml");
+  cmd.app->footer(
+      "Options (--config/--set): configs/train/encoder.yaml. window_weight > 0 trains on a.h5's windows\n"
+      "(stage of [I_t, I_t-D, previous stage]), position_weight on each frame's offset from its subject's\n"
+      "stage boundaries, displacement_weight on the probe's move between the two frames; init=DIR\n"
+      "fine-tunes an existing encoder folder. make demo runs it on its own synthetic cohort (scripts/demo.sh).");
   cmd.run = [&cmd] {
     auto o = cmd.options<ragruss::features::PretrainEncoderOptions>();
     if (cmd.app->count("--seed")) o.seed = cmd.common.seed;
@@ -53,6 +57,6 @@ void setup(ragruss::app::Command& cmd) {
   };
 }
 
-const ragruss::app::Registration reg{"pretrain-encoder", "train the embedded default ViT encoder on dataset B images", setup, 35};
+const ragruss::app::Registration reg{"pretrain-encoder", "train the embedded default ViT encoder on a dataset's frames or dataset A windows", setup, 35};
 
 }  // namespace

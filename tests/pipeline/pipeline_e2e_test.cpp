@@ -35,9 +35,10 @@ TEST(PipelineEndToEnd, FastPhantomsToTopkTable) {
   must("pretrain-encoder --dataset " + d + "/ds --out " + d + "/enc --set architecture=" + d +
        "/arch.yaml --set epochs=1 --set max_frames=256 --set probe_frames=128 --set probe_steps=50 --set batch_size=32");
   EXPECT_TRUE(manifest(d + "/enc")["info"].contains("linear_probe_test_accuracy"));
-  // The shipped objective (configs/train/encoder.yaml): dataset A windows, boundary offsets, displacement.
+  // The window objective (experiments/README.md): dataset A windows, boundary offsets, displacement.
   must("pretrain-encoder --dataset " + d + "/ds --out " + d + "/enc_windows --config configs/train/encoder.yaml --set architecture=" +
-       d + "/arch.yaml --set epochs=1 --set max_windows=128 --set probe_frames=64 --set probe_steps=50 --set batch_size=32");
+       d + "/arch.yaml --set epochs=1 --set window_weight=1 --set position_weight=2 --set displacement_weight=4" +
+       " --set max_windows=128 --set probe_frames=64 --set probe_steps=50 --set batch_size=32");
   const auto wm = manifest(d + "/enc_windows")["info"];
   EXPECT_EQ(wm["train_windows"].get<int>(), 128);
   EXPECT_GT(wm["window_probe_test_accuracy"].get<double>(), 0.0);
