@@ -18,6 +18,7 @@
 #include "ragruss/core/rng.h"
 #include "ragruss/dataset/dataset.h"
 #include "ragruss/demo/h5.h"
+#include "ragruss/demo/stages.h"
 #include "ragruss/train/schedule.h"
 #include "ragruss/vision/clip_vision.h"
 #include "ragruss/vision/encoder.h"
@@ -29,6 +30,11 @@ namespace h5 = ragruss::demo::h5;
 namespace ragruss::features {
 
 namespace {
+
+// Frames of the translating phases (forward, return): the ones with a position along the scan.
+bool translating(std::int32_t phase) {
+  return phase == static_cast<int>(demo::MotionPhase::forward) || phase == static_cast<int>(demo::MotionPhase::return_);
+}
 
 struct FrameStore {
   h5::File file;
@@ -307,7 +313,7 @@ BoundaryOffsets boundary_offsets(const FrameTrack& t, int stages, double scale_m
                     t.position_mm.size() == n,
                 "boundary_offsets: stage, phase, subject, scan, step and position_mm differ in length");
   RAGRUSS_CHECK(scale_mm > 0, "boundary_offsets: scale_mm must be > 0");
-  auto moving = [&](std::size_t i) { return t.phase[i] == 0 || t.phase[i] == 1; };  // forward, return
+  auto moving = [&](std::size_t i) { return translating(t.phase[i]); };
   std::vector<std::size_t> order(n);
   for (std::size_t i = 0; i < n; ++i) order[i] = i;
   std::sort(order.begin(), order.end(), [&](std::size_t a, std::size_t b) {
@@ -457,7 +463,7 @@ PretrainEncoderResult pretrain_encoder(const fs::path& dataset_dir, const fs::pa
           for (std::int64_t i = 0; i < m; ++i) {
             const auto last = static_cast<std::size_t>(frames[static_cast<std::size_t>(i)]);
             const auto first = static_cast<std::size_t>(frames[static_cast<std::size_t>(m + i)]);
-            const bool moving = store.phase[last] <= 1 && store.phase[first] <= 1;
+            const bool moving = translating(store.phase[last]) && translating(store.phase[first]);
             target.push_back(static_cast<float>(
                 std::clamp((store.position_mm[last] - store.position_mm[first]) / o.position_scale_mm, -1.0, 1.0)));
             mask.push_back(moving ? 1.0f : 0.0f);
