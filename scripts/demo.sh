@@ -1,13 +1,14 @@
 #!/usr/bin/env bash
 # `make demo`: the default pipeline end to end on synthetic volunteers, as far as it is built:
 #   phantom -> demos -> dataset -> pretrain-encoder -> features -> train-retriever -> eval-topk
-# ENCODER_SUBJECTS=N > 0 pretrains the encoder on its own synthetic cohort instead (phantom seed 1,
-# never the experiment's subjects, as PubMedCLIP was trained on other images than the paper's
-# volunteers): phantom -> demos -> dataset under encoder_cohort/, then pretrain-encoder on it.
+# The embedded default encoder is pretrained on its own synthetic cohort (phantom seed 1, never the
+# experiment's subjects, as PubMedCLIP was trained on other images than the paper's volunteers):
+# phantom -> demos -> dataset under encoder_cohort/, then pretrain-encoder in two stages
+# (configs/train/encoder.yaml to encoder_stage1/, configs/train/encoder_finetune.yaml to encoder/).
 # A step whose output folder already holds manifest.json (a completed run) is skipped; delete the
 # folder to redo it. SUBJECTS / TEST_SUBJECTS / PRESET override the size (default: the paper's 32
-# volunteers, 28 train / 4 test, default phantom preset); ENCODER_SUBJECTS the cohort (default 0:
-# the experiment's own training subjects).
+# volunteers, 28 train / 4 test, default phantom preset); ENCODER_SUBJECTS the cohort (default
+# 3 x SUBJECTS; 0 pretrains on the experiment's own training subjects instead).
 set -euo pipefail
 bin=${1:?usage: demo.sh RAGRUSS_BINARY OUT_DIR}
 out=${2:?usage: demo.sh RAGRUSS_BINARY OUT_DIR}
@@ -15,7 +16,7 @@ subjects=${SUBJECTS:-32}
 test_subjects=${TEST_SUBJECTS:-4}
 preset=${PRESET:-default}
 train_subjects=$((subjects - test_subjects))
-encoder_subjects=${ENCODER_SUBJECTS:-0}
+encoder_subjects=${ENCODER_SUBJECTS:-$((3 * subjects))}
 mkdir -p "$out"
 start=$(date +%s)
 
@@ -48,8 +49,10 @@ if [ "$encoder_subjects" -gt 0 ]; then
     --out "$cohort/dataset" --set split.train_count=$((encoder_subjects - cohort_test)) --set split.test_count="$cohort_test"
   encoder_dataset="$cohort/dataset"
 fi
-step pretrain-encoder "$out/encoder" -- pretrain-encoder --dataset "$encoder_dataset" --out "$out/encoder" \
+step pretrain-encoder "$out/encoder_stage1" -- pretrain-encoder --dataset "$encoder_dataset" --out "$out/encoder_stage1" \
   --config configs/train/encoder.yaml
+step pretrain-encoder-finetune "$out/encoder" -- pretrain-encoder --dataset "$encoder_dataset" --out "$out/encoder" \
+  --config configs/train/encoder_finetune.yaml --set init="$out/encoder_stage1"
 step features "$out/features" -- features --dataset "$out/dataset" --encoder "$out/encoder" \
   --config configs/features/default.yaml --out "$out/features/features.h5"
 step train-retriever "$out/retriever" -- train-retriever --dataset "$out/dataset" --features "$out/features/features.h5" \
@@ -63,7 +66,7 @@ echo "  phantoms/   subject folders, subjects.csv, previews"
 echo "  demos/      expert demonstrations (frames.h5, trajectory.png per subject)"
 echo "  dataset/    frame store, datasets A (a.h5), B and C (JSONL, LLaVA format)"
 [ "$encoder_subjects" -gt 0 ] && echo "  encoder_cohort/  the encoder's own synthetic volunteers"
-echo "  encoder/    the embedded default ViT (Hugging Face layout)"
+echo "  encoder_stage1/, encoder/  the embedded default ViT after each pretraining stage (Hugging Face layout)"
 echo "  features/   CLS + patch tokens per frame"
 echo "  retriever/  ResMLP weights, context database, metrics.jsonl"
 echo "  topk/       retrieval Top@k table (topk.md, topk.json, confusion.csv)"
