@@ -35,7 +35,8 @@ TEST(PipelineEndToEnd, FastPhantomsToTopkTable) {
   must("pretrain-encoder --dataset " + d + "/ds --out " + d + "/enc --set architecture=" + d +
        "/arch.yaml --set epochs=1 --set max_frames=256 --set probe_frames=128 --set probe_steps=50 --set batch_size=32");
   EXPECT_TRUE(manifest(d + "/enc")["info"].contains("linear_probe_test_accuracy"));
-  // The window objective (experiments/README.md): dataset A windows, boundary offsets, displacement.
+  // The shipped window objective (configs/train/encoder.yaml): dataset A windows, boundary offsets,
+  // displacement (the weights are set here too, so the test does not follow the shipped values).
   must("pretrain-encoder --dataset " + d + "/ds --out " + d + "/enc_windows --config configs/train/encoder.yaml --set architecture=" +
        d + "/arch.yaml --set epochs=1 --set window_weight=1 --set position_weight=2 --set displacement_weight=4" +
        " --set max_windows=128 --set probe_frames=64 --set probe_steps=50 --set batch_size=32");
@@ -44,6 +45,10 @@ TEST(PipelineEndToEnd, FastPhantomsToTopkTable) {
   EXPECT_GT(wm["window_probe_test_accuracy"].get<double>(), 0.0);
   EXPECT_GT(wm["final_position_loss"].get<double>(), 0.0);
   EXPECT_GT(wm["final_displacement_loss"].get<double>(), 0.0);
+  // make demo's second stage: the shipped fine-tuning config from the first stage's folder.
+  must("pretrain-encoder --dataset " + d + "/ds --out " + d + "/enc_tuned --config configs/train/encoder_finetune.yaml --set init=" + d +
+       "/enc_windows --set epochs=1 --set max_windows=64 --set probe_frames=64 --set probe_steps=20 --set batch_size=32");
+  EXPECT_EQ(manifest(d + "/enc_tuned")["info"]["train_windows"].get<int>(), 64);
   must("features --dataset " + d + "/ds --encoder " + d + "/enc --out " + d + "/feat/features.h5");
   const std::string train_args = "train-retriever --dataset " + d + "/ds --features " + d +
                                  "/feat/features.h5 --config configs/train/retriever_tiny.yaml --set epochs=2 --set model.input_dim=144";

@@ -53,7 +53,7 @@ struct FrameStore {
 FrameStore open_store(const fs::path& dataset_dir) {
   const fs::path path = dataset_dir / "frames.h5";
   RAGRUSS_CHECK(fs::exists(path), dataset_dir.string() << ": no frames.h5 (not a ragruss dataset folder?)");
-  FrameStore s{h5::File::open(path), {}, {}, 0, 0, 0};
+  FrameStore s{h5::File::open(path), {}, {}, 0, 0, 0, {}, {}, {}, {}};
   s.file.require_format(dataset::kFrameStoreFormat, dataset::kFrameStoreFormatVersion);
   s.split = s.file.read<std::int8_t>("split");
   s.stage = s.file.read<std::int32_t>("stage");
