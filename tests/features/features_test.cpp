@@ -2,6 +2,7 @@
 #include <torch/torch.h>
 
 #include <cmath>
+#include <functional>
 
 #include "ragruss/core/error.h"
 #include "ragruss/core/rng.h"
@@ -19,33 +20,44 @@ namespace h5 = ragruss::demo::h5;
 namespace ragruss::features {
 namespace {
 
-// A frame store whose images encode their stage as a bright band at a stage-specific depth.
-void write_store(const fs::path& dir, int frames, int stages) {
+// A frame store of `frames` 224 x 224 images, each a bright 30-px band starting at row band(i) over
+// Gaussian noise of sd `noise` (seeded), with the given stage names and per-frame stage and split.
+void write_band_store(const fs::path& dir, const std::vector<std::string>& names, int frames,
+                      const std::function<int(int)>& stage_of, const std::function<int(int)>& split_of,
+                      const std::function<int(int)>& band_of, double noise, std::uint64_t seed) {
   fs::create_directories(dir);
   auto f = h5::File::create(dir / "frames.h5");
   f.set_attribute("/", "format", std::string(dataset::kFrameStoreFormat));
   f.set_attribute("/", "format_version", std::int64_t{dataset::kFrameStoreFormatVersion});
-  std::vector<std::string> names;
-  for (int s = 0; s < stages; ++s) names.push_back("stage " + std::to_string(s + 1));
   f.set_attribute("/", "stage_names", names);
   std::vector<std::uint8_t> images(static_cast<std::size_t>(frames) * 224 * 224);
   std::vector<std::int8_t> split(frames);
   std::vector<std::int32_t> stage(frames);
-  Rng rng(1);
+  Rng rng(seed);
   for (int i = 0; i < frames; ++i) {
-    stage[i] = 1 + i % stages;
-    split[i] = (i % 5 == 4) ? 1 : 0;
-    const int band = 20 + 40 * (stage[i] - 1);
+    stage[i] = stage_of(i);
+    split[i] = static_cast<std::int8_t>(split_of(i));
+    const int band = band_of(i);
     for (int r = 0; r < 224; ++r)
       for (int c = 0; c < 224; ++c) {
         const double base = (r >= band && r < band + 30) ? 200 : 60;
-        images[(static_cast<std::size_t>(i) * 224 + r) * 224 + c] = static_cast<std::uint8_t>(std::clamp(base + 25 * rng.normal(), 0.0, 255.0));
+        images[(static_cast<std::size_t>(i) * 224 + r) * 224 + c] =
+            static_cast<std::uint8_t>(std::clamp(base + noise * rng.normal(), 0.0, 255.0));
       }
   }
   f.write("images", {static_cast<std::uint64_t>(frames), 224, 224}, images);
   f.write("split", {static_cast<std::uint64_t>(frames)}, split);
   f.write("stage", {static_cast<std::uint64_t>(frames)}, stage);
   f.close();
+}
+
+// A frame store whose images encode their stage as a bright band at a stage-specific depth.
+void write_store(const fs::path& dir, int frames, int stages) {
+  std::vector<std::string> names;
+  for (int s = 0; s < stages; ++s) names.push_back("stage " + std::to_string(s + 1));
+  write_band_store(
+      dir, names, frames, [&](int i) { return 1 + i % stages; }, [](int i) { return i % 5 == 4 ? 1 : 0; },
+      [&](int i) { return 20 + 40 * (i % stages); }, 25.0, 1);
 }
 
 void write_tiny_architecture(const fs::path& file) {
@@ -154,12 +166,21 @@ TEST(Features, MissingStoreAndBadEncoderAreClearErrors) {
 }
 
 // A frame store of `frames` frames over 3 stages and the tiny architecture under `dir`; options that
-// train on them.
+// train on them (quick: one epoch of batch 8 and a token probe).
 PretrainEncoderOptions tiny_pretraining(const fs::path& dir, int frames) {
   write_store(dir / "ds", frames, 3);
   write_tiny_architecture(dir / "arch.yaml");
   PretrainEncoderOptions o;
   o.architecture = (dir / "arch.yaml").string();
+  return o;
+}
+
+PretrainEncoderOptions quick_pretraining(const fs::path& dir, int frames) {
+  auto o = tiny_pretraining(dir, frames);
+  o.epochs = 1;
+  o.batch_size = 8;
+  o.probe_frames = 8;
+  o.probe_steps = 2;
   return o;
 }
 
@@ -185,11 +206,7 @@ TEST(PretrainEncoder, LearnsStageFeaturesAndWritesAnHfFolder) {
 TEST(PretrainEncoder, AugmentationIsSeededAndChangesTraining) {
   torch::set_num_threads(1);
   test::TempDir dir;
-  auto o = tiny_pretraining(dir.path(), 24);
-  o.epochs = 1;
-  o.batch_size = 8;
-  o.probe_frames = 8;
-  o.probe_steps = 2;
+  auto o = quick_pretraining(dir.path(), 24);
   pretrain_encoder(dir / "ds", dir / "a", o);
   pretrain_encoder(dir / "ds", dir / "b", o);
   o.augment_flip = false;
@@ -205,33 +222,9 @@ TEST(PretrainEncoder, AugmentationIsSeededAndChangesTraining) {
 // the upper two, 2 for the lower two), and a.h5 windows over pairs of them whose stage is the
 // direction of the band's move (1 = down, 2 = up): a decision no single frame's stage shows.
 void write_motion_dataset(const fs::path& dir) {
-  fs::create_directories(dir);
-  const int frames = 60;
-  {
-    auto f = h5::File::create(dir / "frames.h5");
-    f.set_attribute("/", "format", std::string(dataset::kFrameStoreFormat));
-    f.set_attribute("/", "format_version", std::int64_t{dataset::kFrameStoreFormatVersion});
-    f.set_attribute("/", "stage_names", std::vector<std::string>{"down", "up"});
-    std::vector<std::uint8_t> images(static_cast<std::size_t>(frames) * 224 * 224);
-    std::vector<std::int8_t> split(frames);
-    std::vector<std::int32_t> stage(frames);
-    Rng rng(2);
-    for (int i = 0; i < frames; ++i) {
-      const int depth = i % 4;
-      stage[i] = depth < 2 ? 1 : 2;
-      split[i] = i >= 48 ? 1 : 0;
-      const int band = 20 + 50 * depth;
-      for (int r = 0; r < 224; ++r)
-        for (int c = 0; c < 224; ++c) {
-          const double base = (r >= band && r < band + 30) ? 200 : 60;
-          images[(static_cast<std::size_t>(i) * 224 + r) * 224 + c] =
-              static_cast<std::uint8_t>(std::clamp(base + 20 * rng.normal(), 0.0, 255.0));
-        }
-    }
-    f.write("images", {static_cast<std::uint64_t>(frames), 224, 224}, images);
-    f.write("split", {static_cast<std::uint64_t>(frames)}, split);
-    f.write("stage", {static_cast<std::uint64_t>(frames)}, stage);
-  }
+  write_band_store(
+      dir, {"down", "up"}, 60, [](int i) { return i % 4 < 2 ? 1 : 2; }, [](int i) { return i >= 48 ? 1 : 0; },
+      [](int i) { return 20 + 50 * (i % 4); }, 20.0, 2);
   auto a = h5::File::create(dir / "a.h5");
   a.set_attribute("/", "format", std::string(dataset::kDatasetAFormat));
   a.set_attribute("/", "format_version", std::int64_t{dataset::kDatasetAFormatVersion});
@@ -284,11 +277,7 @@ TEST(PretrainEncoder, WindowObjectiveLearnsTheDirectionOfMotion) {
 TEST(PretrainEncoder, InitStartsFromAnEncoderFolder) {
   torch::set_num_threads(1);
   test::TempDir dir;
-  auto o = tiny_pretraining(dir.path(), 24);
-  o.epochs = 1;
-  o.batch_size = 8;
-  o.probe_frames = 8;
-  o.probe_steps = 2;
+  auto o = quick_pretraining(dir.path(), 24);
   pretrain_encoder(dir / "ds", dir / "first", o);
   // Barely any step: a fine-tuned copy keeps the initial weights; a fresh model of another seed does not.
   o.lr = 1e-12;
