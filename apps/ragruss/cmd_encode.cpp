@@ -42,7 +42,8 @@ void setup(ragruss::app::Command& cmd) {
                             ->check(CLI::IsMember({"fp32", "bf16"}));
   cmd.add_out("output .safetensors: cls (N, D) and patches (N, P, D), float32");
   cmd.run = [&cmd, layer_opt, precision_opt] {
-    // --config/--set give EncoderOptions (precision, bf16_matmul, layer, batch_size); flags win.
+    // --config/--set give EncoderOptions (precision, bf16_matmul, layer, batch_size, shift_grid,
+    // shift_step_px); flags win.
     ragruss::vision::EncoderOptions options = cmd.options<ragruss::vision::EncoderOptions>();
     if (layer_opt->count() > 0) options.layer = args.layer;
     if (precision_opt->count() > 0) options.precision = args.precision;

@@ -124,6 +124,14 @@ TEST(Features, ResumeAfterKillEncodesOnlyTheMissingShards) {
   r.stop_after_shards = -1;
   r.options.seed = 99;
   EXPECT_EQ(run_features(r).encoded_now, 10);
+  // Nor shards encoded with other test-time shifts.
+  r.out_file = dir / "shifted.h5";
+  r.stop_after_shards = 1;
+  run_features(r);
+  r.stop_after_shards = -1;
+  r.options.encoder.shift_grid = 2;
+  EXPECT_EQ(run_features(r).encoded_now, 10);
+  EXPECT_FALSE(torch::equal(FeatureFile::open(r.out_file).cls(), FeatureFile::open(dir / "other.h5").cls()));
 }
 
 TEST(Features, Fp16StorageHalvesTheFileAndReadsBackAsFloat32) {

@@ -45,11 +45,13 @@ TEST(PipelineEndToEnd, FastPhantomsToTopkTable) {
   EXPECT_GT(wm["window_probe_test_accuracy"].get<double>(), 0.0);
   EXPECT_GT(wm["final_position_loss"].get<double>(), 0.0);
   EXPECT_GT(wm["final_displacement_loss"].get<double>(), 0.0);
-  // make demo's second stage: the shipped fine-tuning config from the first stage's folder.
+  // make demo's second and third stages: the shipped fine-tuning config from the previous stage's folder.
   must("pretrain-encoder --dataset " + d + "/ds --out " + d + "/enc_tuned --config configs/train/encoder_finetune.yaml --set init=" + d +
        "/enc_windows --set epochs=1 --set max_windows=64 --set probe_frames=64 --set probe_steps=20 --set batch_size=32");
   EXPECT_EQ(manifest(d + "/enc_tuned")["info"]["train_windows"].get<int>(), 64);
-  must("features --dataset " + d + "/ds --encoder " + d + "/enc --out " + d + "/feat/features.h5");
+  // The shipped features config: test-time shift averaging over 2 x 2 views.
+  must("features --dataset " + d + "/ds --encoder " + d + "/enc --config configs/features/default.yaml --out " + d +
+       "/feat/features.h5");
   const std::string train_args = "train-retriever --dataset " + d + "/ds --features " + d +
                                  "/feat/features.h5 --config configs/train/retriever_tiny.yaml --set epochs=2 --set model.input_dim=144";
   must(train_args + " --out " + d + "/ret");

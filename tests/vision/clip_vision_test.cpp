@@ -28,6 +28,16 @@ std::string error_of(const std::function<void()>& f) {
   return "";
 }
 
+// A random-weight tower small enough for quick tests: width 32, 224 px, patch 32.
+VisionConfig small_config(int layers) {
+  VisionConfig c;
+  c.hidden_size = 32;
+  c.intermediate_size = 64;
+  c.num_hidden_layers = layers;
+  c.num_attention_heads = 2;
+  return c;
+}
+
 // Writes `dir`/config.json from the fixture's with `edit` applied to its vision_config.
 void write_edited_config(const fs::path& fixture, const fs::path& dir, const std::function<void(nlohmann::json&)>& edit) {
   nlohmann::json j = nlohmann::json::parse(read_text_file(fixture / "config.json"));
@@ -139,11 +149,7 @@ TEST(ClipVision, Bf16IsCloseToFp32) {
 }
 
 TEST(ClipVision, Fp16AndUnknownPrecisionsAreRejected) {
-  VisionConfig c;
-  c.hidden_size = 32;
-  c.intermediate_size = 64;
-  c.num_hidden_layers = 1;
-  c.num_attention_heads = 2;
+  const VisionConfig c = small_config(1);
   EncoderOptions o;
   o.precision = "fp16";  // no fp16 GELU/LayerNorm/softmax kernels on CPU
   EXPECT_NE(error_of([&] { VisionEncoder::random(c, 1, o); }).find("precision \"fp16\" is not one of: fp32, bf16"),
@@ -231,11 +237,7 @@ TEST(VisionConfig, ShippedTinyConfigIsStrictYaml) {
 }
 
 TEST(ClipVision, RandomEncoderIsSeededAndHasHfNames) {
-  VisionConfig c;
-  c.hidden_size = 32;
-  c.intermediate_size = 64;
-  c.num_hidden_layers = 2;
-  c.num_attention_heads = 2;
+  const VisionConfig c = small_config(2);
   const VisionEncoder a = VisionEncoder::random(c, 7), b = VisionEncoder::random(c, 7), d = VisionEncoder::random(c, 8);
   const at::Tensor pixels = at::randn({2, 3, 224, 224});
   EXPECT_TRUE(a.encode(pixels).patches.equal(b.encode(pixels).patches));
@@ -251,11 +253,7 @@ TEST(ClipVision, RandomEncoderIsSeededAndHasHfNames) {
 }
 
 TEST(ClipVision, TokensCanFeedTrainingCode) {
-  VisionConfig c;
-  c.hidden_size = 32;
-  c.intermediate_size = 64;
-  c.num_hidden_layers = 1;
-  c.num_attention_heads = 2;
+  const VisionConfig c = small_config(1);
   const EncodedImages e = VisionEncoder::random(c, 1).encode(at::randn({3, 3, 224, 224}));
   EXPECT_FALSE(e.cls.is_inference());
   EXPECT_TRUE(e.cls.is_contiguous());
@@ -266,15 +264,59 @@ TEST(ClipVision, TokensCanFeedTrainingCode) {
 }
 
 TEST(ClipVision, WrongPixelShapeIsAClearError) {
-  VisionConfig c;
-  c.hidden_size = 32;
-  c.intermediate_size = 64;
-  c.num_hidden_layers = 1;
-  c.num_attention_heads = 2;
+  const VisionConfig c = small_config(1);
   const VisionEncoder enc = VisionEncoder::random(c, 1);
   const std::string e = error_of([&] { enc.encode(at::zeros({1, 3, 200, 200})); });
   EXPECT_NE(e.find("expected pixels of shape (B, 3, 224, 224)"), std::string::npos) << e;
   EXPECT_NE(error_of([&] { enc.encode(at::zeros({1, 3, 224, 224}, at::kDouble)); }).find("float32"), std::string::npos);
+}
+
+TEST(ClipVision, ShiftAveragingIsTheMeanOverShiftedImages) {
+  const VisionConfig c = small_config(2);
+  EncoderOptions o;
+  EXPECT_EQ(o.shift_offsets_px(), std::vector<int>{0});
+  o.shift_grid = 4;
+  o.shift_step_px = 8;
+  EXPECT_EQ(o.shift_offsets_px(), (std::vector<int>{-12, -4, 4, 12}));
+  o.shift_grid = 3;
+  o.shift_step_px = 10;
+  EXPECT_EQ(o.shift_offsets_px(), (std::vector<int>{-10, 0, 10}));
+  o.shift_grid = 2;
+  o.shift_step_px = 16;
+  ASSERT_EQ(o.shift_offsets_px(), (std::vector<int>{-8, 8}));
+  const VisionEncoder plain = VisionEncoder::random(c, 3), averaged = VisionEncoder::random(c, 3, o);
+
+  // Reference: each uint8 image moved by (dy, dx) with black filling in, encoded as is, averaged.
+  std::vector<at::Tensor> images;
+  for (int i = 0; i < 3; ++i) images.push_back(at::randint(1, 256, {224, 224}, at::kByte));
+  auto moved = [](const at::Tensor& img, int dy, int dx) {
+    at::Tensor out = at::zeros_like(img);
+    for (int64_t y = 0; y < 224; ++y)
+      for (int64_t x = 0; x < 224; ++x)
+        if (y - dy >= 0 && y - dy < 224 && x - dx >= 0 && x - dx < 224)
+          out[y][x] = img[y - dy][x - dx];
+    return out;
+  };
+  at::Tensor cls = at::zeros({3, 32}), patches = at::zeros({3, 49, 32});
+  for (int dy : {-8, 8})
+    for (int dx : {-8, 8}) {
+      std::vector<at::Tensor> view;
+      for (const auto& img : images) view.push_back(moved(img, dy, dx));
+      const EncodedImages e = plain.encode_images(view, -2);
+      cls += e.cls / 4;
+      patches += e.patches / 4;
+    }
+  const EncodedImages got = averaged.encode_images(images, -2);
+  EXPECT_LT(max_abs_diff(got.cls, cls), 1e-5);
+  EXPECT_LT(max_abs_diff(got.patches, patches), 1e-5);
+  EXPECT_GT(max_abs_diff(got.cls, plain.encode_images(images, -2).cls), 1e-3);  // the views do differ
+
+  o.shift_grid = 8;
+  o.shift_step_px = 32;  // +-112 px: half the image
+  const std::string e = error_of([&] { VisionEncoder::random(c, 3, o).encode(at::zeros({1, 3, 224, 224})); });
+  EXPECT_NE(e.find("shift_grid 8 x shift_step_px 32 shifts images by up to 112 px"), std::string::npos) << e;
+  auto doc = config::load_string("shift_grid: 0\n", "enc.yaml");
+  EXPECT_NE(error_of([&] { config::read(doc, o); }).find("enc.yaml: shift_grid"), std::string::npos);
 }
 
 }  // namespace

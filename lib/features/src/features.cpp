@@ -30,6 +30,8 @@ std::string encoder_fingerprint(const FeaturesRequest& r, const vision::VisionEn
     id += "random:" + sha256_file(dir) + ":seed=" + std::to_string(r.options.seed) + ";";
   }
   id += "layer=" + std::to_string(r.options.encoder.layer) + ";precision=" + enc.precision_description();
+  if (r.options.encoder.shift_grid > 1)
+    id += ";shifts=" + std::to_string(r.options.encoder.shift_grid) + "x" + std::to_string(r.options.encoder.shift_step_px);
   return sha256_hex(id);
 }
 

@@ -116,6 +116,13 @@ VisionConfig load_vision_config_yaml(const std::filesystem::path& path) {
   return c;
 }
 
+std::vector<int> EncoderOptions::shift_offsets_px() const {
+  std::vector<int> offsets;
+  // Centred grid: (i - (grid - 1) / 2) x step, rounded toward zero for an even grid's half steps.
+  for (int i = 0; i < shift_grid; ++i) offsets.push_back(((2 * i - (shift_grid - 1)) * shift_step_px) / 2);
+  return offsets;
+}
+
 PreprocessConfig PreprocessConfig::for_image_size(int image_size) {
   PreprocessConfig p;
   p.shortest_edge = image_size;

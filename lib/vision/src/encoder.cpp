@@ -2,6 +2,9 @@
 
 #include <c10/core/InferenceMode.h>
 
+#include <algorithm>
+#include <cstdlib>
+
 #include <nlohmann/json.hpp>
 
 #include "ragruss/checkpoint/checkpoint.h"
@@ -34,10 +37,35 @@ Precision resolve_precision(const EncoderOptions& o) {
   RAGRUSS_CHECK(o.bf16_matmul == "auto" || o.bf16_matmul == "native" || o.bf16_matmul == "emulated",
                 "vision encoder: bf16_matmul \"" << o.bf16_matmul << "\" is not one of: auto, native, emulated");
   RAGRUSS_CHECK(o.batch_size >= 1, "vision encoder: batch_size must be >= 1, got " << o.batch_size);
+  RAGRUSS_CHECK(o.shift_grid >= 1 && o.shift_step_px >= 1, "vision encoder: shift_grid and shift_step_px must be >= 1, got "
+                                                               << o.shift_grid << " and " << o.shift_step_px);
   if (o.precision == "fp32") return Precision::fp32;
   if (o.bf16_matmul == "native") return Precision::bf16_native;
   if (o.bf16_matmul == "emulated") return Precision::bf16_emulated;
   return cpu_has_fast_bf16() ? Precision::bf16_native : Precision::bf16_emulated;
+}
+
+// x (n, C, H, W) moved by (dy, dx) px: out[.., y, x] = x[.., y - dy, x - dx], `fill` (1, C, 1, 1) where
+// nothing moved in (as pretraining's augmentation shifts, with black).
+at::Tensor shifted(const at::Tensor& x, int64_t dy, int64_t dx, const at::Tensor& fill) {
+  if (dy == 0 && dx == 0) return x;
+  const int64_t h = x.size(2), w = x.size(3);
+  at::Tensor out = fill.expand_as(x).contiguous();
+  const int64_t y0 = std::max<int64_t>(0, dy), y1 = h + std::min<int64_t>(0, dy);
+  const int64_t x0 = std::max<int64_t>(0, dx), x1 = w + std::min<int64_t>(0, dx);
+  out.narrow(2, y0, y1 - y0).narrow(3, x0, x1 - x0).copy_(x.narrow(2, y0 - dy, y1 - y0).narrow(3, x0 - dx, x1 - x0));
+  return out;
+}
+
+// A black pixel after preprocessing, per channel: (1, C, 1, 1).
+at::Tensor black_pixel(const PreprocessConfig& p, int64_t channels) {
+  std::vector<float> v(static_cast<std::size_t>(channels), 0.0f);
+  if (p.do_normalize)
+    for (int64_t c = 0; c < channels; ++c) {
+      const std::size_t k = std::min<std::size_t>(static_cast<std::size_t>(c), p.image_mean.size() - 1);
+      v[c] = static_cast<float>(-p.image_mean[k] / p.image_std[k]);
+    }
+  return at::tensor(v, at::kFloat).view({1, channels, 1, 1});
 }
 
 }  // namespace
@@ -97,13 +125,28 @@ EncodedImages VisionEncoder::encode(const at::Tensor& pixels, int layer) const {
   impl_->model->resolve_layer(layer);  // range check before any work
   const int64_t n = pixels.size(0);
   const int64_t batch = impl_->options.batch_size;
+  const std::vector<int> offsets = impl_->options.shift_offsets_px();
+  const int64_t side = std::min(pixels.size(2), pixels.size(3));
+  RAGRUSS_CHECK(2 * std::abs(offsets.front()) < side,
+                "vision encoder: shift_grid " << impl_->options.shift_grid << " x shift_step_px "
+                                              << impl_->options.shift_step_px << " shifts images by up to "
+                                              << std::abs(offsets.front()) << " px, more than half their " << side
+                                              << " px side");
+  const at::Tensor fill = black_pixel(impl_->preprocess, pixels.size(1));
   std::vector<at::Tensor> cls, patches;
   {
     // Pure inference: no autograd graph, no version counters.
     c10::InferenceMode inference;
     for (int64_t start = 0; start < n; start += batch) {
       const int64_t len = std::min(batch, n - start);
-      const at::Tensor h = impl_->model->hidden_state(pixels.narrow(0, start, len), layer);  // (b, 1 + P, D)
+      const at::Tensor x = pixels.narrow(0, start, len);
+      at::Tensor h;  // (b, 1 + P, D): the mean over the shifted views
+      for (const int dy : offsets)
+        for (const int dx : offsets) {
+          const at::Tensor v = impl_->model->hidden_state(shifted(x, dy, dx, fill), layer).to(at::kFloat);
+          h = h.defined() ? h.add_(v) : (offsets.size() > 1 ? v.clone() : v);
+        }
+      if (offsets.size() > 1) h.div_(static_cast<double>(offsets.size() * offsets.size()));
       cls.push_back(h.select(1, 0));
       patches.push_back(h.narrow(1, 1, c.num_patches()));
     }

@@ -85,6 +85,12 @@ struct EncoderOptions {
   std::string bf16_matmul = "auto";
   int layer = -2;                     // hidden state index (HF hidden_states; negative from the end)
   int batch_size = 32;                // images per forward pass, >= 1
+  // Test-time shift averaging: the hidden state is the mean over shift_grid x shift_grid views of
+  // each image, shifted by offsets shift_step_px apart and centred on zero (grid 2, step 16: +-8 px
+  // on both axes), uncovered pixels black. It averages out where the patch grid falls on the
+  // anatomy (a patch-32 ViT sees a 1 mm wall differently 8 px apart). 1 = off: the image as is.
+  int shift_grid = 1;
+  int shift_step_px = 16;
 
   template <class V>
   void fields(V& v) {
@@ -92,7 +98,11 @@ struct EncoderOptions {
     v("bf16_matmul", bf16_matmul, config::one_of({"auto", "native", "emulated"}));
     v("layer", layer);
     v("batch_size", batch_size, config::at_least(1));
+    v("shift_grid", shift_grid, config::at_least(1));
+    v("shift_step_px", shift_step_px, config::at_least(1));
   }
+  // The shift offsets along one axis, px (one 0 when shift_grid is 1).
+  std::vector<int> shift_offsets_px() const;
 };
 
 }  // namespace ragruss::vision
