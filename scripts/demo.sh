@@ -3,8 +3,9 @@
 #   phantom -> demos -> dataset -> pretrain-encoder -> features -> train-retriever -> eval-topk
 # The embedded default encoder is pretrained on its own synthetic cohort (phantom seed 1, never the
 # experiment's subjects, as PubMedCLIP was trained on other images than the paper's volunteers):
-# phantom -> demos -> dataset under encoder_cohort/, then pretrain-encoder in two stages
-# (configs/train/encoder.yaml to encoder_stage1/, configs/train/encoder_finetune.yaml to encoder/).
+# phantom -> demos -> dataset under encoder_cohort/, then pretrain-encoder in three stages
+# (configs/train/encoder.yaml to encoder_stage1/, configs/train/encoder_finetune.yaml to
+# encoder_stage2/, the same at lr 1e-4 to encoder/).
 # A step whose output folder already holds manifest.json (a completed run) is skipped; delete the
 # folder to redo it. SUBJECTS / TEST_SUBJECTS / PRESET override the size (default: the paper's 32
 # volunteers, 28 train / 4 test, default phantom preset); ENCODER_SUBJECTS the cohort (default
@@ -51,8 +52,10 @@ if [ "$encoder_subjects" -gt 0 ]; then
 fi
 step pretrain-encoder "$out/encoder_stage1" -- pretrain-encoder --dataset "$encoder_dataset" --out "$out/encoder_stage1" \
   --config configs/train/encoder.yaml
-step pretrain-encoder-finetune "$out/encoder" -- pretrain-encoder --dataset "$encoder_dataset" --out "$out/encoder" \
-  --config configs/train/encoder_finetune.yaml --set init="$out/encoder_stage1"
+step pretrain-encoder-finetune "$out/encoder_stage2" -- pretrain-encoder --dataset "$encoder_dataset" \
+  --out "$out/encoder_stage2" --config configs/train/encoder_finetune.yaml --set init="$out/encoder_stage1"
+step pretrain-encoder-polish "$out/encoder" -- pretrain-encoder --dataset "$encoder_dataset" --out "$out/encoder" \
+  --config configs/train/encoder_finetune.yaml --set init="$out/encoder_stage2" --set lr=1.0e-4
 step features "$out/features" -- features --dataset "$out/dataset" --encoder "$out/encoder" \
   --config configs/features/default.yaml --out "$out/features/features.h5"
 step train-retriever "$out/retriever" -- train-retriever --dataset "$out/dataset" --features "$out/features/features.h5" \
@@ -66,7 +69,7 @@ echo "  phantoms/   subject folders, subjects.csv, previews"
 echo "  demos/      expert demonstrations (frames.h5, trajectory.png per subject)"
 echo "  dataset/    frame store, datasets A (a.h5), B and C (JSONL, LLaVA format)"
 [ "$encoder_subjects" -gt 0 ] && echo "  encoder_cohort/  the encoder's own synthetic volunteers"
-echo "  encoder_stage1/, encoder/  the embedded default ViT after each pretraining stage (Hugging Face layout)"
+echo "  encoder_stage1/, encoder_stage2/, encoder/  the embedded default ViT after each pretraining stage (Hugging Face layout)"
 echo "  features/   CLS + patch tokens per frame"
 echo "  retriever/  ResMLP weights, context database, metrics.jsonl"
 echo "  topk/       retrieval Top@k table (topk.md, topk.json, confusion.csv)"
