@@ -12,6 +12,7 @@
 #include "ragruss/compat/cpu.h"
 #include "ragruss/compat/torch.h"
 #include "ragruss/core/error.h"
+#include "ragruss/core/json_fields.h"
 #include "ragruss/core/rng.h"
 
 namespace ragruss::llm {
@@ -30,17 +31,10 @@ void LlamaConfig::validate() const {
 
 namespace {
 
+// "<source>: <key>: expected ..." as the LLaMA config errors name their fields.
 template <class T>
-void json_number(const nlohmann::json& j, const char* key, T& out, const std::string& source) {
-  auto it = j.find(key);
-  if (it == j.end() || it->is_null()) return;
-  if constexpr (std::is_integral_v<T>) {
-    RAGRUSS_CHECK(it->is_number_integer(), source << ": " << key << ": expected an integer, got " << it->dump());
-    out = it->get<T>();
-  } else {
-    RAGRUSS_CHECK(it->is_number(), source << ": " << key << ": expected a number, got " << it->dump());
-    out = it->get<T>();
-  }
+void json_field(const nlohmann::json& j, const char* key, T& out, const std::string& source) {
+  json_fields::read(j, key, out, source + ": ");
 }
 
 // Token ids may be an integer or (newer configs) a list; the first one is the id.
@@ -74,28 +68,22 @@ LlamaConfig config_from_hf_json(const nlohmann::json& j, const std::string& sour
   }
   LlamaConfig c;
   c.max_position_embeddings = 2048;  // HF LlamaConfig default when the key is absent
-  json_number(j, "vocab_size", c.vocab_size, source);
-  json_number(j, "hidden_size", c.hidden_size, source);
-  json_number(j, "intermediate_size", c.intermediate_size, source);
-  json_number(j, "num_hidden_layers", c.num_hidden_layers, source);
-  json_number(j, "num_attention_heads", c.num_attention_heads, source);
+  json_field(j, "vocab_size", c.vocab_size, source);
+  json_field(j, "hidden_size", c.hidden_size, source);
+  json_field(j, "intermediate_size", c.intermediate_size, source);
+  json_field(j, "num_hidden_layers", c.num_hidden_layers, source);
+  json_field(j, "num_attention_heads", c.num_attention_heads, source);
   c.num_key_value_heads = c.num_attention_heads;
-  json_number(j, "num_key_value_heads", c.num_key_value_heads, source);
-  json_number(j, "rms_norm_eps", c.rms_norm_eps, source);
-  json_number(j, "rope_theta", c.rope_theta, source);
-  json_number(j, "max_position_embeddings", c.max_position_embeddings, source);
+  json_field(j, "num_key_value_heads", c.num_key_value_heads, source);
+  json_field(j, "rms_norm_eps", c.rms_norm_eps, source);
+  json_field(j, "rope_theta", c.rope_theta, source);
+  json_field(j, "max_position_embeddings", c.max_position_embeddings, source);
   json_token_id(j, "bos_token_id", c.bos_token_id, source);
   json_token_id(j, "eos_token_id", c.eos_token_id, source);
   json_token_id(j, "pad_token_id", c.pad_token_id, source);
-  if (auto it = j.find("hidden_act"); it != j.end() && !it->is_null()) {
-    RAGRUSS_CHECK(it->is_string(), source << ": hidden_act: expected a string, got " << it->dump());
-    c.hidden_act = it->get<std::string>();
-    RAGRUSS_CHECK(c.hidden_act == "silu", source << ": hidden_act: \"" << c.hidden_act << "\" is not supported (expected silu)");
-  }
-  if (auto it = j.find("tie_word_embeddings"); it != j.end() && !it->is_null()) {
-    RAGRUSS_CHECK(it->is_boolean(), source << ": tie_word_embeddings: expected true or false, got " << it->dump());
-    c.tie_word_embeddings = it->get<bool>();
-  }
+  json_field(j, "hidden_act", c.hidden_act, source);
+  RAGRUSS_CHECK(c.hidden_act == "silu", source << ": hidden_act: \"" << c.hidden_act << "\" is not supported (expected silu)");
+  json_field(j, "tie_word_embeddings", c.tie_word_embeddings, source);
   for (auto [name, value] : {std::pair<const char*, std::int64_t>{"vocab_size", c.vocab_size},
                              {"hidden_size", c.hidden_size},
                              {"intermediate_size", c.intermediate_size},

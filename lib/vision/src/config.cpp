@@ -3,6 +3,7 @@
 #include <nlohmann/json.hpp>
 
 #include "ragruss/core/error.h"
+#include "ragruss/core/json_fields.h"
 
 namespace ragruss::vision {
 
@@ -31,32 +32,10 @@ void VisionConfig::validate() const {
 
 namespace {
 
-void read_int(const nlohmann::json& j, const char* key, int& out, const std::string& where) {
-  if (!j.contains(key) || j[key].is_null()) return;
-  const auto& v = j[key];
-  RAGRUSS_CHECK(v.is_number_integer(), where << "." << key << ": expected an integer, got " << v.dump());
-  out = v.get<int>();
-}
-
-void read_double(const nlohmann::json& j, const char* key, double& out, const std::string& where) {
-  if (!j.contains(key) || j[key].is_null()) return;
-  const auto& v = j[key];
-  RAGRUSS_CHECK(v.is_number(), where << "." << key << ": expected a number, got " << v.dump());
-  out = v.get<double>();
-}
-
-void read_bool(const nlohmann::json& j, const char* key, bool& out, const std::string& where) {
-  if (!j.contains(key) || j[key].is_null()) return;
-  const auto& v = j[key];
-  RAGRUSS_CHECK(v.is_boolean(), where << "." << key << ": expected true or false, got " << v.dump());
-  out = v.get<bool>();
-}
-
-void read_string(const nlohmann::json& j, const char* key, std::string& out, const std::string& where) {
-  if (!j.contains(key) || j[key].is_null()) return;
-  const auto& v = j[key];
-  RAGRUSS_CHECK(v.is_string(), where << "." << key << ": expected a string, got " << v.dump());
-  out = v.get<std::string>();
+// "<where>.<key>: expected ..." as the vision configs name their fields.
+template <class T>
+void read_field(const nlohmann::json& j, const char* key, T& out, const std::string& where) {
+  json_fields::read(j, key, out, where + ".");
 }
 
 void read_doubles(const nlohmann::json& j, const char* key, std::vector<double>& out, const std::string& where) {
@@ -92,19 +71,19 @@ VisionConfig vision_config_from_json(const nlohmann::json& config_json, const st
     where = origin + ": (top level)";
   }
   std::string model_type;
-  read_string(*section, "model_type", model_type, where);
+  read_field(*section, "model_type", model_type, where);
   RAGRUSS_CHECK(model_type.empty() || model_type == "clip" || model_type == "clip_vision_model",
                 where << ".model_type: \"" << model_type << "\" is not a CLIP vision model");
   VisionConfig c;
-  read_int(*section, "hidden_size", c.hidden_size, where);
-  read_int(*section, "intermediate_size", c.intermediate_size, where);
-  read_int(*section, "num_hidden_layers", c.num_hidden_layers, where);
-  read_int(*section, "num_attention_heads", c.num_attention_heads, where);
-  read_int(*section, "image_size", c.image_size, where);
-  read_int(*section, "patch_size", c.patch_size, where);
-  read_int(*section, "num_channels", c.num_channels, where);
-  read_string(*section, "hidden_act", c.hidden_act, where);
-  read_double(*section, "layer_norm_eps", c.layer_norm_eps, where);
+  read_field(*section, "hidden_size", c.hidden_size, where);
+  read_field(*section, "intermediate_size", c.intermediate_size, where);
+  read_field(*section, "num_hidden_layers", c.num_hidden_layers, where);
+  read_field(*section, "num_attention_heads", c.num_attention_heads, where);
+  read_field(*section, "image_size", c.image_size, where);
+  read_field(*section, "patch_size", c.patch_size, where);
+  read_field(*section, "num_channels", c.num_channels, where);
+  read_field(*section, "hidden_act", c.hidden_act, where);
+  read_field(*section, "layer_norm_eps", c.layer_norm_eps, where);
   with_context(where, [&] { c.validate(); });
   return c;
 }
@@ -167,15 +146,15 @@ PreprocessConfig preprocess_config_from_json(const nlohmann::json& json, const s
                                              const PreprocessConfig& defaults) {
   RAGRUSS_CHECK(json.is_object(), origin << ": expected a JSON object");
   PreprocessConfig p = defaults;
-  read_bool(json, "do_resize", p.do_resize, origin);
+  read_field(json, "do_resize", p.do_resize, origin);
   read_size(json, "size", p.shortest_edge, p.resize_height, p.resize_width, true, origin);
   int unused = 0;
   read_size(json, "crop_size", unused, p.crop_height, p.crop_width, false, origin);
-  read_int(json, "resample", p.resample, origin);
-  read_bool(json, "do_center_crop", p.do_center_crop, origin);
-  read_bool(json, "do_rescale", p.do_rescale, origin);
-  read_double(json, "rescale_factor", p.rescale_factor, origin);
-  read_bool(json, "do_normalize", p.do_normalize, origin);
+  read_field(json, "resample", p.resample, origin);
+  read_field(json, "do_center_crop", p.do_center_crop, origin);
+  read_field(json, "do_rescale", p.do_rescale, origin);
+  read_field(json, "rescale_factor", p.rescale_factor, origin);
+  read_field(json, "do_normalize", p.do_normalize, origin);
   read_doubles(json, "image_mean", p.image_mean, origin);
   read_doubles(json, "image_std", p.image_std, origin);
   RAGRUSS_CHECK(p.resample == 2 || p.resample == 3,
