@@ -5,7 +5,7 @@
 # experiment's subjects, as PubMedCLIP was trained on other images than the paper's volunteers):
 # phantom -> demos -> dataset under encoder_cohort/, then pretrain-encoder in three stages
 # (configs/train/encoder.yaml to encoder_stage1/, configs/train/encoder_finetune.yaml to
-# encoder_stage2/, the same at lr 1e-4 to encoder/).
+# encoder_stage2/, configs/train/encoder_polish.yaml to encoder/).
 # A step whose output folder already holds manifest.json (a completed run) is skipped; delete the
 # folder to redo it. SUBJECTS / TEST_SUBJECTS / PRESET override the size (default: the paper's 32
 # volunteers, 28 train / 4 test, default phantom preset); ENCODER_SUBJECTS the cohort (default
@@ -55,7 +55,7 @@ step pretrain-encoder "$out/encoder_stage1" -- pretrain-encoder --dataset "$enco
 step pretrain-encoder-finetune "$out/encoder_stage2" -- pretrain-encoder --dataset "$encoder_dataset" \
   --out "$out/encoder_stage2" --config configs/train/encoder_finetune.yaml --set init="$out/encoder_stage1"
 step pretrain-encoder-polish "$out/encoder" -- pretrain-encoder --dataset "$encoder_dataset" --out "$out/encoder" \
-  --config configs/train/encoder_finetune.yaml --set init="$out/encoder_stage2" --set lr=1.0e-4
+  --config configs/train/encoder_polish.yaml --set init="$out/encoder_stage2"
 step features "$out/features" -- features --dataset "$out/dataset" --encoder "$out/encoder" \
   --config configs/features/default.yaml --out "$out/features/features.h5"
 step train-retriever "$out/retriever" -- train-retriever --dataset "$out/dataset" --features "$out/features/features.h5" \

@@ -1,7 +1,7 @@
 # `ragruss pretrain-encoder`: the embedded default vision encoder, trained when no CLIP weights are given.
 # make demo (scripts/demo.sh) runs it in three stages on the encoder's own synthetic cohort (3 x SUBJECTS
 # phantoms of seed 1, never the experiment's subjects): this file from random weights, then
-# configs/train/encoder_finetune.yaml from its result, then that again at lr 1e-4. Both train on dataset A's windows with four
+# configs/train/encoder_finetune.yaml from its result, then configs/train/encoder_polish.yaml. Both train on dataset A's windows with four
 # terms (lib/features pretrain.h): the frames' stage texts (InfoNCE), the window's stage from
 # [h(I_t), h(I_t-D), previous stage], each frame's offset from (and side of) its subject's stage
 # boundaries along the scan, and the probe's displacement between the two frames. Measured against

@@ -1,8 +1,7 @@
-# Second and third stages of the embedded default encoder (scripts/demo.sh): configs/train/encoder.yaml's
-# terms, 2 more epochs at lr 3e-4 from the first stage's folder, then 2 more at lr 1e-4 from the second's
-# (make demo passes --set init=... and, for the third, --set lr=1.0e-4). Measured on the default
-# experiment (one feature view): 81.2 / 85.0 -> 86.4 / 89.2 -> 87.6 / 90.1 Top@1 / Top@2
-# (experiments/README.md).
+# Second stage of the embedded default encoder (scripts/demo.sh): configs/train/encoder.yaml's terms,
+# 2 more epochs at lr 3e-4 from the first stage's folder (make demo passes --set init=...); the third
+# stage is configs/train/encoder_polish.yaml. Measured on the default experiment (one feature view):
+# 81.2 / 85.0 Top@1 / Top@2 after the first stage, 86.4 / 89.2 after this one (experiments/README.md).
 architecture: configs/models/tiny.yaml
 init: ""                   # an encoder folder to fine-tune instead of random weights ("" = random)
 layer: -2                  # the hidden state the pipeline reads (features, projector)

@@ -49,6 +49,9 @@ TEST(PipelineEndToEnd, FastPhantomsToTopkTable) {
   must("pretrain-encoder --dataset " + d + "/ds --out " + d + "/enc_tuned --config configs/train/encoder_finetune.yaml --set init=" + d +
        "/enc_windows --set epochs=1 --set max_windows=64 --set probe_frames=64 --set probe_steps=20 --set batch_size=32");
   EXPECT_EQ(manifest(d + "/enc_tuned")["info"]["train_windows"].get<int>(), 64);
+  must("pretrain-encoder --dataset " + d + "/ds --out " + d + "/enc_polished --config configs/train/encoder_polish.yaml --set init=" +
+       d + "/enc_tuned --set epochs=1 --set max_windows=64 --set probe_frames=64 --set probe_steps=20 --set batch_size=32");
+  EXPECT_EQ(manifest(d + "/enc_polished")["info"]["train_windows"].get<int>(), 64);
   // The shipped features config: test-time shift averaging over 2 x 2 views.
   must("features --dataset " + d + "/ds --encoder " + d + "/enc --config configs/features/default.yaml --out " + d +
        "/feat/features.h5");

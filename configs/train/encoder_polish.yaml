@@ -1,0 +1,30 @@
+# Third stage of the embedded default encoder (scripts/demo.sh): configs/train/encoder_finetune.yaml's
+# terms from the second stage's folder (make demo passes --set init=...), 2 epochs at lr 1e-4, with the
+# boundary offsets and displacements scaled by 4 mm instead of 8 (so clipped at +-4 mm, and a
+# millimetre off a boundary costs twice as much). Measured on the default experiment (features over
+# 2 x 2 shifted views): 89.3 / 92.5 Top@1 / Top@2 with position_scale_mm 8, 90.7 / 92.8 with 4
+# (experiments/README.md).
+architecture: configs/models/tiny.yaml
+init: ""                   # an encoder folder to fine-tune instead of random weights ("" = random)
+layer: -2                  # the hidden state the pipeline reads (features, projector)
+epochs: 2
+max_frames: 8000           # frames-only objective (window_weight: 0): frames sampled (0 = all)
+balance_stages: true       # spread the sample evenly over stages
+batch_size: 64             # frames per step (32 windows)
+lr: 1.0e-4
+weight_decay: 0.05
+warmup_fraction: 0.1
+projection_dim: 128
+temperature: 0.07
+window_weight: 1.0         # > 0: train on dataset A windows (a.h5) with the window stage term
+max_windows: 16000         # windows sampled (0 = all)
+window_hidden: 256
+position_weight: 2.0       # boundary offset + side terms (0 = off)
+position_scale_mm: 4.0     # offsets and displacements in units of this, clipped to [-1, 1]: 4 mm, finer than 8
+displacement_weight: 4.0   # displacement term (0 = off)
+augment_flip: true         # mirror left-right at random (both frames of a window alike)
+augment_shift_px: 16       # random shift up to +-16 px per axis
+augment_gain: 0.2          # intensity x U(0.8, 1.2)
+probe_frames: 3000         # linear-probe frames (and windows) per split (0 = all)
+probe_steps: 300
+seed: 0
