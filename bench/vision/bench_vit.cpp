@@ -1,6 +1,7 @@
 // ViT-B/32-shaped CLIP vision encoder (768 wide, 12 layers, 12 heads, patch 32, 224 px, quick_gelu;
 // seeded random weights): images/s for one batch through hidden_states[-2] (the 11 layers the
-// pipeline runs), fp32 and bf16.
+// pipeline runs), fp32 and bf16; and the embedded default (configs/models/tiny.yaml: 128 wide, 4
+// layers) with one view and with the 2 x 2 shifted views configs/features/default.yaml averages.
 //
 //   bench_vit [--threads=N] [--batch=N] [google benchmark flags]
 //
@@ -42,12 +43,22 @@ VisionConfig vit_b32() {
   return c;
 }
 
-void BM_Vit(benchmark::State& state, const std::string& precision) {
+VisionConfig tiny() {
+  VisionConfig c = vit_b32();
+  c.hidden_size = 128;
+  c.intermediate_size = 512;
+  c.num_hidden_layers = 4;
+  c.num_attention_heads = 2;
+  return c;
+}
+
+void BM_Vit(benchmark::State& state, const VisionConfig& config, const std::string& precision, int shift_grid) {
   EncoderOptions o;
   o.precision = precision;
   o.batch_size = g_setup.batch;
   o.layer = g_setup.layer;
-  const VisionEncoder enc = VisionEncoder::random(vit_b32(), g_setup.seed, o);
+  o.shift_grid = shift_grid;
+  const VisionEncoder enc = VisionEncoder::random(config, g_setup.seed, o);
   at::manual_seed(g_setup.seed);
   const at::Tensor pixels = at::randn({g_setup.batch, 3, 224, 224});
   benchmark::DoNotOptimize(enc.encode(pixels).cls.data_ptr());  // warm-up: allocator, oneDNN primitives
@@ -57,7 +68,8 @@ void BM_Vit(benchmark::State& state, const std::string& precision) {
   }
   state.SetItemsProcessed(state.iterations() * g_setup.batch);
   state.SetLabel(enc.precision_description() + ", batch " + std::to_string(g_setup.batch) + ", " +
-                 std::to_string(at::get_num_threads()) + " threads");
+                 std::to_string(shift_grid * shift_grid) + " view(s), " + std::to_string(at::get_num_threads()) +
+                 " threads");
 }
 
 }  // namespace
@@ -78,12 +90,16 @@ int main(int argc, char** argv) {
     return 2;
   }
   at::set_num_threads(g_setup.threads);
-  for (const char* p : {"fp32", "bf16"})
-    benchmark::RegisterBenchmark((std::string("BM_VitB32/") + p).c_str(), BM_Vit, std::string(p))
+  auto add = [](const std::string& name, const VisionConfig& c, const char* precision, int grid) {
+    benchmark::RegisterBenchmark(name.c_str(), BM_Vit, c, std::string(precision), grid)
         ->Unit(benchmark::kMillisecond)
         ->MeasureProcessCPUTime()  // all threads' CPU time: comparable when the machine is shared
         ->UseRealTime()
         ->MinTime(5.0);
+  };
+  for (const char* p : {"fp32", "bf16"}) add(std::string("BM_VitB32/") + p, vit_b32(), p, 1);
+  add("BM_TinyVit/fp32/1view", tiny(), "fp32", 1);
+  add("BM_TinyVit/fp32/2x2views", tiny(), "fp32", 2);
   int n = static_cast<int>(rest.size());
   benchmark::Initialize(&n, rest.data());
   if (benchmark::ReportUnrecognizedArguments(n, rest.data())) return 1;

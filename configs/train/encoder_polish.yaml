@@ -1,9 +1,9 @@
 # Third stage of the embedded default encoder (scripts/demo.sh): configs/train/encoder_finetune.yaml's
 # terms from the second stage's folder (make demo passes --set init=...), 2 epochs at lr 1e-4, with the
-# boundary offsets and displacements scaled by 4 mm instead of 8 (so clipped at +-4 mm, and a
-# millimetre off a boundary costs twice as much). Measured on the default experiment (features over
-# 2 x 2 shifted views): 89.3 / 92.5 Top@1 / Top@2 with position_scale_mm 8, 90.7 / 92.8 with 4
-# (experiments/README.md).
+# boundary offsets and displacements scaled by 2 mm instead of 8 (so clipped at +-2 mm, and a
+# millimetre off a boundary costs four times as much). Measured on the default experiment (features
+# over 2 x 2 shifted views): 89.3 / 92.5 Top@1 / Top@2 with position_scale_mm 8, 90.7 / 92.8 with 4,
+# 91.0 / 93.0 with 2 (experiments/README.md).
 architecture: configs/models/tiny.yaml
 init: ""                   # an encoder folder to fine-tune instead of random weights ("" = random)
 layer: -2                  # the hidden state the pipeline reads (features, projector)
@@ -20,7 +20,7 @@ window_weight: 1.0         # > 0: train on dataset A windows (a.h5) with the win
 max_windows: 16000         # windows sampled (0 = all)
 window_hidden: 256
 position_weight: 2.0       # boundary offset + side terms (0 = off)
-position_scale_mm: 4.0     # offsets and displacements in units of this, clipped to [-1, 1]: 4 mm, finer than 8
+position_scale_mm: 2.0     # offsets and displacements in units of this, clipped to [-1, 1]: 2 mm, finer than 8
 displacement_weight: 4.0   # displacement term (0 = off)
 augment_flip: true         # mirror left-right at random (both frames of a window alike)
 augment_shift_px: 16       # random shift up to +-16 px per axis
