@@ -6,8 +6,8 @@
 # phantom -> demos -> dataset under encoder_cohort/, then pretrain-encoder in three stages
 # (configs/train/encoder.yaml to encoder_stage1/, configs/train/encoder_finetune.yaml to
 # encoder_stage2/, configs/train/encoder_polish.yaml to encoder/).
-# A step whose output folder already holds manifest.json (a completed run) is skipped; delete the
-# folder to redo it. SUBJECTS / TEST_SUBJECTS / PRESET override the size (default: the paper's 32
+# A step whose output folder already holds manifest.json (a completed run) of the same arguments is
+# skipped; one finished by other arguments stops the demo (delete the folder to redo it). SUBJECTS / TEST_SUBJECTS / PRESET override the size (default: the paper's 32
 # volunteers, 28 train / 4 test, default phantom preset); ENCODER_SUBJECTS the cohort (default
 # 3 x SUBJECTS; 0 pretrains on the experiment's own training subjects instead).
 set -euo pipefail
@@ -24,14 +24,23 @@ start=$(date +%s)
 step() {  # step NAME OUTPUT_FOLDER -- ragruss arguments...
   local name=$1 folder=$2
   shift 3
+  # demo_step.txt records the arguments of the run that finished the folder: a folder finished by
+  # other arguments (an older demo.sh, other sizes) is never taken as done.
+  local args="$*"
   if [ -f "$folder/manifest.json" ]; then
-    echo "== $name: done before ($folder/manifest.json); skipped"
-    return
+    if [ -f "$folder/demo_step.txt" ] && [ "$(cat "$folder/demo_step.txt")" = "$args" ]; then
+      echo "== $name: done before ($folder/manifest.json); skipped"
+      return
+    fi
+    echo "demo.sh: $folder holds a finished run of other arguments than this step's (ragruss $args);" \
+         "delete the folder to redo it, or set another output folder" >&2
+    exit 2
   fi
   echo "== $name"
   local t0
   t0=$(date +%s)
   "$bin" "$@"
+  printf '%s' "$args" > "$folder/demo_step.txt"
   echo "   ($name took $(( $(date +%s) - t0 )) s)"
 }
 
@@ -73,4 +82,4 @@ echo "  encoder_stage1/, encoder_stage2/, encoder/  the embedded default ViT aft
 echo "  features/   CLS + patch tokens per frame"
 echo "  retriever/  ResMLP weights, context database, metrics.jsonl"
 echo "  topk/       retrieval Top@k table (topk.md, topk.json, confusion.csv)"
-[ -f "$out/topk/topk.md" ] && cat "$out/topk/topk.md"
+if [ -f "$out/topk/topk.md" ]; then cat "$out/topk/topk.md"; fi
