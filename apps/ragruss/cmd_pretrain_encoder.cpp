@@ -22,7 +22,8 @@ void setup(ragruss::app::Command& cmd) {
   cmd.app->footer(
       "Options (--config/--set): configs/train/encoder.yaml. window_weight > 0 trains on a.h5's windows\n"
       "(stage of [I_t, I_t-D, previous stage]), position_weight on each frame's offset from its subject's\n"
-      "stage boundaries, displacement_weight on the probe's move between the two frames; init=DIR\n"
+      "stage boundaries, displacement_weight on the probe's move between the two frames, shape_weight\n"
+      "on the lumen's shape in the frame (frames.h5 lumen_elongation, lumen_gap_mm); init=DIR\n"
       "fine-tunes an existing encoder folder. make demo runs it on its own synthetic cohort (scripts/demo.sh).");
   cmd.run = [&cmd] {
     auto o = cmd.options<ragruss::features::PretrainEncoderOptions>();
@@ -38,6 +39,7 @@ void setup(ragruss::app::Command& cmd) {
                        {"final_loss", r.final_loss},
                        {"final_window_loss", r.final_window_loss},
                        {"final_position_loss", r.final_position_loss},
+                       {"final_shape_loss", r.final_shape_loss},
                        {"final_displacement_loss", r.final_displacement_loss},
                        {"linear_probe_train_accuracy", r.probe_train_accuracy},
                        {"linear_probe_test_accuracy", r.probe_test_accuracy},

@@ -20,6 +20,7 @@ window_hidden: 256
 position_weight: 2.0       # boundary offset + side terms (0 = off)
 position_scale_mm: 8.0     # offsets and displacements in units of this, clipped to [-1, 1]
 displacement_weight: 4.0   # displacement term (0 = off)
+shape_weight: 0.0          # lumen-shape term (frames.h5 lumen_elongation, lumen_gap_mm; 0 = off)
 augment_flip: true         # mirror left-right at random (both frames of a window alike)
 augment_shift_px: 16       # random shift up to +-16 px per axis
 augment_gain: 0.2          # intensity x U(0.8, 1.2)

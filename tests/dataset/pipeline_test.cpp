@@ -4,6 +4,7 @@
 #include <gtest/gtest.h>
 
 #include <fstream>
+#include <map>
 #include <regex>
 #include <set>
 
@@ -124,6 +125,51 @@ TEST_F(Pipeline, StageLabelsFollowTheAnnotationAndPhase) {
       ++seen[f.stage];
     }
     for (int st = 1; st <= 8; ++st) EXPECT_GT(seen[st], 0) << s << " stage " << st;
+  }
+}
+
+TEST_F(Pipeline, LumenShapeAgreesWithTheStageRulesAndReachesTheFrameStore) {
+  // The phantom's rules (lib/phantom generate.cpp): stage 4 begins where the lumens are divided by a
+  // wall gap of at least 1 mm; stage 6 where they have converged into one lumen. A frame past a
+  // waypoint samples the voxel slices of that side, so its label slice shows the same.
+  const auto wf = workflow::Workflow::load_default();
+  double elongation5 = 0, elongation6 = 0;
+  int n5 = 0, n6 = 0;
+  for (const auto& s : subjects()) {
+    const auto sf = demo::read_subject_frames(path("demos") / s / "frames.h5", false);
+    ASSERT_TRUE(sf.has_lumen_shape()) << s;
+    for (const auto& f : sf.frames) {
+      if (f.rotation_deg != 0.0) continue;
+      EXPECT_GE(f.lumen_components, 1) << s;  // every transverse frame is centred on the artery
+      if (f.stage == 4) {
+        EXPECT_GE(f.lumen_components, 2) << s;
+        EXPECT_GE(f.lumen_gap_mm, 0.8f) << s;
+      }
+      if (f.stage == 1 || f.stage == 6) EXPECT_EQ(f.lumen_components, 1) << s << " stage " << f.stage;
+      if (f.stage == 5 && f.lumen_components == 1) elongation5 += f.lumen_elongation, ++n5;
+      if (f.stage == 6) elongation6 += f.lumen_elongation, ++n6;
+    }
+  }
+  ASSERT_GT(n5, 0);
+  ASSERT_GT(n6, 0);
+  EXPECT_LT(elongation6 / n6, elongation5 / n5);  // converged: rounder than while still converging
+  // The frame store carries the columns of the frames it holds.
+  demo::h5::File store = demo::h5::File::open(path("ds1") / "frames.h5");
+  const auto names = store.attribute_strings("/", "subjects");
+  const auto subject = store.read<std::int32_t>("subject");
+  const auto row = store.read<std::int32_t>("source_row");
+  const auto components = store.read<std::int32_t>("lumen_components");
+  const auto elongation = store.read<float>("lumen_elongation");
+  const auto gap = store.read<float>("lumen_gap_mm");
+  ASSERT_EQ(components.size(), subject.size());
+  std::map<int, demo::SubjectFrames> frames;
+  for (std::size_t i = 0; i < subject.size(); i += 7) {
+    if (!frames.count(subject[i]))
+      frames[subject[i]] = demo::read_subject_frames(path("demos") / names[subject[i]] / "frames.h5", false);
+    const auto& f = frames[subject[i]].frames.at(static_cast<std::size_t>(row[i]));
+    EXPECT_EQ(components[i], f.lumen_components);
+    EXPECT_EQ(elongation[i], f.lumen_elongation);
+    EXPECT_EQ(gap[i], f.lumen_gap_mm);
   }
 }
 

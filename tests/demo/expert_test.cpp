@@ -3,6 +3,7 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <functional>
 
 #include "ragruss/core/config.h"
 #include "ragruss/core/error.h"
@@ -170,6 +171,64 @@ TEST(Expert, SubjectDemosRenderEveryFrame) {
   }
   const auto counts = sf.stage_counts();
   for (int s = 0; s < 8; ++s) EXPECT_GT(counts[s], 0) << "stage " << s + 1;
+  // Every frame records the lumen of its label slice: one round lumen below z 50, two lumens with a
+  // 3 mm wall gap (centres 8 mm apart, radius 2.5) above z 53 (the 0.5 mm voxels: a voxel's slack).
+  ASSERT_TRUE(sf.has_lumen_shape());
+  for (std::size_t i = 0; i < sf.frames.size(); ++i) {
+    const FrameRecord& r = sf.frames[i];
+    if (r.rotation_deg != 0.0) continue;
+    if (r.position_mm[2] < 50.0) {
+      EXPECT_EQ(r.lumen_components, 1) << "frame " << i;
+      EXPECT_NEAR(r.lumen_elongation, 1.0, 0.15) << "frame " << i;  // a 3 mm disc of 0.5 mm voxels: up to 1.13
+    } else if (r.position_mm[2] > 53.0) {
+      EXPECT_EQ(r.lumen_components, 2) << "frame " << i;
+      EXPECT_NEAR(r.lumen_gap_mm, 3.0, 0.6) << "frame " << i;
+    }
+  }
+}
+
+// A probe-sized label slice (224 x 224 over 40 x 40 mm) holding the pixels that `inside` accepts
+// (x lateral, y depth, in mm from the top-left corner) as lumen (label 1).
+std::vector<std::uint8_t> label_slice(const std::function<bool(double, double)>& inside) {
+  const double px = 40.0 / 224;
+  std::vector<std::uint8_t> s(224 * 224, 0);
+  for (int r = 0; r < 224; ++r)
+    for (int c = 0; c < 224; ++c)
+      if (inside((c + 0.5) * px, (r + 0.5) * px)) s[r * 224 + c] = 1;
+  return s;
+}
+
+TEST(LumenShape, ComponentsElongationAndGapOfTheLumen) {
+  const sim::ProbeOptions probe;  // 40 x 40 mm, 224 x 224
+  const double px = 40.0 / 224;
+  const auto none = lumen_shape(label_slice([](double, double) { return false; }).data(), probe, 1);
+  EXPECT_EQ(none.components, 0);
+  EXPECT_EQ(none.elongation, 0.0f);
+  EXPECT_EQ(none.gap_mm, 0.0f);
+  // One disc: one component, round.
+  const auto disc = lumen_shape(label_slice([](double x, double y) { return std::hypot(x - 20, y - 15) < 4; }).data(), probe, 1);
+  EXPECT_EQ(disc.components, 1);
+  EXPECT_NEAR(disc.elongation, 1.0, 0.02);
+  EXPECT_EQ(disc.gap_mm, 0.0f);
+  // An ellipse of semi-axes 6 (lateral) and 3 mm: elongation 2, the ratio of its axes.
+  const auto ellipse = lumen_shape(
+      label_slice([](double x, double y) { return std::pow((x - 20) / 6, 2) + std::pow((y - 15) / 3, 2) < 1; }).data(), probe, 1);
+  EXPECT_EQ(ellipse.components, 1);
+  EXPECT_NEAR(ellipse.elongation, 2.0, 0.05);
+  // Two discs of radius 3 mm, centres 10 mm apart (a 4 mm wall gap), and a one-pixel speck far off:
+  // three components; the gap is between the two largest (pixel centres: within a pixel of 4 mm).
+  const auto two = lumen_shape(label_slice([&](double x, double y) {
+                                 return std::hypot(x - 15, y - 15) < 3 || std::hypot(x - 25, y - 15) < 3 ||
+                                        (std::abs(x - 35) < px && std::abs(y - 35) < px);
+                               }).data(),
+                               probe, 1);
+  EXPECT_EQ(two.components, 3);
+  EXPECT_NEAR(two.gap_mm, 4.0 + px / 2, px);
+  EXPECT_GT(two.elongation, 1.5);
+  // Other labels are not lumen.
+  auto other = label_slice([](double x, double y) { return std::hypot(x - 20, y - 15) < 4; });
+  for (auto& v : other) v = v ? 2 : 0;
+  EXPECT_EQ(lumen_shape(other.data(), probe, 1).components, 0);
 }
 
 TEST(Expert, WaypointOffTheArteryIsAClearError) {

@@ -32,6 +32,9 @@ SubjectFrames synthetic_frames(int n, int scans) {
       r.position_mm = {double(k), 2.0 * k, -1.0};
       for (int i = 0; i < 16; ++i) r.probe_to_world[i] = i + k;
       r.coverage = 0.5f;
+      r.lumen_components = k % 3;
+      r.lumen_elongation = 1.0f + 0.25f * k;
+      r.lumen_gap_mm = k % 3 == 2 ? 0.5f * k : 0.0f;
       sf.frames.push_back(r);
     }
   }
@@ -57,6 +60,9 @@ TEST(Frames, RoundTripAndByteIdentical) {
     EXPECT_EQ(back.frames[i].phase, sf.frames[i].phase);
     EXPECT_EQ(back.frames[i].probe_to_world, sf.frames[i].probe_to_world);
     EXPECT_EQ(back.frames[i].position_mm, sf.frames[i].position_mm);
+    EXPECT_EQ(back.frames[i].lumen_components, sf.frames[i].lumen_components);
+    EXPECT_EQ(back.frames[i].lumen_elongation, sf.frames[i].lumen_elongation);
+    EXPECT_EQ(back.frames[i].lumen_gap_mm, sf.frames[i].lumen_gap_mm);
   }
   ASSERT_EQ(back.scans.size(), 3u);
   EXPECT_EQ(back.scans[1].kind, "short");
@@ -65,6 +71,19 @@ TEST(Frames, RoundTripAndByteIdentical) {
   EXPECT_EQ(back.api_names, sf.api_names);
   const SubjectFrames meta = read_subject_frames(dir / "a.h5", false);
   EXPECT_TRUE(meta.images.empty());
+}
+
+TEST(Frames, FilesWithoutLumenShapeColumnsReadAsNotRecorded) {
+  test::TempDir dir;
+  SubjectFrames sf = synthetic_frames(6, 1);
+  for (auto& r : sf.frames) r.lumen_components = -1;  // as frames.h5 written before the columns existed
+  ASSERT_FALSE(sf.has_lumen_shape());
+  write_subject_frames(dir / "old.h5", sf);
+  EXPECT_FALSE(h5::File::open(dir / "old.h5").exists("lumen_components"));
+  const SubjectFrames back = read_subject_frames(dir / "old.h5");
+  EXPECT_FALSE(back.has_lumen_shape());
+  EXPECT_EQ(back.frames[0].lumen_components, -1);
+  EXPECT_TRUE(synthetic_frames(6, 1).has_lumen_shape());
 }
 
 TEST(Frames, H5pyReadsTheFile) {

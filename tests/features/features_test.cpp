@@ -3,6 +3,7 @@
 
 #include <cmath>
 #include <functional>
+#include <nlohmann/json.hpp>
 
 #include "ragruss/core/error.h"
 #include "ragruss/core/rng.h"
@@ -21,10 +22,12 @@ namespace ragruss::features {
 namespace {
 
 // A frame store of `frames` 224 x 224 images, each a bright 30-px band starting at row band(i) over
-// Gaussian noise of sd `noise` (seeded), with the given stage names and per-frame stage and split.
+// Gaussian noise of sd `noise` (seeded), with the given stage names and per-frame stage and split
+// (and what `more_columns` writes).
 void write_band_store(const fs::path& dir, const std::vector<std::string>& names, int frames,
                       const std::function<int(int)>& stage_of, const std::function<int(int)>& split_of,
-                      const std::function<int(int)>& band_of, double noise, std::uint64_t seed) {
+                      const std::function<int(int)>& band_of, double noise, std::uint64_t seed,
+                      const std::function<void(h5::File&)>& more_columns = {}) {
   fs::create_directories(dir);
   auto f = h5::File::create(dir / "frames.h5");
   f.set_attribute("/", "format", std::string(dataset::kFrameStoreFormat));
@@ -48,6 +51,7 @@ void write_band_store(const fs::path& dir, const std::vector<std::string>& names
   f.write("images", {static_cast<std::uint64_t>(frames), 224, 224}, images);
   f.write("split", {static_cast<std::uint64_t>(frames)}, split);
   f.write("stage", {static_cast<std::uint64_t>(frames)}, stage);
+  if (more_columns) more_columns(f);
   f.close();
 }
 
@@ -322,6 +326,71 @@ TEST(PretrainEncoder, WindowObjectiveWithoutDatasetAIsAClearError) {
   o.window_weight = 0.0;
   o.displacement_weight = 1.0;  // needs windows
   EXPECT_THROW(pretrain_encoder(dir / "ds", dir / "enc", o), Error);
+}
+
+// 48 frames (40 training, 8 test) whose bright band's depth is the lumen elongation and gap they
+// record, when `with_shape`; all in the forward phase.
+void write_shape_store(const fs::path& dir, bool with_shape) {
+  const int n = 48;
+  auto band = [](int i) { return 10 + 4 * i; };
+  write_band_store(
+      dir, {"a", "b"}, n, [](int i) { return 1 + i % 2; }, [](int i) { return i >= 40 ? 1 : 0; }, band, 15.0, 3,
+      [&](h5::File& f) {
+        const auto rows = static_cast<std::uint64_t>(n);
+        f.write("phase", {rows}, std::vector<std::int32_t>(n, 0));
+        if (!with_shape) return;
+        std::vector<std::int32_t> components;
+        std::vector<float> elongation, gap;
+        for (int i = 0; i < n; ++i) {
+          components.push_back(i < n / 2 ? 1 : 2);
+          elongation.push_back(static_cast<float>(std::pow(2.0, band(i) / 200.0)));  // log2: band / 200 in [0, 1)
+          gap.push_back(i < n / 2 ? 0.0f : static_cast<float>(band(i) / 100.0));
+        }
+        f.write("lumen_components", {rows}, components);
+        f.write("lumen_elongation", {rows}, elongation);
+        f.write("lumen_gap_mm", {rows}, gap);
+      });
+}
+
+TEST(PretrainEncoder, ShapeTermLearnsTheRecordedLumenShape) {
+  torch::set_num_threads(2);
+  test::TempDir dir;
+  write_shape_store(dir / "ds", true);
+  write_tiny_architecture(dir / "arch.yaml");
+  PretrainEncoderOptions o;
+  o.architecture = (dir / "arch.yaml").string();
+  o.shape_weight = 4.0;
+  o.epochs = 8;
+  o.batch_size = 16;
+  o.lr = 1e-3;
+  o.augment_shift_px = 0;
+  o.probe_frames = 8;
+  o.probe_steps = 2;
+  const auto trained = pretrain_encoder(dir / "ds", dir / "enc", o);
+  o.lr = 1e-12;  // the same run without learning: the loss of the untrained head
+  const auto untrained = pretrain_encoder(dir / "ds", dir / "still", o);
+  EXPECT_GT(untrained.final_shape_loss, 0.0);
+  EXPECT_LT(trained.final_shape_loss, 0.3 * untrained.final_shape_loss)
+      << "trained " << trained.final_shape_loss << ", untrained " << untrained.final_shape_loss;
+  const auto config = nlohmann::json::parse(read_text_file(dir / "enc" / "config.json"));
+  EXPECT_EQ(config["ragruss_training"]["shape_weight"], 4.0);
+}
+
+TEST(PretrainEncoder, ShapeTermWithoutLumenColumnsIsAClearError) {
+  test::TempDir dir;
+  write_shape_store(dir / "ds", false);
+  write_tiny_architecture(dir / "arch.yaml");
+  PretrainEncoderOptions o;
+  o.architecture = (dir / "arch.yaml").string();
+  o.shape_weight = 1.0;
+  try {
+    pretrain_encoder(dir / "ds", dir / "enc", o);
+    ADD_FAILURE() << "no error";
+  } catch (const Error& e) {
+    const std::string m = e.what();
+    for (const char* part : {"frames.h5", "lumen_elongation", "shape_weight: 0"}) EXPECT_NE(m.find(part), std::string::npos) << m;
+  }
+  EXPECT_FALSE(fs::exists(dir / "enc"));
 }
 
 TEST(PretrainEncoder, BoundaryOffsetsComeFromTheStageCrossingsOfEachSubject) {

@@ -105,6 +105,14 @@ void write_frame_store(const fs::path& path, const DatasetIndex& idx, const std:
     f.write("next_api", {n}, col([](const StoreFrame& s) { return s.record.next_api; }, std::int32_t{}), table(n));
     f.write("phase", {n}, col([](const StoreFrame& s) { return static_cast<int>(s.record.phase); }, std::int32_t{}), table(n));
     f.write("rotation_deg", {n}, col([](const StoreFrame& s) { return s.record.rotation_deg; }, double{}), table(n));
+    // The lumen shape columns, when the demonstrations recorded them for every frame.
+    if (std::all_of(idx.frames.begin(), idx.frames.end(), [](const StoreFrame& s) { return s.record.lumen_components >= 0; }) &&
+        n > 0) {
+      f.write("lumen_components", {n}, col([](const StoreFrame& s) { return s.record.lumen_components; }, std::int32_t{}),
+              table(n));
+      f.write("lumen_elongation", {n}, col([](const StoreFrame& s) { return s.record.lumen_elongation; }, float{}), table(n));
+      f.write("lumen_gap_mm", {n}, col([](const StoreFrame& s) { return s.record.lumen_gap_mm; }, float{}), table(n));
+    }
     std::vector<double> pose, pos;
     for (const auto& fr : idx.frames) {
       pose.insert(pose.end(), fr.record.probe_to_world.begin(), fr.record.probe_to_world.end());

@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <limits>
 
 #include "ragruss/core/config.h"
 #include "ragruss/core/error.h"
@@ -75,6 +76,72 @@ bool lumen_centroid_offset_mm(const std::uint8_t* labels, const sim::ProbeOption
   const double pixel_mm = probe.footprint_width_mm / probe.columns;
   offset_mm = (sum_c / count + 0.5) * pixel_mm - probe.footprint_width_mm / 2.0;
   return true;
+}
+
+LumenShape lumen_shape(const std::uint8_t* labels, const sim::ProbeOptions& probe, int lumen_label) {
+  const int rows = probe.rows, cols = probe.columns;
+  const double px = probe.footprint_width_mm / cols, py = probe.depth_mm / rows;
+  LumenShape shape;
+  // Components by flood fill; moments of all lumen pixels in mm.
+  std::vector<int> component(static_cast<std::size_t>(rows) * cols, -1);
+  std::vector<std::vector<int>> members;  // pixel indices per component
+  double n = 0, sx = 0, sy = 0, sxx = 0, syy = 0, sxy = 0;
+  std::vector<int> stack;
+  for (int start = 0; start < rows * cols; ++start) {
+    if (labels[start] != lumen_label || component[static_cast<std::size_t>(start)] >= 0) continue;
+    const int id = static_cast<int>(members.size());
+    members.emplace_back();
+    component[static_cast<std::size_t>(start)] = id;
+    stack.assign(1, start);
+    while (!stack.empty()) {
+      const int p = stack.back();
+      stack.pop_back();
+      members[static_cast<std::size_t>(id)].push_back(p);
+      const int r = p / cols, c = p % cols;
+      const double x = (c + 0.5) * px, y = (r + 0.5) * py;
+      n += 1;
+      sx += x;
+      sy += y;
+      sxx += x * x;
+      syy += y * y;
+      sxy += x * y;
+      const int next[4][2] = {{r - 1, c}, {r + 1, c}, {r, c - 1}, {r, c + 1}};
+      for (const auto& q : next) {
+        if (q[0] < 0 || q[0] >= rows || q[1] < 0 || q[1] >= cols) continue;
+        const int k = q[0] * cols + q[1];
+        if (labels[k] == lumen_label && component[static_cast<std::size_t>(k)] < 0) {
+          component[static_cast<std::size_t>(k)] = id;
+          stack.push_back(k);
+        }
+      }
+    }
+  }
+  shape.components = static_cast<int>(members.size());
+  if (n == 0) return shape;
+  const double mx = sx / n, my = sy / n;
+  const double cxx = sxx / n - mx * mx + px * px / 12.0, cyy = syy / n - my * my + py * py / 12.0, cxy = sxy / n - mx * my;
+  const double half_trace = 0.5 * (cxx + cyy), root = std::sqrt(0.25 * (cxx - cyy) * (cxx - cyy) + cxy * cxy);
+  shape.elongation = static_cast<float>(std::sqrt((half_trace + root) / std::max(half_trace - root, 1e-12)));
+  if (members.size() >= 2) {
+    std::sort(members.begin(), members.end(), [](const auto& a, const auto& b) { return a.size() > b.size(); });
+    // Nearest pair among the boundary pixels of the two largest components.
+    auto boundary = [&](const std::vector<int>& m) {
+      std::vector<std::pair<double, double>> b;
+      for (int p : m) {
+        const int r = p / cols, c = p % cols;
+        const bool edge = r == 0 || r == rows - 1 || c == 0 || c == cols - 1 || labels[p - cols] != lumen_label ||
+                          labels[p + cols] != lumen_label || labels[p - 1] != lumen_label || labels[p + 1] != lumen_label;
+        if (edge) b.emplace_back((c + 0.5) * px, (r + 0.5) * py);
+      }
+      return b;
+    };
+    const auto a = boundary(members[0]), b = boundary(members[1]);
+    double best = std::numeric_limits<double>::infinity();
+    for (const auto& [ax, ay] : a)
+      for (const auto& [bx, by] : b) best = std::min(best, (ax - bx) * (ax - bx) + (ay - by) * (ay - by));
+    shape.gap_mm = static_cast<float>(std::sqrt(best));
+  }
+  return shape;
 }
 
 namespace {
@@ -316,6 +383,17 @@ SubjectFrames make_subject_demos(const volume::Subject& subject, const workflow:
   const sim::Slicer slicer(subject.image, probe);
   const auto results = slicer.render_batch(poses, out.images.data(), 1);
   for (std::size_t i = 0; i < results.size(); ++i) out.frames[i].coverage = static_cast<float>(results[i].coverage);
+  // The lumen's shape in each frame's label slice.
+  const int lumen = subject.label_id("lumen");
+  std::vector<std::uint8_t> label_slice(out.frame_bytes());
+  for (std::size_t i = 0; i < poses.size(); ++i) {
+    sim::Slicer::render_labels(subject.labels, probe, poses[i], label_slice.data());
+    const LumenShape shape = lumen_shape(label_slice.data(), probe, lumen);
+    FrameRecord& r = out.frames[i];
+    r.lumen_components = shape.components;
+    r.lumen_elongation = shape.elongation;
+    r.lumen_gap_mm = shape.gap_mm;
+  }
   out.check_consistent();
   return out;
 }

@@ -16,6 +16,13 @@ std::vector<int> SubjectFrames::stage_counts() const {
   return counts;
 }
 
+bool SubjectFrames::has_lumen_shape() const {
+  if (frames.empty()) return false;
+  for (const auto& f : frames)
+    if (f.lumen_components < 0) return false;
+  return true;
+}
+
 void SubjectFrames::check_consistent() const {
   RAGRUSS_ASSERT(images.empty() || images.size() == frames.size() * frame_bytes());
   int next = 0;
@@ -88,6 +95,13 @@ void write_subject_frames(const fs::path& path, const SubjectFrames& sf, const F
             table_options(n));
     f.write("rotation_deg", {n}, column<double>(fr, [](const FrameRecord& r) { return r.rotation_deg; }), table_options(n));
     f.write("coverage", {n}, column<float>(fr, [](const FrameRecord& r) { return r.coverage; }), table_options(n));
+    if (sf.has_lumen_shape()) {
+      f.write("lumen_components", {n}, column<std::int32_t>(fr, [](const FrameRecord& r) { return r.lumen_components; }),
+              table_options(n));
+      f.write("lumen_elongation", {n}, column<float>(fr, [](const FrameRecord& r) { return r.lumen_elongation; }),
+              table_options(n));
+      f.write("lumen_gap_mm", {n}, column<float>(fr, [](const FrameRecord& r) { return r.lumen_gap_mm; }), table_options(n));
+    }
     std::vector<double> pose, pos;
     for (const auto& r : fr) {
       pose.insert(pose.end(), r.probe_to_world.begin(), r.probe_to_world.end());
@@ -152,6 +166,15 @@ SubjectFrames read_subject_frames(const fs::path& path, bool with_images) {
   const auto cov = col("coverage", float{});
   const auto pose = col("pose", double{});
   const auto pos = col("position_mm", double{});
+  // The lumen shape columns are optional (files written before they existed have none).
+  const bool shape = f.exists("lumen_components");
+  std::vector<std::int32_t> components;
+  std::vector<float> elongation, gap;
+  if (shape) {
+    components = col("lumen_components", std::int32_t{});
+    elongation = col("lumen_elongation", float{});
+    gap = col("lumen_gap_mm", float{});
+  }
   RAGRUSS_CHECK(pose.size() == n * 16 && pos.size() == n * 3, where << ": pose/position_mm: wrong shape");
   sf.frames.resize(n);
   for (std::size_t i = 0; i < n; ++i) {
@@ -170,6 +193,13 @@ SubjectFrames read_subject_frames(const fs::path& path, bool with_images) {
     r.coverage = cov[i];
     std::copy(pose.begin() + i * 16, pose.begin() + (i + 1) * 16, r.probe_to_world.begin());
     std::copy(pos.begin() + i * 3, pos.begin() + (i + 1) * 3, r.position_mm.begin());
+    if (shape) {
+      RAGRUSS_CHECK(components[i] >= 0 && elongation[i] >= 0 && gap[i] >= 0,
+                    where << ": lumen_components/lumen_elongation/lumen_gap_mm[" << i << "] must be >= 0");
+      r.lumen_components = components[i];
+      r.lumen_elongation = elongation[i];
+      r.lumen_gap_mm = gap[i];
+    }
   }
   const auto sid = f.read<std::int32_t>("scans/id");
   const auto kind = f.read_strings("scans/kind");

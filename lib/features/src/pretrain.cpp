@@ -4,6 +4,7 @@
 
 #include <algorithm>
 #include <chrono>
+#include <cmath>
 #include <nlohmann/json.hpp>
 #include <map>
 #include <optional>
@@ -48,12 +49,15 @@ struct FrameStore {
   at::Tensor boundary_offset, boundary_mask;
   std::vector<double> position_mm;  // per frame along the scan (world z); empty until read
   std::vector<std::int32_t> phase;  // per frame; empty until read
+  // (frames, 2) float32 lumen-shape targets [log2 elongation, gap / 2 mm], each clipped to [0, 1],
+  // and a (frames) 0/1 mask (translating-phase frames that show lumen); undefined until read.
+  at::Tensor shape_target, shape_mask;
 };
 
 FrameStore open_store(const fs::path& dataset_dir) {
   const fs::path path = dataset_dir / "frames.h5";
   RAGRUSS_CHECK(fs::exists(path), dataset_dir.string() << ": no frames.h5 (not a ragruss dataset folder?)");
-  FrameStore s{h5::File::open(path), {}, {}, 0, 0, 0, {}, {}, {}, {}};
+  FrameStore s{h5::File::open(path), {}, {}, 0, 0, 0, {}, {}, {}, {}, {}, {}};
   s.file.require_format(dataset::kFrameStoreFormat, dataset::kFrameStoreFormatVersion);
   s.split = s.file.read<std::int8_t>("split");
   s.stage = s.file.read<std::int32_t>("stage");
@@ -84,6 +88,29 @@ void read_position_targets(FrameStore& s, double scale_mm) {
   const std::vector<std::int64_t> dims{static_cast<std::int64_t>(n), b.boundaries};
   s.boundary_offset = torch::tensor(b.offset, torch::kFloat).view(dims);
   s.boundary_mask = torch::tensor(b.mask, torch::kFloat).view(dims);
+}
+
+void read_shape_targets(FrameStore& s) {
+  const std::string where = s.file.path().string();
+  RAGRUSS_CHECK(s.file.exists("lumen_elongation"),
+                where << ": no lumen_elongation (the frame store predates the lumen-shape columns): rerun ragruss demos "
+                         "and ragruss dataset, or set shape_weight: 0");
+  const auto components = s.file.read<std::int32_t>("lumen_components");
+  const auto elongation = s.file.read<float>("lumen_elongation");
+  const auto gap = s.file.read<float>("lumen_gap_mm");
+  const auto phase = s.file.read<std::int32_t>("phase");
+  const std::size_t n = s.stage.size();
+  RAGRUSS_CHECK(components.size() == n && elongation.size() == n && gap.size() == n && phase.size() == n,
+                where << ": lumen_components, lumen_elongation, lumen_gap_mm and phase must match stage in length");
+  std::vector<float> target(2 * n, 0.0f), mask(n, 0.0f);
+  for (std::size_t i = 0; i < n; ++i) {
+    if (components[i] < 1 || !translating(phase[i])) continue;
+    target[2 * i] = static_cast<float>(std::clamp(std::log2(std::max(1.0f, elongation[i])), 0.0f, 1.0f));
+    target[2 * i + 1] = std::clamp(gap[i] / 2.0f, 0.0f, 1.0f);
+    mask[i] = 1.0f;
+  }
+  s.shape_target = torch::tensor(target, torch::kFloat).view({static_cast<std::int64_t>(n), 2});
+  s.shape_mask = torch::tensor(mask, torch::kFloat);
 }
 
 // Up to `limit` frame ids of split `which` (0 train, 1 test), a seeded sample in ascending order.
@@ -355,6 +382,8 @@ PretrainEncoderResult pretrain_encoder(const fs::path& dataset_dir, const fs::pa
   RAGRUSS_CHECK(windows || o.displacement_weight == 0,
                 "displacement_weight: " << o.displacement_weight << " needs the window objective (window_weight > 0)");
   if (positions || displacements) read_position_targets(store, o.position_scale_mm);
+  const bool shapes = o.shape_weight > 0;
+  if (shapes) read_shape_targets(store);
 
   // The model: a fresh one of `architecture`, or a copy of the `init` encoder (its own architecture).
   std::optional<vision::VisionEncoder> init;
@@ -405,6 +434,9 @@ PretrainEncoderResult pretrain_encoder(const fs::path& dataset_dir, const fs::pa
   if (positions)
     for (auto* m : {&position_head, &side_head})
       for (auto& p : (*m)->parameters()) params.push_back(p);
+  torch::nn::Linear shape_head(vc.hidden_size, 2);
+  if (shapes)
+    for (auto& p : shape_head->parameters()) params.push_back(p);
   torch::nn::Linear displacement_head(torch::nn::LinearOptions(vc.hidden_size, 1).bias(false));
   if (displacements)
     for (auto& p : displacement_head->parameters()) params.push_back(p);
@@ -422,7 +454,7 @@ PretrainEncoderResult pretrain_encoder(const fs::path& dataset_dir, const fs::pa
     std::vector<std::int64_t> order(items);
     Rng rng(o.seed, {0x65706f63ULL, static_cast<std::uint64_t>(epoch)});
     for (std::size_t i = order.size() - 1; i > 0; --i) std::swap(order[i], order[rng.uniform_int(i + 1)]);
-    double epoch_loss = 0, epoch_window_loss = 0, epoch_position_loss = 0, epoch_displacement_loss = 0;
+    double epoch_loss = 0, epoch_window_loss = 0, epoch_position_loss = 0, epoch_displacement_loss = 0, epoch_shape_loss = 0;
     for (std::int64_t b = 0; b < steps_per_epoch; ++b, ++step) {
       const std::int64_t lo = b * per_step, hi = std::min(n, lo + per_step);
       std::vector<std::int64_t> ids(order.begin() + lo, order.begin() + hi);
@@ -490,6 +522,16 @@ PretrainEncoderResult pretrain_encoder(const fs::path& dataset_dir, const fs::pa
         epoch_position_loss += pl.item<double>();
         loss = loss + o.position_weight * pl;
       }
+      if (shapes) {
+        // The lumen's shape in the frame (elongation: converging at the bulb; gap: divided lumens).
+        const at::Tensor rows = torch::tensor(frames, torch::kLong);
+        const at::Tensor target = store.shape_target.index_select(0, rows), mask = store.shape_mask.index_select(0, rows);
+        const at::Tensor err = torch::nn::functional::smooth_l1_loss(
+            shape_head(h), target, torch::nn::functional::SmoothL1LossFuncOptions().reduction(torch::kNone).beta(0.05));
+        const at::Tensor sl = (err.sum(1) * mask).sum() / mask.sum().clamp_min(1.0);
+        epoch_shape_loss += sl.item<double>();
+        loss = loss + o.shape_weight * sl;
+      }
       opt.zero_grad();
       loss.backward();
       opt.step();
@@ -499,10 +541,12 @@ PretrainEncoderResult pretrain_encoder(const fs::path& dataset_dir, const fs::pa
     result.final_window_loss = epoch_window_loss / steps_per_epoch;
     result.final_position_loss = epoch_position_loss / steps_per_epoch;
     result.final_displacement_loss = epoch_displacement_loss / steps_per_epoch;
+    result.final_shape_loss = epoch_shape_loss / steps_per_epoch;
     RAGRUSS_LOG(info, "pretrain-encoder: epoch " << epoch + 1 << " loss " << result.final_loss
                                                  << (windows ? " window loss " + std::to_string(result.final_window_loss) : "")
                                                  << (positions ? " position loss " + std::to_string(result.final_position_loss) : "")
-                                                 << (displacements ? " displacement loss " + std::to_string(result.final_displacement_loss) : ""));
+                                                 << (displacements ? " displacement loss " + std::to_string(result.final_displacement_loss) : "")
+                                                 << (shapes ? " shape loss " + std::to_string(result.final_shape_loss) : ""));
   }
   progress.finish();
 
@@ -572,6 +616,10 @@ PretrainEncoderResult pretrain_encoder(const fs::path& dataset_dir, const fs::pa
   if (displacements) {
     training["displacement_weight"] = o.displacement_weight;
     training["final_displacement_loss"] = result.final_displacement_loss;
+  }
+  if (shapes) {
+    training["shape_weight"] = o.shape_weight;
+    training["final_shape_loss"] = result.final_shape_loss;
   }
   if (!o.init.empty()) training["init"] = o.init;
   write_hf_folder(out_dir, model, vc, training);

@@ -80,6 +80,16 @@ class LumenTrack {
 bool lumen_centroid_offset_mm(const std::uint8_t* labels, const sim::ProbeOptions& probe, int lumen_label,
                               double& offset_mm);
 
+// The shape of the lumen in one label slice (what the stage rules of the bifurcation decide on:
+// divided lumens for stage 4, converged ones for stage 6), recorded per frame by the demonstrations.
+struct LumenShape {
+  int components = 0;       // 4-connected components of `lumen_label`
+  float elongation = 0.0f;  // sqrt of the ratio of the principal second moments of all lumen pixels (mm); 0 when none
+  float gap_mm = 0.0f;      // nearest distance between the two largest components (pixel centres); 0 when fewer than 2
+};
+// labels: (rows, columns) uint8, row-major, as Slicer::render_labels writes them.
+LumenShape lumen_shape(const std::uint8_t* labels, const sim::ProbeOptions& probe, int lumen_label);
+
 // One probe step of a trajectory before rendering.
 struct PlannedStep {
   Eigen::Vector3d position_mm;  // footprint centre, world

@@ -24,6 +24,11 @@ struct FrameRecord {
   int next_api = 0;                          // index into api_names
   MotionPhase phase = MotionPhase::forward;
   float coverage = 1.0f;                     // fraction of pixels inside the volume
+  // The lumen in the frame's label slice (LumenShape, expert.h); lumen_components -1 = not recorded
+  // (frames.h5 written before these columns existed).
+  int lumen_components = -1;
+  float lumen_elongation = 0.0f;
+  float lumen_gap_mm = 0.0f;
 };
 
 struct ScanInfo {
@@ -47,6 +52,8 @@ struct SubjectFrames {
   std::size_t frame_bytes() const { return static_cast<std::size_t>(rows) * columns; }
   // Frames per stage, index s - 1.
   std::vector<int> stage_counts() const;
+  // Every frame records its lumen shape (lumen_components >= 0).
+  bool has_lumen_shape() const;
   // Throws InternalError when the tables disagree (scan ranges, image size).
   void check_consistent() const;
 };

@@ -45,6 +45,12 @@ struct PretrainEncoderOptions {
   // regressing the probe's move along the scan between the two frames (recorded positions, in
   // units of position_scale_mm, clipped to [-1, 1]; translating phases only). 0 = off.
   double displacement_weight = 0.0;
+  // Weight of the lumen-shape term: a linear head on the feature token regresses the lumen's shape
+  // in the frame's label slice as the demonstrations recorded it (frames.h5 lumen_elongation and
+  // lumen_gap_mm): [log2 elongation, gap / 2 mm], each clipped to [0, 1] (smooth L1), on
+  // translating-phase frames that show lumen. The stage rules of the bifurcation are shape rules
+  // (stage 4: divided lumens; stage 6: converged ones), the same for every subject. 0 = off.
+  double shape_weight = 0.0;
   double temperature = 0.07;      // InfoNCE temperature, > 0
   // Augmentation of training images (uint8, before preprocessing), drawn per (epoch, frame) from the
   // seed: mirror left-right (a left neck seen as a right one; stage cues are symmetric), shift by up
@@ -75,6 +81,7 @@ struct PretrainEncoderOptions {
     v("position_weight", position_weight, config::non_negative());
     v("position_scale_mm", position_scale_mm, config::positive());
     v("displacement_weight", displacement_weight, config::non_negative());
+    v("shape_weight", shape_weight, config::non_negative());
     v("augment_flip", augment_flip);
     v("augment_shift_px", augment_shift_px, config::between(0, 112));
     v("augment_gain", augment_gain, config::Range{0.0, 1.0, false, true});
@@ -91,6 +98,7 @@ struct PretrainEncoderResult {
   double final_window_loss = 0.0;  // window cross-entropy, last epoch's mean
   double final_position_loss = 0.0;  // boundary-offset smooth L1 + side logistic, last epoch's mean
   double final_displacement_loss = 0.0;  // window displacement smooth L1, last epoch's mean
+  double final_shape_loss = 0.0;  // lumen-shape smooth L1, last epoch's mean
   double probe_train_accuracy = 0.0;  // linear probe on the feature token, training subjects
   double probe_test_accuracy = 0.0;   // the same probe on test subjects
   // Window objective only: a linear probe on [h(I_t), h(I_t-D), one-hot previous stage] -> stage,
