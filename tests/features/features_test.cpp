@@ -230,6 +230,44 @@ TEST(PretrainEncoder, AugmentationIsSeededAndChangesTraining) {
   EXPECT_NE(bytes("a"), bytes("plain"));  // the augmentations reach the training images
 }
 
+TEST(PretrainEncoder, ScaleAugmentationZoomsAboutTheFootprintCentre) {
+  // A bright disc of radius 20 px centred at row 100, column 112: zoomed by z about (row 0, column
+  // 112), its area grows by z^2 and its centroid row by z, so (row + 0.5) / radius stays 100.5 / 20.
+  PretrainEncoderOptions o;
+  o.augment_flip = false;
+  o.augment_shift_px = 0;
+  o.augment_gain = 0.0;
+  o.augment_scale = 0.2;
+  double smallest = 1e9, largest = 0;
+  for (std::uint64_t seed = 0; seed < 8; ++seed) {
+    std::vector<std::uint8_t> img(224 * 224, 0);
+    for (int r = 0; r < 224; ++r)
+      for (int c = 0; c < 224; ++c)
+        if (std::hypot(r + 0.5 - 100.5, c + 0.5 - 112.0) < 20) img[r * 224 + c] = 200;
+    augment_frame(img.data(), 224, 224, o, Rng(seed));
+    double mass = 0, row = 0, col = 0;
+    for (int r = 0; r < 224; ++r)
+      for (int c = 0; c < 224; ++c) {
+        mass += img[r * 224 + c];
+        row += img[r * 224 + c] * (r + 0.5);
+        col += img[r * 224 + c] * (c + 0.5);
+      }
+    const double radius = std::sqrt(mass / 200.0 / M_PI);
+    EXPECT_NEAR(row / mass / radius, 100.5 / 20.0, 0.05) << "seed " << seed;
+    EXPECT_NEAR(col / mass, 112.0, 0.3) << "seed " << seed;
+    EXPECT_GT(radius, 20.0 * 0.8 - 0.5);
+    EXPECT_LT(radius, 20.0 * 1.2 + 0.5);
+    smallest = std::min(smallest, radius);
+    largest = std::max(largest, radius);
+  }
+  EXPECT_GT(largest / smallest, 1.1);  // the zoom is drawn per image
+  // Off: the image is untouched.
+  o.augment_scale = 0.0;
+  std::vector<std::uint8_t> img(224 * 224, 7), same(img);
+  augment_frame(img.data(), 224, 224, o, Rng(3));
+  EXPECT_EQ(img, same);
+}
+
 // A frame store whose images show a bright band at one of 4 depths (frame i: depth i % 4; stage 1 for
 // the upper two, 2 for the lower two), and a.h5 windows over pairs of them whose stage is the
 // direction of the band's move (1 = down, 2 = up): a decision no single frame's stage shows.

@@ -49,7 +49,7 @@ struct FrameStore {
   at::Tensor boundary_offset, boundary_mask;
   std::vector<double> position_mm;  // per frame along the scan (world z); empty until read
   std::vector<std::int32_t> phase;  // per frame; empty until read
-  // (frames, 2) float32 lumen-shape targets [log2 elongation, gap / 2 mm], each clipped to [0, 1],
+  // (frames, 2) float32 lumen-shape targets [log2 elongation, gap / 2 mm] / shape_scale, each clipped to [0, 1],
   // and a (frames) 0/1 mask (translating-phase frames that show lumen); undefined until read.
   at::Tensor shape_target, shape_mask;
 };
@@ -90,7 +90,7 @@ void read_position_targets(FrameStore& s, double scale_mm) {
   s.boundary_mask = torch::tensor(b.mask, torch::kFloat).view(dims);
 }
 
-void read_shape_targets(FrameStore& s) {
+void read_shape_targets(FrameStore& s, double scale) {
   const std::string where = s.file.path().string();
   RAGRUSS_CHECK(s.file.exists("lumen_elongation"),
                 where << ": no lumen_elongation (the frame store predates the lumen-shape columns): rerun ragruss demos "
@@ -105,8 +105,8 @@ void read_shape_targets(FrameStore& s) {
   std::vector<float> target(2 * n, 0.0f), mask(n, 0.0f);
   for (std::size_t i = 0; i < n; ++i) {
     if (components[i] < 1 || !translating(phase[i])) continue;
-    target[2 * i] = static_cast<float>(std::clamp(std::log2(std::max(1.0f, elongation[i])), 0.0f, 1.0f));
-    target[2 * i + 1] = std::clamp(gap[i] / 2.0f, 0.0f, 1.0f);
+    target[2 * i] = static_cast<float>(std::clamp(std::log2(std::max(1.0, double{elongation[i]})) / scale, 0.0, 1.0));
+    target[2 * i + 1] = static_cast<float>(std::clamp(gap[i] / (2.0 * scale), 0.0, 1.0));
     mask[i] = 1.0f;
   }
   s.shape_target = torch::tensor(target, torch::kFloat).view({static_cast<std::int64_t>(n), 2});
@@ -208,27 +208,6 @@ at::Tensor window_input(const at::Tensor& last, const at::Tensor& first, const s
   return torch::cat({last, first, onehot}, 1);
 }
 
-// One training image, augmented in place: (H, W) uint8.
-void augment(at::Tensor& img, const PretrainEncoderOptions& o, Rng rng) {
-  const std::int64_t h = img.size(0), w = img.size(1);
-  const bool flip = o.augment_flip && rng.bernoulli(0.5);
-  const auto shift = [&] {
-    return o.augment_shift_px ? static_cast<std::int64_t>(rng.uniform_int(2 * o.augment_shift_px + 1)) - o.augment_shift_px
-                              : std::int64_t{0};
-  };
-  const std::int64_t dy = shift(), dx = shift();
-  const double gain = o.augment_gain > 0 ? rng.uniform(1.0 - o.augment_gain, 1.0 + o.augment_gain) : 1.0;
-  if (!flip && dy == 0 && dx == 0 && gain == 1.0) return;
-  const at::Tensor src = img.clone();
-  const std::uint8_t* s = src.data_ptr<std::uint8_t>();
-  std::uint8_t* d = img.data_ptr<std::uint8_t>();
-  for (std::int64_t y = 0; y < h; ++y)
-    for (std::int64_t x = 0; x < w; ++x) {
-      const std::int64_t sy = y - dy, sx0 = x - dx, sx = flip ? w - 1 - sx0 : sx0;
-      const double v = (sy >= 0 && sy < h && sx >= 0 && sx < w) ? s[sy * w + sx] * gain : 0.0;
-      d[y * w + x] = static_cast<std::uint8_t>(std::min(255.0, v + 0.5));
-    }
-}
 
 // (n, 3, S, S) float32 preprocessed pixels of the given frames; augmented when `options` is given, by
 // the stream rng.child(key) with key = keys[i] when given (frames of one window share a transform),
@@ -242,7 +221,9 @@ at::Tensor load_pixels(FrameStore& s, const std::vector<std::int64_t>& ids, cons
     const std::int64_t id = ids[i];
     at::Tensor img = torch::empty({s.height, s.width}, torch::kUInt8);
     images.read_rows(static_cast<std::uint64_t>(id), 1, img.data_ptr<std::uint8_t>());
-    if (options) augment(img, *options, rng->child(static_cast<std::uint64_t>(keys ? (*keys)[i] : id)));
+    if (options)
+      augment_frame(img.data_ptr<std::uint8_t>(), s.height, s.width, *options,
+                    rng->child(static_cast<std::uint64_t>(keys ? (*keys)[i] : id)));
     imgs.push_back(img);
   }
   return vision::preprocess_images(imgs, pre);
@@ -334,6 +315,45 @@ void write_hf_folder(const fs::path& dir, vision::ClipVisionTransformer& model, 
 
 }  // namespace
 
+void augment_frame(std::uint8_t* d, std::int64_t h, std::int64_t w, const PretrainEncoderOptions& o, Rng rng) {
+  const bool flip = o.augment_flip && rng.bernoulli(0.5);
+  const auto shift = [&] {
+    return o.augment_shift_px ? static_cast<std::int64_t>(rng.uniform_int(2 * o.augment_shift_px + 1)) - o.augment_shift_px
+                              : std::int64_t{0};
+  };
+  const std::int64_t dy = shift(), dx = shift();
+  const double gain = o.augment_gain > 0 ? rng.uniform(1.0 - o.augment_gain, 1.0 + o.augment_gain) : 1.0;
+  // Drawn last, and only when on, so runs without it keep their streams.
+  const double zoom = o.augment_scale > 0 ? rng.uniform(1.0 - o.augment_scale, 1.0 + o.augment_scale) : 1.0;
+  if (!flip && dy == 0 && dx == 0 && gain == 1.0 && zoom == 1.0) return;
+  const std::vector<std::uint8_t> src(d, d + h * w);
+  const std::uint8_t* s = src.data();
+  if (zoom != 1.0) {
+    // Anatomy larger or smaller by `zoom` about the footprint centre (row 0, middle column), as a
+    // larger neck would image: bilinear, zero outside; then the shift and mirror.
+    const double cx = 0.5 * static_cast<double>(w);
+    auto at = [&](std::int64_t y, std::int64_t x) {
+      return (y >= 0 && y < h && x >= 0 && x < w) ? static_cast<double>(s[y * w + x]) : 0.0;
+    };
+    for (std::int64_t y = 0; y < h; ++y)
+      for (std::int64_t x = 0; x < w; ++x) {
+        const double sx0 = static_cast<double>(x - dx), sxm = flip ? static_cast<double>(w - 1) - sx0 : sx0;
+        const double fy = (static_cast<double>(y - dy) + 0.5) / zoom - 0.5, fx = (sxm + 0.5 - cx) / zoom + cx - 0.5;
+        const auto y0 = static_cast<std::int64_t>(std::floor(fy)), x0 = static_cast<std::int64_t>(std::floor(fx));
+        const double ay = fy - static_cast<double>(y0), ax = fx - static_cast<double>(x0);
+        const double v = (1 - ay) * ((1 - ax) * at(y0, x0) + ax * at(y0, x0 + 1)) + ay * ((1 - ax) * at(y0 + 1, x0) + ax * at(y0 + 1, x0 + 1));
+        d[y * w + x] = static_cast<std::uint8_t>(std::min(255.0, v * gain + 0.5));
+      }
+    return;
+  }
+  for (std::int64_t y = 0; y < h; ++y)
+    for (std::int64_t x = 0; x < w; ++x) {
+      const std::int64_t sy = y - dy, sx0 = x - dx, sx = flip ? w - 1 - sx0 : sx0;
+      const double v = (sy >= 0 && sy < h && sx >= 0 && sx < w) ? s[sy * w + sx] * gain : 0.0;
+      d[y * w + x] = static_cast<std::uint8_t>(std::min(255.0, v + 0.5));
+    }
+}
+
 BoundaryOffsets boundary_offsets(const FrameTrack& t, int stages, double scale_mm) {
   const std::size_t n = t.stage.size();
   RAGRUSS_CHECK(t.phase.size() == n && t.subject.size() == n && t.scan.size() == n && t.step.size() == n &&
@@ -383,7 +403,7 @@ PretrainEncoderResult pretrain_encoder(const fs::path& dataset_dir, const fs::pa
                 "displacement_weight: " << o.displacement_weight << " needs the window objective (window_weight > 0)");
   if (positions || displacements) read_position_targets(store, o.position_scale_mm);
   const bool shapes = o.shape_weight > 0;
-  if (shapes) read_shape_targets(store);
+  if (shapes) read_shape_targets(store, o.shape_scale);
 
   // The model: a fresh one of `architecture`, or a copy of the `init` encoder (its own architecture).
   std::optional<vision::VisionEncoder> init;
@@ -619,6 +639,7 @@ PretrainEncoderResult pretrain_encoder(const fs::path& dataset_dir, const fs::pa
   }
   if (shapes) {
     training["shape_weight"] = o.shape_weight;
+    training["shape_scale"] = o.shape_scale;
     training["final_shape_loss"] = result.final_shape_loss;
   }
   if (!o.init.empty()) training["init"] = o.init;

@@ -16,6 +16,7 @@
 #include <string>
 
 #include "ragruss/core/config.h"
+#include "ragruss/core/rng.h"
 
 namespace ragruss::features {
 
@@ -47,10 +48,11 @@ struct PretrainEncoderOptions {
   double displacement_weight = 0.0;
   // Weight of the lumen-shape term: a linear head on the feature token regresses the lumen's shape
   // in the frame's label slice as the demonstrations recorded it (frames.h5 lumen_elongation and
-  // lumen_gap_mm): [log2 elongation, gap / 2 mm], each clipped to [0, 1] (smooth L1), on
+  // lumen_gap_mm): [log2 elongation, gap / 2 mm] / shape_scale, each clipped to [0, 1] (smooth L1), on
   // translating-phase frames that show lumen. The stage rules of the bifurcation are shape rules
   // (stage 4: divided lumens; stage 6: converged ones), the same for every subject. 0 = off.
   double shape_weight = 0.0;
+  double shape_scale = 1.0;  // > 0; 0.5 spends the target's range on elongations up to 1.41 and gaps up to 1 mm
   double temperature = 0.07;      // InfoNCE temperature, > 0
   // Augmentation of training images (uint8, before preprocessing), drawn per (epoch, frame) from the
   // seed: mirror left-right (a left neck seen as a right one; stage cues are symmetric), shift by up
@@ -58,6 +60,10 @@ struct PretrainEncoderOptions {
   bool augment_flip = true;       // random left-right mirror
   int augment_shift_px = 16;      // max |shift| per axis in pixels, [0, 112]
   double augment_gain = 0.2;      // g in [0, 1)
+  // Zoom the anatomy by U(1 - z, 1 + z) about the footprint centre (bilinear), so that lumen size and
+  // depth stop standing in for position along the vessel (the bulb dilates the lumen near the
+  // bifurcation by a subject-specific amount). 0 = off.
+  double augment_scale = 0.0;     // z in [0, 0.5)
   int probe_frames = 3000;        // frames (windows) per split for the linear probes (0 = all), >= 0
   int probe_steps = 300;          // full-batch optimiser steps of the linear probe, >= 1
   std::uint64_t seed = 0;         // weights, frame sampling, batch order
@@ -82,9 +88,11 @@ struct PretrainEncoderOptions {
     v("position_scale_mm", position_scale_mm, config::positive());
     v("displacement_weight", displacement_weight, config::non_negative());
     v("shape_weight", shape_weight, config::non_negative());
+    v("shape_scale", shape_scale, config::positive());
     v("augment_flip", augment_flip);
     v("augment_shift_px", augment_shift_px, config::between(0, 112));
     v("augment_gain", augment_gain, config::Range{0.0, 1.0, false, true});
+    v("augment_scale", augment_scale, config::Range{0.0, 0.5, false, true});
     v("probe_frames", probe_frames, config::non_negative());
     v("probe_steps", probe_steps, config::between(1, 1 << 20));
     v("seed", seed);
@@ -124,6 +132,10 @@ struct BoundaryOffsets {
   std::vector<float> offset, mask;   // frames x boundaries, row-major
 };
 BoundaryOffsets boundary_offsets(const FrameTrack& track, int stages, double scale_mm);
+
+// One training image (h x w uint8, row-major), augmented in place as `options` ask (augment_flip,
+// augment_shift_px, augment_gain, augment_scale), drawn from `rng`.
+void augment_frame(std::uint8_t* image, std::int64_t h, std::int64_t w, const PretrainEncoderOptions& options, Rng rng);
 
 // dataset_dir holds frames.h5 (frame store with `split` and `stage`) and, for the window objective,
 // a.h5. Writes the encoder folder.
