@@ -36,15 +36,18 @@ TEST(PipelineEndToEnd, FastPhantomsToTopkTable) {
        "/arch.yaml --set epochs=1 --set max_frames=256 --set probe_frames=128 --set probe_steps=50 --set batch_size=32");
   EXPECT_TRUE(manifest(d + "/enc")["info"].contains("linear_probe_test_accuracy"));
   // The shipped window objective (configs/train/encoder.yaml): dataset A windows, boundary offsets,
-  // displacement (the weights are set here too, so the test does not follow the shipped values).
+  // displacement (the weights are set here too, so the test does not follow the shipped values), and
+  // the lumen-shape term on the columns the demos recorded, with the zoom augmentation.
   must("pretrain-encoder --dataset " + d + "/ds --out " + d + "/enc_windows --config configs/train/encoder.yaml --set architecture=" +
        d + "/arch.yaml --set epochs=1 --set window_weight=1 --set position_weight=2 --set displacement_weight=4" +
-       " --set max_windows=128 --set probe_frames=64 --set probe_steps=50 --set batch_size=32");
+       " --set shape_weight=2 --set augment_scale=0.1 --set max_windows=128 --set probe_frames=64 --set probe_steps=50" +
+       " --set batch_size=32");
   const auto wm = manifest(d + "/enc_windows")["info"];
   EXPECT_EQ(wm["train_windows"].get<int>(), 128);
   EXPECT_GT(wm["window_probe_test_accuracy"].get<double>(), 0.0);
   EXPECT_GT(wm["final_position_loss"].get<double>(), 0.0);
   EXPECT_GT(wm["final_displacement_loss"].get<double>(), 0.0);
+  EXPECT_GT(wm["final_shape_loss"].get<double>(), 0.0);
   // make demo's second and third stages: the shipped fine-tuning config from the previous stage's folder.
   must("pretrain-encoder --dataset " + d + "/ds --out " + d + "/enc_tuned --config configs/train/encoder_finetune.yaml --set init=" + d +
        "/enc_windows --set epochs=1 --set max_windows=64 --set probe_frames=64 --set probe_steps=20 --set batch_size=32");
