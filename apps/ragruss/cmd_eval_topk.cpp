@@ -21,7 +21,7 @@ void setup(ragruss::app::Command& cmd) {
   cmd.app->add_option("--features", args.features, "features.h5 of that dataset")->required()->check(CLI::ExistingFile);
   cmd.app->add_option("-k,--top-k", args.k, "report Top@1 .. Top@k")->capture_default_str()->check(CLI::PositiveNumber);
   cmd.app->add_option("--workflow", args.workflow, "workflow file (default: configs/workflow/carotid.yaml)");
-  cmd.add_out("output folder: topk.md, topk.json, confusion.csv");
+  cmd.add_out("output folder: topk.md, topk.json, confusion.csv, queries.csv (every query and what it retrieved)");
   cmd.run = [&cmd] {
     ragruss::rag::EvalTopkRequest r{args.retriever, args.dataset, args.features, cmd.common.out, args.k, args.workflow};
     ragruss::RunManifest manifest("eval-topk", r.out_dir, 0);
@@ -34,6 +34,7 @@ void setup(ragruss::app::Command& cmd) {
     manifest.add_output(r.out_dir / "topk.json");
     manifest.add_output(r.out_dir / "topk.md");
     manifest.add_output(r.out_dir / "confusion.csv");
+    manifest.add_output(r.out_dir / "queries.csv");
     manifest.info() = report.to_json();
     manifest.finish();
     std::cout << report.to_markdown("Retrieval Top@k");

@@ -2,7 +2,9 @@
 // -> features -> train-retriever (data-parallel and resumed) -> eval-topk. Slow (a few minutes).
 #include <gtest/gtest.h>
 
+#include <map>
 #include <nlohmann/json.hpp>
+#include <sstream>
 
 #include "ragruss/core/fileio.h"
 #include "support/test_support.h"
@@ -74,6 +76,32 @@ TEST(PipelineEndToEnd, FastPhantomsToTopkTable) {
   }
   EXPECT_GE(topk["average"]["top2"].get<double>(), topk["average"]["top1"].get<double>());
   EXPECT_TRUE(fs::exists(tmp / "topk/topk.md"));
+  // queries.csv: one row per query; its top-1 hits, averaged per stage and then over the stages,
+  // are the table's average.
+  {
+    std::istringstream csv(read_text_file(tmp / "topk/queries.csv"));
+    std::string line;
+    std::getline(csv, line);
+    EXPECT_EQ(line, "query,subject,last_frame,stage,stage_1,subject_1,score_1,stage_2,subject_2,score_2");
+    std::map<int, std::pair<int, int>> per_stage;  // stage -> (hits, queries)
+    int rows = 0;
+    while (std::getline(csv, line)) {
+      std::vector<std::string> f;
+      std::stringstream ss(line);
+      for (std::string cell; std::getline(ss, cell, ',');) f.push_back(cell);
+      ASSERT_EQ(f.size(), 10u) << line;
+      EXPECT_EQ(std::stoi(f[0]), rows++);
+      EXPECT_NE(f[5], f[1]) << "a test query retrieved its own subject: " << line;
+      auto& p = per_stage[std::stoi(f[3])];
+      p.first += f[4] == f[3];
+      p.second += 1;
+      EXPECT_GE(std::stod(f[6]), std::stod(f[9]));  // ranked by score
+    }
+    ASSERT_GT(rows, 0);
+    double mean = 0;
+    for (const auto& [stage, p] : per_stage) mean += static_cast<double>(p.first) / p.second;
+    EXPECT_NEAR(mean / static_cast<double>(per_stage.size()), topk["average"]["top1"].get<double>(), 1e-6);
+  }
 
   // Bad input: k larger than the database, a features file of another dataset.
   auto r = run_ragruss("eval-topk --retriever " + d + "/ret --dataset " + d + "/ds --features " + d +

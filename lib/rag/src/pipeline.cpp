@@ -2,6 +2,8 @@
 
 #include <torch/torch.h>
 
+#include <cstdio>
+
 #include "ragruss/core/error.h"
 #include "ragruss/core/fileio.h"
 #include "ragruss/core/log.h"
@@ -154,6 +156,25 @@ TopkReport run_eval_topk(const EvalTopkRequest& r) {
     csv += "\n";
   }
   write_file_atomic(r.out_dir / "confusion.csv", csv);
+  // Every query and what it retrieved, for analyses the table does not make (misses per subject).
+  std::string rows = "query,subject,last_frame,stage";
+  for (int j = 1; j <= r.k; ++j) rows += ",stage_" + std::to_string(j) + ",subject_" + std::to_string(j) + ",score_" + std::to_string(j);
+  rows += "\n";
+  const at::Tensor idx = top.indices.contiguous(), sc = top.scores.contiguous();
+  const auto* ip = idx.data_ptr<std::int64_t>();
+  const auto* sp = sc.data_ptr<float>();
+  for (std::size_t q = 0; q < splits.test_items.size(); ++q) {
+    const auto& it = splits.test_items[q];
+    rows += std::to_string(q) + "," + it.subject + "," + it.frame_last + "," + std::to_string(it.stage);
+    for (int j = 0; j < r.k; ++j) {
+      const auto& hit = db.items()[static_cast<std::size_t>(ip[q * static_cast<std::size_t>(r.k) + static_cast<std::size_t>(j)])];
+      char score[32];
+      std::snprintf(score, sizeof score, "%.6f", static_cast<double>(sp[q * static_cast<std::size_t>(r.k) + static_cast<std::size_t>(j)]));
+      rows += "," + std::to_string(hit.stage) + "," + hit.subject + "," + score;
+    }
+    rows += "\n";
+  }
+  write_file_atomic(r.out_dir / "queries.csv", rows);
   return report;
 }
 

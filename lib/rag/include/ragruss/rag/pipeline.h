@@ -40,7 +40,9 @@ struct EvalTopkRequest {
   int k = 2;
   std::filesystem::path workflow_file;
 };
-// Test-subject queries against the training database: topk.json, topk.md, confusion.csv.
+// Test-subject queries against the training database: topk.json, topk.md, confusion.csv, and
+// queries.csv (one row per query, a.h5 test row order: subject, last frame, stage, then per rank the
+// retrieved context's stage, subject and cosine score).
 TopkReport run_eval_topk(const EvalTopkRequest& request);
 
 }  // namespace ragruss::rag
