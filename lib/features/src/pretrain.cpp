@@ -328,29 +328,20 @@ void augment_frame(std::uint8_t* d, std::int64_t h, std::int64_t w, const Pretra
   if (!flip && dy == 0 && dx == 0 && gain == 1.0 && zoom == 1.0) return;
   const std::vector<std::uint8_t> src(d, d + h * w);
   const std::uint8_t* s = src.data();
-  if (zoom != 1.0) {
-    // Anatomy larger or smaller by `zoom` about the footprint centre (row 0, middle column), as a
-    // larger neck would image: bilinear, zero outside; then the shift and mirror.
-    const double cx = 0.5 * static_cast<double>(w);
-    auto at = [&](std::int64_t y, std::int64_t x) {
-      return (y >= 0 && y < h && x >= 0 && x < w) ? static_cast<double>(s[y * w + x]) : 0.0;
-    };
-    for (std::int64_t y = 0; y < h; ++y)
-      for (std::int64_t x = 0; x < w; ++x) {
-        const double sx0 = static_cast<double>(x - dx), sxm = flip ? static_cast<double>(w - 1) - sx0 : sx0;
-        const double fy = (static_cast<double>(y - dy) + 0.5) / zoom - 0.5, fx = (sxm + 0.5 - cx) / zoom + cx - 0.5;
-        const auto y0 = static_cast<std::int64_t>(std::floor(fy)), x0 = static_cast<std::int64_t>(std::floor(fx));
-        const double ay = fy - static_cast<double>(y0), ax = fx - static_cast<double>(x0);
-        const double v = (1 - ay) * ((1 - ax) * at(y0, x0) + ax * at(y0, x0 + 1)) + ay * ((1 - ax) * at(y0 + 1, x0) + ax * at(y0 + 1, x0 + 1));
-        d[y * w + x] = static_cast<std::uint8_t>(std::min(255.0, v * gain + 0.5));
-      }
-    return;
-  }
+  // Zoom about the footprint centre (row 0, middle column), as a larger or smaller neck would
+  // image, then shift and mirror; bilinear, zero outside (exact pixel copies when zoom is 1).
+  const double cx = 0.5 * static_cast<double>(w);
+  auto at = [&](std::int64_t y, std::int64_t x) {
+    return (y >= 0 && y < h && x >= 0 && x < w) ? static_cast<double>(s[y * w + x]) : 0.0;
+  };
   for (std::int64_t y = 0; y < h; ++y)
     for (std::int64_t x = 0; x < w; ++x) {
-      const std::int64_t sy = y - dy, sx0 = x - dx, sx = flip ? w - 1 - sx0 : sx0;
-      const double v = (sy >= 0 && sy < h && sx >= 0 && sx < w) ? s[sy * w + sx] * gain : 0.0;
-      d[y * w + x] = static_cast<std::uint8_t>(std::min(255.0, v + 0.5));
+      const double sx0 = static_cast<double>(x - dx), sxm = flip ? static_cast<double>(w - 1) - sx0 : sx0;
+      const double fy = (static_cast<double>(y - dy) + 0.5) / zoom - 0.5, fx = (sxm + 0.5 - cx) / zoom + cx - 0.5;
+      const auto y0 = static_cast<std::int64_t>(std::floor(fy)), x0 = static_cast<std::int64_t>(std::floor(fx));
+      const double ay = fy - static_cast<double>(y0), ax = fx - static_cast<double>(x0);
+      const double v = (1 - ay) * ((1 - ax) * at(y0, x0) + ax * at(y0, x0 + 1)) + ay * ((1 - ax) * at(y0 + 1, x0) + ax * at(y0 + 1, x0 + 1));
+      d[y * w + x] = static_cast<std::uint8_t>(std::min(255.0, v * gain + 0.5));
     }
 }
 
