@@ -17,6 +17,8 @@ margin: 0.75               # triplet margin, L2
 mining: none               # none | batch_hard | semi_hard (added to the dataset's triplets)
 nearest_negatives: 0       # (ours) > 0: each epoch, negatives from the N nearest other-stage entries
 balance_stages: false      # (ours) true: every stage equally likely as an anchor
+proxy_weight: 0.0          # (ours) > 0: add a normalised-softmax stage term (one learnt proxy per stage) to the triplet loss
+proxy_scale: 16.0          # (ours) inverse temperature of that term's cosine logits
 checkpoint_every_steps: 500
 top_k: 2
 backend: auto             # data-parallel c10d backend: auto (nccl for CUDA tensors, else gloo) | gloo | nccl

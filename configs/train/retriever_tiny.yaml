@@ -18,6 +18,8 @@ margin: 0.75
 mining: none
 nearest_negatives: 0       # > 0: negatives mined from the N nearest other-stage entries each epoch
 balance_stages: false      # true: every stage equally likely as an anchor
+proxy_weight: 0.0          # (ours) > 0: add a normalised-softmax stage term (one learnt proxy per stage) to the triplet loss
+proxy_scale: 16.0          # (ours) inverse temperature of that term's cosine logits
 checkpoint_every_steps: 500
 top_k: 2
 backend: auto

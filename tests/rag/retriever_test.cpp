@@ -176,6 +176,61 @@ TEST(Retriever, NearestNegativeMiningLearnsAndResumesExactly) {
   EXPECT_FALSE(torch::equal(sa.begin()->second, sc.at(sa.begin()->first)));
 }
 
+TEST(Retriever, StageProxyTermLearnsAndResumesExactly) {
+  torch::set_num_threads(1);
+  test::TempDir a, b, c;
+  const auto train = synthetic(5, 6, 1), val = synthetic(2, 6, 2, 100);
+  auto o = small_options();
+  o.proxy_weight = 1.0;
+  o.epochs = 10;
+  o.checkpoint_every_steps = 7;
+  train::ProcessGroup single(train::DistributedEnv{});
+  const auto r = train_retriever(o, train, &val, a.path(), single);
+  EXPECT_GT(r.last_validation["val_top1"].get<double>(), 0.9);
+  // One unit-length-normalisable proxy per stage, saved beside the checkpoint with its step.
+  const auto f = checkpoint::read_safetensors(a / "checkpoint" / "proxies.safetensors");
+  const at::Tensor proxies = f.tensors.at("proxies");
+  ASSERT_EQ(proxies.size(0), kStages);
+  ASSERT_EQ(proxies.size(1), o.model.output_dim);
+  EXPECT_EQ(f.metadata.at("step"), std::to_string(r.steps));
+  // Each trained proxy sits nearest its own stage's mean validation embedding.
+  {
+    torch::NoGradGuard no_grad;
+    ResMlp m = load_retriever(a.path());
+    const at::Tensor e = m->forward(val.inputs);
+    const at::Tensor p = torch::nn::functional::normalize(proxies, torch::nn::functional::NormalizeFuncOptions().dim(1));
+    for (int s = 1; s <= kStages; ++s) {
+      const at::Tensor centre = e.index({val.stages == s}).mean(0);
+      EXPECT_EQ(torch::matmul(p, centre).argmax().item<std::int64_t>(), s - 1) << "stage " << s;
+    }
+  }
+  // Killed mid-epoch and resumed: the same final weights as the uninterrupted run.
+  train_retriever(o, train, &val, b.path(), single, 22);
+  train_retriever(o, train, &val, b.path(), single);
+  const auto sa = checkpoint::state_of(*load_retriever(a.path())), sb = checkpoint::state_of(*load_retriever(b.path()));
+  for (const auto& [name, t] : sa) EXPECT_TRUE(torch::equal(t, sb.at(name))) << name;
+  // A proxy file from another step (a kill between the two writes) is refused, not silently used.
+  train_retriever(o, train, &val, c.path(), single, 14);
+  checkpoint::write_safetensors(c / "checkpoint" / "proxies.safetensors", {{"proxies", proxies}},
+                                {{"format", "ragruss.stage_proxies"}, {"step", "7"}});
+  EXPECT_THROW(
+      {
+        try {
+          train_retriever(o, train, &val, c.path(), single);
+        } catch (const Error& e) {
+          EXPECT_NE(std::string(e.what()).find("proxies.safetensors"), std::string::npos) << e.what();
+          throw;
+        }
+      },
+      Error);
+  // The term changes training (off: the triplet loss alone).
+  test::TempDir d;
+  o.proxy_weight = 0.0;
+  train_retriever(o, train, &val, d.path(), single);
+  const auto sd = checkpoint::state_of(*load_retriever(d.path()));
+  EXPECT_FALSE(torch::equal(sa.begin()->second, sd.at(sa.begin()->first)));
+}
+
 TEST(Retriever, BalancedAnchorsDrawEveryStageEquallyOften) {
   // 8 stages, one of them 40x rarer than the others.
   std::vector<std::int64_t> st;
@@ -200,17 +255,15 @@ TEST(Retriever, BalancedAnchorsDrawEveryStageEquallyOften) {
   for (int s = 1; s <= 8; ++s) EXPECT_NEAR(per[s], expected, 0.15 * expected) << "stage " << s;
 }
 
-TEST(Retriever, TwoProcessesMatchOneProcessWithTheCombinedBatch) {
+// Trains on 1 process and on 2 (ranks forked, Gloo on 127.0.0.1) and compares the final weights.
+void expect_two_processes_match_one(const RetrieverTrainOptions& o, int port) {
   test::TempDir one, two;
   const auto train = synthetic(4, 4, 7);
-  auto o = small_options();
-  o.epochs = 2;
   {
     torch::set_num_threads(1);
     train::ProcessGroup single(train::DistributedEnv{});
     train_retriever(o, train, nullptr, one.path(), single);
   }
-  const int port = 31000 + (::getpid() % 2000);
   pid_t pids[2];
   for (int rank = 0; rank < 2; ++rank) {
     pids[rank] = ::fork();
@@ -234,6 +287,19 @@ TEST(Retriever, TwoProcessesMatchOneProcessWithTheCombinedBatch) {
   ResMlp m1 = load_retriever(one.path()), m2 = load_retriever(two.path());
   auto p1 = m1->parameters(), p2 = m2->parameters();
   for (std::size_t i = 0; i < p1.size(); ++i) EXPECT_TRUE(torch::allclose(p1[i], p2[i], 1e-4, 1e-5)) << i;
+  if (o.proxy_weight > 0) {  // the proxies' gradients are averaged across ranks too
+    const auto a = checkpoint::read_safetensors(one / "checkpoint" / "proxies.safetensors").tensors.at("proxies");
+    const auto b = checkpoint::read_safetensors(two / "checkpoint" / "proxies.safetensors").tensors.at("proxies");
+    EXPECT_TRUE(torch::allclose(a, b, 1e-4, 1e-5));
+  }
+}
+
+TEST(Retriever, TwoProcessesMatchOneProcessWithTheCombinedBatch) {
+  auto o = small_options();
+  o.epochs = 2;
+  expect_two_processes_match_one(o, 31000 + (::getpid() % 1000));
+  o.proxy_weight = 1.0;
+  expect_two_processes_match_one(o, 32000 + (::getpid() % 1000));
 }
 
 TEST(Retriever, InputWidthMismatchIsAClearError) {

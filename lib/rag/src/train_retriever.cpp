@@ -35,6 +35,8 @@ void RetrieverTrainOptions::fields(V& v) {
   v("mining", mining, config::one_of({"none", "batch_hard", "semi_hard"}));
   v("nearest_negatives", nearest_negatives, config::between(0, 4096));
   v("balance_stages", balance_stages);
+  v("proxy_weight", proxy_weight, config::non_negative());
+  v("proxy_scale", proxy_scale, config::positive());
   v("checkpoint_every_steps", checkpoint_every_steps, config::between(1, 1 << 30));
   v("top_k", top_k, config::between(1, 64));
   v("backend", backend, config::one_of({"auto", "gloo", "nccl"}));
@@ -184,12 +186,14 @@ RetrieverTrainResult train_retriever(const RetrieverTrainOptions& o, const Retri
   torch::manual_seed(static_cast<std::uint64_t>(mix64(o.seed)));
   ResMlp model(o.model);
   model->set_input_statistics(train.inputs);  // the same data on every rank: identical buffers
-  {
-    std::vector<at::Tensor> params;
-    for (auto& p : model->parameters()) params.push_back(p);
-    group.broadcast(params, 0);  // identical start on every rank
-  }
-  torch::optim::AdamW optimizer(model->parameters(), torch::optim::AdamWOptions(o.lr).weight_decay(o.weight_decay));
+  // The stage proxies (proxy_weight > 0): trained with the model, kept beside its checkpoint.
+  const std::int64_t stage_count = train.stages.max().item<std::int64_t>();
+  at::Tensor proxies;
+  if (o.proxy_weight > 0) proxies = (torch::randn({stage_count, o.model.output_dim}) * 0.1).requires_grad_();
+  std::vector<at::Tensor> params = model->parameters();
+  if (proxies.defined()) params.push_back(proxies);
+  group.broadcast(params, 0);  // identical start on every rank
+  torch::optim::AdamW optimizer(params, torch::optim::AdamWOptions(o.lr).weight_decay(o.weight_decay));
 
   const std::int64_t n = train.size();
   const std::int64_t steps_per_epoch = (n + o.batch_size - 1) / o.batch_size;
@@ -202,6 +206,18 @@ RetrieverTrainResult train_retriever(const RetrieverTrainOptions& o, const Retri
     step = p->step;
     result.resumed = true;
     metrics.truncate_after(step);
+    const fs::path proxy_file = ckpt_dir / "proxies.safetensors";
+    if (proxies.defined()) {
+      RAGRUSS_CHECK(fs::exists(proxy_file), proxy_file.string() << ": missing (the checkpoint was written with proxy_weight: 0)");
+      const auto f = checkpoint::read_safetensors(proxy_file);
+      RAGRUSS_CHECK(f.metadata.count("step") && std::stoll(f.metadata.at("step")) == step,
+                    proxy_file.string() << ": belongs to another step than the checkpoint (step " << step << ")");
+      const at::Tensor saved = f.tensors.at("proxies");
+      RAGRUSS_CHECK(saved.sizes() == proxies.sizes(), proxy_file.string() << ": proxies " << saved.sizes() << ", expected "
+                                                                           << proxies.sizes());
+      torch::NoGradGuard no_grad;
+      proxies.copy_(saved);
+    }
     RAGRUSS_LOG(info, "resuming retriever training at step " << step << " from " << ckpt_dir.string());
   }
   const std::int64_t total = steps_per_epoch * o.epochs;
@@ -271,11 +287,19 @@ RetrieverTrainResult train_retriever(const RetrieverTrainOptions& o, const Retri
                                                  train.subjects.index_select(0, all_idx), o.margin, o.mining) *
                                   static_cast<double>(a.size()) / static_cast<double>(global);
       }
+      if (proxies.defined()) {
+        namespace F = torch::nn::functional;
+        const at::Tensor logits = o.proxy_scale * torch::matmul(F::normalize(ea, F::NormalizeFuncOptions().dim(1)),
+                                                                F::normalize(proxies, F::NormalizeFuncOptions().dim(1)).t());
+        const at::Tensor target = train.stages.index_select(0, idx(a)) - 1;
+        loss_sum = loss_sum + o.proxy_weight * F::cross_entropy(logits, target) * static_cast<double>(a.size()) /
+                                  static_cast<double>(global);
+      }
       loss_sum.backward();
     }
     if (env.enabled()) {
       std::vector<at::Tensor> grads;
-      for (auto& prm : model->parameters()) {
+      for (auto& prm : params) {
         if (!prm.grad().defined()) prm.mutable_grad() = torch::zeros_like(prm);
         grads.push_back(prm.grad());
       }
@@ -306,6 +330,9 @@ RetrieverTrainResult train_retriever(const RetrieverTrainOptions& o, const Retri
       if (mined.defined())
         checkpoint::write_safetensors(mined_file, {{"negatives", mined}},
                                       {{"format", "ragruss.mined_negatives"}, {"epoch", std::to_string(mined_epoch)}});
+      if (proxies.defined())
+        checkpoint::write_safetensors(ckpt_dir / "proxies.safetensors", {{"proxies", proxies.detach()}},
+                                      {{"format", "ragruss.stage_proxies"}, {"step", std::to_string(step)}});
       train::save_state(ckpt_dir, *model, optimizer, {step, step / steps_per_epoch, {}});
     }
   }

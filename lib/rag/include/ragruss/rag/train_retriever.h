@@ -36,6 +36,12 @@ struct RetrieverTrainOptions {
   // (ours) Draw each epoch's anchors with replacement so that every stage is equally likely (the
   // rarest stage, Return completed, is ~2 % of dataset A); false: every entry once, shuffled.
   bool balance_stages = false;
+  // (ours) Normalised-softmax stage term beside the triplet loss: one learnable proxy per stage, and
+  // the cross-entropy of proxy_scale x cosine(anchor embedding, proxy) against the anchor's stage,
+  // added with this weight (0 = off, the paper's triplet loss alone). The proxies exist only during
+  // training; retrieval stays cosine top-k over the database.
+  double proxy_weight = 0.0;         // >= 0
+  double proxy_scale = 16.0;         // inverse temperature of the proxy logits, > 0
   int checkpoint_every_steps = 500;  // >= 1
   int top_k = 2;                     // validation Top@k, >= 1
   std::string backend = "auto";      // data-parallel c10d backend: auto | gloo | nccl (auto: nccl for CUDA tensors)
