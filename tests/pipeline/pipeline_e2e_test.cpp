@@ -84,6 +84,7 @@ TEST(PipelineEndToEnd, FastPhantomsToTopkTable) {
     std::getline(csv, line);
     EXPECT_EQ(line, "query,subject,last_frame,stage,stage_1,subject_1,score_1,stage_2,subject_2,score_2");
     std::map<int, std::pair<int, int>> per_stage;  // stage -> (hits, queries)
+    std::map<std::pair<std::string, int>, std::pair<int, int>> per_subject;  // (subject, stage) -> (hits, queries)
     int rows = 0;
     while (std::getline(csv, line)) {
       std::vector<std::string> f;
@@ -95,12 +96,23 @@ TEST(PipelineEndToEnd, FastPhantomsToTopkTable) {
       auto& p = per_stage[std::stoi(f[3])];
       p.first += f[4] == f[3];
       p.second += 1;
+      auto& u = per_subject[{f[1], std::stoi(f[3])}];
+      u.first += f[4] == f[3];
+      u.second += 1;
       EXPECT_GE(std::stod(f[6]), std::stod(f[9]));  // ranked by score
     }
     ASSERT_GT(rows, 0);
     double mean = 0;
     for (const auto& [stage, p] : per_stage) mean += static_cast<double>(p.first) / p.second;
     EXPECT_NEAR(mean / static_cast<double>(per_stage.size()), topk["average"]["top1"].get<double>(), 1e-6);
+    // topk.json's per-subject breakdown is the same rows grouped by subject.
+    for (const auto& [key, p] : per_subject) {
+      const std::string stage_name = topk["stages"][key.second - 1];
+      const auto& e = topk["per_subject"][key.first][stage_name];
+      EXPECT_EQ(e["queries"].get<int>(), p.second) << key.first << " " << stage_name;
+      EXPECT_NEAR(e["top1"].get<double>(), static_cast<double>(p.first) / p.second, 1e-12) << key.first << " " << stage_name;
+    }
+    EXPECT_NE(read_text_file(tmp / "topk/topk.md").find("## Top-1 per test subject"), std::string::npos);
   }
 
   // Bad input: k larger than the database, a features file of another dataset.

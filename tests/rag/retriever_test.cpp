@@ -371,6 +371,22 @@ TEST(TopkReport, PerStageAndAverage) {
   const auto j = r.to_json();
   EXPECT_DOUBLE_EQ(j["per_stage"]["a"]["top1"].get<double>(), 0.5);
   EXPECT_DOUBLE_EQ(j["average"]["top2"].get<double>(), 1.0);
+  EXPECT_FALSE(j.contains("per_subject"));
+  // With the queries' subjects: each subject's share of every stage.
+  const auto ru = topk_report(qs, rs, {"a", "b"}, 2, {"s2", "s1", "s2"});
+  ASSERT_EQ(ru.subjects, (std::vector<std::string>{"s2", "s1"}));
+  EXPECT_DOUBLE_EQ(ru.hit_rate[0][0], 0.5);  // pooled numbers unchanged
+  const auto ju = ru.to_json();
+  EXPECT_DOUBLE_EQ(ju["per_subject"]["s2"]["a"]["top1"].get<double>(), 1.0);
+  EXPECT_DOUBLE_EQ(ju["per_subject"]["s1"]["a"]["top1"].get<double>(), 0.0);
+  EXPECT_DOUBLE_EQ(ju["per_subject"]["s1"]["a"]["top2"].get<double>(), 1.0);
+  EXPECT_EQ(ju["per_subject"]["s2"]["b"]["queries"].get<int>(), 1);
+  EXPECT_DOUBLE_EQ(ju["per_subject"]["s2"]["b"]["top2"].get<double>(), 1.0);
+  EXPECT_FALSE(ju["per_subject"]["s1"].contains("b"));  // no queries of that stage
+  const std::string md = ru.to_markdown("t");
+  EXPECT_NE(md.find("| a | 1 / 1 | 0 / 1 |"), std::string::npos) << md;
+  EXPECT_NE(md.find("| b | 0 / 1 | - |"), std::string::npos) << md;
+  EXPECT_THROW(topk_report(qs, rs, {"a", "b"}, 2, {"s1"}), Error);
 }
 
 TEST(MinedTripletLoss, ZeroWhenSeparatedPositiveOtherwise) {

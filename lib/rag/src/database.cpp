@@ -7,6 +7,7 @@
 #include <functional>
 #include <iomanip>
 #include <limits>
+#include <map>
 #include <memory>
 #include <queue>
 #include <sstream>
@@ -267,9 +268,12 @@ ContextDatabase ContextDatabase::load(const fs::path& dir) {
 }
 
 TopkReport topk_report(const at::Tensor& query_stages, const at::Tensor& retrieved_stages,
-                       const std::vector<std::string>& stage_names, int kmax) {
+                       const std::vector<std::string>& stage_names, int kmax,
+                       const std::vector<std::string>& query_subjects) {
   const int S = static_cast<int>(stage_names.size());
   RAGRUSS_CHECK(retrieved_stages.dim() == 2 && retrieved_stages.size(1) >= kmax, "topk_report: need (Q, >= kmax) stages");
+  RAGRUSS_CHECK(query_subjects.empty() || static_cast<std::int64_t>(query_subjects.size()) == query_stages.size(0),
+                "topk_report: " << query_subjects.size() << " subjects for " << query_stages.size(0) << " queries");
   TopkReport r;
   r.stage_names = stage_names;
   r.queries_per_stage.assign(S, 0);
@@ -280,16 +284,31 @@ TopkReport topk_report(const at::Tensor& query_stages, const at::Tensor& retriev
   auto qa = q.accessor<std::int64_t, 1>();
   auto ra = ret.accessor<std::int64_t, 2>();
   std::vector<std::vector<std::int64_t>> hits(kmax, std::vector<std::int64_t>(S, 0));
+  r.subject_hits.assign(kmax, {});
+  std::map<std::string, std::size_t> subject_index;
   for (std::int64_t i = 0; i < q.size(0); ++i) {
     const auto s = qa[i];
     RAGRUSS_CHECK(s >= 1 && s <= S, "topk_report: query stage " << s << " out of range");
     r.queries_per_stage[s - 1]++;
+    std::size_t u = 0;
+    if (!query_subjects.empty()) {
+      const auto [it, added] = subject_index.emplace(query_subjects[i], r.subjects.size());
+      if (added) {
+        r.subjects.push_back(query_subjects[i]);
+        r.subject_queries.emplace_back(S, 0);
+        for (auto& h : r.subject_hits) h.emplace_back(S, 0);
+      }
+      u = it->second;
+      r.subject_queries[u][s - 1]++;
+    }
     const auto top1 = ra[i][0];
     if (top1 >= 1 && top1 <= S) r.confusion[s - 1][top1 - 1]++;
     bool hit = false;
     for (int k = 0; k < kmax; ++k) {
       hit = hit || ra[i][k] == s;
-      if (hit) hits[k][s - 1]++;
+      if (!hit) continue;
+      hits[k][s - 1]++;
+      if (!query_subjects.empty()) r.subject_hits[k][u][s - 1]++;
     }
   }
   r.average.assign(kmax, 0.0);
@@ -315,7 +334,24 @@ nlohmann::json TopkReport::to_json() const {
     per_stage[stage_names[s]] = e;
   }
   for (std::size_t k = 0; k < average.size(); ++k) avg["top" + std::to_string(k + 1)] = average[k];
-  return {{"per_stage", per_stage}, {"average", avg}, {"confusion", confusion}, {"stages", stage_names}};
+  nlohmann::json out{{"per_stage", per_stage}, {"average", avg}, {"confusion", confusion}, {"stages", stage_names}};
+  if (!subjects.empty()) {
+    nlohmann::json per_subject = nlohmann::json::object();
+    for (std::size_t u = 0; u < subjects.size(); ++u) {
+      nlohmann::json su = nlohmann::json::object();
+      for (std::size_t s = 0; s < stage_names.size(); ++s) {
+        const auto n = subject_queries[u][s];
+        if (!n) continue;
+        nlohmann::json e{{"queries", n}};
+        for (std::size_t k = 0; k < subject_hits.size(); ++k)
+          e["top" + std::to_string(k + 1)] = static_cast<double>(subject_hits[k][u][s]) / static_cast<double>(n);
+        su[stage_names[s]] = e;
+      }
+      per_subject[subjects[u]] = su;
+    }
+    out["per_subject"] = per_subject;
+  }
+  return out;
 }
 
 std::string TopkReport::to_markdown(const std::string& title) const {
@@ -342,6 +378,24 @@ std::string TopkReport::to_markdown(const std::string& title) const {
     os << "| " << s + 1 << " " << stage_names[s] << " |";
     for (auto c : confusion[s]) os << " " << c << " |";
     os << "\n";
+  }
+  if (!subjects.empty()) {
+    // A stage's number is the pooled hits of a few subjects: show each one's share.
+    os << "\n## Top-1 per test subject (hits / queries)\n\n| stage |";
+    for (const auto& u : subjects) os << " " << u << " |";
+    os << "\n|---|";
+    for (std::size_t u = 0; u < subjects.size(); ++u) os << "---:|";
+    os << "\n";
+    for (std::size_t s = 0; s < stage_names.size(); ++s) {
+      os << "| " << stage_names[s] << " |";
+      for (std::size_t u = 0; u < subjects.size(); ++u) {
+        if (subject_queries[u][s])
+          os << " " << subject_hits[0][u][s] << " / " << subject_queries[u][s] << " |";
+        else
+          os << " - |";
+      }
+      os << "\n";
+    }
   }
   return os.str();
 }

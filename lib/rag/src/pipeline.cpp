@@ -143,7 +143,9 @@ TopkReport run_eval_topk(const EvalTopkRequest& r) {
   std::vector<std::int64_t> db_stages;
   for (const auto& it : db.items()) db_stages.push_back(it.stage);
   const at::Tensor retrieved = torch::tensor(db_stages, torch::kLong).index({top.indices});
-  auto report = topk_report(splits.test.stages, retrieved, splits.stage_names, r.k);
+  std::vector<std::string> query_subjects;
+  for (const auto& it : splits.test_items) query_subjects.push_back(it.subject);
+  auto report = topk_report(splits.test.stages, retrieved, splits.stage_names, r.k, query_subjects);
   ensure_output_dir(r.out_dir);
   write_file_atomic(r.out_dir / "topk.json", report.to_json().dump(2) + "\n");
   write_file_atomic(r.out_dir / "topk.md", report.to_markdown("Retrieval Top@k (test subjects vs training database)"));

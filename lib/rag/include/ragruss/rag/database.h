@@ -97,12 +97,19 @@ struct TopkReport {
   std::vector<std::vector<double>> hit_rate;       // [k - 1][s - 1], fraction in [0, 1]
   std::vector<double> average;                     // [k - 1], mean over stages with queries
   std::vector<std::vector<std::int64_t>> confusion;  // [true s - 1][top-1 retrieved s - 1]
-  nlohmann::json to_json() const;                  // {"per_stage": {...}, "average": {...}, "confusion": ...}
+  // Per test subject (when the queries' subjects are given): how much of each stage's number one
+  // subject carries. Subjects in order of first appearance.
+  std::vector<std::string> subjects;
+  std::vector<std::vector<std::int64_t>> subject_queries;            // [u][s - 1]
+  std::vector<std::vector<std::vector<std::int64_t>>> subject_hits;  // [k - 1][u][s - 1]
+  nlohmann::json to_json() const;  // {"per_stage", "average", "confusion", "stages"[, "per_subject"]}
   std::string to_markdown(const std::string& title) const;
 };
 
-// query_stages: (Q) int64; retrieved_stages: (Q, kmax) int64 (1-based stages).
+// query_stages: (Q) int64; retrieved_stages: (Q, kmax) int64 (1-based stages); query_subjects:
+// empty, or Q subject names for the per-subject breakdown.
 TopkReport topk_report(const at::Tensor& query_stages, const at::Tensor& retrieved_stages,
-                       const std::vector<std::string>& stage_names, int kmax);
+                       const std::vector<std::string>& stage_names, int kmax,
+                       const std::vector<std::string>& query_subjects = {});
 
 }  // namespace ragruss::rag
