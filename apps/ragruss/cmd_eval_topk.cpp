@@ -21,7 +21,9 @@ void setup(ragruss::app::Command& cmd) {
   cmd.app->add_option("--features", args.features, "features.h5 of that dataset")->required()->check(CLI::ExistingFile);
   cmd.app->add_option("-k,--top-k", args.k, "report Top@1 .. Top@k")->capture_default_str()->check(CLI::PositiveNumber);
   cmd.app->add_option("--workflow", args.workflow, "workflow file (default: configs/workflow/carotid.yaml)");
-  cmd.add_out("output folder: topk.md, topk.json, confusion.csv, queries.csv (every query and what it retrieved)");
+  cmd.add_out(
+      "output folder: topk.md, topk.json (per stage and per test subject), confusion.csv, queries.csv (every query "
+      "and what it retrieved)");
   cmd.run = [&cmd] {
     ragruss::rag::EvalTopkRequest r{args.retriever, args.dataset, args.features, cmd.common.out, args.k, args.workflow};
     ragruss::RunManifest manifest("eval-topk", r.out_dir, 0);

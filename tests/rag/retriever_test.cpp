@@ -198,7 +198,8 @@ TEST(Retriever, StageProxyTermLearnsAndResumesExactly) {
     torch::NoGradGuard no_grad;
     ResMlp m = load_retriever(a.path());
     const at::Tensor e = m->forward(val.inputs);
-    const at::Tensor p = torch::nn::functional::normalize(proxies, torch::nn::functional::NormalizeFuncOptions().dim(1));
+    namespace F = torch::nn::functional;
+    const at::Tensor p = F::normalize(proxies, F::NormalizeFuncOptions().dim(1));
     for (int s = 1; s <= kStages; ++s) {
       const at::Tensor centre = e.index({val.stages == s}).mean(0);
       EXPECT_EQ(torch::matmul(p, centre).argmax().item<std::int64_t>(), s - 1) << "stage " << s;

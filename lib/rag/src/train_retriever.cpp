@@ -208,13 +208,14 @@ RetrieverTrainResult train_retriever(const RetrieverTrainOptions& o, const Retri
     metrics.truncate_after(step);
     const fs::path proxy_file = ckpt_dir / "proxies.safetensors";
     if (proxies.defined()) {
-      RAGRUSS_CHECK(fs::exists(proxy_file), proxy_file.string() << ": missing (the checkpoint was written with proxy_weight: 0)");
+      RAGRUSS_CHECK(fs::exists(proxy_file),
+                    proxy_file.string() << ": missing (the checkpoint was written with proxy_weight: 0)");
       const auto f = checkpoint::read_safetensors(proxy_file);
       RAGRUSS_CHECK(f.metadata.count("step") && std::stoll(f.metadata.at("step")) == step,
                     proxy_file.string() << ": belongs to another step than the checkpoint (step " << step << ")");
       const at::Tensor saved = f.tensors.at("proxies");
-      RAGRUSS_CHECK(saved.sizes() == proxies.sizes(), proxy_file.string() << ": proxies " << saved.sizes() << ", expected "
-                                                                           << proxies.sizes());
+      RAGRUSS_CHECK(saved.sizes() == proxies.sizes(),
+                    proxy_file.string() << ": proxies " << saved.sizes() << ", expected " << proxies.sizes());
       torch::NoGradGuard no_grad;
       proxies.copy_(saved);
     }
@@ -289,8 +290,9 @@ RetrieverTrainResult train_retriever(const RetrieverTrainOptions& o, const Retri
       }
       if (proxies.defined()) {
         namespace F = torch::nn::functional;
-        const at::Tensor logits = o.proxy_scale * torch::matmul(F::normalize(ea, F::NormalizeFuncOptions().dim(1)),
-                                                                F::normalize(proxies, F::NormalizeFuncOptions().dim(1)).t());
+        const auto unit = F::NormalizeFuncOptions().dim(1);
+        const at::Tensor logits =
+            o.proxy_scale * torch::matmul(F::normalize(ea, unit), F::normalize(proxies, unit).t());
         const at::Tensor target = train.stages.index_select(0, idx(a)) - 1;
         loss_sum = loss_sum + o.proxy_weight * F::cross_entropy(logits, target) * static_cast<double>(a.size()) /
                                   static_cast<double>(global);
