@@ -18,7 +18,10 @@ margin: 0.75
 mining: none
 nearest_negatives: 0       # > 0: negatives mined from the N nearest other-stage entries each epoch
 balance_stages: false      # true: every stage equally likely as an anchor
-proxy_weight: 0.0          # (ours) > 0: add a normalised-softmax stage term (one learnt proxy per stage) to the triplet loss
+# proxy_weight (ours): a normalised-softmax stage term beside the triplet loss (0 = off). Over four
+# test splits of the default experiment (16 subjects): 91.2 / 92.7 Top@1 / Top@2 and Return completed
+# 74.1 with 0.25, against 90.1 / 92.6 and 68.7 without (experiments/README.md, session 6).
+proxy_weight: 0.25
 proxy_scale: 16.0          # (ours) inverse temperature of that term's cosine logits
 checkpoint_every_steps: 500
 top_k: 2
