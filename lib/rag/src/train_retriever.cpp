@@ -181,6 +181,7 @@ RetrieverTrainResult train_retriever(const RetrieverTrainOptions& o, const Retri
                 "batch_size " << o.batch_size << " is smaller than the " << env.world_size << " processes");
   const bool writer = env.is_main();
   const fs::path ckpt_dir = out_dir / "checkpoint";
+  const fs::path proxy_file = ckpt_dir / "proxies.safetensors";  // the stage proxies (proxy_weight > 0)
   if (writer) ensure_output_dir(out_dir);
 
   torch::manual_seed(static_cast<std::uint64_t>(mix64(o.seed)));
@@ -206,13 +207,13 @@ RetrieverTrainResult train_retriever(const RetrieverTrainOptions& o, const Retri
     step = p->step;
     result.resumed = true;
     metrics.truncate_after(step);
-    const fs::path proxy_file = ckpt_dir / "proxies.safetensors";
     if (proxies.defined()) {
       RAGRUSS_CHECK(fs::exists(proxy_file),
                     proxy_file.string() << ": missing (the checkpoint was written with proxy_weight: 0)");
       const auto f = checkpoint::read_safetensors(proxy_file);
       RAGRUSS_CHECK(f.metadata.count("step") && std::stoll(f.metadata.at("step")) == step,
-                    proxy_file.string() << ": belongs to another step than the checkpoint (step " << step << ")");
+                    proxy_file.string() << ": belongs to another step than the checkpoint (step " << step
+                                        << "); remove " << ckpt_dir.string() << " to start over");
       const at::Tensor saved = f.tensors.at("proxies");
       RAGRUSS_CHECK(saved.sizes() == proxies.sizes(),
                     proxy_file.string() << ": proxies " << saved.sizes() << ", expected " << proxies.sizes());
@@ -333,7 +334,7 @@ RetrieverTrainResult train_retriever(const RetrieverTrainOptions& o, const Retri
         checkpoint::write_safetensors(mined_file, {{"negatives", mined}},
                                       {{"format", "ragruss.mined_negatives"}, {"epoch", std::to_string(mined_epoch)}});
       if (proxies.defined())
-        checkpoint::write_safetensors(ckpt_dir / "proxies.safetensors", {{"proxies", proxies.detach()}},
+        checkpoint::write_safetensors(proxy_file, {{"proxies", proxies.detach()}},
                                       {{"format", "ragruss.stage_proxies"}, {"step", std::to_string(step)}});
       train::save_state(ckpt_dir, *model, optimizer, {step, step / steps_per_epoch, {}});
     }
