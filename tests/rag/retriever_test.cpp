@@ -72,6 +72,19 @@ RetrieverTrainOptions small_options() {
   return o;
 }
 
+// Kills a run at `kill_step`, resumes it in `killed`, and expects the uninterrupted run's final
+// weights (already trained in `full`) bit for bit. Returns the uninterrupted run's state.
+checkpoint::TensorMap expect_resume_matches(const RetrieverTrainOptions& o, const RetrieverData& train,
+                                            const RetrieverData& val, const std::filesystem::path& full,
+                                            const std::filesystem::path& killed, std::int64_t kill_step) {
+  train::ProcessGroup single(train::DistributedEnv{});
+  train_retriever(o, train, &val, killed, single, kill_step);
+  train_retriever(o, train, &val, killed, single);
+  const auto sa = checkpoint::state_of(*load_retriever(full)), sb = checkpoint::state_of(*load_retriever(killed));
+  for (const auto& [name, t] : sa) EXPECT_TRUE(torch::equal(t, sb.at(name))) << name;
+  return sa;
+}
+
 TEST(Retriever, LossDecreasesAndRetrievalBecomesAccurate) {
   torch::set_num_threads(1);
   test::TempDir dir;
@@ -165,10 +178,7 @@ TEST(Retriever, NearestNegativeMiningLearnsAndResumesExactly) {
   ASSERT_EQ(neg.size(0), train.size());
   EXPECT_FALSE((train.stages.index_select(0, neg) == train.stages).any().item<bool>());  // never the anchor's stage
   // Killed at step 22 (mid-epoch 2) and resumed: the same final weights as the uninterrupted run.
-  train_retriever(o, train, &val, b.path(), single, 22);
-  train_retriever(o, train, &val, b.path(), single);
-  const auto sa = checkpoint::state_of(*load_retriever(a.path())), sb = checkpoint::state_of(*load_retriever(b.path()));
-  for (const auto& [name, t] : sa) EXPECT_TRUE(torch::equal(t, sb.at(name))) << name;
+  const auto sa = expect_resume_matches(o, train, val, a.path(), b.path(), 22);
   // Mining changes training (it is not the dataset's negatives under another name).
   o.nearest_negatives = 0;
   train_retriever(o, train, &val, c.path(), single);
@@ -206,10 +216,7 @@ TEST(Retriever, StageProxyTermLearnsAndResumesExactly) {
     }
   }
   // Killed mid-epoch and resumed: the same final weights as the uninterrupted run.
-  train_retriever(o, train, &val, b.path(), single, 22);
-  train_retriever(o, train, &val, b.path(), single);
-  const auto sa = checkpoint::state_of(*load_retriever(a.path())), sb = checkpoint::state_of(*load_retriever(b.path()));
-  for (const auto& [name, t] : sa) EXPECT_TRUE(torch::equal(t, sb.at(name))) << name;
+  const auto sa = expect_resume_matches(o, train, val, a.path(), b.path(), 22);
   // A proxy file from another step (a kill between the two writes) is refused, not silently used.
   train_retriever(o, train, &val, c.path(), single, 14);
   checkpoint::write_safetensors(c / "checkpoint" / "proxies.safetensors", {{"proxies", proxies}},
