@@ -5,6 +5,7 @@
 #include <functional>
 #include <nlohmann/json.hpp>
 
+#include "ragruss/checkpoint/checkpoint.h"
 #include "ragruss/core/error.h"
 #include "ragruss/core/rng.h"
 #include "ragruss/dataset/dataset.h"
@@ -12,6 +13,7 @@
 #include "ragruss/features/features.h"
 #include "ragruss/core/fileio.h"
 #include "ragruss/features/pretrain.h"
+#include "ragruss/vision/clip_vision.h"
 #include "ragruss/vision/encoder.h"
 #include "support/test_support.h"
 
@@ -344,6 +346,40 @@ TEST(PretrainEncoder, InitStartsFromAnEncoderFolder) {
   pretrain_encoder(dir / "ds", dir / "fresh", o);
   const auto c = vision::VisionEncoder::load(dir / "fresh");
   EXPECT_GT((a.encode(pixels).cls - c.encode(pixels).cls).abs().max().item<double>(), 1e-2);
+}
+
+TEST(PretrainEncoder, InitPatchSizeRetrainsTheInitOnAFinerGrid) {
+  torch::set_num_threads(1);
+  test::TempDir dir;
+  auto o = quick_pretraining(dir.path(), 24);
+  pretrain_encoder(dir / "ds", dir / "coarse", o);
+  o.init = (dir / "coarse").string();
+  o.init_patch_size = 16;
+  o.lr = 1e-12;  // barely a step: the result is the resized init
+  o.weight_decay = 0.0;
+  pretrain_encoder(dir / "ds", dir / "fine", o);
+  const auto a = vision::VisionEncoder::load(dir / "coarse"), b = vision::VisionEncoder::load(dir / "fine");
+  EXPECT_EQ(a.config().patch_size, 32);
+  EXPECT_EQ(b.config().patch_size, 16);
+  const vision::EncodedImages e = b.encode(torch::rand({2, 3, 224, 224}));
+  EXPECT_EQ(e.patches.size(1), 196);
+  // Only the embeddings were resized; the transformer layers are the init's.
+  const checkpoint::TensorMap sa = checkpoint::state_of(a.model()), sb = checkpoint::state_of(b.model());
+  EXPECT_LT((sa.at("encoder.layers.1.mlp.fc1.weight") - sb.at("encoder.layers.1.mlp.fc1.weight")).abs().max().item<double>(),
+            1e-6);
+  EXPECT_EQ(sb.at("embeddings.position_embedding.weight").size(0), 197);
+
+  o.init.clear();  // a patch size to resize to needs an encoder to resize
+  const std::string err = [&] {
+    try {
+      pretrain_encoder(dir / "ds", dir / "none", o);
+    } catch (const Error& e) {
+      return std::string(e.what());
+    }
+    return std::string();
+  }();
+  EXPECT_NE(err.find("init_patch_size: 16 needs an init encoder"), std::string::npos) << err;
+  EXPECT_FALSE(fs::exists(dir / "none" / "model.safetensors"));
 }
 
 TEST(PretrainEncoder, WindowObjectiveWithoutDatasetAIsAClearError) {

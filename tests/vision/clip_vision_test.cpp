@@ -2,6 +2,7 @@
 
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <fstream>
 #include <nlohmann/json.hpp>
 
@@ -269,6 +270,52 @@ TEST(ClipVision, WrongPixelShapeIsAClearError) {
   const std::string e = error_of([&] { enc.encode(at::zeros({1, 3, 200, 200})); });
   EXPECT_NE(e.find("expected pixels of shape (B, 3, 224, 224)"), std::string::npos) << e;
   EXPECT_NE(error_of([&] { enc.encode(at::zeros({1, 3, 224, 224}, at::kDouble)); }).find("float32"), std::string::npos);
+}
+
+TEST(ClipVision, ResizedPatchGridSeesEachPatchMagnifiedToTheOldSize) {
+  namespace F = torch::nn::functional;
+  torch::NoGradGuard no_grad;
+  const VisionConfig coarse = small_config(2);
+  VisionConfig fine = coarse;
+  fine.patch_size = 16;
+  ClipVisionTransformer a(coarse), b(fine);
+  a->init_random(3);
+  b->init_random(4);
+  // A position grid that ramps along x in channel 0, to check the interpolation against its formula.
+  at::Tensor pos = a->embeddings->position_embedding->weight;
+  for (int64_t i = 0; i < 49; ++i) pos[1 + i][0] = static_cast<double>(i % 7);
+  load_resized_patch_grid(*b, *a);
+
+  // The transformer is copied as is.
+  const checkpoint::TensorMap sa = checkpoint::state_of(*a), sb = checkpoint::state_of(*b);
+  for (const auto& [key, t] : sa)
+    if (key.rfind("embeddings.patch", 0) != 0 && key.rfind("embeddings.position", 0) != 0)
+      EXPECT_TRUE(t.equal(sb.at(key))) << key;
+  // A 16 px patch's token is the old embedding of that patch resized to 32 px (bilinear).
+  const at::Tensor pixels = at::randn({1, 3, 224, 224});
+  const at::Tensor tokens =
+      (b->embeddings->forward(pixels) - b->embeddings->position_embedding->weight).narrow(1, 1, 196)[0];  // (196, D)
+  const at::Tensor patches = pixels.reshape({3, 14, 16, 14, 16}).permute({1, 3, 0, 2, 4}).reshape({196, 3, 16, 16});
+  const at::Tensor magnified = F::interpolate(patches, F::InterpolateFuncOptions()
+                                                          .size(std::vector<int64_t>{32, 32})
+                                                          .mode(torch::kBilinear)
+                                                          .align_corners(false));
+  const at::Tensor reference =
+      at::linear(magnified.reshape({196, 3 * 32 * 32}), a->embeddings->patch_embedding->weight.reshape({32, -1}));
+  EXPECT_LT(max_abs_diff(tokens, reference), 1e-4);
+  // Positions: CLS kept; the 7 x 7 grid sampled at the 14 x 14 grid's centres (clamped at the edges).
+  const at::Tensor pb = b->embeddings->position_embedding->weight;
+  ASSERT_EQ(pb.size(0), 197);
+  EXPECT_TRUE(pb[0].equal(pos[0]));
+  for (int64_t x = 0; x < 14; ++x) {
+    const double expected = std::clamp((x + 0.5) / 2.0 - 0.5, 0.0, 6.0);
+    EXPECT_NEAR(pb[1 + 5 * 14 + x][0].item<double>(), expected, 1e-5) << x;
+  }
+  // Anything but the patch size differing is refused.
+  VisionConfig wider = fine;
+  wider.hidden_size = 64;
+  ClipVisionTransformer c(wider);
+  EXPECT_NE(error_of([&] { load_resized_patch_grid(*c, *a); }).find("differ in more than patch_size"), std::string::npos);
 }
 
 TEST(ClipVision, ShiftAveragingIsTheMeanOverShiftedImages) {

@@ -396,14 +396,30 @@ PretrainEncoderResult pretrain_encoder(const fs::path& dataset_dir, const fs::pa
   const bool shapes = o.shape_weight > 0;
   if (shapes) read_shape_targets(store, o.shape_scale);
 
-  // The model: a fresh one of `architecture`, or a copy of the `init` encoder (its own architecture).
+  // The model: a fresh one of `architecture`, or a copy of the `init` encoder (its own architecture,
+  // or its own at init_patch_size).
+  RAGRUSS_CHECK(o.init_patch_size == 0 || !o.init.empty(),
+                "init_patch_size: " << o.init_patch_size << " needs an init encoder (init is empty)");
   std::optional<vision::VisionEncoder> init;
   if (!o.init.empty()) init = vision::VisionEncoder::load(o.init);
-  const vision::VisionConfig vc = init ? init->config() : vision::load_vision_config_yaml(resolve_path(o.architecture));
+  vision::VisionConfig vc = init ? init->config() : vision::load_vision_config_yaml(resolve_path(o.architecture));
+  const bool resize = init && o.init_patch_size > 0 && o.init_patch_size != vc.patch_size;
+  if (resize) {
+    RAGRUSS_CHECK(o.init_patch_size <= vc.image_size, "init_patch_size: " << o.init_patch_size
+                                                          << " is larger than the init encoder's image_size " << vc.image_size);
+    vc.patch_size = o.init_patch_size;
+  }
   const auto pre = vision::PreprocessConfig::for_image_size(vc.image_size);
   vision::ClipVisionTransformer model(vc);
   model->init_random(o.seed);
-  if (init) checkpoint::load_into(*model, checkpoint::state_of(init->model()));
+  if (resize) {
+    vision::load_resized_patch_grid(*model, init->model());
+    RAGRUSS_LOG(info, "pretrain-encoder: " << o.init << " resized from patch " << init->config().patch_size << " ("
+                                           << init->config().grid() << " x " << init->config().grid() << ") to patch "
+                                           << vc.patch_size << " (" << vc.grid() << " x " << vc.grid() << ")");
+  } else if (init) {
+    checkpoint::load_into(*model, checkpoint::state_of(init->model()));
+  }
   init.reset();
   const int layer = model->resolve_layer(o.layer);
 
@@ -634,6 +650,7 @@ PretrainEncoderResult pretrain_encoder(const fs::path& dataset_dir, const fs::pa
     training["final_shape_loss"] = result.final_shape_loss;
   }
   if (!o.init.empty()) training["init"] = o.init;
+  if (resize) training["init_patch_size"] = o.init_patch_size;
   write_hf_folder(out_dir, model, vc, training);
   return result;
 }

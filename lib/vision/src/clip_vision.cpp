@@ -203,4 +203,44 @@ void ClipVisionTransformerImpl::init_random(std::uint64_t seed, double init_std)
   }
 }
 
+void load_resized_patch_grid(ClipVisionTransformerImpl& to, const ClipVisionTransformerImpl& from) {
+  namespace F = torch::nn::functional;
+  const VisionConfig &a = from.config(), &b = to.config();
+  RAGRUSS_CHECK(a.hidden_size == b.hidden_size && a.intermediate_size == b.intermediate_size &&
+                    a.num_hidden_layers == b.num_hidden_layers && a.num_attention_heads == b.num_attention_heads &&
+                    a.image_size == b.image_size && a.num_channels == b.num_channels &&
+                    a.hidden_act == b.hidden_act && a.layer_norm_eps == b.layer_norm_eps,
+                "resizing the patch grid: the two encoders differ in more than patch_size");
+  RAGRUSS_CHECK(from.precision() == Precision::fp32 && to.precision() == Precision::fp32,
+                "resizing the patch grid needs fp32 weights");
+  torch::NoGradGuard no_grad;
+  const auto src = from.named_parameters();
+  for (auto& item : to.named_parameters()) {
+    const torch::Tensor& s = src[item.key()];
+    if (item.key() == "embeddings.patch_embedding.weight" || item.key() == "embeddings.position_embedding.weight") continue;
+    item.value().copy_(s);
+  }
+  const int64_t d = b.hidden_size, c = b.num_channels, po = a.patch_size, pn = b.patch_size;
+  // B (new patch -> old patch, bilinear) applied to every basis image of the new patch: (pn^2, po^2).
+  const torch::Tensor basis = torch::eye(pn * pn).view({pn * pn, 1, pn, pn});
+  const torch::Tensor resized = F::interpolate(basis, F::InterpolateFuncOptions()
+                                                          .size(std::vector<int64_t>{po, po})
+                                                          .mode(torch::kBilinear)
+                                                          .align_corners(false))
+                                    .reshape({pn * pn, po * po});
+  const torch::Tensor w_old = from.embeddings->patch_embedding->weight.reshape({d * c, po * po});
+  to.embeddings->patch_embedding->weight.copy_(at::matmul(w_old, resized.t()).reshape({d, c, pn, pn}));
+  // Position embeddings: CLS as is, the grid (g_old x g_old) interpolated to g_new x g_new.
+  const torch::Tensor& pos = from.embeddings->position_embedding->weight;  // (1 + g^2, D)
+  const int64_t go = a.grid(), gn = b.grid();
+  const torch::Tensor grid = pos.narrow(0, 1, go * go).t().reshape({1, d, go, go});
+  const torch::Tensor grid_new = F::interpolate(grid, F::InterpolateFuncOptions()
+                                                          .size(std::vector<int64_t>{gn, gn})
+                                                          .mode(torch::kBilinear)
+                                                          .align_corners(false))
+                                     .reshape({d, gn * gn})
+                                     .t();
+  to.embeddings->position_embedding->weight.copy_(torch::cat({pos.narrow(0, 0, 1), grid_new}, 0));
+}
+
 }  // namespace ragruss::vision

@@ -23,6 +23,10 @@ namespace ragruss::features {
 struct PretrainEncoderOptions {
   std::string architecture = "configs/models/tiny.yaml";  // VisionConfig YAML (shipped path or file)
   std::string init;               // encoder folder to start from (its architecture wins); "" = random
+  // With init: train it at this patch size instead of its own (0 = its own). The patch embedding is
+  // resized and the position embeddings interpolated to the new grid (vision::load_resized_patch_grid),
+  // so a finer grid starts from the coarse encoder rather than from random weights.
+  int init_patch_size = 0;
   int layer = -2;                 // hidden state whose CLS is trained (the one features use)
   int epochs = 3;                 // passes over the sampled training frames, >= 1
   int max_frames = 3000;          // training frames sampled per run (0 = all), >= 0
@@ -71,6 +75,7 @@ struct PretrainEncoderOptions {
   void fields(V& v) {
     v("architecture", architecture);
     v("init", init);
+    v("init_patch_size", init_patch_size, config::non_negative());
     v("layer", layer);
     v("epochs", epochs, config::between(1, 100000));
     v("max_frames", max_frames, config::non_negative());

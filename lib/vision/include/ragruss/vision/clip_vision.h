@@ -120,4 +120,13 @@ class ClipVisionTransformerImpl : public torch::nn::Module {
 };
 TORCH_MODULE(ClipVisionTransformer);
 
+// Copies `from`'s weights into `to`, a model of the same architecture except for patch_size (and so
+// its patch grid): every weight but the patch and position embeddings is copied as is. The patch
+// embedding is resized so that a new patch's token equals the old embedding of that patch resampled
+// bilinearly to the old patch size (w_new = B^T w_old, B the bilinear resize new -> old; FlexiViT's
+// resize, exact in this direction); the position embeddings of the patch grid are interpolated
+// bilinearly to the new grid (the CLS position is kept). A finer grid starts as the old encoder
+// looking at a magnified image, and training adapts it from there.
+void load_resized_patch_grid(ClipVisionTransformerImpl& to, const ClipVisionTransformerImpl& from);
+
 }  // namespace ragruss::vision
