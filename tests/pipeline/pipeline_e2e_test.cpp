@@ -2,6 +2,7 @@
 // -> features -> train-retriever (data-parallel and resumed) -> eval-topk. Slow (a few minutes).
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <map>
 #include <nlohmann/json.hpp>
 #include <sstream>
@@ -113,6 +114,48 @@ TEST(PipelineEndToEnd, FastPhantomsToTopkTable) {
       EXPECT_NEAR(e["top1"].get<double>(), static_cast<double>(p.first) / p.second, 1e-12) << key.first << " " << stage_name;
     }
     EXPECT_NE(read_text_file(tmp / "topk/topk.md").find("## Top-1 per test subject"), std::string::npos);
+  }
+
+  // cross-validate: 2 folds of the 4 subjects, each subject a query subject once, against a
+  // retriever trained on the other two; retriever-only fold datasets share the features file.
+  {
+    const std::string cv = "cross-validate --demos " + d + "/demos --features " + d +
+                           "/feat/features.h5 --config configs/train/retriever_tiny.yaml --set epochs=1"
+                           " --set model.input_dim=144 --folds 2 --out " + d + "/cv";
+    must(cv);
+    const auto s = nlohmann::json::parse(read_text_file(tmp / "cv/summary.json"));
+    std::vector<std::string> subjects;
+    for (const auto& [name, _] : s["per_subject"].items()) subjects.push_back(name);
+    std::sort(subjects.begin(), subjects.end());
+    ASSERT_EQ(subjects.size(), 4u);
+    ASSERT_EQ(s["folds"].size(), 2u);
+    EXPECT_EQ(s["folds"][0]["test_subjects"], nlohmann::json({subjects[0], subjects[2]}));
+    EXPECT_EQ(s["folds"][1]["test_subjects"], nlohmann::json({subjects[1], subjects[3]}));
+    // Every window of the dataset is a query exactly once over the folds.
+    std::int64_t pooled_queries = 0;
+    for (const auto& [stage, e] : s["pooled"]["per_stage"].items()) pooled_queries += e["queries"].get<std::int64_t>();
+    EXPECT_EQ(pooled_queries, manifest(d + "/ds")["info"]["windows"]["total"].get<std::int64_t>());
+    double mean = 0;
+    for (int f = 0; f < 2; ++f) {
+      const auto fold = nlohmann::json::parse(read_text_file(tmp / ("cv/fold_" + std::to_string(f) + "/topk/topk.json")));
+      EXPECT_DOUBLE_EQ(fold["average"]["top1"].get<double>(), s["folds"][f]["average"]["top1"].get<double>());
+      mean += fold["average"]["top1"].get<double>() / 2;
+    }
+    EXPECT_NEAR(s["mean"]["average"]["top1"].get<double>(), mean, 1e-12);
+    EXPECT_TRUE(fs::exists(tmp / "cv/fold_0/dataset/a.h5"));
+    EXPECT_FALSE(fs::exists(tmp / "cv/fold_0/dataset/frames.h5"));
+    // A rerun resumes the finished folds and gives the same summary; other options are refused.
+    const std::string before = read_text_file(tmp / "cv/summary.json");
+    must(cv);
+    EXPECT_EQ(read_text_file(tmp / "cv/summary.json"), before);
+    auto other = run_ragruss(cv + " --set epochs=2");
+    EXPECT_NE(other.exit_code, 0);
+    EXPECT_NE(other.output.find("holds folds of other inputs or options"), std::string::npos) << other.output;
+    auto too_many = run_ragruss("cross-validate --demos " + d + "/demos --features " + d + "/feat/features.h5 --folds 5 --out " +
+                                d + "/cv5");
+    EXPECT_NE(too_many.exit_code, 0);
+    EXPECT_NE(too_many.output.find("folds: 5 needs 2 to 4"), std::string::npos) << too_many.output;
+    EXPECT_FALSE(fs::exists(tmp / "cv5/summary.json"));
   }
 
   // Bad input: k larger than the database, a features file of another dataset.

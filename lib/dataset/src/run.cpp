@@ -154,6 +154,7 @@ void write_dataset_a(const fs::path& path, const DatasetIndex& idx) {
     demo::h5::File f = demo::h5::File::create(tmp);
     write_root_attributes(f, kDatasetAFormat, kDatasetAFormatVersion, idx);
     f.set_attribute("/", "triplets_per_entry", std::int64_t{idx.triplets_per_entry});
+    f.set_attribute("/", "frames", static_cast<std::int64_t>(idx.frames.size()));  // rows of frames.h5 (and features)
     write_entries(f, "train", idx.train);
     write_entries(f, "test", idx.test);
     std::vector<std::int64_t> t;
@@ -182,6 +183,28 @@ nlohmann::ordered_json stage_counts_json(const std::vector<std::string>& names, 
 
 }  // namespace
 
+std::vector<std::string> demo_subjects(const fs::path& demos_dir) {
+  RAGRUSS_CHECK(fs::is_directory(demos_dir), demos_dir.string() << ": demos folder not found");
+  RAGRUSS_CHECK(fs::exists(demos_dir / "manifest.json"),
+                demos_dir.string() << ": no manifest.json (an unfinished `ragruss demos` run, or not a demos folder)");
+  const auto m = nlohmann::json::parse(read_text_file(demos_dir / "manifest.json"), nullptr, false);
+  const std::string step = m.is_object() && m.contains("step") && m["step"].is_string() ? m["step"].get<std::string>() : "";
+  RAGRUSS_CHECK(step == "demos", demos_dir.string() << ": manifest.json is from step \"" << step
+                                                    << "\", not `ragruss demos` (pass the demos output folder)");
+  // The subjects of that run (not whatever folders lie around from earlier runs).
+  RAGRUSS_CHECK(m.contains("info") && m["info"].contains("per_subject") && m["info"]["per_subject"].is_object(),
+                demos_dir.string() << ": manifest.json: info.per_subject is missing");
+  std::vector<std::string> names;
+  for (const auto& [name, _] : m["info"]["per_subject"].items()) {
+    const fs::path f = demos_dir / name / "frames.h5";
+    RAGRUSS_CHECK(fs::exists(f), f.string() << ": file not found (listed in " << (demos_dir / "manifest.json").string() << ")");
+    names.push_back(name);
+  }
+  std::sort(names.begin(), names.end());
+  RAGRUSS_CHECK(!names.empty(), demos_dir.string() << ": the demos run holds no subjects");
+  return names;
+}
+
 DatasetCounts run_dataset(const RunOptions& o) {
   const fs::path recipe_path = resolve_path(o.recipe_file.string());
   Recipe recipe = with_context("recipe " + recipe_path.string(), [&] { return load_recipe(recipe_path, o.recipe_sets); });
@@ -190,26 +213,9 @@ DatasetCounts run_dataset(const RunOptions& o) {
   if (o.seed_given) recipe.seed = o.seed;
   const std::uint64_t seed = recipe.seed;
 
-  RAGRUSS_CHECK(fs::is_directory(o.demos_dir), o.demos_dir.string() << ": demos folder not found");
   std::vector<fs::path> sources;
-  RAGRUSS_CHECK(fs::exists(o.demos_dir / "manifest.json"),
-                o.demos_dir.string() << ": no manifest.json (an unfinished `ragruss demos` run, or not a demos folder)");
-  {
-    const auto m = nlohmann::json::parse(read_text_file(o.demos_dir / "manifest.json"), nullptr, false);
-    const std::string step = m.is_object() && m.contains("step") && m["step"].is_string() ? m["step"].get<std::string>() : "";
-    RAGRUSS_CHECK(step == "demos", o.demos_dir.string() << ": manifest.json is from step \"" << step
-                                                        << "\", not `ragruss demos` (pass the demos output folder)");
-    // The subjects of that run (not whatever folders lie around from earlier runs).
-    RAGRUSS_CHECK(m["info"].contains("per_subject") && m["info"]["per_subject"].is_object(),
-                  o.demos_dir.string() << ": manifest.json: info.per_subject is missing");
-    for (const auto& [name, _] : m["info"]["per_subject"].items()) {
-      const fs::path f = o.demos_dir / name / "frames.h5";
-      RAGRUSS_CHECK(fs::exists(f), f.string() << ": file not found (listed in " << (o.demos_dir / "manifest.json").string() << ")");
-      sources.push_back(f);
-    }
-  }
+  for (const std::string& name : demo_subjects(o.demos_dir)) sources.push_back(o.demos_dir / name / "frames.h5");
   std::sort(sources.begin(), sources.end());
-  RAGRUSS_CHECK(!sources.empty(), o.demos_dir.string() << ": the demos run holds no subjects");
 
   std::vector<demo::SubjectFrames> meta(sources.size());
   parallel_for(sources.size(), o.threads, [&](std::size_t i, int) { meta[i] = demo::read_subject_frames(sources[i], false); });
@@ -231,7 +237,7 @@ DatasetCounts run_dataset(const RunOptions& o) {
   manifest.add_input(o.demos_dir / "manifest.json");
   for (const auto& f : sorted_sources) manifest.add_input(f);
 
-  write_frame_store(o.out_dir / "frames.h5", idx, sorted_sources, rows, columns, recipe.deflate_level);
+  if (!o.retriever_only) write_frame_store(o.out_dir / "frames.h5", idx, sorted_sources, rows, columns, recipe.deflate_level);
   write_dataset_a(o.out_dir / "a.h5", idx);
 
   // Datasets B (every frame) and C (every window), per split.
@@ -255,12 +261,16 @@ DatasetCounts run_dataset(const RunOptions& o) {
       ++a_counts[split_name(split)][entries[e].stage - 1];
     }
   }
-  for (const char* s : {"train", "test"}) {
-    write_jsonl(o.out_dir / (std::string("b_") + s + ".jsonl"), b[s]);
-    write_jsonl(o.out_dir / (std::string("c_") + s + ".jsonl"), c[s]);
+  if (o.retriever_only) {
+    manifest.add_output(o.out_dir / "a.h5");
+  } else {
+    for (const char* s : {"train", "test"}) {
+      write_jsonl(o.out_dir / (std::string("b_") + s + ".jsonl"), b[s]);
+      write_jsonl(o.out_dir / (std::string("c_") + s + ".jsonl"), c[s]);
+    }
+    for (const char* name : {"frames.h5", "a.h5", "b_train.jsonl", "b_test.jsonl", "c_train.jsonl", "c_test.jsonl"})
+      manifest.add_output(o.out_dir / name);
   }
-  for (const char* name : {"frames.h5", "a.h5", "b_train.jsonl", "b_test.jsonl", "c_train.jsonl", "c_test.jsonl"})
-    manifest.add_output(o.out_dir / name);
 
   DatasetCounts counts;
   counts.frames = static_cast<long>(idx.frames.size());
@@ -286,6 +296,7 @@ DatasetCounts run_dataset(const RunOptions& o) {
                      {"conversations", {kConversationFormat, kConversationFormatVersion}}};
   info["subjects"] = {{"train", train_subjects}, {"test", test_subjects}};
   info["frames"] = counts.frames;
+  if (o.retriever_only) info["retriever_only"] = true;  // a.h5 only: no frame store, no datasets B / C
   info["windows"] = {{"total", counts.windows}, {"train", counts.train_windows}, {"test", counts.test_windows}};
   info["triplets"] = counts.triplets;
   nlohmann::json per_stage;

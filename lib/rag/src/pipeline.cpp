@@ -88,8 +88,11 @@ RetrieverSplits load_retriever_splits(const fs::path& dataset_dir, const fs::pat
     for (int i = 1; i <= wf.stage_count(); ++i) wf_names.push_back(wf.stage(i).name);
     RAGRUSS_CHECK(s.stage_names == wf_names, a_path.string() << ": stage_names differ from the workflow's stages");
     const auto subjects = a.attribute_strings("/", "subjects");
-    auto store = h5::File::open(dataset_dir / "frames.h5");
-    const auto store_frames = static_cast<std::int64_t>(store.open_dataset("images").shape().at(0));
+    // The frame count: recorded in a.h5 (a retriever-only fold has no frame store), or the store's.
+    const std::int64_t store_frames =
+        a.has_attribute("/", "frames")
+            ? a.attribute_int("/", "frames")
+            : static_cast<std::int64_t>(h5::File::open(dataset_dir / "frames.h5").open_dataset("images").shape().at(0));
     const auto features = features::FeatureFile::open(features_file);
     RAGRUSS_CHECK(features.frames() == store_frames,
                   features_file.string() << ": holds features of " << features.frames() << " frames, the dataset has "

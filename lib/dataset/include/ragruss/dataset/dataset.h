@@ -121,13 +121,20 @@ struct RunOptions {
   std::vector<std::string> recipe_sets;  // --set overrides of the recipe
   std::filesystem::path out_dir;
   std::filesystem::path export_llava_dir;  // empty: no export
+  // Only what the retriever reads: a.h5 (and the manifest), no frame store and no datasets B / C.
+  // The folds of `ragruss cross-validate` are such folders; their frames are the full dataset's.
+  bool retriever_only = false;
   bool seed_given = false;                 // --seed given: overrides recipe.seed
   std::uint64_t seed = 0;
   int threads = 0;
 };
 
+// The subjects of a `ragruss demos` run (its manifest's, each with <demos>/<subject>/frames.h5), sorted.
+std::vector<std::string> demo_subjects(const std::filesystem::path& demos_dir);
+
 // Reads <demos>/<subject>/frames.h5 (every subject folder of the demos run), builds the index and
-// writes frames.h5, a.h5, b_{train,test}.jsonl, c_{train,test}.jsonl, recipe.yaml, manifest.json.
+// writes frames.h5, a.h5, b_{train,test}.jsonl, c_{train,test}.jsonl, recipe.yaml, manifest.json
+// (a.h5 and manifest.json only with retriever_only). a.h5 records the frame store's frame count.
 DatasetCounts run_dataset(const RunOptions& options);
 
 // Writes PNG files for every frame of a dataset folder plus LLaVA JSON lists (b_train.json, ...).

@@ -1,0 +1,292 @@
+#include "ragruss/rag/cross_validate.h"
+
+#include <cmath>
+#include <iomanip>
+#include <sstream>
+
+#include "ragruss/core/config.h"
+#include "ragruss/core/error.h"
+#include "ragruss/core/fileio.h"
+#include "ragruss/core/log.h"
+#include "ragruss/dataset/dataset.h"
+#include "ragruss/rag/pipeline.h"
+#include "ragruss/train/distributed.h"
+
+namespace ragruss::rag {
+
+namespace fs = std::filesystem;
+
+std::vector<std::vector<std::string>> subject_folds(const std::vector<std::string>& subjects, int folds) {
+  RAGRUSS_CHECK(folds >= 2 && static_cast<std::size_t>(folds) <= subjects.size(),
+                "folds: " << folds << " needs 2 to " << subjects.size() << " (one per subject at most; the demos hold "
+                          << subjects.size() << " subjects)");
+  std::vector<std::vector<std::string>> out(static_cast<std::size_t>(folds));
+  for (std::size_t i = 0; i < subjects.size(); ++i) out[i % out.size()].push_back(subjects[i]);
+  return out;
+}
+
+namespace {
+
+struct Stat {
+  double mean = 0.0, sd = 0.0;
+  int n = 0;
+};
+
+Stat stat_of(const std::vector<double>& v) {
+  Stat s;
+  s.n = static_cast<int>(v.size());
+  if (v.empty()) return s;
+  for (double x : v) s.mean += x;
+  s.mean /= static_cast<double>(v.size());
+  if (v.size() > 1) {
+    double ss = 0.0;
+    for (double x : v) ss += (x - s.mean) * (x - s.mean);
+    s.sd = std::sqrt(ss / static_cast<double>(v.size() - 1));
+  }
+  return s;
+}
+
+// Pooled hits per [k - 1][s - 1] and queries per [s - 1], summed over every fold's subjects.
+struct Pooled {
+  std::vector<std::int64_t> queries;
+  std::vector<std::vector<std::int64_t>> hits;
+};
+
+Pooled pool(const std::vector<TopkReport>& reports) {
+  Pooled p;
+  const std::size_t stages = reports.at(0).stage_names.size(), kmax = reports.at(0).hit_rate.size();
+  p.queries.assign(stages, 0);
+  p.hits.assign(kmax, std::vector<std::int64_t>(stages, 0));
+  for (const auto& r : reports)
+    for (std::size_t u = 0; u < r.subjects.size(); ++u)
+      for (std::size_t s = 0; s < stages; ++s) {
+        p.queries[s] += r.subject_queries[u][s];
+        for (std::size_t k = 0; k < kmax; ++k) p.hits[k][s] += r.subject_hits[k][u][s];
+      }
+  return p;
+}
+
+double pooled_average(const Pooled& p, std::size_t k) {
+  double sum = 0.0;
+  int n = 0;
+  for (std::size_t s = 0; s < p.queries.size(); ++s)
+    if (p.queries[s] > 0) {
+      sum += static_cast<double>(p.hits[k][s]) / static_cast<double>(p.queries[s]);
+      ++n;
+    }
+  return n ? sum / n : 0.0;
+}
+
+std::string top_key(std::size_t k) { return "top" + std::to_string(k + 1); }
+
+}  // namespace
+
+nlohmann::ordered_json CrossValidation::summary() const {
+  RAGRUSS_CHECK(!reports.empty() && reports.size() == fold_subjects.size(), "cross-validation: no fold reports");
+  const auto& names = reports[0].stage_names;
+  const std::size_t kmax = reports[0].hit_rate.size();
+  nlohmann::ordered_json j;
+  j["folds"] = nlohmann::ordered_json::array();
+  for (std::size_t f = 0; f < reports.size(); ++f) {
+    nlohmann::ordered_json e;
+    e["fold"] = f;
+    e["test_subjects"] = fold_subjects[f];
+    e["average"] = nlohmann::ordered_json::object();
+    for (std::size_t k = 0; k < kmax; ++k) e["average"][top_key(k)] = reports[f].average[k];
+    e["per_stage"] = nlohmann::ordered_json::object();
+    for (std::size_t s = 0; s < names.size(); ++s) {
+      nlohmann::ordered_json st{{"queries", reports[f].queries_per_stage[s]}};
+      for (std::size_t k = 0; k < kmax; ++k) st[top_key(k)] = reports[f].hit_rate[k][s];
+      e["per_stage"][names[s]] = st;
+    }
+    j["folds"].push_back(e);
+  }
+  // Mean and spread over folds (a stage counts in the folds where it has queries).
+  nlohmann::ordered_json mean_stage = nlohmann::ordered_json::object(), mean_avg = nlohmann::ordered_json::object();
+  for (std::size_t s = 0; s < names.size(); ++s) {
+    nlohmann::ordered_json st;
+    for (std::size_t k = 0; k < kmax; ++k) {
+      std::vector<double> v;
+      for (const auto& r : reports)
+        if (r.queries_per_stage[s] > 0) v.push_back(r.hit_rate[k][s]);
+      const Stat x = stat_of(v);
+      st[top_key(k)] = x.mean;
+      st[top_key(k) + "_sd"] = x.sd;
+      st["folds"] = x.n;
+    }
+    mean_stage[names[s]] = st;
+  }
+  for (std::size_t k = 0; k < kmax; ++k) {
+    std::vector<double> v;
+    for (const auto& r : reports) v.push_back(r.average[k]);
+    const Stat x = stat_of(v);
+    mean_avg[top_key(k)] = x.mean;
+    mean_avg[top_key(k) + "_sd"] = x.sd;
+  }
+  j["mean"] = {{"per_stage", mean_stage}, {"average", mean_avg}};
+  // Pooled over every query of every fold.
+  const Pooled p = pool(reports);
+  nlohmann::ordered_json pooled_stage = nlohmann::ordered_json::object(), pooled_avg = nlohmann::ordered_json::object();
+  for (std::size_t s = 0; s < names.size(); ++s) {
+    nlohmann::ordered_json st{{"queries", p.queries[s]}};
+    for (std::size_t k = 0; k < kmax; ++k)
+      st[top_key(k)] = p.queries[s] ? static_cast<double>(p.hits[k][s]) / static_cast<double>(p.queries[s]) : 0.0;
+    pooled_stage[names[s]] = st;
+  }
+  for (std::size_t k = 0; k < kmax; ++k) pooled_avg[top_key(k)] = pooled_average(p, k);
+  j["pooled"] = {{"per_stage", pooled_stage}, {"average", pooled_avg}};
+  // Per subject: each is a test subject in exactly one fold.
+  nlohmann::ordered_json per_subject = nlohmann::ordered_json::object();
+  for (std::size_t f = 0; f < reports.size(); ++f) {
+    const auto& r = reports[f];
+    for (std::size_t u = 0; u < r.subjects.size(); ++u) {
+      nlohmann::ordered_json e{{"fold", f}};
+      for (std::size_t s = 0; s < names.size(); ++s) {
+        if (r.subject_queries[u][s] == 0) continue;
+        nlohmann::ordered_json st{{"queries", r.subject_queries[u][s]}};
+        for (std::size_t k = 0; k < kmax; ++k) st[top_key(k)] = r.subject_hits[k][u][s];
+        e[names[s]] = st;
+      }
+      per_subject[r.subjects[u]] = e;
+    }
+  }
+  j["per_subject"] = per_subject;
+  return j;
+}
+
+std::string CrossValidation::to_markdown() const {
+  const nlohmann::ordered_json j = summary();
+  const auto& names = reports[0].stage_names;
+  const std::size_t kmax = reports[0].hit_rate.size();
+  std::size_t subjects = 0;
+  for (const auto& f : fold_subjects) subjects += f.size();
+  std::ostringstream os;
+  os << std::fixed << std::setprecision(1);
+  os << "# Retrieval Top@k, " << reports.size() << "-fold cross-validation by subject\n\n"
+     << subjects << " subjects in " << reports.size()
+     << " folds; each fold's subjects are the queries against a retriever and database trained on all the others. "
+        "Mean +- sd over folds, and pooled over every query.\n\n| stage | queries |";
+  for (std::size_t k = 0; k < kmax; ++k) os << " Top@" << k + 1 << " mean +- sd (%) |";
+  for (std::size_t k = 0; k < kmax; ++k) os << " Top@" << k + 1 << " pooled (%) |";
+  os << "\n|---|---:|";
+  for (std::size_t k = 0; k < 2 * kmax; ++k) os << "---:|";
+  os << "\n";
+  auto cells = [&](const nlohmann::ordered_json& mean, const nlohmann::ordered_json& pooled) {
+    for (std::size_t k = 0; k < kmax; ++k)
+      os << " " << 100.0 * mean[top_key(k)].get<double>() << " +- " << 100.0 * mean[top_key(k) + "_sd"].get<double>() << " |";
+    for (std::size_t k = 0; k < kmax; ++k) os << " " << 100.0 * pooled[top_key(k)].get<double>() << " |";
+  };
+  for (const auto& name : names) {
+    os << "| " << name << " | " << j["pooled"]["per_stage"][name]["queries"].get<std::int64_t>() << " |";
+    cells(j["mean"]["per_stage"][name], j["pooled"]["per_stage"][name]);
+    os << "\n";
+  }
+  os << "| **average** | |";
+  cells(j["mean"]["average"], j["pooled"]["average"]);
+  os << "\n\n## Folds\n\n| fold | test subjects |";
+  for (std::size_t k = 0; k < kmax; ++k) os << " Top@" << k + 1 << " (%) |";
+  os << " worst stage (Top@1 %) |\n|---:|---|";
+  for (std::size_t k = 0; k < kmax; ++k) os << "---:|";
+  os << "---|\n";
+  for (std::size_t f = 0; f < reports.size(); ++f) {
+    const auto& r = reports[f];
+    os << "| " << f << " | ";
+    for (std::size_t i = 0; i < fold_subjects[f].size(); ++i) os << (i ? ", " : "") << fold_subjects[f][i];
+    os << " |";
+    for (std::size_t k = 0; k < kmax; ++k) os << " " << 100.0 * r.average[k] << " |";
+    std::size_t worst = names.size();
+    for (std::size_t s = 0; s < names.size(); ++s)
+      if (r.queries_per_stage[s] > 0 && (worst == names.size() || r.hit_rate[0][s] < r.hit_rate[0][worst])) worst = s;
+    if (worst < names.size()) os << " " << names[worst] << " (" << 100.0 * r.hit_rate[0][worst] << ")";
+    os << " |\n";
+  }
+  os << "\n## Top-1 per subject (hits / queries)\n\n| subject | fold |";
+  for (std::size_t s = 0; s < names.size(); ++s) os << " " << s + 1 << " |";
+  os << "\n|---|---:|";
+  for (std::size_t s = 0; s < names.size(); ++s) os << "---:|";
+  os << "\n";
+  for (const auto& [subject, e] : j["per_subject"].items()) {
+    os << "| " << subject << " | " << e["fold"].get<std::size_t>() << " |";
+    for (const auto& name : names)
+      if (e.contains(name))
+        os << " " << e[name]["top1"].get<std::int64_t>() << "/" << e[name]["queries"].get<std::int64_t>() << " |";
+      else
+        os << " |";
+    os << "\n";
+  }
+  os << "\nStage columns: ";
+  for (std::size_t s = 0; s < names.size(); ++s) os << (s ? ", " : "") << s + 1 << " " << names[s];
+  os << ".\n";
+  return os.str();
+}
+
+CrossValidation run_cross_validate(const CrossValidateRequest& r) {
+  const std::vector<std::string> subjects = dataset::demo_subjects(r.demos_dir);
+  CrossValidation cv;
+  cv.fold_subjects = subject_folds(subjects, r.folds);
+  RAGRUSS_CHECK(r.k >= 1, "k: " << r.k << " must be at least 1");
+  RAGRUSS_CHECK(fs::exists(r.features_file), r.features_file.string() << ": features file not found");
+  ensure_output_dir(r.out_dir);
+
+  // What the folds were made with; a rerun into the same folder must match it, or its finished
+  // retrievers would be taken for this recipe's.
+  nlohmann::ordered_json plan;
+  plan["format"] = "ragruss.cross_validation_plan";
+  plan["demos"] = fs::absolute(r.demos_dir).lexically_normal().string();
+  plan["features"] = fs::absolute(r.features_file).lexically_normal().string();
+  plan["features_sha256"] = sha256_file(r.features_file);
+  plan["recipe"] = r.recipe_file.string();
+  plan["recipe_sets"] = r.recipe_sets;
+  plan["folds"] = cv.fold_subjects;
+  plan["k"] = r.k;
+  plan["retriever"] = YAML::Dump(config::to_yaml(r.options));
+  const fs::path plan_file = r.out_dir / "plan.json";
+  if (fs::exists(plan_file)) {
+    const auto old = nlohmann::ordered_json::parse(read_text_file(plan_file), nullptr, false);
+    RAGRUSS_CHECK(old == plan, plan_file.string() << ": this folder holds folds of other inputs or options; "
+                                                     "delete it to start over, or choose another --out");
+  } else {
+    write_file_atomic(plan_file, plan.dump(2) + "\n");
+  }
+
+  train::ProcessGroup group(train::DistributedEnv{}, train::ProcessGroupOptions{});
+  for (std::size_t f = 0; f < cv.fold_subjects.size(); ++f) {
+    const fs::path dir = r.out_dir / ("fold_" + std::to_string(f));
+    std::string list;
+    for (const auto& s : cv.fold_subjects[f]) list += (list.empty() ? "" : ",") + s;
+    RAGRUSS_LOG(info, "cross-validate: fold " << f + 1 << " of " << cv.fold_subjects.size() << ": test subjects " << list);
+    dataset::RunOptions d;
+    d.demos_dir = r.demos_dir;
+    d.recipe_file = r.recipe_file;
+    d.recipe_sets = r.recipe_sets;
+    d.recipe_sets.push_back("split.train_subjects=[]");
+    d.recipe_sets.push_back("split.test_subjects=[" + list + "]");
+    d.out_dir = dir / "dataset";
+    d.retriever_only = true;
+    d.threads = r.threads;
+    if (!fs::exists(d.out_dir / "manifest.json")) dataset::run_dataset(d);
+
+    TrainRetrieverRequest t;
+    t.dataset_dir = d.out_dir;
+    t.features_file = r.features_file;
+    t.out_dir = dir / "retriever";
+    t.options = r.options;
+    t.workflow_file = r.workflow_file;
+    run_train_retriever(t, group);
+
+    EvalTopkRequest e;
+    e.retriever_dir = t.out_dir;
+    e.dataset_dir = d.out_dir;
+    e.features_file = r.features_file;
+    e.out_dir = dir / "topk";
+    e.k = r.k;
+    e.workflow_file = r.workflow_file;
+    cv.reports.push_back(run_eval_topk(e));
+    RAGRUSS_LOG(info, "cross-validate: fold " << f + 1 << ": Top@1 " << 100.0 * cv.reports.back().average[0] << " %");
+  }
+  write_file_atomic(r.out_dir / "summary.json", cv.summary().dump(2) + "\n");
+  write_file_atomic(r.out_dir / "summary.md", cv.to_markdown());
+  return cv;
+}
+
+}  // namespace ragruss::rag
