@@ -24,7 +24,9 @@ void setup(ragruss::app::Command& cmd) {
       "(stage of [I_t, I_t-D, previous stage]), position_weight on each frame's offset from its subject's\n"
       "stage boundaries, displacement_weight on the probe's move between the two frames, shape_weight\n"
       "on the lumen's shape in the frame (frames.h5 lumen_elongation, lumen_gap_mm); init=DIR\n"
-      "fine-tunes an existing encoder folder. make demo runs it on its own synthetic cohort (scripts/demo.sh).");
+      "fine-tunes an existing encoder folder, and init_patch_size=P retrains it on a P px patch grid (its patch\n"
+      "embedding resized, its position embeddings interpolated). make demo runs it on its own synthetic cohort\n"
+      "(scripts/demo.sh).");
   cmd.run = [&cmd] {
     auto o = cmd.options<ragruss::features::PretrainEncoderOptions>();
     if (cmd.app->count("--seed")) o.seed = cmd.common.seed;
