@@ -232,6 +232,30 @@ TEST(PretrainEncoder, AugmentationIsSeededAndChangesTraining) {
   EXPECT_NE(bytes("a"), bytes("plain"));  // the augmentations reach the training images
 }
 
+TEST(PretrainEncoder, DepthGainAugmentationAddsALinearRampToEchoesOnly) {
+  PretrainEncoderOptions o;
+  o.augment_flip = false;
+  o.augment_shift_px = 0;
+  o.augment_gain = 0.0;
+  o.augment_depth_gain = 40.0;
+  double steepest = 0;
+  for (std::uint64_t seed = 0; seed < 8; ++seed) {
+    // Echoes of 100 everywhere but a black (anechoic) square.
+    std::vector<std::uint8_t> img(224 * 224, 100);
+    for (int r = 100; r < 120; ++r)
+      for (int c = 100; c < 120; ++c) img[r * 224 + c] = 0;
+    augment_frame(img.data(), 224, 224, o, Rng(seed));
+    const double top = img[0], bottom = img[223 * 224], ramp = bottom - top;
+    EXPECT_LE(std::abs(ramp), 40.0 + 1.0) << "seed " << seed;
+    EXPECT_NEAR(top + bottom, 200.0, 1.0) << "seed " << seed;  // centred on the image's middle row
+    for (int r = 0; r < 224; r += 37)
+      EXPECT_NEAR(img[r * 224 + 5], top + ramp * r / 223.0, 1.0) << "seed " << seed << " row " << r;  // linear, the same across a row
+    EXPECT_EQ(img[110 * 224 + 110], 0) << "black stays black";
+    steepest = std::max(steepest, std::abs(ramp));
+  }
+  EXPECT_GT(steepest, 10.0);  // the ramp is drawn, not zero
+}
+
 TEST(PretrainEncoder, ScaleAugmentationZoomsAboutTheFootprintCentre) {
   // A bright disc of radius 20 px centred at row 100, column 112: zoomed by z about (row 0, column
   // 112), its area grows by z^2 and its centroid row by z, so (row + 0.5) / radius stays 100.5 / 20.

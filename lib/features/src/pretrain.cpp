@@ -325,7 +325,8 @@ void augment_frame(std::uint8_t* d, std::int64_t h, std::int64_t w, const Pretra
   const double gain = o.augment_gain > 0 ? rng.uniform(1.0 - o.augment_gain, 1.0 + o.augment_gain) : 1.0;
   // Drawn last, and only when on, so runs without it keep their streams.
   const double zoom = o.augment_scale > 0 ? rng.uniform(1.0 - o.augment_scale, 1.0 + o.augment_scale) : 1.0;
-  if (!flip && dy == 0 && dx == 0 && gain == 1.0 && zoom == 1.0) return;
+  const double ramp = o.augment_depth_gain > 0 ? rng.uniform(-o.augment_depth_gain, o.augment_depth_gain) : 0.0;
+  if (!flip && dy == 0 && dx == 0 && gain == 1.0 && zoom == 1.0 && ramp == 0.0) return;
   const std::vector<std::uint8_t> src(d, d + h * w);
   const std::uint8_t* s = src.data();
   // Zoom about the footprint centre (row 0, middle column), as a larger or smaller neck would
@@ -341,7 +342,10 @@ void augment_frame(std::uint8_t* d, std::int64_t h, std::int64_t w, const Pretra
       const auto y0 = static_cast<std::int64_t>(std::floor(fy)), x0 = static_cast<std::int64_t>(std::floor(fx));
       const double ay = fy - static_cast<double>(y0), ax = fx - static_cast<double>(x0);
       const double v = (1 - ay) * ((1 - ax) * at(y0, x0) + ax * at(y0, x0 + 1)) + ay * ((1 - ax) * at(y0 + 1, x0) + ax * at(y0 + 1, x0 + 1));
-      d[y * w + x] = static_cast<std::uint8_t>(std::min(255.0, v * gain + 0.5));
+      // The depth ramp brightens or darkens echoes linearly from the skin (-ramp / 2) to the
+      // bottom row (+ramp / 2), as another attenuation or TGC slope would; black stays black.
+      const double r = v > 0 ? ramp * (static_cast<double>(y) / static_cast<double>(std::max<std::int64_t>(1, h - 1)) - 0.5) : 0.0;
+      d[y * w + x] = static_cast<std::uint8_t>(std::clamp(v * gain + r + 0.5, 0.0, 255.0));
     }
 }
 

@@ -68,6 +68,10 @@ struct PretrainEncoderOptions {
   // depth stop standing in for position along the vessel (the bulb dilates the lumen near the
   // bifurcation by a subject-specific amount). 0 = off.
   double augment_scale = 0.0;     // z in [0, 0.5)
+  // A brightness ramp with depth, U(-r, r) grey levels from the skin to the bottom row (centred),
+  // added to echoes (not to black): the residual attenuation after TGC differs between subjects
+  // (about 9 dB, some 38 grey levels, over the phantom's attenuation range). 0 = off.
+  double augment_depth_gain = 0.0;  // r in [0, 255]
   int probe_frames = 3000;        // frames (windows) per split for the linear probes (0 = all), >= 0
   int probe_steps = 300;          // full-batch optimiser steps of the linear probe, >= 1
   std::uint64_t seed = 0;         // weights, frame sampling, batch order
@@ -98,6 +102,7 @@ struct PretrainEncoderOptions {
     v("augment_shift_px", augment_shift_px, config::between(0, 112));
     v("augment_gain", augment_gain, config::Range{0.0, 1.0, false, true});
     v("augment_scale", augment_scale, config::Range{0.0, 0.5, false, true});
+    v("augment_depth_gain", augment_depth_gain, config::Range{0.0, 255.0});
     v("probe_frames", probe_frames, config::non_negative());
     v("probe_steps", probe_steps, config::between(1, 1 << 20));
     v("seed", seed);
