@@ -28,6 +28,7 @@ augment_flip: true         # mirror left-right at random (both frames of a windo
 augment_shift_px: 16       # random shift up to +-16 px per axis
 augment_gain: 0.2          # intensity x U(0.8, 1.2)
 augment_scale: 0.0         # zoom about the footprint centre by U(1 - z, 1 + z) (0 = off)
+augment_depth_gain: 0.0    # brightness ramp with depth, U(-r, r) grey levels skin to bottom (0 = off)
 probe_frames: 3000         # linear-probe frames (and windows) per split (0 = all)
 probe_steps: 300
 seed: 0

@@ -70,7 +70,7 @@ struct PretrainEncoderOptions {
   double augment_scale = 0.0;     // z in [0, 0.5)
   // A brightness ramp with depth, U(-r, r) grey levels from the skin to the bottom row (centred),
   // added to echoes (not to black): the residual attenuation after TGC differs between subjects
-  // (about 9 dB, some 38 grey levels, over the phantom's attenuation range). 0 = off.
+  // (about 9 dB, some 40 grey levels at the bottom row, over the phantom's attenuation range). 0 = off.
   double augment_depth_gain = 0.0;  // r in [0, 255]
   int probe_frames = 3000;        // frames (windows) per split for the linear probes (0 = all), >= 0
   int probe_steps = 300;          // full-batch optimiser steps of the linear probe, >= 1
