@@ -232,11 +232,17 @@ TEST(PretrainEncoder, AugmentationIsSeededAndChangesTraining) {
   EXPECT_NE(bytes("a"), bytes("plain"));  // the augmentations reach the training images
 }
 
-TEST(PretrainEncoder, DepthGainAugmentationAddsALinearRampToEchoesOnly) {
+// Options with the default augmentations (mirror, shift, gain) off, so one other can be checked alone.
+PretrainEncoderOptions no_default_augmentation() {
   PretrainEncoderOptions o;
   o.augment_flip = false;
   o.augment_shift_px = 0;
   o.augment_gain = 0.0;
+  return o;
+}
+
+TEST(PretrainEncoder, DepthGainAugmentationAddsALinearRampToEchoesOnly) {
+  PretrainEncoderOptions o = no_default_augmentation();
   o.augment_depth_gain = 40.0;
   double steepest = 0;
   for (std::uint64_t seed = 0; seed < 8; ++seed) {
@@ -259,10 +265,7 @@ TEST(PretrainEncoder, DepthGainAugmentationAddsALinearRampToEchoesOnly) {
 TEST(PretrainEncoder, ScaleAugmentationZoomsAboutTheFootprintCentre) {
   // A bright disc of radius 20 px centred at row 100, column 112: zoomed by z about (row 0, column
   // 112), its area grows by z^2 and its centroid row by z, so (row + 0.5) / radius stays 100.5 / 20.
-  PretrainEncoderOptions o;
-  o.augment_flip = false;
-  o.augment_shift_px = 0;
-  o.augment_gain = 0.0;
+  PretrainEncoderOptions o = no_default_augmentation();
   o.augment_scale = 0.2;
   double smallest = 1e9, largest = 0;
   for (std::uint64_t seed = 0; seed < 8; ++seed) {
