@@ -248,16 +248,16 @@ DatasetCounts run_dataset(const RunOptions& o) {
     b_counts[s].assign(stages, 0);
     a_counts[s].assign(stages, 0);
   }
+  // A retriever-only folder writes no B / C, so only their counts are taken.
   for (std::size_t i = 0; i < idx.frames.size(); ++i) {
-    auto s = make_b_sample(idx, static_cast<std::int64_t>(i), recipe, seed);
-    const std::string split = s["split"];
+    const std::string split = split_name(idx.subject_split[idx.frames[i].subject]);
     ++b_counts[split][idx.frames[i].record.stage - 1];
-    b[split].push_back(std::move(s));
+    if (!o.retriever_only) b[split].push_back(make_b_sample(idx, static_cast<std::int64_t>(i), recipe, seed));
   }
   for (Split split : {Split::train, Split::test}) {
     const auto& entries = split == Split::train ? idx.train : idx.test;
     for (std::size_t e = 0; e < entries.size(); ++e) {
-      c[split_name(split)].push_back(make_c_sample(idx, split, e, recipe, wf, seed));
+      if (!o.retriever_only) c[split_name(split)].push_back(make_c_sample(idx, split, e, recipe, wf, seed));
       ++a_counts[split_name(split)][entries[e].stage - 1];
     }
   }
