@@ -34,6 +34,24 @@ CLI::Option* Command::add_seed(std::uint64_t default_seed, const std::string& he
   return app->add_option("--seed", common.seed, help)->capture_default_str();
 }
 
+void ExtraTrainingArgs::add_to(CLI::App* app) {
+  app->add_option("--extra-dataset", datasets,
+                  "another dataset folder whose training split the retriever also trains on and its database holds "
+                  "(repeatable; e.g. the encoder's cohort, runs/demo/encoder_cohort/dataset)")
+      ->check(CLI::ExistingDirectory);
+  app->add_option("--extra-features", features,
+                  "features.h5 of each --extra-dataset, in the same order, from the same encoder")
+      ->check(CLI::ExistingFile);
+}
+
+std::vector<std::pair<std::string, std::string>> ExtraTrainingArgs::pairs() const {
+  RAGRUSS_CHECK(datasets.size() == features.size(), "--extra-dataset given " << datasets.size() << " times but --extra-features "
+                                                                               << features.size() << " times: give one features file per dataset");
+  std::vector<std::pair<std::string, std::string>> out;
+  for (std::size_t i = 0; i < datasets.size(); ++i) out.emplace_back(datasets[i], features[i]);
+  return out;
+}
+
 config::Document Command::document() const {
   config::Document doc =
       common.config_file.empty() ? config::empty_document() : config::load_file(resolve_path(common.config_file));

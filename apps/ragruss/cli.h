@@ -16,6 +16,7 @@
 #include <cstdint>
 #include <functional>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include "ragruss/core/config.h"
@@ -52,6 +53,15 @@ struct Command {
     config::read(doc, value);
     return value;
   }
+};
+
+// --extra-dataset DIR / --extra-features FILE, repeatable and paired in order: training splits of
+// further datasets for the retriever (train-retriever, cross-validate).
+struct ExtraTrainingArgs {
+  std::vector<std::string> datasets, features;
+  void add_to(CLI::App* app);
+  // (dataset, features) pairs; throws Error when the two lists differ in length.
+  std::vector<std::pair<std::string, std::string>> pairs() const;
 };
 
 using SetupFn = void (*)(Command&);

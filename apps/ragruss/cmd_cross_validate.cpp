@@ -15,6 +15,7 @@ struct Args {
   std::vector<std::string> recipe_sets;
   int folds = 8;
   int k = 2;
+  ragruss::app::ExtraTrainingArgs extra;
 };
 
 void setup(ragruss::app::Command& cmd) {
@@ -31,6 +32,7 @@ void setup(ragruss::app::Command& cmd) {
       ->capture_default_str();
   cmd.app->add_option("-k,--top-k", args.k, "report Top@1 .. Top@k")->capture_default_str()->check(CLI::PositiveNumber);
   cmd.app->add_option("--workflow", args.workflow, "workflow file (default: configs/workflow/carotid.yaml)");
+  args.extra.add_to(cmd.app);
   cmd.add_out("output folder: summary.md, summary.json, plan.json, fold_<f>/{dataset,retriever,topk}/");
   cmd.add_seed(0, "the retrievers' seed (overrides the config's)");
   cmd.app->footer(
@@ -49,6 +51,7 @@ void setup(ragruss::app::Command& cmd) {
     r.folds = args.folds;
     r.k = args.k;
     r.workflow_file = args.workflow;
+    for (const auto& [d, f] : args.extra.pairs()) r.extra.push_back({d, f});
     r.threads = cmd.common.threads;
     r.options = cmd.options<ragruss::rag::RetrieverTrainOptions>();
     if (cmd.app->count("--seed")) r.options.seed = cmd.common.seed;
@@ -62,6 +65,10 @@ void setup(ragruss::app::Command& cmd) {
     manifest.write_config(cfg);
     const auto cv = ragruss::rag::run_cross_validate(r);
     manifest.add_input(args.features);
+    for (const auto& x : r.extra) {
+      manifest.add_input(x.dataset_dir / "a.h5");
+      manifest.add_input(x.features_file);
+    }
     manifest.add_input(std::filesystem::path(args.demos) / "manifest.json");
     manifest.add_output(r.out_dir / "summary.json");
     manifest.add_output(r.out_dir / "summary.md");

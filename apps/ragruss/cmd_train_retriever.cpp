@@ -13,6 +13,7 @@ namespace {
 
 struct Args {
   std::string dataset, features, workflow;
+  ragruss::app::ExtraTrainingArgs extra;
 };
 
 void setup(ragruss::app::Command& cmd) {
@@ -20,6 +21,7 @@ void setup(ragruss::app::Command& cmd) {
   cmd.app->add_option("--dataset", args.dataset, "dataset folder (a.h5, frames.h5)")->required()->check(CLI::ExistingDirectory);
   cmd.app->add_option("--features", args.features, "features.h5 from ragruss features")->required()->check(CLI::ExistingFile);
   cmd.app->add_option("--workflow", args.workflow, "workflow file (default: configs/workflow/carotid.yaml)");
+  args.extra.add_to(cmd.app);
   cmd.add_out("output folder: retriever.safetensors, retriever.yaml, database/, metrics.jsonl, checkpoint/");
   cmd.add_seed(0, "batch order, triplet choice, initial weights (overrides the config's seed)");
   cmd.app->footer(
@@ -31,6 +33,7 @@ void setup(ragruss::app::Command& cmd) {
     r.features_file = args.features;
     r.out_dir = cmd.common.out;
     r.workflow_file = args.workflow;
+    for (const auto& [d, f] : args.extra.pairs()) r.extra.push_back({d, f});
     r.options = cmd.options<ragruss::rag::RetrieverTrainOptions>();
     if (cmd.app->count("--seed")) r.options.seed = cmd.common.seed;
     ragruss::train::ProcessGroupOptions pg;
@@ -46,6 +49,10 @@ void setup(ragruss::app::Command& cmd) {
     if (!main_rank) return;
     manifest->add_input(std::filesystem::path(args.dataset) / "a.h5");
     manifest->add_input(args.features);
+    for (const auto& x : r.extra) {
+      manifest->add_input(x.dataset_dir / "a.h5");
+      manifest->add_input(x.features_file);
+    }
     manifest->add_output(r.out_dir / "retriever.safetensors");
     manifest->add_output(r.out_dir / "retriever.yaml");
     manifest->add_output(r.out_dir / "database");

@@ -235,6 +235,14 @@ CrossValidation run_cross_validate(const CrossValidateRequest& r) {
   plan["demos"] = fs::absolute(r.demos_dir).lexically_normal().string();
   plan["features"] = fs::absolute(r.features_file).lexically_normal().string();
   plan["features_sha256"] = sha256_file(r.features_file);
+  nlohmann::ordered_json extra = nlohmann::ordered_json::array();
+  for (const auto& x : r.extra) {
+    RAGRUSS_CHECK(fs::exists(x.features_file), x.features_file.string() << ": features file not found");
+    extra.push_back({{"dataset", fs::absolute(x.dataset_dir).lexically_normal().string()},
+                     {"features", fs::absolute(x.features_file).lexically_normal().string()},
+                     {"features_sha256", sha256_file(x.features_file)}});
+  }
+  if (!r.extra.empty()) plan["extra_training"] = extra;
   plan["recipe"] = r.recipe_file.string();
   plan["recipe_sets"] = r.recipe_sets;
   plan["folds"] = cv.fold_subjects;
@@ -269,6 +277,7 @@ CrossValidation run_cross_validate(const CrossValidateRequest& r) {
     TrainRetrieverRequest t;
     t.dataset_dir = d.out_dir;
     t.features_file = r.features_file;
+    t.extra = r.extra;
     t.out_dir = dir / "retriever";
     t.options = r.options;
     t.workflow_file = r.workflow_file;

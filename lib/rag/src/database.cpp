@@ -220,6 +220,7 @@ void ContextDatabase::save(const fs::path& dir) const {
     nlohmann::json j{{"id", it.id},           {"subject", it.subject},       {"frame_first", it.frame_first},
                      {"frame_last", it.frame_last}, {"prev_stage", it.prev_stage}, {"stage", it.stage},
                      {"qa", it.qa}};
+    if (!it.source.empty()) j["source"] = it.source;
     lines += j.dump() + "\n";
   }
   write_file_atomic(dir / "items.jsonl", lines);
@@ -258,6 +259,7 @@ ContextDatabase ContextDatabase::load(const fs::path& dir) {
         it.prev_stage = j.at("prev_stage").get<int>();
         it.stage = j.at("stage").get<int>();
         it.qa = j.value("qa", nlohmann::json::array());
+        it.source = j.value("source", std::string());
         items.push_back(std::move(it));
       } catch (const nlohmann::json::exception& e) {
         throw Error("items.jsonl: line " + std::to_string(line_no) + ": " + e.what());

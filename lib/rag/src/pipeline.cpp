@@ -88,6 +88,7 @@ RetrieverSplits load_retriever_splits(const fs::path& dataset_dir, const fs::pat
     for (int i = 1; i <= wf.stage_count(); ++i) wf_names.push_back(wf.stage(i).name);
     RAGRUSS_CHECK(s.stage_names == wf_names, a_path.string() << ": stage_names differ from the workflow's stages");
     const auto subjects = a.attribute_strings("/", "subjects");
+    s.subjects = subjects;
     // The frame count: recorded in a.h5 (a retriever-only fold has no frame store), or the store's.
     const std::int64_t store_frames =
         a.has_attribute("/", "frames")
@@ -112,10 +113,42 @@ RetrieverSplits load_retriever_splits(const fs::path& dataset_dir, const fs::pat
   });
 }
 
+void append_training_split(RetrieverSplits& into, const RetrieverSplits& extra, const std::string& source) {
+  RAGRUSS_CHECK(extra.train.size() > 0, source << "/a.h5: the training split is empty");
+  RAGRUSS_CHECK(extra.stage_names == into.stage_names, source << "/a.h5: stage_names differ from the main dataset's");
+  RAGRUSS_CHECK(extra.features_encoder_id == into.features_encoder_id,
+                source << ": its features come from another encoder than the main dataset's (encoder_id "
+                       << extra.features_encoder_id << " against " << into.features_encoder_id << ")");
+  auto& t = into.train;
+  const auto& e = extra.train;
+  RAGRUSS_CHECK(e.inputs.size(1) == t.inputs.size(1),
+                source << ": retriever input width " << e.inputs.size(1) << " differs from the main dataset's " << t.inputs.size(1));
+  RAGRUSS_CHECK(e.triplets.size(1) == t.triplets.size(1),
+                source << "/a.h5: " << e.triplets.size(1) << " triplets per entry, the main dataset has " << t.triplets.size(1));
+  const std::int64_t row0 = t.size();
+  const auto subject0 = static_cast<std::int64_t>(into.subjects.size());
+  t.inputs = torch::cat({t.inputs, e.inputs});
+  t.stages = torch::cat({t.stages, e.stages});
+  t.subjects = torch::cat({t.subjects, e.subjects + subject0});
+  t.triplets = torch::cat({t.triplets, e.triplets + row0});
+  for (const auto& name : extra.subjects) into.subjects.push_back(source + "/" + name);
+  for (auto it : extra.train_items) {
+    it.source = source;
+    it.subject = source + "/" + it.subject;
+    into.train_items.push_back(std::move(it));
+  }
+}
+
 RetrieverTrainResult run_train_retriever(const TrainRetrieverRequest& r, train::ProcessGroup& group) {
   const auto wf = load_workflow(r.workflow_file);
   auto splits = load_retriever_splits(r.dataset_dir, r.features_file, wf);
   RAGRUSS_CHECK(splits.train.size() > 0, r.dataset_dir.string() << "/a.h5: the training split is empty");
+  for (const auto& x : r.extra) {
+    const auto extra = load_retriever_splits(x.dataset_dir, x.features_file, wf);
+    RAGRUSS_CHECK(!fs::equivalent(x.dataset_dir, r.dataset_dir),
+                  x.dataset_dir.string() << ": an extra training dataset must be another dataset than --dataset");
+    append_training_split(splits, extra, x.dataset_dir.string());
+  }
   const RetrieverData* val = splits.test.size() > 0 ? &splits.test : nullptr;
   auto result = train_retriever(r.options, splits.train, val, r.out_dir, group);
   if (group.env().is_main()) {

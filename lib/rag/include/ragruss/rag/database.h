@@ -30,6 +30,7 @@ inline constexpr int kDatabaseFormatVersion = 1;
 
 struct ContextItem {
   std::string id;            // dataset A entry id
+  std::string source;        // dataset folder of an extra training set; empty = the retriever's own dataset
   std::string subject;       // subject the context comes from
   std::string frame_first;   // frame id of I_t-D
   std::string frame_last;    // frame id of I_t

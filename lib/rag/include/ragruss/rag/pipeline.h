@@ -18,6 +18,7 @@ struct RetrieverSplits {
   RetrieverData train, test;
   std::vector<ContextItem> train_items, test_items;
   std::vector<std::string> stage_names;
+  std::vector<std::string> subjects;  // a.h5's subject names; RetrieverData::subjects index them
   std::string features_encoder_id;
 };
 
@@ -26,13 +27,28 @@ struct RetrieverSplits {
 RetrieverSplits load_retriever_splits(const std::filesystem::path& dataset_dir, const std::filesystem::path& features_file,
                                       const workflow::Workflow& wf);
 
+// A further dataset whose training split joins the retriever's training data and its database: more
+// subjects to learn the stage boundaries from (e.g. the encoder's pretraining cohort, whose subjects
+// are none of the experiment's). Its features must come from the same encoder.
+struct ExtraTrainingData {
+  std::filesystem::path dataset_dir, features_file;
+};
+
+// Appends `extra`'s training split to `into`'s: rows, triplets (offset to the new rows), subjects
+// (numbered after into's) and context items (source = `source`, subject "<source>/<name>"), so that
+// every triplet still pairs rows of one dataset and no two datasets' subjects share an index.
+// Throws Error when the stage names, input widths, triplets per entry or encoders differ.
+void append_training_split(RetrieverSplits& into, const RetrieverSplits& extra, const std::string& source);
+
 struct TrainRetrieverRequest {
   std::filesystem::path dataset_dir, features_file, out_dir;
+  std::vector<ExtraTrainingData> extra;  // training splits added to dataset_dir's (the test split stays its own)
   RetrieverTrainOptions options;
   std::filesystem::path workflow_file;  // empty = the shipped carotid workflow
 };
 // Trains (resuming when out_dir/checkpoint holds a run) and writes out_dir/database/ (the training
-// entries' embeddings and context items) plus retriever weights; returns the result.
+// entries' embeddings and context items, those of the extra datasets included) plus retriever
+// weights; returns the result.
 RetrieverTrainResult run_train_retriever(const TrainRetrieverRequest& request, train::ProcessGroup& group);
 
 struct EvalTopkRequest {
