@@ -3,6 +3,8 @@
 #include <gtest/gtest.h>
 
 #include <algorithm>
+#include <fstream>
+#include <iterator>
 #include <map>
 #include <nlohmann/json.hpp>
 #include <sstream>
@@ -156,6 +158,67 @@ TEST(PipelineEndToEnd, FastPhantomsToTopkTable) {
     EXPECT_NE(too_many.exit_code, 0);
     EXPECT_NE(too_many.output.find("folds: 5 needs 2 to 4"), std::string::npos) << too_many.output;
     EXPECT_FALSE(fs::exists(tmp / "cv5/summary.json"));
+  }
+
+  // An extra training dataset (three more fast phantoms, two of them training subjects; features from
+  // the same encoder): its training windows join the retriever's training data and its database.
+  {
+    must("phantom --preset fast --subjects 3 --seed 2 --out " + d + "/ph2");
+    must("demos --subjects " + d + "/ph2 --out " + d + "/demos2");
+    must("dataset --demos " + d + "/demos2 --recipe datasets/carotid.yaml --out " + d +
+         "/ds2 --set split.train_count=2 --set split.test_count=1");
+    must("features --dataset " + d + "/ds2 --encoder " + d + "/enc --config configs/features/default.yaml --out " + d +
+         "/feat2/features.h5");
+    const std::string extra = " --extra-dataset " + d + "/ds2 --extra-features " + d + "/feat2/features.h5";
+    must(train_args + extra + " --out " + d + "/ret_extra");
+    const auto windows = [&](const std::string& ds) {
+      return manifest(d + "/" + ds)["info"]["windows"]["train"].get<std::int64_t>();
+    };
+    std::istringstream items(read_text_file(tmp / "ret_extra/database/items.jsonl"));
+    std::int64_t rows = 0, from_extra = 0;
+    for (std::string line; std::getline(items, line); ++rows) {
+      const auto j = nlohmann::json::parse(line);
+      if (!j.contains("source")) continue;
+      ++from_extra;
+      EXPECT_EQ(j["source"], d + "/ds2");
+      EXPECT_EQ(j["subject"].get<std::string>().rfind(d + "/ds2/", 0), 0u) << line;
+    }
+    EXPECT_EQ(rows, windows("ds") + windows("ds2"));
+    EXPECT_EQ(from_extra, windows("ds2"));
+    EXPECT_GT(from_extra, 0);
+    const auto inputs = manifest(d + "/ret_extra")["inputs"].dump();
+    EXPECT_NE(inputs.find("feat2/features.h5"), std::string::npos) << inputs;
+    must("eval-topk --retriever " + d + "/ret_extra --dataset " + d + "/ds --features " + d + "/feat/features.h5 --out " + d +
+         "/topk_extra");
+    // cross-validate passes the extra data to every fold and records it in its plan.
+    must("cross-validate --demos " + d + "/demos --features " + d + "/feat/features.h5" + extra +
+         " --config configs/train/retriever_tiny.yaml --set epochs=1 --set model.input_dim=144 --folds 2 --out " + d + "/cv_extra");
+    const auto plan = nlohmann::json::parse(read_text_file(tmp / "cv_extra/plan.json"));
+    ASSERT_EQ(plan["extra_training"].size(), 1u);
+    EXPECT_EQ(plan["extra_training"][0]["features_sha256"], sha256_file(tmp / "feat2/features.h5"));
+    std::ifstream db(tmp / "cv_extra/fold_0/retriever/database/items.jsonl");
+    EXPECT_NE(std::string(std::istreambuf_iterator<char>(db), {}).find("\"source\""), std::string::npos);
+
+    // Bad input: unpaired flags, features of another dataset or encoder, the main dataset again.
+    auto unpaired = run_ragruss(train_args + " --extra-dataset " + d + "/ds2 --out " + d + "/bad1");
+    EXPECT_NE(unpaired.exit_code, 0);
+    EXPECT_NE(unpaired.output.find("--extra-dataset given 1 times but --extra-features 0 times"), std::string::npos)
+        << unpaired.output;
+    auto wrong_frames = run_ragruss(train_args + " --extra-dataset " + d + "/ds2 --extra-features " + d +
+                                    "/feat/features.h5 --out " + d + "/bad2");
+    EXPECT_NE(wrong_frames.exit_code, 0);
+    EXPECT_NE(wrong_frames.output.find("run ragruss features on this dataset"), std::string::npos) << wrong_frames.output;
+    must("features --dataset " + d + "/ds2 --encoder " + d + "/enc_tuned --set encoder.shift_grid=1 --out " + d +
+         "/feat2_other/features.h5");
+    auto other_encoder = run_ragruss(train_args + " --extra-dataset " + d + "/ds2 --extra-features " + d +
+                                     "/feat2_other/features.h5 --out " + d + "/bad3");
+    EXPECT_NE(other_encoder.exit_code, 0);
+    EXPECT_NE(other_encoder.output.find("another encoder than the main dataset's"), std::string::npos) << other_encoder.output;
+    auto itself = run_ragruss(train_args + " --extra-dataset " + d + "/ds --extra-features " + d + "/feat/features.h5 --out " +
+                              d + "/bad4");
+    EXPECT_NE(itself.exit_code, 0);
+    EXPECT_NE(itself.output.find("must be another dataset than --dataset"), std::string::npos) << itself.output;
+    for (const char* bad : {"bad1", "bad2", "bad3", "bad4"}) EXPECT_FALSE(fs::exists(tmp / bad / "retriever.safetensors")) << bad;
   }
 
   // Bad input: k larger than the database, a features file of another dataset.
