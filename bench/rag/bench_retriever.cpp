@@ -1,7 +1,11 @@
 // Retriever speed: training triplets/s (the paper's ResMLP 1552 -> 256, batch 32) and top-2 query
-// latency against a database the size of the default dataset A (13,608 entries x 256).
+// latency against a database the size of the default dataset A (13,608 entries x 256) and of the
+// default with the encoder cohort's training split added (58,507 entries x 256, --extra-dataset).
 #include <benchmark/benchmark.h>
 #include <torch/torch.h>
+
+#include <initializer_list>
+#include <map>
 
 #include "ragruss/rag/database.h"
 #include "ragruss/rag/retriever.h"
@@ -35,19 +39,27 @@ BENCHMARK(BM_TrainStep)->Arg(1)->Arg(2)->Unit(benchmark::kMillisecond)->UseRealT
 //   OldGemv: the previous search (one query: at::mv over the fp32 rows; a batch: q x E^T; then
 //            torch::topk), 14 MB of fp32 read per query;
 //   Compact / Dense / Auto: ContextDatabase::search (exact; see database.h).
-// Arg = queries per call. One thread. `rescored` = rows scored exactly per query.
+// Args = (queries per call, database entries). One thread. `rescored` = rows scored exactly per query.
 // The Cold variants evict the caches (a 64 MB sweep, not timed) before every call, as happens when the
 // search runs between LLM steps.
 // Measured 2026-12-12 (AMD EPYC, 2 vCPUs, AVX2; load average 4.7, so CPU time is the figure), median
 // of 3, CPU time per call: OldGemv/1 1349 us, Compact/1 182 us (59 rows rescored); OldGemv/64
 // 18.85 ms, Compact/64 12.85 ms; Cold: OldGemv/1 1787 us, Auto/1 669 us.
-const ContextDatabase& default_database() {
-  static const ContextDatabase db = [] {
+// Measured 2026-12-17 (AMD EPYC, 2 vCPUs; load average 1.6: a 2-thread job beside it), median of 3,
+// CPU time per call, 13,608 / 58,507 entries: OldGemv/1 342 / 3375 us, Compact/1 74 / 452 us (59 / 70
+// rows rescored), Dense/1 1198 / 6053 us; per query at 64: Compact 100 / 499 us, Dense 98 / 452 us;
+// Cold: OldGemv/1 665 / 3773 us, Auto/1 253 / 725 us. The int8 copy outgrows the cache at 58,507
+// (15 MB), so the time grows 6x for 4.3x the rows; one query stays under 1 ms, warm or cold.
+constexpr std::int64_t kDefaultEntries = 13608, kWithCohortEntries = 58507;
+
+const ContextDatabase& database_of(std::int64_t n) {
+  static std::map<std::int64_t, ContextDatabase> built;
+  auto it = built.find(n);
+  if (it == built.end()) {
     torch::manual_seed(1);
-    const std::int64_t n = 13608, dim = 256;
-    return ContextDatabase(torch::randn({n, dim}), std::vector<ContextItem>(static_cast<std::size_t>(n)));
-  }();
-  return db;
+    it = built.emplace(n, ContextDatabase(torch::randn({n, 256}), std::vector<ContextItem>(static_cast<std::size_t>(n)))).first;
+  }
+  return it->second;
 }
 
 TopK old_gemv_search(const ContextDatabase& db, const at::Tensor& queries, int k) {
@@ -71,7 +83,7 @@ void evict_caches() {
 template <int Method, bool Cold>
 void BM_Top2(benchmark::State& state) {
   at::set_num_threads(1);
-  const auto& db = default_database();
+  const auto& db = database_of(state.range(1));
   torch::manual_seed(2);
   const auto q = torch::randn({state.range(0), db.dim()});
   SearchStats stats;
@@ -94,12 +106,18 @@ void BM_Top2(benchmark::State& state) {
 constexpr int kOld = -1;
 constexpr int kAuto = static_cast<int>(SearchMethod::kAuto), kCompact = static_cast<int>(SearchMethod::kCompact),
               kDense = static_cast<int>(SearchMethod::kDense);
-BENCHMARK_TEMPLATE(BM_Top2, kOld, false)->Name("Top2/OldGemv")->Arg(1)->Arg(8)->Arg(64)->Unit(benchmark::kMicrosecond)->UseRealTime();
-BENCHMARK_TEMPLATE(BM_Top2, kCompact, false)->Name("Top2/Compact")->Arg(1)->Arg(8)->Arg(64)->Unit(benchmark::kMicrosecond)->UseRealTime();
-BENCHMARK_TEMPLATE(BM_Top2, kDense, false)->Name("Top2/Dense")->Arg(1)->Arg(8)->Arg(64)->Unit(benchmark::kMicrosecond)->UseRealTime();
-BENCHMARK_TEMPLATE(BM_Top2, kAuto, false)->Name("Top2/Auto")->Arg(1)->Arg(64)->Unit(benchmark::kMicrosecond)->UseRealTime();
-BENCHMARK_TEMPLATE(BM_Top2, kOld, true)->Name("Top2Cold/OldGemv")->Arg(1)->Unit(benchmark::kMicrosecond)->UseRealTime();
-BENCHMARK_TEMPLATE(BM_Top2, kAuto, true)->Name("Top2Cold/Auto")->Arg(1)->Unit(benchmark::kMicrosecond)->UseRealTime();
+// Both database sizes for every query count given.
+void sizes(benchmark::internal::Benchmark* b, std::initializer_list<std::int64_t> queries) {
+  for (const std::int64_t n : {kDefaultEntries, kWithCohortEntries})
+    for (const std::int64_t q : queries) b->Args({q, n});
+  b->Unit(benchmark::kMicrosecond)->UseRealTime();
+}
+BENCHMARK_TEMPLATE(BM_Top2, kOld, false)->Name("Top2/OldGemv")->Apply([](benchmark::internal::Benchmark* b) { sizes(b, {1, 8, 64}); });
+BENCHMARK_TEMPLATE(BM_Top2, kCompact, false)->Name("Top2/Compact")->Apply([](benchmark::internal::Benchmark* b) { sizes(b, {1, 8, 64}); });
+BENCHMARK_TEMPLATE(BM_Top2, kDense, false)->Name("Top2/Dense")->Apply([](benchmark::internal::Benchmark* b) { sizes(b, {1, 8, 64}); });
+BENCHMARK_TEMPLATE(BM_Top2, kAuto, false)->Name("Top2/Auto")->Apply([](benchmark::internal::Benchmark* b) { sizes(b, {1, 64}); });
+BENCHMARK_TEMPLATE(BM_Top2, kOld, true)->Name("Top2Cold/OldGemv")->Apply([](benchmark::internal::Benchmark* b) { sizes(b, {1}); });
+BENCHMARK_TEMPLATE(BM_Top2, kAuto, true)->Name("Top2Cold/Auto")->Apply([](benchmark::internal::Benchmark* b) { sizes(b, {1}); });
 
 }  // namespace
 
