@@ -125,6 +125,21 @@ TEST(Retriever, ResumeAfterKillReproducesUninterruptedWeights) {
   for (std::size_t i = 0; i < pa.size(); ++i) EXPECT_TRUE(torch::equal(pa[i], pb[i])) << i;
 }
 
+TEST(Retriever, ResumeWithOtherTrainingDataIsRefused) {
+  torch::set_num_threads(1);
+  test::TempDir dir;
+  train::ProcessGroup single(train::DistributedEnv{});
+  train_retriever(small_options(), synthetic(4, 4, 5), nullptr, dir.path(), single, 3);
+  const auto more = synthetic(5, 4, 5);
+  try {
+    train_retriever(small_options(), more, nullptr, dir.path(), single);
+    ADD_FAILURE() << "resumed on other data";
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("training entries, this run has " + std::to_string(more.size())), std::string::npos)
+        << e.what();
+  }
+}
+
 TEST(Retriever, StandardizedInputsUseTrainingStatisticsAndSurviveSaveLoadAndResume) {
   torch::set_num_threads(1);
   test::TempDir a, b;

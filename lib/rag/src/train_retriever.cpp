@@ -204,6 +204,12 @@ RetrieverTrainResult train_retriever(const RetrieverTrainOptions& o, const Retri
   RetrieverTrainResult result;
   std::int64_t step = 0;
   if (auto p = train::load_state(ckpt_dir, *model, optimizer)) {
+    // A checkpoint of other training data (another --dataset, --extra-dataset added or dropped)
+    // would silently continue on the wrong rows.
+    RAGRUSS_CHECK(!p->extra.contains("entries") || p->extra.at("entries").get<std::int64_t>() == n,
+                  ckpt_dir.string() << ": the checkpoint was written for " << p->extra.at("entries").get<std::int64_t>()
+                                    << " training entries, this run has " << n << " (other datasets?); remove "
+                                    << ckpt_dir.string() << " to start over");
     step = p->step;
     result.resumed = true;
     metrics.truncate_after(step);
@@ -336,7 +342,7 @@ RetrieverTrainResult train_retriever(const RetrieverTrainOptions& o, const Retri
       if (proxies.defined())
         checkpoint::write_safetensors(proxy_file, {{"proxies", proxies.detach()}},
                                       {{"format", "ragruss.stage_proxies"}, {"step", std::to_string(step)}});
-      train::save_state(ckpt_dir, *model, optimizer, {step, step / steps_per_epoch, {}});
+      train::save_state(ckpt_dir, *model, optimizer, {step, step / steps_per_epoch, {{"entries", n}}});
     }
   }
   progress.finish();
