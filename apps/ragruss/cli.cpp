@@ -52,6 +52,13 @@ std::vector<std::pair<std::string, std::string>> ExtraTrainingArgs::pairs() cons
   return out;
 }
 
+void ExtraTrainingArgs::add_inputs(RunManifest& manifest) const {
+  for (const auto& [dataset, features_file] : pairs()) {
+    manifest.add_input(std::filesystem::path(dataset) / "a.h5");
+    manifest.add_input(features_file);
+  }
+}
+
 config::Document Command::document() const {
   config::Document doc =
       common.config_file.empty() ? config::empty_document() : config::load_file(resolve_path(common.config_file));

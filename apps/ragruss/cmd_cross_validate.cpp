@@ -65,10 +65,7 @@ void setup(ragruss::app::Command& cmd) {
     manifest.write_config(cfg);
     const auto cv = ragruss::rag::run_cross_validate(r);
     manifest.add_input(args.features);
-    for (const auto& x : r.extra) {
-      manifest.add_input(x.dataset_dir / "a.h5");
-      manifest.add_input(x.features_file);
-    }
+    args.extra.add_inputs(manifest);
     manifest.add_input(std::filesystem::path(args.demos) / "manifest.json");
     manifest.add_output(r.out_dir / "summary.json");
     manifest.add_output(r.out_dir / "summary.md");

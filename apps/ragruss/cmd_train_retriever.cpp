@@ -49,10 +49,7 @@ void setup(ragruss::app::Command& cmd) {
     if (!main_rank) return;
     manifest->add_input(std::filesystem::path(args.dataset) / "a.h5");
     manifest->add_input(args.features);
-    for (const auto& x : r.extra) {
-      manifest->add_input(x.dataset_dir / "a.h5");
-      manifest->add_input(x.features_file);
-    }
+    args.extra.add_inputs(*manifest);
     manifest->add_output(r.out_dir / "retriever.safetensors");
     manifest->add_output(r.out_dir / "retriever.yaml");
     manifest->add_output(r.out_dir / "database");

@@ -3,6 +3,7 @@
 #include <torch/torch.h>
 
 #include <cstdio>
+#include <system_error>
 
 #include "ragruss/core/error.h"
 #include "ragruss/core/fileio.h"
@@ -144,10 +145,10 @@ RetrieverTrainResult run_train_retriever(const TrainRetrieverRequest& r, train::
   auto splits = load_retriever_splits(r.dataset_dir, r.features_file, wf);
   RAGRUSS_CHECK(splits.train.size() > 0, r.dataset_dir.string() << "/a.h5: the training split is empty");
   for (const auto& x : r.extra) {
-    const auto extra = load_retriever_splits(x.dataset_dir, x.features_file, wf);
-    RAGRUSS_CHECK(!fs::equivalent(x.dataset_dir, r.dataset_dir),
+    std::error_code ec;  // a missing folder is not equivalent; loading it names what is missing
+    RAGRUSS_CHECK(!fs::equivalent(x.dataset_dir, r.dataset_dir, ec),
                   x.dataset_dir.string() << ": an extra training dataset must be another dataset than --dataset");
-    append_training_split(splits, extra, x.dataset_dir.string());
+    append_training_split(splits, load_retriever_splits(x.dataset_dir, x.features_file, wf), x.dataset_dir.string());
   }
   const RetrieverData* val = splits.test.size() > 0 ? &splits.test : nullptr;
   auto result = train_retriever(r.options, splits.train, val, r.out_dir, group);
