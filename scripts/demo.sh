@@ -5,7 +5,8 @@
 # experiment's subjects, as PubMedCLIP was trained on other images than the paper's volunteers):
 # phantom -> demos -> dataset under encoder_cohort/, then pretrain-encoder in three stages
 # (configs/train/encoder.yaml to encoder_stage1/, configs/train/encoder_finetune.yaml to
-# encoder_stage2/, configs/train/encoder_polish.yaml to encoder/).
+# encoder_stage2/, configs/train/encoder_polish.yaml to encoder/); its features, under
+# encoder_cohort/features/, give the retriever more training subjects.
 # A step whose output folder already holds manifest.json (a completed run) of the same arguments is
 # skipped; one finished by other arguments stops the demo (delete the folder to redo it). SUBJECTS / TEST_SUBJECTS / PRESET override the size (default: the paper's 32
 # volunteers, 28 train / 4 test, default phantom preset); ENCODER_SUBJECTS the cohort (default
@@ -67,8 +68,17 @@ step pretrain-encoder-polish "$out/encoder" -- pretrain-encoder --dataset "$enco
   --config configs/train/encoder_polish.yaml --set init="$out/encoder_stage2"
 step features "$out/features" -- features --dataset "$out/dataset" --encoder "$out/encoder" \
   --config configs/features/default.yaml --out "$out/features/features.h5"
+# The retriever also trains on the encoder cohort's training subjects (--extra-dataset: their
+# entries join the triplets and the context database; 5 epochs over the 4x larger split is about the
+# steps of 20 over the experiment's own). Measured by cross-validation in experiments/README.md.
+retriever_extra=()
+if [ "$encoder_subjects" -gt 0 ]; then
+  step encoder-features "$cohort/features" -- features --dataset "$cohort/dataset" --encoder "$out/encoder" \
+    --config configs/features/default.yaml --out "$cohort/features/features.h5"
+  retriever_extra=(--extra-dataset "$cohort/dataset" --extra-features "$cohort/features/features.h5" --set epochs=5)
+fi
 step train-retriever "$out/retriever" -- train-retriever --dataset "$out/dataset" --features "$out/features/features.h5" \
-  --config configs/train/retriever_tiny.yaml --out "$out/retriever"
+  --config configs/train/retriever_tiny.yaml --out "$out/retriever" "${retriever_extra[@]}"
 step eval-topk "$out/topk" -- eval-topk --retriever "$out/retriever" --dataset "$out/dataset" \
   --features "$out/features/features.h5" --out "$out/topk"
 
@@ -77,7 +87,7 @@ echo "demo finished in $(( $(date +%s) - start )) s; outputs under $out:"
 echo "  phantoms/   subject folders, subjects.csv, previews"
 echo "  demos/      expert demonstrations (frames.h5, trajectory.png per subject)"
 echo "  dataset/    frame store, datasets A (a.h5), B and C (JSONL, LLaVA format)"
-[ "$encoder_subjects" -gt 0 ] && echo "  encoder_cohort/  the encoder's own synthetic volunteers"
+[ "$encoder_subjects" -gt 0 ] && echo "  encoder_cohort/  the encoder's own synthetic volunteers (features/: the retriever's extra training subjects)"
 echo "  encoder_stage1/, encoder_stage2/, encoder/  the embedded default ViT after each pretraining stage (Hugging Face layout)"
 echo "  features/   CLS + patch tokens per frame"
 echo "  retriever/  ResMLP weights, context database, metrics.jsonl"
