@@ -6,7 +6,8 @@
 # phantom -> demos -> dataset under encoder_cohort/, then pretrain-encoder in three stages
 # (configs/train/encoder.yaml to encoder_stage1/, configs/train/encoder_finetune.yaml to
 # encoder_stage2/, configs/train/encoder_polish.yaml to encoder/); its features, under
-# encoder_cohort/features/, give the retriever more training subjects.
+# encoder_cohort/features/, and a retriever-only cohort (seed 2) under retriever_cohort/ give the
+# retriever more training subjects.
 # A step whose output folder already holds manifest.json (a completed run) of the same arguments is
 # skipped; one finished by other arguments stops the demo (delete the folder to redo it). SUBJECTS / TEST_SUBJECTS / PRESET override the size (default: the paper's 32
 # volunteers, 28 train / 4 test, default phantom preset); ENCODER_SUBJECTS the cohort (default
@@ -71,11 +72,27 @@ step features "$out/features" -- features --dataset "$out/dataset" --encoder "$o
 # The retriever also trains on the encoder cohort's training subjects (--extra-dataset: their
 # entries join the triplets and the context database; 5 epochs over the 4x larger split is about the
 # steps of 20 over the experiment's own). Measured by cross-validation in experiments/README.md.
+# A second synthetic cohort (phantom seed 2, RETRIEVER_SUBJECTS volunteers, default 3 x SUBJECTS when
+# the encoder has its cohort) that only the retriever sees: 3 epochs over the three training splits.
 retriever_extra=()
 if [ "$encoder_subjects" -gt 0 ]; then
   step encoder-features "$cohort/features" -- features --dataset "$cohort/dataset" --encoder "$out/encoder" \
     --config configs/features/default.yaml --out "$cohort/features/features.h5"
-  retriever_extra=(--extra-dataset "$cohort/dataset" --extra-features "$cohort/features/features.h5" --set epochs=5)
+  retriever_extra=(--extra-dataset "$cohort/dataset" --extra-features "$cohort/features/features.h5")
+  retriever_subjects=${RETRIEVER_SUBJECTS:-$((3 * subjects))}
+  if [ "$retriever_subjects" -gt 1 ]; then
+    rc="$out/retriever_cohort"
+    step retriever-phantoms "$rc/phantoms" -- phantom --out "$rc/phantoms" --subjects "$retriever_subjects" \
+      --preset "$preset" --seed 2
+    step retriever-demos "$rc/demos" -- demos --subjects "$rc/phantoms" --out "$rc/demos"
+    step retriever-dataset "$rc/dataset" -- dataset --demos "$rc/demos" --recipe datasets/carotid.yaml \
+      --out "$rc/dataset" --set split.train_count=$((retriever_subjects - 1)) --set split.test_count=1
+    step retriever-features "$rc/features" -- features --dataset "$rc/dataset" --encoder "$out/encoder" \
+      --config configs/features/default.yaml --out "$rc/features/features.h5"
+    retriever_extra+=(--extra-dataset "$rc/dataset" --extra-features "$rc/features/features.h5" --set epochs=3)
+  else
+    retriever_extra+=(--set epochs=5)
+  fi
 fi
 step train-retriever "$out/retriever" -- train-retriever --dataset "$out/dataset" --features "$out/features/features.h5" \
   --config configs/train/retriever_tiny.yaml --out "$out/retriever" "${retriever_extra[@]}"
@@ -88,6 +105,7 @@ echo "  phantoms/   subject folders, subjects.csv, previews"
 echo "  demos/      expert demonstrations (frames.h5, trajectory.png per subject)"
 echo "  dataset/    frame store, datasets A (a.h5), B and C (JSONL, LLaVA format)"
 [ "$encoder_subjects" -gt 0 ] && echo "  encoder_cohort/  the encoder's own synthetic volunteers (features/: the retriever's extra training subjects)"
+[ -d "$out/retriever_cohort" ] && echo "  retriever_cohort/  more synthetic volunteers (seed 2) that only the retriever trains on"
 echo "  encoder_stage1/, encoder_stage2/, encoder/  the embedded default ViT after each pretraining stage (Hugging Face layout)"
 echo "  features/   CLS + patch tokens per frame"
 echo "  retriever/  ResMLP weights, context database, metrics.jsonl"
