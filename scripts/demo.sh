@@ -46,6 +46,14 @@ step() {  # step NAME OUTPUT_FOLDER -- ragruss arguments...
   echo "   ($name took $(( $(date +%s) - t0 )) s)"
 }
 
+cohort_steps() {  # cohort_steps NAME FOLDER SUBJECTS SEED TEST_SUBJECTS: a synthetic cohort's phantoms, demos, dataset
+  local name=$1 dir=$2 n=$3 seed=$4 test=$5
+  step "$name-phantoms" "$dir/phantoms" -- phantom --out "$dir/phantoms" --subjects "$n" --preset "$preset" --seed "$seed"
+  step "$name-demos" "$dir/demos" -- demos --subjects "$dir/phantoms" --out "$dir/demos"
+  step "$name-dataset" "$dir/dataset" -- dataset --demos "$dir/demos" --recipe datasets/carotid.yaml \
+    --out "$dir/dataset" --set split.train_count=$((n - test)) --set split.test_count="$test"
+}
+
 step phantom "$out/phantoms" -- phantom --out "$out/phantoms" --subjects "$subjects" --preset "$preset" --seed 0
 step demos "$out/demos" -- demos --subjects "$out/phantoms" --out "$out/demos"
 step dataset "$out/dataset" -- dataset --demos "$out/demos" --recipe datasets/carotid.yaml --out "$out/dataset" \
@@ -54,11 +62,7 @@ encoder_dataset="$out/dataset"
 if [ "$encoder_subjects" -gt 0 ]; then
   cohort="$out/encoder_cohort"
   cohort_test=$(( encoder_subjects >= 16 ? 4 : 1 ))
-  step encoder-phantoms "$cohort/phantoms" -- phantom --out "$cohort/phantoms" --subjects "$encoder_subjects" \
-    --preset "$preset" --seed 1
-  step encoder-demos "$cohort/demos" -- demos --subjects "$cohort/phantoms" --out "$cohort/demos"
-  step encoder-dataset "$cohort/dataset" -- dataset --demos "$cohort/demos" --recipe datasets/carotid.yaml \
-    --out "$cohort/dataset" --set split.train_count=$((encoder_subjects - cohort_test)) --set split.test_count="$cohort_test"
+  cohort_steps encoder "$cohort" "$encoder_subjects" 1 "$cohort_test"
   encoder_dataset="$cohort/dataset"
 fi
 step pretrain-encoder "$out/encoder_stage1" -- pretrain-encoder --dataset "$encoder_dataset" --out "$out/encoder_stage1" \
@@ -69,11 +73,11 @@ step pretrain-encoder-polish "$out/encoder" -- pretrain-encoder --dataset "$enco
   --config configs/train/encoder_polish.yaml --set init="$out/encoder_stage2"
 step features "$out/features" -- features --dataset "$out/dataset" --encoder "$out/encoder" \
   --config configs/features/default.yaml --out "$out/features/features.h5"
-# The retriever also trains on the encoder cohort's training subjects (--extra-dataset: their
-# entries join the triplets and the context database; 5 epochs over the 4x larger split is about the
-# steps of 20 over the experiment's own). Measured by cross-validation in experiments/README.md.
-# A second synthetic cohort (phantom seed 2, RETRIEVER_SUBJECTS volunteers, default 3 x SUBJECTS when
-# the encoder has its cohort) that only the retriever sees: 3 epochs over the three training splits.
+# The retriever also trains on the encoder cohort's training subjects and on a second synthetic
+# cohort that only it sees (phantom seed 2, RETRIEVER_SUBJECTS volunteers, default 3 x SUBJECTS):
+# --extra-dataset adds their entries to the triplets and the context database; 3 epochs over the three
+# training splits (5 over two) are about the steps of 20 over the experiment's own. Measured by
+# cross-validation in experiments/README.md (session 10).
 retriever_extra=()
 if [ "$encoder_subjects" -gt 0 ]; then
   step encoder-features "$cohort/features" -- features --dataset "$cohort/dataset" --encoder "$out/encoder" \
@@ -82,11 +86,7 @@ if [ "$encoder_subjects" -gt 0 ]; then
   retriever_subjects=${RETRIEVER_SUBJECTS:-$((3 * subjects))}
   if [ "$retriever_subjects" -gt 1 ]; then
     rc="$out/retriever_cohort"
-    step retriever-phantoms "$rc/phantoms" -- phantom --out "$rc/phantoms" --subjects "$retriever_subjects" \
-      --preset "$preset" --seed 2
-    step retriever-demos "$rc/demos" -- demos --subjects "$rc/phantoms" --out "$rc/demos"
-    step retriever-dataset "$rc/dataset" -- dataset --demos "$rc/demos" --recipe datasets/carotid.yaml \
-      --out "$rc/dataset" --set split.train_count=$((retriever_subjects - 1)) --set split.test_count=1
+    cohort_steps retriever "$rc" "$retriever_subjects" 2 1
     step retriever-features "$rc/features" -- features --dataset "$rc/dataset" --encoder "$out/encoder" \
       --config configs/features/default.yaml --out "$rc/features/features.h5"
     retriever_extra+=(--extra-dataset "$rc/dataset" --extra-features "$rc/features/features.h5" --set epochs=3)
