@@ -1,6 +1,7 @@
 // Retriever speed: training triplets/s (the paper's ResMLP 1552 -> 256, batch 32) and top-2 query
 // latency against a database the size of the default dataset A (13,608 entries x 256) and of the
-// default with the encoder cohort's training split added (58,507 entries x 256, --extra-dataset).
+// default with the encoder cohort's training split added (58,507 entries x 256, --extra-dataset) and of
+// make demo's database since session 10, with the retriever-only cohort too (104,378 entries).
 #include <benchmark/benchmark.h>
 #include <torch/torch.h>
 
@@ -50,7 +51,12 @@ BENCHMARK(BM_TrainStep)->Arg(1)->Arg(2)->Unit(benchmark::kMillisecond)->UseRealT
 // rows rescored), Dense/1 1198 / 6053 us; per query at 64: Compact 100 / 499 us, Dense 98 / 452 us;
 // Cold: OldGemv/1 665 / 3773 us, Auto/1 253 / 725 us. The int8 copy outgrows the cache at 58,507
 // (15 MB), so the time grows 6x for 4.3x the rows; one query stays under 1 ms, warm or cold.
-constexpr std::int64_t kDefaultEntries = 13608, kWithCohortEntries = 58507;
+// Measured 2026-12-17 (same machine, load average 1.1), median of 3, 13,608 / 58,507 / 104,378 entries:
+// Compact/1 89 / 439 / 1057 us (59 / 70 / 49 rows rescored), Compact/64 1086 us per query at 104,378,
+// Dense/1 11.4 ms at 104,378; Cold Auto/1 233 / 991 / 1509 us. At make demo's 104,378 entries (both
+// cohorts) the int8 scan reads 27 MB per query and one query takes about 1 ms warm, 1.5 ms cold: over
+// the 1 ms goal. A smaller first pass (fewer bits or dimensions, exact rescoring) is the next step.
+constexpr std::int64_t kDefaultEntries = 13608, kWithCohortEntries = 58507, kWithBothCohortsEntries = 104378;
 
 const ContextDatabase& database_of(std::int64_t n) {
   static std::map<std::int64_t, ContextDatabase> built;
@@ -106,9 +112,9 @@ void BM_Top2(benchmark::State& state) {
 constexpr int kOld = -1;
 constexpr int kAuto = static_cast<int>(SearchMethod::kAuto), kCompact = static_cast<int>(SearchMethod::kCompact),
               kDense = static_cast<int>(SearchMethod::kDense);
-// Both database sizes for every query count given.
+// Every database size for every query count given.
 void sizes(benchmark::internal::Benchmark* b, std::initializer_list<std::int64_t> queries) {
-  for (const std::int64_t n : {kDefaultEntries, kWithCohortEntries})
+  for (const std::int64_t n : {kDefaultEntries, kWithCohortEntries, kWithBothCohortsEntries})
     for (const std::int64_t q : queries) b->Args({q, n});
   b->Unit(benchmark::kMicrosecond)->UseRealTime();
 }
