@@ -5,7 +5,10 @@
 #include <benchmark/benchmark.h>
 #include <torch/torch.h>
 
+#include <cstdlib>
+#include <filesystem>
 #include <initializer_list>
+#include <memory>
 #include <map>
 
 #include "ragruss/rag/database.h"
@@ -109,6 +112,76 @@ void BM_Top2(benchmark::State& state) {
                                                      benchmark::Counter::kIsRate | benchmark::Counter::kInvert);
   if (stats.queries) state.counters["rescored"] = static_cast<double>(stats.rescored) / stats.queries;
 }
+// The same search over a real trained database (make demo's runs/demo/retriever/database, or the folder
+// in RAGRUSS_BENCH_DATABASE): real embeddings cluster tightly (the top-2 cosines are ~0.9999), which
+// random rows do not. Queries: 64 database rows spread over the subjects, each searched with its own
+// subject excluded, as eval-topk's held-out queries are. Skipped when the folder is absent.
+struct RealQueries {
+  ContextDatabase db;
+  at::Tensor queries;                 // (64, E)
+  std::vector<std::string> excluded;  // subject of each query
+};
+const RealQueries* real_database() {
+  static const std::unique_ptr<RealQueries> real = []() -> std::unique_ptr<RealQueries> {
+    const char* env = std::getenv("RAGRUSS_BENCH_DATABASE");
+    const std::filesystem::path dir = env ? env : "runs/demo/retriever/database";
+    if (!std::filesystem::exists(dir / "database.json")) return nullptr;
+    auto r = std::make_unique<RealQueries>();
+    DatabaseOptions options;  // RAGRUSS_BENCH_PROJECTION: force a projection (0 = none); unset = chosen
+    if (const char* m = std::getenv("RAGRUSS_BENCH_PROJECTION")) options.projection = std::atoi(m);
+    r->db = ContextDatabase::load(dir, options);
+    constexpr std::int64_t kQueries = 64;
+    std::vector<std::int64_t> rows;
+    for (std::int64_t i = 0; i < kQueries; ++i) rows.push_back((2 * i + 1) * r->db.size() / (2 * kQueries));
+    r->queries = r->db.embeddings().index_select(0, torch::tensor(rows)).clone();
+    for (auto i : rows) r->excluded.push_back(r->db.item(i).subject);
+    return r;
+  }();
+  return real.get();
+}
+// Loading the real database: read + normalise + the int8 copy + the projection choice (calibration).
+void BM_LoadRealDatabase(benchmark::State& state) {
+  const char* env = std::getenv("RAGRUSS_BENCH_DATABASE");
+  const std::filesystem::path dir = env ? env : "runs/demo/retriever/database";
+  if (!std::filesystem::exists(dir / "database.json")) {
+    state.SkipWithError("no real database: set RAGRUSS_BENCH_DATABASE or run make demo");
+    return;
+  }
+  at::set_num_threads(1);
+  DatabaseOptions options;
+  if (const char* m = std::getenv("RAGRUSS_BENCH_PROJECTION")) options.projection = std::atoi(m);
+  for (auto _ : state) benchmark::DoNotOptimize(ContextDatabase::load(dir, options));
+}
+BENCHMARK(BM_LoadRealDatabase)->Name("LoadRealDatabase")->Iterations(2)->Unit(benchmark::kMillisecond)->UseRealTime();
+
+template <int Method, bool Cold>
+void BM_Top2Real(benchmark::State& state) {
+  const RealQueries* real = real_database();
+  if (!real) {
+    state.SkipWithError("no real database: set RAGRUSS_BENCH_DATABASE or run make demo");
+    return;
+  }
+  at::set_num_threads(1);
+  const std::int64_t batch = state.range(0);
+  SearchStats stats;
+  std::int64_t next = 0;
+  for (auto _ : state) {
+    if (Cold) {
+      state.PauseTiming();
+      evict_caches();
+      state.ResumeTiming();
+    }
+    const std::int64_t q0 = next % (64 / batch) * batch;
+    const std::vector<std::string> ex(real->excluded.begin() + q0, real->excluded.begin() + q0 + batch);
+    benchmark::DoNotOptimize(real->db.search(real->queries.narrow(0, q0, batch), 2, ex, static_cast<SearchMethod>(Method), &stats));
+    ++next;
+  }
+  state.counters["entries"] = static_cast<double>(real->db.size());
+  state.counters["projection"] = static_cast<double>(real->db.projected().m);
+  state.counters["s_per_query"] = benchmark::Counter(static_cast<double>(state.iterations() * batch),
+                                                     benchmark::Counter::kIsRate | benchmark::Counter::kInvert);
+  if (stats.queries) state.counters["rescored"] = static_cast<double>(stats.rescored) / stats.queries;
+}
 constexpr int kOld = -1;
 constexpr int kAuto = static_cast<int>(SearchMethod::kAuto), kCompact = static_cast<int>(SearchMethod::kCompact),
               kDense = static_cast<int>(SearchMethod::kDense);
@@ -124,6 +197,10 @@ BENCHMARK_TEMPLATE(BM_Top2, kDense, false)->Name("Top2/Dense")->Apply([](benchma
 BENCHMARK_TEMPLATE(BM_Top2, kAuto, false)->Name("Top2/Auto")->Apply([](benchmark::internal::Benchmark* b) { sizes(b, {1, 64}); });
 BENCHMARK_TEMPLATE(BM_Top2, kOld, true)->Name("Top2Cold/OldGemv")->Apply([](benchmark::internal::Benchmark* b) { sizes(b, {1}); });
 BENCHMARK_TEMPLATE(BM_Top2, kAuto, true)->Name("Top2Cold/Auto")->Apply([](benchmark::internal::Benchmark* b) { sizes(b, {1}); });
+
+BENCHMARK_TEMPLATE(BM_Top2Real, kAuto, false)->Name("Top2Real/Auto")->Arg(1)->Arg(64)->Unit(benchmark::kMicrosecond)->UseRealTime();
+BENCHMARK_TEMPLATE(BM_Top2Real, kCompact, false)->Name("Top2Real/Compact")->Arg(1)->Arg(64)->Unit(benchmark::kMicrosecond)->UseRealTime();
+BENCHMARK_TEMPLATE(BM_Top2Real, kAuto, true)->Name("Top2RealCold/Auto")->Arg(1)->Unit(benchmark::kMicrosecond)->UseRealTime();
 
 }  // namespace
 

@@ -1,7 +1,7 @@
 // ContextDatabase::search is exact: every method returns the indices and score bits of the brute-force
 // reference (every row scored with kernel::exact_dot, sorted by score descending then index ascending),
 // on random and adversarial data. Plus the kernels themselves: AVX2 == scalar bit for bit, the exact dot
-// is within an ulp of a long-double dot, and the int8 error bound holds.
+// is within an ulp of a long-double dot, and the int8 and projection error bounds hold.
 #include <gtest/gtest.h>
 #include <torch/torch.h>
 
@@ -63,14 +63,15 @@ bool same_bits(const at::Tensor& a, const at::Tensor& b) {
          std::memcmp(a.contiguous().data_ptr(), b.contiguous().data_ptr(), a.numel() * a.element_size()) == 0;
 }
 
-// Every method equals the brute force, bit for bit; returns the rows kCompact rescored per query.
+// Every method equals the brute force, bit for bit; returns the rows kAuto rescored per query.
 double expect_exact(const ContextDatabase& db, const at::Tensor& queries, int k, const std::vector<std::string>& exclude = {},
                     const std::string& what = "") {
   SCOPED_TRACE(what + " k=" + std::to_string(k) + " N=" + std::to_string(db.size()) + " E=" + std::to_string(db.dim()));
   const auto ref = brute_force(db, queries, k, exclude);
   SearchStats stats;
-  for (auto m : {SearchMethod::kAuto, SearchMethod::kCompact, SearchMethod::kDense, SearchMethod::kExhaustive}) {
-    const auto top = db.search(queries, k, exclude, m, m == SearchMethod::kCompact ? &stats : nullptr);
+  for (auto m : {SearchMethod::kAuto, SearchMethod::kCompact, SearchMethod::kProjected, SearchMethod::kDense,
+                 SearchMethod::kExhaustive}) {
+    const auto top = db.search(queries, k, exclude, m, m == SearchMethod::kAuto ? &stats : nullptr);
     SCOPED_TRACE("method " + std::to_string(static_cast<int>(m)));
     EXPECT_TRUE(torch::equal(top.indices, ref.indices)) << top.indices.narrow(1, 0, std::min(k, 8)) << "\nvs\n"
                                                         << ref.indices.narrow(1, 0, std::min(k, 8));
@@ -116,6 +117,87 @@ TEST(SearchKernel, ApproxScoresAreTheSameOnAvx2AndScalarAndTheBoundHolds) {
         }
       }
     }
+  }
+}
+
+// Rows near a low-dimensional subspace, as trained embeddings are: `clusters` centres in a `rank`-d
+// subspace of R^d, each row a centre plus in-subspace spread plus full-width noise of `noise`.
+at::Tensor low_rank_rows(std::int64_t n, std::int64_t d, std::int64_t rank, int clusters, double noise) {
+  const auto basis = torch::randn({rank, d});
+  const auto centres = torch::randn({clusters, rank});
+  auto coords = centres.index_select(0, torch::arange(n) % clusters) + 0.05 * torch::randn({n, rank});
+  auto rows = coords.matmul(basis) + noise * torch::randn({n, d});
+  return torch::nn::functional::normalize(rows, torch::nn::functional::NormalizeFuncOptions().dim(1)).contiguous();
+}
+
+TEST(SearchKernel, ProjectedScoresAreTheSameOnAvx2AndScalarAndTheBoundHolds) {
+  torch::manual_seed(14);
+  for (std::int64_t d : {16, 64, 256}) {
+    for (std::int64_t n : {1, 7, 8, 9, 501}) {
+      for (bool low_rank : {true, false}) {
+        const auto rows = low_rank ? low_rank_rows(n, d, 6, 4, 1e-3)
+                                   : torch::nn::functional::normalize(torch::randn({n, d}),
+                                                                      torch::nn::functional::NormalizeFuncOptions().dim(1))
+                                         .contiguous();
+        const auto basis = kernel::principal_basis(rows.data_ptr<float>(), n, d, 8);
+        const auto p = kernel::build_projected(rows.data_ptr<float>(), n, d, basis, 8);
+        EXPECT_LT(p.gram_err, 1e-9);
+        for (int t = 0; t < 4; ++t) {
+          auto q = t == 0 ? rows[0].clone() : t == 1 ? -rows[n - 1] + 1e-4 * torch::randn({d}) : torch::randn({d});
+          q = (q / q.norm()).contiguous();
+          const auto pq = kernel::project_query(p, q.data_ptr<float>());
+          std::vector<float> a(static_cast<std::size_t>(n)), b(static_cast<std::size_t>(n));
+          kernel::projected_scores(p, pq, a.data(), Isa::kScalar);
+          kernel::projected_scores(p, pq, b.data(), kernel::best_isa());
+          EXPECT_EQ(0, std::memcmp(a.data(), b.data(), a.size() * sizeof(float))) << "n " << n << " d " << d;
+          for (std::int64_t r = 0; r < n; ++r) {
+            const float exact = kernel::exact_dot(q.data_ptr<float>(), rows.data_ptr<float>() + r * d, d, Isa::kScalar);
+            const float bound = pq.resid * p.resid[static_cast<std::size_t>(r)] + pq.bound_const;
+            EXPECT_LE(std::fabs(a[r] - exact), bound) << "row " << r << " d " << d << " low rank " << low_rank;
+            if (low_rank && t == 0) EXPECT_LT(bound, 1e-4f) << "a row against its own subspace: a tight bound";
+          }
+        }
+      }
+    }
+  }
+  // A basis that is not orthonormal is refused, and bad m is a clear error.
+  const auto rows = torch::randn({10, 16}).contiguous();
+  std::vector<double> skew(8 * 16, 0.0);
+  for (int i = 0; i < 8; ++i) skew[static_cast<std::size_t>(i * 16 + i)] = 1.001;
+  EXPECT_THROW(kernel::build_projected(rows.data_ptr<float>(), 10, 16, skew, 8), Error);
+  EXPECT_THROW(kernel::build_projected(rows.data_ptr<float>(), 10, 16, skew, 12), Error);
+}
+
+TEST(ContextDatabaseSearch, LowRankDataChoosesTheProjectionAndEqualsBruteForce) {
+  torch::manual_seed(15);
+  const std::int64_t n = 3001, d = 64;  // above kCalibrateRows: the database chooses its first pass
+  const auto rows = low_rank_rows(n, d, 6, 8, 1e-3);
+  ContextDatabase db(rows, items_with_subjects(n, 9));
+  EXPECT_GT(db.projected().m, 0) << "near-ties in a low-rank database: the projection beats int8";
+  std::vector<at::Tensor> qs = {rows[17] + 1e-5 * torch::randn({d}), rows[2000].clone(), -rows[5], torch::randn({d})};
+  const auto q = torch::stack(qs);
+  const std::vector<std::string> ex = {"s8", "s2", "", "s0"};
+  SearchStats compact;
+  db.search(q, 2, ex, SearchMethod::kCompact, &compact);
+  for (int k : {1, 2, 7, 64}) {
+    const double rescored = expect_exact(db, q, k, ex, "low rank");
+    if (k == 2) EXPECT_LT(rescored, static_cast<double>(compact.rescored) / compact.queries);
+    expect_exact(db, q.narrow(0, 1, 1), k, {}, "low rank, query = a row");
+  }
+  // Random rows: the int8 pass stays (no projection is tight there); forced, the projection is still exact.
+  ContextDatabase random(torch::randn({kCalibrateRows, d}), items_with_subjects(kCalibrateRows, 3));
+  EXPECT_EQ(random.projected().m, 0);
+  DatabaseOptions forced;
+  forced.projection = 16;
+  ContextDatabase small(rows.narrow(0, 0, 300), items_with_subjects(300, 4), forced);
+  EXPECT_EQ(small.projected().m, 16);
+  expect_exact(small, q, 5, ex, "forced projection");
+  ContextDatabase forced_random(torch::randn({300, d}), items_with_subjects(300, 4), forced);
+  expect_exact(forced_random, q, 5, ex, "forced projection, random rows");
+  for (int bad : {-2, 12, 64, 72}) {
+    DatabaseOptions o;
+    o.projection = bad;
+    EXPECT_THROW(ContextDatabase(rows.narrow(0, 0, 50), items_with_subjects(50, 2), o), Error) << bad;
   }
 }
 
@@ -189,6 +271,7 @@ TEST(ContextDatabaseSearch, DefaultSizeMatchesTheBlasGemvAndDoesNotDependOnThrea
   const auto q = torch::randn({8, d});
   const double rescored = expect_exact(db, q, 2, {}, "default size");
   EXPECT_LT(rescored, 200.0);  // the int8 bound leaves few rows to rescore on random data
+  EXPECT_EQ(db.projected().m, 0);  // random rows: no projection is chosen
   const auto qn = torch::nn::functional::normalize(q, torch::nn::functional::NormalizeFuncOptions().dim(1));
   const auto top = db.search(q, 2);
   for (int i = 0; i < 8; ++i) {

@@ -33,18 +33,17 @@ struct Ranked {
 bool before(const Ranked& a, const Ranked& b) { return a.score > b.score || (a.score == b.score && a.index < b.index); }
 
 // One query's top-k from approximate scores approx (N) with |approx[r] - exact(r)| <= bound(r):
-// tau = the k-th largest lower bound over eligible rows; every eligible row whose upper bound reaches
-// tau is scored exactly (a row below it scores strictly less than the k-th exact score, so it cannot
-// be in the top-k, nor tie with it). Writes k (index, score) pairs; returns the rows rescored.
-// lower, upper: scratch of N floats each.
+//  1. the S = 2k + 6 eligible rows with the largest approx are scored exactly; tau0 = the k-th best
+//     of those (no larger than the true k-th score: they are real eligible rows);
+//  2. the eligible rows whose upper bound reaches tau0 are the candidates: the 64 with the highest
+//     upper bounds are scored first, then the rest in row order, tau = the k-th best exact score so
+//     far, each candidate skipped when its upper bound is below tau: it scores strictly less than
+//     the k-th exact score, so it cannot be in the top-k, nor tie with it.
+// Writes k (index, score) pairs; returns the rows scored exactly. upper: scratch of N floats.
 template <class Bound, class Exact, class Eligible>
 std::int64_t select_topk(const float* approx, std::int64_t n, int k, Bound bound, Exact exact, Eligible eligible,
-                         float* lower, float* upper, std::int64_t* out_index, float* out_score) {
-  for (std::int64_t r = 0; r < n; ++r) {  // vectorised
-    const float b = bound(r);
-    lower[r] = approx[r] - b;
-    upper[r] = approx[r] + b;
-  }
+                         float* upper, std::int64_t* out_index, float* out_score) {
+  for (std::int64_t r = 0; r < n; ++r) upper[r] = approx[r] + bound(r);  // vectorised
   // Blocks of 16 rows are skipped with one vectorised count when none reaches the threshold.
   constexpr std::int64_t kBlock = 16;
   auto any_reach = [](const float* x, std::int64_t r0, std::int64_t r1, float t) {
@@ -56,26 +55,66 @@ std::int64_t select_topk(const float* approx, std::int64_t n, int k, Bound bound
     }
     return c > 0;
   };
-  std::priority_queue<float, std::vector<float>, std::greater<float>> best;  // the k largest lower bounds
-  float tau = -std::numeric_limits<float>::infinity();
+  const std::size_t sample = 2 * static_cast<std::size_t>(k) + 6;
+  using Approx = std::pair<float, std::int64_t>;  // (approx, row): the smallest on top
+  std::priority_queue<Approx, std::vector<Approx>, std::greater<Approx>> best;
+  float cut = -std::numeric_limits<float>::infinity();  // the sample-th largest approx so far
   for (std::int64_t r0 = 0; r0 < n; r0 += kBlock) {
     const std::int64_t r1 = std::min(n, r0 + kBlock);
-    if (static_cast<int>(best.size()) == k && !any_reach(lower, r0, r1, tau)) continue;
+    if (best.size() == sample && !any_reach(approx, r0, r1, cut)) continue;
     for (std::int64_t r = r0; r < r1; ++r) {
-      if (lower[r] <= tau || !eligible(r)) continue;
-      best.push(lower[r]);
-      if (static_cast<int>(best.size()) > k) best.pop();
-      if (static_cast<int>(best.size()) == k) tau = best.top();
+      if (approx[r] <= cut || !eligible(r)) continue;
+      best.emplace(approx[r], r);
+      if (best.size() > sample) best.pop();
+      if (best.size() == sample) cut = best.top().first;
     }
   }
-  std::vector<Ranked> ranked;
+  float tau = -std::numeric_limits<float>::infinity();
+  std::int64_t rescored = 0;
+  if (best.size() >= static_cast<std::size_t>(k)) {
+    std::vector<float> sampled;
+    for (; !best.empty(); best.pop()) sampled.push_back(exact(best.top().second));
+    rescored += static_cast<std::int64_t>(sampled.size());
+    std::nth_element(sampled.begin(), sampled.begin() + (k - 1), sampled.end(), std::greater<float>());
+    tau = sampled[static_cast<std::size_t>(k - 1)];
+  }
+  std::vector<Approx> candidates;  // (upper, row)
   for (std::int64_t r0 = 0; r0 < n; r0 += kBlock) {
     const std::int64_t r1 = std::min(n, r0 + kBlock);
     if (!any_reach(upper, r0, r1, tau)) continue;
     for (std::int64_t r = r0; r < r1; ++r)
-      if (upper[r] >= tau && eligible(r)) ranked.push_back({exact(r), r});
+      if (upper[r] >= tau && eligible(r)) candidates.emplace_back(upper[r], r);
   }
-  const auto rescored = static_cast<std::int64_t>(ranked.size());
+  std::vector<Ranked> ranked;
+  std::priority_queue<float, std::vector<float>, std::greater<float>> kth;  // the k best exact scores
+  auto score = [&](std::int64_t r) {
+    const float x = exact(r);
+    ranked.push_back({x, r});
+    kth.push(x);
+    if (static_cast<int>(kth.size()) > k) kth.pop();
+    if (static_cast<int>(kth.size()) == k) tau = std::max(tau, kth.top());
+  };
+  // The best kLead candidates by upper bound first (random access, but they raise tau the most), then
+  // the rest in row order (sequential memory), each skipped once its upper bound is below tau.
+  constexpr std::size_t kLead = 64;
+  std::vector<char> done(candidates.size(), 0);
+  if (candidates.size() > kLead) {
+    std::vector<std::size_t> lead(candidates.size());
+    for (std::size_t i = 0; i < lead.size(); ++i) lead[i] = i;
+    auto higher = [&](std::size_t x, std::size_t y) {
+      return candidates[x].first > candidates[y].first || (candidates[x].first == candidates[y].first && x < y);
+    };
+    std::partial_sort(lead.begin(), lead.begin() + kLead, lead.end(), higher);
+    for (std::size_t i = 0; i < kLead; ++i) {
+      const auto [up, r] = candidates[lead[i]];
+      if (up < tau) break;  // sorted: every later lead row is below tau too
+      score(r);
+      done[lead[i]] = 1;
+    }
+  }
+  for (std::size_t i = 0; i < candidates.size(); ++i)
+    if (!done[i] && candidates[i].first >= tau) score(candidates[i].second);
+  rescored += static_cast<std::int64_t>(ranked.size());
   const auto take = std::min<std::size_t>(static_cast<std::size_t>(k), ranked.size());
   std::partial_sort(ranked.begin(), ranked.begin() + static_cast<std::ptrdiff_t>(take), ranked.end(), before);
   std::size_t filled = 0;
@@ -97,7 +136,8 @@ constexpr double kUnitRoundoff = 1.0 / (1 << 24);
 double gamma(std::int64_t dim) { return dim * kUnitRoundoff / (1.0 - dim * kUnitRoundoff); }
 }  // namespace
 
-ContextDatabase::ContextDatabase(at::Tensor embeddings, std::vector<ContextItem> items) : items_(std::move(items)) {
+ContextDatabase::ContextDatabase(at::Tensor embeddings, std::vector<ContextItem> items, DatabaseOptions options)
+    : items_(std::move(items)) {
   RAGRUSS_CHECK(embeddings.dim() == 2 && embeddings.size(0) == static_cast<std::int64_t>(items_.size()),
                 "context database: " << embeddings.sizes() << " embeddings for " << items_.size() << " items");
   RAGRUSS_CHECK(embeddings.size(1) >= 1 && embeddings.size(1) <= 65536,
@@ -110,6 +150,47 @@ ContextDatabase::ContextDatabase(at::Tensor embeddings, std::vector<ContextItem>
   subject_id_.reserve(items_.size());
   for (const auto& it : items_)
     subject_id_.push_back(subject_index_.emplace(it.subject, static_cast<std::int32_t>(subject_index_.size())).first->second);
+  choose_projection(options.projection);
+}
+
+void ContextDatabase::choose_projection(int option) {
+  const std::int64_t n = size(), d = dim();
+  RAGRUSS_CHECK(option >= -1 && (option <= 0 || (option % 8 == 0 && option < d && d <= 2048)),
+                "context database: projection = " << option << " (use -1, 0 or a multiple of 8 below the width " << d
+                                                  << ", for widths up to 2048)");
+  if (option == 0 || n == 0) return;
+  if (option > 0) {
+    projected_ = kernel::build_projected(embeddings_.data_ptr<float>(), n, d,
+                                         kernel::principal_basis(embeddings_.data_ptr<float>(), n, d, option), option);
+    return;
+  }
+  if (n < kCalibrateRows || d < 16 || d > 2048) return;
+  const float* e = embeddings_.data_ptr<float>();
+  const std::int64_t m_max = std::min<std::int64_t>(32, (d - 1) / 8 * 8);
+  const auto basis = kernel::principal_basis(e, n, d, m_max);
+  constexpr std::int64_t kSample = 16;
+  std::vector<std::int64_t> rows;
+  std::vector<std::string> exclude;
+  for (std::int64_t i = 0; i < kSample; ++i) {
+    rows.push_back((2 * i + 1) * n / (2 * kSample));
+    exclude.push_back(subject_index_.size() > 1 ? items_[static_cast<std::size_t>(rows.back())].subject : "");
+  }
+  const at::Tensor queries = embeddings_.index_select(0, torch::tensor(rows));
+  auto cost = [&](SearchMethod method, const kernel::ProjectedRows& p, double bytes_per_row) {
+    SearchStats stats;
+    search_with(queries, 2, exclude, method, &stats, p);
+    return bytes_per_row * static_cast<double>(n) + 100.0 * static_cast<double>(d) * static_cast<double>(stats.rescored) / kSample;
+  };
+  double best = cost(SearchMethod::kCompact, projected_, static_cast<double>(compact_.stride + 12));
+  std::vector<std::int64_t> ms;
+  for (std::int64_t m = 8; m <= m_max; m += 8) ms.push_back(m);
+  for (auto& p : kernel::build_projected(e, n, d, basis, ms)) {
+    const double c = cost(SearchMethod::kProjected, p, static_cast<double>(4 * p.m + 4));
+    if (c < best) {
+      best = c;
+      projected_ = std::move(p);
+    }
+  }
 }
 
 std::int64_t ContextDatabase::dim() const { return embeddings_.defined() ? embeddings_.size(1) : 0; }
@@ -132,6 +213,11 @@ at::Tensor ContextDatabase::exact_scores(const at::Tensor& queries) const {
 
 TopK ContextDatabase::search(const at::Tensor& queries, int k, const std::vector<std::string>& exclude_subject,
                              SearchMethod method, SearchStats* stats) const {
+  return search_with(queries, k, exclude_subject, method, stats, projected_);
+}
+
+TopK ContextDatabase::search_with(const at::Tensor& queries, int k, const std::vector<std::string>& exclude_subject,
+                                  SearchMethod method, SearchStats* stats, const kernel::ProjectedRows& projected) const {
   RAGRUSS_CHECK(size() > 0, "context database is empty");
   RAGRUSS_CHECK(k >= 1 && k <= size(), "k = " << k << " is out of range: the database holds " << size() << " contexts");
   RAGRUSS_CHECK(queries.dim() == 2 && queries.size(1) == dim(),
@@ -147,7 +233,8 @@ TopK ContextDatabase::search(const at::Tensor& queries, int k, const std::vector
     RAGRUSS_CHECK(finite, "queries contain NaN or infinity");
   }
   const std::int64_t nq = qn.size(0), n = size(), d = dim();
-  if (method == SearchMethod::kAuto) method = SearchMethod::kCompact;
+  if (method == SearchMethod::kAuto || method == SearchMethod::kProjected)
+    method = projected.m > 0 ? SearchMethod::kProjected : SearchMethod::kCompact;
   // Excluded subject per query as an id (-1: none, or a subject the database does not hold).
   std::vector<std::int32_t> excluded(static_cast<std::size_t>(nq), -1);
   for (std::size_t q = 0; q < exclude_subject.size(); ++q)
@@ -164,10 +251,9 @@ TopK ContextDatabase::search(const at::Tensor& queries, int k, const std::vector
   const double gamma_d = gamma(d);
 
   at::parallel_for(0, nq, 1, [&](std::int64_t q0, std::int64_t q1) {
-    const std::unique_ptr<float[]> scratch(new float[static_cast<std::size_t>(3 * n)]);  // uninitialised
+    const std::unique_ptr<float[]> scratch(new float[static_cast<std::size_t>(2 * n)]);  // uninitialised
     float* approx = scratch.get();
-    float* lower = approx + n;
-    float* upper = lower + n;
+    float* upper = approx + n;
     for (std::int64_t q = q0; q < q1; ++q) {
       const float* qp = qn.data_ptr<float>() + q * d;
       const std::int32_t ex = excluded[static_cast<std::size_t>(q)];
@@ -185,7 +271,14 @@ TopK ContextDatabase::search(const at::Tensor& queries, int k, const std::vector
         const float qnorm = cq.norm, qerr = cq.err_norm;  // by value: no aliasing with the scratch
         count = select_topk(
             approx, n, k, [=](std::int64_t r) { return qnorm * err[r] + qerr * code[r] + slack; },
-            exact, eligible, lower, upper, oi, os);
+            exact, eligible, upper, oi, os);
+      } else if (method == SearchMethod::kProjected) {
+        const auto pq = kernel::project_query(projected, qp);
+        kernel::projected_scores(projected, pq, approx, isa);
+        const float* res = projected.resid.data();
+        const float qres = pq.resid, c = pq.bound_const;
+        count = select_topk(
+            approx, n, k, [=](std::int64_t r) { return qres * res[r] + c; }, exact, eligible, upper, oi, os);
       } else if (method == SearchMethod::kDense) {
         // |fl(q . e) - q . e| <= gamma_E sum |q_j e_j| <= gamma_E ||q|| ||e||, plus the rounding slack.
         double qnorm2 = 0.0;
@@ -194,12 +287,12 @@ TopK ContextDatabase::search(const at::Tensor& queries, int k, const std::vector
         const auto b = static_cast<float>(gamma_d * qnorm * compact_.max_row_norm * 1.0001 +
                                           1e-6 * (1.0 + 4.0 * qnorm * compact_.max_row_norm));
         count = select_topk(
-            dense.data_ptr<float>() + q * n, n, k, [&](std::int64_t) { return b; }, exact, eligible, lower, upper, oi, os);
+            dense.data_ptr<float>() + q * n, n, k, [&](std::int64_t) { return b; }, exact, eligible, upper, oi, os);
       } else {  // kExhaustive: approx = exact with a zero bound, so every row is scored once.
         for (std::int64_t r = 0; r < n; ++r) approx[r] = exact(r);
         count = select_topk(
             approx, n, k, [](std::int64_t) { return 0.0f; }, [&](std::int64_t r) { return approx[r]; },
-            eligible, lower, upper, oi, os);
+            eligible, upper, oi, os);
         count = n;
       }
     }
@@ -231,7 +324,7 @@ void ContextDatabase::save(const fs::path& dir) const {
   write_file_atomic(dir / "database.json", meta.dump(2) + "\n");
 }
 
-ContextDatabase ContextDatabase::load(const fs::path& dir) {
+ContextDatabase ContextDatabase::load(const fs::path& dir, DatabaseOptions options) {
   return with_context("loading context database " + dir.string(), [&] {
     nlohmann::json meta;
     try {
@@ -265,7 +358,7 @@ ContextDatabase ContextDatabase::load(const fs::path& dir) {
         throw Error("items.jsonl: line " + std::to_string(line_no) + ": " + e.what());
       }
     }
-    return ContextDatabase(file.tensors.at("embeddings").clone(), std::move(items));
+    return ContextDatabase(file.tensors.at("embeddings").clone(), std::move(items), options);
   });
 }
 

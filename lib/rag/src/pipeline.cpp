@@ -2,6 +2,7 @@
 
 #include <torch/torch.h>
 
+#include <algorithm>
 #include <cstdio>
 #include <system_error>
 
@@ -155,7 +156,9 @@ RetrieverTrainResult run_train_retriever(const TrainRetrieverRequest& r, train::
   if (group.env().is_main()) {
     ResMlp model = load_retriever(r.out_dir);
     const at::Tensor emb = embed_all(model, splits.train.inputs, r.options.val_batch_size);
-    ContextDatabase(emb, splits.train_items).save(r.out_dir / "database");
+    DatabaseOptions save_only;  // the search copies are rebuilt on load
+    save_only.projection = 0;
+    ContextDatabase(emb, splits.train_items, save_only).save(r.out_dir / "database");
     write_file_atomic(r.out_dir / "features_encoder_id.txt", splits.features_encoder_id + "\n");
   }
   return result;
@@ -176,7 +179,13 @@ TopkReport run_eval_topk(const EvalTopkRequest& r) {
   const auto db = ContextDatabase::load(r.retriever_dir / "database");
   RAGRUSS_CHECK(r.k >= 1 && r.k <= db.size(), "k = " << r.k << " is out of range: the database holds " << db.size() << " contexts");
   const at::Tensor q = embed_all(model, splits.test.inputs, 256);
-  const auto top = db.search(q, r.k);
+  SearchStats stats;
+  const auto top = db.search(q, r.k, {}, SearchMethod::kAuto, &stats);
+  RAGRUSS_LOG(info, "eval-topk: " << q.size(0) << " queries against " << db.size() << " contexts, first pass "
+                                  << (db.projected().m > 0 ? "a projection on " + std::to_string(db.projected().m) + " directions"
+                                                           : std::string("int8"))
+                                  << ", " << stats.rescored / std::max<std::int64_t>(1, stats.queries)
+                                  << " rows scored exactly per query");
   std::vector<std::int64_t> db_stages;
   for (const auto& it : db.items()) db_stages.push_back(it.stage);
   const at::Tensor retrieved = torch::tensor(db_stages, torch::kLong).index({top.indices});

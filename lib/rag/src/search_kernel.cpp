@@ -4,6 +4,8 @@
 #include <cmath>
 #include <limits>
 
+#include <Eigen/Dense>
+
 #include "ragruss/core/error.h"
 
 #if (defined(__x86_64__) || defined(__i386__)) && (defined(__GNUC__) || defined(__clang__))
@@ -78,6 +80,18 @@ void approx_scalar(const CompactRows& rows, const CompactQuery& q, float* out) {
   }
 }
 
+// One projected score in the AVX2 order: lane l = j % 8 accumulates fma(q_j, z_j, .) in j order, then
+// ((l0 + l1) + (l2 + l3)) + ((l4 + l5) + (l6 + l7)).
+float projected_one(const float* q, const float* z, std::int64_t m) {
+  float l[8] = {0.0f};
+  for (std::int64_t j = 0; j < m; ++j) l[j % 8] = std::fma(q[j], z[j], l[j % 8]);
+  return ((l[0] + l[1]) + (l[2] + l[3])) + ((l[4] + l[5]) + (l[6] + l[7]));
+}
+
+void projected_scalar(const ProjectedRows& p, const ProjectedQuery& q, float* out) {
+  for (std::int64_t r = 0; r < p.rows; ++r) out[r] = projected_one(q.z.data(), p.z.data() + r * p.m, p.m);
+}
+
 #ifdef RAGRUSS_RAG_X86_KERNELS
 __attribute__((target("avx2,fma"))) float exact_dot_avx2(const float* a, const float* b, std::int64_t dim) {
   __m256d acc0 = _mm256_setzero_pd(), acc1 = _mm256_setzero_pd(), acc2 = _mm256_setzero_pd(),
@@ -148,6 +162,28 @@ __attribute__((target("avx2,fma"))) void approx_avx2(const CompactRows& rows, co
     out[r] = s * static_cast<float>(acc);
   }
 }
+__attribute__((target("avx2,fma"))) void projected_avx2(const ProjectedRows& p, const ProjectedQuery& q, float* out) {
+  const std::int64_t n = p.rows, m = p.m;
+  const float* z = p.z.data();
+  const float* qz = q.z.data();
+  std::int64_t r = 0;
+  for (; r + 8 <= n; r += 8) {  // eight rows per pass: lanes by hadd, no per-row horizontal sum
+    __m256 a[8];
+    for (int i = 0; i < 8; ++i) a[i] = _mm256_setzero_ps();
+    for (std::int64_t j = 0; j < m; j += 8) {
+      const __m256 qj = _mm256_loadu_ps(qz + j);
+      for (int i = 0; i < 8; ++i) a[i] = _mm256_fmadd_ps(qj, _mm256_loadu_ps(z + (r + i) * m + j), a[i]);
+    }
+    // hadd(hadd(a0, a1), hadd(a2, a3)) = [A0lo A1lo A2lo A3lo | A0hi A1hi A2hi A3hi] with
+    // Alo = (l0 + l1) + (l2 + l3), Ahi = (l4 + l5) + (l6 + l7): the scalar order.
+    const __m256 h0 = _mm256_hadd_ps(_mm256_hadd_ps(a[0], a[1]), _mm256_hadd_ps(a[2], a[3]));
+    const __m256 h1 = _mm256_hadd_ps(_mm256_hadd_ps(a[4], a[5]), _mm256_hadd_ps(a[6], a[7]));
+    const __m256 lo = _mm256_permute2f128_ps(h0, h1, 0x20), hi = _mm256_permute2f128_ps(h0, h1, 0x31);
+    _mm256_storeu_ps(out + r, _mm256_add_ps(lo, hi));
+  }
+  for (; r < n; ++r) out[r] = projected_one(qz, z + r * m, m);
+}
+
 #endif
 
 }  // namespace
@@ -209,6 +245,164 @@ void approx_scores(const CompactRows& rows, const CompactQuery& q, float* out, I
   if (isa == Isa::kAvx2) return approx_avx2(rows, q, out);
 #endif
   approx_scalar(rows, q, out);
+}
+
+// --- Projection -------------------------------------------------------------------------------------
+//
+// Notation: B (m, dim) the basis, G = B B^T, g >= ||I - G||_F, P = B^T B; for a vector v: z_v = B v
+// (real), zd_v its double evaluation, zf_v = fp32(zd_v) what is stored, rho_v >= ||(I - P) v||.
+// For a query q and a row e (real arithmetic):
+//   <q, e> = <Pq, e> + <(I - P)q, Pe> + <(I - P)q, (I - P)e>
+//   <Pq, e> = <z_q, z_e>;  <(I - P)q, Pe> = <B(I - P)q, z_e> = <(I - G) z_q, z_e>, so
+//   |<q, e> - <z_q, z_e>| <= g ||z_q|| ||z_e|| + rho_q rho_e.
+//   |<z_q, z_e> - <zf_q, zf_e>| <= ||zf_q - z_q|| ||zf_e|| + ||z_q|| ||zf_e - z_e||.
+//   |fl32 dot(zf_q, zf_e) - <zf_q, zf_e>| <= gamma_m ||zf_q|| ||zf_e||   (any order, FMA or not).
+// rho_v: ||(I - P)v||^2 = ||v||^2 - 2 ||z_v||^2 + z_v^T G z_v <= ||v||^2 - ||z_v||^2 + g ||z_v||^2.
+// zd_v: each coordinate is a dim-term double dot, |zd - z| <= gamma_dim(double) (1 + g) ||v|| per
+// coordinate, so ||zd_v - z_v|| <= eta_v = sqrt(m) gamma_dim(double) (1 + g) ||v||.
+// The rest: the exact score's own rounding (u |<q, e>|) and the float evaluation of the bound and of
+// approx -/+ bound (a few u of |approx| + bound), covered by 8u (1 + S + c0) with S >= ||q|| ||e||.
+namespace {
+constexpr double kU32 = 1.0 / (1 << 24);
+constexpr double kU64 = 1.0 / 9007199254740992.0;  // 2^-53
+double gamma_of(double n, double u) { return n * u / (1.0 - n * u); }
+
+struct Projected1 {
+  double zd_norm2 = 0.0, zf_norm2 = 0.0, err2 = 0.0, norm2 = 0.0;
+};
+// The per-vector quantities from zd (m doubles) and v (dim floats); writes zf.
+Projected1 finish_one(const double* zd, std::int64_t m, const float* v, std::int64_t dim, float* zf) {
+  Projected1 o;
+  for (std::int64_t j = 0; j < m; ++j) {
+    zf[j] = static_cast<float>(zd[j]);
+    const double d = static_cast<double>(zf[j]) - zd[j];
+    o.err2 += d * d;
+    o.zd_norm2 += zd[j] * zd[j];
+    o.zf_norm2 += static_cast<double>(zf[j]) * zf[j];
+  }
+  for (std::int64_t j = 0; j < dim; ++j) o.norm2 += static_cast<double>(v[j]) * v[j];
+  return o;
+}
+// Upper bounds (double sums of at most 2048 + m terms: relative error < 1e-12, padded).
+double up_sqrt(double x) { return std::sqrt(std::max(0.0, x)) * (1.0 + 1e-12) + 1e-300; }
+
+struct VectorBounds {
+  double norm, z, zf, z_err, resid;  // >= ||v||, ||z_v||, ||zf_v||, ||zf_v - z_v||, ||(I - P) v||
+};
+VectorBounds bounds_of(const Projected1& o, std::int64_t m, std::int64_t dim, double g) {
+  VectorBounds b;
+  b.norm = up_sqrt(o.norm2);
+  const double eta = std::sqrt(static_cast<double>(m)) * gamma_of(static_cast<double>(dim), kU64) * (1.0 + g) * b.norm;
+  const double zd = std::sqrt(o.zd_norm2);
+  b.z = up_sqrt(o.zd_norm2) + eta;
+  b.zf = up_sqrt(o.zf_norm2);
+  b.z_err = up_sqrt(o.err2) + eta;
+  const double zlow = std::max(0.0, zd * (1.0 - 1e-12) - eta);
+  // The subtraction cancels: the double error of norm2 and zd^2 is below 1e-12 of norm2, padded.
+  b.resid = up_sqrt(o.norm2 - zlow * zlow + g * b.z * b.z + 1e-12 * o.norm2);
+  return b;
+}
+}  // namespace
+
+std::vector<double> principal_basis(const float* rows, std::int64_t n, std::int64_t dim, std::int64_t m_max) {
+  RAGRUSS_CHECK(dim >= 1 && dim <= 2048 && m_max >= 1 && m_max <= dim && n >= 1,
+                "principal_basis: " << m_max << " directions of " << n << " x " << dim << " rows");
+  constexpr std::int64_t kSample = 16384;
+  const std::int64_t s = std::min(n, kSample);
+  Eigen::MatrixXd a(s, dim);
+  for (std::int64_t i = 0; i < s; ++i) {
+    const std::int64_t r = i * n / s;  // even sample, in order
+    for (std::int64_t j = 0; j < dim; ++j) a(i, j) = rows[r * dim + j];
+  }
+  const Eigen::MatrixXd moment = a.transpose() * a;
+  const Eigen::SelfAdjointEigenSolver<Eigen::MatrixXd> eig(moment);
+  RAGRUSS_CHECK(eig.info() == Eigen::Success, "principal_basis: the eigensolver did not converge");
+  std::vector<double> basis(static_cast<std::size_t>(m_max * dim));
+  for (std::int64_t i = 0; i < m_max; ++i)  // eigenvalues ascend: the last columns first
+    for (std::int64_t j = 0; j < dim; ++j) basis[i * dim + j] = eig.eigenvectors()(j, dim - 1 - i);
+  return basis;
+}
+
+std::vector<ProjectedRows> build_projected(const float* rows, std::int64_t n, std::int64_t dim,
+                                           const std::vector<double>& basis, const std::vector<std::int64_t>& ms) {
+  RAGRUSS_CHECK(!ms.empty(), "build_projected: no m");
+  const std::int64_t m_max = *std::max_element(ms.begin(), ms.end());
+  for (const auto m : ms)
+    RAGRUSS_CHECK(m >= 8 && m % 8 == 0 && m <= dim && static_cast<std::int64_t>(basis.size()) >= m_max * dim,
+                  "build_projected: " << m << " directions (a multiple of 8, at most " << dim << ") from a basis of "
+                                      << basis.size() / static_cast<std::size_t>(dim));
+  const Eigen::Map<const Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>> b(basis.data(), m_max, dim);
+  // g: ||I - B B^T||_F in double (m^2 dim-term dots, error < dim 2^-53 (1 + ...) each), padded. The
+  // first m rows of B have a Gram matrix that is a leading block of this one: g bounds theirs too.
+  const Eigen::MatrixXd gram = b * b.transpose();
+  const double g = ((Eigen::MatrixXd::Identity(m_max, m_max) - gram).norm() +
+                    m_max * gamma_of(static_cast<double>(dim), kU64) * 2.0) * (1.0 + 1e-12);
+  RAGRUSS_CHECK(g < 1e-6, "build_projected: the basis is not orthonormal (||I - B B^T|| = " << g << ")");
+  std::vector<ProjectedRows> out(ms.size());
+  for (std::size_t i = 0; i < ms.size(); ++i) {
+    auto& p = out[i];
+    p.rows = n;
+    p.dim = dim;
+    p.m = ms[i];
+    p.basis.assign(basis.begin(), basis.begin() + p.m * dim);
+    p.gram_err = g;
+    p.z.resize(static_cast<std::size_t>(n * p.m));
+    p.resid.resize(static_cast<std::size_t>(n));
+  }
+  constexpr std::int64_t kBlock = 4096;
+  Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor> blk, zd;
+  for (std::int64_t r0 = 0; r0 < n; r0 += kBlock) {
+    const std::int64_t nb = std::min(kBlock, n - r0);
+    blk = Eigen::Map<const Eigen::Matrix<float, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>>(rows + r0 * dim, nb, dim)
+              .cast<double>();
+    zd.noalias() = blk * b.transpose();  // (nb, m_max); a prefix of each row is the projection on fewer
+    for (auto& p : out)
+      for (std::int64_t i = 0; i < nb; ++i) {
+        const std::int64_t r = r0 + i;
+        const auto o = finish_one(zd.data() + i * m_max, p.m, rows + r * dim, dim, p.z.data() + r * p.m);
+        const auto v = bounds_of(o, p.m, dim, g);
+        p.resid[static_cast<std::size_t>(r)] = up(v.resid);
+        p.max_z = std::max(p.max_z, v.z);
+        p.max_zf = std::max(p.max_zf, v.zf);
+        p.max_z_err = std::max(p.max_z_err, v.z_err);
+        p.max_row_norm = std::max(p.max_row_norm, v.norm);
+      }
+  }
+  return out;
+}
+
+ProjectedRows build_projected(const float* rows, std::int64_t n, std::int64_t dim, const std::vector<double>& basis,
+                              std::int64_t m) {
+  return std::move(build_projected(rows, n, dim, basis, std::vector<std::int64_t>{m}).front());
+}
+
+ProjectedQuery project_query(const ProjectedRows& p, const float* query) {
+  ProjectedQuery q;
+  q.z.resize(static_cast<std::size_t>(p.m));
+  std::vector<double> zd(static_cast<std::size_t>(p.m));
+  for (std::int64_t i = 0; i < p.m; ++i) {
+    double acc = 0.0;
+    for (std::int64_t j = 0; j < p.dim; ++j) acc += p.basis[static_cast<std::size_t>(i * p.dim + j)] * query[j];
+    zd[static_cast<std::size_t>(i)] = acc;
+  }
+  const auto o = finish_one(zd.data(), p.m, query, p.dim, q.z.data());
+  const auto v = bounds_of(o, p.m, p.dim, p.gram_err);
+  q.resid = up(v.resid);
+  const double c0 = gamma_of(static_cast<double>(p.m), kU32) * v.zf * p.max_zf  // fp32 dot
+                    + v.z_err * p.max_zf + v.z * p.max_z_err                     // fp32 coordinates
+                    + p.gram_err * v.z * p.max_z;                                // B not exactly orthonormal
+  const double s = std::max(v.norm * p.max_row_norm, v.zf * p.max_zf) * 1.001;
+  q.bound_const = up((c0 + 8.0 * kU32 * (1.0 + s + c0)) * (1.0 + 1e-9));
+  return q;
+}
+
+void projected_scores(const ProjectedRows& p, const ProjectedQuery& q, float* out, Isa isa) {
+  RAGRUSS_CHECK(static_cast<std::int64_t>(q.z.size()) == p.m && p.m > 0,
+                "projected_scores: a query of " << q.z.size() << " coordinates for rows of " << p.m);
+#ifdef RAGRUSS_RAG_X86_KERNELS
+  if (isa == Isa::kAvx2) return projected_avx2(p, q, out);
+#endif
+  projected_scalar(p, q, out);
 }
 
 }  // namespace ragruss::rag::kernel

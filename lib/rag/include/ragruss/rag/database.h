@@ -10,6 +10,10 @@
 //    saved), bounds |approx - exact| per row, and re-scores exactly every row whose upper bound reaches
 //    the k-th best lower bound, so no row that can be in the top-k (ties at the k-th score included)
 //    is skipped;
+//  - kProjected does the same from fp32 coordinates in m principal directions of the rows plus a bound
+//    on each row's part outside them (kernel::ProjectedRows; 6.7 MB at 104,378 rows, m = 16). Trained
+//    embeddings are nearly low-rank and their nearest neighbours nearly tie (top-2 cosines ~0.9999),
+//    which the int8 error (~1e-2) cannot separate: there kCompact rescores ~15% of the rows;
 //  - kDense does the same from an fp32 GEMM (q x E^T through BLAS) with the worst-case rounding bound
 //    gamma_E ||q|| ||e|| as the error (for CPUs where the GEMM beats the int8 scan).
 #include <ATen/core/Tensor.h>
@@ -45,11 +49,23 @@ struct TopK {
 };
 
 enum class SearchMethod {
-  kAuto,        // kCompact (faster than kDense at every batch size measured, 1 .. 1024, on AVX2)
+  kAuto,        // kProjected when the database chose a projection (see DatabaseOptions), else kCompact
   kCompact,     // int8 scan + exact re-scoring of the rows the error bound cannot rule out
   kDense,       // fp32 GEMM scan + exact re-scoring (the BLAS rounding bound)
   kExhaustive,  // every row scored exactly, then sorted: the reference the others must equal
+  kProjected,   // projected scan + exact re-scoring; kCompact when the database has no projection
 };
+
+struct DatabaseOptions {
+  // Directions of the projected first pass. -1: chosen at construction for databases of at least
+  // kCalibrateRows rows: none, 8, 16 or 32, whichever costs least on 16 sample queries (rows spread
+  // through the database, each with its own subject excluded), cost = bytes scanned + 5 x width bytes
+  // per row scored exactly (measured: an exact re-score costs about what scanning 5 x width bytes
+  // does). Deterministic (counts, not timings). 0: none. m: m directions (a multiple of 8 below the
+  // width). Results never depend on it, only speed.
+  int projection = -1;
+};
+inline constexpr std::int64_t kCalibrateRows = 2048;
 
 struct SearchStats {
   std::int64_t queries = 0;
@@ -60,7 +76,7 @@ class ContextDatabase {
  public:
   ContextDatabase() = default;
   // embeddings: (N, E) float32 (normalised here); items.size() == N.
-  ContextDatabase(at::Tensor embeddings, std::vector<ContextItem> items);
+  ContextDatabase(at::Tensor embeddings, std::vector<ContextItem> items, DatabaseOptions options = {});
 
   std::int64_t size() const { return static_cast<std::int64_t>(items_.size()); }
   std::int64_t dim() const;
@@ -77,15 +93,20 @@ class ContextDatabase {
   // The canonical exact scores of every row for each query: (Q, N) float32.
   at::Tensor exact_scores(const at::Tensor& queries) const;
   const kernel::CompactRows& compact() const { return compact_; }
+  const kernel::ProjectedRows& projected() const { return projected_; }  // m = 0: none
 
   // <dir>/embeddings.safetensors + <dir>/items.jsonl + <dir>/database.json
   void save(const std::filesystem::path& dir) const;
-  static ContextDatabase load(const std::filesystem::path& dir);
+  static ContextDatabase load(const std::filesystem::path& dir, DatabaseOptions options = {});
 
  private:
   at::Tensor embeddings_;                 // (N, E) float32, rows L2-normalised, contiguous
   std::vector<ContextItem> items_;
   kernel::CompactRows compact_;           // int8 copy of embeddings_ (built here, not saved)
+  kernel::ProjectedRows projected_;       // projected copy (built here when chosen, not saved)
+  void choose_projection(int option);
+  TopK search_with(const at::Tensor& queries, int k, const std::vector<std::string>& exclude_subject,
+                   SearchMethod method, SearchStats* stats, const kernel::ProjectedRows& projected) const;
   std::vector<std::int32_t> subject_id_;  // (N) index into subject_index_
   std::unordered_map<std::string, std::int32_t> subject_index_;
 };

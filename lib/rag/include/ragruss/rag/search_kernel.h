@@ -5,6 +5,9 @@
 //    row position (a BLAS gemv/gemm is not: its rounding depends on the row's position and the call).
 //  - a compact approximate score: int8 codes of rows and query (one scale each), an exact int32 dot,
 //    and a rigorous bound on |approx - exact| that the search uses to decide which rows to re-score.
+//  - a projected approximate score for rows near a low-dimensional subspace (trained embeddings are:
+//    16 principal directions hold 99.9% of make demo's database): fp32 coordinates in m orthonormal
+//    directions and a bound on the part of each row outside them.
 // Each has an AVX2 version (compiled with target attributes, chosen at run time) and a portable
 // scalar one; both return identical results (the int dot is exact, the double sums use one order).
 #include <cstdint>
@@ -60,5 +63,45 @@ inline float approx_error_bound(const CompactRows& rows, const CompactQuery& q, 
   const auto i = static_cast<std::size_t>(r);
   return q.norm * rows.err_norm[i] + q.err_norm * rows.code_norm[i] + slack;
 }
+
+// Projection onto m orthonormal directions B (m, dim). For a row e: z_e = fp32(B e) and
+// resid_e >= ||(I - B^T B) e||. For a query q the same, and then for every row
+//   |projected_scores(r) - exact_dot(q, e_r)| <= q.resid * resid_r + q.bound_const
+// (derivation in search_kernel.cpp; every rounding included). Any basis keeps that true: a good one
+// (the principal directions) only makes resid small, hence the bound tight.
+struct ProjectedRows {
+  std::int64_t rows = 0;
+  std::int64_t dim = 0;
+  std::int64_t m = 0;          // directions, a multiple of 8; 0 = no projection
+  std::vector<double> basis;   // (m, dim), rows orthonormal to rounding
+  std::vector<float> z;        // (rows, m)
+  std::vector<float> resid;    // (rows)
+  double gram_err = 0.0;       // >= ||I - B B^T||_F
+  double max_z = 0.0;          // >= ||B e|| for every row
+  double max_zf = 0.0;         // >= ||z_e|| for every row
+  double max_z_err = 0.0;      // >= ||z_e - B e|| for every row
+  double max_row_norm = 0.0;   // >= ||e|| for every row
+  std::size_t bytes() const { return sizeof(float) * (z.size() + resid.size()); }
+};
+// The m_max principal directions of rows (n, dim): eigenvectors of the second moment sum e e^T over
+// an even sample of at most 16,384 rows, largest eigenvalue first; (m_max, dim) double, row-major.
+// dim <= 2048.
+std::vector<double> principal_basis(const float* rows, std::int64_t n, std::int64_t dim, std::int64_t m_max);
+// The projection on the first m (a multiple of 8, <= basis rows) of the directions in basis.
+ProjectedRows build_projected(const float* rows, std::int64_t n, std::int64_t dim, const std::vector<double>& basis,
+                              std::int64_t m);
+// The same for several m at once (one double projection on the largest).
+std::vector<ProjectedRows> build_projected(const float* rows, std::int64_t n, std::int64_t dim,
+                                           const std::vector<double>& basis, const std::vector<std::int64_t>& ms);
+
+struct ProjectedQuery {
+  std::vector<float> z;      // (m) fp32(B q)
+  float resid = 0.0f;        // >= ||(I - B^T B) q||
+  float bound_const = 0.0f;  // the part of the bound that does not depend on the row
+};
+ProjectedQuery project_query(const ProjectedRows& p, const float* query);
+
+// out[r] = <q.z, z_r> in fp32 (FMA lanes j % 8, fixed combine), r in [0, p.rows).
+void projected_scores(const ProjectedRows& p, const ProjectedQuery& q, float* out, Isa isa);
 
 }  // namespace ragruss::rag::kernel
