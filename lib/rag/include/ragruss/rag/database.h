@@ -58,11 +58,12 @@ enum class SearchMethod {
 
 struct DatabaseOptions {
   // Directions of the projected first pass. -1: chosen at construction for databases of at least
-  // kCalibrateRows rows: none, 8, 16 or 32, whichever costs least on 16 sample queries (rows spread
-  // through the database, each with its own subject excluded), cost = bytes scanned + 5 x width bytes
-  // per row scored exactly (measured: an exact re-score costs about what scanning 5 x width bytes
-  // does). Deterministic (counts, not timings). 0: none. m: m directions (a multiple of 8 below the
-  // width). Results never depend on it, only speed.
+  // kCalibrateRows rows: none (int8), 8, 16, 24 or 32 directions, whichever costs least on 16 sample
+  // queries (rows spread through the database, each with its own subject excluded), cost = bytes
+  // scanned + 100 x width bytes per row scored exactly (fitted on make demo's database: a scattered
+  // exact re-score costs about what a sequential scan of 25 KB does). Deterministic (counts, not
+  // timings); about 0.5 s at 104,378 x 256. 0: none. m: m directions (a multiple of 8 below the
+  // width, at most 2048). Results never depend on it, only speed.
   int projection = -1;
 };
 inline constexpr std::int64_t kCalibrateRows = 2048;
