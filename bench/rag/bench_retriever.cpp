@@ -58,7 +58,9 @@ BENCHMARK(BM_TrainStep)->Arg(1)->Arg(2)->Unit(benchmark::kMillisecond)->UseRealT
 // Compact/1 89 / 439 / 1057 us (59 / 70 / 49 rows rescored), Compact/64 1086 us per query at 104,378,
 // Dense/1 11.4 ms at 104,378; Cold Auto/1 233 / 991 / 1509 us. At make demo's 104,378 entries (both
 // cohorts) the int8 scan reads 27 MB per query and one query takes about 1 ms warm, 1.5 ms cold: over
-// the 1 ms goal. A smaller first pass (fewer bits or dimensions, exact rescoring) is the next step.
+// the 1 ms goal on these random rows; real embeddings take the projected pass (Top2Real below).
+// After the projection and exact-tau change (same machine, quiet), random rows: Compact/1 83 / 496 /
+// 1,043 us, Cold Auto/1 219 / 773 / 1,284 us (random rows have no low-dimensional structure: int8 stays).
 constexpr std::int64_t kDefaultEntries = 13608, kWithCohortEntries = 58507, kWithBothCohortsEntries = 104378;
 
 const ContextDatabase& database_of(std::int64_t n) {
@@ -115,7 +117,23 @@ void BM_Top2(benchmark::State& state) {
 // The same search over a real trained database (make demo's runs/demo/retriever/database, or the folder
 // in RAGRUSS_BENCH_DATABASE): real embeddings cluster tightly (the top-2 cosines are ~0.9999), which
 // random rows do not. Queries: 64 database rows spread over the subjects, each searched with its own
-// subject excluded, as eval-topk's held-out queries are. Skipped when the folder is absent.
+// subject excluded, as eval-topk's held-out queries are. Skipped when the folder is absent (run from
+// the repository root). RAGRUSS_BENCH_PROJECTION=m forces the projection (0: the int8 pass).
+// Measured 2026-12-17 (AMD EPYC, 2 vCPUs, quiet: load average 1.0), median of 3, make demo's database
+// (104,378 x 256, both cohorts): chosen projection m = 16, Top2Real/Auto/1 272 us warm (155 rows scored
+// exactly), 481 us cold, 265 us per query at 64; the int8 pass on the same rows 3,444 us warm, 5,540 us
+// cold (14,800 rows scored exactly: its ~1e-2 error cannot separate neighbours at cosine ~0.9999).
+// Forced m = 8 / 16 / 24 / 32: warm 438 / 317 / 301 / 592 us, cold 620 / 579 / 648 / 1,188 us
+// (466 / 155 / 101 / 63 rows). LoadRealDatabase 2.56 s with the projection chosen, 1.42 s without.
+std::filesystem::path real_database_dir() {
+  const char* env = std::getenv("RAGRUSS_BENCH_DATABASE");
+  return env ? env : "runs/demo/retriever/database";
+}
+DatabaseOptions real_options() {  // RAGRUSS_BENCH_PROJECTION: force a projection (0 = none); unset = chosen
+  DatabaseOptions options;
+  if (const char* m = std::getenv("RAGRUSS_BENCH_PROJECTION")) options.projection = std::atoi(m);
+  return options;
+}
 struct RealQueries {
   ContextDatabase db;
   at::Tensor queries;                 // (64, E)
@@ -123,13 +141,10 @@ struct RealQueries {
 };
 const RealQueries* real_database() {
   static const std::unique_ptr<RealQueries> real = []() -> std::unique_ptr<RealQueries> {
-    const char* env = std::getenv("RAGRUSS_BENCH_DATABASE");
-    const std::filesystem::path dir = env ? env : "runs/demo/retriever/database";
+    const auto dir = real_database_dir();
     if (!std::filesystem::exists(dir / "database.json")) return nullptr;
     auto r = std::make_unique<RealQueries>();
-    DatabaseOptions options;  // RAGRUSS_BENCH_PROJECTION: force a projection (0 = none); unset = chosen
-    if (const char* m = std::getenv("RAGRUSS_BENCH_PROJECTION")) options.projection = std::atoi(m);
-    r->db = ContextDatabase::load(dir, options);
+    r->db = ContextDatabase::load(dir, real_options());
     constexpr std::int64_t kQueries = 64;
     std::vector<std::int64_t> rows;
     for (std::int64_t i = 0; i < kQueries; ++i) rows.push_back((2 * i + 1) * r->db.size() / (2 * kQueries));
@@ -141,16 +156,13 @@ const RealQueries* real_database() {
 }
 // Loading the real database: read + normalise + the int8 copy + the projection choice (calibration).
 void BM_LoadRealDatabase(benchmark::State& state) {
-  const char* env = std::getenv("RAGRUSS_BENCH_DATABASE");
-  const std::filesystem::path dir = env ? env : "runs/demo/retriever/database";
+  const auto dir = real_database_dir();
   if (!std::filesystem::exists(dir / "database.json")) {
     state.SkipWithError("no real database: set RAGRUSS_BENCH_DATABASE or run make demo");
     return;
   }
   at::set_num_threads(1);
-  DatabaseOptions options;
-  if (const char* m = std::getenv("RAGRUSS_BENCH_PROJECTION")) options.projection = std::atoi(m);
-  for (auto _ : state) benchmark::DoNotOptimize(ContextDatabase::load(dir, options));
+  for (auto _ : state) benchmark::DoNotOptimize(ContextDatabase::load(dir, real_options()));
 }
 BENCHMARK(BM_LoadRealDatabase)->Name("LoadRealDatabase")->Iterations(2)->Unit(benchmark::kMillisecond)->UseRealTime();
 
