@@ -270,9 +270,15 @@ double gamma_of(double n, double u) { return n * u / (1.0 - n * u); }
 struct Projected1 {
   double zd_norm2 = 0.0, zf_norm2 = 0.0, err2 = 0.0, norm2 = 0.0;
 };
-// The per-vector quantities from zd (m doubles) and v (dim floats); writes zf.
-Projected1 finish_one(const double* zd, std::int64_t m, const float* v, std::int64_t dim, float* zf) {
+double norm2_of(const float* v, std::int64_t dim) {
+  double s = 0.0;
+  for (std::int64_t j = 0; j < dim; ++j) s += static_cast<double>(v[j]) * v[j];
+  return s;
+}
+// The per-vector quantities from zd (m doubles) and ||v||^2 (norm2_of); writes zf.
+Projected1 finish_one(const double* zd, std::int64_t m, double norm2, float* zf) {
   Projected1 o;
+  o.norm2 = norm2;
   for (std::int64_t j = 0; j < m; ++j) {
     zf[j] = static_cast<float>(zd[j]);
     const double d = static_cast<double>(zf[j]) - zd[j];
@@ -280,7 +286,6 @@ Projected1 finish_one(const double* zd, std::int64_t m, const float* v, std::int
     o.zd_norm2 += zd[j] * zd[j];
     o.zf_norm2 += static_cast<double>(zf[j]) * zf[j];
   }
-  for (std::int64_t j = 0; j < dim; ++j) o.norm2 += static_cast<double>(v[j]) * v[j];
   return o;
 }
 // Upper bounds (double sums of at most 2048 + m terms: relative error < 1e-12, padded).
@@ -356,10 +361,11 @@ std::vector<ProjectedRows> build_projected(const float* rows, std::int64_t n, st
     blk = Eigen::Map<const Eigen::Matrix<float, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>>(rows + r0 * dim, nb, dim)
               .cast<double>();
     zd.noalias() = blk * b.transpose();  // (nb, m_max); a prefix of each row is the projection on fewer
-    for (auto& p : out)
-      for (std::int64_t i = 0; i < nb; ++i) {
-        const std::int64_t r = r0 + i;
-        const auto o = finish_one(zd.data() + i * m_max, p.m, rows + r * dim, dim, p.z.data() + r * p.m);
+    for (std::int64_t i = 0; i < nb; ++i) {
+      const std::int64_t r = r0 + i;
+      const double norm2 = norm2_of(rows + r * dim, dim);  // once per row, for every m
+      for (auto& p : out) {
+        const auto o = finish_one(zd.data() + i * m_max, p.m, norm2, p.z.data() + r * p.m);
         const auto v = bounds_of(o, p.m, dim, g);
         p.resid[static_cast<std::size_t>(r)] = up(v.resid);
         p.max_z = std::max(p.max_z, v.z);
@@ -367,6 +373,7 @@ std::vector<ProjectedRows> build_projected(const float* rows, std::int64_t n, st
         p.max_z_err = std::max(p.max_z_err, v.z_err);
         p.max_row_norm = std::max(p.max_row_norm, v.norm);
       }
+    }
   }
   return out;
 }
@@ -385,7 +392,7 @@ ProjectedQuery project_query(const ProjectedRows& p, const float* query) {
     for (std::int64_t j = 0; j < p.dim; ++j) acc += p.basis[static_cast<std::size_t>(i * p.dim + j)] * query[j];
     zd[static_cast<std::size_t>(i)] = acc;
   }
-  const auto o = finish_one(zd.data(), p.m, query, p.dim, q.z.data());
+  const auto o = finish_one(zd.data(), p.m, norm2_of(query, p.dim), q.z.data());
   const auto v = bounds_of(o, p.m, p.dim, p.gram_err);
   q.resid = up(v.resid);
   const double c0 = gamma_of(static_cast<double>(p.m), kU32) * v.zf * p.max_zf  // fp32 dot
