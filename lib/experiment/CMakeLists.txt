@@ -1,0 +1,2 @@
+ragruss_add_module(experiment
+  DEPS ragruss::core)
