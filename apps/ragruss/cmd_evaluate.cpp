@@ -1,0 +1,65 @@
+// `ragruss evaluate`: the closed-loop examination on held-out subjects (DESIGN section 9).
+#include <iostream>
+#include <sstream>
+#include <string>
+#include <vector>
+
+#include "cli.h"
+#include "ragruss/eval/closed_loop.h"
+
+namespace {
+
+struct EvaluateArgs {
+  std::string subjects;
+  std::string modes = "oracle";
+  std::string subject_ids;
+};
+
+std::vector<std::string> split_list(const std::string& text) {
+  std::vector<std::string> out;
+  std::stringstream ss(text);
+  std::string item;
+  while (std::getline(ss, item, ','))
+    if (!item.empty()) out.push_back(item);
+  return out;
+}
+
+// The one place that maps modes to policies: the built-in reference policies here; model modes
+// (rag-only, vlm-only, rag@1, rag@2 from a bundle) are added to the request's factory and
+// known_modes before add_builtin_policies.
+void add_policies(ragruss::eval::EvaluateRequest& request) { ragruss::eval::add_builtin_policies(request); }
+
+void setup(ragruss::app::Command& cmd) {
+  static EvaluateArgs args;
+  cmd.add_out(
+      "output folder: closed_loop.{json,md}, <mode>/<subject>/{steps.jsonl, trajectory.png, result.json}, config.yaml, "
+      "manifest.json (a killed run resumes: finished subjects are skipped)");
+  cmd.add_seed(0, "seed passed to the policies (the built-in ones are deterministic)");
+  cmd.app->add_option("--subjects", args.subjects, "folder of subject folders (e.g. `ragruss phantom` output)")
+      ->required()
+      ->check(CLI::ExistingDirectory);
+  cmd.app->add_option("--modes", args.modes, "comma-separated policy modes (built in: oracle, always-wrong)")
+      ->capture_default_str();
+  cmd.app->add_option("--subject-ids", args.subject_ids, "comma-separated subject folder names (default: every subject)");
+  cmd.run = [&cmd] {
+    ragruss::eval::EvaluateRequest request;
+    request.subjects_dir = args.subjects;
+    request.out_dir = cmd.common.out;
+    request.modes = split_list(args.modes);
+    request.subject_ids = split_list(args.subject_ids);
+    // Options: struct defaults (= configs/eval/closed_loop.yaml) <- --config <- --set.
+    request.options = cmd.options<ragruss::eval::EvaluateOptions>();
+    request.seed = cmd.common.seed;
+    request.threads = cmd.common.threads;
+    add_policies(request);
+    const auto summary = ragruss::eval::run_evaluate(request);
+    for (const auto& mode : request.modes)
+      std::cout << mode << ": average " << summary.table["modes"][mode]["average"].get<double>() * 100.0 << " % over "
+                << summary.subjects << " subjects\n";
+  };
+}
+
+const ragruss::app::Registration reg{"evaluate", "closed-loop examination of policies on held-out subjects (Table III)",
+                                     setup, 90};
+
+}  // namespace

@@ -1,0 +1,95 @@
+#pragma once
+// What the closed-loop examination asks at every step (DESIGN section 9), and the built-in policies.
+//
+// A policy sees what a robot sees: the current frame I_t, the frame D steps back I_{t-D}, the stage
+// it predicted at the previous step, the probe pose (robot kinematics) and the motion it executed
+// last. It answers a stage, an API and its raw text. Model policies (lib/vlm: RAG only, VLM only,
+// RAG-RUSS@k) are built by a PolicyFactory the app supplies; this module knows only the built-in
+// reference policies and links no torch.
+#include <Eigen/Geometry>
+#include <cstdint>
+#include <functional>
+#include <nlohmann/json.hpp>
+#include <string>
+#include <vector>
+
+namespace ragruss::volume {
+struct Subject;
+}
+namespace ragruss::workflow {
+class Workflow;
+}
+namespace ragruss::sim {
+struct ProbeOptions;
+}
+namespace ragruss::demo {
+struct StageRegions;
+}
+
+namespace ragruss::eval {
+
+struct Observation {
+  const std::uint8_t* current = nullptr;   // I_t: (rows, cols) uint8 B-mode, row-major
+  const std::uint8_t* previous = nullptr;  // I_{t-D} (the earliest frame while fewer than D exist; I_0 at step 0)
+  int rows = 0, cols = 0;
+  int previous_stage = 0;   // 1-based stage predicted at step t-1; 0 at the first step or when it was invalid
+  int previous_api = -1;    // index into workflow.apis() of the motion executed after step t-1; -1 at the first step or after a hold
+  int step = 0;             // t, 0-based
+  Eigen::Isometry3d probe_to_world = Eigen::Isometry3d::Identity();  // pose of I_t, world mm
+  double rotation_deg = 0.0;  // probe rotation about its depth axis, 0 = transverse
+  std::string subject;        // subject id
+};
+
+struct Decision {
+  int stage = 0;    // 1-based predicted stage; 0 (or out of range) = invalid / unparsable
+  int api = -1;     // index into workflow.apis(); -1 (or out of range) = invalid
+  std::string text; // raw answer text (logged)
+  nlohmann::json extra = nlohmann::json::object();  // logged as is: retrieved contexts, timings {encode_ms, ...}
+};
+
+// Called once per step, in step order, from one thread per (mode, subject).
+using Policy = std::function<Decision(const Observation&)>;
+
+// What a factory may use to build the policy of one (mode, subject). `subject` and `regions`
+// (its labels and annotation) are ground truth: only reference policies (oracle) may read them;
+// a model policy must use the observations alone.
+struct PolicyContext {
+  const workflow::Workflow* workflow = nullptr;
+  const volume::Subject* subject = nullptr;
+  const demo::StageRegions* regions = nullptr;
+  const sim::ProbeOptions* probe = nullptr;
+  std::size_t subject_index = 0;  // in the sorted list of evaluated subjects
+  std::uint64_t seed = 0;         // the run's seed (for stochastic policies: derive per subject)
+};
+
+// Builds the policy of `mode` for one subject. Called concurrently from the worker threads (one call
+// per (mode, subject)): it must be thread-safe, and so must the policies it returns if they share
+// state. Throws Error for a mode it does not know.
+using PolicyFactory = std::function<Policy(const std::string& mode, const PolicyContext& context)>;
+
+// The motion phase implied by the executed motions, the one rule the evaluator's ground truth and
+// the oracle share: forward until the first translation against the forward direction (the first
+// stage's next API), return from then while translating, rotation from the first rotation on
+// (demo::stage_at turns it into the longitudinal stage at the rotate API's max_deg). Phases never
+// go back (a forward step during the return stays in the return phase). `stop` keeps the phase.
+// phase_index: static_cast<int>(demo::MotionPhase).
+int phase_after_motion(int phase_index, const workflow::Workflow& wf, int api_index);
+
+// Built-in reference policies (the names run_evaluate accepts without a factory):
+//  "oracle"        the stage rules (demo::stage_at) applied to the observed pose and the motion phase
+//                  implied by the executed motions, and the workflow's next API of that stage. It
+//                  must score 1.0 on every metric; anything less points at the subject's annotation.
+//  "always-wrong"  the oracle's motion, with a stage that is never the ground truth (the truth's
+//                  successor, cyclically) and its answer text: the trajectory is the oracle's, every
+//                  recognition fails. By the metric definitions it scores 0 on the duration stages,
+//                  Transverse and Return completed, and 1 on Longitudinal completed (the final view
+//                  is longitudinal): average 1/6.
+const std::vector<std::string>& builtin_modes();
+bool is_builtin_mode(const std::string& mode);
+// The factory of the built-in policies (throws Error for other modes, naming the known ones).
+PolicyFactory builtin_policy_factory();
+
+// The text a reference policy answers for (stage, api): "<stage>; <explanation>; <api>".
+std::string answer_text(const workflow::Workflow& wf, int stage, int api);
+
+}  // namespace ragruss::eval

@@ -1,0 +1,81 @@
+#include "ragruss/eval/policy.h"
+
+#include <algorithm>
+#include <memory>
+
+#include "ragruss/core/error.h"
+#include "ragruss/demo/stages.h"
+#include "ragruss/workflow/workflow.h"
+
+namespace ragruss::eval {
+
+int phase_after_motion(int phase_index, const workflow::Workflow& wf, int api_index) {
+  if (api_index < 0 || api_index >= static_cast<int>(wf.apis().size())) return phase_index;
+  const workflow::ApiSpec& api = wf.apis()[api_index];
+  int implied = phase_index;
+  if (api.motion == "translate") {
+    const int forward_direction = wf.next_api(1).direction;
+    if (api.direction != forward_direction) implied = static_cast<int>(demo::MotionPhase::return_);
+  } else if (api.motion == "rotate") {
+    implied = static_cast<int>(demo::MotionPhase::rotation);
+  }
+  return std::max(phase_index, implied);
+}
+
+std::string answer_text(const workflow::Workflow& wf, int stage, int api) {
+  std::string text = stage >= 1 && stage <= wf.stage_count() ? wf.stage(stage).name + "; " + wf.stage(stage).explanation
+                                                            : std::string("?");
+  text += "; ";
+  text += api >= 0 && api < static_cast<int>(wf.apis().size()) ? wf.apis()[api].name : std::string("?");
+  return text;
+}
+
+namespace {
+
+// The ground-truth stage of what the robot knows: pose and executed motions.
+class Oracle {
+ public:
+  Oracle(const workflow::Workflow& wf, const demo::StageRegions& regions) : wf_(wf), regions_(regions) {}
+  int stage(const Observation& obs) {
+    phase_ = phase_after_motion(phase_, wf_, obs.previous_api);
+    const Eigen::Vector3d p = obs.probe_to_world.translation();
+    return demo::stage_at(regions_, {regions_.position_mm(p), obs.rotation_deg, static_cast<demo::MotionPhase>(phase_)});
+  }
+
+ private:
+  const workflow::Workflow& wf_;
+  const demo::StageRegions& regions_;
+  int phase_ = static_cast<int>(demo::MotionPhase::forward);
+};
+
+}  // namespace
+
+const std::vector<std::string>& builtin_modes() {
+  static const std::vector<std::string> modes = {"oracle", "always-wrong"};
+  return modes;
+}
+
+bool is_builtin_mode(const std::string& mode) {
+  const auto& m = builtin_modes();
+  return std::find(m.begin(), m.end(), mode) != m.end();
+}
+
+PolicyFactory builtin_policy_factory() {
+  return [](const std::string& mode, const PolicyContext& ctx) -> Policy {
+    RAGRUSS_CHECK(is_builtin_mode(mode), "unknown policy mode \"" << mode << "\" (built in: oracle, always-wrong)");
+    RAGRUSS_CHECK(ctx.workflow && ctx.regions, "policy " << mode << ": the context lacks the workflow or the regions");
+    const workflow::Workflow& wf = *ctx.workflow;
+    auto oracle = std::make_shared<Oracle>(wf, *ctx.regions);
+    const bool wrong = mode == "always-wrong";
+    return [oracle, &wf, wrong](const Observation& obs) {
+      const int truth = oracle->stage(obs);
+      Decision d;
+      d.api = demo::next_api_index(wf, truth);
+      d.stage = wrong ? truth % wf.stage_count() + 1 : truth;
+      d.text = answer_text(wf, d.stage, d.api);
+      return d;
+    };
+  };
+}
+
+}  // namespace ragruss::eval

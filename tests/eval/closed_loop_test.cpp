@@ -1,0 +1,186 @@
+// The examination loop on fast phantom subjects with simple policies.
+#include <gtest/gtest.h>
+
+#include <cstring>
+
+#include "fixture.h"
+#include "ragruss/demo/expert.h"
+#include "ragruss/demo/stages.h"
+#include "ragruss/eval/closed_loop.h"
+
+namespace ragruss::eval {
+namespace {
+
+using test::carotid;
+
+Policy builtin(const std::string& mode, const volume::Subject& s, const demo::StageRegions& regions,
+               const EvaluateOptions& o) {
+  PolicyContext ctx;
+  ctx.workflow = &carotid();
+  ctx.subject = &s;
+  ctx.regions = &regions;
+  ctx.probe = &o.probe;
+  return builtin_policy_factory()(mode, ctx);
+}
+
+struct Case {
+  explicit Case(const volume::Subject& s = test::subject(0))
+      : subject(s), regions(demo::StageRegions::from_annotation(s.annotation, carotid())) {}
+  const volume::Subject& subject;
+  demo::StageRegions regions;
+  EvaluateOptions options;
+};
+
+TEST(ClosedLoop, OracleScoresOneOnEveryMetric) {
+  for (int i = 0; i < test::kSubjects; ++i) {
+    Case run(test::subject(i));
+    const LoopResult r = run_closed_loop(run.subject, carotid(), run.options, builtin("oracle", run.subject, run.regions, run.options));
+    ASSERT_EQ(r.outcome, "stop") << i;
+    const auto j = score(r, carotid(), run.options.metrics);
+    for (const auto& c : metric_columns(run.options.metrics)) EXPECT_DOUBLE_EQ(j["per_stage"][c].get<double>(), 1.0) << c;
+    EXPECT_DOUBLE_EQ(j["average"].get<double>(), 1.0);
+    EXPECT_EQ(j["invalid_answers"], 0);
+    // Every stage is visited in workflow order; the motions are the workflow's.
+    int last = 0;
+    for (const auto& s : r.steps) {
+      EXPECT_EQ(s.stage, s.truth);
+      EXPECT_GE(s.truth, last);
+      last = s.truth;
+    }
+    EXPECT_EQ(last, 8);
+    std::vector<int> seen(9, 0);
+    for (const auto& s : r.steps) seen[s.truth]++;
+    for (int st = 1; st <= 8; ++st) EXPECT_GT(seen[st], 0) << "stage " << st;
+    EXPECT_EQ(seen[7], 8);  // 10-degree steps 10..80 rotate, 90 is longitudinal
+    // Starts at the first refined waypoint; forward 1 mm, return 2 mm then 1.5 mm.
+    EXPECT_NEAR(r.steps[0].along_mm, run.regions.start_mm[0], 1e-9);
+    EXPECT_NEAR(r.steps[1].along_mm - r.steps[0].along_mm, 1.0, 1e-9);
+    std::size_t k = 0;
+    while (r.steps[k].truth != 5) ++k;
+    EXPECT_NEAR(r.steps[k - 1].along_mm - r.steps[k].along_mm, 2.0, 1e-9);
+    if (r.steps[k + 1].truth == 5) {
+      EXPECT_NEAR(r.steps[k].along_mm - r.steps[k + 1].along_mm, 1.5, 1e-9);
+    }
+    EXPECT_DOUBLE_EQ(r.steps.back().rotation_deg, 90.0);
+    EXPECT_EQ(r.frames.size(), r.steps.size());
+  }
+}
+
+TEST(ClosedLoop, AlwaysWrongScoresWhatTheDefinitionsSay) {
+  Case run;
+  const Policy oracle = builtin("oracle", run.subject, run.regions, run.options);
+  const Policy wrong = builtin("always-wrong", run.subject, run.regions, run.options);
+  const LoopResult a = run_closed_loop(run.subject, carotid(), run.options, oracle);
+  const LoopResult b = run_closed_loop(run.subject, carotid(), run.options, wrong);
+  ASSERT_EQ(a.steps.size(), b.steps.size());  // the oracle's trajectory
+  for (std::size_t i = 0; i < a.steps.size(); ++i) {
+    EXPECT_EQ(a.steps[i].position_mm, b.steps[i].position_mm);
+    EXPECT_NE(b.steps[i].stage, b.steps[i].truth);
+  }
+  const auto j = score(b, carotid(), run.options.metrics);
+  for (const char* c : {"Examine CCA proximal", "Examine CCA distal", "Examine bifurcation", "Transverse scan completed",
+                        "Return completed"})
+    EXPECT_DOUBLE_EQ(j["per_stage"][c].get<double>(), 0.0) << c;
+  EXPECT_DOUBLE_EQ(j["per_stage"]["Longitudinal scan completed"].get<double>(), 1.0);
+  EXPECT_DOUBLE_EQ(j["average"].get<double>(), 1.0 / 6.0);
+}
+
+TEST(ClosedLoop, InvalidDecisionsAreCountedAndRepeatTheLastMotion) {
+  Case run;
+  const Policy oracle = builtin("oracle", run.subject, run.regions, run.options);
+  std::vector<int> previous_stages;
+  const Policy flaky = [&](const Observation& obs) {
+    previous_stages.push_back(obs.previous_stage);
+    Decision d = oracle(obs);
+    if (obs.step == 0 || obs.step % 3 == 2) d.api = -1;   // unparsable API
+    if (obs.step == 4) d.stage = 0;                       // unparsable stage
+    if (obs.step == 7) d.stage = 42;                      // out of range
+    d.text = "garbled";
+    return d;
+  };
+  const LoopResult r = run_closed_loop(run.subject, carotid(), run.options, flaky);
+  ASSERT_GT(r.steps.size(), 10u);
+  EXPECT_EQ(r.steps[0].executed_api, -1);  // nothing to repeat at the first step: hold still
+  EXPECT_EQ(r.steps[1].position_mm, r.steps[0].position_mm);
+  int expected_invalid = 0;
+  for (const auto& s : r.steps) {
+    const bool bad = s.step == 0 || s.step % 3 == 2 || s.step == 4 || s.step == 7;
+    expected_invalid += bad;
+    EXPECT_EQ(s.invalid, bad) << s.step;
+    if (s.step > 0 && s.decision.api < 0) {
+      EXPECT_EQ(s.executed_api, r.steps[s.step - 1].executed_api) << s.step;
+    }
+  }
+  EXPECT_EQ(r.steps[4].stage, 0);
+  EXPECT_EQ(r.steps[7].stage, 0);
+  EXPECT_EQ(previous_stages[5], 0);  // an invalid stage is "no previous stage" next time
+  EXPECT_EQ(previous_stages[8], 0);
+  EXPECT_EQ(previous_stages[6], r.steps[5].stage);
+  const auto j = score(r, carotid(), run.options.metrics);
+  EXPECT_EQ(j["invalid_answers"], expected_invalid);
+  EXPECT_EQ(j["invalid_stages"], 2);
+}
+
+TEST(ClosedLoop, LeavingTheVolumeIsAFailure) {
+  Case run;
+  const int forward = carotid().api_index("tracking forward");
+  const LoopResult r = run_closed_loop(run.subject, carotid(), run.options, [&](const Observation&) {
+    Decision d;
+    d.stage = 1;
+    d.api = forward;
+    return d;
+  });
+  EXPECT_EQ(r.outcome, "left_volume");
+  ASSERT_FALSE(r.steps.empty());
+  EXPECT_LT(static_cast<int>(r.steps.size()), run.options.loop.max_steps);
+  for (const auto& s : r.steps) EXPECT_GE(s.coverage, run.options.loop.min_coverage);
+  const auto j = score(r, carotid(), run.options.metrics);
+  EXPECT_EQ(j["outcome"], "left_volume");
+  EXPECT_DOUBLE_EQ(j["per_stage"]["Longitudinal scan completed"].get<double>(), 0.0);
+  EXPECT_DOUBLE_EQ(j["per_stage"]["Examine CCA proximal"].get<double>(), 1.0);  // it did say 1 while there
+  EXPECT_DOUBLE_EQ(j["per_stage"]["Examine CCA distal"].get<double>(), 0.0);
+}
+
+TEST(ClosedLoop, StepLimitEndsTheRunAndRotationStopsAtMaxDeg) {
+  Case run;
+  run.options.loop.max_steps = 15;
+  const int rotate = carotid().api_index("rotation clockwise");
+  const LoopResult r = run_closed_loop(run.subject, carotid(), run.options, [&](const Observation&) {
+    Decision d;
+    d.stage = 8;
+    d.api = rotate;
+    return d;
+  });
+  EXPECT_EQ(r.outcome, "step_limit");
+  ASSERT_EQ(r.steps.size(), 15u);
+  EXPECT_DOUBLE_EQ(r.steps[0].rotation_deg, 0.0);
+  EXPECT_EQ(r.steps[0].truth, 1);
+  EXPECT_EQ(r.steps[1].truth, 7);  // rotating from the start: rotation phase
+  EXPECT_DOUBLE_EQ(r.steps.back().rotation_deg, 90.0);
+  EXPECT_EQ(r.steps.back().truth, 8);
+  // Longitudinal view, but the examination never stopped: fails.
+  EXPECT_DOUBLE_EQ(score(r, carotid(), run.options.metrics)["per_stage"]["Longitudinal scan completed"].get<double>(), 0.0);
+}
+
+TEST(ClosedLoop, PreviousFrameIsDStepsBack) {
+  Case run;
+  run.options.loop.max_steps = 12;
+  const Policy oracle = builtin("oracle", run.subject, run.regions, run.options);
+  std::vector<std::vector<std::uint8_t>> current, previous;
+  const LoopResult r = run_closed_loop(run.subject, carotid(), run.options, [&](const Observation& obs) {
+    const std::size_t n = static_cast<std::size_t>(obs.rows) * obs.cols;
+    current.emplace_back(obs.current, obs.current + n);
+    previous.emplace_back(obs.previous, obs.previous + n);
+    return oracle(obs);
+  });
+  ASSERT_EQ(current.size(), 12u);
+  const int gap = run.options.loop.window_frames - 1;
+  for (int t = 0; t < 12; ++t) {
+    EXPECT_EQ(previous[t], current[std::max(0, t - gap)]) << t;
+    EXPECT_EQ(current[t], r.frames[t]) << t;
+  }
+  EXPECT_NE(current[5], current[1]);  // the probe moved
+}
+
+}  // namespace
+}  // namespace ragruss::eval
