@@ -89,20 +89,28 @@ TEST(Conversations, SchemaIsChecked) {
   EXPECT_THROW(validate_sample(s, "f:1", 2), Error);
   // Contexts: each two frames, a previous stage and its own QA with two images.
   s = good;
-  nlohmann::ordered_json ctx;
   const auto other = make_c_sample(fx.idx, Split::train, 9, fx.recipe, fx.wf, 5);
-  ctx["frames"] = other["frames"];
-  ctx["image"] = other["image"];
-  ctx["previous_stage"] = other["previous_stage"];
-  ctx["conversations"] = other["conversations"];
+  const nlohmann::ordered_json ctx = make_context(other, 0.75);
+  EXPECT_EQ(ctx["stage"], other["conversations"][1]["value"]);
+  EXPECT_EQ(ctx["next_api"], other["conversations"][5]["value"]);
   s["contexts"].push_back(ctx);
   validate_sample(s, "f:1", 2);
-  const auto llava = to_llava(s);
+  // The context is prompt text of the first human turn; only the sample's own answers are gpt turns.
+  const PromptOptions prompt;
+  const std::string task = task_description(fx.wf, prompt);
+  const auto llava = to_llava(s, task, prompt);
   ASSERT_EQ(llava["image"].size(), 4u);
   EXPECT_EQ(llava["image"][0], other["image"][0]);
   EXPECT_EQ(llava["image"][2], good["image"][0]);
-  EXPECT_EQ(llava["conversations"].size(), 12u);
+  ASSERT_EQ(llava["conversations"].size(), 6u);
+  const std::string first = llava["conversations"][0]["value"];
+  EXPECT_EQ(first.rfind(task, 0), 0u);
+  EXPECT_NE(first.find("Stage: " + ctx["stage"].get<std::string>() + "."), std::string::npos);
+  EXPECT_EQ(llava["conversations"][1]["value"], good["conversations"][1]["value"]);
   validate_sample(llava, "llava", 0);
+  // k above the contexts present is one clear error.
+  EXPECT_NE(error_of([&] { build_prompt(s, 2, task, prompt); }).find("k = 2 contexts asked for, the sample holds 1"),
+            std::string::npos);
   s["contexts"].push_back(ctx);
   s["contexts"].push_back(ctx);
   EXPECT_NE(error_of([&] { validate_sample(s, "f:1", 2); }).find("3 contexts, at most 2"), std::string::npos);
@@ -115,7 +123,7 @@ TEST(Conversations, SchemaIsChecked) {
   test::write_text(dir / "c.jsonl", good.dump() + "\n{not json\n");
   EXPECT_NE(error_of([&] { read_conversations(dir / "c.jsonl"); }).find("c.jsonl:2: not valid JSON"), std::string::npos);
   // B samples export with a plain string image, as stock LLaVA reads it.
-  EXPECT_TRUE(to_llava(make_b_sample(fx.idx, 0, fx.recipe, 5))["image"].is_string());
+  EXPECT_TRUE(to_llava(make_b_sample(fx.idx, 0, fx.recipe, 5), "", PromptOptions{})["image"].is_string());
 }
 
 }  // namespace

@@ -1,5 +1,7 @@
 #include "support/test_support.h"
 
+#include "ragruss/core/error.h"
+
 #include <unistd.h>
 
 #include <array>
@@ -64,6 +66,15 @@ bool python_has(const std::string& module) {
 void write_text(const fs::path& path, const std::string& text) {
   fs::create_directories(path.parent_path());
   std::ofstream(path, std::ios::binary) << text;
+}
+
+std::string error_of(const std::function<void()>& f) {
+  try {
+    f();
+  } catch (const Error& e) {
+    return e.what();
+  }
+  return "";
 }
 
 }  // namespace ragruss::test

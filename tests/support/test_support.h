@@ -1,6 +1,7 @@
 #pragma once
 // Helpers shared by all tests: scratch folders, shipped paths, the ragruss binary, fixtures.
 #include <filesystem>
+#include <functional>
 #include <string>
 
 namespace ragruss::test {
@@ -34,6 +35,10 @@ CommandResult run_shell(const std::string& command_line);
 bool python_has(const std::string& module);
 
 void write_text(const std::filesystem::path& path, const std::string& text);
+
+// The message of the ragruss::Error that `f` throws; "" when it throws none (any other exception
+// propagates, failing the test).
+std::string error_of(const std::function<void()>& f);
 
 }  // namespace ragruss::test
 

@@ -5,6 +5,7 @@
 #include "ragruss/core/error.h"
 #include "ragruss/core/rng.h"
 #include "ragruss/dataset/dataset.h"
+#include "ragruss/dataset/prompt.h"
 #include "ragruss/workflow/workflow.h"
 
 namespace ragruss::dataset {
@@ -166,20 +167,17 @@ std::vector<nlohmann::ordered_json> read_conversations(const std::filesystem::pa
   return out;
 }
 
-nlohmann::ordered_json to_llava(const nlohmann::ordered_json& sample) {
-  nlohmann::ordered_json images = nlohmann::ordered_json::array(), conv = nlohmann::ordered_json::array();
-  if (sample.contains("contexts"))
-    for (const auto& c : sample["contexts"]) {
-      for (const auto& i : c["image"]) images.push_back(i);
-      for (const auto& t : c["conversations"]) conv.push_back(t);
-    }
-  for (const auto& i : sample["image"]) images.push_back(i);
-  for (const auto& t : sample["conversations"]) conv.push_back(t);
+nlohmann::ordered_json to_llava(const nlohmann::ordered_json& sample, const std::string& task,
+                                const PromptOptions& options) {
+  // Dataset-C samples carry the task and their contexts inside the first human turn (prompt text,
+  // never assistant turns that would be trained on); dataset-B samples stay as they are.
+  const bool is_c = sample.contains("contexts");
+  const Prompt p = build_prompt(sample, is_c ? sample_k(sample) : 0, is_c ? task : std::string(), options);
   nlohmann::ordered_json out;
   out["id"] = sample["id"];
   // Stock LLaVA reads `image` as one file name; multi-image samples keep the list.
-  out["image"] = images.size() == 1 ? images[0] : images;
-  out["conversations"] = conv;
+  out["image"] = p.images.size() == 1 ? nlohmann::ordered_json(p.images[0]) : nlohmann::ordered_json(p.images);
+  out["conversations"] = p.conversations;
   return out;
 }
 

@@ -345,10 +345,13 @@ void export_llava(const fs::path& dataset_dir, const fs::path& out_dir, int thre
     });
   }
   progress.finish();
+  const Recipe recipe = load_recipe(dataset_dir / "recipe.yaml");
+  const PromptOptions prompt;  // the layout ragruss finetune trains with by default
+  const std::string task = task_description(workflow::Workflow::load(resolve_path(recipe.workflow)), prompt);
   for (const char* name : {"b_train", "b_test", "c_train", "c_test"}) {
     const auto samples = read_conversations(dataset_dir / (std::string(name) + ".jsonl"));
     nlohmann::ordered_json list = nlohmann::ordered_json::array();
-    for (const auto& s : samples) list.push_back(to_llava(s));
+    for (const auto& s : samples) list.push_back(to_llava(s, task, prompt));
     write_file_atomic(out_dir / (std::string(name) + ".json"), list.dump(1) + "\n");
     manifest.add_output(out_dir / (std::string(name) + ".json"));
   }

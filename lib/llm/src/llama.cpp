@@ -271,6 +271,10 @@ void ProjectionImpl::add_lora(std::int64_t r, double alpha, double dropout, std:
   dropout_generator_ = at::detail::createCPUGenerator(mix64(seed ^ 0x6c6f7261ull));
 }
 
+void ProjectionImpl::reseed_lora_dropout(std::uint64_t seed) {
+  dropout_generator_ = at::detail::createCPUGenerator(mix64(seed ^ 0x6c6f7261ull));
+}
+
 void ProjectionImpl::merge_lora() {
   RAGRUSS_CHECK(has_lora(), "no LoRA adapter to merge");
   {

@@ -40,6 +40,12 @@ std::vector<std::pair<std::string, Projection>> projections(LlamaForCausalLM& mo
 
 }  // namespace
 
+void reseed_lora_dropout(LlamaForCausalLM& model, std::uint64_t seed) {
+  std::uint64_t index = 0;
+  for (auto& [name, proj] : projections(model))
+    if (proj->has_lora()) proj->reseed_lora_dropout(Rng(seed, {index++}).next_u64());
+}
+
 std::int64_t apply_lora(LlamaForCausalLM& model, const LoraOptions& o) {
   RAGRUSS_CHECK(o.r >= 1 && o.alpha > 0 && o.dropout >= 0 && o.dropout < 1,
                 "LoRA: r " << o.r << ", alpha " << o.alpha << ", dropout " << o.dropout << " out of range");

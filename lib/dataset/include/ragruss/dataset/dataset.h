@@ -10,6 +10,7 @@
 #include <string>
 #include <vector>
 
+#include "ragruss/dataset/prompt.h"
 #include "ragruss/dataset/recipe.h"
 #include "ragruss/demo/frames.h"
 
@@ -102,9 +103,12 @@ nlohmann::ordered_json make_c_sample(const DatasetIndex& index, Split split, std
 void validate_sample(const nlohmann::ordered_json& sample, const std::string& where, int max_contexts);
 // Reads and validates a conversations JSONL file.
 std::vector<nlohmann::ordered_json> read_conversations(const std::filesystem::path& path, int max_contexts = 64);
-// A LLaVA record (id, image, conversations): retrieved contexts become earlier turns, their images
-// first, so `<image>` placeholders stay in order.
-nlohmann::ordered_json to_llava(const nlohmann::ordered_json& sample);
+// A LLaVA record (id, image, conversations). A dataset-C sample reads as build_prompt() lays it out
+// (prompt.h): the task and its first sample_k() contexts (answers included) are text of the first
+// human turn, their images first, so `<image>` placeholders stay in order and only the sample's own
+// answers are assistant turns.
+nlohmann::ordered_json to_llava(const nlohmann::ordered_json& sample, const std::string& task,
+                                const PromptOptions& options);
 
 // ---- the `ragruss dataset` step -----------------------------------------------------------------
 struct DatasetCounts {

@@ -134,6 +134,9 @@ class ProjectionImpl : public torch::nn::Module, public Bf16Emulation {
   double lora_scaling() const { return lora_scaling_; }
   // W += scaling * B A, then removes the adapter.
   void merge_lora();
+  // Restarts the adapter's dropout stream from `seed` (a training step reseeds every adapter, so a
+  // resumed run draws the masks an uninterrupted one would).
+  void reseed_lora_dropout(std::uint64_t seed);
 
   std::int64_t in_features, out_features;
   at::Tensor weight;                          // (out, in)

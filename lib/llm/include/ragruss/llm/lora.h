@@ -43,6 +43,10 @@ struct LoraOptions {
 // target matches nothing. Returns the number of adapted projections.
 std::int64_t apply_lora(LlamaForCausalLM& model, const LoraOptions& options);
 
+// Reseeds every adapter's dropout stream from (seed, its index): call once per training step with a
+// seed derived from the step, so masks depend on the step only.
+void reseed_lora_dropout(LlamaForCausalLM& model, std::uint64_t seed);
+
 // Adapter tensors (and modules_to_save) under PEFT key names, as saved.
 std::map<std::string, at::Tensor> lora_state(LlamaForCausalLM& model, const LoraOptions& options);
 

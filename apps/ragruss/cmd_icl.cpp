@@ -1,0 +1,48 @@
+// `ragruss icl`: fills dataset C's contexts with the retriever's top-k.
+#include <iostream>
+
+#include "cli.h"
+#include "ragruss/vlm/steps.h"
+
+namespace {
+
+struct Args {
+  std::string dataset, retriever, features, workflow;
+  int k = 0;
+};
+
+void setup(ragruss::app::Command& cmd) {
+  static Args args;
+  cmd.app->add_option("--dataset", args.dataset, "dataset folder (a.h5, c_train.jsonl, c_test.jsonl, recipe.yaml)")
+      ->required()->check(CLI::ExistingDirectory);
+  cmd.app->add_option("--retriever", args.retriever, "train-retriever output folder (weights and database/)")
+      ->required()->check(CLI::ExistingDirectory);
+  cmd.app->add_option("--features", args.features, "features.h5 the retriever was trained on")->required()->check(CLI::ExistingFile);
+  cmd.app->add_option("--workflow", args.workflow, "workflow file (default: the dataset recipe's)");
+  cmd.app->add_option("--k", args.k, "contexts per sample (overrides the config's k; default 2)");
+  cmd.add_out("output folder: c_train.jsonl, c_test.jsonl with contexts, recipe.yaml, icl.json");
+  cmd.add_seed(0, "the per-sample k drawn from train_k_mix (overrides the config's seed)");
+  cmd.app->footer(
+      "Options (--config/--set): k (contexts stored per sample), train_k_mix (the k each training sample trains\n"
+      "with, e.g. [0, 1, 2], so one fine-tuned model serves every ablation), seed. Contexts come from the\n"
+      "retriever's database entries of this dataset's training split, never from the sample's own subject.");
+  cmd.run = [&cmd] {
+    ragruss::vlm::IclRequest r;
+    r.dataset_dir = args.dataset;
+    r.retriever_dir = args.retriever;
+    r.features_file = args.features;
+    r.workflow_file = args.workflow;
+    r.out_dir = cmd.common.out;
+    r.options = cmd.options<ragruss::vlm::IclOptions>();
+    if (cmd.app->count("--k")) r.options.k = args.k;
+    if (cmd.app->count("--seed")) r.options.seed = cmd.common.seed;
+    const auto s = ragruss::vlm::run_icl(r);
+    std::cout << "icl: " << s.train_samples << " training + " << s.test_samples << " test samples, " << r.options.k
+              << " contexts each from " << s.database_size << " entries (top-1 of the sample's stage: " << s.top1_stage_match
+              << ") -> " << r.out_dir.string() << "\n";
+  };
+}
+
+const ragruss::app::Registration reg{"icl", "fill dataset C with retrieved in-context examples (top-k, other subjects)", setup, 60};
+
+}  // namespace

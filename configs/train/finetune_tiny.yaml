@@ -1,0 +1,18 @@
+# ragruss finetune for the embedded default (ours): projector + LoRA on the small LLaMA, with a
+# learning rate and sample budget sized for 2 CPU cores.
+lora:
+  r: 16
+  alpha: 32
+  dropout: 0.05
+  target_modules: [q_proj, k_proj, v_proj, o_proj, gate_proj, up_proj, down_proj]
+train:
+  lr: 1.0e-3
+  weight_decay: 0.0
+  warmup_fraction: 0.03
+  epochs: 1
+  batch_size: 16
+  micro_batch_size: 4
+  clip_grad_norm: 1.0
+  max_samples: 3000
+  validation_samples: 64
+  checkpoint_every_steps: 25

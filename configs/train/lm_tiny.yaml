@@ -1,0 +1,19 @@
+# ragruss pretrain-lm for the embedded default (ours: the paper starts from Vicuna-7B). A SentencePiece
+# vocabulary trained on the dataset text, and the small LLaMA of configs/models/llm_tiny.yaml by
+# causal-LM pretraining on the same text (datasets B and C as the later steps prompt them).
+tokenizer:
+  vocab_size: 1000
+  model_type: unigram
+model: configs/models/llm_tiny.yaml
+max_sequences: 4000
+max_tokens: 512
+train:
+  lr: 1.0e-3
+  weight_decay: 0.0
+  warmup_fraction: 0.05
+  epochs: 1
+  batch_size: 16
+  micro_batch_size: 8
+  clip_grad_norm: 1.0
+  validation_samples: 64
+  checkpoint_every_steps: 50

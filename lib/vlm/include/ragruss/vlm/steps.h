@@ -1,0 +1,176 @@
+#pragma once
+// The VLM steps of the pipeline, each one library call that writes config.yaml first and
+// manifest.json last into its output folder:
+//   ragruss icl                 dataset C + retriever -> dataset C with retrieved contexts
+//   ragruss pretrain-lm         the embedded default's SentencePiece vocabulary + small LLaMA
+//   ragruss pretrain-projector  dataset B, LLM frozen, projector only
+//   ragruss finetune            dataset C with contexts, projector + LoRA
+//   ragruss eval-answers        open-loop answers on the test subjects' dataset-C windows
+#include <cstdint>
+#include <filesystem>
+#include <nlohmann/json.hpp>
+#include <string>
+#include <vector>
+
+#include "ragruss/core/config.h"
+#include "ragruss/dataset/prompt.h"
+#include "ragruss/llm/conversation.h"
+#include "ragruss/llm/llama.h"
+#include "ragruss/llm/lora.h"
+#include "ragruss/llm/tokenizer.h"
+#include "ragruss/vlm/trainer.h"
+#include "ragruss/vlm/vlm.h"
+
+namespace ragruss::train {
+class ProcessGroup;
+}
+
+namespace ragruss::vlm {
+
+// ---- icl ----------------------------------------------------------------------------------------
+inline constexpr const char* kIclFormat = "ragruss.icl_dataset";
+inline constexpr int kIclFormatVersion = 1;
+
+struct IclOptions {
+  int k = 2;  // contexts stored per sample (the most any later step may use), [1, 64]
+  // (ours) The k each training sample trains with, drawn uniformly from this list per sample, so one
+  // fine-tuned model serves every ablation (k = 0 VLM only, 1, 2). Test samples keep k.
+  std::vector<int> train_k_mix = {0, 1, 2};
+  std::uint64_t seed = 0;  // the per-sample k draw
+  template <class V>
+  void fields(V& v) {
+    v("k", k, config::between(1, 64));
+    v("train_k_mix", train_k_mix);
+    v("seed", seed);
+  }
+  void validate() const;
+};
+
+struct IclRequest {
+  std::filesystem::path dataset_dir;    // c_train.jsonl, c_test.jsonl, a.h5, recipe.yaml
+  std::filesystem::path retriever_dir;  // retriever.safetensors, retriever.yaml, database/
+  std::filesystem::path features_file;  // the features the retriever was trained on
+  std::filesystem::path out_dir;        // c_train.jsonl, c_test.jsonl with contexts, icl.json
+  std::filesystem::path workflow_file;  // empty = the dataset recipe's workflow
+  IclOptions options;
+};
+struct IclSummary {
+  std::int64_t train_samples = 0, test_samples = 0, database_size = 0;
+  double mean_similarity = 0.0;    // of the top-1 contexts
+  double top1_stage_match = 0.0;   // share of samples whose top-1 context has the sample's stage
+};
+// Every sample's contexts: the retriever's top-k over the database's entries of the dataset's own
+// training split, never from the sample's own subject. Each context keeps its similarity.
+IclSummary run_icl(const IclRequest& request);
+
+// ---- pretrain-lm --------------------------------------------------------------------------------
+struct PretrainLmOptions {
+  llm::TokenizerTrainOptions tokenizer;
+  std::string model = "configs/models/llm_tiny.yaml";  // LlamaConfig YAML; vocab_size follows the tokenizer
+  TrainOptions train;
+  std::int64_t max_sequences = 4000;  // (ours) training texts drawn evenly from datasets B and C, >= 1
+  std::int64_t max_tokens = 512;      // longest training sequence (longer ones are cut), >= 8
+  dataset::PromptOptions prompt;
+  llm::ConversationTemplate conversation;
+  template <class V>
+  void fields(V& v) {
+    v("tokenizer", tokenizer);
+    v("model", model);
+    v("train", train);
+    v("max_sequences", max_sequences, config::at_least(1));
+    v("max_tokens", max_tokens, config::at_least(8));
+    v("prompt", prompt);
+    v("conversation", conversation);
+  }
+};
+struct PretrainLmRequest {
+  std::filesystem::path dataset_dir, out_dir;
+  PretrainLmOptions options;
+  std::int64_t stop_after_steps = -1;
+};
+struct PretrainLmSummary {
+  std::int64_t vocab_size = 0, parameters = 0, sequences = 0;
+  TrainResult train;
+};
+// out_dir: config.json + model.safetensors + tokenizer.model (a Hugging Face LLaMA folder),
+// corpus.txt, metrics.jsonl, checkpoint/.
+PretrainLmSummary run_pretrain_lm(const PretrainLmRequest& request, train::ProcessGroup& group);
+
+// ---- pretrain-projector / finetune --------------------------------------------------------------
+struct ProjectorTrainOptions {
+  ProjectorOptions projector;
+  TrainOptions train;
+  llm::LlamaLoadOptions llm;
+  dataset::PromptOptions prompt;
+  llm::ConversationTemplate conversation;
+  template <class V>
+  void fields(V& v) {
+    v("projector", projector);
+    v("train", train);
+    v("llm", llm);
+    v("prompt", prompt);
+    v("conversation", conversation);
+  }
+};
+struct PretrainProjectorRequest {
+  std::filesystem::path dataset_dir;    // b_train.jsonl, b_test.jsonl
+  std::filesystem::path features_file;
+  std::filesystem::path llm_dir;        // Hugging Face LLaMA folder with tokenizer.model
+  std::filesystem::path out_dir;        // a model folder (vlm.h)
+  ProjectorTrainOptions options;
+  std::int64_t stop_after_steps = -1;
+};
+struct TrainSummary {
+  TrainResult train;
+  std::int64_t trainable_parameters = 0;
+};
+TrainSummary run_pretrain_projector(const PretrainProjectorRequest& request, train::ProcessGroup& group);
+
+struct FinetuneOptions {
+  llm::LoraOptions lora;  // (ours where the paper is silent: rank, alpha, dropout, targets)
+  TrainOptions train;
+  llm::LlamaLoadOptions llm;
+  ProjectorOptions projector;  // used when no --init projector is given
+  template <class V>
+  void fields(V& v) {
+    v("lora", lora);
+    v("train", train);
+    v("llm", llm);
+    v("projector", projector);
+  }
+};
+struct FinetuneRequest {
+  std::filesystem::path dataset_dir;    // an icl output folder (c_train.jsonl, c_test.jsonl with contexts)
+  std::filesystem::path features_file;
+  std::filesystem::path init_dir;       // a pretrain-projector model folder (its LLM, projector, prompt)
+  std::filesystem::path llm_dir;        // instead of init_dir's LLM (optional)
+  std::filesystem::path out_dir;
+  FinetuneOptions options;
+  std::int64_t stop_after_steps = -1;
+};
+TrainSummary run_finetune(const FinetuneRequest& request, train::ProcessGroup& group);
+
+// ---- eval-answers -------------------------------------------------------------------------------
+struct EvalAnswersOptions {
+  std::vector<int> k = {0, 1, 2};   // context counts to evaluate
+  std::int64_t max_samples = 200;   // (ours) test samples, evenly spaced; 0 = all
+  std::int64_t max_new_tokens = 48; // per answer, >= 1
+  llm::LlamaLoadOptions llm;
+  template <class V>
+  void fields(V& v) {
+    v("k", k);
+    v("max_samples", max_samples, config::at_least(0));
+    v("max_new_tokens", max_new_tokens, config::at_least(1));
+    v("llm", llm);
+  }
+};
+struct EvalAnswersRequest {
+  std::filesystem::path model_dir, dataset_dir, features_file, out_dir;
+  std::filesystem::path workflow_file;  // empty = the dataset recipe's workflow
+  EvalAnswersOptions options;
+};
+// answers.json, answers.md (per stage and average: stage, explanation and next-API accuracy, the
+// share of unparsable answers, per k) and generations.jsonl (every prompt's generated text).
+nlohmann::json run_eval_answers(const EvalAnswersRequest& request);
+
+}  // namespace ragruss::vlm

@@ -1,0 +1,238 @@
+// Answers: greedy multi-turn generation, parsing, and `ragruss eval-answers`.
+#include "ragruss/vlm/answers.h"
+
+#include <torch/torch.h>
+
+#include <chrono>
+#include <cstdio>
+#include <map>
+
+#include "data.h"
+#include "ragruss/core/error.h"
+#include "ragruss/core/fileio.h"
+#include "ragruss/core/log.h"
+#include "ragruss/core/manifest.h"
+#include "ragruss/core/progress.h"
+#include "ragruss/dataset/dataset.h"
+#include "ragruss/features/features.h"
+#include "ragruss/vlm/steps.h"
+#include "ragruss/vlm/vlm.h"
+#include "ragruss/workflow/workflow.h"
+
+namespace fs = std::filesystem;
+
+namespace ragruss::vlm {
+
+std::string normalize_answer(const std::string& text) {
+  std::size_t b = 0, e = text.size();
+  while (b < e && std::isspace(static_cast<unsigned char>(text[b]))) ++b;
+  while (e > b && std::isspace(static_cast<unsigned char>(text[e - 1]))) --e;
+  if (e > b && text[e - 1] == '.') --e;
+  return text.substr(b, e - b);
+}
+
+int parse_stage(const std::string& text, const workflow::Workflow& wf) { return wf.find_stage(normalize_answer(text)); }
+
+int parse_api(const std::string& text, const workflow::Workflow& wf) { return wf.api_index(normalize_answer(text)); }
+
+namespace {
+
+double ms_since(std::chrono::steady_clock::time_point t) {
+  return std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t).count();
+}
+
+// Greedy tokens until EOS (not fed) or `max` tokens; logits (1, T, V) of the last forward.
+std::vector<std::int64_t> decode_greedy(VlmModel& m, at::Tensor logits, llm::KvCache& cache, std::int64_t max) {
+  std::vector<std::int64_t> out;
+  const std::int64_t eos = m.llm->config().eos_token_id;
+  const std::int64_t limit = m.llm->config().max_position_embeddings;
+  while (static_cast<std::int64_t>(out.size()) < max && cache.length() < limit) {
+    const std::int64_t next = logits.select(1, logits.size(1) - 1).argmax(-1).item<std::int64_t>();
+    if (next == eos) break;
+    out.push_back(next);
+    logits = m.llm->forward(torch::tensor({next}, torch::kLong).view({1, 1}).to(m.llm->device()), {}, &cache);
+  }
+  return out;
+}
+
+}  // namespace
+
+GeneratedTurns generate_turns(VlmModel& m, const nlohmann::ordered_json& conversations, const at::Tensor& patches,
+                              std::int64_t max_new_tokens) {
+  c10::InferenceMode guard;
+  GeneratedTurns out;
+  const auto& t = m.spec.conversation;
+  std::vector<std::string> questions;
+  for (std::size_t i = 0; i < conversations.size(); i += 2) questions.push_back(conversations[i].at("value").get<std::string>());
+  RAGRUSS_CHECK(!questions.empty(), "generate: no human turn");
+  for (std::size_t q = 1; q < questions.size(); ++q)
+    RAGRUSS_CHECK(questions[q].find(t.image_placeholder) == std::string::npos,
+                  "generate: images are supported in the first human turn only (turn " << 2 * q + 1 << ")");
+  llm::KvCache cache = m.llm->make_cache();
+  // First turn: the generation prompt "... USER: q1 ASSISTANT:" with the frames spliced in.
+  auto start = std::chrono::steady_clock::now();
+  const nlohmann::ordered_json first = nlohmann::ordered_json::array(
+      {{{"from", "human"}, {"value", questions[0]}}, {{"from", "gpt"}, {"value", ""}}});
+  const auto conv = m.tokenize(first);
+  const auto seq = m.splice(conv, patches);
+  out.prompt_tokens = seq.embeds.size(0);
+  RAGRUSS_CHECK(out.prompt_tokens < m.llm->config().max_position_embeddings,
+                "generate: the prompt has " << out.prompt_tokens << " positions, the model takes "
+                                            << m.llm->config().max_position_embeddings);
+  at::Tensor logits = m.llm->forward_embeds(seq.embeds.unsqueeze(0), {}, &cache);
+  out.prefill_ms += ms_since(start);
+  for (std::size_t q = 0; q < questions.size(); ++q) {
+    if (q > 0) {
+      // "</s>" closes the previous answer, then "USER: q ASSISTANT:" as the template renders it
+      // after a special token (no dummy prefix), exactly as tokenize_conversation encodes it.
+      start = std::chrono::steady_clock::now();
+      std::vector<std::int64_t> ids{m.llm->config().eos_token_id};
+      const auto more = m.tokenizer->encode_continuation(t.user_role + ": " + questions[q] + t.sep + t.assistant_role + ":");
+      ids.insert(ids.end(), more.begin(), more.end());
+      RAGRUSS_CHECK(cache.length() + static_cast<std::int64_t>(ids.size()) < m.llm->config().max_position_embeddings,
+                    "generate: the conversation exceeds the model's " << m.llm->config().max_position_embeddings << " positions");
+      logits = m.llm->forward(torch::tensor(ids, torch::kLong).view({1, -1}).to(m.llm->device()), {}, &cache);
+      out.prefill_ms += ms_since(start);
+    }
+    start = std::chrono::steady_clock::now();
+    auto ids = decode_greedy(m, logits, cache, max_new_tokens);
+    out.decode_ms += ms_since(start);
+    out.texts.push_back(m.tokenizer->decode(ids));
+    out.tokens.push_back(std::move(ids));
+  }
+  return out;
+}
+
+namespace {
+
+struct Tally {
+  std::int64_t n = 0, stage = 0, explanation = 0, api = 0, invalid = 0;
+  nlohmann::json to_json() const {
+    const double d = n ? static_cast<double>(n) : 1.0;
+    return {{"samples", n},
+            {"stage", stage / d},
+            {"explanation", explanation / d},
+            {"next_api", api / d},
+            {"invalid", invalid / d}};
+  }
+};
+
+std::string pct(double x) {
+  char buf[32];
+  std::snprintf(buf, sizeof buf, "%.1f", 100.0 * x);
+  return buf;
+}
+
+}  // namespace
+
+nlohmann::json run_eval_answers(const EvalAnswersRequest& r) {
+  const EvalAnswersOptions& o = r.options;
+  RAGRUSS_CHECK(!o.k.empty(), "k: expected at least one context count");
+  RunManifest manifest("eval-answers", r.out_dir, 0);
+  manifest.write_config(config::to_yaml(o));
+  const auto wf = dataset_workflow(r.dataset_dir, r.workflow_file);
+  VlmModel m = load_vlm(r.model_dir, o.llm);
+  const auto f = features::FeatureFile::open(r.features_file);
+  RAGRUSS_CHECK(f.encoder_id() == m.spec.encoder_id, r.features_file.string()
+                                                          << ": features come from another encoder than the model "
+                                                          << r.model_dir.string() << " was trained on");
+  const std::string task = dataset::task_description(wf, m.spec.prompt);
+  const fs::path test_file = r.dataset_dir / "c_test.jsonl";
+  const auto all = dataset::read_conversations(test_file);
+  RAGRUSS_CHECK(!all.empty(), test_file.string() << ": no test samples");
+  std::vector<nlohmann::ordered_json> samples;
+  for (auto i : even_subset(static_cast<std::int64_t>(all.size()), o.max_samples)) samples.push_back(all[static_cast<std::size_t>(i)]);
+  const int present = static_cast<int>(samples[0]["contexts"].size());
+  for (int k : o.k)
+    RAGRUSS_CHECK(k >= 0 && k <= present, "k: " << k << " contexts asked for, " << test_file.string() << " holds " << present
+                                                << " per sample" << (present == 0 ? " (run ragruss icl first)" : ""));
+  std::vector<std::int64_t> frames;
+  for (const auto& s : samples) {
+    const auto p = dataset::build_prompt(s, present, "", m.spec.prompt);
+    frames.insert(frames.end(), p.frames.begin(), p.frames.end());
+  }
+  for (auto id : frames)
+    RAGRUSS_CHECK(id >= 0 && id < f.frames(), test_file.string() << ": frame " << id << " is not in " << r.features_file.string());
+  const PatchCache patches(f, frames);
+
+  nlohmann::json result{{"format", "ragruss.answers"}, {"format_version", 1}, {"samples", samples.size()},
+                        {"model", fs::absolute(r.model_dir).string()}, {"k", nlohmann::json::object()}};
+  std::string log;
+  Progress progress("eval-answers", samples.size() * o.k.size(), "prompts");
+  double prefill_ms = 0.0, decode_ms = 0.0;
+  for (int k : o.k) {
+    std::map<int, Tally> per_stage;
+    Tally total;
+    for (const auto& s : samples) {
+      const auto p = dataset::build_prompt(s, k, task, m.spec.prompt);
+      const auto gen = generate_turns(m, p.conversations, patches.get(p.frames), o.max_new_tokens);
+      prefill_ms += gen.prefill_ms;
+      decode_ms += gen.decode_ms;
+      const int true_stage = wf.stage_number(s["conversations"][1]["value"].get<std::string>());
+      const std::string true_expl = s["conversations"][3]["value"], true_api = s["conversations"][5]["value"];
+      const int stage = parse_stage(gen.texts.at(0), wf);
+      const int api = gen.texts.size() > 2 ? parse_api(gen.texts[2], wf) : -1;
+      Tally& t = per_stage[true_stage];
+      for (Tally* x : {&t, &total}) {
+        ++x->n;
+        x->stage += stage == true_stage;
+        x->explanation += gen.texts.size() > 1 && normalize_answer(gen.texts[1]) == normalize_answer(true_expl);
+        x->api += api >= 0 && wf.apis()[static_cast<std::size_t>(api)].name == normalize_answer(true_api);
+        x->invalid += stage == 0 || api < 0;
+      }
+      nlohmann::json line{{"id", s["id"]}, {"k", k}, {"subject", s["subject"]}, {"stage", s["stage"]},
+                          {"answers", gen.texts}, {"parsed_stage", stage ? wf.stage(stage).name : ""},
+                          {"parsed_api", api >= 0 ? wf.apis()[static_cast<std::size_t>(api)].name : ""},
+                          {"prompt_tokens", gen.prompt_tokens}, {"prefill_ms", gen.prefill_ms}, {"decode_ms", gen.decode_ms}};
+      log += line.dump() + "\n";
+      progress.tick();
+    }
+    nlohmann::json block{{"average", nlohmann::json::object()}, {"per_stage", nlohmann::json::object()}, {"overall", total.to_json()}};
+    double sum[4] = {0, 0, 0, 0};
+    int stages = 0;
+    for (const auto& [s, t] : per_stage) {
+      const auto j = t.to_json();
+      block["per_stage"][wf.stage(s).name] = j;
+      sum[0] += j["stage"].get<double>();
+      sum[1] += j["explanation"].get<double>();
+      sum[2] += j["next_api"].get<double>();
+      sum[3] += j["invalid"].get<double>();
+      ++stages;
+    }
+    block["average"] = {{"stage", sum[0] / stages}, {"explanation", sum[1] / stages}, {"next_api", sum[2] / stages},
+                        {"invalid", sum[3] / stages}};
+    result["k"][std::to_string(k)] = block;
+  }
+  progress.finish();
+  const double prompts = static_cast<double>(samples.size() * o.k.size());
+  result["latency_ms"] = {{"prefill", prefill_ms / prompts}, {"decode", decode_ms / prompts}};
+
+  // answers.md: one table per k (stage / explanation / next-API accuracy and invalid share, %).
+  std::string md = "# Open-loop answers on the test subjects' dataset-C windows\n\n";
+  md += std::to_string(samples.size()) + " samples (evenly spaced over " + std::to_string(all.size()) +
+        "); accuracy in %, macro average over stages; invalid = stage or API not a workflow name.\n\n";
+  md += "| k | stage | explanation | next API | invalid |\n|---|---|---|---|---|\n";
+  for (int k : o.k) {
+    const auto& a = result["k"][std::to_string(k)]["average"];
+    md += "| " + std::to_string(k) + " | " + pct(a["stage"]) + " | " + pct(a["explanation"]) + " | " + pct(a["next_api"]) +
+          " | " + pct(a["invalid"]) + " |\n";
+  }
+  for (int k : o.k) {
+    md += "\n## k = " + std::to_string(k) + "\n\n| stage | samples | stage | explanation | next API | invalid |\n|---|---|---|---|---|---|\n";
+    for (const auto& [name, j] : result["k"][std::to_string(k)]["per_stage"].items())
+      md += "| " + name + " | " + std::to_string(j["samples"].get<std::int64_t>()) + " | " + pct(j["stage"]) + " | " +
+            pct(j["explanation"]) + " | " + pct(j["next_api"]) + " | " + pct(j["invalid"]) + " |\n";
+  }
+  write_file_atomic(r.out_dir / "generations.jsonl", log);
+  write_file_atomic(r.out_dir / "answers.json", result.dump(2) + "\n");
+  write_file_atomic(r.out_dir / "answers.md", md);
+  manifest.add_input(test_file);
+  manifest.add_input(r.features_file);
+  manifest.add_input(r.model_dir);
+  for (const char* f2 : {"answers.json", "answers.md", "generations.jsonl"}) manifest.add_output(r.out_dir / f2);
+  manifest.info() = result["k"];
+  manifest.finish();
+  return result;
+}
+
+}  // namespace ragruss::vlm

@@ -1,0 +1,164 @@
+// `ragruss icl`: dataset C's retrieved in-context examples.
+#include <torch/torch.h>
+
+#include <fstream>
+
+#include "data.h"
+#include "ragruss/core/error.h"
+#include "ragruss/core/fileio.h"
+#include "ragruss/core/log.h"
+#include "ragruss/core/manifest.h"
+#include "ragruss/core/rng.h"
+#include "ragruss/dataset/dataset.h"
+#include "ragruss/features/features.h"
+#include "ragruss/rag/database.h"
+#include "ragruss/rag/pipeline.h"
+#include "ragruss/rag/train_retriever.h"
+#include "ragruss/vlm/steps.h"
+#include "ragruss/workflow/workflow.h"
+
+namespace fs = std::filesystem;
+
+namespace ragruss::vlm {
+
+void IclOptions::validate() const {
+  RAGRUSS_CHECK(!train_k_mix.empty(), "train_k_mix: expected at least one k");
+  for (int v : train_k_mix)
+    RAGRUSS_CHECK(v >= 0 && v <= k, "train_k_mix: " << v << " is outside [0, k = " << k << "]");
+}
+
+namespace {
+
+std::string jsonl(const std::vector<nlohmann::ordered_json>& samples) {
+  std::string out;
+  for (const auto& s : samples) out += s.dump() + "\n";
+  return out;
+}
+
+// Row i of a split's dataset-C file is dataset-A entry i: checked, since contexts are looked up by it.
+void check_rows(const std::vector<nlohmann::ordered_json>& samples, std::int64_t entries, const fs::path& file) {
+  RAGRUSS_CHECK(static_cast<std::int64_t>(samples.size()) == entries,
+                file.string() << ": " << samples.size() << " samples, a.h5 has " << entries << " entries (another dataset?)");
+  for (std::size_t i = 0; i < samples.size(); ++i)
+    RAGRUSS_CHECK(samples[i].value("entry", std::int64_t(-1)) == static_cast<std::int64_t>(i),
+                  file.string() << ":" << i + 1 << ": entry: expected " << i);
+}
+
+}  // namespace
+
+IclSummary run_icl(const IclRequest& r) {
+  const IclOptions& o = r.options;
+  o.validate();
+  RunManifest manifest("icl", r.out_dir, o.seed);
+  manifest.write_config(config::to_yaml(o));
+  const auto wf = dataset_workflow(r.dataset_dir, r.workflow_file);
+  const auto splits = rag::load_retriever_splits(r.dataset_dir, r.features_file, wf);
+  const fs::path id_file = r.retriever_dir / "features_encoder_id.txt";
+  if (fs::exists(id_file)) {
+    std::string id = read_text_file(id_file);
+    while (!id.empty() && (id.back() == '\n' || id.back() == '\r')) id.pop_back();
+    RAGRUSS_CHECK(id == splits.features_encoder_id, r.features_file.string()
+                                                         << ": features come from another encoder than the retriever "
+                                                         << r.retriever_dir.string() << " was trained on");
+  }
+  const fs::path c_train_file = r.dataset_dir / "c_train.jsonl", c_test_file = r.dataset_dir / "c_test.jsonl";
+  auto c_train = dataset::read_conversations(c_train_file);
+  auto c_test = dataset::read_conversations(c_test_file);
+  check_rows(c_train, splits.train.size(), c_train_file);
+  check_rows(c_test, splits.test.size(), c_test_file);
+
+  // The database: the retriever's own training entries of this dataset (extra training datasets'
+  // entries have no frames in this dataset's frame store).
+  const auto full = rag::ContextDatabase::load(r.retriever_dir / "database");
+  std::vector<std::int64_t> rows, entries;
+  std::vector<rag::ContextItem> items;
+  for (std::int64_t i = 0; i < full.size(); ++i) {
+    const auto& it = full.item(i);
+    if (!it.source.empty()) continue;
+    RAGRUSS_CHECK(it.id.rfind("train_", 0) == 0, r.retriever_dir.string() << "/database: item " << i << " id " << it.id
+                                                                          << " is not a training entry");
+    const std::int64_t e = std::stoll(it.id.substr(6));
+    RAGRUSS_CHECK(e >= 0 && e < static_cast<std::int64_t>(c_train.size()) && c_train[static_cast<std::size_t>(e)]["subject"] == it.subject,
+                  r.retriever_dir.string() << "/database: item " << it.id << " does not match " << c_train_file.string()
+                                           << " (a retriever of another dataset?)");
+    rows.push_back(i);
+    entries.push_back(e);
+    items.push_back(it);
+  }
+  RAGRUSS_CHECK(static_cast<int>(items.size()) > o.k,
+                r.retriever_dir.string() << "/database: " << items.size() << " entries of this dataset, k = " << o.k);
+  const rag::ContextDatabase db(full.embeddings().index_select(0, torch::tensor(rows, torch::kLong)), items);
+
+  rag::ResMlp model = rag::load_retriever(r.retriever_dir);
+  IclSummary summary;
+  summary.database_size = db.size();
+  double similarity_sum = 0.0;
+  std::int64_t stage_match = 0, queries = 0;
+  auto fill = [&](std::vector<nlohmann::ordered_json>& samples, const rag::RetrieverData& data, bool train) {
+    if (samples.empty()) return;
+    const at::Tensor q = rag::embed_all(model, data.inputs, 256);
+    std::vector<std::string> exclude;
+    for (const auto& s : samples) exclude.push_back(s["subject"].get<std::string>());
+    const auto top = db.search(q, o.k, exclude);
+    const at::Tensor idx = top.indices.contiguous(), sc = top.scores.contiguous();
+    for (std::size_t i = 0; i < samples.size(); ++i) {
+      auto& s = samples[i];
+      s["contexts"] = nlohmann::ordered_json::array();
+      for (int j = 0; j < o.k; ++j) {
+        const auto d = idx[static_cast<std::int64_t>(i)][j].item<std::int64_t>();
+        const double score = sc[static_cast<std::int64_t>(i)][j].item<float>();
+        RAGRUSS_CHECK(std::isfinite(score), "sample " << s["id"] << ": fewer than k = " << o.k
+                                                     << " contexts from other subjects in the database");
+        const auto& ctx_sample = c_train[static_cast<std::size_t>(entries[static_cast<std::size_t>(d)])];
+        RAGRUSS_ASSERT(ctx_sample["subject"] != s["subject"]);
+        s["contexts"].push_back(dataset::make_context(ctx_sample, score));
+        if (j == 0) {
+          similarity_sum += score;
+          stage_match += ctx_sample["stage"] == s["stage"];
+          ++queries;
+        }
+      }
+      // The k this sample trains with: drawn from the mix (train), all of them (test).
+      s["k"] = train ? o.train_k_mix[Rng(o.seed, {0x69636cULL, i}).uniform_int(o.train_k_mix.size())] : o.k;
+    }
+  };
+  // Contexts of the training split come from the same database as the test split's: computed from
+  // the untouched samples (c_train is copied first, so a context never carries contexts itself).
+  auto train_out = c_train, test_out = c_test;
+  fill(train_out, splits.train, true);
+  fill(test_out, splits.test, false);
+  summary.train_samples = static_cast<std::int64_t>(train_out.size());
+  summary.test_samples = static_cast<std::int64_t>(test_out.size());
+  summary.mean_similarity = queries ? similarity_sum / static_cast<double>(queries) : 0.0;
+  summary.top1_stage_match = queries ? static_cast<double>(stage_match) / static_cast<double>(queries) : 0.0;
+
+  write_file_atomic(r.out_dir / "c_train.jsonl", jsonl(train_out));
+  write_file_atomic(r.out_dir / "c_test.jsonl", jsonl(test_out));
+  write_file_atomic(r.out_dir / "recipe.yaml", read_text_file(r.dataset_dir / "recipe.yaml"));
+  nlohmann::json info{{"format", kIclFormat},
+                      {"format_version", kIclFormatVersion},
+                      {"source_dataset", fs::absolute(r.dataset_dir).lexically_normal().string()},
+                      {"retriever", fs::absolute(r.retriever_dir).lexically_normal().string()},
+                      {"encoder_id", splits.features_encoder_id},
+                      {"k", o.k},
+                      {"train_samples", summary.train_samples},
+                      {"test_samples", summary.test_samples},
+                      {"database_size", summary.database_size},
+                      {"mean_top1_similarity", summary.mean_similarity},
+                      {"top1_stage_match", summary.top1_stage_match}};
+  write_file_atomic(r.out_dir / "icl.json", info.dump(2) + "\n");
+  manifest.add_input(r.dataset_dir / "a.h5");
+  manifest.add_input(c_train_file);
+  manifest.add_input(c_test_file);
+  manifest.add_input(r.features_file);
+  manifest.add_input(r.retriever_dir / "retriever.safetensors");
+  for (const char* f : {"c_train.jsonl", "c_test.jsonl", "recipe.yaml", "icl.json"}) manifest.add_output(r.out_dir / f);
+  manifest.info() = info;
+  manifest.finish();
+  RAGRUSS_LOG(info, "icl: " << summary.train_samples << " training and " << summary.test_samples << " test samples, "
+                            << o.k << " contexts each from " << summary.database_size << " entries; top-1 context of the "
+                            << "sample's stage " << summary.top1_stage_match);
+  return summary;
+}
+
+}  // namespace ragruss::vlm

@@ -1,0 +1,278 @@
+// `ragruss pretrain-projector` and `ragruss finetune`.
+#include <torch/torch.h>
+
+#include "data.h"
+#include "ragruss/core/error.h"
+#include "ragruss/core/fileio.h"
+#include "ragruss/core/log.h"
+#include "ragruss/core/manifest.h"
+#include "ragruss/core/rng.h"
+#include "ragruss/dataset/dataset.h"
+#include "ragruss/features/features.h"
+#include "ragruss/llm/lora.h"
+#include "ragruss/train/distributed.h"
+#include "ragruss/vlm/steps.h"
+#include "ragruss/workflow/workflow.h"
+
+namespace fs = std::filesystem;
+
+namespace ragruss::vlm {
+
+namespace {
+
+features::FeatureFile open_features(const fs::path& file, const VlmModel& m) {
+  auto f = features::FeatureFile::open(file);
+  if (!m.spec.encoder_id.empty())
+    RAGRUSS_CHECK(f.encoder_id() == m.spec.encoder_id,
+                  file.string() << ": features come from another encoder (" << f.encoder_id().substr(0, 12)
+                                << ") than the projector was trained on (" << m.spec.encoder_id.substr(0, 12) << ")");
+  if (m.spec.projector.input_dim > 0)
+    RAGRUSS_CHECK(f.dim() == m.spec.projector.input_dim,
+                  file.string() << ": features of width " << f.dim() << ", the projector takes "
+                                << m.spec.projector.input_dim << " (projector.input_dim)");
+  return f;
+}
+
+// Frames must exist in the features file: a context naming a missing frame is bad input.
+void check_frames(const std::vector<TokenizedSample>& samples, const features::FeatureFile& f, const fs::path& data_file) {
+  for (const auto& s : samples)
+    for (auto id : s.frames)
+      RAGRUSS_CHECK(id >= 0 && id < f.frames(), data_file.string() << ": frame " << id << " is not in "
+                                                                    << f.path().string() << " (" << f.frames() << " frames)");
+}
+
+TokenizedSample tokenize_b(const VlmModel& m, const nlohmann::ordered_json& s) {
+  TokenizedSample t;
+  t.conversation = m.tokenize(s.at("conversations"));
+  t.frames = {s.at("frame").get<std::int64_t>()};
+  return t;
+}
+
+TokenizedSample tokenize_c(const VlmModel& m, const nlohmann::ordered_json& s, int k, const std::string& task) {
+  const auto p = dataset::build_prompt(s, k, task, m.spec.prompt);
+  TokenizedSample t;
+  t.conversation = m.tokenize(p.conversations);
+  t.frames = p.frames;
+  RAGRUSS_CHECK(t.frames.size() == t.conversation.image_positions.size(),
+                s.value("id", std::string()) << ": " << t.frames.size() << " frames for "
+                                             << t.conversation.image_positions.size() << " image placeholders");
+  return t;
+}
+
+std::vector<std::string> workflow_strings(const workflow::Workflow& wf) {
+  std::vector<std::string> out;
+  for (int s = 1; s <= wf.stage_count(); ++s) {
+    out.push_back(wf.stage(s).name);
+    out.push_back(wf.stage(s).explanation);
+  }
+  for (const auto& a : wf.apis()) out.push_back(a.name);
+  return out;
+}
+
+std::vector<TokenizedSample> select(const std::vector<TokenizedSample>& all, std::int64_t max) {
+  std::vector<TokenizedSample> out;
+  for (auto i : even_subset(static_cast<std::int64_t>(all.size()), max)) out.push_back(all[static_cast<std::size_t>(i)]);
+  return out;
+}
+
+// The trainable parameters of the model, named, in a fixed order.
+void collect_trainable(VlmModel& m, TrainingProblem& p) {
+  for (auto& prm : m.projector->named_parameters()) {
+    p.parameter_names.push_back("projector." + prm.key());
+    p.parameters.push_back(prm.value());
+  }
+  for (auto& prm : m.llm->named_parameters())
+    if (prm.value().requires_grad()) {
+      p.parameter_names.push_back("llm." + prm.key());
+      p.parameters.push_back(prm.value());
+    }
+}
+
+std::int64_t count(const std::vector<at::Tensor>& ps) {
+  std::int64_t n = 0;
+  for (const auto& t : ps) n += t.numel();
+  return n;
+}
+
+void resolve_projector(ProjectorOptions& o, const features::FeatureFile& f, const VlmModel& m, const std::string& where) {
+  if (o.input_dim == 0) o.input_dim = f.dim();
+  if (o.output_dim == 0) o.output_dim = static_cast<int>(m.llm->config().hidden_size);
+  RAGRUSS_CHECK(o.input_dim == f.dim(), where << ": projector.input_dim " << o.input_dim << " differs from the features' width "
+                                              << f.dim() << " (" << f.path().string() << ")");
+  RAGRUSS_CHECK(o.output_dim == m.llm->config().hidden_size,
+                where << ": projector.output_dim " << o.output_dim << " differs from the LLM width " << m.llm->config().hidden_size);
+}
+
+}  // namespace
+
+TrainSummary run_pretrain_projector(const PretrainProjectorRequest& r, train::ProcessGroup& group) {
+  const ProjectorTrainOptions& o = r.options;
+  const bool writer = group.env().is_main();
+  std::unique_ptr<RunManifest> manifest;
+  if (writer) {
+    manifest = std::make_unique<RunManifest>("pretrain-projector", r.out_dir, o.train.seed);
+    manifest->write_config(config::to_yaml(o));
+  }
+  o.prompt.validate();
+  const auto wf = dataset_workflow(r.dataset_dir, {});
+  VlmModel m;
+  load_llm_folder(r.llm_dir, o.llm, m);
+  check_tokenizer_covers(*m.tokenizer, workflow_strings(wf), (r.llm_dir / kTokenizerFile).string());
+  const auto f = features::FeatureFile::open(r.features_file);
+  m.spec.projector = o.projector;
+  resolve_projector(m.spec.projector, f, m, "pretrain-projector");
+  m.spec.encoder_id = f.encoder_id();
+  m.spec.patches = f.patches();
+  m.spec.prompt = o.prompt;
+  m.spec.conversation = o.conversation;
+  torch::manual_seed(mix64(o.train.seed ^ 0x70726f6aULL));
+  m.projector = Projector(m.spec.projector);
+  m.projector->to(m.llm->device());
+  for (auto& prm : m.llm->parameters()) prm.set_requires_grad(false);  // LLM frozen
+  m.llm->eval();
+
+  const fs::path train_file = r.dataset_dir / "b_train.jsonl", test_file = r.dataset_dir / "b_test.jsonl";
+  std::vector<TokenizedSample> train_all, val_all;
+  for (const auto& s : dataset::read_conversations(train_file)) train_all.push_back(tokenize_b(m, s));
+  if (fs::exists(test_file))
+    for (const auto& s : dataset::read_conversations(test_file)) val_all.push_back(tokenize_b(m, s));
+  const auto train = select(train_all, o.train.max_samples);
+  const auto val = select(val_all, o.train.validation_samples);
+  check_frames(train, f, train_file);
+  check_frames(val, f, test_file);
+  auto frames = frames_of(train);
+  for (auto id : frames_of(val)) frames.push_back(id);
+  const PatchCache patches(f, frames);
+
+  TrainingProblem p;
+  p.name = "pretrain-projector";
+  collect_trainable(m, p);
+  p.train_samples = static_cast<std::int64_t>(train.size());
+  p.loss = [&](const std::vector<std::int64_t>& idx, std::int64_t& labelled, std::int64_t& tokens) {
+    std::vector<const TokenizedSample*> batch;
+    for (auto i : idx) batch.push_back(&train[static_cast<std::size_t>(i)]);
+    return batch_loss(m, batch, patches, labelled, tokens);
+  };
+  if (!val.empty()) p.validation_loss = [&] { return mean_loss(m, val, patches, o.train.micro_batch_size); };
+  p.fingerprint = fingerprint_of({YAML::Dump(config::to_yaml(o)), sha256_file(train_file), f.encoder_id(),
+                                  fs::absolute(r.llm_dir).string()});
+  m.projector->train();
+  TrainSummary summary;
+  summary.trainable_parameters = count(p.parameters);
+  summary.train = run_training(o.train, p, r.out_dir, group, r.stop_after_steps);
+  if (writer && summary.train.complete) {
+    save_vlm(r.out_dir, m, nullptr);
+    manifest->add_input(train_file);
+    manifest->add_input(r.features_file);
+    manifest->add_input(r.llm_dir);
+    for (const char* f2 : {kVlmSpecFile, kProjectorFile, "metrics.jsonl"}) manifest->add_output(r.out_dir / f2);
+    manifest->info() = summary.train.to_json();
+    manifest->info()["trainable_parameters"] = summary.trainable_parameters;
+    manifest->info()["train_samples"] = p.train_samples;
+    manifest->finish();
+  }
+  return summary;
+}
+
+TrainSummary run_finetune(const FinetuneRequest& r, train::ProcessGroup& group) {
+  const FinetuneOptions& o = r.options;
+  const bool writer = group.env().is_main();
+  std::unique_ptr<RunManifest> manifest;
+  if (writer) {
+    manifest = std::make_unique<RunManifest>("finetune", r.out_dir, o.train.seed);
+    manifest->write_config(config::to_yaml(o));
+  }
+  const auto wf = dataset_workflow(r.dataset_dir, {});
+  VlmModel m;
+  if (!r.init_dir.empty()) {
+    m = load_vlm(r.init_dir, o.llm);
+    RAGRUSS_CHECK(m.spec.adapter.empty(), r.init_dir.string() << ": already holds an adapter (give a pretrain-projector folder)");
+    if (!r.llm_dir.empty()) load_llm_folder(r.llm_dir, o.llm, m);
+  } else {
+    RAGRUSS_CHECK(!r.llm_dir.empty(), "finetune: give --init (a pretrain-projector folder) or --llm");
+    load_llm_folder(r.llm_dir, o.llm, m);
+  }
+  check_tokenizer_covers(*m.tokenizer, workflow_strings(wf), (m.llm_dir / kTokenizerFile).string());
+  const auto f = open_features(r.features_file, m);
+  if (r.init_dir.empty()) {
+    m.spec.projector = o.projector;
+    resolve_projector(m.spec.projector, f, m, "finetune");
+    torch::manual_seed(mix64(o.train.seed ^ 0x70726f6aULL));
+    m.projector = Projector(m.spec.projector);
+    m.projector->to(m.llm->device());
+    m.spec.encoder_id = f.encoder_id();
+    m.spec.patches = f.patches();
+  }
+  for (auto& prm : m.llm->parameters()) prm.set_requires_grad(false);
+  llm::LoraOptions lora = o.lora;
+  if (lora.seed == 0) lora.seed = o.train.seed;
+  with_context("finetune: lora", [&] { llm::apply_lora(m.llm, lora); });
+  m.llm->set_precision(m.llm->precision());  // adapters in the model's precision
+  for (auto& prm : m.projector->parameters()) prm.set_requires_grad(true);
+  m.spec.prompt.validate();
+  const std::string task = dataset::task_description(wf, m.spec.prompt);
+
+  const fs::path train_file = r.dataset_dir / "c_train.jsonl", test_file = r.dataset_dir / "c_test.jsonl";
+  std::vector<TokenizedSample> train_all, val_all;
+  const auto train_json = dataset::read_conversations(train_file);
+  for (std::size_t i = 0; i < train_json.size(); ++i)
+    train_all.push_back(with_context(train_file.string() + ":" + std::to_string(i + 1),
+                                     [&] { return tokenize_c(m, train_json[i], dataset::sample_k(train_json[i]), task); }));
+  if (fs::exists(test_file)) {
+    const auto test_json = dataset::read_conversations(test_file);
+    for (auto i : even_subset(static_cast<std::int64_t>(test_json.size()), o.train.validation_samples)) {
+      const auto& s = test_json[static_cast<std::size_t>(i)];
+      val_all.push_back(tokenize_c(m, s, dataset::sample_k(s), task));
+    }
+  }
+  const auto train = select(train_all, o.train.max_samples);
+  const auto& val = val_all;
+  check_frames(train, f, train_file);
+  check_frames(val, f, test_file);
+  for (const auto& s : train)
+    RAGRUSS_CHECK(static_cast<std::int64_t>(s.conversation.input_ids.size() + s.frames.size() * f.patches()) <=
+                      m.llm->config().max_position_embeddings,
+                  train_file.string() << ": a sample of " << s.conversation.input_ids.size() + s.frames.size() * f.patches()
+                                      << " positions exceeds the LLM's max_position_embeddings "
+                                      << m.llm->config().max_position_embeddings);
+  auto frames = frames_of(train);
+  for (auto id : frames_of(val)) frames.push_back(id);
+  const PatchCache patches(f, frames);
+
+  TrainingProblem p;
+  p.name = "finetune";
+  collect_trainable(m, p);
+  p.train_samples = static_cast<std::int64_t>(train.size());
+  p.loss = [&](const std::vector<std::int64_t>& idx, std::int64_t& labelled, std::int64_t& tokens) {
+    std::vector<const TokenizedSample*> batch;
+    for (auto i : idx) batch.push_back(&train[static_cast<std::size_t>(i)]);
+    return batch_loss(m, batch, patches, labelled, tokens);
+  };
+  if (!val.empty()) p.validation_loss = [&] { return mean_loss(m, val, patches, o.train.micro_batch_size); };
+  p.before_step = [&](std::uint64_t seed) { llm::reseed_lora_dropout(m.llm, seed); };
+  p.fingerprint = fingerprint_of({YAML::Dump(config::to_yaml(o)), sha256_file(train_file), f.encoder_id(),
+                                  fs::absolute(m.llm_dir).string(), r.init_dir.empty() ? "" : sha256_file(r.init_dir / kProjectorFile)});
+  m.llm->train();
+  m.projector->train();
+  TrainSummary summary;
+  summary.trainable_parameters = count(p.parameters);
+  RAGRUSS_LOG(info, "finetune: " << p.train_samples << " samples, " << summary.trainable_parameters
+                                 << " trainable parameters (projector + LoRA r " << lora.r << ")");
+  summary.train = run_training(o.train, p, r.out_dir, group, r.stop_after_steps);
+  if (writer && summary.train.complete) {
+    m.llm->eval();
+    save_vlm(r.out_dir, m, &lora);
+    manifest->add_input(train_file);
+    manifest->add_input(r.features_file);
+    manifest->add_input(m.llm_dir);
+    if (!r.init_dir.empty()) manifest->add_input(r.init_dir / kProjectorFile);
+    for (const char* f2 : {kVlmSpecFile, kProjectorFile, kAdapterDir, "metrics.jsonl"}) manifest->add_output(r.out_dir / f2);
+    manifest->info() = summary.train.to_json();
+    manifest->info()["trainable_parameters"] = summary.trainable_parameters;
+    manifest->info()["train_samples"] = p.train_samples;
+    manifest->finish();
+  }
+  return summary;
+}
+
+}  // namespace ragruss::vlm

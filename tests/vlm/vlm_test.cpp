@@ -1,0 +1,322 @@
+#include <gtest/gtest.h>
+#include <torch/torch.h>
+
+#include "ragruss/checkpoint/checkpoint.h"
+#include "ragruss/core/error.h"
+#include "ragruss/core/fileio.h"
+#include "ragruss/core/rng.h"
+#include "ragruss/dataset/dataset.h"
+#include "ragruss/features/features.h"
+#include "ragruss/llm/lora.h"
+#include "ragruss/train/distributed.h"
+#include "ragruss/vlm/answers.h"
+#include "ragruss/vlm/steps.h"
+#include "support/test_support.h"
+#include "vlm/fixture.h"
+
+namespace fs = std::filesystem;
+
+namespace ragruss::vlm {
+namespace {
+
+using test::error_of;
+
+TrainOptions quick_train(std::int64_t steps) {
+  TrainOptions t;
+  t.lr = 1e-2;
+  t.batch_size = 4;
+  t.micro_batch_size = 2;
+  t.max_steps = steps;
+  t.epochs = 1;
+  t.validation_samples = 4;
+  t.checkpoint_every_steps = 1;
+  t.warmup_fraction = 0.0;
+  return t;
+}
+
+train::ProcessGroup& single_process() {
+  static train::ProcessGroup group(train::DistributedEnv{});
+  return group;
+}
+
+VlmModel model_of(const testing::MiniWorld& w) {
+  VlmModel m;
+  load_llm_folder(w.llm, {}, m);
+  m.spec.projector.input_dim = w.feature_dim;
+  m.spec.projector.output_dim = static_cast<int>(m.llm->config().hidden_size);
+  torch::manual_seed(3);
+  m.projector = Projector(m.spec.projector);
+  return m;
+}
+
+const testing::MiniWorld& world() {
+  static testing::MiniWorld w;
+  return w;
+}
+
+nlohmann::ordered_json first_test_sample(const testing::MiniWorld& w) {
+  return dataset::read_conversations(w.dataset / "c_test.jsonl").at(0);
+}
+
+TEST(VlmSequence, VisualTokensLandAtThePlaceholdersInOrder) {
+  const auto& w = world();
+  VlmModel m = model_of(w);
+  const auto sample = first_test_sample(w);
+  const auto prompt = dataset::build_prompt(sample, 2, dataset::task_description(w.wf, m.spec.prompt), m.spec.prompt);
+  // Frames in placeholder order: each context's two frames, then the query's.
+  ASSERT_EQ(prompt.frames.size(), 6u);
+  EXPECT_EQ(prompt.frames[0], sample["contexts"][0]["frames"][0].get<std::int64_t>());
+  EXPECT_EQ(prompt.frames[3], sample["contexts"][1]["frames"][1].get<std::int64_t>());
+  EXPECT_EQ(prompt.frames[4], sample["frames"][0].get<std::int64_t>());
+  EXPECT_EQ(prompt.frames[5], sample["frames"][1].get<std::int64_t>());
+  const auto conv = m.tokenize(prompt.conversations);
+  ASSERT_EQ(conv.image_positions.size(), 6u);
+  const auto f = features::FeatureFile::open(w.features);
+  const at::Tensor patches = f.patch_tokens(prompt.frames);
+  torch::NoGradGuard no_grad;
+  const auto seq = m.splice(conv, patches);
+  const std::int64_t P = w.patches;
+  ASSERT_EQ(seq.embeds.size(0), static_cast<std::int64_t>(conv.input_ids.size()) + 6 * (P - 1));
+  const at::Tensor projected = m.project(patches);
+  for (std::int64_t k = 0; k < 6; ++k) {
+    const std::int64_t at_pos = conv.image_positions[static_cast<std::size_t>(k)] + k * (P - 1);
+    EXPECT_TRUE(torch::equal(seq.embeds.narrow(0, at_pos, P), projected[k])) << "image " << k;
+    EXPECT_TRUE((seq.labels.narrow(0, at_pos, P) == llm::kIgnoreIndex).all().item<bool>());
+  }
+  // The token just before and after each slot is text, not a visual row.
+  EXPECT_FALSE(torch::equal(seq.embeds[conv.image_positions[0] - 1], projected[0][P - 1]));
+}
+
+TEST(VlmSequence, LabelsCoverOnlyTheSamplesOwnAnswers) {
+  const auto& w = world();
+  VlmModel m = model_of(w);
+  const auto sample = first_test_sample(w);
+  const auto prompt = dataset::build_prompt(sample, 2, dataset::task_description(w.wf, m.spec.prompt), m.spec.prompt);
+  // The contexts' answers are prompt text of the first human turn.
+  EXPECT_NE(prompt.conversations[0]["value"].get<std::string>().find(
+                "Stage: " + sample["contexts"][0]["stage"].get<std::string>()),
+            std::string::npos);
+  ASSERT_EQ(prompt.conversations.size(), 6u);
+  const auto conv = m.tokenize(prompt.conversations);
+  std::vector<std::vector<std::int64_t>> runs;
+  for (std::size_t i = 0; i < conv.labels.size(); ++i) {
+    if (conv.labels[i] == llm::kIgnoreIndex) continue;
+    if (i == 0 || conv.labels[i - 1] == llm::kIgnoreIndex) runs.emplace_back();
+    runs.back().push_back(conv.labels[i]);
+    EXPECT_EQ(conv.labels[i], conv.input_ids[i]);
+  }
+  ASSERT_EQ(runs.size(), 3u);
+  for (int a = 0; a < 3; ++a) {
+    auto expected = m.tokenizer->encode_plain(sample["conversations"][2 * a + 1]["value"].get<std::string>());
+    expected.push_back(m.tokenizer->eos_id());
+    EXPECT_EQ(runs[static_cast<std::size_t>(a)], expected) << "answer " << a;
+  }
+}
+
+TEST(VlmAnswers, ParsingAcceptsExactNamesOnly) {
+  const auto& wf = world().wf;
+  EXPECT_EQ(parse_stage(" Examine CCA proximal.", wf), 1);
+  EXPECT_EQ(parse_stage("Return completed", wf), 6);
+  EXPECT_EQ(parse_stage("Return complete", wf), 0);
+  EXPECT_EQ(parse_stage("", wf), 0);
+  EXPECT_EQ(parse_api("tracking backward", wf), wf.api_index("tracking backward"));
+  EXPECT_EQ(parse_api("tracking back", wf), -1);
+}
+
+TEST(VlmTraining, ProjectorPretrainingTrainsOnlyTheProjector) {
+  const auto& w = world();
+  test::TempDir out;
+  const std::string llm_hash = sha256_file(w.llm / "model.safetensors");
+  PretrainProjectorRequest r;
+  r.dataset_dir = w.dataset;
+  r.features_file = w.features;
+  r.llm_dir = w.llm;
+  r.out_dir = out / "proj";
+  r.options.train = quick_train(3);
+  const auto s = run_pretrain_projector(r, single_process());
+  EXPECT_EQ(s.train.steps, 3);
+  EXPECT_TRUE(s.train.complete);
+  VlmModel fresh = model_of(w);
+  std::int64_t projector_params = 0;
+  for (const auto& p : fresh.projector->parameters()) projector_params += p.numel();
+  EXPECT_EQ(s.trainable_parameters, projector_params);
+  EXPECT_EQ(sha256_file(w.llm / "model.safetensors"), llm_hash);
+  VlmModel loaded = load_vlm(out / "proj");
+  EXPECT_EQ(loaded.spec.encoder_id, "encoder-a");
+  EXPECT_TRUE(loaded.spec.adapter.empty());
+  // Trained: the projector differs from its initialisation with the step's seed.
+  torch::manual_seed(mix64(r.options.train.seed ^ 0x70726f6aULL));
+  Projector init(loaded.spec.projector);
+  EXPECT_FALSE(torch::equal(init->fc1->weight, loaded.projector->fc1->weight));
+  EXPECT_TRUE(fs::exists(out / "proj" / "manifest.json"));
+}
+
+FinetuneRequest finetune_request(const testing::MiniWorld& w, const fs::path& out, std::int64_t steps) {
+  FinetuneRequest r;
+  r.dataset_dir = w.dataset;
+  r.features_file = w.features;
+  r.llm_dir = w.llm;
+  r.out_dir = out;
+  r.options.train = quick_train(steps);
+  r.options.lora.r = 4;
+  r.options.lora.alpha = 8;
+  r.options.lora.dropout = 0.1;  // the masks must replay on resume too
+  return r;
+}
+
+TEST(VlmTraining, FinetuneKeepsTheBaseAndResumesToTheSameWeights) {
+  const auto& w = world();
+  test::TempDir out;
+  const auto whole = run_finetune(finetune_request(w, out / "whole", 4), single_process());
+  EXPECT_TRUE(whole.train.complete);
+  EXPECT_GT(whole.train.first_validation_loss, 0.0);
+  // Killed after 2 steps, then resumed.
+  const auto part = [&] {
+    auto r = finetune_request(w, out / "resumed", 4);
+    r.stop_after_steps = 2;
+    return run_finetune(r, single_process());
+  }();
+  EXPECT_FALSE(part.train.complete);
+  EXPECT_FALSE(fs::exists(out / "resumed" / "manifest.json"));
+  const auto rest = run_finetune(finetune_request(w, out / "resumed", 4), single_process());
+  EXPECT_TRUE(rest.train.resumed);
+  EXPECT_EQ(read_text_file(out / "whole" / kProjectorFile), read_text_file(out / "resumed" / kProjectorFile));
+  EXPECT_EQ(read_text_file(out / "whole" / "adapter" / "adapter_model.safetensors"),
+            read_text_file(out / "resumed" / "adapter" / "adapter_model.safetensors"));
+
+  // The base weights are bit-identical; the adapter round-trips through the PEFT files.
+  VlmModel tuned = load_vlm(out / "whole");
+  auto base = llm::load_llama(w.llm);
+  auto base_params = base->named_parameters();
+  std::int64_t adapters = 0;
+  for (const auto& p : tuned.llm->named_parameters()) {
+    if (p.key().find("lora_") != std::string::npos) {
+      ++adapters;
+      continue;
+    }
+    ASSERT_TRUE(base_params.contains(p.key())) << p.key();
+    EXPECT_TRUE(torch::equal(p.value(), base_params[p.key()])) << p.key();
+  }
+  EXPECT_EQ(adapters, 2 * 7 * 2);  // A and B, 7 projections, 2 layers
+  const auto cfg = llm::read_lora_config(out / "whole" / "adapter");
+  EXPECT_EQ(cfg.r, 4);
+  const auto saved = checkpoint::read_safetensors(out / "whole" / "adapter" / "adapter_model.safetensors");
+  bool trained = false;
+  for (const auto& [key, t] : saved.tensors) {
+    EXPECT_EQ(key.rfind("base_model.model.", 0), 0u) << key;
+    if (key.find("lora_B") != std::string::npos) trained = trained || t.abs().sum().item<double>() > 0;
+  }
+  EXPECT_TRUE(trained);
+
+  // Resuming with other options is refused.
+  auto other = finetune_request(w, out / "whole_other", 4);
+  (void)other;
+  auto changed = finetune_request(w, out / "resumed", 4);
+  changed.options.train.lr = 5e-3;
+  fs::remove(out / "resumed" / "manifest.json");
+  EXPECT_NE(error_of([&] { run_finetune(changed, single_process()); }).find("written with other options"), std::string::npos);
+}
+
+TEST(VlmAnswers, EvalAnswersCountsUnparsableAnswersWithoutFailing) {
+  const auto& w = world();
+  test::TempDir out;
+  run_finetune(finetune_request(w, out / "model", 2), single_process());
+  EvalAnswersRequest r;
+  r.model_dir = out / "model";
+  r.dataset_dir = w.dataset;
+  r.features_file = w.features;
+  r.out_dir = out / "answers";
+  r.options.k = {0, 2};
+  r.options.max_samples = 3;
+  r.options.max_new_tokens = 4;
+  const auto result = run_eval_answers(r);
+  for (const char* k : {"0", "2"}) {
+    const auto& a = result["k"][k]["overall"];
+    EXPECT_EQ(a["samples"].get<int>(), 3);
+    for (const char* m : {"stage", "next_api", "invalid"}) {
+      EXPECT_GE(a[m].get<double>(), 0.0);
+      EXPECT_LE(a[m].get<double>(), 1.0);
+    }
+  }
+  const std::string generations = read_text_file(out / "answers" / "generations.jsonl");
+  EXPECT_EQ(std::count(generations.begin(), generations.end(), '\n'), 6);
+  EXPECT_NE(read_text_file(out / "answers" / "answers.md").find("| k | stage |"), std::string::npos);
+  // k above the contexts present is one clear error.
+  r.options.k = {3};
+  r.out_dir = out / "answers3";
+  EXPECT_NE(error_of([&] { run_eval_answers(r); }).find("3 contexts asked for"), std::string::npos);
+}
+
+TEST(VlmTraining, GenerationAnswersEveryTurnWithTheCache) {
+  const auto& w = world();
+  VlmModel m = model_of(w);
+  m.llm->eval();
+  const auto sample = first_test_sample(w);
+  const auto prompt = dataset::build_prompt(sample, 1, "", m.spec.prompt);
+  const auto f = features::FeatureFile::open(w.features);
+  const auto gen = generate_turns(m, prompt.conversations, f.patch_tokens(prompt.frames), 3);
+  ASSERT_EQ(gen.texts.size(), 3u);
+  EXPECT_EQ(gen.prompt_tokens, static_cast<std::int64_t>(m.tokenize(nlohmann::ordered_json::array(
+                                                               {prompt.conversations[0], {{"from", "gpt"}, {"value", ""}}}))
+                                                               .input_ids.size()) +
+                                   4 * (w.patches - 1));
+  for (const auto& t : gen.tokens) EXPECT_LE(t.size(), 3u);
+}
+
+TEST(VlmBadInput, OneClearErrorEach) {
+  const auto& w = world();
+  test::TempDir out;
+  // Features of another encoder or width than the projector takes.
+  {
+    PretrainProjectorRequest r;
+    r.dataset_dir = w.dataset;
+    r.features_file = w.features;
+    r.llm_dir = w.llm;
+    r.out_dir = out / "proj";
+    r.options.train = quick_train(1);
+    run_pretrain_projector(r, single_process());
+    auto ft = finetune_request(w, out / "ft_enc", 1);
+    ft.init_dir = out / "proj";
+    ft.llm_dir.clear();
+    ft.features_file = w.other_features("encoder-b", w.feature_dim);
+    EXPECT_NE(error_of([&] { run_finetune(ft, single_process()); }).find("another encoder"), std::string::npos);
+    ft.features_file = w.other_features("encoder-a", w.feature_dim + 1);
+    ft.out_dir = out / "ft_width";
+    EXPECT_NE(error_of([&] { run_finetune(ft, single_process()); }).find("the projector takes"), std::string::npos);
+    EXPECT_FALSE(fs::exists(out / "ft_width" / kVlmSpecFile));
+    EXPECT_FALSE(fs::exists(out / "ft_width" / "manifest.json"));
+  }
+  // A LoRA target the model lacks.
+  {
+    auto ft = finetune_request(w, out / "ft_target", 1);
+    ft.options.lora.target_modules = {"q_proj", "c_attn"};
+    EXPECT_NE(error_of([&] { run_finetune(ft, single_process()); }).find("\"c_attn\" matches no projection"),
+              std::string::npos);
+  }
+  // Contexts that name frames the features file lacks.
+  {
+    test::TempDir bad;
+    fs::copy(w.dataset, bad / "ds");
+    auto samples = dataset::read_conversations(bad / "ds" / "c_train.jsonl");
+    samples[0]["contexts"][0]["frames"][1] = w.frames + 5;
+    samples[0]["k"] = 2;
+    std::string text;
+    for (const auto& s : samples) text += s.dump() + "\n";
+    test::write_text(bad / "ds" / "c_train.jsonl", text);
+    auto ft = finetune_request(w, out / "ft_frames", 1);
+    ft.dataset_dir = bad / "ds";
+    EXPECT_NE(error_of([&] { run_finetune(ft, single_process()); }).find("is not in"), std::string::npos);
+  }
+  // A tokenizer that cannot encode the workflow's strings.
+  {
+    llm::TokenizerTrainOptions to;
+    to.vocab_size = 16;
+    to.byte_fallback = false;
+    const auto tok = llm::train_tokenizer({"abc abd abe", "bcd cde def", "aaa bbb ccc"}, to);
+    EXPECT_NE(error_of([&] { check_tokenizer_covers(tok, {"Examine CCA proximal"}, "tok.model"); }).find("tok.model: cannot encode"),
+              std::string::npos);
+  }
+}
+
+}  // namespace
+}  // namespace ragruss::vlm
