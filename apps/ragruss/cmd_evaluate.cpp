@@ -1,4 +1,6 @@
 // `ragruss evaluate`: the closed-loop examination on held-out subjects (DESIGN section 9).
+#include <filesystem>
+#include <iomanip>
 #include <iostream>
 #include <sstream>
 #include <string>
@@ -53,9 +55,13 @@ void setup(ragruss::app::Command& cmd) {
     request.threads = cmd.common.threads;
     add_policies(request);
     const auto summary = ragruss::eval::run_evaluate(request);
-    for (const auto& mode : request.modes)
-      std::cout << mode << ": average " << summary.table["modes"][mode]["average"].get<double>() * 100.0 << " % over "
-                << summary.subjects << " subjects\n";
+    for (const auto& mode : request.modes) {
+      const auto& m = summary.table["modes"][mode];
+      std::cout << mode << ": average " << std::fixed << std::setprecision(1) << m["average"].get<double>() * 100.0
+                << " % over " << summary.subjects << " subjects (" << m["failures"].get<long>() << " failed, "
+                << m["invalid_answers"].get<long>() << " invalid answers in " << m["steps"].get<long>() << " steps)\n";
+    }
+    std::cout << "table: " << (std::filesystem::path(cmd.common.out) / "closed_loop.md").string() << "\n";
   };
 }
 

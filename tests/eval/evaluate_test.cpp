@@ -85,9 +85,10 @@ TEST(Evaluate, WritesTheTableLogsAndFiguresAndIsTheSameOnAnyThreadCount) {
 TEST(Evaluate, ResumesFinishedSubjectsAndRecomputesOthers) {
   TempDir dir;
   std::atomic<int> calls{0};
-  auto counted = [&](const fs::path& out, int max_steps) {
+  auto counted = [&](const fs::path& out, int max_steps, const std::string& weights = "") {
     EvaluateRequest r = request(out, {"oracle"}, 2);
     r.options.loop.max_steps = max_steps;
+    r.policy_fingerprint = weights;
     const PolicyFactory builtin = builtin_policy_factory();
     r.factory = [&, builtin](const std::string& mode, const PolicyContext& ctx) {
       ++calls;
@@ -113,6 +114,14 @@ TEST(Evaluate, ResumesFinishedSubjectsAndRecomputesOthers) {
   EXPECT_EQ(resumed.evaluated, 1);
   EXPECT_EQ(resumed.resumed, 1);
   EXPECT_EQ(without_latency(resumed.table), without_latency(first.table));
+  // A result.json that is not one (not written by this step) is not trusted.
+  ragruss::test::write_text(dir / "o" / "oracle" / "vol_000" / "result.json", "{\"per_stage\": ");
+  calls = 0;
+  EXPECT_EQ(counted(dir / "o", 400).evaluated, 1);
+  EXPECT_EQ(calls.load(), 1);
+  // Other policy weights: nothing is reused.
+  calls = 0;
+  EXPECT_EQ(counted(dir / "o", 400, "bundle sha 1").evaluated, test::kSubjects);
   // Other options: nothing is reused.
   calls = 0;
   const auto other = counted(dir / "o", 20);
@@ -172,7 +181,7 @@ TEST(EvaluateCli, RunsAndReportsErrorsOnOneLine) {
                        "' --modes oracle,always-wrong --subject-ids vol_000 --config configs/eval/closed_loop.yaml "
                        "--set loop.max_steps=300 -q");
   ASSERT_EQ(r.exit_code, 0) << r.output;
-  EXPECT_NE(r.output.find("oracle: average 100"), std::string::npos) << r.output;
+  EXPECT_NE(r.output.find("oracle: average 100.0 % over 1 subjects (0 failed"), std::string::npos) << r.output;
   EXPECT_TRUE(fs::exists(dir / "o" / "manifest.json"));
   EXPECT_NE(read_text_file(dir / "o" / "config.yaml").find("max_steps: 300"), std::string::npos);
   for (const auto& [args, needle] : std::vector<std::pair<std::string, std::string>>{

@@ -233,8 +233,8 @@ std::string markdown(const nlohmann::json& table, const std::vector<std::string>
     for (const auto& c : columns) md << " " << percent(m["per_stage"][c].get<double>()) << " |";
     md << " " << percent(m["average"].get<double>()) << " | " << m["steps"].get<long>() << " | "
        << m["invalid_answers"].get<long>() << " | " << m["failures"].get<long>() << " | "
-       << number(m["latency_ms"]["median"].get<double>(), "%.2f") << " / "
-       << number(m["latency_ms"]["p95"].get<double>(), "%.2f") << " |\n";
+       << number(m["latency_ms"]["median"].get<double>(), "%.3g") << " / "
+       << number(m["latency_ms"]["p95"].get<double>(), "%.3g") << " |\n";
     if (ref)
       for (const auto& row : ref->rows)
         if (row.mode == mode) {
@@ -332,6 +332,7 @@ EvaluateSummary run_evaluate(const EvaluateRequest& request_in) {
   // A finished (mode, subject) is reused only under the same options and inputs.
   std::string fingerprint_text = YAML::Dump(resolved);
   for (const auto& p : request.inputs) fingerprint_text += "\ninput: " + fs::absolute(p).string();
+  fingerprint_text += "\npolicy: " + request.policy_fingerprint;
   const std::string fingerprint = sha256_hex(fingerprint_text);
 
   auto result_path = [&](const std::string& mode, const std::string& id) { return request.out_dir / mode / id / "result.json"; };

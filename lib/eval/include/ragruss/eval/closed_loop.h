@@ -132,7 +132,10 @@ struct EvaluateRequest {
   EvaluateOptions options;
   std::uint64_t seed = 0;                 // recorded, passed to the factory
   int threads = 0;                        // over subjects; <= 0 all cores
-  std::vector<std::filesystem::path> inputs;  // further inputs for the manifest (e.g. a bundle)
+  std::vector<std::filesystem::path> inputs;  // further inputs for the manifest (e.g. a bundle); their paths are
+                                              // part of the resume fingerprint
+  std::string policy_fingerprint;  // identifies the policies' weights (e.g. the bundle manifest's SHA-256): a
+                                   // different value recomputes finished (mode, subject) runs
 };
 
 struct EvaluateSummary {
