@@ -42,7 +42,8 @@ void setup(ragruss::app::Command& cmd) {
       ->check(CLI::ExistingDirectory);
   cmd.app->add_option("--modes", args.modes, "comma-separated policy modes (built in: oracle, always-wrong)")
       ->capture_default_str();
-  cmd.app->add_option("--subject-ids", args.subject_ids, "comma-separated subject folder names (default: every subject)");
+  cmd.app->add_option("--subject-ids", args.subject_ids,
+                      "comma-separated subject folder names (default: every subject)");
   cmd.run = [&cmd] {
     ragruss::eval::EvaluateRequest request;
     request.subjects_dir = args.subjects;

@@ -1,4 +1,6 @@
 // The examination loop on fast phantom subjects with simple policies.
+#include "ragruss/eval/closed_loop.h"
+
 #include <gtest/gtest.h>
 
 #include <cstring>
@@ -6,7 +8,6 @@
 #include "fixture.h"
 #include "ragruss/demo/expert.h"
 #include "ragruss/demo/stages.h"
-#include "ragruss/eval/closed_loop.h"
 
 namespace ragruss::eval {
 namespace {
@@ -34,10 +35,12 @@ struct Case {
 TEST(ClosedLoop, OracleScoresOneOnEveryMetric) {
   for (int i = 0; i < test::kSubjects; ++i) {
     Case run(test::subject(i));
-    const LoopResult r = run_closed_loop(run.subject, carotid(), run.options, builtin("oracle", run.subject, run.regions, run.options));
+    const LoopResult r =
+        run_closed_loop(run.subject, carotid(), run.options, builtin("oracle", run.subject, run.regions, run.options));
     ASSERT_EQ(r.outcome, "stop") << i;
     const auto j = score(r, carotid(), run.options.metrics);
-    for (const auto& c : metric_columns(run.options.metrics)) EXPECT_DOUBLE_EQ(j["per_stage"][c].get<double>(), 1.0) << c;
+    for (const auto& c : metric_columns(run.options.metrics))
+      EXPECT_DOUBLE_EQ(j["per_stage"][c].get<double>(), 1.0) << c;
     EXPECT_DOUBLE_EQ(j["average"].get<double>(), 1.0);
     EXPECT_EQ(j["invalid_answers"], 0);
     // Every stage is visited in workflow order; the motions are the workflow's.
@@ -78,8 +81,8 @@ TEST(ClosedLoop, AlwaysWrongScoresWhatTheDefinitionsSay) {
     EXPECT_NE(b.steps[i].stage, b.steps[i].truth);
   }
   const auto j = score(b, carotid(), run.options.metrics);
-  for (const char* c : {"Examine CCA proximal", "Examine CCA distal", "Examine bifurcation", "Transverse scan completed",
-                        "Return completed"})
+  for (const char* c : {"Examine CCA proximal", "Examine CCA distal", "Examine bifurcation",
+                        "Transverse scan completed", "Return completed"})
     EXPECT_DOUBLE_EQ(j["per_stage"][c].get<double>(), 0.0) << c;
   EXPECT_DOUBLE_EQ(j["per_stage"]["Longitudinal scan completed"].get<double>(), 1.0);
   EXPECT_DOUBLE_EQ(j["average"].get<double>(), 1.0 / 6.0);
@@ -92,9 +95,9 @@ TEST(ClosedLoop, InvalidDecisionsAreCountedAndRepeatTheLastMotion) {
   const Policy flaky = [&](const Observation& obs) {
     previous_stages.push_back(obs.previous_stage);
     Decision d = oracle(obs);
-    if (obs.step == 0 || obs.step % 3 == 2) d.api = -1;   // unparsable API
-    if (obs.step == 4) d.stage = 0;                       // unparsable stage
-    if (obs.step == 7) d.stage = 42;                      // out of range
+    if (obs.step == 0 || obs.step % 3 == 2) d.api = -1;  // unparsable API
+    if (obs.step == 4) d.stage = 0;                      // unparsable stage
+    if (obs.step == 7) d.stage = 42;                     // out of range
     d.text = "garbled";
     return d;
   };
@@ -159,7 +162,8 @@ TEST(ClosedLoop, StepLimitEndsTheRunAndRotationStopsAtMaxDeg) {
   EXPECT_DOUBLE_EQ(r.steps.back().rotation_deg, 90.0);
   EXPECT_EQ(r.steps.back().truth, 8);
   // Longitudinal view, but the examination never stopped: fails.
-  EXPECT_DOUBLE_EQ(score(r, carotid(), run.options.metrics)["per_stage"]["Longitudinal scan completed"].get<double>(), 0.0);
+  EXPECT_DOUBLE_EQ(score(r, carotid(), run.options.metrics)["per_stage"]["Longitudinal scan completed"].get<double>(),
+                   0.0);
 }
 
 TEST(ClosedLoop, PreviousFrameIsDStepsBack) {

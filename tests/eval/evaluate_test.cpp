@@ -53,12 +53,15 @@ TEST(Evaluate, WritesTheTableLogsAndFiguresAndIsTheSameOnAnyThreadCount) {
   const auto two = run_evaluate(request(dir / "t2", {"oracle", "always-wrong"}, 2));
   EXPECT_EQ(one.subjects, test::kSubjects);
   EXPECT_EQ(one.evaluated, 2 * test::kSubjects);
-  for (const char* f : {"config.yaml", "manifest.json", "closed_loop.json", "closed_loop.md"}) EXPECT_TRUE(fs::exists(dir / "t1" / f)) << f;
+  for (const char* f : {"config.yaml", "manifest.json", "closed_loop.json", "closed_loop.md"})
+    EXPECT_TRUE(fs::exists(dir / "t1" / f)) << f;
   const auto table = nlohmann::json::parse(read_text_file(dir / "t1" / "closed_loop.json"));
-  EXPECT_EQ(without_latency(table), without_latency(nlohmann::json::parse(read_text_file(dir / "t2" / "closed_loop.json"))));
+  EXPECT_EQ(without_latency(table),
+            without_latency(nlohmann::json::parse(read_text_file(dir / "t2" / "closed_loop.json"))));
   EXPECT_EQ(without_latency(table), without_latency(one.table));
   EXPECT_DOUBLE_EQ(table["modes"]["oracle"]["average"].get<double>(), 1.0);
-  for (const auto& [stage, x] : table["modes"]["oracle"]["per_stage"].items()) EXPECT_DOUBLE_EQ(x.get<double>(), 1.0) << stage;
+  for (const auto& [stage, x] : table["modes"]["oracle"]["per_stage"].items())
+    EXPECT_DOUBLE_EQ(x.get<double>(), 1.0) << stage;
   EXPECT_DOUBLE_EQ(table["modes"]["always-wrong"]["average"].get<double>(), 1.0 / 6.0);
   EXPECT_EQ(table["modes"]["oracle"]["failures"], 0);
   EXPECT_EQ(table["modes"]["oracle"]["subjects"].size(), static_cast<std::size_t>(test::kSubjects));

@@ -14,7 +14,8 @@ const workflow::Workflow& wf() {
 }
 
 // Steps from (truth, predicted) pairs; the run ends by `outcome` with the given final lumen share.
-LoopResult make(const std::vector<std::pair<int, int>>& steps, const std::string& outcome = "stop", double share = 0.1) {
+LoopResult make(const std::vector<std::pair<int, int>>& steps, const std::string& outcome = "stop",
+                double share = 0.1) {
   LoopResult r;
   r.subject = "s";
   r.outcome = outcome;
@@ -62,7 +63,8 @@ TEST(Metrics, RecognitionStagesPassOnlyWhenTheFirstPredictionIsInsideTheRegion) 
 
 TEST(Metrics, FinalViewNeedsStopLongitudinalAndVisibleLumen) {
   const std::vector<std::pair<int, int>> steps = {{6, 6}, {7, 7}, {8, 3}};
-  EXPECT_DOUBLE_EQ(col(score(make(steps), wf(), MetricOptions{}), "Longitudinal scan completed"), 1.0);  // the view, not the answer
+  EXPECT_DOUBLE_EQ(col(score(make(steps), wf(), MetricOptions{}), "Longitudinal scan completed"),
+                   1.0);  // the view, not the answer
   EXPECT_DOUBLE_EQ(col(score(make(steps, "step_limit"), wf(), MetricOptions{}), "Longitudinal scan completed"), 0.0);
   EXPECT_DOUBLE_EQ(col(score(make(steps, "left_volume"), wf(), MetricOptions{}), "Longitudinal scan completed"), 0.0);
   EXPECT_DOUBLE_EQ(col(score(make(steps, "stop", 0.01), wf(), MetricOptions{}), "Longitudinal scan completed"), 0.0);

@@ -99,8 +99,8 @@ LoopResult run_closed_loop(const volume::Subject& subject, const workflow::Workf
   Eigen::Vector3d footprint = track.refined_waypoint(1);
   double along = regions.position_mm(footprint), rotation = 0.0;
   int phase = static_cast<int>(demo::MotionPhase::forward);
-  int last_api = -1;       // the last motion executed (holds do not change it)
-  int previous_api = -1;   // what was executed after the previous step (-1: held, or none)
+  int last_api = -1;      // the last motion executed (holds do not change it)
+  int previous_api = -1;  // what was executed after the previous step (-1: held, or none)
   int previous_stage = 0;
   std::vector<std::uint8_t> labels(frame_bytes);
   for (int t = 0;; ++t) {
@@ -227,8 +227,8 @@ nlohmann::json score(const LoopResult& r, const workflow::Workflow& wf, const Me
     const int last_truth = r.steps.empty() ? 0 : r.steps.back().truth;
     const bool pass = r.outcome == "stop" && last_truth == s && r.final_lumen_share >= m.min_lumen_share;
     per_stage[m.final_view_stage] = pass ? 1.0 : 0.0;
-    details[m.final_view_stage] = {{"outcome", r.outcome}, {"final_truth", last_truth},
-                                   {"final_lumen_share", r.final_lumen_share}};
+    details[m.final_view_stage] = {
+        {"outcome", r.outcome}, {"final_truth", last_truth}, {"final_lumen_share", r.final_lumen_share}};
     sum += pass ? 1.0 : 0.0;
     ++columns;
   }

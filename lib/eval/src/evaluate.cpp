@@ -67,13 +67,15 @@ struct ReferenceTable {
 
 // Distinct BGR colours per stage (tab10, as the demonstrations' plots), grey for "invalid" (0).
 cv::Scalar stage_colour(int stage) {
-  static const int rgb[10][3] = {{31, 119, 180}, {255, 127, 14}, {44, 160, 44},  {214, 39, 40},  {148, 103, 189},
+  static const int rgb[10][3] = {{31, 119, 180}, {255, 127, 14},  {44, 160, 44},   {214, 39, 40},  {148, 103, 189},
                                  {140, 86, 75},  {227, 119, 194}, {127, 127, 127}, {188, 189, 34}, {23, 190, 207}};
   if (stage <= 0) return cv::Scalar(60, 60, 60);
   const int* c = rgb[(stage - 1) % 10];
   return cv::Scalar(c[2], c[1], c[0]);
 }
-cv::Scalar light(const cv::Scalar& c) { return cv::Scalar(255 - (255 - c[0]) * 0.25, 255 - (255 - c[1]) * 0.25, 255 - (255 - c[2]) * 0.25); }
+cv::Scalar light(const cv::Scalar& c) {
+  return cv::Scalar(255 - (255 - c[0]) * 0.25, 255 - (255 - c[1]) * 0.25, 255 - (255 - c[2]) * 0.25);
+}
 
 void write_png(const fs::path& path, const LoopResult& r, const demo::StageRegions& regions,
                const workflow::Workflow& wf, const EvaluateOptions& o, const std::string& mode) {
@@ -96,14 +98,16 @@ void write_png(const fs::path& path, const LoopResult& r, const demo::StageRegio
   };
   // Ground truth: a light band per step in its stage's colour.
   for (std::size_t i = 0; i < r.steps.size(); ++i) {
-    const int x0 = left + static_cast<int>(std::lround(i * step_w)), x1 = left + static_cast<int>(std::lround((i + 1) * step_w));
-    cv::rectangle(img, cv::Point(x0, top), cv::Point(std::max(x0, x1 - 1), top + plot_h), light(stage_colour(r.steps[i].truth)),
-                  cv::FILLED);
+    const int x0 = left + static_cast<int>(std::lround(i * step_w)),
+              x1 = left + static_cast<int>(std::lround((i + 1) * step_w));
+    cv::rectangle(img, cv::Point(x0, top), cv::Point(std::max(x0, x1 - 1), top + plot_h),
+                  light(stage_colour(r.steps[i].truth)), cv::FILLED);
   }
   cv::rectangle(img, cv::Point(left, top), cv::Point(left + plot_w, top + plot_h), cv::Scalar(0, 0, 0), 1);
   for (int s = 1; s <= regions.stage_count(); ++s) {
     const int y = px(0, regions.start_mm[s - 1]).y;
-    for (int x = left; x < left + plot_w; x += 8) cv::line(img, cv::Point(x, y), cv::Point(std::min(x + 4, left + plot_w), y), stage_colour(s), 1);
+    for (int x = left; x < left + plot_w; x += 8)
+      cv::line(img, cv::Point(x, y), cv::Point(std::min(x + 4, left + plot_w), y), stage_colour(s), 1);
   }
   for (int t = 0; t <= 5; ++t) {
     const double z = lo + (hi - lo) * t / 5;
@@ -115,7 +119,8 @@ void write_png(const fs::path& path, const LoopResult& r, const demo::StageRegio
     cv::putText(img, std::to_string(st), cv::Point(px(st, lo).x - 8, top + plot_h + 15), cv::FONT_HERSHEY_SIMPLEX, 0.4,
                 cv::Scalar(0, 0, 0), 1);
   }
-  cv::putText(img, "step", cv::Point(left + plot_w / 2, height - 8), cv::FONT_HERSHEY_SIMPLEX, 0.45, cv::Scalar(0, 0, 0), 1);
+  cv::putText(img, "step", cv::Point(left + plot_w / 2, height - 8), cv::FONT_HERSHEY_SIMPLEX, 0.45,
+              cv::Scalar(0, 0, 0), 1);
   cv::putText(img, r.subject + " [" + mode + "] (" + r.outcome + "): position along the vessel (mm) vs step",
               cv::Point(left, 20), cv::FONT_HERSHEY_SIMPLEX, 0.5, cv::Scalar(0, 0, 0), 1);
   // The trajectory, dots by predicted stage (rotating steps as squares).
@@ -209,7 +214,8 @@ std::string markdown(const nlohmann::json& table, const std::vector<std::string>
   std::ostringstream md;
   md << "# Closed-loop evaluation\n\n";
   md << "Subjects: " << table["subjects"].size() << " (";
-  for (std::size_t i = 0; i < table["subjects"].size(); ++i) md << (i ? ", " : "") << table["subjects"][i].get<std::string>();
+  for (std::size_t i = 0; i < table["subjects"].size(); ++i)
+    md << (i ? ", " : "") << table["subjects"][i].get<std::string>();
   md << "). Stages 1-3: % of the annotated steps recognised; the pass/fail columns: % of subjects passing; "
         "avg: mean of the six columns.";
   if (ref) md << " Rows marked (paper): " << ref->source << ".";
@@ -223,7 +229,8 @@ std::string markdown(const nlohmann::json& table, const std::vector<std::string>
     md << "| " << row.label << " (paper) |";
     for (const auto& c : columns) {
       const auto it = std::find(ref->columns.begin(), ref->columns.end(), c);
-      md << " " << (it == ref->columns.end() ? std::string("-") : number(row.values[it - ref->columns.begin()])) << " |";
+      md << " " << (it == ref->columns.end() ? std::string("-") : number(row.values[it - ref->columns.begin()]))
+         << " |";
     }
     md << " " << number(row.average) << " | | | | |\n";
   };
@@ -282,11 +289,12 @@ EvaluateSummary run_evaluate(const EvaluateRequest& request_in) {
     if (request.known_modes.empty()) request.known_modes = builtin_modes();
   }
   const EvaluateOptions& o = request.options;
-  RAGRUSS_CHECK(!request.modes.empty(), "evaluate: no modes given (known: " << [&] {
-    std::string s;
-    for (const auto& m : request.known_modes) s += (s.empty() ? "" : ", ") + m;
-    return s;
-  }() << ")");
+  RAGRUSS_CHECK(
+      !request.modes.empty(), "evaluate: no modes given (known: " << [&] {
+        std::string s;
+        for (const auto& m : request.known_modes) s += (s.empty() ? "" : ", ") + m;
+        return s;
+      }() << ")");
   for (std::size_t i = 0; i < request.modes.size(); ++i) {
     const std::string& mode = request.modes[i];
     std::string known;
@@ -295,7 +303,8 @@ EvaluateSummary run_evaluate(const EvaluateRequest& request_in) {
                   "evaluate: unknown mode \"" << mode << "\" (known: " << known << ")");
     RAGRUSS_CHECK(!mode.empty() && mode.find('/') == std::string::npos && mode != "." && mode != "..",
                   "evaluate: mode \"" << mode << "\" cannot name a folder");
-    for (std::size_t j = 0; j < i; ++j) RAGRUSS_CHECK(request.modes[j] != mode, "evaluate: mode \"" << mode << "\" given twice");
+    for (std::size_t j = 0; j < i; ++j)
+      RAGRUSS_CHECK(request.modes[j] != mode, "evaluate: mode \"" << mode << "\" given twice");
   }
   const workflow::Workflow wf = workflow::Workflow::load(resolve_path(o.workflow));
   const std::vector<std::string> columns = metric_columns(o.metrics);
@@ -310,7 +319,8 @@ EvaluateSummary run_evaluate(const EvaluateRequest& request_in) {
 
   RAGRUSS_CHECK(fs::is_directory(request.subjects_dir), request.subjects_dir.string() << ": subjects folder not found");
   std::vector<fs::path> dirs = volume::list_subjects(request.subjects_dir);
-  RAGRUSS_CHECK(!dirs.empty(), request.subjects_dir.string() << ": no subject folders (folders holding annotation.yaml)");
+  RAGRUSS_CHECK(!dirs.empty(), request.subjects_dir.string()
+                                   << ": no subject folders (folders holding annotation.yaml)");
   if (!request.subject_ids.empty()) {
     std::vector<fs::path> chosen;
     for (const auto& id : request.subject_ids) {
@@ -335,7 +345,9 @@ EvaluateSummary run_evaluate(const EvaluateRequest& request_in) {
   fingerprint_text += "\npolicy: " + request.policy_fingerprint;
   const std::string fingerprint = sha256_hex(fingerprint_text);
 
-  auto result_path = [&](const std::string& mode, const std::string& id) { return request.out_dir / mode / id / "result.json"; };
+  auto result_path = [&](const std::string& mode, const std::string& id) {
+    return request.out_dir / mode / id / "result.json";
+  };
   auto finished = [&](const std::string& mode, const std::string& id) {
     const fs::path p = result_path(mode, id);
     if (!fs::exists(p)) return false;
@@ -396,6 +408,7 @@ EvaluateSummary run_evaluate(const EvaluateRequest& request_in) {
   table["format_version"] = kResultFormatVersion;
   table["columns"] = columns;
   table["subjects"] = ids;
+  table["mode_order"] = request.modes;  // "modes" below is keyed (and sorted) by name
   table["modes"] = nlohmann::json::object();
   for (const auto& mode : request.modes) {
     nlohmann::json m, subjects = nlohmann::json::object(), per_stage = nlohmann::json::object();
@@ -404,7 +417,8 @@ EvaluateSummary run_evaluate(const EvaluateRequest& request_in) {
     for (const auto& c : columns) per_stage[c] = 0.0;
     for (const auto& id : ids) {
       nlohmann::json r = nlohmann::json::parse(read_text_file(result_path(mode, id)));
-      for (const auto& c : columns) per_stage[c] = per_stage[c].get<double>() + r["per_stage"][c].get<double>() / ids.size();
+      for (const auto& c : columns)
+        per_stage[c] = per_stage[c].get<double>() + r["per_stage"][c].get<double>() / ids.size();
       for (const auto& x : r["latencies_ms"]) latencies.push_back(x.get<double>());
       steps += r["steps"].get<long>();
       invalid += r["invalid_answers"].get<long>();
@@ -425,7 +439,8 @@ EvaluateSummary run_evaluate(const EvaluateRequest& request_in) {
     table["modes"][mode] = m;
   }
   write_file_atomic(request.out_dir / "closed_loop.json", table.dump(2) + "\n");
-  write_file_atomic(request.out_dir / "closed_loop.md", markdown(table, columns, have_reference ? &reference : nullptr, request.modes));
+  write_file_atomic(request.out_dir / "closed_loop.md",
+                    markdown(table, columns, have_reference ? &reference : nullptr, request.modes));
   manifest.add_output(request.out_dir / "closed_loop.json");
   manifest.add_output(request.out_dir / "closed_loop.md");
   auto& info = manifest.info();

@@ -24,7 +24,7 @@ int phase_after_motion(int phase_index, const workflow::Workflow& wf, int api_in
 
 std::string answer_text(const workflow::Workflow& wf, int stage, int api) {
   std::string text = stage >= 1 && stage <= wf.stage_count() ? wf.stage(stage).name + "; " + wf.stage(stage).explanation
-                                                            : std::string("?");
+                                                             : std::string("?");
   text += "; ";
   text += api >= 0 && api < static_cast<int>(wf.apis().size()) ? wf.apis()[api].name : std::string("?");
   return text;
@@ -39,7 +39,8 @@ class Oracle {
   int stage(const Observation& obs) {
     phase_ = phase_after_motion(phase_, wf_, obs.previous_api);
     const Eigen::Vector3d p = obs.probe_to_world.translation();
-    return demo::stage_at(regions_, {regions_.position_mm(p), obs.rotation_deg, static_cast<demo::MotionPhase>(phase_)});
+    return demo::stage_at(regions_,
+                          {regions_.position_mm(p), obs.rotation_deg, static_cast<demo::MotionPhase>(phase_)});
   }
 
  private:

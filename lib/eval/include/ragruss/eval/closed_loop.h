@@ -53,10 +53,10 @@ inline constexpr const char* kResultFormat = "ragruss.closed_loop";
 inline constexpr int kResultFormatVersion = 1;
 
 struct LoopOptions {
-  int window_frames = 5;       // I_{t-D} with D = window_frames - 1 (the dataset's window), [2, 1000]
-  int max_steps = 400;         // policy calls per examination, [1, 100000]
-  double min_coverage = 0.5;   // a frame with less of its pixels inside the volume ends the run, (0, 1] (ours)
-  double track_step_mm = 0.25; // spacing of the lumen-centroid track the probe follows, mm, > 0
+  int window_frames = 5;        // I_{t-D} with D = window_frames - 1 (the dataset's window), [2, 1000]
+  int max_steps = 400;          // policy calls per examination, [1, 100000]
+  double min_coverage = 0.5;    // a frame with less of its pixels inside the volume ends the run, (0, 1] (ours)
+  double track_step_mm = 0.25;  // spacing of the lumen-centroid track the probe follows, mm, > 0
   template <class V>
   void fields(V& v);
 };
@@ -79,9 +79,9 @@ struct EvaluateOptions {
   LoopOptions loop;
   MetricOptions metrics;
   std::string reference = "configs/eval/paper_table3.yaml";  // the paper's Table III; "" = none
-  int plot_width_px = 900;   // trajectory.png plot size, [200, 8000]
-  int plot_height_px = 420;  // [150, 8000]
-  int thumbnail_px = 96;     // one frame per predicted stage under the plot, [0, 512]; 0 = none
+  int plot_width_px = 900;                                   // trajectory.png plot size, [200, 8000]
+  int plot_height_px = 420;                                  // [150, 8000]
+  int thumbnail_px = 96;  // one frame per predicted stage under the plot, [0, 512]; 0 = none
   template <class V>
   void fields(V& v);
 };
@@ -94,19 +94,19 @@ struct StepRecord {
   double rotation_deg = 0.0;
   demo::MotionPhase phase = demo::MotionPhase::forward;
   double coverage = 0.0;
-  int truth = 0;           // ground-truth stage
-  Decision decision;       // as the policy answered
-  int stage = 0;           // the parsed stage (0 when invalid)
-  int executed_api = -1;   // what the probe did after the step (-1: held still)
-  bool invalid = false;    // invalid stage or API
-  double latency_ms = 0.0; // around the policy call (steady_clock)
+  int truth = 0;            // ground-truth stage
+  Decision decision;        // as the policy answered
+  int stage = 0;            // the parsed stage (0 when invalid)
+  int executed_api = -1;    // what the probe did after the step (-1: held still)
+  bool invalid = false;     // invalid stage or API
+  double latency_ms = 0.0;  // around the policy call (steady_clock)
 };
 
 struct LoopResult {
   std::string subject;
   std::string outcome;  // "stop", "step_limit", "left_volume"
   std::vector<StepRecord> steps;
-  double final_lumen_share = 0.0;  // of the last shown frame
+  double final_lumen_share = 0.0;                 // of the last shown frame
   std::vector<std::vector<std::uint8_t>> frames;  // I_t per step, (rows, cols) uint8
 };
 
@@ -123,15 +123,15 @@ std::vector<std::string> metric_columns(const MetricOptions& metrics);
 
 // ---- the `ragruss evaluate` step ------------------------------------------------------------------
 struct EvaluateRequest {
-  std::filesystem::path subjects_dir;     // folder of subject folders (`ragruss phantom` layout)
-  std::vector<std::string> subject_ids;   // subset by folder name / subject id; empty = every subject
+  std::filesystem::path subjects_dir;    // folder of subject folders (`ragruss phantom` layout)
+  std::vector<std::string> subject_ids;  // subset by folder name / subject id; empty = every subject
   std::filesystem::path out_dir;
-  std::vector<std::string> modes;         // e.g. {"oracle"}; each must be in known_modes
-  PolicyFactory factory;                  // empty = builtin_policy_factory()
-  std::vector<std::string> known_modes;   // empty = builtin_modes()
+  std::vector<std::string> modes;        // e.g. {"oracle"}; each must be in known_modes
+  PolicyFactory factory;                 // empty = builtin_policy_factory()
+  std::vector<std::string> known_modes;  // empty = builtin_modes()
   EvaluateOptions options;
-  std::uint64_t seed = 0;                 // recorded, passed to the factory
-  int threads = 0;                        // over subjects; <= 0 all cores
+  std::uint64_t seed = 0;                     // recorded, passed to the factory
+  int threads = 0;                            // over subjects; <= 0 all cores
   std::vector<std::filesystem::path> inputs;  // further inputs for the manifest (e.g. a bundle); their paths are
                                               // part of the resume fingerprint
   std::string policy_fingerprint;  // identifies the policies' weights (e.g. the bundle manifest's SHA-256): a
@@ -141,8 +141,8 @@ struct EvaluateRequest {
 struct EvaluateSummary {
   nlohmann::json table;  // the closed_loop.json content
   int subjects = 0;
-  int evaluated = 0;     // (mode, subject) runs done now
-  int resumed = 0;       // finished ones found and skipped
+  int evaluated = 0;  // (mode, subject) runs done now
+  int resumed = 0;    // finished ones found and skipped
 };
 
 // Writes into out_dir: config.yaml first; per mode and subject <mode>/<subject>/{steps.jsonl,

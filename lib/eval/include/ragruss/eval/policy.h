@@ -32,18 +32,19 @@ struct Observation {
   const std::uint8_t* current = nullptr;   // I_t: (rows, cols) uint8 B-mode, row-major
   const std::uint8_t* previous = nullptr;  // I_{t-D} (the earliest frame while fewer than D exist; I_0 at step 0)
   int rows = 0, cols = 0;
-  int previous_stage = 0;   // 1-based stage predicted at step t-1; 0 at the first step or when it was invalid
-  int previous_api = -1;    // index into workflow.apis() of the motion executed after step t-1; -1 at the first step or after a hold
-  int step = 0;             // t, 0-based
+  int previous_stage = 0;  // 1-based stage predicted at step t-1; 0 at the first step or when it was invalid
+  int previous_api =
+      -1;  // index into workflow.apis() of the motion executed after step t-1; -1 at the first step or after a hold
+  int step = 0;                                                      // t, 0-based
   Eigen::Isometry3d probe_to_world = Eigen::Isometry3d::Identity();  // pose of I_t, world mm
   double rotation_deg = 0.0;  // probe rotation about its depth axis, 0 = transverse
   std::string subject;        // subject id
 };
 
 struct Decision {
-  int stage = 0;    // 1-based predicted stage; 0 (or out of range) = invalid / unparsable
-  int api = -1;     // index into workflow.apis(); -1 (or out of range) = invalid
-  std::string text; // raw answer text (logged)
+  int stage = 0;     // 1-based predicted stage; 0 (or out of range) = invalid / unparsable
+  int api = -1;      // index into workflow.apis(); -1 (or out of range) = invalid
+  std::string text;  // raw answer text (logged)
   nlohmann::json extra = nlohmann::json::object();  // logged as is: retrieved contexts, timings {encode_ms, ...}
 };
 
