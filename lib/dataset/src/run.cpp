@@ -345,7 +345,7 @@ void export_llava(const fs::path& dataset_dir, const fs::path& out_dir, int thre
     });
   }
   progress.finish();
-  const Recipe recipe = load_recipe(dataset_dir / "recipe.yaml");
+  const Recipe recipe = load_recipe(dataset_dir / "config.yaml");  // the resolved recipe
   const PromptOptions prompt;  // the layout ragruss finetune trains with by default
   const std::string task = task_description(workflow::Workflow::load(resolve_path(recipe.workflow)), prompt);
   for (const char* name : {"b_train", "b_test", "c_train", "c_test"}) {

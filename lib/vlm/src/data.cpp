@@ -77,8 +77,12 @@ double mean_loss(VlmModel& model, const std::vector<TokenizedSample>& samples, c
 
 workflow::Workflow dataset_workflow(const fs::path& dataset_dir, const fs::path& workflow_file) {
   if (!workflow_file.empty()) return workflow::Workflow::load(resolve_path(workflow_file.string()));
-  const fs::path recipe_file = dataset_dir / "recipe.yaml";
-  RAGRUSS_CHECK(fs::exists(recipe_file), recipe_file.string() << ": no such file (a dataset folder of ragruss dataset or icl)");
+  // An icl folder keeps the dataset's recipe as recipe.yaml; a dataset folder's config.yaml is its
+  // resolved recipe.
+  fs::path recipe_file = dataset_dir / "recipe.yaml";
+  if (!fs::exists(recipe_file)) recipe_file = dataset_dir / "config.yaml";
+  RAGRUSS_CHECK(fs::exists(recipe_file), dataset_dir.string() << ": holds neither recipe.yaml nor config.yaml (not a folder of "
+                                                              << "ragruss dataset or icl)");
   return workflow::Workflow::load(resolve_path(dataset::load_recipe(recipe_file).workflow));
 }
 
