@@ -153,3 +153,13 @@ TEST_F(Fixture, ASetNamingAMissingStepNamesTheSet) {
   const std::string typo = error_of("steps:\n  a: {command: make}\n", {"steps.a.sett.epochs=3"});
   EXPECT_NE(typo.find("--set steps.a.sett.epochs=3: steps.a.sett: unknown key"), std::string::npos) << typo;
 }
+
+TEST_F(Fixture, ASetPathReplacesACommandStepByData) {
+  const fs::path p = write("steps:\n  a: {command: make, args: {value: 1}}\n  b: {command: make, args: {input: '${a}'}}\n");
+  const Experiment e = load_experiment(p, {"steps.a.path=" + dir.path().string()}, commands());
+  EXPECT_TRUE(e.steps[0].is_path());
+  EXPECT_EQ(e.steps[0].path, dir.path());
+  EXPECT_FALSE(e.steps[1].is_path());
+  const std::string msg = error_of("steps:\n  a: {command: make}\n", {"steps.a.path=/no/such/dir"});
+  EXPECT_NE(msg.find("--set steps.a.path=/no/such/dir: steps.a.path: no such file or folder"), std::string::npos) << msg;
+}

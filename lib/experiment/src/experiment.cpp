@@ -217,8 +217,11 @@ class Parser {
     Step step;
     step.name = name;
     if (!node.IsMap()) fail_at(path, "expected a mapping (command, config, set, args, out; or path), got " + describe(node));
-    const bool has_command = node["command"].IsDefined() && !node["command"].IsNull();
+    bool has_command = node["command"].IsDefined() && !node["command"].IsNull();
     const bool has_path = node["path"].IsDefined() && !node["path"].IsNull();
+    // --set steps.<name>.path=DIR replaces a command step by existing data (real volumes).
+    const bool path_by_set = has_path && has_command && doc_.where(join_path(path, "path")).rfind("--set", 0) == 0;
+    if (path_by_set) has_command = false;
     if (!has_command && !has_path) {
       if (!in_file(path)) fail_at(path, "no step named \"" + name + "\" in " + doc_.file);
       check_keys(node, path, {"command", "path", "description", "config", "set", "args", "out"});
@@ -226,7 +229,7 @@ class Parser {
     if (has_command == has_path)
       fail_at(path, has_command ? "give either command or path, not both" : "missing command (a ragruss subcommand) or path (an existing file or folder)");
     if (has_path) {
-      check_keys(node, path, {"path", "description"});
+      if (!path_by_set) check_keys(node, path, {"path", "description"});
       const std::string p = join_path(path, "path");
       step.path = value_text(scalar(node["path"], p), p, step);
       if (!step.inputs.empty()) fail_at(p, "a path step cannot refer to other steps");

@@ -316,11 +316,15 @@ class Runner {
         o.reason = stored_[s.name].finished ? "used as it is" : "not finished";
       } else {
         std::string upstream;
+        int n_upstream = 0;
         for (const auto& in : s.inputs)
-          if (running.count(in)) upstream += (upstream.empty() ? "" : ", ") + in;
+          if (running.count(in)) {
+            upstream += (upstream.empty() ? "" : ", ") + in;
+            ++n_upstream;
+          }
         if (!upstream.empty()) {
           o.action = StepAction::kRun;
-          o.reason = "input " + upstream + " runs first";
+          o.reason = (n_upstream == 1 ? "input " + upstream + " runs" : "inputs " + upstream + " run") + " first";
           if (stored_[s.name].exists) o.reason += " (this folder then moves to " + (dir_ / (s.name + ".previous")).string() + ")";
         } else {
           const json rec = key_record(s);
@@ -376,6 +380,7 @@ class Runner {
       rec["step"] = s.name;
       rec["status"] = "running";
       rec["started"] = utc_timestamp(std::chrono::system_clock::now());
+      write_file_atomic(f / kRunStepFile, rec.dump(2) + "\n");  // before the child writes anything
       std::vector<std::string> argv{req_.binary.string()};
       for (const auto& a : rec["argv"]) argv.push_back(a.get<std::string>());
       for (const auto& a : req_.child_flags) argv.push_back(a);

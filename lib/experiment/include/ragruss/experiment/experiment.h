@@ -82,7 +82,8 @@ struct Experiment {
 // unknown key, a wrong type, an unknown command or flag when `commands` is non-empty, a reference
 // to a missing, later or the same step, a cycle, a missing config file or path) throws Error naming
 // the file (or --set) and the key path. Parameter references are substituted; step references are
-// kept as written (resolved by the runner, which knows the folders).
+// kept as written (resolved by the runner, which knows the folders). A `path` given by --set
+// (steps.phantom.path=/data/volumes) turns a command step into a path step.
 Experiment load_experiment(const std::filesystem::path& file, const std::vector<std::string>& sets,
                            const CommandTable& commands);
 

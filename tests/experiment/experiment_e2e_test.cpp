@@ -1,0 +1,198 @@
+// End to end: experiments/mini.yaml through the real ragruss binary: every step runs, a second run
+// skips every step, one changed value re-runs exactly the steps downstream of it, --dry-run changes
+// nothing on disk, a killed step resumes, and bad experiment files fail before anything runs.
+#include <gtest/gtest.h>
+
+#include <signal.h>
+
+#include <chrono>
+#include <cstdlib>
+#include <fstream>
+#include <map>
+#include <nlohmann/json.hpp>
+#include <sstream>
+#include <thread>
+
+#include "ragruss/core/fileio.h"
+#include "ragruss/experiment/runner.h"
+#include "support/test_support.h"
+
+namespace fs = std::filesystem;
+using nlohmann::json;
+using namespace ragruss;
+
+namespace {
+
+const std::vector<std::string> kSteps = {"phantom", "demos", "dataset", "pretrain_encoder", "features",
+                                         "train_retriever", "eval_topk", "cross_validate"};
+
+std::string binary() {
+  const char* b = std::getenv("RAGRUSS_BINARY");
+  return b ? b : "";
+}
+
+struct Mini {
+  test::TempDir dir;
+  fs::path runs = dir / "runs";
+  fs::path exp = test::source_dir() / "experiments" / "mini.yaml";
+
+  // `ragruss run` from the scratch folder (the experiment's relative paths resolve as shipped files).
+  test::CommandResult run(const std::string& extra) const {
+    return test::run_shell("cd '" + dir.path().string() + "' && '" + binary() + "' run '" + exp.string() +
+                           "' --runs-dir runs -q " + extra);
+  }
+  // step -> action of the last run.
+  std::map<std::string, std::string> actions() const {
+    const json s = json::parse(read_text_file(runs / "mini" / "run_summary.json"));
+    std::map<std::string, std::string> out;
+    for (const auto& st : s["steps"]) out[st["step"]] = st["action"];
+    return out;
+  }
+  // Every path under runs with its size and modification time.
+  std::map<std::string, std::string> snapshot() const {
+    std::map<std::string, std::string> out;
+    for (const auto& e : fs::recursive_directory_iterator(runs)) {
+      std::ostringstream os;
+      os << (e.is_regular_file() ? e.file_size() : 0) << " " << fs::last_write_time(e.path()).time_since_epoch().count();
+      out[fs::relative(e.path(), runs).string()] = os.str();
+    }
+    return out;
+  }
+};
+
+std::map<std::string, std::string> all(const std::string& action, const std::vector<std::string>& steps = kSteps) {
+  std::map<std::string, std::string> out;
+  for (const auto& s : steps) out[s] = action;
+  return out;
+}
+
+}  // namespace
+
+TEST(ExperimentE2E, MiniRunsSkipsRerunsDownstreamAndResumes) {
+  ASSERT_FALSE(binary().empty()) << "RAGRUSS_BINARY not set (run through ctest)";
+  Mini m;
+  const auto t0 = std::chrono::steady_clock::now();
+  auto r = m.run("");
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  EXPECT_EQ(m.actions(), all("run"));
+  const fs::path d = m.runs / "mini";
+  for (const auto& s : kSteps) {
+    EXPECT_TRUE(fs::exists(d / s / "manifest.json")) << s;
+    EXPECT_TRUE(fs::exists(d / s / "config.yaml")) << s;
+    const json rs = json::parse(read_text_file(d / s / "run_step.json"));
+    EXPECT_EQ(rs["status"], "finished") << s;
+  }
+  // The artifacts are what the steps' readers accept.
+  const json topk = json::parse(read_text_file(d / "eval_topk" / "topk.json"));
+  EXPECT_FALSE(topk.empty());
+  EXPECT_NE(read_text_file(d / "eval_topk" / "topk.md").find("|"), std::string::npos);
+  EXPECT_FALSE(json::parse(read_text_file(d / "cross_validate" / "summary.json")).empty());
+  EXPECT_TRUE(fs::exists(d / "features" / "features.h5"));
+  EXPECT_TRUE(fs::exists(d / "pretrain_encoder" / "model.safetensors"));
+  EXPECT_TRUE(fs::exists(d / "train_retriever" / "retriever.safetensors"));
+  std::cout << "first run: " << std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count() << " s\n";
+
+  // Second run: every step skipped, nothing rewritten.
+  const auto before = m.snapshot();
+  r = m.run("");
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  EXPECT_EQ(m.actions(), all("skip"));
+  auto after = m.snapshot();
+  auto expected = before;
+  for (const char* rewritten : {"mini", "mini/run_summary.json", "mini/experiment.yaml"}) {  // the last run's record
+    after.erase(rewritten);
+    expected.erase(rewritten);
+  }
+  EXPECT_EQ(after, expected);
+
+  // --dry-run of a change: the plan, and nothing on disk changes.
+  const auto still = m.snapshot();
+  r = m.run("--dry-run --set steps.train_retriever.set.epochs=2");
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  EXPECT_NE(r.output.find("key changed (arguments now \"epochs=2\", before \"epochs=1\")"), std::string::npos) << r.output;
+  EXPECT_NE(r.output.find("input train_retriever runs first"), std::string::npos) << r.output;
+  EXPECT_EQ(m.snapshot(), still);
+
+  // The change itself: exactly train_retriever and eval_topk run.
+  r = m.run("--set steps.train_retriever.set.epochs=2");
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  auto want = all("skip");
+  want["train_retriever"] = want["eval_topk"] = "run";
+  EXPECT_EQ(m.actions(), want);
+  EXPECT_TRUE(fs::exists(d / "train_retriever.previous" / "manifest.json"));
+
+  // A killed step: the run stops naming it; the next run resumes at it.
+  std::ostringstream out;
+  experiment::ChildResult killed;
+  std::thread runner([&] {
+    killed = experiment::run_child({"/bin/sh", "-c",
+                                    "cd '" + m.dir.path().string() + "' && exec '" + binary() + "' run '" + m.exp.string() +
+                                        "' --runs-dir runs -q --set steps.train_retriever.set.epochs=3"},
+                                   "", out, {});
+  });
+  std::string victim;
+  for (int i = 0; i < 3000 && victim.empty(); ++i) {
+    for (const auto& s : {"train_retriever", "eval_topk"}) {
+      const fs::path f = d / s / "run_step.json";
+      if (!fs::exists(f)) continue;
+      json rs;
+      try {
+        rs = json::parse(read_text_file(f));
+      } catch (...) {
+        continue;
+      }
+      if (rs.value("key", "") == "" || !rs.contains("pid") || rs.value("status", "") != "running") continue;
+      if (::kill(rs["pid"].get<int>(), SIGKILL) == 0) victim = s;
+      break;
+    }
+    if (victim.empty()) std::this_thread::sleep_for(std::chrono::milliseconds(20));
+  }
+  runner.join();
+  ASSERT_FALSE(victim.empty()) << out.str();
+  std::cout << "killed step " << victim << "\n";
+  EXPECT_EQ(killed.exit_code, 1) << out.str();
+  EXPECT_NE(out.str().find("step " + victim + " (ragruss "), std::string::npos) << out.str();
+  EXPECT_NE(out.str().find("was killed by signal 9"), std::string::npos) << out.str();
+  EXPECT_FALSE(fs::exists(d / victim / "manifest.json"));
+  r = m.run("--dry-run --set steps.train_retriever.set.epochs=3");
+  EXPECT_NE(r.output.find("unfinished run of the same key"), std::string::npos) << r.output;
+  r = m.run("--set steps.train_retriever.set.epochs=3");
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  const auto a = m.actions();
+  EXPECT_EQ(a.at("eval_topk"), "run");
+  EXPECT_EQ(a.at("train_retriever"), victim == "train_retriever" ? "run" : "skip");
+  EXPECT_EQ(a.at("features"), "skip");
+  EXPECT_TRUE(fs::exists(d / victim / "manifest.json"));
+  // The killed folder resumed in place; .previous still holds the finished epochs=2 run.
+  const json prev = json::parse(read_text_file(d / "train_retriever.previous" / "run_step.json"));
+  EXPECT_NE(prev["argv"].dump().find("epochs=2"), std::string::npos) << prev.dump();
+}
+
+TEST(ExperimentE2E, BadFilesFailBeforeAnythingRuns) {
+  ASSERT_FALSE(binary().empty()) << "RAGRUSS_BINARY not set (run through ctest)";
+  test::TempDir dir;
+  const std::string head = "format: ragruss.experiment\nformat_version: 1\nname: bad\nsteps:\n"
+                           "  phantom:\n    command: phantom\n    args: {subjects: 1, preset: fast}\n";
+  struct Case {
+    std::string body, key, hint;
+  };
+  const std::vector<Case> cases = {
+      {"  demos:\n    command: demos\n    args: {subjects: '${phantom}'}\n    colour: red\n", "steps.demos.colour", "unknown key"},
+      {"  demos:\n    command: demoz\n", "steps.demos.command", "unknown ragruss command \"demoz\""},
+      {"  demos:\n    command: demos\n    args: {subject: '${phantom}'}\n", "steps.demos.args.subject", "has no option --subject"},
+      {"  demos:\n    command: demos\n    args: {subjects: '${phantoms}'}\n", "steps.demos.args.subjects", "no step named \"phantoms\""},
+      {"  demos:\n    command: demos\n    args: {subjects: '${dataset}'}\n  dataset:\n    command: dataset\n"
+       "    args: {demos: '${demos}'}\n",
+       "steps.demos.args.subjects", "cycle: demos -> dataset -> demos"},
+      {"  demos:\n    command: demos\n    config: configs/demos/nope.yaml\n", "steps.demos.config", "no such file"},
+  };
+  const fs::path file = dir / "bad.yaml";
+  for (const auto& c : cases) {
+    test::write_text(file, head + c.body);
+    const auto r = test::run_shell("cd '" + dir.path().string() + "' && '" + binary() + "' run bad.yaml --runs-dir runs");
+    EXPECT_EQ(r.exit_code, 1) << r.output;
+    EXPECT_NE(r.output.find("bad.yaml: " + c.key + ": "), std::string::npos) << r.output;
+    EXPECT_NE(r.output.find(c.hint), std::string::npos) << r.output;
+    EXPECT_FALSE(fs::exists(dir / "runs")) << c.body;
+  }
+}
