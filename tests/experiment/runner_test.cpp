@@ -287,3 +287,13 @@ TEST_F(RunnerTest, ChildHelpers) {
   test::write_text(dir / "data" / "v1.txt", "volume one\n");
   EXPECT_NE(content_hash(dir / "data"), h);
 }
+
+TEST_F(RunnerTest, KeysDoNotDependOnHowTheRunsFolderIsNamed) {
+  run();
+  const fs::path moved = dir / "elsewhere";
+  fs::rename(runs, moved);
+  runs = moved;  // as --runs-dir elsewhere after `mv runs elsewhere`
+  auto s = run();
+  EXPECT_EQ(called(), V{});
+  EXPECT_EQ(s.skipped, 4);
+}

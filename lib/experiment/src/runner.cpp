@@ -272,7 +272,18 @@ class Runner {
     json inputs = json::object();
     for (const auto& in : s.inputs) inputs[in] = input_hash(in);
     r["inputs"] = inputs;
-    r["key"] = sha256_hex(json{{"command", r["command"]}, {"argv", r["argv"]}, {"files", r["files"]}, {"inputs", r["inputs"]}}.dump());
+    // The key sees the experiment's own folder as a placeholder, so a runs folder that moves (or is
+    // named another way: --runs-dir /abs/runs) keeps its keys.
+    std::vector<std::string> portable;
+    const std::string d = dir_.string();
+    for (std::string a : r["argv"].get<std::vector<std::string>>()) {
+      for (std::size_t p = a.find(d); p != std::string::npos; p = a.find(d, p + 1)) {
+        const std::size_t end = p + d.size();
+        if ((p == 0 || a[p - 1] == '=') && (end == a.size() || a[end] == '/')) a.replace(p, d.size(), "${experiment_dir}");
+      }
+      portable.push_back(a);
+    }
+    r["key"] = sha256_hex(json{{"command", r["command"]}, {"argv", portable}, {"files", r["files"]}, {"inputs", r["inputs"]}}.dump());
     return r;
   }
 
