@@ -29,9 +29,8 @@ ragruss::experiment::CommandTable command_table(const CLI::App& root) {
 
 void setup(ragruss::app::Command& cmd) {
   static Args args;
-  cmd.app->add_option("experiment", args.experiment, "experiment file (such as experiments/mini.yaml)")
-      ->required()
-      ->check(CLI::ExistingFile);
+  cmd.app->add_option("experiment", args.experiment, "experiment file: a path, or a shipped one such as experiments/mini.yaml")
+      ->required();
   cmd.app->add_option("--from", args.from, "run this step and the ones after it (earlier steps must be finished)");
   cmd.app->add_option("--only", args.only, "run only this step (its inputs must be finished)")->excludes("--from");
   cmd.app->add_flag("--force", args.force, "re-run the selected steps even when done (old folders move to <step>.previous/)");

@@ -7,6 +7,7 @@
 #include <fstream>
 #include <map>
 #include <sstream>
+#include <thread>
 
 #include "ragruss/core/error.h"
 #include "ragruss/core/fileio.h"
@@ -296,4 +297,38 @@ TEST_F(RunnerTest, KeysDoNotDependOnHowTheRunsFolderIsNamed) {
   auto s = run();
   EXPECT_EQ(called(), V{});
   EXPECT_EQ(s.skipped, 4);
+}
+
+TEST_F(RunnerTest, OneRunPerExperimentFolderAtATime) {
+  // A second runner while the first one's step is running: the fake of step a waits for a file.
+  test::write_text(dir / "slow.sh", std::string("#!/bin/sh\nwhile [ ! -f '") + (dir / "go").string() + "' ]; do sleep 0.05; done\nexec '" +
+                                        fake.string() + "' \"$@\"\n");
+  fs::permissions(dir / "slow.sh", fs::perms::owner_all);
+  ExperimentRequest r;
+  r.experiment_file = exp_file;
+  r.runs_dir = runs;
+  r.binary = dir / "slow.sh";
+  r.commands = commands();
+  std::ostringstream first_log, second_log;
+  r.out = &first_log;
+  std::string first_error;
+  std::thread first([&] {
+    try {
+      run_experiment(r);
+    } catch (const Error& e) {
+      first_error = e.what();
+    }
+  });
+  for (int i = 0; i < 500 && !fs::exists(runs / "t" / "a" / "run_step.json"); ++i) ::usleep(10000);
+  r.out = &second_log;
+  try {
+    run_experiment(r);
+    ADD_FAILURE() << "the second run was not refused";
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("another `ragruss run` is running this experiment"), std::string::npos) << e.what();
+  }
+  test::write_text(dir / "go", "");
+  first.join();
+  EXPECT_EQ(first_error, "");
+  EXPECT_TRUE(fs::exists(runs / "t" / "d" / "manifest.json"));
 }

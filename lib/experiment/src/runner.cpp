@@ -1,6 +1,11 @@
 #include "ragruss/experiment/runner.h"
 
+#include <fcntl.h>
+#include <sys/file.h>
 #include <unistd.h>
+
+#include <cerrno>
+#include <cstring>
 
 #include <algorithm>
 #include <chrono>
@@ -93,6 +98,26 @@ std::string json_map_difference(const json& before, const json& now, const std::
   return out.empty() ? "" : what + " " + out + " changed";
 }
 
+// One `ragruss run` per experiment folder at a time (an advisory lock, released when the process ends).
+class RunLock {
+ public:
+  explicit RunLock(const fs::path& file) {
+    fd_ = ::open(file.c_str(), O_CREAT | O_RDWR | O_CLOEXEC, 0644);
+    RAGRUSS_CHECK(fd_ >= 0, file.string() << ": cannot open: " << std::strerror(errno));
+    if (::flock(fd_, LOCK_EX | LOCK_NB) != 0) {
+      ::close(fd_);
+      RAGRUSS_FAIL("another `ragruss run` is running this experiment (" << file.parent_path().string()
+                                                                        << " is locked); wait for it to finish");
+    }
+  }
+  ~RunLock() { ::close(fd_); }
+  RunLock(const RunLock&) = delete;
+  RunLock& operator=(const RunLock&) = delete;
+
+ private:
+  int fd_ = -1;
+};
+
 class Runner {
  public:
   explicit Runner(const ExperimentRequest& r) : req_(r), out_(r.out ? *r.out : std::cout) {}
@@ -100,8 +125,9 @@ class Runner {
   ExperimentSummary run() {
     const auto t0 = std::chrono::steady_clock::now();
     RAGRUSS_CHECK(!req_.binary.empty(), "run_experiment: no ragruss binary given");
-    exp_ = load_experiment(req_.experiment_file, req_.sets, req_.commands);
-    file_id_ = fs::weakly_canonical(fs::absolute(req_.experiment_file)).string();
+    const fs::path file = resolve_path(req_.experiment_file.string());  // a path, or a shipped experiments/*.yaml
+    exp_ = load_experiment(file, req_.sets, req_.commands);
+    file_id_ = fs::weakly_canonical(fs::absolute(file)).string();
     dir_ = req_.runs_dir / exp_.name;
     select();
     check_folders();
@@ -112,6 +138,7 @@ class Runner {
     summary.dir = dir_;
     if (!req_.dry_run) {
       fs::create_directories(dir_);
+      const RunLock lock(dir_ / ".run.lock");
       config::write_yaml(dir_ / "experiment.yaml", exp_.resolved);
       try {
         execute();
