@@ -29,13 +29,17 @@ ragruss::experiment::CommandTable command_table(const CLI::App& root) {
 
 void setup(ragruss::app::Command& cmd) {
   static Args args;
-  cmd.app->add_option("experiment", args.experiment, "experiment file: a path, or a shipped one such as experiments/mini.yaml")
+  cmd.app
+      ->add_option("experiment", args.experiment,
+                   "experiment file: a path, or a shipped one such as experiments/mini.yaml")
       ->required();
   cmd.app->add_option("--from", args.from, "run this step and the ones after it (earlier steps must be finished)");
   cmd.app->add_option("--only", args.only, "run only this step (its inputs must be finished)")->excludes("--from");
-  cmd.app->add_flag("--force", args.force, "re-run the selected steps even when done (old folders move to <step>.previous/)");
+  cmd.app->add_flag("--force", args.force,
+                    "re-run the selected steps even when done (old folders move to <step>.previous/)");
   cmd.app->add_flag("-n,--dry-run", args.dry_run, "print the plan (run / skip, and why); change nothing on disk");
-  cmd.app->add_option("--runs-dir", args.runs_dir, "outputs go to <runs-dir>/<experiment name>/<step>/")->capture_default_str();
+  cmd.app->add_option("--runs-dir", args.runs_dir, "outputs go to <runs-dir>/<experiment name>/<step>/")
+      ->capture_default_str();
   cmd.app->footer(
       "An experiment file (format: ragruss.experiment) lists named steps in run order; each is a ragruss\n"
       "command with its config file, --set overrides, flags (args) and inputs named ${step} (that step's\n"
@@ -78,6 +82,7 @@ void setup(ragruss::app::Command& cmd) {
   };
 }
 
-const ragruss::app::Registration reg{"run", "run an experiment file's steps in order, skipping those already done", setup, 5};
+const ragruss::app::Registration reg{"run", "run an experiment file's steps in order, skipping those already done",
+                                     setup, 5};
 
 }  // namespace

@@ -2,7 +2,6 @@
 // skips every step, one changed value re-runs exactly the steps downstream of it, --dry-run changes
 // nothing on disk, a killed step resumes, and bad experiment files fail before anything runs.
 #include <gtest/gtest.h>
-
 #include <signal.h>
 
 #include <chrono>
@@ -23,8 +22,8 @@ using namespace ragruss;
 
 namespace {
 
-const std::vector<std::string> kSteps = {"phantom", "demos", "dataset", "pretrain_encoder", "features",
-                                         "train_retriever", "eval_topk", "cross_validate"};
+const std::vector<std::string> kSteps = {"phantom",  "demos",           "dataset",   "pretrain_encoder",
+                                         "features", "train_retriever", "eval_topk", "cross_validate"};
 
 std::string binary() {
   const char* b = std::getenv("RAGRUSS_BINARY");
@@ -53,7 +52,8 @@ struct Mini {
     std::map<std::string, std::string> out;
     for (const auto& e : fs::recursive_directory_iterator(runs)) {
       std::ostringstream os;
-      os << (e.is_regular_file() ? e.file_size() : 0) << " " << fs::last_write_time(e.path()).time_since_epoch().count();
+      os << (e.is_regular_file() ? e.file_size() : 0) << " "
+         << fs::last_write_time(e.path()).time_since_epoch().count();
       out[fs::relative(e.path(), runs).string()] = os.str();
     }
     return out;
@@ -109,7 +109,8 @@ TEST(ExperimentE2E, MiniRunsSkipsRerunsDownstreamAndResumes) {
   const auto still = m.snapshot();
   r = m.run("--dry-run --set steps.train_retriever.set.epochs=2");
   ASSERT_EQ(r.exit_code, 0) << r.output;
-  EXPECT_NE(r.output.find("key changed (arguments now \"epochs=2\", before \"epochs=1\")"), std::string::npos) << r.output;
+  EXPECT_NE(r.output.find("key changed (arguments now \"epochs=2\", before \"epochs=1\")"), std::string::npos)
+      << r.output;
   EXPECT_NE(r.output.find("input train_retriever runs first"), std::string::npos) << r.output;
   EXPECT_EQ(m.snapshot(), still);
 
@@ -125,10 +126,11 @@ TEST(ExperimentE2E, MiniRunsSkipsRerunsDownstreamAndResumes) {
   std::ostringstream out;
   experiment::ChildResult killed;
   std::thread runner([&] {
-    killed = experiment::run_child({"/bin/sh", "-c",
-                                    "cd '" + m.dir.path().string() + "' && exec '" + binary() + "' run '" + m.exp.string() +
-                                        "' --runs-dir runs -q --set steps.train_retriever.set.epochs=3"},
-                                   "", out, {});
+    killed =
+        experiment::run_child({"/bin/sh", "-c",
+                               "cd '" + m.dir.path().string() + "' && exec '" + binary() + "' run '" + m.exp.string() +
+                                   "' --runs-dir runs -q --set steps.train_retriever.set.epochs=3"},
+                              "", out, {});
   });
   std::string victim;
   for (int i = 0; i < 3000 && victim.empty(); ++i) {
@@ -171,16 +173,20 @@ TEST(ExperimentE2E, MiniRunsSkipsRerunsDownstreamAndResumes) {
 TEST(ExperimentE2E, BadFilesFailBeforeAnythingRuns) {
   ASSERT_FALSE(binary().empty()) << "RAGRUSS_BINARY not set (run through ctest)";
   test::TempDir dir;
-  const std::string head = "format: ragruss.experiment\nformat_version: 1\nname: bad\nsteps:\n"
-                           "  phantom:\n    command: phantom\n    args: {subjects: 1, preset: fast}\n";
+  const std::string head =
+      "format: ragruss.experiment\nformat_version: 1\nname: bad\nsteps:\n"
+      "  phantom:\n    command: phantom\n    args: {subjects: 1, preset: fast}\n";
   struct Case {
     std::string body, key, hint;
   };
   const std::vector<Case> cases = {
-      {"  demos:\n    command: demos\n    args: {subjects: '${phantom}'}\n    colour: red\n", "steps.demos.colour", "unknown key"},
+      {"  demos:\n    command: demos\n    args: {subjects: '${phantom}'}\n    colour: red\n", "steps.demos.colour",
+       "unknown key"},
       {"  demos:\n    command: demoz\n", "steps.demos.command", "unknown ragruss command \"demoz\""},
-      {"  demos:\n    command: demos\n    args: {subject: '${phantom}'}\n", "steps.demos.args.subject", "has no option --subject"},
-      {"  demos:\n    command: demos\n    args: {subjects: '${phantoms}'}\n", "steps.demos.args.subjects", "no step named \"phantoms\""},
+      {"  demos:\n    command: demos\n    args: {subject: '${phantom}'}\n", "steps.demos.args.subject",
+       "has no option --subject"},
+      {"  demos:\n    command: demos\n    args: {subjects: '${phantoms}'}\n", "steps.demos.args.subjects",
+       "no step named \"phantoms\""},
       {"  demos:\n    command: demos\n    args: {subjects: '${dataset}'}\n  dataset:\n    command: dataset\n"
        "    args: {demos: '${demos}'}\n",
        "steps.demos.args.subjects", "cycle: demos -> dataset -> demos"},
@@ -189,7 +195,8 @@ TEST(ExperimentE2E, BadFilesFailBeforeAnythingRuns) {
   const fs::path file = dir / "bad.yaml";
   for (const auto& c : cases) {
     test::write_text(file, head + c.body);
-    const auto r = test::run_shell("cd '" + dir.path().string() + "' && '" + binary() + "' run bad.yaml --runs-dir runs");
+    const auto r =
+        test::run_shell("cd '" + dir.path().string() + "' && '" + binary() + "' run bad.yaml --runs-dir runs");
     EXPECT_EQ(r.exit_code, 1) << r.output;
     EXPECT_NE(r.output.find("bad.yaml: " + c.key + ": "), std::string::npos) << r.output;
     EXPECT_NE(r.output.find(c.hint), std::string::npos) << r.output;

@@ -1,8 +1,9 @@
 // Experiment files: parsing, references, parameters and every kind of bad input.
+#include "ragruss/experiment/experiment.h"
+
 #include <gtest/gtest.h>
 
 #include "ragruss/core/error.h"
-#include "ragruss/experiment/experiment.h"
 #include "support/test_support.h"
 
 namespace fs = std::filesystem;
@@ -12,7 +13,14 @@ using namespace ragruss::experiment;
 namespace {
 
 CommandTable commands() {
-  return {{"make", {{"out", true}, {"config", true}, {"set", true}, {"value", true}, {"input", true}, {"extra-input", true}, {"switch", false}}},
+  return {{"make",
+           {{"out", true},
+            {"config", true},
+            {"set", true},
+            {"value", true},
+            {"input", true},
+            {"extra-input", true},
+            {"switch", false}}},
           {"noout", {{"value", true}}}};
 }
 
@@ -41,19 +49,24 @@ struct Fixture : ::testing::Test {
 
 TEST_F(Fixture, ParsesStepsArgsSetsParamsAndReferences) {
   test::write_text(dir / "cfg.yaml", "a: 1\n");
-  const fs::path p = write("params: {seed: 7}\n"
-                           "steps:\n"
-                           "  first:\n"
-                           "    command: make\n"
-                           "    args: {value: '${params.seed}', switch: true}\n"
-                           "  data:\n"
-                           "    path: " + dir.path().string() + "\n"
-                           "  second:\n"
-                           "    command: make\n"
-                           "    config: " + (dir / "cfg.yaml").string() + "\n"
-                           "    set: {split: {train_count: 6}, epochs: 2, name: \"007\", list: [a, '${first}']}\n"
-                           "    args: {input: '${first}/out.txt', extra_input: ['${data}', '${first}'], switch: false}\n"
-                           "    out: result.txt\n");
+  const fs::path p = write(
+      "params: {seed: 7}\n"
+      "steps:\n"
+      "  first:\n"
+      "    command: make\n"
+      "    args: {value: '${params.seed}', switch: true}\n"
+      "  data:\n"
+      "    path: " +
+      dir.path().string() +
+      "\n"
+      "  second:\n"
+      "    command: make\n"
+      "    config: " +
+      (dir / "cfg.yaml").string() +
+      "\n"
+      "    set: {split: {train_count: 6}, epochs: 2, name: \"007\", list: [a, '${first}']}\n"
+      "    args: {input: '${first}/out.txt', extra_input: ['${data}', '${first}'], switch: false}\n"
+      "    out: result.txt\n");
   const Experiment e = load_experiment(p, {}, commands());
   EXPECT_EQ(e.name, "t");
   ASSERT_EQ(e.steps.size(), 3u);
@@ -76,12 +89,14 @@ TEST_F(Fixture, ParsesStepsArgsSetsParamsAndReferences) {
   EXPECT_EQ(second.sets[0].value, "6");
   EXPECT_EQ(second.sets[2].value, "\"007\"");  // quoted stays a string for the child
   EXPECT_EQ(second.sets[3].value, "[a, \"${first}\"]");
-  EXPECT_EQ(resolve_references("${first}/out.txt", [](const std::string& s) { return "runs/t/" + s; }), "runs/t/first/out.txt");
+  EXPECT_EQ(resolve_references("${first}/out.txt", [](const std::string& s) { return "runs/t/" + s; }),
+            "runs/t/first/out.txt");
 }
 
 TEST_F(Fixture, SetOverridesTheFileByKeyPath) {
-  const fs::path p = write("params: {seed: 0}\nsteps:\n  a:\n    command: make\n    args: {value: '${params.seed}'}\n"
-                           "    set: {split.train_count: 6}\n");
+  const fs::path p = write(
+      "params: {seed: 0}\nsteps:\n  a:\n    command: make\n    args: {value: '${params.seed}'}\n"
+      "    set: {split.train_count: 6}\n");
   const Experiment e = load_experiment(
       p, {"params.seed=3", "steps.a.set.split.train_count=5", "steps.a.set.epochs=2", "name=other"}, commands());
   EXPECT_EQ(e.name, "other");
@@ -107,13 +122,16 @@ TEST_F(Fixture, BadFilesAreOneClearErrorNamingFileAndKey) {
       {"steps:\n  a:\n    command: make\n    args: {colour: red}\n", "steps.a.args.colour", "has no option --colour"},
       {"steps:\n  a:\n    command: make\n    args: {out: x}\n", "steps.a.args.out", "the runner gives --out"},
       {"steps:\n  a:\n    command: make\n    args: {switch: 3}\n", "steps.a.args.switch", "takes no value"},
-      {"steps:\n  a:\n    command: make\n    args: {input: '${ghost}'}\n", "steps.a.args.input", "no step named \"ghost\""},
+      {"steps:\n  a:\n    command: make\n    args: {input: '${ghost}'}\n", "steps.a.args.input",
+       "no step named \"ghost\""},
       {"steps:\n  a:\n    command: make\n    args: {input: '${b}'}\n  b:\n    command: make\n", "steps.a.args.input",
        "comes later"},
-      {"steps:\n  a:\n    command: make\n    args: {input: '${b}'}\n  b:\n    command: make\n    args: {input: '${a}'}\n",
+      {"steps:\n  a:\n    command: make\n    args: {input: '${b}'}\n  b:\n    command: make\n    args: {input: "
+       "'${a}'}\n",
        "steps.a.args.input", "cycle: a -> b -> a"},
       {"steps:\n  a:\n    command: make\n    set: {x: '${a}'}\n", "steps.a.set.x", "its own output"},
-      {"steps:\n  a:\n    command: make\n    args: {value: '${params.nope}'}\n", "steps.a.args.value", "no parameter named"},
+      {"steps:\n  a:\n    command: make\n    args: {value: '${params.nope}'}\n", "steps.a.args.value",
+       "no parameter named"},
       {"steps:\n  a:\n    command: make\n    config: missing.yaml\n", "steps.a.config", "no such file: missing.yaml"},
       {"steps:\n  a:\n    path: /no/such/volumes\n", "steps.a.path", "no such file or folder"},
       {"steps:\n  a:\n    path: /tmp\n    command: make\n", "steps.a", "either command or path"},
@@ -149,17 +167,20 @@ TEST_F(Fixture, FormatAndVersionAreChecked) {
 
 TEST_F(Fixture, ASetNamingAMissingStepNamesTheSet) {
   const std::string msg = error_of("steps:\n  a: {command: make}\n", {"steps.nosuch.set.epochs=3"});
-  EXPECT_NE(msg.find("--set steps.nosuch.set.epochs=3: steps.nosuch: no step named \"nosuch\""), std::string::npos) << msg;
+  EXPECT_NE(msg.find("--set steps.nosuch.set.epochs=3: steps.nosuch: no step named \"nosuch\""), std::string::npos)
+      << msg;
   const std::string typo = error_of("steps:\n  a: {command: make}\n", {"steps.a.sett.epochs=3"});
   EXPECT_NE(typo.find("--set steps.a.sett.epochs=3: steps.a.sett: unknown key"), std::string::npos) << typo;
 }
 
 TEST_F(Fixture, ASetPathReplacesACommandStepByData) {
-  const fs::path p = write("steps:\n  a: {command: make, args: {value: 1}}\n  b: {command: make, args: {input: '${a}'}}\n");
+  const fs::path p =
+      write("steps:\n  a: {command: make, args: {value: 1}}\n  b: {command: make, args: {input: '${a}'}}\n");
   const Experiment e = load_experiment(p, {"steps.a.path=" + dir.path().string()}, commands());
   EXPECT_TRUE(e.steps[0].is_path());
   EXPECT_EQ(e.steps[0].path, dir.path());
   EXPECT_FALSE(e.steps[1].is_path());
   const std::string msg = error_of("steps:\n  a: {command: make}\n", {"steps.a.path=/no/such/dir"});
-  EXPECT_NE(msg.find("--set steps.a.path=/no/such/dir: steps.a.path: no such file or folder"), std::string::npos) << msg;
+  EXPECT_NE(msg.find("--set steps.a.path=/no/such/dir: steps.a.path: no such file or folder"), std::string::npos)
+      << msg;
 }

@@ -1,6 +1,7 @@
 // The runner over a fake ragruss (a shell script): planning, caching, resuming, moving aside, --dry-run.
-#include <gtest/gtest.h>
+#include "ragruss/experiment/runner.h"
 
+#include <gtest/gtest.h>
 #include <unistd.h>
 
 #include <cstdlib>
@@ -11,7 +12,6 @@
 
 #include "ragruss/core/error.h"
 #include "ragruss/core/fileio.h"
-#include "ragruss/experiment/runner.h"
 #include "support/test_support.h"
 
 namespace fs = std::filesystem;
@@ -80,16 +80,23 @@ struct RunnerTest : ::testing::Test {
 
   // a -> b -> c, c also reads the path step `data`; d stands alone. `extra` goes into step b.
   void write_experiment(const std::string& extra_b, const fs::path& file = {}) {
-    test::write_text(file.empty() ? exp_file : file,
-                     "format: ragruss.experiment\nformat_version: 1\nname: t\n"
-                     "params: {v: 1}\n"
-                     "steps:\n"
-                     "  a:\n    command: make\n    args: {value: '${params.v}'}\n"
-                     "  data:\n    path: " + (dir / "data").string() + "\n"
-                     "  b:\n    command: make\n    config: " + (dir / "cfg.yaml").string() + "\n"
-                     "    args: {input: '${a}/out.txt'" + extra_b + "}\n    set: {epochs: 2}\n"
-                     "  c:\n    command: make\n    args: {input: ['${b}/out.txt', '${data}']}\n    out: result.txt\n"
-                     "  d:\n    command: make\n    args: {value: alone}\n");
+    test::write_text(
+        file.empty() ? exp_file : file,
+        "format: ragruss.experiment\nformat_version: 1\nname: t\n"
+        "params: {v: 1}\n"
+        "steps:\n"
+        "  a:\n    command: make\n    args: {value: '${params.v}'}\n"
+        "  data:\n    path: " +
+            (dir / "data").string() +
+            "\n"
+            "  b:\n    command: make\n    config: " +
+            (dir / "cfg.yaml").string() +
+            "\n"
+            "    args: {input: '${a}/out.txt'" +
+            extra_b +
+            "}\n    set: {epochs: 2}\n"
+            "  c:\n    command: make\n    args: {input: ['${b}/out.txt', '${data}']}\n    out: result.txt\n"
+            "  d:\n    command: make\n    args: {value: alone}\n");
   }
 
   ExperimentSummary run(std::vector<std::string> sets = {}, bool dry = false, bool force = false,
@@ -134,10 +141,11 @@ TEST_F(RunnerTest, RunsThenSkipsThenRerunsExactlyDownstream) {
   EXPECT_EQ(called(), (V{"a", "b", "c", "d"}));
   EXPECT_EQ(s.ran, 4);
   EXPECT_TRUE(fs::exists(runs / "t" / "c" / "result.txt"));
-  EXPECT_NE(read_text_file(runs / "t" / "c" / "result.txt").find("--input " + (runs / "t" / "b").string() + "/out.txt --input " +
-                                                                    (dir / "data").string()),
+  EXPECT_NE(read_text_file(runs / "t" / "c" / "result.txt")
+                .find("--input " + (runs / "t" / "b").string() + "/out.txt --input " + (dir / "data").string()),
             std::string::npos);
-  EXPECT_NE(read_text_file(runs / "t" / "b" / "out.txt").find("--config " + (dir / "cfg.yaml").string() + " --set epochs=2 --out"),
+  EXPECT_NE(read_text_file(runs / "t" / "b" / "out.txt")
+                .find("--config " + (dir / "cfg.yaml").string() + " --set epochs=2 --out"),
             std::string::npos);
   EXPECT_TRUE(fs::exists(runs / "t" / "b" / "run_step.json"));
   EXPECT_TRUE(fs::exists(runs / "t" / "b" / "run_step.log"));
@@ -152,7 +160,8 @@ TEST_F(RunnerTest, RunsThenSkipsThenRerunsExactlyDownstream) {
   // One value of b: b and c run, a and d do not; b's old folder is kept as b.previous.
   s = run({"steps.b.set.epochs=3"});
   EXPECT_EQ(called(), (V{"b", "c"}));
-  EXPECT_NE(log.str().find("key changed (arguments now \"epochs=3\", before \"epochs=2\")"), std::string::npos) << log.str();
+  EXPECT_NE(log.str().find("key changed (arguments now \"epochs=3\", before \"epochs=2\")"), std::string::npos)
+      << log.str();
   EXPECT_NE(log.str().find("input b runs first"), std::string::npos) << log.str();
   EXPECT_TRUE(fs::exists(runs / "t" / "b.previous" / "manifest.json"));
   EXPECT_EQ(run({"steps.b.set.epochs=3"}).ran, 0);
@@ -264,7 +273,9 @@ TEST_F(RunnerTest, ProblemsAreErrorsBeforeAnythingRuns) {
   EXPECT_EQ(called(), V{});
   // A bad file: nothing runs, nothing is written.
   fs::remove_all(runs);
-  test::write_text(exp_file, "format: ragruss.experiment\nformat_version: 1\nname: t\nsteps:\n  a: {command: make, args: {input: '${z}'}}\n");
+  test::write_text(
+      exp_file,
+      "format: ragruss.experiment\nformat_version: 1\nname: t\nsteps:\n  a: {command: make, args: {input: '${z}'}}\n");
   EXPECT_THROW(run(), Error);
   EXPECT_FALSE(fs::exists(runs));
 }
@@ -301,8 +312,8 @@ TEST_F(RunnerTest, KeysDoNotDependOnHowTheRunsFolderIsNamed) {
 
 TEST_F(RunnerTest, OneRunPerExperimentFolderAtATime) {
   // A second runner while the first one's step is running: the fake of step a waits for a file.
-  test::write_text(dir / "slow.sh", std::string("#!/bin/sh\nwhile [ ! -f '") + (dir / "go").string() + "' ]; do sleep 0.05; done\nexec '" +
-                                        fake.string() + "' \"$@\"\n");
+  test::write_text(dir / "slow.sh", std::string("#!/bin/sh\nwhile [ ! -f '") + (dir / "go").string() +
+                                        "' ]; do sleep 0.05; done\nexec '" + fake.string() + "' \"$@\"\n");
   fs::permissions(dir / "slow.sh", fs::perms::owner_all);
   ExperimentRequest r;
   r.experiment_file = exp_file;
@@ -325,7 +336,8 @@ TEST_F(RunnerTest, OneRunPerExperimentFolderAtATime) {
     run_experiment(r);
     ADD_FAILURE() << "the second run was not refused";
   } catch (const Error& e) {
-    EXPECT_NE(std::string(e.what()).find("another `ragruss run` is running this experiment"), std::string::npos) << e.what();
+    EXPECT_NE(std::string(e.what()).find("another `ragruss run` is running this experiment"), std::string::npos)
+        << e.what();
   }
   test::write_text(dir / "go", "");
   first.join();

@@ -25,7 +25,6 @@ const std::regex& name_re() {
   return re;
 }
 
-
 // ${...} occurrences: (begin, length, inner text). An unterminated ${ is an error.
 struct RefMatch {
   std::size_t begin, length;
@@ -93,16 +92,19 @@ class Parser {
     e.file = doc_.file;
     e.resolved = YAML::Clone(root);
     const YAML::Node format = root["format"];
-    if (!format.IsDefined() || format.IsNull()) fail_at("format", "required value is missing (format: " + std::string(kFormat) + ")");
+    if (!format.IsDefined() || format.IsNull())
+      fail_at("format", "required value is missing (format: " + std::string(kFormat) + ")");
     if (scalar(format, "format") != kFormat)
       fail_at("format", "\"" + format.Scalar() + "\" is not an experiment file (expected format: " + kFormat + ")");
     const YAML::Node version = root["format_version"];
-    if (!version.IsDefined() || version.IsNull() || !version.IsScalar() || version.Scalar() != std::to_string(kFormatVersion))
-      fail_at("format_version",
-           "expected " + std::to_string(kFormatVersion) + ", got " + describe(version) +
-               " (this ragruss reads experiment files of format_version " + std::to_string(kFormatVersion) + ")");
+    if (!version.IsDefined() || version.IsNull() || !version.IsScalar() ||
+        version.Scalar() != std::to_string(kFormatVersion))
+      fail_at("format_version", "expected " + std::to_string(kFormatVersion) + ", got " + describe(version) +
+                                    " (this ragruss reads experiment files of format_version " +
+                                    std::to_string(kFormatVersion) + ")");
     const YAML::Node name = root["name"];
-    if (!name.IsDefined() || name.IsNull()) fail_at("name", "required value is missing (the folder under the runs folder)");
+    if (!name.IsDefined() || name.IsNull())
+      fail_at("name", "required value is missing (the folder under the runs folder)");
     e.name = scalar(name, "name");
     static const std::regex folder_re("[A-Za-z0-9_][A-Za-z0-9_.-]*");
     if (!std::regex_match(e.name, folder_re) || e.name.find("..") != std::string::npos)
@@ -124,8 +126,10 @@ class Parser {
     params_ = &e.params;
 
     const YAML::Node steps = root["steps"];
-    if (!steps.IsDefined() || steps.IsNull()) fail_at("steps", "required value is missing (a mapping of step names to steps)");
-    if (!steps.IsMap()) fail_at("steps", "expected a mapping of step names to steps (in run order), got " + describe(steps));
+    if (!steps.IsDefined() || steps.IsNull())
+      fail_at("steps", "required value is missing (a mapping of step names to steps)");
+    if (!steps.IsMap())
+      fail_at("steps", "expected a mapping of step names to steps (in run order), got " + describe(steps));
     std::set<std::string> seen;
     for (const auto& kv : steps) {
       const std::string step_name = kv.first.Scalar();
@@ -155,14 +159,16 @@ class Parser {
         if (it == params_->end()) {
           std::string list;
           for (const auto& [k, v] : *params_) list += (list.empty() ? "" : ", ") + k;
-          fail_at(path, "${" + r.inner + "}: no parameter named \"" + p + "\" (params: " + (list.empty() ? "none" : list) + ")");
+          fail_at(path, "${" + r.inner + "}: no parameter named \"" + p +
+                            "\" (params: " + (list.empty() ? "none" : list) + ")");
         }
         out += it->second;
         continue;
       }
       if (!std::regex_match(r.inner, name_re()))
         fail_at(path, "${" + r.inner + "}: expected ${step} or ${params.name}");
-      if (std::find(step.inputs.begin(), step.inputs.end(), r.inner) == step.inputs.end()) step.inputs.push_back(r.inner);
+      if (std::find(step.inputs.begin(), step.inputs.end(), r.inner) == step.inputs.end())
+        step.inputs.push_back(r.inner);
       ref_paths_[step.name].emplace_back(r.inner, path);
       out += "${" + r.inner + "}";
     }
@@ -216,7 +222,8 @@ class Parser {
   Step parse_step(const std::string& name, const YAML::Node& node, const std::string& path) {
     Step step;
     step.name = name;
-    if (!node.IsMap()) fail_at(path, "expected a mapping (command, config, set, args, out; or path), got " + describe(node));
+    if (!node.IsMap())
+      fail_at(path, "expected a mapping (command, config, set, args, out; or path), got " + describe(node));
     bool has_command = node["command"].IsDefined() && !node["command"].IsNull();
     const bool has_path = node["path"].IsDefined() && !node["path"].IsNull();
     // --set steps.<name>.path=DIR replaces a command step by existing data (real volumes).
@@ -227,7 +234,8 @@ class Parser {
       check_keys(node, path, {"command", "path", "description", "config", "set", "args", "out"});
     }
     if (has_command == has_path)
-      fail_at(path, has_command ? "give either command or path, not both" : "missing command (a ragruss subcommand) or path (an existing file or folder)");
+      fail_at(path, has_command ? "give either command or path, not both"
+                                : "missing command (a ragruss subcommand) or path (an existing file or folder)");
     if (has_path) {
       if (!path_by_set) check_keys(node, path, {"path", "description"});
       const std::string p = join_path(path, "path");
@@ -291,7 +299,8 @@ class Parser {
         std::string flag = key;
         std::replace(flag.begin(), flag.end(), '_', '-');
         if (flag.rfind("-", 0) == 0) fail_at(p, "write the flag name without dashes (dataset, not --dataset)");
-        if (flag == "out" || flag == "o") fail_at(p, "the runner gives --out (the step's folder; `out:` names a file in it)");
+        if (flag == "out" || flag == "o")
+          fail_at(p, "the runner gives --out (the step's folder; `out:` names a file in it)");
         if (flag == "config" || flag == "c") fail_at(p, "give the config file as the step's `config:`");
         if (flag == "set") fail_at(p, "give overrides as the step's `set:` mapping");
         if (!seen.insert(flag).second) fail_at(p, "--" + flag + " is given twice (a list repeats a flag)");
@@ -335,8 +344,9 @@ class Parser {
 
   void check_references(const Experiment& e) {
     // Reaches(a, b): a refers to b, directly or through other steps (references in any direction).
-    std::function<bool(const std::string&, const std::string&, std::set<std::string>&, std::vector<std::string>&)> reaches =
-        [&](const std::string& a, const std::string& b, std::set<std::string>& visited, std::vector<std::string>& chain) {
+    std::function<bool(const std::string&, const std::string&, std::set<std::string>&, std::vector<std::string>&)>
+        reaches = [&](const std::string& a, const std::string& b, std::set<std::string>& visited,
+                      std::vector<std::string>& chain) {
           if (!visited.insert(a).second) return false;
           const int i = e.find(a);
           if (i < 0) return false;
@@ -356,7 +366,8 @@ class Parser {
           for (const auto& t : e.steps) list += (list.empty() ? "" : ", ") + t.name;
           fail_at(path, "${" + ref + "}: no step named \"" + ref + "\" (steps: " + list + ")");
         }
-        if (j == static_cast<int>(i)) fail_at(path, "${" + ref + "}: a step cannot take its own output as input (cycle)");
+        if (j == static_cast<int>(i))
+          fail_at(path, "${" + ref + "}: a step cannot take its own output as input (cycle)");
         if (j > static_cast<int>(i)) {
           std::set<std::string> visited;
           std::vector<std::string> chain;
@@ -365,7 +376,8 @@ class Parser {
             for (const auto& c : chain) text += " -> " + c;
             fail_at(path, "${" + ref + "}: cycle: " + text);
           }
-          fail_at(path, "${" + ref + "}: step \"" + ref + "\" comes later in the file (steps run in file order; an input must come earlier)");
+          fail_at(path, "${" + ref + "}: step \"" + ref +
+                            "\" comes later in the file (steps run in file order; an input must come earlier)");
         }
       }
     }
@@ -373,6 +385,7 @@ class Parser {
 
   Document doc_;
   const CommandTable& commands_;
+
  public:
   YAML::Node file_root_;  // the file as written (before --set)
  private:
@@ -397,7 +410,8 @@ Experiment load_experiment(const fs::path& file, const std::vector<std::string>&
   return parser.parse();
 }
 
-std::string resolve_references(const std::string& text, const std::function<std::string(const std::string&)>& folder_of) {
+std::string resolve_references(const std::string& text,
+                               const std::function<std::string(const std::string&)>& folder_of) {
   std::string out;
   std::size_t pos = 0;
   for (const auto& r : find_refs(text, [](const std::string& m) { throw Error(m); })) {

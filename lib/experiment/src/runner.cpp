@@ -4,11 +4,10 @@
 #include <sys/file.h>
 #include <unistd.h>
 
-#include <cerrno>
-#include <cstring>
-
 #include <algorithm>
+#include <cerrno>
 #include <chrono>
+#include <cstring>
 #include <iomanip>
 #include <iostream>
 #include <map>
@@ -42,9 +41,9 @@ bool folder_empty(const fs::path& dir) {
 
 // What the runner recorded in a step folder, if anything.
 struct StoredStep {
-  bool exists = false;   // run_step.json present
+  bool exists = false;  // run_step.json present
   json record;
-  bool finished = false; // manifest.json present
+  bool finished = false;  // manifest.json present
 };
 
 StoredStep read_stored(const fs::path& folder) {
@@ -58,9 +57,10 @@ StoredStep read_stored(const fs::path& folder) {
   } catch (const json::exception& e) {
     throw Error(file.string() + ": not valid JSON (" + e.what() + "); delete the folder to redo the step");
   }
-  RAGRUSS_CHECK(s.record.value("format", "") == kRunStepFormat && s.record.value("format_version", 0) == kRunStepVersion,
-                file.string() << ": not a " << kRunStepFormat << " file of format_version " << kRunStepVersion
-                              << " (written by another ragruss?); delete the folder to redo the step");
+  RAGRUSS_CHECK(
+      s.record.value("format", "") == kRunStepFormat && s.record.value("format_version", 0) == kRunStepVersion,
+      file.string() << ": not a " << kRunStepFormat << " file of format_version " << kRunStepVersion
+                    << " (written by another ragruss?); delete the folder to redo the step");
   return s;
 }
 
@@ -180,8 +180,8 @@ class Runner {
       if (first < 0) {
         std::string list;
         for (const auto& s : exp_.steps) list += (list.empty() ? "" : ", ") + s.name;
-        RAGRUSS_FAIL((req_.only_step.empty() ? "--from " : "--only ") << name << ": " << exp_.file.string()
-                                                                       << " has no step of that name (steps: " << list << ")");
+        RAGRUSS_FAIL((req_.only_step.empty() ? "--from " : "--only ")
+                     << name << ": " << exp_.file.string() << " has no step of that name (steps: " << list << ")");
       }
     }
     selected_.assign(exp_.steps.size(), false);
@@ -200,9 +200,10 @@ class Runner {
         RAGRUSS_FAIL(where(key_path) << ": " << f.string() << " is a file, not a step folder; move it away");
       StoredStep st = read_stored(f);
       if (fs::exists(f) && !st.exists && !folder_empty(f))
-        RAGRUSS_FAIL(where(key_path) << ": " << f.string()
-                                     << " holds files that `ragruss run` did not write (no run_step.json); move or delete it, "
-                                        "or use another --runs-dir or experiment name");
+        RAGRUSS_FAIL(
+            where(key_path) << ": " << f.string()
+                            << " holds files that `ragruss run` did not write (no run_step.json); move or delete it, "
+                               "or use another --runs-dir or experiment name");
       if (st.exists && st.record.value("experiment_file", "") != file_id_)
         RAGRUSS_FAIL(where("name") << ": " << f.string() << " was written by another experiment file, "
                                    << st.record.value("experiment_file", "?") << ", of the same name \"" << exp_.name
@@ -217,8 +218,9 @@ class Runner {
         const Step& dep = exp_.steps[j];
         if (selected_[j] || dep.is_path()) continue;
         RAGRUSS_CHECK(stored_[dep.name].finished,
-                      "step " << exp_.steps[i].name << " needs step " << dep.name << ", which is not selected (--from/--only) and not finished ("
-                              << folder(dep).string() << " has no manifest.json); run it first");
+                      "step " << exp_.steps[i].name << " needs step " << dep.name
+                              << ", which is not selected (--from/--only) and not finished (" << folder(dep).string()
+                              << " has no manifest.json); run it first");
       }
     }
   }
@@ -226,7 +228,8 @@ class Runner {
   // The child's command line without the binary and the per-run flags (this is what the key hashes).
   std::vector<std::string> key_argv(const Step& s) const {
     auto resolve = [&](const std::string& text) {
-      return resolve_references(text, [&](const std::string& ref) { return folder(exp_.steps[exp_.find(ref)]).string(); });
+      return resolve_references(text,
+                                [&](const std::string& ref) { return folder(exp_.steps[exp_.find(ref)]).string(); });
     };
     std::vector<std::string> argv{s.command};
     for (const auto& a : s.args) {
@@ -306,11 +309,13 @@ class Runner {
     for (std::string a : r["argv"].get<std::vector<std::string>>()) {
       for (std::size_t p = a.find(d); p != std::string::npos; p = a.find(d, p + 1)) {
         const std::size_t end = p + d.size();
-        if ((p == 0 || a[p - 1] == '=') && (end == a.size() || a[end] == '/')) a.replace(p, d.size(), "${experiment_dir}");
+        if ((p == 0 || a[p - 1] == '=') && (end == a.size() || a[end] == '/'))
+          a.replace(p, d.size(), "${experiment_dir}");
       }
       portable.push_back(a);
     }
-    r["key"] = sha256_hex(json{{"command", r["command"]}, {"argv", portable}, {"files", r["files"]}, {"inputs", r["inputs"]}}.dump());
+    r["key"] = sha256_hex(
+        json{{"command", r["command"]}, {"argv", portable}, {"files", r["files"]}, {"inputs", r["inputs"]}}.dump());
     return r;
   }
 
@@ -327,7 +332,8 @@ class Runner {
       return "";
     }
     std::vector<std::string> why;
-    const auto a = argv_difference(st.record.value("argv", std::vector<std::string>{}), rec["argv"].get<std::vector<std::string>>());
+    const auto a = argv_difference(st.record.value("argv", std::vector<std::string>{}),
+                                   rec["argv"].get<std::vector<std::string>>());
     if (!a.empty()) why.push_back(a);
     const auto fd = json_map_difference(st.record.value("files", json::object()), rec["files"], "file");
     if (!fd.empty()) why.push_back(fd);
@@ -363,7 +369,8 @@ class Runner {
         if (!upstream.empty()) {
           o.action = StepAction::kRun;
           o.reason = (n_upstream == 1 ? "input " + upstream + " runs" : "inputs " + upstream + " run") + " first";
-          if (stored_[s.name].exists) o.reason += " (this folder then moves to " + (dir_ / (s.name + ".previous")).string() + ")";
+          if (stored_[s.name].exists)
+            o.reason += " (this folder then moves to " + (dir_ / (s.name + ".previous")).string() + ")";
         } else {
           const json rec = key_record(s);
           o.key = rec["key"];
@@ -434,14 +441,15 @@ class Runner {
       });
       o.seconds = seconds_since(t0);
       if (r.exit_code != 0) {
-        const std::string how = r.signal ? "was killed by signal " + std::to_string(r.signal) : "failed with exit status " + std::to_string(r.exit_code);
-        RAGRUSS_FAIL("step " << s.name << " (ragruss " << s.command << ") " << how << " after " << std::fixed << std::setprecision(1)
-                             << o.seconds << " s; its output is in " << log.string()
+        const std::string how = r.signal ? "was killed by signal " + std::to_string(r.signal)
+                                         : "failed with exit status " + std::to_string(r.exit_code);
+        RAGRUSS_FAIL("step " << s.name << " (ragruss " << s.command << ") " << how << " after " << std::fixed
+                             << std::setprecision(1) << o.seconds << " s; its output is in " << log.string()
                              << "; `ragruss run` again resumes at this step");
       }
       RAGRUSS_CHECK(fs::is_regular_file(f / "manifest.json"),
-                    "step " << s.name << " (ragruss " << s.command << ") exited 0 but wrote no " << (f / "manifest.json").string()
-                            << " (does its `out:` name the file it writes?)");
+                    "step " << s.name << " (ragruss " << s.command << ") exited 0 but wrote no "
+                            << (f / "manifest.json").string() << " (does its `out:` name the file it writes?)");
       rec.erase("pid");
       rec["status"] = "finished";
       rec["finished"] = utc_timestamp(std::chrono::system_clock::now());
@@ -456,19 +464,29 @@ class Runner {
   void write_summary(std::chrono::steady_clock::time_point t0) const {
     json steps = json::array();
     for (const auto& o : outcomes_)
-      steps.push_back({{"step", o.name}, {"action", action_name(o.action)}, {"reason", o.reason}, {"key", o.key},
-                       {"folder", o.folder.string()}, {"seconds", o.seconds}});
-    json s{{"format", "ragruss.run_summary"}, {"format_version", 1}, {"experiment", exp_.name},
-           {"experiment_file", file_id_}, {"finished", utc_timestamp(std::chrono::system_clock::now())},
-           {"seconds", seconds_since(t0)}, {"steps", steps}};
+      steps.push_back({{"step", o.name},
+                       {"action", action_name(o.action)},
+                       {"reason", o.reason},
+                       {"key", o.key},
+                       {"folder", o.folder.string()},
+                       {"seconds", o.seconds}});
+    json s{{"format", "ragruss.run_summary"},
+           {"format_version", 1},
+           {"experiment", exp_.name},
+           {"experiment_file", file_id_},
+           {"finished", utc_timestamp(std::chrono::system_clock::now())},
+           {"seconds", seconds_since(t0)},
+           {"steps", steps}};
     write_file_atomic(dir_ / "run_summary.json", s.dump(2) + "\n");
   }
 
   void print_timings(const ExperimentSummary& summary) const {
-    out_ << "ragruss run: " << exp_.name << " finished in " << std::fixed << std::setprecision(1) << summary.seconds << " s ("
-         << summary.ran << " ran, " << summary.skipped << " skipped); outputs under " << dir_.string() << "\n";
+    out_ << "ragruss run: " << exp_.name << " finished in " << std::fixed << std::setprecision(1) << summary.seconds
+         << " s (" << summary.ran << " ran, " << summary.skipped << " skipped); outputs under " << dir_.string()
+         << "\n";
     for (const auto& o : outcomes_)
-      if (o.action == StepAction::kRun) out_ << "  " << o.name << ": " << std::fixed << std::setprecision(1) << o.seconds << " s\n";
+      if (o.action == StepAction::kRun)
+        out_ << "  " << o.name << ": " << std::fixed << std::setprecision(1) << o.seconds << " s\n";
   }
 
   const ExperimentRequest& req_;

@@ -41,37 +41,37 @@ using CommandTable = std::map<std::string, std::map<std::string, bool>>;
 
 // One command-line piece of a step, before references are resolved.
 struct StepArg {
-  std::string flag;                  // "dataset" (passed as --dataset)
-  std::vector<std::string> values;   // one per repetition; empty with `switch_only`
-  bool switch_only = false;          // a flag without value (YAML true)
-  std::string key_path;              // "steps.features.args.dataset", for messages
+  std::string flag;                 // "dataset" (passed as --dataset)
+  std::vector<std::string> values;  // one per repetition; empty with `switch_only`
+  bool switch_only = false;         // a flag without value (YAML true)
+  std::string key_path;             // "steps.features.args.dataset", for messages
 };
 struct StepSet {
-  std::string key;        // "split.train_count"
-  std::string value;      // YAML text of the value ("7", "[a, b]")
-  std::string key_path;   // "steps.dataset.set.split.train_count"
+  std::string key;       // "split.train_count"
+  std::string value;     // YAML text of the value ("7", "[a, b]")
+  std::string key_path;  // "steps.dataset.set.split.train_count"
 };
 
 struct Step {
   std::string name;
-  std::string command;             // subcommand; empty for a path step
-  std::filesystem::path path;      // path step: an existing file or folder
-  std::string config;              // --config file as written ("" = none)
+  std::string command;                // subcommand; empty for a path step
+  std::filesystem::path path;         // path step: an existing file or folder
+  std::string config;                 // --config file as written ("" = none)
   std::filesystem::path config_file;  // config resolved to an existing file
   std::vector<StepSet> sets;
   std::vector<StepArg> args;
-  std::string out;                 // --out relative to the step folder ("" = the folder itself)
-  std::vector<std::string> inputs; // names of the earlier steps it refers to, in first-use order
+  std::string out;                  // --out relative to the step folder ("" = the folder itself)
+  std::vector<std::string> inputs;  // names of the earlier steps it refers to, in first-use order
   bool is_path() const { return command.empty(); }
 };
 
 struct Experiment {
-  std::filesystem::path file;      // as given
+  std::filesystem::path file;  // as given
   std::string name;
   std::string description;
   std::map<std::string, std::string> params;
   std::vector<Step> steps;
-  YAML::Node resolved;             // the document after --set, as run (saved beside the outputs)
+  YAML::Node resolved;  // the document after --set, as run (saved beside the outputs)
 
   // Index of the step named `name`, or -1.
   int find(const std::string& name) const;

@@ -25,17 +25,17 @@ namespace ragruss::experiment {
 
 struct ExperimentRequest {
   std::filesystem::path experiment_file;
-  std::vector<std::string> sets;        // overrides of the experiment file (see load_experiment)
-  std::string from_step;                // run this step and the ones after it ("" = from the first)
-  std::string only_step;                // run only this step ("" = all); excludes from_step
-  bool force = false;                   // re-run every selected step even when done
-  bool dry_run = false;                 // print the plan; change nothing on disk
+  std::vector<std::string> sets;  // overrides of the experiment file (see load_experiment)
+  std::string from_step;          // run this step and the ones after it ("" = from the first)
+  std::string only_step;          // run only this step ("" = all); excludes from_step
+  bool force = false;             // re-run every selected step even when done
+  bool dry_run = false;           // print the plan; change nothing on disk
   std::filesystem::path runs_dir = "runs";
-  std::filesystem::path binary;         // the ragruss executable the steps run (required)
-  CommandTable commands;                // its subcommands and flags (empty: not checked)
-  std::vector<std::string> child_flags; // appended to every step's command line, not part of the key
-                                        // (--threads N, --quiet, --log-level L)
-  std::ostream* out = nullptr;          // plan, progress and the children's output (null: std::cout)
+  std::filesystem::path binary;          // the ragruss executable the steps run (required)
+  CommandTable commands;                 // its subcommands and flags (empty: not checked)
+  std::vector<std::string> child_flags;  // appended to every step's command line, not part of the key
+                                         // (--threads N, --quiet, --log-level L)
+  std::ostream* out = nullptr;           // plan, progress and the children's output (null: std::cout)
 };
 
 enum class StepAction { kRun, kSkip, kPath, kNotSelected };
@@ -44,17 +44,17 @@ const char* action_name(StepAction a);  // "run", "skip", "path", "not selected"
 struct StepOutcome {
   std::string name;
   StepAction action = StepAction::kRun;
-  std::string reason;                   // why (plan line)
-  std::filesystem::path folder;         // <runs>/<experiment>/<step> (the path of a path step)
-  std::string key;                      // "" when not known at plan time (an input runs first)
-  double seconds = 0;                   // wall time of the child (0 when not run)
+  std::string reason;            // why (plan line)
+  std::filesystem::path folder;  // <runs>/<experiment>/<step> (the path of a path step)
+  std::string key;               // "" when not known at plan time (an input runs first)
+  double seconds = 0;            // wall time of the child (0 when not run)
 };
 
 struct ExperimentSummary {
   std::string name;
-  std::filesystem::path dir;            // <runs>/<experiment>
-  std::vector<StepOutcome> steps;       // every step of the file, in order
-  int ran = 0, skipped = 0;             // steps that ran (in a dry run: would run) / were skipped
+  std::filesystem::path dir;       // <runs>/<experiment>
+  std::vector<StepOutcome> steps;  // every step of the file, in order
+  int ran = 0, skipped = 0;        // steps that ran (in a dry run: would run) / were skipped
   double seconds = 0;
 };
 
@@ -68,8 +68,8 @@ ExperimentSummary run_experiment(const ExperimentRequest& request);
 std::string content_hash(const std::filesystem::path& path);
 
 struct ChildResult {
-  int exit_code = 0;     // the child's status (128 + signal when killed)
-  int signal = 0;        // the signal that ended it, 0 if it exited
+  int exit_code = 0;  // the child's status (128 + signal when killed)
+  int signal = 0;     // the signal that ended it, 0 if it exited
 };
 // Runs `argv` (argv[0] = the executable path) with stdout and stderr to a pipe; every line goes to
 // `out` behind `prefix` and, unprefixed, to `log_file` (appended). `on_start(pid)` runs once the
