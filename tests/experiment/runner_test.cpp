@@ -213,6 +213,7 @@ TEST_F(RunnerTest, AFailedStepStopsTheRunAndResumesInPlace) {
   }
   EXPECT_EQ(called(), (V{"a", "b"}));
   EXPECT_FALSE(fs::exists(runs / "t" / "b" / "manifest.json"));
+  EXPECT_NE(read_text_file(runs / "t" / "b" / "run_step.json").find("\"status\": \"failed\""), std::string::npos);
   EXPECT_NE(read_text_file(runs / "t" / "b" / "run_step.log").find("fake: failing"), std::string::npos);
   // Same key, unfinished: b runs again in the same folder (its partial.txt is still there).
   run({}, true);

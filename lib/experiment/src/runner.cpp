@@ -441,6 +441,10 @@ class Runner {
       });
       o.seconds = seconds_since(t0);
       if (r.exit_code != 0) {
+        rec.erase("pid");
+        rec["status"] = r.signal ? "killed" : "failed";
+        rec["exit_status"] = r.exit_code;
+        write_file_atomic(f / kRunStepFile, rec.dump(2) + "\n");
         const std::string how = r.signal ? "was killed by signal " + std::to_string(r.signal)
                                          : "failed with exit status " + std::to_string(r.exit_code);
         RAGRUSS_FAIL("step " << s.name << " (ragruss " << s.command << ") " << how << " after " << std::fixed
