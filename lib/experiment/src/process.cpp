@@ -1,8 +1,9 @@
-// Child processes of `ragruss run`: posix_spawn with stdout and stderr on one pipe, streamed line by
-// line to the console (behind the step's name) and to the step's log.
+// Child processes of `ragruss run`: fork + exec with stdout and stderr on one pipe, streamed line by
+// line to the console (behind the step's name) and to the step's log. A child is sent SIGTERM when
+// the runner dies, so a killed runner leaves no step writing on in the background.
 #include <fcntl.h>
 #include <signal.h>
-#include <spawn.h>
+#include <sys/prctl.h>
 #include <sys/wait.h>
 #include <unistd.h>
 
@@ -30,12 +31,6 @@ struct Fd {
   }
 };
 
-struct SpawnActions {
-  posix_spawn_file_actions_t actions;
-  SpawnActions() { posix_spawn_file_actions_init(&actions); }
-  ~SpawnActions() { posix_spawn_file_actions_destroy(&actions); }
-};
-
 }  // namespace
 
 ChildResult run_child(const std::vector<std::string>& argv, const std::string& prefix, std::ostream& out,
@@ -50,15 +45,36 @@ ChildResult run_child(const std::vector<std::string>& argv, const std::string& p
   RAGRUSS_CHECK(::pipe2(fds, O_CLOEXEC) == 0, "cannot create a pipe: " << std::strerror(errno));
   Fd read_end{fds[0]}, write_end{fds[1]};
 
-  SpawnActions sa;
-  posix_spawn_file_actions_adddup2(&sa.actions, write_end.fd, STDOUT_FILENO);
-  posix_spawn_file_actions_adddup2(&sa.actions, write_end.fd, STDERR_FILENO);
+  // exec failures come back through a close-on-exec pipe: empty read = exec succeeded.
+  int err_fds[2];
+  RAGRUSS_CHECK(::pipe2(err_fds, O_CLOEXEC) == 0, "cannot create a pipe: " << std::strerror(errno));
+  Fd err_read{err_fds[0]}, err_write{err_fds[1]};
   std::vector<char*> cargv;
   for (const auto& a : argv) cargv.push_back(const_cast<char*>(a.c_str()));
   cargv.push_back(nullptr);
-  pid_t pid = 0;
-  const int rc = ::posix_spawn(&pid, argv[0].c_str(), &sa.actions, nullptr, cargv.data(), environ);
-  RAGRUSS_CHECK(rc == 0, "cannot start " << argv[0] << ": " << std::strerror(rc));
+  const pid_t parent = ::getpid();
+  const pid_t pid = ::fork();
+  RAGRUSS_CHECK(pid >= 0, "cannot start " << argv[0] << ": fork failed: " << std::strerror(errno));
+  if (pid == 0) {  // only async-signal-safe calls from here on
+    ::prctl(PR_SET_PDEATHSIG, SIGTERM);
+    if (::getppid() != parent) ::_exit(127);  // the runner died before prctl
+    ::dup2(write_end.fd, STDOUT_FILENO);
+    ::dup2(write_end.fd, STDERR_FILENO);
+    ::execve(cargv[0], cargv.data(), environ);
+    const int e = errno;
+    (void)!::write(err_write.fd, &e, sizeof e);
+    ::_exit(127);
+  }
+  err_write.reset();
+  int exec_errno = 0;
+  ssize_t got;
+  while ((got = ::read(err_read.fd, &exec_errno, sizeof exec_errno)) < 0 && errno == EINTR) {
+  }
+  if (got > 0) {
+    int status = 0;
+    ::waitpid(pid, &status, 0);
+    RAGRUSS_FAIL("cannot start " << argv[0] << ": " << std::strerror(exec_errno));
+  }
   write_end.reset();
   if (on_start) on_start(static_cast<int>(pid));
 
