@@ -9,14 +9,14 @@
 //   steps:                          # run in this order; names: letters, digits, _
 //     phantom:
 //       command: phantom            # a ragruss subcommand
-//       args: {subjects: 8, preset: fast, seed: ${params.seed}}
-//     volumes_real:                 # instead of a command: an existing file or folder, hashed by content
-//       path: /data/volumes
+//       args: {subjects: 8, preset: fast, seed: "${params.seed}"}   # quoted: { } are YAML flow syntax
+//     dataset:                      # instead of a command: an existing file or folder, hashed by content
+//       path: /data/carotid_dataset
 //     features:
 //       command: features
 //       config: configs/features/default.yaml    # --config
 //       set: {encoder.batch_size: 16}             # --set key=value, in order (nested mappings flatten)
-//       args: {dataset: ${dataset}, encoder: configs/models/tiny.yaml}
+//       args: {dataset: "${dataset}", encoder: configs/models/tiny.yaml}
 //       out: features.h5            # --out <runs>/<name>/features/features.h5 (default: the folder)
 //
 // args: flag name (without "--"; `_` may stand for `-`) -> a scalar, a list (the flag repeated) or

@@ -2,7 +2,8 @@
 // `ragruss run`: executes an experiment's steps as child processes of the ragruss binary, each into
 // <runs>/<experiment>/<step>/, skipping the steps whose inputs and arguments are unchanged.
 //
-// A step's key is the SHA-256 of: its subcommand, its resolved argument list, the contents of every
+// A step's key is the SHA-256 of: its subcommand, its resolved argument list (the experiment's folder
+// written as a placeholder, so a moved runs folder keeps its keys), the contents of every
 // file its arguments name (--config, recipes, YAML architectures; folders too), and the manifest.json
 // hash of each input step (the content hash of a path step). The runner writes run_step.json (the
 // key, the command line, the child's pid while it runs) before it starts the child; the child writes
@@ -13,7 +14,9 @@
 //   stale    when run_step.json holds another key (or --force): the folder is moved to
 //            <step>.previous/ (replacing an older one) and the step runs afresh.
 // A step whose input runs is run too. A non-empty folder without run_step.json, or one written by
-// another experiment file, is an error before anything runs.
+// another experiment file, is an error before anything runs. <runs>/<experiment>/ also holds
+// experiment.yaml (the file as run, after --set), run_summary.json (each step's action, reason and
+// seconds) and .run.lock (one runner at a time). The ragruss binary itself is not part of the key.
 #include <filesystem>
 #include <iosfwd>
 #include <string>
