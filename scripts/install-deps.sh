@@ -6,7 +6,7 @@ packages=(
   libtorch-dev libopenblas0-openmp libgloo-dev
   libopencv-dev libeigen3-dev libhdf5-dev libyaml-cpp-dev libcli11-dev libgtest-dev libbenchmark-dev
   nlohmann-json3-dev libsentencepiece-dev zlib1g-dev libssl-dev
-  python3-h5py python3-numpy python3-torch python3-vtk9
+  python3-h5py python3-numpy python3-torch python3-vtk9 time
 )
 missing=()
 for p in "${packages[@]}"; do

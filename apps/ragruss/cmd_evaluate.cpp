@@ -1,5 +1,7 @@
 // `ragruss evaluate`: the closed-loop examination on held-out subjects (DESIGN section 9).
+#include <algorithm>
 #include <filesystem>
+#include <memory>
 #include <iomanip>
 #include <iostream>
 #include <sstream>
@@ -7,6 +9,8 @@
 #include <vector>
 
 #include "cli.h"
+#include "ragruss/bundle/policy.h"
+#include "ragruss/core/fileio.h"
 #include "ragruss/eval/closed_loop.h"
 
 namespace {
@@ -15,6 +19,9 @@ struct EvaluateArgs {
   std::string subjects;
   std::string modes = "oracle";
   std::string subject_ids;
+  std::string bundle;
+  std::int64_t max_new_tokens = 48;
+  bool no_prefix_cache = false;
 };
 
 std::vector<std::string> split_list(const std::string& text) {
@@ -29,7 +36,22 @@ std::vector<std::string> split_list(const std::string& text) {
 // The one place that maps modes to policies: the built-in reference policies here; model modes
 // (rag-only, vlm-only, rag@1, rag@2 from a bundle) are added to the request's factory and
 // known_modes before add_builtin_policies.
-void add_policies(ragruss::eval::EvaluateRequest& request) { ragruss::eval::add_builtin_policies(request); }
+void add_policies(ragruss::eval::EvaluateRequest& request, const EvaluateArgs& args) {
+  if (!args.bundle.empty()) {
+    auto loaded = ragruss::bundle::Assistant::load(args.bundle);
+    loaded.set_prefix_cache(!args.no_prefix_cache);
+    auto assistant = std::make_shared<const ragruss::bundle::Assistant>(std::move(loaded));
+    request.factory = ragruss::bundle::bundle_policy_factory(assistant, args.max_new_tokens);
+    request.known_modes = ragruss::bundle::bundle_modes();
+    for (const auto& m : request.modes)
+      if (ragruss::bundle::is_bundle_mode(m) && std::find(request.known_modes.begin(), request.known_modes.end(), m) ==
+                                                    request.known_modes.end())
+        request.known_modes.push_back(m);  // rag@K for any K in 1..16
+    request.policy_fingerprint = ragruss::sha256_file(std::filesystem::path(args.bundle) / ragruss::bundle::kManifestFile);
+    request.inputs.push_back(args.bundle);
+  }
+  ragruss::eval::add_builtin_policies(request);
+}
 
 void setup(ragruss::app::Command& cmd) {
   static EvaluateArgs args;
@@ -40,8 +62,14 @@ void setup(ragruss::app::Command& cmd) {
   cmd.app->add_option("--subjects", args.subjects, "folder of subject folders (e.g. `ragruss phantom` output)")
       ->required()
       ->check(CLI::ExistingDirectory);
-  cmd.app->add_option("--modes", args.modes, "comma-separated policy modes (built in: oracle, always-wrong)")
+  cmd.app->add_option("--modes", args.modes, "comma-separated policy modes (built in: oracle, always-wrong; with --bundle: rag-only, vlm-only, rag@1, rag@2)")
       ->capture_default_str();
+  cmd.app->add_option("--bundle", args.bundle,
+                      "bundle folder (ragruss export): adds the modes rag-only, vlm-only, rag@1, rag@2 (rag@K for any K)")
+      ->check(CLI::ExistingDirectory);
+  cmd.app->add_option("--max-new-tokens", args.max_new_tokens, "per generated answer (bundle modes)")->capture_default_str();
+  cmd.app->add_flag("--no-prefix-cache", args.no_prefix_cache,
+                    "recompute the prompt's fixed beginning every step (latency ablation; answers are the same)");
   cmd.app->add_option("--subject-ids", args.subject_ids,
                       "comma-separated subject folder names (default: every subject)");
   cmd.run = [&cmd] {
@@ -54,7 +82,7 @@ void setup(ragruss::app::Command& cmd) {
     request.options = cmd.options<ragruss::eval::EvaluateOptions>();
     request.seed = cmd.common.seed;
     request.threads = cmd.common.threads;
-    add_policies(request);
+    add_policies(request, args);
     const auto summary = ragruss::eval::run_evaluate(request);
     for (const auto& mode : request.modes) {
       const auto& m = summary.table["modes"][mode];

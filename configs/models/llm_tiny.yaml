@@ -1,9 +1,11 @@
 # The embedded default's small LLaMA (same code paths as Vicuna-7B; ragruss::llm::LlamaConfig keys,
-# which are the Hugging Face config.json keys). vocab_size matches the SentencePiece vocabulary
-# trained on the dataset text (ragruss::llm::TokenizerTrainOptions.vocab_size).
+# which are the Hugging Face config.json keys). pretrain-lm replaces vocab_size by the size of the
+# SentencePiece vocabulary it trains on the dataset text. Width 128 / 4 layers (about 1 M parameters):
+# a dataset-C prompt with two contexts is ~500 positions (6 frames x 49 visual tokens), so the
+# fine-tuning budget on 2 CPU cores, not the text, sets the size.
 vocab_size: 1000
-hidden_size: 256
-intermediate_size: 688
+hidden_size: 128
+intermediate_size: 344
 num_hidden_layers: 4
 num_attention_heads: 4
 num_key_value_heads: 4

@@ -2,10 +2,11 @@
 # vocabulary trained on the dataset text, and the small LLaMA of configs/models/llm_tiny.yaml by
 # causal-LM pretraining on the same text (datasets B and C as the later steps prompt them).
 tokenizer:
-  vocab_size: 1000
+  vocab_size: 1000          # an upper bound: the dataset text is repetitive (about 680 pieces from the default dataset)
+  hard_vocab_limit: false
   model_type: unigram
 model: configs/models/llm_tiny.yaml
-max_sequences: 4000
+max_sequences: 3000
 max_tokens: 512
 train:
   lr: 1.0e-3

@@ -268,7 +268,7 @@ namespace {
 TEST(LlamaConfigYaml, ShippedTinyConfigLoads) {
   const auto file = ragruss::test::source_dir() / "configs" / "models" / "llm_tiny.yaml";
   LlamaConfig c = config::load<LlamaConfig>(file);
-  EXPECT_EQ(c.hidden_size, 256);
+  EXPECT_EQ(c.hidden_size, 128);
   EXPECT_EQ(c.vocab_size, 1000);
   // config.json round trip of the same architecture.
   LlamaConfig back = config_from_hf_json(config_to_hf_json(c, "float32"), "export");

@@ -261,6 +261,18 @@ TEST(VlmTraining, GenerationAnswersEveryTurnWithTheCache) {
                                                                .input_ids.size()) +
                                    4 * (w.patches - 1));
   for (const auto& t : gen.tokens) EXPECT_LE(t.size(), 3u);
+  // The prefix cache: the first prompt fills it, a later one reuses it, and the answers are the same.
+  PrefixCache prefix;
+  const auto first = generate_turns(m, prompt.conversations, f.patch_tokens(prompt.frames), 3, &prefix);
+  EXPECT_EQ(first.reused_tokens, 0);
+  EXPECT_GT(prefix.length(), 0);
+  const auto other = dataset::build_prompt(dataset::read_conversations(w.dataset / "c_test.jsonl").at(3), 1, "", m.spec.prompt);
+  const auto second = generate_turns(m, other.conversations, f.patch_tokens(other.frames), 3, &prefix);
+  const auto plain = generate_turns(m, other.conversations, f.patch_tokens(other.frames), 3);
+  EXPECT_GT(second.reused_tokens, 0);
+  EXPECT_EQ(second.reused_tokens, prefix.length());
+  EXPECT_EQ(second.tokens, plain.tokens);
+  EXPECT_EQ(first.tokens, gen.tokens);
 }
 
 TEST(VlmBadInput, OneClearErrorEach) {

@@ -207,6 +207,7 @@ Tokenizer train_tokenizer(const std::vector<std::string>& sentences, const Token
       {"character_coverage", std::to_string(o.character_coverage)},
       {"byte_fallback", o.byte_fallback ? "true" : "false"},
       {"split_digits", o.split_digits ? "true" : "false"},
+      {"hard_vocab_limit", o.hard_vocab_limit ? "true" : "false"},
       {"max_sentence_length", std::to_string(o.max_sentence_length)},
       {"unk_id", "0"},
       {"bos_id", "1"},

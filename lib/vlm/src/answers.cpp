@@ -9,6 +9,7 @@
 
 #include "data.h"
 #include "ragruss/core/error.h"
+#include "ragruss/llm/llama.h"
 #include "ragruss/core/fileio.h"
 #include "ragruss/core/log.h"
 #include "ragruss/core/manifest.h"
@@ -57,8 +58,42 @@ std::vector<std::int64_t> decode_greedy(VlmModel& m, at::Tensor logits, llm::KvC
 
 }  // namespace
 
+std::int64_t PrefixCache::restore(const std::vector<std::int64_t>& ids, std::int64_t limit, llm::KvCache& cache) const {
+  std::lock_guard<std::mutex> lock(mutex_);
+  std::int64_t n = 0;
+  const auto max = std::min<std::int64_t>(limit, static_cast<std::int64_t>(std::min(ids.size(), ids_.size())));
+  while (n < max && ids[static_cast<std::size_t>(n)] == ids_[static_cast<std::size_t>(n)]) ++n;
+  if (n == 0) return 0;
+  for (std::size_t l = 0; l < k_.size(); ++l)
+    cache.append(static_cast<std::int64_t>(l), k_[l].narrow(2, 0, n), v_[l].narrow(2, 0, n));
+  cache.append_mask(torch::ones({1, n}, torch::TensorOptions().dtype(torch::kLong).device(k_[0].device())));
+  cache.advance(n);
+  return n;
+}
+
+void PrefixCache::store(const std::vector<std::int64_t>& ids, std::int64_t length, const llm::KvCache& cache) {
+  std::lock_guard<std::mutex> lock(mutex_);
+  if (!ids_.empty() || length <= 0) return;
+  ids_.assign(ids.begin(), ids.begin() + length);
+  for (std::int64_t l = 0; l < cache.num_layers(); ++l) {
+    const auto [k, v] = cache.layer(l);
+    k_.push_back(k.narrow(2, 0, length).clone());
+    v_.push_back(v.narrow(2, 0, length).clone());
+  }
+}
+
+bool PrefixCache::empty() const {
+  std::lock_guard<std::mutex> lock(mutex_);
+  return ids_.empty();
+}
+
+std::int64_t PrefixCache::length() const {
+  std::lock_guard<std::mutex> lock(mutex_);
+  return static_cast<std::int64_t>(ids_.size());
+}
+
 GeneratedTurns generate_turns(VlmModel& m, const nlohmann::ordered_json& conversations, const at::Tensor& patches,
-                              std::int64_t max_new_tokens) {
+                              std::int64_t max_new_tokens, PrefixCache* prefix) {
   c10::InferenceMode guard;
   GeneratedTurns out;
   const auto& t = m.spec.conversation;
@@ -79,7 +114,19 @@ GeneratedTurns generate_turns(VlmModel& m, const nlohmann::ordered_json& convers
   RAGRUSS_CHECK(out.prompt_tokens < m.llm->config().max_position_embeddings,
                 "generate: the prompt has " << out.prompt_tokens << " positions, the model takes "
                                             << m.llm->config().max_position_embeddings);
-  at::Tensor logits = m.llm->forward_embeds(seq.embeds.unsqueeze(0), {}, &cache);
+  std::int64_t reused = 0;
+  if (prefix) {
+    // The text before the first image is the same for every prompt of one layout.
+    const std::int64_t text = conv.image_positions.empty() ? static_cast<std::int64_t>(conv.input_ids.size()) - 1
+                                                           : conv.image_positions.front();
+    reused = out.reused_tokens = prefix->restore(conv.input_ids, text, cache);
+    if (reused == 0 && prefix->empty() && text > 0) {
+      m.llm->forward_embeds(seq.embeds.narrow(0, 0, text).unsqueeze(0), {}, &cache);
+      prefix->store(conv.input_ids, text, cache);
+      reused = text;
+    }
+  }
+  at::Tensor logits = m.llm->forward_embeds(seq.embeds.narrow(0, reused, out.prompt_tokens - reused).unsqueeze(0), {}, &cache);
   out.prefill_ms += ms_since(start);
   for (std::size_t q = 0; q < questions.size(); ++q) {
     if (q > 0) {

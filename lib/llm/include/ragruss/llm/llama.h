@@ -85,6 +85,7 @@ class KvCache {
  public:
   explicit KvCache(std::int64_t num_layers, std::int64_t capacity = 0);
   std::int64_t length() const { return length_; }          // cached positions
+  std::int64_t num_layers() const { return static_cast<std::int64_t>(k_.size()); }
   std::int64_t capacity() const { return capacity_; }
   bool empty() const { return length_ == 0; }
   // (B, T) int64 1 = real token, 0 = padding; undefined while empty.

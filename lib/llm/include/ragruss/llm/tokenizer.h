@@ -73,6 +73,9 @@ struct TokenizerTrainOptions {
   bool split_digits = true;                // digits are single pieces, as LLaMA
   std::int64_t max_sentence_length = 16384;  // bytes; longer lines are skipped by SentencePiece
   std::uint32_t seed = 0;                  // SentencePiece's random generator seed
+  // false: vocab_size is an upper bound (SentencePiece's hard_vocab_limit), for texts too repetitive to
+  // fill it; the vocabulary then has as many pieces as the text supports.
+  bool hard_vocab_limit = true;
   template <class V>
   void fields(V& v) {
     v("vocab_size", vocab_size, config::at_least(8));
@@ -83,6 +86,7 @@ struct TokenizerTrainOptions {
     v("split_digits", split_digits);
     v("max_sentence_length", max_sentence_length, config::at_least(1));
     v("seed", seed);
+    v("hard_vocab_limit", hard_vocab_limit);
   }
 };
 

@@ -5,6 +5,7 @@
 #include <ATen/core/Tensor.h>
 
 #include <cstdint>
+#include <mutex>
 #include <nlohmann/json.hpp>
 #include <string>
 #include <vector>
@@ -13,9 +14,32 @@ namespace ragruss::workflow {
 class Workflow;
 }
 
+namespace ragruss::llm {
+class KvCache;
+}
+
 namespace ragruss::vlm {
 
 struct VlmModel;
+
+// The keys and values of a prompt's fixed beginning (the system prompt, the task and the context
+// header: the text before the first image), computed once and reused by every later prompt whose
+// tokens start the same way. Thread-safe; the first prompt that runs fills it.
+class PrefixCache {
+ public:
+  // Restores the longest common prefix of `ids` and the stored prefix, at most `limit` positions,
+  // into the empty `cache`; returns how many positions it restored (0 when nothing is stored).
+  std::int64_t restore(const std::vector<std::int64_t>& ids, std::int64_t limit, llm::KvCache& cache) const;
+  // Stores the first `length` positions of `cache` as the prefix for `ids` (no-op once filled).
+  void store(const std::vector<std::int64_t>& ids, std::int64_t length, const llm::KvCache& cache);
+  bool empty() const;
+  std::int64_t length() const;
+
+ private:
+  mutable std::mutex mutex_;
+  std::vector<std::int64_t> ids_;
+  std::vector<at::Tensor> k_, v_;  // per layer (1, Hkv, L, Dh)
+};
 
 // Trimmed, one trailing '.' dropped: the form answers are compared in.
 std::string normalize_answer(const std::string& text);
@@ -28,12 +52,14 @@ struct GeneratedTurns {
   std::vector<std::string> texts;                 // one per human turn
   std::vector<std::vector<std::int64_t>> tokens;  // generated ids per turn (EOS excluded)
   std::int64_t prompt_tokens = 0;                 // positions of the first prefill (visual tokens included)
+  std::int64_t reused_tokens = 0;                 // of those, taken from the prefix cache
   double prefill_ms = 0.0, decode_ms = 0.0;
 };
 
 // Answers every human turn of `conversations` ([{from, value}], gpt values ignored) in order.
 // Images (placeholders) may appear in the first turn only; patches (N_img, P, Dv) float32.
+// With `prefix`, the text before the first image is taken from (or put into) the prefix cache.
 GeneratedTurns generate_turns(VlmModel& model, const nlohmann::ordered_json& conversations, const at::Tensor& patches,
-                              std::int64_t max_new_tokens);
+                              std::int64_t max_new_tokens, PrefixCache* prefix = nullptr);
 
 }  // namespace ragruss::vlm

@@ -1,0 +1,134 @@
+// `ragruss ask`: one query against a bundle, or a line-per-request JSON server on stdin/stdout.
+#include <iostream>
+#include <string>
+
+#include "cli.h"
+#include "ragruss/bundle/bundle.h"
+#include "ragruss/core/error.h"
+#include "ragruss/workflow/workflow.h"
+
+namespace {
+
+struct Args {
+  std::string bundle, previous_stage, mode = "rag";
+  std::vector<std::string> images;
+  int k = 2;
+  std::int64_t max_new_tokens = 48;
+  bool json = false, serve = false, no_prefix_cache = false;
+};
+
+int stage_of(const ragruss::workflow::Workflow& wf, const std::string& name) {
+  if (name.empty() || name == "none" || name == "No previous stage") return 0;
+  const int s = wf.find_stage(name);
+  RAGRUSS_CHECK(s > 0, "previous stage \"" << name << "\" is not a stage of the workflow (" << wf.stage_list() << ")");
+  return s;
+}
+
+std::string base64_decode(const std::string& in) {
+  static const std::string chars = "ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz0123456789+/";
+  std::string out;
+  int val = 0, bits = -8;
+  for (unsigned char c : in) {
+    if (c == '=' || c == '\n' || c == '\r') continue;
+    const auto p = chars.find(static_cast<char>(c));
+    RAGRUSS_CHECK(p != std::string::npos, "image: not valid base64");
+    val = (val << 6) + static_cast<int>(p);
+    bits += 6;
+    if (bits >= 0) {
+      out.push_back(static_cast<char>((val >> bits) & 0xff));
+      bits -= 8;
+    }
+  }
+  return out;
+}
+
+// An image of a request: {"path": FILE} or {"base64": PNG bytes}, or a plain string path.
+at::Tensor request_image(const nlohmann::json& v, const std::string& key) {
+  if (v.is_string()) return ragruss::bundle::read_grayscale_image(v.get<std::string>());
+  RAGRUSS_CHECK(v.is_object(), key << ": expected a file path or {\"path\"} / {\"base64\"}");
+  if (v.contains("path") && v["path"].is_string()) return ragruss::bundle::read_grayscale_image(v["path"].get<std::string>());
+  RAGRUSS_CHECK(v.contains("base64") && v["base64"].is_string(), key << ": expected \"path\" or \"base64\" (a string)");
+  return ragruss::bundle::decode_grayscale_image(base64_decode(v["base64"].get<std::string>()), key);
+}
+
+void serve(const ragruss::bundle::Assistant& a, const Args& defaults) {
+  std::string line;
+  while (std::getline(std::cin, line)) {
+    if (line.empty()) continue;
+    nlohmann::json reply;
+    try {
+      nlohmann::json req;
+      try {
+        req = nlohmann::json::parse(line);
+      } catch (const nlohmann::json::exception&) {
+        RAGRUSS_FAIL("request: not valid JSON");
+      }
+      RAGRUSS_CHECK(req.is_object(), "request: expected a JSON object");
+      if (req.contains("id")) reply["id"] = req["id"];
+      RAGRUSS_CHECK(req.contains("current") && req.contains("previous"), "request: needs \"current\" and \"previous\" images");
+      const int k = req.contains("k") ? (req["k"].is_number_integer() ? req["k"].get<int>() : -1) : defaults.k;
+      RAGRUSS_CHECK(k >= 0, "k: expected a non-negative integer");
+      const std::string stage = req.contains("previous_stage") ? (req["previous_stage"].is_string() ? req["previous_stage"].get<std::string>() : "\x01") : "";
+      RAGRUSS_CHECK(stage != "\x01", "previous_stage: expected a string");
+      const std::string mode = req.value("mode", defaults.mode);
+      const auto answer = a.ask(request_image(req["current"], "current"), request_image(req["previous"], "previous"),
+                                stage_of(a.workflow(), stage), k, ragruss::bundle::parse_mode(mode), defaults.max_new_tokens);
+      reply.update(answer.to_json(a.workflow()));
+      reply["ok"] = true;
+    } catch (const ragruss::Error& e) {
+      reply["ok"] = false;
+      reply["error"] = e.what();
+    } catch (const std::exception& e) {
+      reply["ok"] = false;
+      reply["error"] = std::string("internal: ") + e.what();
+    }
+    std::cout << reply.dump() << std::endl;
+  }
+}
+
+void setup(ragruss::app::Command& cmd) {
+  static Args args;
+  cmd.app->add_option("--bundle", args.bundle, "bundle folder (ragruss export)")->required()->check(CLI::ExistingDirectory);
+  cmd.app->add_option("--image", args.images, "CURRENT.png then PREVIOUS.png (I_t, I_t-D), 8-bit grayscale");
+  cmd.app->add_option("--previous-stage", args.previous_stage, "the previously predicted stage (default: none)");
+  cmd.app->add_option("--k", args.k, "retrieved contexts")->capture_default_str();
+  cmd.app->add_option("--mode", args.mode, "rag (RAG-RUSS), rag-only (top-1 context's answers) or vlm-only (k = 0)")
+      ->capture_default_str()->check(CLI::IsMember({"rag", "rag-only", "vlm-only"}));
+  cmd.app->add_option("--max-new-tokens", args.max_new_tokens, "per answer")->capture_default_str();
+  cmd.app->add_flag("--json", args.json, "print the answer as one JSON object");
+  cmd.app->add_flag("--no-prefix-cache", args.no_prefix_cache,
+                    "recompute the prompt's fixed beginning every query (the latency ablation)");
+  cmd.app->add_flag("--serve", args.serve,
+                    "keep the bundle loaded and answer one JSON request per stdin line with one JSON line:\n"
+                    "  {\"id\": 1, \"current\": {\"path\": \"a.png\"} | {\"base64\": \"...\"}, \"previous\": ..., "
+                    "\"previous_stage\": \"Examine CCA proximal\", \"k\": 2, \"mode\": \"rag\"}\n"
+                    "a malformed request gets {\"ok\": false, \"error\": ...} and the server goes on");
+  cmd.run = [&cmd] {
+    auto assistant = ragruss::bundle::Assistant::load(args.bundle);
+    assistant.set_prefix_cache(!args.no_prefix_cache);
+    if (args.serve) {
+      serve(assistant, args);
+      return;
+    }
+    RAGRUSS_CHECK(args.images.size() == 2, "--image: give CURRENT.png and PREVIOUS.png (got " << args.images.size() << ")");
+    const auto answer = assistant.ask(ragruss::bundle::read_grayscale_image(args.images[0]),
+                                      ragruss::bundle::read_grayscale_image(args.images[1]),
+                                      stage_of(assistant.workflow(), args.previous_stage), args.k,
+                                      ragruss::bundle::parse_mode(args.mode), args.max_new_tokens);
+    const auto j = answer.to_json(assistant.workflow());
+    if (args.json) {
+      std::cout << j.dump(2) << "\n";
+      return;
+    }
+    std::cout << "stage:       " << j["stage"].get<std::string>() << (answer.stage ? "" : " (invalid answer)") << "\n"
+              << "explanation: " << j.value("explanation", std::string()) << "\n"
+              << "next API:    " << j["next_api"].get<std::string>() << (answer.api >= 0 ? "" : " (invalid answer)") << "\n";
+    for (const auto& c : answer.contexts)
+      std::cout << "context:     " << c["stage"].get<std::string>() << " (" << c["subject"].get<std::string>()
+                << ", similarity " << c["similarity"].get<double>() << ")\n";
+  };
+}
+
+const ragruss::app::Registration reg{"ask", "answer one query (stage, explanation, next API) against a bundle", setup, 85};
+
+}  // namespace

@@ -1,0 +1,134 @@
+#pragma once
+// The deployable bundle (DESIGN section 8): one self-contained folder that `ragruss ask`,
+// `ask --serve` and `ragruss evaluate --bundle` load, verified before anything in it is used.
+//
+//   bundle.json              format ragruss.bundle v1, toolkit version and git hash, the resolved
+//                            configs, SHA-256 and size of every other file (a changed, missing or
+//                            extra file, or another format version, is one clear error)
+//   workflow.yaml            the examination
+//   ask.yaml                 AskSpec: the questions, the encoder options the features used
+//   encoder/                 the frozen CLIP vision tower (Hugging Face folder)
+//   retriever/               retriever.safetensors, retriever.yaml
+//   database/                embeddings.safetensors, items.jsonl, database.json (the training split's entries),
+//                            contexts.jsonl (row i: context i's frames, previous stage and answers),
+//                            context_patches.h5 (frame_id (F) int64, patches (F, P, D) float32: h5py reads it)
+//   vlm/                     vlm.yaml, projector.safetensors, mm_projector.bin (LLaVA's
+//                            "model.mm_projector.*" names, torch.load reads it)
+//   llm/                     the LLaMA with LoRA merged (Hugging Face folder + tokenizer.model)
+#include <ATen/core/Tensor.h>
+
+#include <cstdint>
+#include <filesystem>
+#include <memory>
+#include <nlohmann/json.hpp>
+#include <string>
+#include <vector>
+
+#include "ragruss/core/config.h"
+#include "ragruss/llm/llama.h"
+#include "ragruss/vision/config.h"
+
+namespace ragruss::workflow {
+class Workflow;
+}
+
+namespace ragruss::bundle {
+
+inline constexpr const char* kBundleFormat = "ragruss.bundle";
+inline constexpr int kBundleFormatVersion = 1;
+inline constexpr const char* kManifestFile = "bundle.json";
+
+// What `ask` needs besides the models: the dataset-C question phrasings the model was tuned on.
+struct AskSpec {
+  std::string stage_question;        // "{previous_stage}" is replaced by the previous stage's name
+  std::string explanation_question;
+  std::string api_question;
+  std::string no_previous_stage = "No previous stage";
+  int window_frames = 5;             // I_{t-D} is window_frames - 1 steps back
+  vision::EncoderOptions encoder;    // as the features were encoded
+  template <class V>
+  void fields(V& v) {
+    v("stage_question", stage_question);
+    v("explanation_question", explanation_question);
+    v("api_question", api_question);
+    v("no_previous_stage", no_previous_stage);
+    v("window_frames", window_frames, config::at_least(2));
+    v("encoder", encoder);
+  }
+};
+
+struct ExportRequest {
+  std::filesystem::path encoder_dir;    // the vision tower the features came from
+  std::filesystem::path features_file;  // the dataset's features.h5 (its config.yaml beside it gives the encoder options)
+  std::filesystem::path retriever_dir;  // train-retriever output
+  std::filesystem::path model_dir;      // finetune output
+  std::filesystem::path dataset_dir;    // the dataset (or icl) folder: c_train.jsonl and its recipe
+  std::filesystem::path out_dir;
+};
+struct ExportSummary {
+  std::int64_t files = 0, bytes = 0, contexts = 0;
+};
+// Writes the bundle into a temporary folder and renames it to out_dir when complete.
+ExportSummary run_export(const ExportRequest& request);
+
+// Checks bundle.json's format and version and every file's size and SHA-256, and that no file
+// exists that it does not list; throws one Error naming the bundle and the file. Returns bundle.json.
+nlohmann::json verify_bundle(const std::filesystem::path& dir);
+
+enum class Mode { rag, rag_only, vlm_only };
+// "rag" (RAG-RUSS: k retrieved contexts, then the VLM), "rag-only" (stage and API of the top-1
+// context), "vlm-only" (the VLM with k = 0).
+Mode parse_mode(const std::string& name);
+
+struct Answer {
+  int stage = 0;                 // 1-based, 0 = not a workflow stage
+  int api = -1;                  // index into the workflow's APIs, -1 = invalid
+  std::vector<std::string> texts;  // generated answers (stage, explanation, next API); empty in rag-only
+  nlohmann::json contexts = nlohmann::json::array();  // [{id, subject, stage, similarity}]
+  double encode_ms = 0, retrieve_ms = 0, prefill_ms = 0, decode_ms = 0;
+  std::int64_t prompt_tokens = 0, reused_tokens = 0;  // positions prefilled; of those, from the prefix cache
+  nlohmann::json to_json(const workflow::Workflow& wf) const;
+};
+
+struct AskOptions {
+  int k = 2;                    // contexts, [0, 16]
+  std::int64_t max_new_tokens = 48;
+  llm::LlamaLoadOptions llm;
+  template <class V>
+  void fields(V& v) {
+    v("k", k, config::between(0, 16));
+    v("max_new_tokens", max_new_tokens, config::at_least(1));
+    v("llm", llm);
+  }
+};
+
+// A loaded, verified bundle. ask() is safe to call from several threads at once.
+class Assistant {
+ public:
+  static Assistant load(const std::filesystem::path& dir, const llm::LlamaLoadOptions& options = {});
+  Assistant(Assistant&&) noexcept;
+  ~Assistant();
+  // current / previous: (rows, cols) uint8 B-mode images; previous_stage 0 = none. Throws Error for
+  // images of another size or depth and stages outside the workflow.
+  Answer ask(const at::Tensor& current, const at::Tensor& previous, int previous_stage, int k, Mode mode,
+             std::int64_t max_new_tokens = 48) const;
+  // The KV cache of the prompt's fixed beginning (system prompt, task, context header), computed by
+  // the first query and reused by the later ones (on by default; off for the latency ablation).
+  void set_prefix_cache(bool enabled);
+  const workflow::Workflow& workflow() const;
+  const nlohmann::json& manifest() const;
+  int image_rows() const;
+  int image_cols() const;
+
+ private:
+  struct Impl;
+  explicit Assistant(std::unique_ptr<Impl> impl);
+  std::unique_ptr<Impl> impl_;
+};
+
+// Reads a PNG (or any OpenCV format) as a (rows, cols) uint8 tensor; 8-bit grayscale only (a
+// colour image is converted when its three channels are equal, else an error).
+at::Tensor read_grayscale_image(const std::filesystem::path& path);
+at::Tensor decode_grayscale_image(const std::string& bytes, const std::string& what);
+
+}  // namespace ragruss::bundle

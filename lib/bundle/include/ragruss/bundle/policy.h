@@ -1,0 +1,20 @@
+#pragma once
+// A bundle as closed-loop policies (the paper's ablation modes): "rag-only" (stage and API of the
+// top-1 retrieved context), "vlm-only" (k = 0), "rag@K" (RAG-RUSS with K contexts).
+#include <memory>
+#include <string>
+#include <vector>
+
+#include "ragruss/bundle/bundle.h"
+#include "ragruss/eval/policy.h"
+
+namespace ragruss::bundle {
+
+// The modes a bundle serves by default, in the paper's table order.
+std::vector<std::string> bundle_modes();
+// True for "rag-only", "vlm-only" and "rag@K" (K in 1..16).
+bool is_bundle_mode(const std::string& mode);
+// Policies over one loaded assistant (shared: the factory may be called from several threads).
+eval::PolicyFactory bundle_policy_factory(std::shared_ptr<const Assistant> assistant, std::int64_t max_new_tokens = 48);
+
+}  // namespace ragruss::bundle

@@ -1,0 +1,237 @@
+// Loading a bundle and answering one query (what `ask`, `ask --serve` and the closed loop call).
+#include <torch/torch.h>
+
+#include <chrono>
+#include <opencv2/imgcodecs.hpp>
+#include <opencv2/imgproc.hpp>
+#include <unordered_map>
+
+#include "ragruss/bundle/bundle.h"
+#include "ragruss/core/error.h"
+#include "ragruss/core/fileio.h"
+#include "ragruss/dataset/prompt.h"
+#include "ragruss/demo/h5.h"
+#include "ragruss/rag/database.h"
+#include "ragruss/rag/retriever.h"
+#include "ragruss/rag/train_retriever.h"
+#include "ragruss/vision/encoder.h"
+#include "ragruss/vlm/answers.h"
+#include "ragruss/vlm/vlm.h"
+#include "ragruss/workflow/workflow.h"
+
+namespace fs = std::filesystem;
+
+namespace ragruss::bundle {
+
+Mode parse_mode(const std::string& name) {
+  if (name == "rag") return Mode::rag;
+  if (name == "rag-only") return Mode::rag_only;
+  if (name == "vlm-only") return Mode::vlm_only;
+  RAGRUSS_FAIL("mode \"" << name << "\": expected rag, rag-only or vlm-only");
+}
+
+nlohmann::json Answer::to_json(const workflow::Workflow& wf) const {
+  nlohmann::json j{{"stage", stage > 0 ? wf.stage(stage).name : ""},
+                   {"stage_number", stage},
+                   {"next_api", api >= 0 ? wf.apis()[static_cast<std::size_t>(api)].name : ""},
+                   {"valid", stage > 0 && api >= 0},
+                   {"contexts", contexts},
+                   {"timing_ms", {{"encode", encode_ms}, {"retrieve", retrieve_ms}, {"prefill", prefill_ms}, {"decode", decode_ms}}},
+                   {"prompt_tokens", prompt_tokens},
+                   {"reused_tokens", reused_tokens}};
+  if (!texts.empty()) {
+    j["answers"] = texts;
+    j["explanation"] = texts.size() > 1 ? vlm::normalize_answer(texts[1]) : "";
+  } else if (stage > 0) {
+    j["explanation"] = wf.stage(stage).explanation;
+  }
+  return j;
+}
+
+struct Assistant::Impl {
+  fs::path dir;
+  nlohmann::json manifest;
+  std::unique_ptr<workflow::Workflow> wf;
+  AskSpec ask;
+  std::unique_ptr<vision::VisionEncoder> encoder;
+  rag::ResMlp retriever{nullptr};
+  rag::ContextDatabase db;
+  at::Tensor stage_table;  // (S + 1, E) float32
+  at::Tensor context_patches;  // (F, P, D) float32
+  std::unordered_map<std::int64_t, std::int64_t> patch_row;
+  vlm::VlmModel model;
+  std::string task;
+  int rows = 224, cols = 224;
+  bool use_prefix_cache = true;
+  vlm::PrefixCache prefix;
+};
+
+Assistant::Assistant(std::unique_ptr<Impl> impl) : impl_(std::move(impl)) {}
+Assistant::Assistant(Assistant&&) noexcept = default;
+Assistant::~Assistant() = default;
+const workflow::Workflow& Assistant::workflow() const { return *impl_->wf; }
+void Assistant::set_prefix_cache(bool enabled) { impl_->use_prefix_cache = enabled; }
+const nlohmann::json& Assistant::manifest() const { return impl_->manifest; }
+int Assistant::image_rows() const { return impl_->rows; }
+int Assistant::image_cols() const { return impl_->cols; }
+
+Assistant Assistant::load(const fs::path& dir, const llm::LlamaLoadOptions& options) {
+  auto impl = std::make_unique<Impl>();
+  impl->manifest = verify_bundle(dir);  // before anything in it is used
+  with_context("loading bundle " + dir.string(), [&] {
+    impl->dir = dir;
+    impl->wf = std::make_unique<workflow::Workflow>(workflow::Workflow::load(dir / "workflow.yaml"));
+    config::read(config::load_file(dir / "ask.yaml"), impl->ask);
+    impl->encoder = std::make_unique<vision::VisionEncoder>(vision::VisionEncoder::load(dir / "encoder", impl->ask.encoder));
+    impl->rows = impl->cols = static_cast<int>(impl->encoder->config().image_size);
+    impl->retriever = rag::load_retriever(dir / "retriever");
+    impl->db = rag::ContextDatabase::load(dir / "database");
+    std::vector<float> table;
+    for (int s = 0; s <= impl->wf->stage_count(); ++s) {
+      const auto e = impl->wf->embedding(s);
+      table.insert(table.end(), e.begin(), e.end());
+    }
+    impl->stage_table = torch::tensor(table).view({impl->wf->stage_count() + 1, impl->wf->embedding_dim()});
+    auto f = demo::h5::File::open(dir / "database" / "context_patches.h5");
+    f.require_format("ragruss.context_patches", 1);
+    std::vector<std::uint64_t> shape;
+    const auto ids = f.read<std::int64_t>("frame_id", &shape);
+    auto pd = f.open_dataset("patches");
+    const auto& ps = pd.shape();
+    RAGRUSS_CHECK(ps.size() == 3 && ps[0] == ids.size(), "database/context_patches.h5: patches: expected (F, P, D)");
+    impl->context_patches = torch::empty({static_cast<std::int64_t>(ps[0]), static_cast<std::int64_t>(ps[1]),
+                                          static_cast<std::int64_t>(ps[2])});
+    if (ps[0]) pd.read_rows(0, ps[0], impl->context_patches.data_ptr<float>());
+    for (std::size_t i = 0; i < ids.size(); ++i) impl->patch_row[ids[i]] = static_cast<std::int64_t>(i);
+    impl->model = vlm::load_vlm(dir / "vlm", options);
+    RAGRUSS_CHECK(impl->model.spec.projector.input_dim == impl->encoder->config().hidden_size,
+                  "vlm/vlm.yaml: the projector takes width " << impl->model.spec.projector.input_dim << ", the encoder gives "
+                                                             << impl->encoder->config().hidden_size);
+    impl->task = dataset::task_description(*impl->wf, impl->model.spec.prompt);
+  });
+  return Assistant(std::move(impl));
+}
+
+namespace {
+
+double ms_since(std::chrono::steady_clock::time_point t) {
+  return std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t).count();
+}
+
+std::string replace_all(std::string text, const std::string& from, const std::string& to) {
+  for (std::size_t pos = text.find(from); pos != std::string::npos; pos = text.find(from, pos + to.size()))
+    text.replace(pos, from.size(), to);
+  return text;
+}
+
+}  // namespace
+
+Answer Assistant::ask(const at::Tensor& current, const at::Tensor& previous, int previous_stage, int k, Mode mode,
+                      std::int64_t max_new_tokens) const {
+  Impl& im = *impl_;  // read-only here; the modules hold no per-call state
+  const auto& wf = *im.wf;
+  for (const auto* img : {&current, &previous})
+    RAGRUSS_CHECK(img->defined() && img->dim() == 2 && img->scalar_type() == at::kByte && img->size(0) == im.rows &&
+                      img->size(1) == im.cols,
+                  "image: expected a " << im.rows << " x " << im.cols << " 8-bit grayscale frame, got "
+                                       << (img->defined() ? img->sizes() : at::IntArrayRef{}) << " "
+                                       << (img->defined() ? std::string(c10::toString(img->scalar_type())) : std::string()));
+  RAGRUSS_CHECK(previous_stage >= 0 && previous_stage <= wf.stage_count(),
+                "previous stage " << previous_stage << " is not a stage of the workflow (" << wf.stage_list() << ")");
+  if (mode == Mode::vlm_only) k = 0;
+  if (mode == Mode::rag_only) k = std::max(k, 1);
+  RAGRUSS_CHECK(k >= 0 && k <= std::min<std::int64_t>(16, im.db.size()), "k = " << k << " is out of range [0, 16]");
+  c10::InferenceMode guard;
+  Answer a;
+  auto t = std::chrono::steady_clock::now();
+  const auto enc = im.encoder->encode_images({previous, current}, im.ask.encoder.layer);  // rows: I_{t-D}, I_t
+  a.encode_ms = ms_since(t);
+  std::vector<nlohmann::ordered_json> contexts;
+  if (k > 0) {
+    t = std::chrono::steady_clock::now();
+    const at::Tensor input = rag::retriever_input(enc.cls.narrow(0, 1, 1), enc.cls.narrow(0, 0, 1),
+                                                  torch::tensor({static_cast<std::int64_t>(previous_stage)}), im.stage_table);
+    const at::Tensor q = im.retriever->forward(input);
+    const auto top = im.db.search(q, k);
+    for (int j = 0; j < k; ++j) {
+      const auto& item = im.db.item(top.indices[0][j].item<std::int64_t>());
+      nlohmann::ordered_json c = nlohmann::ordered_json::parse(item.qa.dump());
+      const double score = top.scores[0][j].item<float>();
+      c["similarity"] = score;
+      a.contexts.push_back({{"id", item.id}, {"subject", item.subject}, {"stage", c["stage"]}, {"similarity", score}});
+      contexts.push_back(std::move(c));
+    }
+    a.retrieve_ms = ms_since(t);
+  }
+  if (mode == Mode::rag_only) {
+    a.stage = wf.find_stage(contexts[0]["stage"].get<std::string>());
+    a.api = wf.api_index(contexts[0]["next_api"].get<std::string>());
+    return a;
+  }
+  // The query as a dataset-C sample (previous frame first), its questions as the model was tuned.
+  const std::string prev_name = previous_stage > 0 ? wf.stage(previous_stage).name : im.ask.no_previous_stage;
+  const std::string& ph = im.model.spec.prompt.image_placeholder;
+  nlohmann::ordered_json sample;
+  sample["id"] = "ask";
+  sample["image"] = nlohmann::ordered_json::array({"previous", "current"});
+  sample["frames"] = nlohmann::ordered_json::array({-1, -2});
+  sample["conversations"] = nlohmann::ordered_json::array(
+      {{{"from", "human"}, {"value", ph + "\n" + ph + "\n" + replace_all(im.ask.stage_question, "{previous_stage}", prev_name)}},
+       {{"from", "gpt"}, {"value", ""}},
+       {{"from", "human"}, {"value", replace_all(im.ask.explanation_question, "{previous_stage}", prev_name)}},
+       {{"from", "gpt"}, {"value", ""}},
+       {{"from", "human"}, {"value", replace_all(im.ask.api_question, "{previous_stage}", prev_name)}},
+       {{"from", "gpt"}, {"value", ""}}});
+  sample["contexts"] = nlohmann::ordered_json(contexts);
+  const auto prompt = dataset::build_prompt(sample, k, im.task, im.model.spec.prompt);
+  std::vector<at::Tensor> patches;
+  for (auto id : prompt.frames) {
+    if (id == -1 || id == -2) {
+      patches.push_back(enc.patches[id == -1 ? 0 : 1]);
+      continue;
+    }
+    const auto it = im.patch_row.find(id);
+    RAGRUSS_CHECK(it != im.patch_row.end(), "database/context_patches.h5: no patch tokens for context frame " << id);
+    patches.push_back(im.context_patches[it->second]);
+  }
+  auto gen = vlm::generate_turns(im.model, prompt.conversations, torch::stack(patches),
+                                 max_new_tokens, im.use_prefix_cache ? &im.prefix : nullptr);
+  a.prompt_tokens = gen.prompt_tokens;
+  a.reused_tokens = gen.reused_tokens;
+  a.prefill_ms = gen.prefill_ms;
+  a.decode_ms = gen.decode_ms;
+  a.texts = gen.texts;
+  a.stage = vlm::parse_stage(gen.texts.at(0), wf);
+  a.api = gen.texts.size() > 2 ? vlm::parse_api(gen.texts[2], wf) : -1;
+  return a;
+}
+
+at::Tensor decode_grayscale_image(const std::string& bytes, const std::string& what) {
+  const std::vector<std::uint8_t> buf(bytes.begin(), bytes.end());
+  cv::Mat m;
+  try {
+    m = cv::imdecode(buf, cv::IMREAD_UNCHANGED);
+  } catch (const cv::Exception&) {
+    m = cv::Mat();
+  }
+  RAGRUSS_CHECK(!m.empty(), what << ": not a readable image (PNG expected)");
+  RAGRUSS_CHECK(m.depth() == CV_8U, what << ": expected 8-bit pixels, got depth " << m.depth() << " (16-bit or float images are not B-mode frames)");
+  if (m.channels() == 3 || m.channels() == 4) {
+    std::vector<cv::Mat> ch;
+    cv::split(m, ch);
+    RAGRUSS_CHECK(cv::countNonZero(ch[0] != ch[1]) == 0 && cv::countNonZero(ch[1] != ch[2]) == 0,
+                  what << ": a colour image; expected a grayscale B-mode frame");
+    m = ch[0];
+  }
+  RAGRUSS_CHECK(m.channels() == 1, what << ": expected one channel, got " << m.channels());
+  at::Tensor t = torch::empty({m.rows, m.cols}, torch::kUInt8);
+  for (int r = 0; r < m.rows; ++r) std::memcpy(t.data_ptr<std::uint8_t>() + static_cast<std::size_t>(r) * m.cols, m.ptr(r), m.cols);
+  return t;
+}
+
+at::Tensor read_grayscale_image(const fs::path& path) {
+  RAGRUSS_CHECK(fs::exists(path), path.string() << ": no such file");
+  return decode_grayscale_image(read_text_file(path), path.string());
+}
+
+}  // namespace ragruss::bundle

@@ -1,0 +1,188 @@
+// The VLM half of the pipeline through the CLI on freshly generated miniature data: fast phantoms ->
+// demos -> dataset -> features (a narrow random encoder) -> train-retriever -> icl -> pretrain-lm ->
+// pretrain-projector -> finetune -> eval-answers. Slow (a few minutes).
+#include <gtest/gtest.h>
+
+#include <algorithm>
+#include <cstdlib>
+#include <fstream>
+#include <nlohmann/json.hpp>
+#include <set>
+#include <sstream>
+
+#include "ragruss/core/fileio.h"
+#include "support/test_support.h"
+
+namespace fs = std::filesystem;
+
+namespace ragruss {
+namespace {
+
+void must(const std::string& args) {
+  const auto r = test::run_ragruss(args + " --quiet");
+  ASSERT_EQ(r.exit_code, 0) << "ragruss " << args << "\n" << r.output;
+}
+
+nlohmann::json manifest(const fs::path& dir) { return nlohmann::json::parse(read_text_file(dir / "manifest.json")); }
+
+std::vector<nlohmann::json> lines(const fs::path& file) {
+  std::ifstream in(file);
+  std::vector<nlohmann::json> out;
+  for (std::string line; std::getline(in, line);)
+    if (!line.empty()) out.push_back(nlohmann::json::parse(line));
+  return out;
+}
+
+TEST(VlmEndToEnd, MiniatureChainTrainsAndAnswers) {
+  test::TempDir tmp;
+  const std::string d = tmp.path().string();
+  must("phantom --preset fast --subjects 4 --seed 3 --out " + d + "/ph");
+  must("demos --subjects " + d + "/ph --out " + d + "/demos");
+  must("dataset --demos " + d + "/demos --recipe datasets/carotid.yaml --out " + d +
+       "/ds --set split.train_count=3 --set split.test_count=1");
+  test::write_text(tmp / "arch.yaml",
+                   "hidden_size: 32\nintermediate_size: 64\nnum_hidden_layers: 2\nnum_attention_heads: 2\n"
+                   "image_size: 224\npatch_size: 32\nnum_channels: 3\nhidden_act: quick_gelu\nlayer_norm_eps: 1.0e-5\n");
+  must("pretrain-encoder --dataset " + d + "/ds --out " + d + "/enc --set architecture=" + d +
+       "/arch.yaml --set epochs=1 --set max_frames=128 --set probe_frames=64 --set probe_steps=10 --set batch_size=32");
+  must("features --dataset " + d + "/ds --encoder " + d + "/enc --out " + d + "/feat/feat.h5 --set encoder.shift_grid=1");
+  must("train-retriever --dataset " + d + "/ds --features " + d +
+       "/feat/feat.h5 --config configs/train/retriever_tiny.yaml --set epochs=1 --set model.input_dim=80 --out " + d + "/ret");
+  must("icl --dataset " + d + "/ds --retriever " + d + "/ret --features " + d + "/feat/feat.h5 --out " + d + "/icl");
+  // Contexts never come from the query's subject; the test split keeps k = 2, training samples a mix.
+  std::set<int> ks;
+  for (const char* split : {"c_train.jsonl", "c_test.jsonl"})
+    for (const auto& s : lines(fs::path(d) / "icl" / split)) {
+      ASSERT_EQ(s["contexts"].size(), 2u);
+      for (const auto& c : s["contexts"]) {
+        EXPECT_NE(c["subject"], s["subject"]);
+        EXPECT_TRUE(c.contains("similarity"));
+      }
+      if (std::string(split) == "c_train.jsonl") ks.insert(s["k"].get<int>());
+      else EXPECT_EQ(s["k"].get<int>(), 2);
+    }
+  EXPECT_EQ(ks, (std::set<int>{0, 1, 2}));
+
+  // A narrow LLaMA keeps the test quick (the shipped configs/models/llm_tiny.yaml runs in make demo).
+  test::write_text(tmp / "llm.yaml",
+                   "vocab_size: 1000\nhidden_size: 64\nintermediate_size: 128\nnum_hidden_layers: 2\n"
+                   "num_attention_heads: 2\nmax_position_embeddings: 1024\n");
+  must("pretrain-lm --dataset " + d + "/ds --config configs/train/lm_tiny.yaml --set tokenizer.vocab_size=500"
+       " --set model=" + d + "/llm.yaml --set max_sequences=600 --set train.epochs=3 --set train.lr=3e-3 --out " + d + "/lm");
+  const auto lm = manifest(d + "/lm")["info"];
+  EXPECT_LT(lm["last_validation_loss"].get<double>(), lm["first_validation_loss"].get<double>());
+  must("generate --model " + d + "/lm --ids 1 --max-new-tokens 4");
+  must("pretrain-projector --dataset " + d + "/ds --features " + d + "/feat/feat.h5 --llm " + d + "/lm"
+       " --config configs/train/projector_tiny.yaml --set train.max_samples=300 --set train.lr=3e-3 --out " + d + "/proj");
+  const auto proj = manifest(d + "/proj")["info"];
+  EXPECT_LT(proj["last_validation_loss"].get<double>(), proj["first_validation_loss"].get<double>());
+  must("finetune --dataset " + d + "/icl --features " + d + "/feat/feat.h5 --init " + d + "/proj"
+       " --config configs/train/finetune_tiny.yaml --set train.max_samples=600 --set train.epochs=2 --set train.lr=3e-3"
+       " --out " + d + "/ft");
+  const auto ft = manifest(d + "/ft")["info"];
+  EXPECT_LT(ft["last_validation_loss"].get<double>(), ft["first_validation_loss"].get<double>());
+  EXPECT_TRUE(fs::exists(fs::path(d) / "ft" / "adapter" / "adapter_config.json"));
+  must("eval-answers --model " + d + "/ft --dataset " + d + "/icl --features " + d + "/feat/feat.h5 --k 0,2"
+       " --set max_samples=10 --set max_new_tokens=24 --out " + d + "/answers");
+  const auto answers = nlohmann::json::parse(read_text_file(fs::path(d) / "answers" / "answers.json"));
+  for (const char* k : {"0", "2"}) {
+    // Trained on the dataset's own strings: the answers parse as workflow stages and APIs.
+    EXPECT_LT(answers["k"][k]["overall"]["invalid"].get<double>(), 0.5) << "k = " << k;
+  }
+  EXPECT_EQ(lines(fs::path(d) / "answers" / "generations.jsonl").size(), 20u);
+
+  // The bundle: export, verify, ask, serve, and the closed loop with the paper's modes.
+  must("export --encoder " + d + "/enc --features " + d + "/feat/feat.h5 --retriever " + d + "/ret --model " + d +
+       "/ft --dataset " + d + "/icl --out " + d + "/bundle");
+  const auto bm = nlohmann::json::parse(read_text_file(fs::path(d) / "bundle" / "bundle.json"));
+  EXPECT_EQ(bm["format"], "ragruss.bundle");
+  EXPECT_TRUE(bm["files"].contains("llm/model.safetensors"));
+  EXPECT_TRUE(bm["files"].contains("vlm/mm_projector.bin"));
+  EXPECT_FALSE(fs::exists(fs::path(d) / "bundle.partial"));
+  must("slice --subject " + d + "/ph/vol_000 --z 40 --out " + d + "/cur.png");
+  must("slice --subject " + d + "/ph/vol_000 --z 36 --out " + d + "/prev.png");
+  const auto ask = test::run_ragruss("ask --bundle " + d + "/bundle --image " + d + "/cur.png --image " + d +
+                                     "/prev.png --previous-stage \"Examine CCA proximal\" --json --quiet");
+  ASSERT_EQ(ask.exit_code, 0) << ask.output;
+  const auto answer = nlohmann::json::parse(ask.output.substr(ask.output.find('{')));
+  EXPECT_EQ(answer["contexts"].size(), 2u);
+  EXPECT_EQ(answer["answers"].size(), 3u);
+  // The same query twice gives the same answer (deterministic greedy decoding).
+  const auto again = test::run_ragruss("ask --bundle " + d + "/bundle --image " + d + "/cur.png --image " + d +
+                                       "/prev.png --previous-stage \"Examine CCA proximal\" --json --quiet");
+  EXPECT_EQ(nlohmann::json::parse(again.output.substr(again.output.find('{')))["answers"], answer["answers"]);
+  // --serve: one JSON line per request; malformed requests get an error line and the server goes on.
+  test::write_text(tmp / "requests.jsonl",
+                   "{\"id\": 1, \"current\": \"" + d + "/cur.png\", \"previous\": {\"path\": \"" + d + "/prev.png\"}}\n"
+                   "{not json\n"
+                   "{\"id\": 3, \"current\": \"" + d + "/missing.png\", \"previous\": \"" + d + "/prev.png\"}\n"
+                   "{\"id\": 4, \"current\": \"" + d + "/cur.png\", \"previous\": \"" + d + "/prev.png\", \"previous_stage\": \"Nope\"}\n"
+                   "{\"id\": 5, \"current\": \"" + d + "/cur.png\", \"previous\": \"" + d + "/prev.png\", \"mode\": \"rag-only\"}\n");
+  const auto served = test::run_shell(std::string(std::getenv("RAGRUSS_BINARY")) + " ask --serve --bundle " + d + "/bundle --quiet < " +
+                                      (tmp / "requests.jsonl").string() + " 2>/dev/null");
+  ASSERT_EQ(served.exit_code, 0) << served.output;
+  std::vector<nlohmann::json> replies;
+  std::istringstream rs(served.output);
+  for (std::string line; std::getline(rs, line);)
+    if (!line.empty() && line[0] == '{') replies.push_back(nlohmann::json::parse(line));
+  ASSERT_EQ(replies.size(), 5u) << served.output;
+  EXPECT_TRUE(replies[0]["ok"].get<bool>());
+  EXPECT_FALSE(replies[1]["ok"].get<bool>());
+  EXPECT_FALSE(replies[2]["ok"].get<bool>());
+  EXPECT_NE(replies[2]["error"].get<std::string>().find("missing.png"), std::string::npos);
+  EXPECT_FALSE(replies[3]["ok"].get<bool>());
+  EXPECT_NE(replies[3]["error"].get<std::string>().find("not a stage"), std::string::npos);
+  EXPECT_TRUE(replies[4]["ok"].get<bool>());
+  EXPECT_TRUE(replies[4]["valid"].get<bool>());  // the top-1 context's stage and API are workflow names
+  // --serve keeps its memory flat: 1,000 requests (every 20th through the language model) peak no
+  // higher than 100 do, beyond allocator slack.
+  auto soak = [&](int n) {
+    std::string req;
+    for (int i = 0; i < n; ++i)
+      req += "{\"id\": " + std::to_string(i) + ", \"current\": \"" + d + "/cur.png\", \"previous\": \"" + d +
+             "/prev.png\", \"mode\": \"" + (i % 20 == 0 ? "rag" : "rag-only") + "\", \"k\": 2}\n" +
+             (i % 50 == 7 ? "{\"current\": 5}\n" : "");
+    test::write_text(tmp / "soak.jsonl", req);
+    const auto r = test::run_shell("/usr/bin/time -f 'maxrss_kb=%M' " + std::string(std::getenv("RAGRUSS_BINARY")) +
+                                   " ask --serve --bundle " + d + "/bundle --max-new-tokens 8 --quiet < " +
+                                   (tmp / "soak.jsonl").string() + " > " + (tmp / "soak.out").string());
+    EXPECT_EQ(r.exit_code, 0) << r.output;
+    const auto pos = r.output.find("maxrss_kb=");
+    EXPECT_NE(pos, std::string::npos) << r.output;
+    const std::string out = read_text_file(tmp / "soak.out");
+    EXPECT_EQ(std::count(out.begin(), out.end(), '\n'), n + (n + 42) / 50);
+    return pos == std::string::npos ? 0L : std::stol(r.output.substr(pos + 10));
+  };
+  const long rss_100 = soak(100), rss_1000 = soak(1000);
+  EXPECT_LT(rss_1000, rss_100 + rss_100 / 20 + 4096) << "100 requests: " << rss_100 << " kB, 1000: " << rss_1000 << " kB";
+
+  must("evaluate --bundle " + d + "/bundle --subjects " + d + "/ph --subject-ids vol_000 --modes rag-only,vlm-only,rag@2"
+       " --set loop.max_steps=8 --max-new-tokens 24 --out " + d + "/closed");
+  const auto cl = nlohmann::json::parse(read_text_file(fs::path(d) / "closed" / "closed_loop.json"));
+  for (const char* m : {"rag-only", "vlm-only", "rag@2"}) EXPECT_TRUE(cl["modes"].contains(m)) << m;
+  // A bundle with one byte changed, a file removed or a file added is refused before use.
+  fs::copy(fs::path(d) / "bundle", fs::path(d) / "b2", fs::copy_options::recursive);
+  test::write_text(fs::path(d) / "b2" / "workflow.yaml", read_text_file(fs::path(d) / "bundle" / "workflow.yaml") + " ");
+  auto bad = test::run_ragruss("ask --bundle " + d + "/b2 --image " + d + "/cur.png --image " + d + "/prev.png --quiet");
+  EXPECT_NE(bad.exit_code, 0);
+  EXPECT_NE(bad.output.find("workflow.yaml"), std::string::npos) << bad.output;
+  fs::copy_file(fs::path(d) / "bundle" / "workflow.yaml", fs::path(d) / "b2" / "workflow.yaml", fs::copy_options::overwrite_existing);
+  test::write_text(fs::path(d) / "b2" / "extra.txt", "x");
+  bad = test::run_ragruss("ask --bundle " + d + "/b2 --image " + d + "/cur.png --image " + d + "/prev.png --quiet");
+  EXPECT_NE(bad.output.find("extra.txt: not listed"), std::string::npos) << bad.output;
+  fs::remove(fs::path(d) / "b2" / "extra.txt");
+  fs::remove(fs::path(d) / "b2" / "retriever" / "retriever.yaml");
+  bad = test::run_ragruss("ask --bundle " + d + "/b2 --image " + d + "/cur.png --image " + d + "/prev.png --quiet");
+  EXPECT_NE(bad.output.find("retriever/retriever.yaml: missing"), std::string::npos) << bad.output;
+
+  // Bad input: a missing retriever folder, k above the stored contexts.
+  EXPECT_NE(test::run_ragruss("icl --dataset " + d + "/ds --retriever " + d + "/nothing --features " + d +
+                              "/feat/feat.h5 --out " + d + "/icl2 --quiet").exit_code, 0);
+  const auto bad_k = test::run_ragruss("eval-answers --model " + d + "/ft --dataset " + d + "/icl --features " + d +
+                                       "/feat/feat.h5 --k 5 --out " + d + "/answers5 --quiet");
+  EXPECT_NE(bad_k.exit_code, 0);
+  EXPECT_NE(bad_k.output.find("5 contexts asked for"), std::string::npos) << bad_k.output;
+}
+
+}  // namespace
+}  // namespace ragruss
