@@ -44,8 +44,10 @@ function(ragruss_add_test name)
     set(T_TIMEOUT 300)
   endif()
   add_test(NAME ${name} COMMAND ${name})
+  # ctest -j runs libtorch tests side by side: OpenMP threads that spin while waiting slow two such
+  # processes on 2 cores down ~15x (measured on the tiny LLaMA's training step), passive ones do not.
   set_tests_properties(${name} PROPERTIES LABELS "${T_LABELS}" TIMEOUT ${T_TIMEOUT}
-    ENVIRONMENT "RAGRUSS_SOURCE_DIR=${PROJECT_SOURCE_DIR};RAGRUSS_BINARY=$<TARGET_FILE:ragruss>")
+    ENVIRONMENT "RAGRUSS_SOURCE_DIR=${PROJECT_SOURCE_DIR};RAGRUSS_BINARY=$<TARGET_FILE:ragruss>;OMP_WAIT_POLICY=PASSIVE")
 endfunction()
 
 # ragruss_add_benchmark(NAME SOURCES <files...> DEPS <targets...>)
