@@ -1,4 +1,5 @@
-// The runner over a fake ragruss (a shell script): planning, caching, resuming, moving aside, --dry-run.
+// The runner over a fake ragruss (a shell script): planning, caching, resuming, moving aside, --dry-run,
+// manifest values, the report.
 #include "ragruss/experiment/runner.h"
 
 #include <gtest/gtest.h>
@@ -12,6 +13,7 @@
 
 #include "ragruss/core/error.h"
 #include "ragruss/core/fileio.h"
+#include "ragruss/experiment/report.h"
 #include "support/test_support.h"
 
 namespace fs = std::filesystem;
@@ -344,4 +346,122 @@ TEST_F(RunnerTest, OneRunPerExperimentFolderAtATime) {
   first.join();
   EXPECT_EQ(first_error, "");
   EXPECT_TRUE(fs::exists(runs / "t" / "d" / "manifest.json"));
+}
+
+TEST_F(RunnerTest, ManifestValuesAndAnotherCompletionFile) {
+  // e passes a value of a's manifest.json; f writes its manifest one folder down and names it.
+  test::write_text(exp_file,
+                   "format: ragruss.experiment\nformat_version: 1\nname: t\nsteps:\n"
+                   "  a:\n    command: make\n    args: {value: seven}\n"
+                   "  e:\n    command: make\n    args: {value: '${a:args}'}\n"
+                   "  f:\n    command: make\n    out: sub\n    manifest: sub/manifest.json\n"
+                   "  g:\n    command: make\n    args: {input: '${f}/sub'}\n");
+  run();
+  EXPECT_EQ(called(), (V{"a", "e", "sub", "g"}));
+  EXPECT_NE(read_text_file(runs / "t" / "e" / "out.txt").find("--value make --value seven --out"), std::string::npos)
+      << read_text_file(runs / "t" / "e" / "out.txt");
+  EXPECT_TRUE(fs::exists(runs / "t" / "f" / "sub" / "manifest.json"));
+  EXPECT_EQ(run().ran, 0);  // f is done by its own manifest file
+  // A key path the manifest lacks: the step stops naming it.
+  test::write_text(exp_file,
+                   "format: ragruss.experiment\nformat_version: 1\nname: t\nsteps:\n"
+                   "  a:\n    command: make\n    args: {value: seven}\n"
+                   "  e:\n    command: make\n    args: {value: '${a:info.nope}'}\n");
+  try {
+    run();
+    FAIL() << "no error";
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("${a:info.nope}: "), std::string::npos) << e.what();
+    EXPECT_NE(std::string(e.what()).find("has no info"), std::string::npos) << e.what();
+  }
+  // Bad syntax and a completion file outside the folder are errors of the file.
+  test::write_text(exp_file,
+                   "format: ragruss.experiment\nformat_version: 1\nname: t\nsteps:\n"
+                   "  a:\n    command: make\n  e:\n    command: make\n    args: {value: '${a:x..y}'}\n");
+  EXPECT_THROW(run(), Error);
+  test::write_text(exp_file,
+                   "format: ragruss.experiment\nformat_version: 1\nname: t\nsteps:\n"
+                   "  a:\n    command: make\n    manifest: ../m.json\n");
+  try {
+    run();
+    FAIL() << "no error";
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("steps.a.manifest: expected a file inside the step's folder"),
+              std::string::npos)
+        << e.what();
+  }
+}
+
+TEST_F(RunnerTest, EveryRunWritesItsReport) {
+  run({"steps.b.set.epochs=3"});
+  const fs::path report = runs / "t" / "report.md";
+  ASSERT_TRUE(fs::exists(report));
+  EXPECT_NE(log.str().find("report: " + report.string()), std::string::npos) << log.str();
+  const std::string text = read_text_file(report);
+  EXPECT_NE(text.find("# Experiment t"), std::string::npos) << text;
+  EXPECT_NE(text.find("| b | make | run | input a runs first |"), std::string::npos) << text;
+  EXPECT_NE(text.find("| data | (path) | path |"), std::string::npos) << text;
+  EXPECT_NE(text.find("ragruss run " + exp_file.string() + " --set steps.b.set.epochs=3 --runs-dir " + runs.string()),
+            std::string::npos)
+      << text;
+  EXPECT_NE(text.find("ragruss make --input " + (runs / "t" / "a").string() + "/out.txt"), std::string::npos) << text;
+  run({"steps.b.set.epochs=3"});
+  EXPECT_NE(read_text_file(report).find("| b | make | skip | done, same key"), std::string::npos);
+}
+
+TEST(Report, TablesDatasetCountsTimesAndFigures) {
+  test::TempDir dir;
+  const fs::path d = dir / "runs" / "x";
+  test::write_text(d / "data" / "manifest.json",
+                   R"({"info": {"subjects": {"train": ["vol_000", "vol_001"], "test": ["vol_002"]}, "frames": 30,
+                       "windows": {"train": 20, "test": 6},
+                       "stage_counts": {"a": {"train": {"Stage one": 12, "Stage two": 8}, "test": {"Stage one": 6}}}}})");
+  test::write_text(d / "data" / "run_step.json",
+                   R"({"status": "finished", "seconds": 2.5, "finished": "2026-12-18T05:00:00Z",
+                       "argv": ["dataset", "--demos", "d d", "--out", "runs/x/data"]})");
+  test::write_text(d / "topk" / "topk.md", "# Retrieval Top@k\n\n| stage | Top@1 |\n|---|---:|\n| one | 90.0 |\n");
+  test::write_text(d / "topk" / "run_step.json", R"({"status": "running"})");
+  test::write_text(d / "loop" / "rag@1" / "vol_002" / "trajectory.png", "png");
+  test::write_text(d / "loop" / "closed_loop.md", "# Closed loop\n| mode |\n");
+  ReportRequest r;
+  r.experiment_name = "x";
+  r.experiment_file = "experiments/x.yaml";
+  r.dir = d;
+  r.reproduce = "ragruss run experiments/x.yaml";
+  r.info_text =
+      "ragruss 0.1.0 (git abc)\ntorch intra-op threads: 2\n  - CPU capability usage: AVX2\n"
+      "  - Build settings: BLAS_INFO=open, CXX_FLAGS=-O2, LAPACK_INFO=open, TORCH_VERSION=1.13.0, USE_CUDA=OFF\n";
+  r.threads = "1";
+  for (const char* s : {"data", "topk", "loop"}) {
+    StepOutcome o;
+    o.name = s;
+    o.folder = d / s;
+    o.action = StepAction::kSkip;
+    o.reason = "done, same key";
+    r.steps.push_back(o);
+    r.commands.push_back(s);
+  }
+  const std::string text = render_report(r);
+  EXPECT_NE(text.find("| data | data | skip | done, same key | 2.5 | 2026-12-18T05:00:00Z |"), std::string::npos)
+      << text;
+  EXPECT_NE(text.find("| topk | topk | skip | done, same key |  | running |"), std::string::npos) << text;
+  EXPECT_NE(text.find("- train subjects (2): vol_000, vol_001"), std::string::npos) << text;
+  EXPECT_NE(text.find("| stage | A train | A test |"), std::string::npos) << text;
+  EXPECT_NE(text.find("| Stage two | 8 | 0 |"), std::string::npos) << text;
+  EXPECT_NE(text.find("| **total** | **20** | **6** |"), std::string::npos) << text;
+  EXPECT_NE(text.find("### topk: topk.md"), std::string::npos) << text;
+  EXPECT_NE(text.find("### Retrieval Top@k"), std::string::npos) << text;  // its heading, two levels down
+  EXPECT_NE(text.find("| one | 90.0 |"), std::string::npos) << text;
+  EXPECT_NE(text.find("### loop: closed_loop.md"), std::string::npos) << text;
+  EXPECT_NE(text.find("[rag@1/vol_002/trajectory.png](loop/rag@1/vol_002/trajectory.png)"), std::string::npos) << text;
+  EXPECT_NE(text.find("- ragruss 0.1.0 (git abc)"), std::string::npos) << text;
+  EXPECT_NE(text.find("torch build: TORCH_VERSION=1.13.0, BLAS_INFO=open, LAPACK_INFO=open, USE_CUDA=OFF"),
+            std::string::npos)
+      << text;
+  EXPECT_EQ(text.find("CXX_FLAGS"), std::string::npos) << text;
+  EXPECT_NE(text.find("- threads per step: 1"), std::string::npos) << text;
+  EXPECT_NE(text.find("ragruss dataset --demos 'd d' --out runs/x/data"), std::string::npos) << text;
+  EXPECT_NE(text.find("ragruss run experiments/x.yaml"), std::string::npos) << text;
+  EXPECT_EQ(write_report(r), d / "report.md");
+  EXPECT_EQ(read_text_file(d / "report.md").substr(0, 14), "# Experiment x");
 }

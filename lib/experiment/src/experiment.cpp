@@ -41,6 +41,12 @@ std::vector<RefMatch> find_refs(const std::string& text, const std::function<voi
   return out;
 }
 
+// A manifest key path: names joined by '.'.
+const std::regex& field_re() {
+  static const std::regex re("[A-Za-z0-9_]+(\\.[A-Za-z0-9_]+)*");
+  return re;
+}
+
 class Parser {
  public:
   Parser(Document doc, const CommandTable& commands) : doc_(std::move(doc)), commands_(commands) {}
@@ -165,11 +171,12 @@ class Parser {
         out += it->second;
         continue;
       }
-      if (!std::regex_match(r.inner, name_re()))
-        fail_at(path, "${" + r.inner + "}: expected ${step} or ${params.name}");
-      if (std::find(step.inputs.begin(), step.inputs.end(), r.inner) == step.inputs.end())
-        step.inputs.push_back(r.inner);
-      ref_paths_[step.name].emplace_back(r.inner, path);
+      const Reference ref = split_reference(r.inner);
+      if (!std::regex_match(ref.step, name_re()) || (ref.has_field && !std::regex_match(ref.field, field_re())))
+        fail_at(path, "${" + r.inner + "}: expected ${step}, ${step:key.path} or ${params.name}");
+      if (std::find(step.inputs.begin(), step.inputs.end(), ref.step) == step.inputs.end())
+        step.inputs.push_back(ref.step);
+      ref_paths_[step.name].emplace_back(ref.step, path);
       out += "${" + r.inner + "}";
     }
     out += raw.substr(pos);
@@ -231,7 +238,7 @@ class Parser {
     if (path_by_set) has_command = false;
     if (!has_command && !has_path) {
       if (!in_file(path)) fail_at(path, "no step named \"" + name + "\" in " + doc_.file);
-      check_keys(node, path, {"command", "path", "description", "config", "set", "args", "out"});
+      check_keys(node, path, {"command", "path", "description", "config", "set", "args", "out", "manifest"});
     }
     if (has_command == has_path)
       fail_at(path, has_command ? "give either command or path, not both"
@@ -244,7 +251,7 @@ class Parser {
       if (!fs::exists(step.path)) fail_at(p, "no such file or folder: " + step.path.string());
       return step;
     }
-    check_keys(node, path, {"command", "description", "config", "set", "args", "out"});
+    check_keys(node, path, {"command", "description", "config", "set", "args", "out", "manifest"});
     const std::string cp = join_path(path, "command");
     step.command = scalar(node["command"], cp);
     if (step.command == "run") fail_at(cp, "a step cannot be `run` itself");
@@ -281,6 +288,16 @@ class Parser {
       for (const auto& part : o) up = up || part == "..";
       if (o.is_absolute() || up || step.out.find("${") != std::string::npos)
         fail_at(p, "expected a name inside the step's folder (such as features.h5), got \"" + step.out + "\"");
+    }
+    if (node["manifest"].IsDefined() && !node["manifest"].IsNull()) {
+      const std::string p = join_path(path, "manifest");
+      step.manifest = scalar(node["manifest"], p);
+      const fs::path m(step.manifest);
+      bool up = false;
+      for (const auto& part : m) up = up || part == "..";
+      if (step.manifest.empty() || m.is_absolute() || up || step.manifest.find("${") != std::string::npos)
+        fail_at(p,
+                "expected a file inside the step's folder (such as bundle/bundle.json), got \"" + step.manifest + "\"");
     }
     const YAML::Node sets = node["set"];
     if (sets.IsDefined() && !sets.IsNull()) {
@@ -410,12 +427,31 @@ Experiment load_experiment(const fs::path& file, const std::vector<std::string>&
   return parser.parse();
 }
 
-std::string resolve_references(const std::string& text,
-                               const std::function<std::string(const std::string&)>& folder_of) {
+Reference split_reference(const std::string& inner) {
+  Reference r;
+  const std::size_t colon = inner.find(':');
+  r.step = inner.substr(0, colon);
+  if (colon != std::string::npos) {
+    r.has_field = true;
+    r.field = inner.substr(colon + 1);
+  }
+  return r;
+}
+
+std::string resolve_references(const std::string& text, const std::function<std::string(const std::string&)>& folder_of,
+                               const std::function<std::string(const std::string&, const std::string&)>& field_of) {
   std::string out;
   std::size_t pos = 0;
   for (const auto& r : find_refs(text, [](const std::string& m) { throw Error(m); })) {
-    out += text.substr(pos, r.begin - pos) + folder_of(r.inner);
+    const Reference ref = split_reference(r.inner);
+    std::string value;
+    if (ref.has_field) {
+      RAGRUSS_CHECK(field_of, "${" << r.inner << "}: a manifest value cannot be resolved here");
+      value = field_of(ref.step, ref.field);
+    } else {
+      value = folder_of(ref.step);
+    }
+    out += text.substr(pos, r.begin - pos) + value;
     pos = r.begin + r.length;
   }
   return out + text.substr(pos);
@@ -423,7 +459,8 @@ std::string resolve_references(const std::string& text,
 
 std::vector<std::string> references_in(const std::string& text) {
   std::vector<std::string> out;
-  for (const auto& r : find_refs(text, [](const std::string& m) { throw Error(m); })) out.push_back(r.inner);
+  for (const auto& r : find_refs(text, [](const std::string& m) { throw Error(m); }))
+    out.push_back(split_reference(r.inner).step);
   return out;
 }
 

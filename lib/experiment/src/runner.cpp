@@ -7,6 +7,7 @@
 #include <algorithm>
 #include <cerrno>
 #include <chrono>
+#include <cstdio>
 #include <cstring>
 #include <iomanip>
 #include <iostream>
@@ -20,6 +21,7 @@
 #include "ragruss/core/fileio.h"
 #include "ragruss/core/manifest.h"
 #include "ragruss/core/resources.h"
+#include "ragruss/experiment/report.h"
 
 namespace fs = std::filesystem;
 using nlohmann::json;
@@ -43,12 +45,12 @@ bool folder_empty(const fs::path& dir) {
 struct StoredStep {
   bool exists = false;  // run_step.json present
   json record;
-  bool finished = false;  // manifest.json present
+  bool finished = false;  // the step's manifest (manifest.json) present
 };
 
-StoredStep read_stored(const fs::path& folder) {
+StoredStep read_stored(const fs::path& folder, const std::string& manifest) {
   StoredStep s;
-  s.finished = fs::is_regular_file(folder / "manifest.json");
+  s.finished = fs::is_regular_file(folder / manifest);
   const fs::path file = folder / kRunStepFile;
   if (!fs::exists(file)) return s;
   s.exists = true;
@@ -142,8 +144,9 @@ class Runner {
       config::write_yaml(dir_ / "experiment.yaml", exp_.resolved);
       try {
         execute();
-      } catch (...) {
+      } catch (const std::exception& e) {
         write_summary(t0);
+        out_ << "report (as far as the run went): " << report(e.what()).string() << "\n";
         throw;
       }
       write_summary(t0);
@@ -158,6 +161,8 @@ class Runner {
       out_ << "dry run: nothing was run or written\n";
     } else {
       print_timings(summary);
+      const fs::path report_file = report("");
+      out_ << "report: " << report_file.string() << "\n";
     }
     return summary;
   }
@@ -168,6 +173,89 @@ class Runner {
   }
 
   fs::path folder(const Step& s) const { return s.is_path() ? s.path : dir_ / s.name; }
+  fs::path manifest_file(const Step& s) const { return folder(s) / s.manifest; }
+
+  // ${step:key.path}: a value of the step's manifest.json (a list joined by ",").
+  std::string manifest_field(const std::string& step, const std::string& field) const {
+    const std::string ref = "${" + step + ":" + field + "}";
+    const fs::path file = manifest_file(exp_.steps[exp_.find(step)]);
+    RAGRUSS_CHECK(fs::is_regular_file(file), ref << ": " << file.string() << " does not exist");
+    json node;
+    try {
+      node = json::parse(read_text_file(file));
+    } catch (const json::exception& e) {
+      RAGRUSS_FAIL(ref << ": " << file.string() << " is not valid JSON (" << e.what() << ")");
+    }
+    std::string walked;
+    for (std::size_t pos = 0; pos <= field.size();) {
+      const std::size_t dot = std::min(field.find('.', pos), field.size());
+      const std::string part = field.substr(pos, dot - pos);
+      walked += (walked.empty() ? "" : ".") + part;
+      RAGRUSS_CHECK(node.is_object() && node.contains(part), ref << ": " << file.string() << " has no " << walked);
+      json next = node[part];
+      node = std::move(next);
+      pos = dot + 1;
+    }
+    auto scalar = [&](const json& v) -> std::string {
+      if (v.is_string()) return v.get<std::string>();
+      RAGRUSS_CHECK(v.is_number() || v.is_boolean(),
+                    ref << ": " << file.string() << ": " << field << " is not a scalar or a list of scalars");
+      return v.dump();
+    };
+    if (!node.is_array()) return scalar(node);
+    std::string out;
+    for (const auto& v : node) out += (out.empty() ? "" : ",") + scalar(v);
+    return out;
+  }
+
+  // The `ragruss run` command line that repeats this run over every step.
+  std::string reproduce_command() const {
+    auto q = [](const std::string& s) {
+      if (!s.empty() && s.find_first_of(" \t'\"$`\\;&|<>()*?[]{}!#~") == std::string::npos) return s;
+      std::string out = "'";
+      for (char c : s) out += c == '\'' ? std::string("'\\''") : std::string(1, c);
+      return out + "'";
+    };
+    std::string cmd = "ragruss run " + q(req_.experiment_file.string());
+    for (const auto& s : req_.sets) cmd += " --set " + q(s);
+    if (req_.runs_dir != "runs") cmd += " --runs-dir " + q(req_.runs_dir.string());
+    for (const auto& f : req_.child_flags) cmd += " " + q(f);
+    return cmd;
+  }
+
+  // Output of `ragruss info` of the binary the steps ran ("" if it cannot be run).
+  std::string binary_info() const {
+    const std::string cmd = "'" + req_.binary.string() + "' info 2>/dev/null";
+    FILE* p = ::popen(cmd.c_str(), "r");
+    if (!p) return "";
+    std::string text;
+    char buf[4096];
+    for (std::size_t n; (n = std::fread(buf, 1, sizeof buf, p)) > 0;) text.append(buf, n);
+    ::pclose(p);
+    return text;
+  }
+
+  // report.md of the run as far as it went (error: why it stopped, "" when it finished).
+  fs::path report(const std::string& error) const {
+    ReportRequest r;
+    r.experiment_name = exp_.name;
+    r.experiment_file = req_.experiment_file.string();
+    r.dir = dir_;
+    r.steps = outcomes_;
+    for (const auto& s : exp_.steps) r.commands.push_back(s.command);
+    r.reproduce = reproduce_command();
+    // Only a binary that offers `info` is asked (the tests' fake binaries do not).
+    if (req_.commands.count("info")) r.info_text = binary_info();
+    for (std::size_t i = 0; i + 1 < req_.child_flags.size(); ++i)
+      if (req_.child_flags[i] == "--threads") r.threads = req_.child_flags[i + 1];
+    r.error = error;
+    try {
+      return write_report(r);
+    } catch (const std::exception& e) {
+      out_ << "ragruss run: could not write " << (dir_ / "report.md").string() << ": " << e.what() << "\n";
+      return dir_ / "report.md";
+    }
+  }
 
   std::string where(const std::string& key_path) const { return exp_.file.string() + ": " + key_path; }
 
@@ -198,7 +286,7 @@ class Runner {
       const std::string key_path = "steps." + s.name;
       if (fs::exists(f) && !fs::is_directory(f))
         RAGRUSS_FAIL(where(key_path) << ": " << f.string() << " is a file, not a step folder; move it away");
-      StoredStep st = read_stored(f);
+      StoredStep st = read_stored(f, s.manifest);
       if (fs::exists(f) && !st.exists && !folder_empty(f))
         RAGRUSS_FAIL(
             where(key_path) << ": " << f.string()
@@ -217,10 +305,10 @@ class Runner {
         const int j = exp_.find(in);
         const Step& dep = exp_.steps[j];
         if (selected_[j] || dep.is_path()) continue;
-        RAGRUSS_CHECK(stored_[dep.name].finished,
-                      "step " << exp_.steps[i].name << " needs step " << dep.name
-                              << ", which is not selected (--from/--only) and not finished (" << folder(dep).string()
-                              << " has no manifest.json); run it first");
+        RAGRUSS_CHECK(stored_[dep.name].finished, "step "
+                                                      << exp_.steps[i].name << " needs step " << dep.name
+                                                      << ", which is not selected (--from/--only) and not finished (no "
+                                                      << manifest_file(dep).string() << "); run it first");
       }
     }
   }
@@ -228,8 +316,9 @@ class Runner {
   // The child's command line without the binary and the per-run flags (this is what the key hashes).
   std::vector<std::string> key_argv(const Step& s) const {
     auto resolve = [&](const std::string& text) {
-      return resolve_references(text,
-                                [&](const std::string& ref) { return folder(exp_.steps[exp_.find(ref)]).string(); });
+      return resolve_references(
+          text, [&](const std::string& ref) { return folder(exp_.steps[exp_.find(ref)]).string(); },
+          [&](const std::string& ref, const std::string& field) { return manifest_field(ref, field); });
     };
     std::vector<std::string> argv{s.command};
     for (const auto& a : s.args) {
@@ -290,7 +379,7 @@ class Runner {
       if (it == path_hashes_.end()) it = path_hashes_.emplace(name, content_hash(s.path)).first;
       return it->second;
     }
-    return sha256_file(folder(s) / "manifest.json");
+    return sha256_file(manifest_file(s));
   }
 
   // The key record of a step whose inputs are all finished.
@@ -404,7 +493,7 @@ class Runner {
       json rec = key_record(s);
       o.key = rec["key"];
       // Re-read: an input that ran changed this step's key since the plan.
-      const StoredStep st = read_stored(f);
+      const StoredStep st = read_stored(f, s.manifest);
       if (st.exists && st.record.value("key", "") == o.key && st.finished && !req_.force) {
         o.action = StepAction::kSkip;
         o.reason = "done, same key " + short_key(o.key);
@@ -451,14 +540,15 @@ class Runner {
                              << std::setprecision(1) << o.seconds << " s; its output is in " << log.string()
                              << "; `ragruss run` again resumes at this step");
       }
-      RAGRUSS_CHECK(fs::is_regular_file(f / "manifest.json"),
+      RAGRUSS_CHECK(fs::is_regular_file(manifest_file(s)),
                     "step " << s.name << " (ragruss " << s.command << ") exited 0 but wrote no "
-                            << (f / "manifest.json").string() << " (does its `out:` name the file it writes?)");
+                            << manifest_file(s).string()
+                            << " (does its `out:` name the file it writes? `manifest:` the one it writes last?)");
       rec.erase("pid");
       rec["status"] = "finished";
       rec["finished"] = utc_timestamp(std::chrono::system_clock::now());
       rec["seconds"] = o.seconds;
-      rec["manifest_sha256"] = sha256_file(f / "manifest.json");
+      rec["manifest_sha256"] = sha256_file(manifest_file(s));
       write_file_atomic(f / kRunStepFile, rec.dump(2) + "\n");
       out_ << "== " << s.name << ": done in " << std::fixed << std::setprecision(1) << o.seconds << " s\n";
       out_.flush();

@@ -18,10 +18,16 @@
 //       set: {encoder.batch_size: 16}             # --set key=value, in order (nested mappings flatten)
 //       args: {dataset: "${dataset}", encoder: configs/models/tiny.yaml}
 //       out: features.h5            # --out <runs>/<name>/features/features.h5 (default: the folder)
+//     export:                       # a command whose last file is not <folder>/manifest.json
+//       command: export
+//       out: bundle                 # --out <runs>/<name>/export/bundle
+//       manifest: bundle/bundle.json   # what marks the step finished (default: manifest.json)
 //
 // args: flag name (without "--"; `_` may stand for `-`) -> a scalar, a list (the flag repeated) or
 // true/false (a flag without value: given / omitted). `${step}` is that step's output folder (or
-// its path), `${step}/sub/file` a file in it; a step may only refer to earlier steps.
+// its path), `${step}/sub/file` a file in it, `${step:key.path}` a value of its manifest.json
+// (`${dataset:info.subjects.test}`: the test subjects, a list joined by ","); a step may only refer
+// to earlier steps.
 #include <yaml-cpp/yaml.h>
 
 #include <filesystem>
@@ -60,8 +66,9 @@ struct Step {
   std::filesystem::path config_file;  // config resolved to an existing file
   std::vector<StepSet> sets;
   std::vector<StepArg> args;
-  std::string out;                  // --out relative to the step folder ("" = the folder itself)
-  std::vector<std::string> inputs;  // names of the earlier steps it refers to, in first-use order
+  std::string out;                         // --out relative to the step folder ("" = the folder itself)
+  std::string manifest = "manifest.json";  // the file the command writes last (its completion), in the folder
+  std::vector<std::string> inputs;         // names of the earlier steps it refers to, in first-use order
   bool is_path() const { return command.empty(); }
 };
 
@@ -87,11 +94,20 @@ struct Experiment {
 Experiment load_experiment(const std::filesystem::path& file, const std::vector<std::string>& sets,
                            const CommandTable& commands);
 
-// Replaces each ${step} in `text` by folder_of(step) (so ${step}/sub/file becomes a path inside it).
-std::string resolve_references(const std::string& text,
-                               const std::function<std::string(const std::string&)>& folder_of);
+// A step reference's parts: ${step} or ${step:key.path}.
+struct Reference {
+  std::string step;
+  std::string field;  // "info.subjects.test" of ${dataset:info.subjects.test}
+  bool has_field = false;
+};
+Reference split_reference(const std::string& inner);  // inner: the text between ${ and }
 
-// Names of the ${...} references in `text` (without params, already substituted).
+// Replaces each ${step} in `text` by folder_of(step) (so ${step}/sub/file becomes a path inside it)
+// and each ${step:key.path} by field_of(step, key.path) (throws Error when field_of is empty).
+std::string resolve_references(const std::string& text, const std::function<std::string(const std::string&)>& folder_of,
+                               const std::function<std::string(const std::string&, const std::string&)>& field_of = {});
+
+// Names of the steps the ${...} references in `text` refer to (params already substituted).
 std::vector<std::string> references_in(const std::string& text);
 
 }  // namespace ragruss::experiment
