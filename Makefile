@@ -2,7 +2,10 @@
 BUILD ?= build
 JOBS ?= $(shell nproc)
 CMAKE_FLAGS ?=
-DEMO_OUT ?= runs/demo
+# make demo: ragruss run experiments/demo.yaml; outputs under $(DEMO_RUNS)/demo/, extra `ragruss run`
+# arguments in DEMO_ARGS (e.g. DEMO_ARGS="--threads 2 --set params.seed=5 --set name=demo_seed5").
+DEMO_RUNS ?= runs
+DEMO_ARGS ?=
 
 .PHONY: all deps configure build demo test test-fast test-slow bench clean
 
@@ -20,7 +23,7 @@ build: configure
 	cmake --build $(BUILD) -j $(JOBS)
 
 demo: build
-	bash scripts/demo.sh $(BUILD)/apps/ragruss $(DEMO_OUT)
+	$(BUILD)/apps/ragruss run experiments/demo.yaml --runs-dir $(DEMO_RUNS) $(DEMO_ARGS)
 
 test: build
 	cd $(BUILD) && ctest --output-on-failure -j $(JOBS)

@@ -1,0 +1,76 @@
+# The embedded default's reference experiment, paper protocol: the retriever and the VLM train on the
+# experiment's 28 training volunteers only (32 volunteers of phantom seed 0, 28 train / 4 test); the
+# encoder is the shipped stand-in models/encoder_tiny, pretrained on another cohort (phantom seed 1,
+# experiments/encoder_tiny.yaml) as PubMedCLIP was. The same chain as experiments/demo.yaml with the
+# fuller recipe: more projector samples, twice the fine-tuning samples over 2 epochs, every test
+# window answered, and the retriever's 4-fold cross-validation over all 32 volunteers. Beyond `make
+# demo`'s 30 minutes on 2 cores.
+#   ragruss run experiments/default.yaml                                     # runs/default/, report.md
+#   ragruss run experiments/default.yaml --set params.seed=5 --set name=default_seed5
+# (the headline on a second subject seed: never 1, the encoder's cohort, nor 2 and 3, development's
+# retriever cohorts).
+format: ragruss.experiment
+format_version: 1
+name: default
+params:
+  seed: 0                     # the experiment's volunteers (phantom seed)
+steps:
+  phantom:
+    command: phantom
+    args: {subjects: 32, preset: default, seed: "${params.seed}"}
+  demos:
+    command: demos
+    args: {subjects: "${phantom}"}
+  dataset:
+    command: dataset
+    args: {demos: "${demos}", recipe: datasets/carotid.yaml}
+    set: {split.train_count: 28, split.test_count: 4}
+  encoder:
+    path: models/encoder_tiny
+  features:
+    command: features
+    config: configs/features/default.yaml
+    args: {dataset: "${dataset}", encoder: "${encoder}"}
+    out: features.h5
+  train_retriever:
+    command: train-retriever
+    config: configs/train/retriever_tiny.yaml
+    args: {dataset: "${dataset}", features: "${features}/features.h5"}
+  eval_topk:
+    command: eval-topk
+    args: {retriever: "${train_retriever}", dataset: "${dataset}", features: "${features}/features.h5"}
+  icl:
+    command: icl
+    args: {dataset: "${dataset}", retriever: "${train_retriever}", features: "${features}/features.h5"}
+  pretrain_lm:
+    command: pretrain-lm
+    config: configs/train/lm_tiny.yaml
+    args: {dataset: "${dataset}"}
+  pretrain_projector:
+    command: pretrain-projector
+    config: configs/train/projector_tiny.yaml
+    set: {train.max_samples: 6000}
+    args: {dataset: "${dataset}", features: "${features}/features.h5", llm: "${pretrain_lm}"}
+  finetune:
+    command: finetune
+    config: configs/train/finetune_tiny.yaml
+    set: {train.max_samples: 6000, train.epochs: 2}
+    args: {dataset: "${icl}", features: "${features}/features.h5", init: "${pretrain_projector}"}
+  eval_answers:
+    command: eval-answers
+    set: {max_samples: 0}                # every test window
+    args: {model: "${finetune}", dataset: "${icl}", features: "${features}/features.h5"}
+  export:
+    command: export
+    args: {encoder: "${encoder}", features: "${features}/features.h5", retriever: "${train_retriever}",
+           model: "${finetune}", dataset: "${icl}"}
+    out: bundle                          # the bundle verifies that it holds only its own files
+    manifest: bundle/bundle.json
+  evaluate:
+    command: evaluate
+    args: {bundle: "${export}/bundle", subjects: "${phantom}", subject_ids: "${dataset:info.subjects.test}",
+           modes: "rag-only,vlm-only,rag@1,rag@2"}
+  cross_validate:                        # the retriever over 4 folds of all 32 volunteers (8 test each)
+    command: cross-validate
+    config: configs/train/retriever_tiny.yaml
+    args: {demos: "${demos}", features: "${features}/features.h5", recipe: datasets/carotid.yaml, folds: 4}
