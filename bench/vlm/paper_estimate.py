@@ -21,11 +21,13 @@ PAPER = os.path.join(HERE, "..", "..", "configs", "models", "paper.yaml")
 
 ap = argparse.ArgumentParser()
 ap.add_argument("--paper", default=PAPER)
-# Text tokens (LLaMA-2 tokenizer) of one sample's prompt + answers, outside the visual tokens.
-# Defaults: tests/vlm/paper_path_test.cpp's measurement on the synthetic dataset C / B text
-# (PaperPath.Llama2TokenizerIsRefusedByTheFixtureVocabularyButCoversTheWorkflow prints them).
-ap.add_argument("--c-text-tokens", type=int, default=250)
-ap.add_argument("--b-text-tokens", type=int, default=60)
+# Text tokens (LLaMA-2 tokenizer) of one sample's conversation (Vicuna system prompt, the task with
+# its stages and APIs, the contexts' text and answers, the questions and answers), placeholders
+# excluded. Defaults: measured by tests/vlm/paper_path_test.cpp
+# (PaperPath.Llama2TokenizerIsRefusedByTheFixtureVocabularyButCoversTheWorkflow prints them) on the
+# test fixture's dataset C (k = 2, mean of 31 samples: 374.2) and B (129 samples: 95.3).
+ap.add_argument("--c-text-tokens", type=int, default=374)
+ap.add_argument("--b-text-tokens", type=int, default=95)
 ap.add_argument("--c-contexts", type=int, default=2)
 ap.add_argument("--c-samples", type=int, default=12937, help="dataset-C training samples per epoch")
 ap.add_argument("--b-samples", type=int, default=12937, help="dataset-B training samples per epoch")
@@ -78,8 +80,9 @@ print("Paper-scale estimate (configs/models/paper.yaml; a model of FLOPs, not a 
 print(f"  LLM: {L} layers, width {d}, {total_params / 1e9:.2f} G parameters ({dense / 1e9:.2f} G in matrix products); "
       f"LoRA r {r} on {len(lora['target_modules'])} projections: {lora_params / 1e6:.0f} M; "
       f"projector {proj['input_dim']} -> {proj['output_dim']}: {proj_params / 1e6:.1f} M")
-print(f"  assumed per sample: dataset C {c_images} frames x {patches} visual + {a.c_text_tokens} text tokens; "
-      f"dataset B 1 x {patches} visual + {a.b_text_tokens} text tokens")
+print(f"  per sample: dataset C {c_images} frames x {patches} visual + {a.c_text_tokens} text tokens; "
+      f"dataset B 1 x {patches} visual + {a.b_text_tokens} text tokens (text: LLaMA-2 tokenizer on the "
+      "synthetic datasets' prompts, tests/vlm/paper_path_test.cpp, unless given)")
 print(f"  assumed samples per epoch: C {a.c_samples} (dataset A's 12,937 training windows), B {a.b_samples} "
       f"(about one per training frame); {a.epochs} epochs each (the paper's schedule)")
 print(f"  GPU: {a.gpu_label} at {a.gpu_utilisation:.0%} utilisation = {gpu / 1e12:.0f} TFLOP/s")
