@@ -419,6 +419,7 @@ TEST(Report, TablesDatasetCountsTimesAndFigures) {
   test::write_text(d / "data" / "run_step.json",
                    R"({"status": "finished", "seconds": 2.5, "finished": "2026-12-18T05:00:00Z",
                        "argv": ["dataset", "--demos", "d d", "--out", "runs/x/data"]})");
+  test::write_text(d / "demos" / "manifest.json", R"({"info": {"stage_counts": {"Stage one": 40, "Stage two": 2}}})");
   test::write_text(d / "topk" / "topk.md", "# Retrieval Top@k\n\n| stage | Top@1 |\n|---|---:|\n| one | 90.0 |\n");
   test::write_text(d / "topk" / "run_step.json", R"({"status": "running"})");
   test::write_text(d / "loop" / "rag@1" / "vol_002" / "trajectory.png", "png");
@@ -432,7 +433,7 @@ TEST(Report, TablesDatasetCountsTimesAndFigures) {
       "ragruss 0.1.0 (git abc)\ntorch intra-op threads: 2\n  - CPU capability usage: AVX2\n"
       "  - Build settings: BLAS_INFO=open, CXX_FLAGS=-O2, LAPACK_INFO=open, TORCH_VERSION=1.13.0, USE_CUDA=OFF\n";
   r.threads = "1";
-  for (const char* s : {"data", "topk", "loop"}) {
+  for (const char* s : {"demos", "data", "topk", "loop"}) {
     StepOutcome o;
     o.name = s;
     o.folder = d / s;
@@ -447,6 +448,10 @@ TEST(Report, TablesDatasetCountsTimesAndFigures) {
   EXPECT_NE(text.find("| topk | topk | skip | done, same key |  | running |"), std::string::npos) << text;
   EXPECT_NE(text.find("- train subjects (2): vol_000, vol_001"), std::string::npos) << text;
   EXPECT_NE(text.find("| stage | A train | A test |"), std::string::npos) << text;
+  EXPECT_NE(text.find("### demos\n\n\n| stage | count |\n|---|---:|\n| Stage one | 40 |\n| Stage two | 2 |\n| "
+                      "**total** | **42** |"),
+            std::string::npos)
+      << text;
   EXPECT_NE(text.find("| Stage two | 8 | 0 |"), std::string::npos) << text;
   EXPECT_NE(text.find("| **total** | **20** | **6** |"), std::string::npos) << text;
   EXPECT_NE(text.find("### topk: topk.md"), std::string::npos) << text;

@@ -131,36 +131,46 @@ void dataset_section(std::ostream& os, const std::string& step, const json& info
     os << "\n";
     return;
   }
-  // Columns: each dataset's splits (A train, A test, B train, ...); rows: every stage seen.
-  std::vector<std::pair<std::string, std::string>> columns;
+  // Columns: each dataset's splits (A train, A test, B train, ...), or one column where the counts
+  // are per stage only; rows: every stage seen.
+  std::vector<std::pair<std::string, const json*>> columns;
   std::vector<std::string> stages;
   std::set<std::string> seen;
-  for (const auto& [ds, splits] : sc.items()) {
-    if (!splits.is_object()) continue;
-    for (const char* split : {"train", "test"}) {
-      if (!splits.contains(split) || !splits[split].is_object()) continue;
-      columns.emplace_back(ds, split);
-      for (const auto& [stage, n] : splits[split].items())
-        if (seen.insert(stage).second) stages.push_back(stage);
+  auto add_column = [&](const std::string& name, const json& counts) {
+    columns.emplace_back(name, &counts);
+    for (const auto& [stage, n] : counts.items())
+      if (n.is_number() && seen.insert(stage).second) stages.push_back(stage);
+  };
+  bool flat = true;
+  for (const auto& [k, v] : sc.items()) flat = flat && v.is_number();
+  if (flat) {
+    add_column("count", sc);
+  } else {
+    for (const auto& [ds, splits] : sc.items()) {
+      if (!splits.is_object()) continue;
+      std::string name = ds;
+      std::transform(name.begin(), name.end(), name.begin(), [](unsigned char c) { return std::toupper(c); });
+      for (const char* split : {"train", "test"})
+        if (splits.contains(split) && splits[split].is_object()) add_column(name + " " + split, splits[split]);
     }
   }
-  os << "\n| stage |";
-  for (const auto& [ds, split] : columns) {
-    std::string name = ds;
-    std::transform(name.begin(), name.end(), name.begin(), [](unsigned char c) { return std::toupper(c); });
-    os << " " << name << " " << split << " |";
+  if (columns.empty()) {
+    os << "\n";
+    return;
   }
+  os << "\n| stage |";
+  for (const auto& c : columns) os << " " << c.first << " |";
   os << "\n|---|";
   for (std::size_t i = 0; i < columns.size(); ++i) os << "---:|";
   os << "\n";
-  std::map<std::pair<std::string, std::string>, long long> totals;
+  std::vector<long long> totals(columns.size(), 0);
   for (const auto& stage : stages) {
     os << "| " << escape_cell(stage) << " |";
-    for (const auto& c : columns) {
-      const json& v = sc[c.first][c.second];
+    for (std::size_t i = 0; i < columns.size(); ++i) {
+      const json& v = *columns[i].second;
       if (v.contains(stage) && v[stage].is_number()) {
         os << " " << count_text(v[stage]) << " |";
-        totals[c] += v[stage].get<long long>();
+        totals[i] += v[stage].get<long long>();
       } else {
         os << " 0 |";
       }
@@ -168,7 +178,7 @@ void dataset_section(std::ostream& os, const std::string& step, const json& info
     os << "\n";
   }
   os << "| **total** |";
-  for (const auto& c : columns) os << " **" << totals[c] << "** |";
+  for (const long long t : totals) os << " **" << t << "** |";
   os << "\n\n";
 }
 
@@ -254,8 +264,8 @@ std::string render_report(const ReportRequest& r) {
       dataset_section(datasets, r.steps[i].name, m["info"]);
   }
   if (!datasets.str().empty())
-    os << "## Datasets\n\nCounts per stage and split from each dataset step's manifest.json (A: retriever windows, "
-          "B: projector samples, C: instruction samples).\n\n"
+    os << "## Datasets\n\nCounts per stage (and split) from the manifest.json of each step that records them "
+          "(dataset: A retriever windows, B projector samples, C instruction samples).\n\n"
        << datasets.str();
 
   // ---- tables and figures

@@ -225,7 +225,10 @@ class Runner {
 
   // Output of `ragruss info` of the binary the steps ran ("" if it cannot be run).
   std::string binary_info() const {
-    const std::string cmd = "'" + req_.binary.string() + "' info 2>/dev/null";
+    std::string cmd = "'" + req_.binary.string() + "' info";
+    for (std::size_t i = 0; i + 1 < req_.child_flags.size(); ++i)
+      if (req_.child_flags[i] == "--threads") cmd += " --threads " + req_.child_flags[i + 1];  // the steps' threads
+    cmd += " 2>/dev/null";
     FILE* p = ::popen(cmd.c_str(), "r");
     if (!p) return "";
     std::string text;
