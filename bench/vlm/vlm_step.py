@@ -191,7 +191,9 @@ def run(name, threads, min_time):
         loss.backward()
         opt.step()
 
-    step()  # warm-up
+    start, cpu_start = time.perf_counter(), time.process_time()
+    step()  # warm-up (AdamW state, allocator), timed apart
+    first_ms, first_cpu_ms = 1e3 * (time.perf_counter() - start), 1e3 * (time.process_time() - cpu_start)
     n, start, cpu_start = 0, time.perf_counter(), time.process_time()
     while True:
         step()
@@ -202,6 +204,7 @@ def run(name, threads, min_time):
     cpu = time.process_time() - cpu_start
     return {"name": name, "iterations": n, "ms_per_step": 1e3 * wall / n, "cpu_ms_per_step": 1e3 * cpu / n,
             "tokens_per_s": batch * t * n / wall, "samples_per_s": batch * n / wall, "threads": threads,
+            "first_step_ms": first_ms, "first_step_cpu_ms": first_cpu_ms,
             "torch": torch.__version__}
 
 
@@ -228,7 +231,7 @@ def one(rows, name, what):
 
 def compare(results):
     print(f"{'step':<14} {'':>6} {'tokens/s':>9} {'samples/s':>9} {'ms/step':>8} {'GFLOP/s':>8} "
-          f"{'peak RSS MiB':>12} {'cores busy':>10}")
+          f"{'CPU ms/step':>11} {'peak RSS MiB':>12} {'cores busy':>10}")
     summary = {}
     for name in STEPS:
         ours_file = os.path.join(results, f"vlm_{name}_ours.json")
@@ -243,20 +246,25 @@ def compare(results):
         flops = step_flops(name)
         unit = {"ns": 1e-6, "us": 1e-3, "ms": 1.0, "s": 1e3}[c["time_unit"]]
         c_ms = c["real_time"] * unit
-        for who, tok, smp, ms, tfile in (
-                ("C++", c["tokens_per_s"], c["samples_per_s"], c_ms, f"vlm_{name}_ours.time"),
-                ("Python", p["tokens_per_s"], p["samples_per_s"], p["ms_per_step"], f"vlm_{name}_python.time")):
+        for who, tok, smp, ms, cpu_ms, tfile in (
+                ("C++", c["tokens_per_s"], c["samples_per_s"], c_ms, c["cpu_time"] * unit, f"vlm_{name}_ours.time"),
+                ("Python", p["tokens_per_s"], p["samples_per_s"], p["ms_per_step"], p["cpu_ms_per_step"],
+                 f"vlm_{name}_python.time")):
             rss, cpu, wall = time_v(os.path.join(results, tfile))
             print(f"{name:<14} {who:>6} {tok:>9.0f} {smp:>9.2f} {ms:>8.1f} {flops / ms / 1e6:>8.1f} "
-                  f"{rss:>12.0f} {cpu / wall:>10.2f}")
+                  f"{cpu_ms:>11.1f} {rss:>12.0f} {cpu / wall:>10.2f}")
             summary[f"{name}/{who}"] = {"tokens_per_s": tok, "samples_per_s": smp, "ms_per_step": ms,
-                                        "gflops": flops / ms / 1e6, "peak_rss_mib": rss, "cores_busy": cpu / wall}
+                                        "gflops": flops / ms / 1e6, "cpu_ms_per_step": cpu_ms,
+                                        "gflops_per_cpu_s": flops / cpu_ms / 1e6, "peak_rss_mib": rss,
+                                        "cores_busy": cpu / wall}
         print(f"{name:<14} {'ratio':>6} {c['tokens_per_s'] / p['tokens_per_s']:>8.2f}x  (C++ / Python tokens/s; "
-              f"model FLOPs per step {flops / 1e9:.2f} G)")
-    print("cores busy = (user + sys) CPU seconds / wall seconds of the whole process (set-up, warm-up and "
-          "Google Benchmark's iteration estimate included); Python CPU ms/step, measured inside the loop: " +
-          ", ".join(f"{n} {json.load(open(os.path.join(results, f'vlm_{n}_python.json')))['cpu_ms_per_step']:.0f}"
-                    for n in STEPS))
+              f"model FLOPs per step {flops / 1e9:.2f} G; timed steps after warm-up: C++ {c['iterations']}, "
+              f"Python {p['iterations']}; Python's first step: {p['first_step_ms']:.0f} ms, "
+              f"{p['first_step_cpu_ms']:.0f} CPU ms)")
+    print("GFLOP/s: model FLOPs per step (vlm_step.py step_flops) / wall time. CPU ms/step: Python's process CPU "
+          "time in the timed loop; C++'s is Google Benchmark's cpu_time, the main thread's only (all of it with "
+          "RAGRUSS_BENCH_THREADS=1, the fair comparison on a shared machine). cores busy: (user + sys) / wall of "
+          "the whole process (set-up, warm-up and Google Benchmark's iteration estimate included).")
     with open(os.path.join(results, "vlm_vs_python.json"), "w") as f:
         json.dump(summary, f, indent=1)
     return summary

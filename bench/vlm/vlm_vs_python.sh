@@ -5,7 +5,9 @@
 # estimate (bench/vlm/paper_estimate.py) at the measured C++ FinetuneStep rate. The machine may be
 # shared: the load is printed before and after, and "cores busy" shows how much CPU each run got.
 # Usage: bench/vlm/vlm_vs_python.sh BUILD_DIR   (RAGRUSS_BENCH_THREADS, default 2;
-#   RAGRUSS_BENCH_MIN_TIME: seconds of Python timing, default 2 as bench_vlm's MinTime(2.0))
+#   RAGRUSS_BENCH_MIN_TIME: seconds of Python timing, default 2 as bench_vlm's MinTime(2.0)). Both sides
+# warm up first (bench_vlm: --benchmark_min_warmup_time=1; Python: one step): the first AdamW step
+# allocates the optimiser state and costs ~3x a later one.
 set -euo pipefail
 build=${1:?usage: $0 BUILD_DIR}
 here=$(cd "$(dirname "$0")" && pwd)
@@ -25,7 +27,7 @@ echo "load before: $(cut -d' ' -f1-3 /proc/loadavg)"
 for step in LmStep ProjectorStep FinetuneStep; do
   rm -f "$results/vlm_${step}_ours.json" "$results/vlm_${step}_python.json"
   RAGRUSS_BENCH_THREADS=$threads /usr/bin/time -v -o "$results/vlm_${step}_ours.time" \
-    "$exe" --benchmark_filter="^${step}/" \
+    "$exe" --benchmark_filter="^${step}/" --benchmark_min_warmup_time=1 \
     --benchmark_out="$results/vlm_${step}_ours.json" --benchmark_out_format=json > /dev/null
   /usr/bin/time -v -o "$results/vlm_${step}_python.time" \
     /usr/bin/python3 "$here/vlm_step.py" run "$step" "$threads" "$min_time" > "$results/vlm_${step}_python.json"
