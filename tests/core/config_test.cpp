@@ -140,6 +140,16 @@ TEST(Config, RoundTripsThroughYaml) {
   EXPECT_EQ(back.probe.pixels, 224);
 }
 
+TEST(Config, SectionsOfOneDocumentLeaveItUnchanged) {
+  const auto doc = config::load_string("a: {x: 1}\nb: {y: 2}\n", "two.yaml");
+  const auto a = config::section(doc, "a");
+  const auto b = config::section(doc, "b");
+  EXPECT_EQ(a.root["x"].as<int>(), 1);
+  EXPECT_EQ(b.root["y"].as<int>(), 2);
+  EXPECT_TRUE(doc.root["a"].IsMap());
+  EXPECT_EQ(doc.root["b"]["y"].as<int>(), 2);
+}
+
 TEST(Config, MissingFileIsOneClearError) {
   try {
     config::load_file("/nonexistent/file.yaml");

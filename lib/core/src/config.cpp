@@ -91,10 +91,11 @@ void apply_set(Document& doc, const std::string& assignment) {
 Document section(const Document& doc, const std::string& key) {
   Document out = doc;
   YAML::Node child = doc.root[key];
+  // reset() rebinds out.root; assigning to it would overwrite the node it shares with doc.root.
   if (!child.IsDefined() || child.IsNull()) {
-    out.root = YAML::Node(YAML::NodeType::Map);
+    out.root.reset(YAML::Node(YAML::NodeType::Map));
   } else {
-    out.root = child;
+    out.root.reset(child);
   }
   std::map<std::string, std::string> sources;
   const std::string prefix = key + ".";

@@ -48,7 +48,9 @@ std::vector<std::int64_t> decode_greedy(VlmModel& m, at::Tensor logits, llm::KvC
   const std::int64_t eos = m.llm->config().eos_token_id;
   const std::int64_t limit = m.llm->config().max_position_embeddings;
   while (static_cast<std::int64_t>(out.size()) < max && cache.length() < limit) {
-    const std::int64_t next = logits.select(1, logits.size(1) - 1).argmax(-1).item<std::int64_t>();
+    // Only ids the tokenizer has: a model may hold more embedding rows than its vocabulary.
+    const std::int64_t pieces = std::min<std::int64_t>(m.tokenizer->vocab_size(), logits.size(-1));
+    const std::int64_t next = logits.select(1, logits.size(1) - 1).narrow(-1, 0, pieces).argmax(-1).item<std::int64_t>();
     if (next == eos) break;
     out.push_back(next);
     logits = m.llm->forward(torch::tensor({next}, torch::kLong).view({1, 1}).to(m.llm->device()), {}, &cache);

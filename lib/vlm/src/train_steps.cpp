@@ -41,6 +41,17 @@ void check_frames(const std::vector<TokenizedSample>& samples, const features::F
                                                                     << f.path().string() << " (" << f.frames() << " frames)");
 }
 
+// Every sample fits the LLM's positions (text ids plus the visual tokens of its frames).
+void check_lengths(const std::vector<TokenizedSample>& samples, const features::FeatureFile& f, const VlmModel& m,
+                   const fs::path& data_file) {
+  const std::int64_t limit = m.llm->config().max_position_embeddings;
+  for (const auto& s : samples) {
+    const auto n = static_cast<std::int64_t>(s.conversation.input_ids.size() + s.frames.size() * (f.patches() - 1));
+    RAGRUSS_CHECK(n <= limit, data_file.string() << ": a sample of " << n << " positions exceeds the LLM's "
+                                                 << "max_position_embeddings " << limit);
+  }
+}
+
 TokenizedSample tokenize_b(const VlmModel& m, const nlohmann::ordered_json& s) {
   TokenizedSample t;
   t.conversation = m.tokenize(s.at("conversations"));
@@ -140,6 +151,8 @@ TrainSummary run_pretrain_projector(const PretrainProjectorRequest& r, train::Pr
   const auto val = select(val_all, o.train.validation_samples);
   check_frames(train, f, train_file);
   check_frames(val, f, test_file);
+  check_lengths(train, f, m, train_file);
+  check_lengths(val, f, m, test_file);
   auto frames = frames_of(train);
   for (auto id : frames_of(val)) frames.push_back(id);
   const PatchCache patches(f, frames);
@@ -229,12 +242,8 @@ TrainSummary run_finetune(const FinetuneRequest& r, train::ProcessGroup& group) 
   const auto& val = val_all;
   check_frames(train, f, train_file);
   check_frames(val, f, test_file);
-  for (const auto& s : train)
-    RAGRUSS_CHECK(static_cast<std::int64_t>(s.conversation.input_ids.size() + s.frames.size() * f.patches()) <=
-                      m.llm->config().max_position_embeddings,
-                  train_file.string() << ": a sample of " << s.conversation.input_ids.size() + s.frames.size() * f.patches()
-                                      << " positions exceeds the LLM's max_position_embeddings "
-                                      << m.llm->config().max_position_embeddings);
+  check_lengths(train, f, m, train_file);
+  check_lengths(val, f, m, test_file);
   auto frames = frames_of(train);
   for (auto id : frames_of(val)) frames.push_back(id);
   const PatchCache patches(f, frames);
