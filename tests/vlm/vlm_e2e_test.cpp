@@ -143,15 +143,21 @@ TEST(VlmEndToEnd, MiniatureChainTrainsAndAnswers) {
              "/prev.png\", \"mode\": \"" + (i % 20 == 0 ? "rag" : "rag-only") + "\", \"k\": 2}\n" +
              (i % 50 == 7 ? "{\"current\": 5}\n" : "");
     test::write_text(tmp / "soak.jsonl", req);
-    const auto r = test::run_shell("/usr/bin/time -f 'maxrss_kb=%M' " + std::string(std::getenv("RAGRUSS_BINARY")) +
-                                   " ask --serve --bundle " + d + "/bundle --max-new-tokens 8 --quiet < " +
-                                   (tmp / "soak.jsonl").string() + " > " + (tmp / "soak.out").string());
+    const auto r = test::run_shell("/usr/bin/time -f %M -o " + (tmp / "rss.txt").string() + " " +
+                                   std::string(std::getenv("RAGRUSS_BINARY")) + " ask --serve --bundle " + d +
+                                   "/bundle --max-new-tokens 8 --quiet < " + (tmp / "soak.jsonl").string() + " > " +
+                                   (tmp / "soak.out").string());
     EXPECT_EQ(r.exit_code, 0) << r.output;
-    const auto pos = r.output.find("maxrss_kb=");
-    EXPECT_NE(pos, std::string::npos) << r.output;
-    const std::string out = read_text_file(tmp / "soak.out");
-    EXPECT_EQ(std::count(out.begin(), out.end(), '\n'), n + (n + 42) / 50);
-    return pos == std::string::npos ? 0L : std::stol(r.output.substr(pos + 10));
+    std::istringstream out(read_text_file(tmp / "soak.out"));
+    int replies = 0, errors = 0;
+    for (std::string line; std::getline(out, line);)
+      if (!line.empty() && line[0] == '{') {
+        ++replies;
+        errors += !nlohmann::json::parse(line)["ok"].get<bool>();
+      }
+    EXPECT_EQ(replies, n + (n + 42) / 50);
+    EXPECT_EQ(errors, (n + 42) / 50);  // exactly the malformed ones
+    return std::stol(read_text_file(tmp / "rss.txt"));
   };
   const long rss_100 = soak(100), rss_1000 = soak(1000);
   EXPECT_LT(rss_1000, rss_100 + rss_100 / 20 + 4096) << "100 requests: " << rss_100 << " kB, 1000: " << rss_1000 << " kB";
