@@ -1,6 +1,9 @@
-// End to end: experiments/mini.yaml through the real ragruss binary: every step runs, a second run
-// skips every step, one changed value re-runs exactly the steps downstream of it, --dry-run changes
-// nothing on disk, a killed step resumes, and bad experiment files fail before anything runs.
+// End to end: experiments/mini.yaml through the real ragruss binary: every step of the chain runs and
+// each artifact loads (each step reads its inputs through the library's readers: icl the retriever,
+// finetune the projector folder, eval-answers the model, evaluate the verified bundle; the test reads
+// the JSON results and report.md), a second run skips every step, --dry-run changes nothing on disk,
+// a changed value whose run is killed resumes at the killed step and re-runs exactly the steps
+// downstream of the change, and bad experiment files fail before anything runs.
 #include <gtest/gtest.h>
 #include <signal.h>
 
@@ -22,8 +25,13 @@ using namespace ragruss;
 
 namespace {
 
-const std::vector<std::string> kSteps = {"phantom",  "demos",           "dataset",   "pretrain_encoder",
-                                         "features", "train_retriever", "eval_topk", "cross_validate"};
+const std::vector<std::string> kSteps = {
+    "phantom",      "demos",          "dataset", "pretrain_encoder", "features",           "train_retriever",
+    "eval_topk",    "cross_validate", "icl",     "pretrain_lm",      "pretrain_projector", "finetune",
+    "eval_answers", "export",         "evaluate"};
+// Downstream of train_retriever in mini.yaml.
+const std::vector<std::string> kRetrieverDownstream = {"train_retriever", "eval_topk", "icl",     "finetune",
+                                                       "eval_answers",    "export",    "evaluate"};
 
 std::string binary() {
   const char* b = std::getenv("RAGRUSS_BINARY");
@@ -77,8 +85,10 @@ TEST(ExperimentE2E, MiniRunsSkipsRerunsDownstreamAndResumes) {
   EXPECT_EQ(m.actions(), all("run"));
   const fs::path d = m.runs / "mini";
   for (const auto& s : kSteps) {
-    EXPECT_TRUE(fs::exists(d / s / "manifest.json")) << s;
-    EXPECT_TRUE(fs::exists(d / s / "config.yaml")) << s;
+    if (s != "export") {
+      EXPECT_TRUE(fs::exists(d / s / "manifest.json")) << s;
+      EXPECT_TRUE(fs::exists(d / s / "config.yaml")) << s;
+    }
     const json rs = json::parse(read_text_file(d / s / "run_step.json"));
     EXPECT_EQ(rs["status"], "finished") << s;
   }
@@ -90,6 +100,31 @@ TEST(ExperimentE2E, MiniRunsSkipsRerunsDownstreamAndResumes) {
   EXPECT_TRUE(fs::exists(d / "features" / "features.h5"));
   EXPECT_TRUE(fs::exists(d / "pretrain_encoder" / "model.safetensors"));
   EXPECT_TRUE(fs::exists(d / "train_retriever" / "retriever.safetensors"));
+  // The VLM half.
+  EXPECT_TRUE(fs::exists(d / "icl" / "c_train.jsonl"));
+  EXPECT_NE(read_text_file(d / "icl" / "c_test.jsonl").find("\"contexts\""), std::string::npos);
+  for (const char* f : {"config.json", "model.safetensors", "tokenizer.model"})
+    EXPECT_TRUE(fs::exists(d / "pretrain_lm" / f)) << f;
+  for (const char* f : {"vlm.yaml", "projector.safetensors"}) {
+    EXPECT_TRUE(fs::exists(d / "pretrain_projector" / f)) << f;
+    EXPECT_TRUE(fs::exists(d / "finetune" / f)) << f;
+  }
+  EXPECT_TRUE(fs::is_directory(d / "finetune" / "adapter"));
+  const json answers = json::parse(read_text_file(d / "eval_answers" / "answers.json"));
+  EXPECT_TRUE(answers.contains("k")) << answers.dump();
+  const json bundle = json::parse(read_text_file(d / "export" / "bundle" / "bundle.json"));
+  EXPECT_EQ(bundle.value("format", ""), "ragruss.bundle");
+  const json loop = json::parse(read_text_file(d / "evaluate" / "closed_loop.json"));
+  EXPECT_EQ(loop["mode_order"], json({"rag-only", "vlm-only", "rag@1", "rag@2"})) << loop.dump();
+  // report.md: every step, the tables of the steps that write one, dataset counts, environment, commands.
+  EXPECT_NE(r.output.find("report: runs/mini/report.md"), std::string::npos) << r.output;
+  const std::string report = read_text_file(d / "report.md");
+  for (const auto& s : kSteps) EXPECT_NE(report.find("| " + s + " | "), std::string::npos) << s;
+  for (const char* t :
+       {"### eval_topk: topk.md", "### cross_validate: summary.md", "### eval_answers: answers.md",
+        "### evaluate: closed_loop.md", "## Datasets", "| stage | A train | A test |",
+        "- test subjects (1): ", "trajectory.png", "## Environment", "BLAS_INFO=", "- CPU: ", "ragruss run "})
+    EXPECT_NE(report.find(t), std::string::npos) << t << "\n" << report;
   std::cout << "first run: " << std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count() << " s\n";
 
   // Second run: every step skipped, nothing rewritten.
@@ -99,7 +134,8 @@ TEST(ExperimentE2E, MiniRunsSkipsRerunsDownstreamAndResumes) {
   EXPECT_EQ(m.actions(), all("skip"));
   auto after = m.snapshot();
   auto expected = before;
-  for (const char* rewritten : {"mini", "mini/run_summary.json", "mini/experiment.yaml"}) {  // the last run's record
+  for (const char* rewritten :
+       {"mini", "mini/run_summary.json", "mini/experiment.yaml", "mini/report.md"}) {  // the last run's record
     after.erase(rewritten);
     expected.erase(rewritten);
   }
@@ -114,23 +150,17 @@ TEST(ExperimentE2E, MiniRunsSkipsRerunsDownstreamAndResumes) {
   EXPECT_NE(r.output.find("input train_retriever runs first"), std::string::npos) << r.output;
   EXPECT_EQ(m.snapshot(), still);
 
-  // The change itself: exactly train_retriever and eval_topk run.
-  r = m.run("--set steps.train_retriever.set.epochs=2");
-  ASSERT_EQ(r.exit_code, 0) << r.output;
-  auto want = all("skip");
-  want["train_retriever"] = want["eval_topk"] = "run";
-  EXPECT_EQ(m.actions(), want);
-  EXPECT_TRUE(fs::exists(d / "train_retriever.previous" / "manifest.json"));
-
-  // A killed step: the run stops naming it; the next run resumes at it.
+  // The change itself, killed while its first step runs: the run stops naming the step; the next run
+  // resumes it and runs exactly the steps downstream of the change (one pass over the VLM steps
+  // keeps the test within its budget).
+  const std::string change = "--set steps.train_retriever.set.epochs=2";
   std::ostringstream out;
   experiment::ChildResult killed;
   std::thread runner([&] {
-    killed =
-        experiment::run_child({"/bin/sh", "-c",
-                               "cd '" + m.dir.path().string() + "' && exec '" + binary() + "' run '" + m.exp.string() +
-                                   "' --runs-dir runs -q --set steps.train_retriever.set.epochs=3"},
-                              "", out, {});
+    killed = experiment::run_child({"/bin/sh", "-c",
+                                    "cd '" + m.dir.path().string() + "' && exec '" + binary() + "' run '" +
+                                        m.exp.string() + "' --runs-dir runs -q " + change},
+                                   "", out, {});
   });
   std::string victim;
   for (int i = 0; i < 3000 && victim.empty(); ++i) {
@@ -156,18 +186,21 @@ TEST(ExperimentE2E, MiniRunsSkipsRerunsDownstreamAndResumes) {
   EXPECT_NE(out.str().find("step " + victim + " (ragruss "), std::string::npos) << out.str();
   EXPECT_NE(out.str().find("was killed by signal 9"), std::string::npos) << out.str();
   EXPECT_FALSE(fs::exists(d / victim / "manifest.json"));
-  r = m.run("--dry-run --set steps.train_retriever.set.epochs=3");
+  EXPECT_TRUE(fs::exists(d / "report.md"));  // the report of a stopped run, as far as it went
+  r = m.run("--dry-run " + change);
   EXPECT_NE(r.output.find("unfinished run of the same key"), std::string::npos) << r.output;
-  r = m.run("--set steps.train_retriever.set.epochs=3");
+  r = m.run(change);
   ASSERT_EQ(r.exit_code, 0) << r.output;
-  const auto a = m.actions();
-  EXPECT_EQ(a.at("eval_topk"), "run");
-  EXPECT_EQ(a.at("train_retriever"), victim == "train_retriever" ? "run" : "skip");
-  EXPECT_EQ(a.at("features"), "skip");
+  auto want = all("skip");
+  for (const auto& s : kRetrieverDownstream) want[s] = "run";
+  if (victim != "train_retriever") want["train_retriever"] = "skip";  // it finished before the kill
+  EXPECT_EQ(m.actions(), want);
   EXPECT_TRUE(fs::exists(d / victim / "manifest.json"));
-  // The killed folder resumed in place; .previous still holds the finished epochs=2 run.
+  EXPECT_TRUE(fs::exists(d / "evaluate" / "closed_loop.json"));
+  // The killed folder resumed in place; .previous holds the finished epochs=1 run.
   const json prev = json::parse(read_text_file(d / "train_retriever.previous" / "run_step.json"));
-  EXPECT_NE(prev["argv"].dump().find("epochs=2"), std::string::npos) << prev.dump();
+  EXPECT_NE(prev["argv"].dump().find("epochs=1"), std::string::npos) << prev.dump();
+  EXPECT_EQ(prev.value("status", ""), "finished");
 }
 
 TEST(ExperimentE2E, BadFilesFailBeforeAnythingRuns) {
