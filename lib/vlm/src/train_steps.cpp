@@ -114,6 +114,38 @@ void resolve_projector(ProjectorOptions& o, const features::FeatureFile& f, cons
                 where << ": projector.output_dim " << o.output_dim << " differs from the LLM width " << m.llm->config().hidden_size);
 }
 
+// A step's checked samples and their frames' patch tokens.
+struct StepData {
+  std::vector<TokenizedSample> train, val;
+  std::unique_ptr<PatchCache> patches;
+};
+
+void load_patches(StepData& d, const features::FeatureFile& f, const VlmModel& m, const fs::path& train_file,
+                  const fs::path& test_file) {
+  check_frames(d.train, f, train_file);
+  check_frames(d.val, f, test_file);
+  check_lengths(d.train, f, m, train_file);
+  check_lengths(d.val, f, m, test_file);
+  auto frames = frames_of(d.train);
+  for (auto id : frames_of(d.val)) frames.push_back(id);
+  d.patches = std::make_unique<PatchCache>(f, frames);
+}
+
+// The model's trainable tensors trained on d's samples (d and m outlive the problem).
+TrainingProblem make_problem(const std::string& name, VlmModel& m, const StepData& d, int micro_batch) {
+  TrainingProblem p;
+  p.name = name;
+  collect_trainable(m, p);
+  p.train_samples = static_cast<std::int64_t>(d.train.size());
+  p.loss = [&m, &d](const std::vector<std::int64_t>& idx, std::int64_t& labelled, std::int64_t& tokens) {
+    std::vector<const TokenizedSample*> batch;
+    for (auto i : idx) batch.push_back(&d.train[static_cast<std::size_t>(i)]);
+    return batch_loss(m, batch, *d.patches, labelled, tokens);
+  };
+  if (!d.val.empty()) p.validation_loss = [&m, &d, micro_batch] { return mean_loss(m, d.val, *d.patches, micro_batch); };
+  return p;
+}
+
 }  // namespace
 
 TrainSummary run_pretrain_projector(const PretrainProjectorRequest& r, train::ProcessGroup& group) {
@@ -147,26 +179,11 @@ TrainSummary run_pretrain_projector(const PretrainProjectorRequest& r, train::Pr
   for (const auto& s : dataset::read_conversations(train_file)) train_all.push_back(tokenize_b(m, s));
   if (fs::exists(test_file))
     for (const auto& s : dataset::read_conversations(test_file)) val_all.push_back(tokenize_b(m, s));
-  const auto train = select(train_all, o.train.max_samples);
-  const auto val = select(val_all, o.train.validation_samples);
-  check_frames(train, f, train_file);
-  check_frames(val, f, test_file);
-  check_lengths(train, f, m, train_file);
-  check_lengths(val, f, m, test_file);
-  auto frames = frames_of(train);
-  for (auto id : frames_of(val)) frames.push_back(id);
-  const PatchCache patches(f, frames);
-
-  TrainingProblem p;
-  p.name = "pretrain-projector";
-  collect_trainable(m, p);
-  p.train_samples = static_cast<std::int64_t>(train.size());
-  p.loss = [&](const std::vector<std::int64_t>& idx, std::int64_t& labelled, std::int64_t& tokens) {
-    std::vector<const TokenizedSample*> batch;
-    for (auto i : idx) batch.push_back(&train[static_cast<std::size_t>(i)]);
-    return batch_loss(m, batch, patches, labelled, tokens);
-  };
-  if (!val.empty()) p.validation_loss = [&] { return mean_loss(m, val, patches, o.train.micro_batch_size); };
+  StepData d;
+  d.train = select(train_all, o.train.max_samples);
+  d.val = select(val_all, o.train.validation_samples);
+  load_patches(d, f, m, train_file, test_file);
+  TrainingProblem p = make_problem("pretrain-projector", m, d, o.train.micro_batch_size);
   p.fingerprint = fingerprint_of({YAML::Dump(config::to_yaml(o)), sha256_file(train_file), f.encoder_id(),
                                   fs::absolute(r.llm_dir).string()});
   m.projector->train();
@@ -238,26 +255,11 @@ TrainSummary run_finetune(const FinetuneRequest& r, train::ProcessGroup& group) 
       val_all.push_back(tokenize_c(m, s, dataset::sample_k(s), task));
     }
   }
-  const auto train = select(train_all, o.train.max_samples);
-  const auto& val = val_all;
-  check_frames(train, f, train_file);
-  check_frames(val, f, test_file);
-  check_lengths(train, f, m, train_file);
-  check_lengths(val, f, m, test_file);
-  auto frames = frames_of(train);
-  for (auto id : frames_of(val)) frames.push_back(id);
-  const PatchCache patches(f, frames);
-
-  TrainingProblem p;
-  p.name = "finetune";
-  collect_trainable(m, p);
-  p.train_samples = static_cast<std::int64_t>(train.size());
-  p.loss = [&](const std::vector<std::int64_t>& idx, std::int64_t& labelled, std::int64_t& tokens) {
-    std::vector<const TokenizedSample*> batch;
-    for (auto i : idx) batch.push_back(&train[static_cast<std::size_t>(i)]);
-    return batch_loss(m, batch, patches, labelled, tokens);
-  };
-  if (!val.empty()) p.validation_loss = [&] { return mean_loss(m, val, patches, o.train.micro_batch_size); };
+  StepData d;
+  d.train = select(train_all, o.train.max_samples);
+  d.val = std::move(val_all);
+  load_patches(d, f, m, train_file, test_file);
+  TrainingProblem p = make_problem("finetune", m, d, o.train.micro_batch_size);
   p.before_step = [&](std::uint64_t seed) { llm::reseed_lora_dropout(m.llm, seed); };
   p.fingerprint = fingerprint_of({YAML::Dump(config::to_yaml(o)), sha256_file(train_file), f.encoder_id(),
                                   fs::absolute(m.llm_dir).string(), r.init_dir.empty() ? "" : sha256_file(r.init_dir / kProjectorFile)});
