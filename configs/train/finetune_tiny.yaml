@@ -1,5 +1,5 @@
 # ragruss finetune for the embedded default (ours): projector + LoRA on the small LLaMA, with a
-# learning rate and sample budget sized for 2 CPU cores.
+# learning rate and sample budget sized for 2 CPU cores (experiments/default.yaml trains on more).
 lora:
   r: 16
   alpha: 32
@@ -13,6 +13,6 @@ train:
   batch_size: 16
   micro_batch_size: 4
   clip_grad_norm: 1.0
-  max_samples: 3000
+  max_samples: 800         # (ours) ~0.4 s per sample on 2 cores (~660 positions with 2 contexts): ~5.5 min, for make demo's 30 minutes
   validation_samples: 64
   checkpoint_every_steps: 25
