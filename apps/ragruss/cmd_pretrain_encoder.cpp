@@ -25,8 +25,8 @@ void setup(ragruss::app::Command& cmd) {
       "stage boundaries, displacement_weight on the probe's move between the two frames, shape_weight\n"
       "on the lumen's shape in the frame (frames.h5 lumen_elongation, lumen_gap_mm); init=DIR\n"
       "fine-tunes an existing encoder folder, and init_patch_size=P retrains it on a P px patch grid (its patch\n"
-      "embedding resized, its position embeddings interpolated). make demo runs it on its own synthetic cohort\n"
-      "(scripts/demo.sh).");
+      "embedding resized, its position embeddings interpolated). experiments/encoder_tiny.yaml runs it on its own\n"
+      "synthetic cohort; make demo starts from its shipped result, models/encoder_tiny.");
   cmd.run = [&cmd] {
     auto o = cmd.options<ragruss::features::PretrainEncoderOptions>();
     if (cmd.app->count("--seed")) o.seed = cmd.common.seed;

@@ -1,5 +1,5 @@
 # `ragruss pretrain-encoder`: the embedded default vision encoder, trained when no CLIP weights are given.
-# make demo (scripts/demo.sh) runs it in three stages on the encoder's own synthetic cohort (3 x SUBJECTS
+# experiments/encoder_tiny.yaml runs it in three stages on the encoder's own synthetic cohort (96
 # phantoms of seed 1, never the experiment's subjects): this file from random weights, then
 # configs/train/encoder_finetune.yaml from its result, then configs/train/encoder_polish.yaml. Both train on dataset A's windows with four
 # terms (lib/features pretrain.h): the frames' stage texts (InfoNCE), the window's stage from

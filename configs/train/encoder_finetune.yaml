@@ -1,4 +1,4 @@
-# Second stage of the embedded default encoder (scripts/demo.sh): configs/train/encoder.yaml's terms,
+# Second stage of the embedded default encoder (experiments/encoder_tiny.yaml): configs/train/encoder.yaml's terms,
 # 2 more epochs at lr 3e-4 from the first stage's folder (make demo passes --set init=...); the third
 # stage is configs/train/encoder_polish.yaml. Measured on the default experiment (one feature view):
 # 81.2 / 85.0 Top@1 / Top@2 after the first stage, 86.4 / 89.2 after this one (experiments/README.md).

@@ -1,4 +1,4 @@
-# Third stage of the embedded default encoder (scripts/demo.sh): configs/train/encoder_finetune.yaml's
+# Third stage of the embedded default encoder (experiments/encoder_tiny.yaml): configs/train/encoder_finetune.yaml's
 # terms from the second stage's folder (make demo passes --set init=...), 2 epochs at lr 1e-4, with the
 # boundary offsets and displacements scaled by 2 mm instead of 8 (so clipped at +-2 mm, and a
 # millimetre off a boundary costs four times as much). Measured on the default experiment (features
