@@ -13,6 +13,6 @@ train:
   batch_size: 16
   micro_batch_size: 4
   clip_grad_norm: 1.0
-  max_samples: 800         # (ours) ~0.4 s per sample on 2 cores (~660 positions with 2 contexts): ~5.5 min, for make demo's 30 minutes
+  max_samples: 480         # (ours) ~0.66 s per sample on 2 cores (~750 positions with 2 contexts): ~5.3 min of make demo's 30
   validation_samples: 64
   checkpoint_every_steps: 25
