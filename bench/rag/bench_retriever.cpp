@@ -1,7 +1,7 @@
 // Retriever speed: training triplets/s (the paper's ResMLP 1552 -> 256, batch 32) and top-2 query
 // latency against a database the size of the default dataset A (13,608 entries x 256) and of the
 // default with the encoder cohort's training split added (58,507 entries x 256, --extra-dataset) and of
-// make demo's database since session 10, with the retriever-only cohort too (104,378 entries).
+// the database of the two-cohort retriever recipe (experiments/history.md), with the retriever-only cohort too (104,378 entries).
 #include <benchmark/benchmark.h>
 #include <torch/torch.h>
 

@@ -8,7 +8,7 @@
 # the frames-only objective (window_weight: 0, 18 epochs) in experiments/README.md.
 architecture: configs/models/tiny.yaml
 init: ""                   # an encoder folder to fine-tune instead of random weights ("" = random)
-init_patch_size: 0         # with init: retrain it on this patch grid (0 = its own; experiments/README.md, session 7)
+init_patch_size: 0         # with init: retrain it on this patch grid (0 = its own; experiments/history.md, the patch-16 retrain)
 layer: -2                  # the hidden state the pipeline reads (features, projector)
 epochs: 7
 max_frames: 8000           # frames-only objective (window_weight: 0): frames sampled (0 = all)

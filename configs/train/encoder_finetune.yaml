@@ -4,7 +4,7 @@
 # 81.2 / 85.0 Top@1 / Top@2 after the first stage, 86.4 / 89.2 after this one (experiments/README.md).
 architecture: configs/models/tiny.yaml
 init: ""                   # an encoder folder to fine-tune instead of random weights ("" = random)
-init_patch_size: 0         # with init: retrain it on this patch grid (0 = its own; experiments/README.md, session 7)
+init_patch_size: 0         # with init: retrain it on this patch grid (0 = its own; experiments/history.md, the patch-16 retrain)
 layer: -2                  # the hidden state the pipeline reads (features, projector)
 epochs: 2
 max_frames: 8000           # frames-only objective (window_weight: 0): frames sampled (0 = all)

@@ -6,7 +6,7 @@
 # 91.0 / 93.0 with 2 (experiments/README.md).
 architecture: configs/models/tiny.yaml
 init: ""                   # an encoder folder to fine-tune instead of random weights ("" = random)
-init_patch_size: 0         # with init: retrain it on this patch grid (0 = its own; experiments/README.md, session 7)
+init_patch_size: 0         # with init: retrain it on this patch grid (0 = its own; experiments/history.md, the patch-16 retrain)
 layer: -2                  # the hidden state the pipeline reads (features, projector)
 epochs: 2
 max_frames: 8000           # frames-only objective (window_weight: 0): frames sampled (0 = all)

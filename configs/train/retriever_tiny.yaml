@@ -20,7 +20,7 @@ nearest_negatives: 0       # > 0: negatives mined from the N nearest other-stage
 balance_stages: false      # true: every stage equally likely as an anchor
 # proxy_weight (ours): a normalised-softmax stage term beside the triplet loss (0 = off). Over four
 # test splits of the default experiment (16 subjects): 91.2 / 92.7 Top@1 / Top@2 and Return completed
-# 74.1 with 0.25, against 90.1 / 92.6 and 68.7 without (experiments/README.md, session 6).
+# 74.1 with 0.25, against 90.1 / 92.6 and 68.7 without (experiments/history.md, the stage-proxy term).
 proxy_weight: 0.25
 proxy_scale: 16.0          # (ours) inverse temperature of that term's cosine logits
 checkpoint_every_steps: 500
