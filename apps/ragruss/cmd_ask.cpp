@@ -14,7 +14,7 @@ struct Args {
   std::vector<std::string> images;
   int k = 2;
   std::int64_t max_new_tokens = 48;
-  bool json = false, serve = false, no_prefix_cache = false;
+  bool json = false, serve = false, no_prefix_cache = false, constrained = false;
 };
 
 int stage_of(const ragruss::workflow::Workflow& wf, const std::string& name) {
@@ -70,9 +70,12 @@ void serve(const ragruss::bundle::Assistant& a, const Args& defaults) {
       RAGRUSS_CHECK(k >= 0, "k: expected a non-negative integer");
       const std::string stage = req.contains("previous_stage") ? (req["previous_stage"].is_string() ? req["previous_stage"].get<std::string>() : "\x01") : "";
       RAGRUSS_CHECK(stage != "\x01", "previous_stage: expected a string");
-      const std::string mode = req.value("mode", defaults.mode);
+      const std::string mode = req.contains("mode") ? (req["mode"].is_string() ? req["mode"].get<std::string>() : "\x01") : defaults.mode;
+      RAGRUSS_CHECK(mode != "\x01", "mode: expected a string (rag, rag-only, vlm-only)");
+      RAGRUSS_CHECK(!req.contains("constrained") || req["constrained"].is_boolean(), "constrained: expected true or false");
+      const bool constrained = req.value("constrained", defaults.constrained);
       const auto answer = a.ask(request_image(req["current"], "current"), request_image(req["previous"], "previous"),
-                                stage_of(a.workflow(), stage), k, ragruss::bundle::parse_mode(mode), defaults.max_new_tokens);
+                                stage_of(a.workflow(), stage), k, ragruss::bundle::parse_mode(mode), defaults.max_new_tokens, constrained);
       reply.update(answer.to_json(a.workflow()));
       reply["ok"] = true;
     } catch (const ragruss::Error& e) {
@@ -95,13 +98,16 @@ void setup(ragruss::app::Command& cmd) {
   cmd.app->add_option("--mode", args.mode, "rag (RAG-RUSS), rag-only (top-1 context's answers) or vlm-only (k = 0)")
       ->capture_default_str()->check(CLI::IsMember({"rag", "rag-only", "vlm-only"}));
   cmd.app->add_option("--max-new-tokens", args.max_new_tokens, "per answer")->capture_default_str();
+  cmd.app->add_flag("--constrained", args.constrained,
+                    "decode the stage and API over the workflow's allowed answers only (the stage after the previous one: "
+                    "the same or the next)");
   cmd.app->add_flag("--json", args.json, "print the answer as one JSON object");
   cmd.app->add_flag("--no-prefix-cache", args.no_prefix_cache,
                     "recompute the prompt's fixed beginning every query (the latency ablation)");
   cmd.app->add_flag("--serve", args.serve,
                     "keep the bundle loaded and answer one JSON request per stdin line with one JSON line:\n"
                     "  {\"id\": 1, \"current\": {\"path\": \"a.png\"} | {\"base64\": \"...\"}, \"previous\": ..., "
-                    "\"previous_stage\": \"Examine CCA proximal\", \"k\": 2, \"mode\": \"rag\"}\n"
+                    "\"previous_stage\": \"Examine CCA proximal\", \"k\": 2, \"mode\": \"rag\", \"constrained\": false}\n"
                     "a malformed request gets {\"ok\": false, \"error\": ...} and the server goes on");
   cmd.run = [&cmd] {
     auto assistant = ragruss::bundle::Assistant::load(args.bundle);
@@ -114,7 +120,7 @@ void setup(ragruss::app::Command& cmd) {
     const auto answer = assistant.ask(ragruss::bundle::read_grayscale_image(args.images[0]),
                                       ragruss::bundle::read_grayscale_image(args.images[1]),
                                       stage_of(assistant.workflow(), args.previous_stage), args.k,
-                                      ragruss::bundle::parse_mode(args.mode), args.max_new_tokens);
+                                      ragruss::bundle::parse_mode(args.mode), args.max_new_tokens, args.constrained);
     const auto j = answer.to_json(assistant.workflow());
     if (args.json) {
       std::cout << j.dump(2) << "\n";

@@ -230,7 +230,7 @@ TEST(VlmAnswers, EvalAnswersCountsUnparsableAnswersWithoutFailing) {
   r.options.max_samples = 3;
   r.options.max_new_tokens = 4;
   const auto result = run_eval_answers(r);
-  for (const char* k : {"0", "2"}) {
+  for (const char* k : {"0", "2", "0+constrained", "2+constrained"}) {
     const auto& a = result["k"][k]["overall"];
     EXPECT_EQ(a["samples"].get<int>(), 3);
     for (const char* m : {"stage", "next_api", "invalid"}) {
@@ -238,13 +238,19 @@ TEST(VlmAnswers, EvalAnswersCountsUnparsableAnswersWithoutFailing) {
       EXPECT_LE(a[m].get<double>(), 1.0);
     }
   }
+  // Constrained decoding never answers outside the workflow.
+  EXPECT_EQ(result["k"]["2+constrained"]["overall"]["invalid"].get<double>(), 0.0);
+  EXPECT_EQ(result["k"]["0+constrained"]["overall"]["invalid"].get<double>(), 0.0);
   const std::string generations = read_text_file(out / "answers" / "generations.jsonl");
-  EXPECT_EQ(std::count(generations.begin(), generations.end(), '\n'), 6);
+  EXPECT_EQ(std::count(generations.begin(), generations.end(), '\n'), 12);  // 3 samples x (2 k) x (2 decodings)
   EXPECT_NE(read_text_file(out / "answers" / "answers.md").find("| k | stage |"), std::string::npos);
   // k above the contexts present is one clear error.
   r.options.k = {3};
   r.out_dir = out / "answers3";
   EXPECT_NE(error_of([&] { run_eval_answers(r); }).find("3 contexts asked for"), std::string::npos);
+  r.options.k = {0};
+  r.options.decodings = {"beam"};
+  EXPECT_NE(error_of([&] { run_eval_answers(r); }).find("decodings: \"beam\" is not a decoding"), std::string::npos);
 }
 
 TEST(VlmTraining, GenerationAnswersEveryTurnWithTheCache) {
@@ -273,6 +279,44 @@ TEST(VlmTraining, GenerationAnswersEveryTurnWithTheCache) {
   EXPECT_EQ(second.reused_tokens, prefix.length());
   EXPECT_EQ(second.tokens, plain.tokens);
   EXPECT_EQ(first.tokens, gen.tokens);
+}
+
+TEST(VlmAnswers, WorkflowChoicesFollowTheStageOrder) {
+  const auto& wf = world().wf;
+  const auto none = workflow_choices(wf, 0);
+  ASSERT_EQ(none.size(), 3u);
+  EXPECT_EQ(none[0].size(), static_cast<std::size_t>(wf.stage_count()));
+  EXPECT_TRUE(none[1].empty());  // the explanation stays free
+  EXPECT_EQ(none[2].size(), wf.apis().size());
+  EXPECT_EQ(workflow_choices(wf, 3)[0], (TurnChoices{wf.stage(3).name, wf.stage(4).name}));
+  EXPECT_EQ(workflow_choices(wf, wf.stage_count())[0], (TurnChoices{wf.stage(wf.stage_count()).name}));
+  EXPECT_NE(error_of([&] { workflow_choices(wf, wf.stage_count() + 1); }).find("not a stage of the workflow"),
+            std::string::npos);
+}
+
+TEST(VlmAnswers, ConstrainedDecodingEndsOnAnAllowedAnswer) {
+  // An untrained-enough model (two fine-tuning steps) answers free text; constrained, every stage and
+  // API answer is exactly one allowed name, encoded as the answers were tuned.
+  const auto& w = world();
+  VlmModel m = model_of(w);
+  m.llm->eval();
+  const auto f = features::FeatureFile::open(w.features);
+  const auto samples = dataset::read_conversations(w.dataset / "c_test.jsonl");
+  for (std::size_t i = 0; i < std::min<std::size_t>(4, samples.size()); ++i) {
+    const auto prompt = dataset::build_prompt(samples[i], 1, "", m.spec.prompt);
+    const int previous = w.wf.find_stage(samples[i].value("previous_stage", std::string()));
+    const auto choices = workflow_choices(w.wf, previous);
+    const auto gen = generate_turns(m, prompt.conversations, f.patch_tokens(prompt.frames), 2, nullptr, &choices);
+    ASSERT_EQ(gen.texts.size(), 3u);
+    for (std::size_t q : {0u, 2u}) {
+      const auto& allowed = choices[q];
+      EXPECT_NE(std::find(allowed.begin(), allowed.end(), gen.texts[q]), allowed.end()) << gen.texts[q];
+      EXPECT_EQ(gen.tokens[q], m.tokenizer->encode_plain(gen.texts[q]));
+    }
+    EXPECT_LE(gen.tokens[1].size(), 2u);  // the free turn keeps max_new_tokens
+    EXPECT_GT(parse_stage(gen.texts[0], w.wf), 0);
+    EXPECT_GE(parse_api(gen.texts[2], w.wf), 0);
+  }
 }
 
 TEST(VlmBadInput, OneClearErrorEach) {

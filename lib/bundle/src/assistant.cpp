@@ -127,7 +127,7 @@ std::string replace_all(std::string text, const std::string& from, const std::st
 }  // namespace
 
 Answer Assistant::ask(const at::Tensor& current, const at::Tensor& previous, int previous_stage, int k, Mode mode,
-                      std::int64_t max_new_tokens) const {
+                      std::int64_t max_new_tokens, bool constrained) const {
   Impl& im = *impl_;  // read-only here; the modules hold no per-call state
   const auto& wf = *im.wf;
   for (const auto* img : {&current, &previous})
@@ -194,8 +194,9 @@ Answer Assistant::ask(const at::Tensor& current, const at::Tensor& previous, int
     RAGRUSS_CHECK(it != im.patch_row.end(), "database/context_patches.h5: no patch tokens for context frame " << id);
     patches.push_back(im.context_patches[it->second]);
   }
-  auto gen = vlm::generate_turns(im.model, prompt.conversations, torch::stack(patches),
-                                 max_new_tokens, im.use_prefix_cache ? &im.prefix : nullptr);
+  const auto choices = vlm::workflow_choices(wf, previous_stage);
+  auto gen = vlm::generate_turns(im.model, prompt.conversations, torch::stack(patches), max_new_tokens,
+                                 im.use_prefix_cache ? &im.prefix : nullptr, constrained ? &choices : nullptr);
   a.prompt_tokens = gen.prompt_tokens;
   a.reused_tokens = gen.reused_tokens;
   a.prefill_ms = gen.prefill_ms;

@@ -9,10 +9,22 @@ namespace ragruss::bundle {
 
 namespace {
 
-// (mode, k) of a mode name; k = -1 when the name is not a bundle mode.
-std::pair<Mode, int> mode_of(const std::string& name) {
-  if (name == "rag-only") return {Mode::rag_only, 1};
-  if (name == "vlm-only") return {Mode::vlm_only, 0};
+struct ModeSpec {
+  Mode mode = Mode::rag;
+  int k = -1;  // -1 = not a bundle mode
+  bool constrained = false;
+};
+
+// The mode, k and decoding of a mode name.
+ModeSpec mode_of(std::string name) {
+  const std::string suffix = "+constrained";
+  bool constrained = false;
+  if (name.size() > suffix.size() && name.compare(name.size() - suffix.size(), suffix.size(), suffix) == 0) {
+    constrained = true;
+    name.resize(name.size() - suffix.size());
+  }
+  if (name == "rag-only") return {Mode::rag_only, constrained ? -1 : 1, false};  // no model answers to constrain
+  if (name == "vlm-only") return {Mode::vlm_only, 0, constrained};
   if (name.rfind("rag@", 0) == 0) {
     std::size_t used = 0;
     int k = -1;
@@ -21,26 +33,28 @@ std::pair<Mode, int> mode_of(const std::string& name) {
     } catch (const std::exception&) {
       used = 0;
     }
-    if (used == name.size() - 4 && k >= 1 && k <= 16) return {Mode::rag, k};
+    if (used == name.size() - 4 && k >= 1 && k <= 16) return {Mode::rag, k, constrained};
   }
-  return {Mode::rag, -1};
+  return {};
 }
 
 }  // namespace
 
 std::vector<std::string> bundle_modes() { return {"rag-only", "vlm-only", "rag@1", "rag@2"}; }
 
-bool is_bundle_mode(const std::string& mode) { return mode_of(mode).second >= 0; }
+bool is_bundle_mode(const std::string& mode) { return mode_of(mode).k >= 0; }
 
 eval::PolicyFactory bundle_policy_factory(std::shared_ptr<const Assistant> assistant, std::int64_t max_new_tokens) {
   return [assistant, max_new_tokens](const std::string& name, const eval::PolicyContext&) -> eval::Policy {
-    const auto [mode, k] = mode_of(name);
-    RAGRUSS_CHECK(k >= 0, "mode \"" << name << "\": not a bundle mode (rag-only, vlm-only, rag@K)");
-    return [assistant, mode = mode, k = k, max_new_tokens](const eval::Observation& o) {
+    const ModeSpec m = mode_of(name);
+    RAGRUSS_CHECK(m.k >= 0, "mode \"" << name
+                                     << "\": not a bundle mode (rag-only, vlm-only, rag@K; vlm-only and rag@K take +constrained)");
+    return [assistant, m, max_new_tokens](const eval::Observation& o) {
       const auto wrap = [&](const std::uint8_t* p) {
         return torch::from_blob(const_cast<std::uint8_t*>(p), {o.rows, o.cols}, torch::kUInt8).clone();
       };
-      const Answer a = assistant->ask(wrap(o.current), wrap(o.previous), o.previous_stage, k, mode, max_new_tokens);
+      const Answer a =
+          assistant->ask(wrap(o.current), wrap(o.previous), o.previous_stage, m.k, m.mode, max_new_tokens, m.constrained);
       eval::Decision d;
       d.stage = a.stage;
       d.api = a.api;

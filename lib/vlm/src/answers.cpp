@@ -3,6 +3,7 @@
 
 #include <torch/torch.h>
 
+#include <algorithm>
 #include <chrono>
 #include <cstdio>
 #include <map>
@@ -58,7 +59,51 @@ std::vector<std::int64_t> decode_greedy(VlmModel& m, at::Tensor logits, llm::KvC
   return out;
 }
 
+// Greedy over the tokens that continue one of `options` (ids without EOS); stops on EOS (not fed),
+// which is allowed only where an option ends, so the result is exactly one of the options.
+std::vector<std::int64_t> decode_choice(VlmModel& m, at::Tensor logits, llm::KvCache& cache,
+                                        const std::vector<std::vector<std::int64_t>>& options) {
+  std::vector<std::int64_t> out;
+  const std::int64_t eos = m.llm->config().eos_token_id;
+  const std::int64_t limit = m.llm->config().max_position_embeddings;
+  std::vector<std::size_t> alive(options.size());
+  for (std::size_t i = 0; i < alive.size(); ++i) alive[i] = i;
+  for (std::size_t step = 0;; ++step) {
+    std::vector<std::int64_t> allowed;
+    for (auto i : alive) allowed.push_back(options[i].size() == step ? eos : options[i][step]);
+    std::sort(allowed.begin(), allowed.end());
+    allowed.erase(std::unique(allowed.begin(), allowed.end()), allowed.end());
+    std::int64_t next = allowed.front();
+    if (allowed.size() > 1) {
+      const at::Tensor last = logits.select(1, logits.size(1) - 1).view({-1});
+      const at::Tensor scores = last.index_select(0, torch::tensor(allowed, torch::kLong).to(last.device()));
+      next = allowed[static_cast<std::size_t>(scores.argmax().item<std::int64_t>())];
+    }
+    if (next == eos) break;
+    out.push_back(next);
+    std::vector<std::size_t> still;
+    for (auto i : alive)
+      if (options[i].size() > step && options[i][step] == next) still.push_back(i);
+    alive.swap(still);
+    RAGRUSS_CHECK(cache.length() < limit, "generate: the answer exceeds the model's " << limit << " positions");
+    logits = m.llm->forward(torch::tensor({next}, torch::kLong).view({1, 1}).to(m.llm->device()), {}, &cache);
+  }
+  return out;
+}
+
 }  // namespace
+
+std::vector<TurnChoices> workflow_choices(const workflow::Workflow& wf, int previous_stage) {
+  RAGRUSS_CHECK(previous_stage >= 0 && previous_stage <= wf.stage_count(),
+                "previous stage " << previous_stage << " is not a stage of the workflow (" << wf.stage_list() << ")");
+  std::vector<TurnChoices> c(3);
+  if (previous_stage == 0)
+    for (int s = 1; s <= wf.stage_count(); ++s) c[0].push_back(wf.stage(s).name);
+  else
+    for (int s = previous_stage; s <= std::min(previous_stage + 1, wf.stage_count()); ++s) c[0].push_back(wf.stage(s).name);
+  for (const auto& a : wf.apis()) c[2].push_back(a.name);
+  return c;
+}
 
 std::int64_t PrefixCache::restore(const std::vector<std::int64_t>& ids, std::int64_t limit, llm::KvCache& cache) const {
   std::lock_guard<std::mutex> lock(mutex_);
@@ -95,7 +140,7 @@ std::int64_t PrefixCache::length() const {
 }
 
 GeneratedTurns generate_turns(VlmModel& m, const nlohmann::ordered_json& conversations, const at::Tensor& patches,
-                              std::int64_t max_new_tokens, PrefixCache* prefix) {
+                              std::int64_t max_new_tokens, PrefixCache* prefix, const std::vector<TurnChoices>* choices) {
   c10::InferenceMode guard;
   GeneratedTurns out;
   const auto& t = m.spec.conversation;
@@ -144,7 +189,15 @@ GeneratedTurns generate_turns(VlmModel& m, const nlohmann::ordered_json& convers
       out.prefill_ms += ms_since(start);
     }
     start = std::chrono::steady_clock::now();
-    auto ids = decode_greedy(m, logits, cache, max_new_tokens);
+    const TurnChoices* allowed = choices && q < choices->size() && !(*choices)[q].empty() ? &(*choices)[q] : nullptr;
+    std::vector<std::int64_t> ids;
+    if (allowed) {
+      std::vector<std::vector<std::int64_t>> options;
+      for (const auto& text : *allowed) options.push_back(m.tokenizer->encode_plain(text));  // as the answers were tuned
+      ids = decode_choice(m, logits, cache, options);
+    } else {
+      ids = decode_greedy(m, logits, cache, max_new_tokens);
+    }
     out.decode_ms += ms_since(start);
     out.texts.push_back(m.tokenizer->decode(ids));
     out.tokens.push_back(std::move(ids));
@@ -177,6 +230,9 @@ std::string pct(double x) {
 nlohmann::json run_eval_answers(const EvalAnswersRequest& r) {
   const EvalAnswersOptions& o = r.options;
   RAGRUSS_CHECK(!o.k.empty(), "k: expected at least one context count");
+  RAGRUSS_CHECK(!o.decodings.empty(), "decodings: expected at least one of free, constrained");
+  for (const auto& d : o.decodings)
+    RAGRUSS_CHECK(d == "free" || d == "constrained", "decodings: \"" << d << "\" is not a decoding (free, constrained)");
   RunManifest manifest("eval-answers", r.out_dir, 0);
   manifest.write_config(config::to_yaml(o));
   const auto wf = dataset_workflow(r.dataset_dir, r.workflow_file);
@@ -207,14 +263,27 @@ nlohmann::json run_eval_answers(const EvalAnswersRequest& r) {
   nlohmann::json result{{"format", "ragruss.answers"}, {"format_version", 1}, {"samples", samples.size()},
                         {"model", fs::absolute(r.model_dir).string()}, {"k", nlohmann::json::object()}};
   std::string log;
-  Progress progress("eval-answers", samples.size() * o.k.size(), "prompts");
+  // Rows: (label, k, constrained), free decoding first.
+  struct Row {
+    std::string label;
+    int k;
+    bool constrained;
+  };
+  std::vector<Row> rows;
+  for (const auto& d : o.decodings)
+    for (int k : o.k) rows.push_back({std::to_string(k) + (d == "constrained" ? "+constrained" : ""), k, d == "constrained"});
+  Progress progress("eval-answers", samples.size() * rows.size(), "prompts");
   double prefill_ms = 0.0, decode_ms = 0.0;
-  for (int k : o.k) {
+  for (const auto& row : rows) {
+    const int k = row.k;
     std::map<int, Tally> per_stage;
     Tally total;
     for (const auto& s : samples) {
       const auto p = dataset::build_prompt(s, k, task, m.spec.prompt);
-      const auto gen = generate_turns(m, p.conversations, patches.get(p.frames), o.max_new_tokens);
+      std::vector<TurnChoices> choices;
+      if (row.constrained) choices = workflow_choices(wf, wf.find_stage(s.value("previous_stage", std::string())));
+      const auto gen = generate_turns(m, p.conversations, patches.get(p.frames), o.max_new_tokens, nullptr,
+                                      row.constrained ? &choices : nullptr);
       prefill_ms += gen.prefill_ms;
       decode_ms += gen.decode_ms;
       const int true_stage = wf.stage_number(s["conversations"][1]["value"].get<std::string>());
@@ -229,7 +298,7 @@ nlohmann::json run_eval_answers(const EvalAnswersRequest& r) {
         x->api += api >= 0 && wf.apis()[static_cast<std::size_t>(api)].name == normalize_answer(true_api);
         x->invalid += stage == 0 || api < 0;
       }
-      nlohmann::json line{{"id", s["id"]}, {"k", k}, {"subject", s["subject"]}, {"stage", s["stage"]},
+      nlohmann::json line{{"id", s["id"]}, {"k", k}, {"decoding", row.constrained ? "constrained" : "free"}, {"subject", s["subject"]}, {"stage", s["stage"]},
                           {"answers", gen.texts}, {"parsed_stage", stage ? wf.stage(stage).name : ""},
                           {"parsed_api", api >= 0 ? wf.apis()[static_cast<std::size_t>(api)].name : ""},
                           {"prompt_tokens", gen.prompt_tokens}, {"prefill_ms", gen.prefill_ms}, {"decode_ms", gen.decode_ms}};
@@ -250,25 +319,27 @@ nlohmann::json run_eval_answers(const EvalAnswersRequest& r) {
     }
     block["average"] = {{"stage", sum[0] / stages}, {"explanation", sum[1] / stages}, {"next_api", sum[2] / stages},
                         {"invalid", sum[3] / stages}};
-    result["k"][std::to_string(k)] = block;
+    result["k"][row.label] = block;
   }
   progress.finish();
-  const double prompts = static_cast<double>(samples.size() * o.k.size());
+  const double prompts = static_cast<double>(samples.size() * rows.size());
   result["latency_ms"] = {{"prefill", prefill_ms / prompts}, {"decode", decode_ms / prompts}};
 
   // answers.md: one table per k (stage / explanation / next-API accuracy and invalid share, %).
   std::string md = "# Open-loop answers on the test subjects' dataset-C windows\n\n";
   md += std::to_string(samples.size()) + " samples (evenly spaced over " + std::to_string(all.size()) +
-        "); accuracy in %, macro average over stages; invalid = stage or API not a workflow name.\n\n";
+        "); accuracy in %, macro average over stages; invalid = stage or API not a workflow name. "
+        "\"+constrained\": stage and API decoded over the workflow's allowed answers only (the stage after the "
+        "previous one: the same or the next).\n\n";
   md += "| k | stage | explanation | next API | invalid |\n|---|---|---|---|---|\n";
-  for (int k : o.k) {
-    const auto& a = result["k"][std::to_string(k)]["average"];
-    md += "| " + std::to_string(k) + " | " + pct(a["stage"]) + " | " + pct(a["explanation"]) + " | " + pct(a["next_api"]) +
+  for (const auto& row : rows) {
+    const auto& a = result["k"][row.label]["average"];
+    md += "| " + row.label + " | " + pct(a["stage"]) + " | " + pct(a["explanation"]) + " | " + pct(a["next_api"]) +
           " | " + pct(a["invalid"]) + " |\n";
   }
-  for (int k : o.k) {
-    md += "\n## k = " + std::to_string(k) + "\n\n| stage | samples | stage | explanation | next API | invalid |\n|---|---|---|---|---|---|\n";
-    for (const auto& [name, j] : result["k"][std::to_string(k)]["per_stage"].items())
+  for (const auto& row : rows) {
+    md += "\n## k = " + row.label + "\n\n| stage | samples | stage | explanation | next API | invalid |\n|---|---|---|---|---|---|\n";
+    for (const auto& [name, j] : result["k"][row.label]["per_stage"].items())
       md += "| " + name + " | " + std::to_string(j["samples"].get<std::int64_t>()) + " | " + pct(j["stage"]) + " | " +
             pct(j["explanation"]) + " | " + pct(j["next_api"]) + " | " + pct(j["invalid"]) + " |\n";
   }

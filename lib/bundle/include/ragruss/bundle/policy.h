@@ -1,6 +1,7 @@
 #pragma once
 // A bundle as closed-loop policies (the paper's ablation modes): "rag-only" (stage and API of the
-// top-1 retrieved context), "vlm-only" (k = 0), "rag@K" (RAG-RUSS with K contexts).
+// top-1 retrieved context), "vlm-only" (k = 0), "rag@K" (RAG-RUSS with K contexts); a "+constrained"
+// suffix decodes the model's stage and API over the workflow's allowed answers only.
 #include <memory>
 #include <string>
 #include <vector>
@@ -12,7 +13,8 @@ namespace ragruss::bundle {
 
 // The modes a bundle serves by default, in the paper's table order.
 std::vector<std::string> bundle_modes();
-// True for "rag-only", "vlm-only" and "rag@K" (K in 1..16).
+// True for "rag-only", "vlm-only" and "rag@K" (K in 1..16), and for "vlm-only+constrained" and
+// "rag@K+constrained" (the workflow-constrained answers ablation: vlm::workflow_choices).
 bool is_bundle_mode(const std::string& mode);
 // Policies over one loaded assistant (shared: the factory may be called from several threads).
 eval::PolicyFactory bundle_policy_factory(std::shared_ptr<const Assistant> assistant, std::int64_t max_new_tokens = 48);

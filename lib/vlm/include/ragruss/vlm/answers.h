@@ -56,10 +56,22 @@ struct GeneratedTurns {
   double prefill_ms = 0.0, decode_ms = 0.0;
 };
 
+// The answers one turn may take. Decoding is restricted at every step to the tokens that continue
+// one of them (a prefix trie over their ids, each closed by EOS), so the turn ends on exactly one of
+// them: constrained decoding over the vocabulary, greedy within the allowed tokens. Empty = free.
+using TurnChoices = std::vector<std::string>;
+
+// Workflow-constrained answers: turn 0 (stage) the stages the workflow's order allows after
+// `previous_stage` (the same stage or the next one; every stage when there is none, 0); turn 1
+// (explanation) free; turn 2 (next API) the workflow's APIs.
+std::vector<TurnChoices> workflow_choices(const workflow::Workflow& wf, int previous_stage);
+
 // Answers every human turn of `conversations` ([{from, value}], gpt values ignored) in order.
 // Images (placeholders) may appear in the first turn only; patches (N_img, P, Dv) float32.
 // With `prefix`, the text before the first image is taken from (or put into) the prefix cache.
+// With `choices`, turn q is restricted to (*choices)[q] where that is present and not empty.
 GeneratedTurns generate_turns(VlmModel& model, const nlohmann::ordered_json& conversations, const at::Tensor& patches,
-                              std::int64_t max_new_tokens, PrefixCache* prefix = nullptr);
+                              std::int64_t max_new_tokens, PrefixCache* prefix = nullptr,
+                              const std::vector<TurnChoices>* choices = nullptr);
 
 }  // namespace ragruss::vlm

@@ -155,10 +155,15 @@ struct EvalAnswersOptions {
   std::vector<int> k = {0, 1, 2};   // context counts to evaluate
   std::int64_t max_samples = 200;   // (ours) test samples, evenly spaced; 0 = all
   std::int64_t max_new_tokens = 48; // per answer, >= 1
+  // (ours) decodings to evaluate: "free" (greedy over the vocabulary, the paper's) and "constrained"
+  // (stage and API restricted to the workflow's allowed answers, vlm::workflow_choices); rows of the
+  // constrained one are keyed "<k>+constrained".
+  std::vector<std::string> decodings = {"free", "constrained"};
   llm::LlamaLoadOptions llm;
   template <class V>
   void fields(V& v) {
     v("k", k);
+    v("decodings", decodings);
     v("max_samples", max_samples, config::at_least(0));
     v("max_new_tokens", max_new_tokens, config::at_least(1));
     v("llm", llm);
@@ -170,7 +175,7 @@ struct EvalAnswersRequest {
   EvalAnswersOptions options;
 };
 // answers.json, answers.md (per stage and average: stage, explanation and next-API accuracy, the
-// share of unparsable answers, per k) and generations.jsonl (every prompt's generated text).
+// share of unparsable answers, per k and decoding: result["k"]["2"], result["k"]["2+constrained"]) and generations.jsonl (every prompt's generated text).
 nlohmann::json run_eval_answers(const EvalAnswersRequest& request);
 
 }  // namespace ragruss::vlm
