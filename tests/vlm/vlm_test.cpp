@@ -87,6 +87,24 @@ TEST(VlmSequence, VisualTokensLandAtThePlaceholdersInOrder) {
   EXPECT_FALSE(torch::equal(seq.embeds[conv.image_positions[0] - 1], projected[0][P - 1]));
 }
 
+TEST(VlmSequence, PoolingAveragesThePatchGridBeforeTheProjector) {
+  const auto& w = world();
+  VlmModel m = model_of(w);
+  torch::NoGradGuard no_grad;
+  m.spec.projector.pool = 2;
+  const at::Tensor patches = torch::randn({2, 16, w.feature_dim});  // a 4 x 4 grid, row-major
+  const at::Tensor pooled = m.project(patches);
+  ASSERT_EQ(pooled.sizes(), (std::vector<std::int64_t>{2, 4, m.spec.projector.output_dim}));
+  // Token (r, c) of the 2 x 2 output is the mean of the grid's 2 x 2 block (r, c), then projected.
+  const at::Tensor grid = patches.view({2, 4, 4, w.feature_dim});
+  for (int r = 0; r < 2; ++r)
+    for (int c = 0; c < 2; ++c) {
+      const at::Tensor block = grid.narrow(1, 2 * r, 2).narrow(2, 2 * c, 2).mean({1, 2});
+      EXPECT_TRUE(torch::allclose(pooled.select(1, 2 * r + c), m.projector->forward(block), 1e-5, 1e-6)) << r << c;
+    }
+  EXPECT_NE(error_of([&] { m.project(torch::randn({1, 3, w.feature_dim})); }).find("not a square grid"), std::string::npos);
+}
+
 TEST(VlmSequence, LabelsCoverOnlyTheSamplesOwnAnswers) {
   const auto& w = world();
   VlmModel m = model_of(w);

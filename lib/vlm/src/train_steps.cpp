@@ -46,7 +46,8 @@ void check_lengths(const std::vector<TokenizedSample>& samples, const features::
                    const fs::path& data_file) {
   const std::int64_t limit = m.llm->config().max_position_embeddings;
   for (const auto& s : samples) {
-    const auto n = static_cast<std::int64_t>(s.conversation.input_ids.size() + s.frames.size() * (f.patches() - 1));
+    const std::int64_t visual = m.spec.projector.pool > 0 ? m.spec.projector.pool * m.spec.projector.pool : f.patches();
+    const auto n = static_cast<std::int64_t>(s.conversation.input_ids.size()) + static_cast<std::int64_t>(s.frames.size()) * (visual - 1);
     RAGRUSS_CHECK(n <= limit, data_file.string() << ": a sample of " << n << " positions exceeds the LLM's "
                                                  << "max_position_embeddings " << limit);
   }

@@ -1,5 +1,7 @@
 #include "ragruss/vlm/vlm.h"
 
+#include <cmath>
+
 #include "ragruss/checkpoint/checkpoint.h"
 #include "ragruss/core/error.h"
 #include "ragruss/core/fileio.h"
@@ -26,7 +28,17 @@ at::Tensor VlmModel::project(const at::Tensor& patches) {
   RAGRUSS_CHECK(patches.dim() == 3 && patches.size(2) == spec.projector.input_dim,
                 "image features " << patches.sizes() << " do not fit the projector (expected (N, P, "
                                   << spec.projector.input_dim << "))");
-  return projector->forward(patches.to(llm->device(), at::kFloat)).to(llm->dtype());
+  at::Tensor x = patches.to(llm->device(), at::kFloat);
+  if (const int n = spec.projector.pool; n > 0) {
+    const auto grid = static_cast<std::int64_t>(std::lround(std::sqrt(static_cast<double>(x.size(1)))));
+    RAGRUSS_CHECK(grid * grid == x.size(1) && grid >= n, "projector.pool " << n << ": the frames' " << x.size(1)
+                                                                           << " patch tokens are not a square grid of at least "
+                                                                           << n << " x " << n);
+    x = torch::adaptive_avg_pool2d(x.view({x.size(0), grid, grid, x.size(2)}).permute({0, 3, 1, 2}), {n, n})
+            .flatten(2)
+            .transpose(1, 2);
+  }
+  return projector->forward(x).to(llm->dtype());
 }
 
 std::vector<llm::Message> to_messages(const nlohmann::ordered_json& conversations) {

@@ -39,12 +39,17 @@ struct ProjectorOptions {
   int output_dim = 0;   // LLM width D (4096 for Vicuna-7B); 0 = taken from the LLM
   // paper: z = GELU(W2 GELU(W1 x)) as the paper writes it; mlp2x_gelu: LLaVA's W2 GELU(W1 x).
   std::string type = "paper";
+  // (ours) visual tokens per frame: 0 = every patch token (the paper's, 49 for ViT-B/32 at 224);
+  // n > 0 = the patch grid average-pooled to n x n tokens before the projector (adaptive pooling,
+  // as torch's adaptive_avg_pool2d), which shortens a prompt with contexts for small CPU budgets.
+  int pool = 0;
   template <class V>
   void fields(V& v) {
     v("input_dim", input_dim, config::at_least(0));
     v("hidden_dim", hidden_dim, config::at_least(0));
     v("output_dim", output_dim, config::at_least(0));
     v("type", type, config::one_of({"paper", "mlp2x_gelu"}));
+    v("pool", pool, config::between(0, 64));
   }
 };
 
@@ -94,7 +99,8 @@ struct VlmModel {
   Projector projector{nullptr};
   std::shared_ptr<llm::Tokenizer> tokenizer;
 
-  // (N, P, Dv) float32 patch tokens -> (N, P, D) in the LLM's dtype and device.
+  // (N, P, Dv) float32 patch tokens -> (N, P', D) in the LLM's dtype and device; P' = P, or
+  // pool * pool with projector.pool (P must then be a square grid of at least pool x pool).
   at::Tensor project(const at::Tensor& patches);
   // Token ids + labels of a conversation (llm::tokenize_conversation with the spec's template).
   llm::TokenizedConversation tokenize(const nlohmann::ordered_json& conversations) const;
