@@ -11,6 +11,17 @@ endif()
 
 option(RAGRUSS_BUILD_TESTS "Build the GoogleTest suite" ON)
 option(RAGRUSS_BUILD_BENCHMARKS "Build the Google Benchmark programs" ON)
+# `make fuzz`: clang with libFuzzer; every target compiled with ASan + UBSan (and fuzzer coverage),
+# tests/fuzz builds <name>_fuzz binaries instead of the corpus replay tests.
+option(RAGRUSS_FUZZ "Build the libFuzzer targets (clang; ASan + UBSan)" OFF)
+if(RAGRUSS_FUZZ)
+  if(NOT CMAKE_CXX_COMPILER_ID STREQUAL "Clang")
+    message(FATAL_ERROR "RAGRUSS_FUZZ needs clang (cmake -DCMAKE_CXX_COMPILER=clang++ -DCMAKE_C_COMPILER=clang)")
+  endif()
+  add_compile_options(-fsanitize=fuzzer-no-link,address,undefined -fno-sanitize-recover=undefined
+                      -fno-omit-frame-pointer -g)
+  add_link_options(-fsanitize=address,undefined)
+endif()
 
 list(APPEND CMAKE_MODULE_PATH ${CMAKE_CURRENT_SOURCE_DIR}/cmake)
 include(RagrussModule)

@@ -6,8 +6,13 @@ CMAKE_FLAGS ?=
 # arguments in DEMO_ARGS (e.g. DEMO_ARGS="--threads 2 --set params.seed=5 --set name=demo_seed5").
 DEMO_RUNS ?= runs
 DEMO_ARGS ?=
+# make fuzz: a clang build in $(FUZZ_BUILD) (RAGRUSS_FUZZ=ON: libFuzzer, ASan, UBSan) of the fuzz
+# targets only, each run for FUZZ_SECONDS (FUZZ_TARGETS="nrrd metaimage" picks some); scripts/fuzz.sh.
+FUZZ_BUILD ?= build-fuzz
+FUZZ_SECONDS ?= 60
+FUZZ_TARGETS ?=
 
-.PHONY: all deps configure build demo test test-fast test-slow bench clean
+.PHONY: all deps configure build demo test test-fast test-slow fuzz bench clean
 
 all: build
 
@@ -33,6 +38,13 @@ test-fast: build
 
 test-slow: build
 	cd $(BUILD) && ctest --output-on-failure -j $(JOBS) -L slow
+
+fuzz:
+	@bash scripts/install-deps.sh fuzz
+	cmake -S . -B $(FUZZ_BUILD) -DCMAKE_BUILD_TYPE=RelWithDebInfo -DCMAKE_C_COMPILER=clang -DCMAKE_CXX_COMPILER=clang++ \
+	  -DCMAKE_CXX_COMPILER_LAUNCHER=ccache -DRAGRUSS_FUZZ=ON -DRAGRUSS_BUILD_BENCHMARKS=OFF $(CMAKE_FLAGS)
+	cmake --build $(FUZZ_BUILD) -j $(JOBS) --target fuzz_targets
+	bash scripts/fuzz.sh $(FUZZ_BUILD) $(FUZZ_SECONDS) $(FUZZ_TARGETS)
 
 bench: build
 	bash scripts/bench.sh $(BUILD)

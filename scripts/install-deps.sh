@@ -1,5 +1,6 @@
 #!/usr/bin/env bash
 # Installs the Debian 12 packages ragruss needs, only those missing; silent when nothing is.
+# `install-deps.sh fuzz` adds clang and its libFuzzer/sanitizer runtimes (make fuzz).
 set -euo pipefail
 packages=(
   build-essential cmake ccache pkg-config git
@@ -8,6 +9,9 @@ packages=(
   nlohmann-json3-dev libsentencepiece-dev zlib1g-dev libssl-dev
   python3-h5py python3-numpy python3-torch python3-vtk9 time
 )
+if [ "${1:-}" = fuzz ]; then
+  packages+=(clang libclang-rt-14-dev libomp-dev)
+fi
 missing=()
 for p in "${packages[@]}"; do
   if ! dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed"; then

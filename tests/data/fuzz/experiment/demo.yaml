@@ -1,0 +1,71 @@
+# What `make demo` runs: the embedded default end to end on synthetic volunteers, paper protocol
+# (the retriever and the VLM train on the experiment's 28 training volunteers only), sized for 2 cores:
+#   phantom (32 volunteers, seed 0) -> demos -> dataset (28 train / 4 test) -> features -> train-retriever
+#   -> eval-topk -> icl -> pretrain-lm -> pretrain-projector -> finetune -> eval-answers -> export
+#   -> evaluate (closed loop on the 4 test volunteers: rag-only, vlm-only, rag@1, rag@2)
+# The encoder is not trained here: like the paper's PubMedCLIP it is a pretrained model given as a
+# path, the shipped stand-in models/encoder_tiny (its MODEL_CARD.md names the recipe,
+# experiments/encoder_tiny.yaml, on its own cohort of phantom seed 1). The tiny language model is
+# pretrained here (pretrain-lm; the paper starts from Vicuna-7B). What this costs against the fuller
+# recipe (experiments/default.yaml): fewer projector / fine-tuning samples and test answers.
+#   ragruss run experiments/demo.yaml                     # outputs under runs/demo/<step>/, report.md
+#   ragruss run experiments/demo.yaml --runs-dir /tmp/r   # elsewhere
+#   ragruss run experiments/demo.yaml --set params.seed=1 --set name=demo_seed1   # other volunteers
+format: ragruss.experiment
+format_version: 1
+name: demo
+params:
+  seed: 0                     # the experiment's volunteers (phantom seed)
+steps:
+  phantom:
+    command: phantom
+    args: {subjects: 32, preset: default, seed: "${params.seed}"}
+  demos:
+    command: demos
+    args: {subjects: "${phantom}"}
+  dataset:
+    command: dataset
+    args: {demos: "${demos}", recipe: datasets/carotid.yaml}
+    set: {split.train_count: 28, split.test_count: 4}
+  encoder:
+    path: models/encoder_tiny
+  features:
+    command: features
+    config: configs/features/default.yaml
+    args: {dataset: "${dataset}", encoder: "${encoder}"}
+    out: features.h5
+  train_retriever:
+    command: train-retriever
+    config: configs/train/retriever_tiny.yaml
+    args: {dataset: "${dataset}", features: "${features}/features.h5"}
+  eval_topk:
+    command: eval-topk
+    args: {retriever: "${train_retriever}", dataset: "${dataset}", features: "${features}/features.h5"}
+  icl:
+    command: icl
+    args: {dataset: "${dataset}", retriever: "${train_retriever}", features: "${features}/features.h5"}
+  pretrain_lm:
+    command: pretrain-lm
+    config: configs/train/lm_tiny.yaml
+    args: {dataset: "${dataset}"}
+  pretrain_projector:
+    command: pretrain-projector
+    config: configs/train/projector_tiny.yaml
+    args: {dataset: "${dataset}", features: "${features}/features.h5", llm: "${pretrain_lm}"}
+  finetune:
+    command: finetune
+    config: configs/train/finetune_tiny.yaml
+    args: {dataset: "${icl}", features: "${features}/features.h5", init: "${pretrain_projector}"}
+  eval_answers:
+    command: eval-answers
+    args: {model: "${finetune}", dataset: "${icl}", features: "${features}/features.h5"}
+  export:
+    command: export
+    args: {encoder: "${encoder}", features: "${features}/features.h5", retriever: "${train_retriever}",
+           model: "${finetune}", dataset: "${icl}"}
+    out: bundle                          # the bundle verifies that it holds only its own files
+    manifest: bundle/bundle.json
+  evaluate:
+    command: evaluate
+    args: {bundle: "${export}/bundle", subjects: "${phantom}", subject_ids: "${dataset:info.subjects.test}",
+           modes: "rag-only,vlm-only,rag@1,rag@2"}

@@ -1,0 +1,112 @@
+# Dataset recipe for the carotid examination (DESIGN section 6): `ragruss dataset --recipe datasets/carotid.yaml`.
+# Stage names, explanations and next APIs come from the workflow file; this recipe adds the windowing,
+# the split, triplet sampling, and the question phrasings and anatomical answers of datasets B and C
+# (keyed by the workflow's exact stage names). Every key is documented in datasets/README.md.
+format: ragruss.dataset_recipe
+format_version: 1
+name: carotid
+workflow: configs/workflow/carotid.yaml
+seed: 0                       # split, triplets and question choice; `--seed` overrides
+window_frames: 5              # sliding window of N steps (ours: N = 5)
+deflate_level: 1              # zlib level of the frame store images when not copied compressed from the demos
+split:                        # by subject; test subjects never reach training or the retrieval database
+  train_count: 28
+  test_count: 4
+  train_subjects: []          # explicit lists override the counts (test alone: train = the rest)
+  test_subjects: []
+triplets:
+  per_entry: 20               # the paper: 20 triplets per dataset-A entry
+  adjacent_negative_fraction: 0.0   # > 0: that share of negatives comes from the adjacent stages (harder)
+
+# Dataset B (projector alignment): one frame, a stage-specific question, the stage's anatomical features.
+dataset_b:
+  Examine CCA proximal:
+    questions:
+      - What anatomical structures are visible in this ultrasound image?
+      - Describe the anatomy shown in this transverse carotid ultrasound frame.
+      - Which structures can you identify in this image of the neck?
+      - What does this ultrasound frame show?
+    answer: >-
+      A transverse view of the proximal common carotid artery: a single round anechoic lumen with a bright
+      vessel wall, and the homogeneous, finely echogenic thyroid lobe next to it on the medial side.
+  Examine CCA distal:
+    questions:
+      - What anatomical structures are visible in this ultrasound image?
+      - Describe the anatomy shown in this transverse carotid ultrasound frame.
+      - Which structures can you identify in this image of the neck?
+      - What does this ultrasound frame show?
+    answer: >-
+      A transverse view of the distal common carotid artery: a single round anechoic lumen with a bright
+      wall under the sternocleidomastoid muscle; the thyroid is no longer in view.
+  Examine bifurcation:
+    questions:
+      - What anatomical structures are visible in this ultrasound image?
+      - Describe the anatomy shown in this transverse carotid ultrasound frame.
+      - Which structures can you identify in this image of the neck?
+      - What does this ultrasound frame show?
+    answer: >-
+      The carotid bulb: the lumen is dilated and becomes oval as it starts to divide toward the internal
+      and external carotid arteries.
+  Transverse scan completed:
+    questions:
+      - What anatomical structures are visible in this ultrasound image?
+      - Describe the anatomy shown in this transverse carotid ultrasound frame.
+      - Which structures can you identify in this image of the neck?
+      - What does this ultrasound frame show?
+    answer: >-
+      Two separate anechoic lumens, the internal and the external carotid artery, divided by a clear
+      echogenic wall above the flow divider.
+  Return to carotid bulb:
+    questions:
+      - What anatomical structures are visible in this ultrasound image?
+      - Describe the anatomy shown in this transverse carotid ultrasound frame.
+      - Which structures can you identify in this image of the neck?
+      - What does this ultrasound frame show?
+    answer: >-
+      The internal and external carotid arteries close together, their lumens approaching each other
+      toward the bifurcation.
+  Return completed:
+    questions:
+      - What anatomical structures are visible in this ultrasound image?
+      - Describe the anatomy shown in this transverse carotid ultrasound frame.
+      - Which structures can you identify in this image of the neck?
+      - What does this ultrasound frame show?
+    answer: >-
+      The carotid bulb in transverse view: the two branches have merged into one wide oval lumen of the
+      common carotid artery.
+  Rotate to longitudinal view:
+    questions:
+      - What anatomical structures are visible in this ultrasound image?
+      - Describe the anatomy shown in this ultrasound frame.
+      - Which structures can you identify in this image of the neck?
+      - What does this ultrasound frame show?
+    answer: >-
+      An oblique section of the carotid artery: the lumen is cut at an angle and appears as an elongated
+      ellipse that widens as the probe turns.
+  Longitudinal scan completed:
+    questions:
+      - What anatomical structures are visible in this ultrasound image?
+      - Describe the anatomy shown in this ultrasound frame.
+      - Which structures can you identify in this image of the neck?
+      - What does this ultrasound frame show?
+    answer: >-
+      A longitudinal section of the carotid artery: the lumen runs across the image as a dark band between
+      two bright parallel walls.
+
+# Dataset C (instruction tuning): three turns over the window's two images (first, then last) and
+# the previous stage. "{previous_stage}" is replaced by the previous stage's name.
+dataset_c:
+  stage_questions:
+    - "These are two ultrasound images from a robotic carotid scan, the earlier one first. The previous stage was: {previous_stage}. What is the current stage?"
+    - "You see an earlier and the current frame of a carotid ultrasound examination. Previous stage: {previous_stage}. Which stage of the examination is this?"
+    - "Given the two frames and the previous stage ({previous_stage}), which workflow stage is the probe in now?"
+  explanation_questions:
+    - Why?
+    - What in the image tells you that?
+    - Explain your answer.
+  api_questions:
+    - What is the next API?
+    - Which probe motion comes next?
+    - What should the robot do next?
+  no_previous_stage: No previous stage
+  contexts_k: 2               # retrieved contexts per sample (filled later by the retriever)
