@@ -1,1 +1,2 @@
-ragruss_add_test(core_test SOURCES config_test.cpp fileio_test.cpp rng_test.cpp manifest_test.cpp DEPS ragruss::core)
+ragruss_add_test(core_test SOURCES config_test.cpp fileio_test.cpp rng_test.cpp manifest_test.cpp bounded_io_test.cpp
+  DEPS ragruss::core)

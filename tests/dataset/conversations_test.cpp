@@ -126,5 +126,14 @@ TEST(Conversations, SchemaIsChecked) {
   EXPECT_TRUE(to_llava(make_b_sample(fx.idx, 0, fx.recipe, 5), "", PromptOptions{})["image"].is_string());
 }
 
+TEST(Conversations, RefusesAGigabyteLineBeforeReadingIt) {
+  test::TempDir tmp;
+  const auto p = tmp / "c_train.jsonl";
+  test::write_text(p, "");
+  std::filesystem::resize_file(p, std::uintmax_t{1} << 30);  // sparse: one 1 GiB line
+  const std::string e = error_of([&] { read_conversations(p); });
+  EXPECT_NE(e.find("c_train.jsonl:1: line longer than 16777216 bytes"), std::string::npos) << e;
+}
+
 }  // namespace
 }  // namespace ragruss::dataset

@@ -4,6 +4,7 @@
 #include <regex>
 #include <sstream>
 
+#include "ragruss/core/bounded_io.h"
 #include "ragruss/core/fileio.h"
 
 namespace ragruss::config {
@@ -40,7 +41,7 @@ Document load_string(const std::string& yaml_text, const std::string& label) {
 }
 
 Document load_file(const std::filesystem::path& file) {
-  const std::string text = read_text_file(file);
+  const std::string text = read_text_file_bounded(file);
   return load_string(text, file.string());
 }
 

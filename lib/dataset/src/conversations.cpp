@@ -2,6 +2,7 @@
 #include <cstdio>
 #include <fstream>
 
+#include "ragruss/core/bounded_io.h"
 #include "ragruss/core/error.h"
 #include "ragruss/core/rng.h"
 #include "ragruss/dataset/dataset.h"
@@ -152,7 +153,7 @@ std::vector<nlohmann::ordered_json> read_conversations(const std::filesystem::pa
   RAGRUSS_CHECK(in, path.string() << ": cannot open");
   std::vector<nlohmann::ordered_json> out;
   std::string line;
-  for (int number = 1; std::getline(in, line); ++number) {
+  for (int number = 1; read_line_bounded(in, line, path.string() + ":" + std::to_string(number)); ++number) {
     if (line.empty()) continue;
     const std::string where = path.string() + ":" + std::to_string(number);
     nlohmann::ordered_json s;
