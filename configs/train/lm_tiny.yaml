@@ -2,9 +2,12 @@
 # vocabulary trained on the dataset text, and the small LLaMA of configs/models/llm_tiny.yaml by
 # causal-LM pretraining on the same text (datasets B and C as the later steps prompt them).
 tokenizer:
-  vocab_size: 1000          # an upper bound: the dataset text is repetitive (about 680 pieces from the default dataset)
+  vocab_size: 1000          # an upper bound (hard_vocab_limit false) for texts too repetitive to fill it
   hard_vocab_limit: false
-  model_type: unigram
+  # (ours) BPE: on this repetitive text every word becomes one piece (the unigram trainer keeps ~420
+  # pieces beside the 256 byte pieces and spells "ASSISTANT" letter by letter), so prompts are about
+  # half as long, which halves every later step's cost.
+  model_type: bpe
 model: configs/models/llm_tiny.yaml
 max_sequences: 3000
 max_tokens: 512

@@ -2,6 +2,7 @@
 # pretrain-lm, with a learning rate and sample budget sized for 2 CPU cores.
 projector:
   type: paper
+  pool: 3                  # (ours) 3 x 3 visual tokens per frame instead of the tiny encoder's 49 patch tokens
 train:
   lr: 1.0e-3
   weight_decay: 0.0
