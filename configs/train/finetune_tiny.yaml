@@ -6,13 +6,13 @@ lora:
   dropout: 0.05
   target_modules: [q_proj, k_proj, v_proj, o_proj, gate_proj, up_proj, down_proj]
 train:
-  lr: 1.0e-3
+  lr: 2.0e-3
   weight_decay: 0.0
   warmup_fraction: 0.03
   epochs: 1
-  batch_size: 16
+  batch_size: 4            # (ours) many small steps: the small model learns the stage decision in ~600 steps
   micro_batch_size: 4
   clip_grad_norm: 1.0
-  max_samples: 480         # (ours) ~0.66 s per sample on 2 cores (~750 positions with 2 contexts): ~5.3 min of make demo's 30
+  max_samples: 2400        # (ours) ~0.09 s per sample on 2 cores (~270 positions with 2 contexts, BPE + 3 x 3 visual tokens)
   validation_samples: 64
-  checkpoint_every_steps: 25
+  checkpoint_every_steps: 100
