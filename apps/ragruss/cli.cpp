@@ -1,6 +1,9 @@
 #include "cli.h"
 
 #include <algorithm>
+#include <cerrno>
+#include <climits>
+#include <cstdlib>
 #include <filesystem>
 #include <iostream>
 #include <memory>
@@ -59,6 +62,24 @@ void ExtraTrainingArgs::add_inputs(RunManifest& manifest) const {
   }
 }
 
+CLI::Validator between(long long min, long long max) {
+  const std::string expected = max == LLONG_MAX ? "an integer >= " + std::to_string(min)
+                                                : "an integer in [" + std::to_string(min) + ", " + std::to_string(max) + "]";
+  return CLI::Validator(
+      [=](std::string& input) -> std::string {
+        errno = 0;
+        char* end = nullptr;
+        const long long value = std::strtoll(input.c_str(), &end, 10);
+        if (input.empty() || end != input.c_str() + input.size() || errno == ERANGE)
+          return "expected " + expected + ", got \"" + input + "\"";
+        if (value < min || value > max) return input + " is out of range: expected " + expected;
+        return std::string();
+      },
+      max == LLONG_MAX ? ">= " + std::to_string(min) : "in [" + std::to_string(min) + ", " + std::to_string(max) + "]");
+}
+
+CLI::Validator at_least(long long min) { return between(min, LLONG_MAX); }
+
 config::Document Command::document() const {
   config::Document doc =
       common.config_file.empty() ? config::empty_document() : config::load_file(resolve_path(common.config_file));
@@ -77,11 +98,39 @@ void add_common_flags(Command& cmd) {
       ->allow_extra_args(false);
   cmd.app->add_option("-j,--threads", cmd.common.threads, "worker threads for torch, OpenMP and OpenCV (0 = all cores)")
       ->capture_default_str()
-      ->check(CLI::NonNegativeNumber);
+      ->check(between(0, 4096));
   cmd.app->add_option("--log-level", cmd.common.log_level, "debug, info, warn or error")
       ->capture_default_str()
       ->check(CLI::IsMember({"debug", "info", "warn", "error"}));
   cmd.app->add_flag("-q,--quiet", cmd.common.quiet, "no progress bars");
+}
+
+// Whether an error reports a missing input: the libraries' phrasing ("<path>: no such file", "...:
+// subjects folder not found") and CLI11's ExistingFile/ExistingDirectory ("File does not exist: <path>").
+bool reports_missing_file(const std::string& message) {
+  for (const char* phrase : {"no such file", "no such folder", "no such directory", "file not found", "folder not found",
+                             "does not exist"})
+    if (message.find(phrase) != std::string::npos) return true;
+  return false;
+}
+
+int exit_code_for(const std::string& message) {
+  return reports_missing_file(message) ? kExitMissingFile : kExitBadInput;
+}
+
+// The first word that is not a flag names the subcommand (the main app has no option with a value).
+// CLI11 handles --help before it looks at subcommands, so `ragruss no-such-step --help` would print
+// the main help and exit 0: check the name first. Returns "" when it is a command (or absent).
+std::string unknown_command(int argc, char** argv) {
+  for (int i = 1; i < argc; ++i) {
+    const std::string a = argv[i];
+    if (a == "--") return "";
+    if (!a.empty() && a[0] == '-') continue;
+    for (const auto& r : registry())
+      if (r.name == a) return "";
+    return a;
+  }
+  return "";
 }
 
 }  // namespace
@@ -108,6 +157,12 @@ int main_entry(int argc, char** argv) {
     commands.push_back(std::move(cmd));
   }
 
+  if (const std::string name = unknown_command(argc, argv); !name.empty()) {
+    std::string list;
+    for (const auto& r : reg) list += (list.empty() ? "" : ", ") + r.name;
+    std::cerr << "ragruss: error: unknown command \"" << name << "\" (commands: " << list << "; see ragruss --help)\n";
+    return kExitBadInput;
+  }
   try {
     app.parse(argc, argv);
   } catch (const CLI::CallForHelp& e) {
@@ -117,8 +172,9 @@ int main_entry(int argc, char** argv) {
   } catch (const CLI::CallForVersion& e) {
     return app.exit(e);
   } catch (const CLI::ParseError& e) {
-    std::cerr << "ragruss: error: " << e.what() << " (see ragruss --help)\n";
-    return e.get_exit_code() == 0 ? 2 : e.get_exit_code();
+    const std::string command = app.get_subcommands().empty() ? "" : app.get_subcommands().front()->get_name();
+    std::cerr << "ragruss: error: " << e.what() << " (see ragruss " << (command.empty() ? "" : command + " ") << "--help)\n";
+    return exit_code_for(e.what());
   }
 
   Command* chosen = nullptr;
@@ -142,10 +198,13 @@ int main_entry(int argc, char** argv) {
     chosen->run();
   } catch (const Error& e) {
     std::cerr << "ragruss " << name << ": error: " << e.what() << "\n";
-    return 1;
+    return exit_code_for(e.what());
   } catch (const std::exception& e) {
     std::cerr << "ragruss " << name << ": internal error: " << e.what() << "\n";
-    return 70;
+    return kExitInternal;
+  } catch (...) {
+    std::cerr << "ragruss " << name << ": internal error: unknown exception\n";
+    return kExitInternal;
   }
   return 0;
 }

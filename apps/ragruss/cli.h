@@ -11,6 +11,10 @@
 //   }
 //
 // Every subcommand gets --config, --set, --threads, --log-level and --quiet.
+//
+// Exit codes, one per class of error (README, "Every subcommand accepts"):
+//   0 success; 1 bad input (a flag, option, config value or data that is wrong, an unknown command);
+//   2 missing file (an input file or folder that does not exist); 70 internal error (a bug).
 #include <CLI/CLI.hpp>
 
 #include <cstdint>
@@ -69,6 +73,15 @@ struct ExtraTrainingArgs {
   // Each extra dataset's a.h5 and features file as inputs of a run's manifest.
   void add_inputs(RunManifest& manifest) const;
 };
+
+// Integer range checks for numeric flags, with messages a person can use:
+//   ragruss: error: --subjects: 0 is out of range: expected an integer >= 1
+CLI::Validator at_least(long long min);
+CLI::Validator between(long long min, long long max);
+
+inline constexpr int kExitBadInput = 1;
+inline constexpr int kExitMissingFile = 2;
+inline constexpr int kExitInternal = 70;
 
 using SetupFn = void (*)(Command&);
 

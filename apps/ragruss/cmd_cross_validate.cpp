@@ -30,7 +30,7 @@ void setup(ragruss::app::Command& cmd) {
   cmd.app->add_option("--recipe-set", args.recipe_sets, "recipe override KEY=VALUE (repeatable), as --set on `ragruss dataset`");
   cmd.app->add_option("--folds", args.folds, "number of folds K (subjects dealt round-robin in name order)")
       ->capture_default_str();
-  cmd.app->add_option("-k,--top-k", args.k, "report Top@1 .. Top@k")->capture_default_str()->check(CLI::PositiveNumber);
+  cmd.app->add_option("-k,--top-k", args.k, "report Top@1 .. Top@k")->capture_default_str()->check(ragruss::app::at_least(1));
   cmd.app->add_option("--workflow", args.workflow, "workflow file (default: configs/workflow/carotid.yaml)");
   args.extra.add_to(cmd.app);
   cmd.add_out("output folder: summary.md, summary.json, plan.json, fold_<f>/{dataset,retriever,topk}/");

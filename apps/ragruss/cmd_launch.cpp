@@ -14,7 +14,7 @@ void setup(ragruss::app::Command& cmd) {
   static LaunchArgs args;
   cmd.app->add_option("--nproc", args.nproc, "processes to start (ranks 0..N-1 on 127.0.0.1)")
       ->capture_default_str()
-      ->check(CLI::Range(1, 64));
+      ->check(ragruss::app::between(1, 64));
   cmd.app->add_option("command", args.command, "the ragruss command to run in every process, after --")->required();
   cmd.app->footer(
       "Example: ragruss launch --nproc 2 -- train-retriever --dataset ds --features f.h5 --out r\n"

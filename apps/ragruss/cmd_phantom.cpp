@@ -19,7 +19,7 @@ void setup(ragruss::app::Command& cmd) {
   cmd.add_seed(0);
   cmd.app->add_option("--subjects", args.subjects, "number of subjects; subject i depends only on (seed, i)")
       ->capture_default_str()
-      ->check(CLI::PositiveNumber);
+      ->check(ragruss::app::between(1, 100000));
   cmd.app->add_option("--preset", args.preset, "configs/phantom/<preset>.yaml under --config and --set")
       ->capture_default_str()
       ->check(CLI::IsMember({"default", "fast"}));

@@ -119,8 +119,59 @@ TEST_F(CliConfig, OutputFolderNotWritable) {
 
 TEST_F(CliConfig, UnreadableConfigFile) {
   const auto r = phantom("--config " + (dir / "missing.yaml").string());
-  EXPECT_NE(r.exit_code, 0);
+  EXPECT_EQ(r.exit_code, 2) << r.output;  // missing file
   EXPECT_NE(r.output.find("missing.yaml"), std::string::npos) << r.output;
+}
+
+TEST_F(CliConfig, SetThatCreatesAnUnknownSectionNamesTheSet) {
+  const auto r = phantom("--set probe.depth_mm=30");
+  expect_one_line(r, "--set probe.depth_mm=30: probe: unknown key");
+  EXPECT_EQ(r.output.find("<defaults>"), std::string::npos) << r.output;
+  EXPECT_EQ(r.exit_code, 1) << r.output;
+}
+
+// Range errors of flags read as ranges a person can use (CLI11's own read "0 to 1.797693e+308").
+TEST(Cli, RangeErrorsReadAsRanges) {
+  test::TempDir dir;
+  for (const auto& [args, needle] : std::vector<std::pair<std::string, std::string>>{
+           {"phantom --subjects 0", "--subjects: 0 is out of range: expected an integer in [1, 100000]"},
+           {"phantom --subjects many", "--subjects: expected an integer in [1, 100000], got \"many\""},
+           {"phantom --subjects 1 --threads -1", "--threads: -1 is out of range: expected an integer in [0, 4096]"},
+           {"launch --nproc 65 -- info", "--nproc: 65 is out of range: expected an integer in [1, 64]"}}) {
+    const auto r = run_ragruss(args + " --out " + (dir / "out").string());
+    EXPECT_EQ(r.exit_code, 1) << args << "\n" << r.output;
+    EXPECT_NE(r.output.find(needle), std::string::npos) << args << "\n" << r.output;
+    EXPECT_EQ(r.output.find("e+308"), std::string::npos) << r.output;
+    EXPECT_EQ(r.output.find("1797693"), std::string::npos) << r.output;
+    EXPECT_EQ(std::count(r.output.begin(), r.output.end(), '\n'), 1) << r.output;
+  }
+}
+
+// Scripts must be able to tell: an unknown command is an error even when --help follows it.
+TEST(Cli, UnknownSubcommandWithHelpIsAnError) {
+  for (const char* args : {"no-such-step --help", "no-such-step", "--quiet-typo no-such-step -h"}) {
+    const auto r = run_ragruss(args);
+    EXPECT_EQ(r.exit_code, 1) << args << "\n" << r.output;
+    EXPECT_NE(r.output.find("unknown command \"no-such-step\""), std::string::npos) << r.output;
+    EXPECT_NE(r.output.find("phantom"), std::string::npos) << "lists the commands: " << r.output;
+    EXPECT_EQ(std::count(r.output.begin(), r.output.end(), '\n'), 1) << r.output;
+  }
+  EXPECT_EQ(run_ragruss("phantom --help").exit_code, 0);
+  EXPECT_EQ(run_ragruss("--help").exit_code, 0);
+}
+
+// One exit code per class of error, as the README documents: 1 bad input, 2 missing file.
+TEST(Cli, ExitCodesPerClass) {
+  test::TempDir dir;
+  EXPECT_EQ(run_ragruss("frobnicate").exit_code, 1);
+  EXPECT_EQ(run_ragruss("info --no-such-flag").exit_code, 1);
+  EXPECT_EQ(run_ragruss("phantom --subjects 0 --out " + (dir / "o").string()).exit_code, 1);
+  EXPECT_EQ(run_ragruss("phantom --subjects 1 --out " + (dir / "o").string() + " --set grid.spacing_mm=deep").exit_code, 1);
+  EXPECT_EQ(run_ragruss("phantom").exit_code, 1);  // --out is required
+  EXPECT_EQ(run_ragruss("info --config /nonexistent/x.yaml").exit_code, 2);
+  const auto r = run_ragruss("eval-topk --retriever /nonexistent/r --dataset /nonexistent/d --features /nonexistent/f.h5");
+  EXPECT_EQ(r.exit_code, 2) << r.output;
+  EXPECT_NE(r.output.find("/nonexistent/"), std::string::npos) << r.output;
 }
 
 }  // namespace

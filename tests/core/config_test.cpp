@@ -111,6 +111,12 @@ TEST(Config, ErrorsFromOverridesNameTheOverride) {
   EXPECT_EQ(error_of("name: a\n", {"probe.depth_mm=deep"}),
             "--set probe.depth_mm=deep: probe.depth_mm: expected a number, got \"deep\"");
   EXPECT_NE(error_of("name: a\n", {"probe.nope=1"}).find("--set probe.nope=1: probe.nope: unknown key"), std::string::npos);
+  // An unknown mapping that only the --set created: the error is at its top, the origin is the --set.
+  EXPECT_NE(error_of("name: a\n", {"nosuch.x=1"}).find("--set nosuch.x=1: nosuch: unknown key"), std::string::npos);
+  // A --set below a key the file wrote wrongly does not take the blame for it.
+  const std::string from_file = error_of("name: a\nnosuch: 3\n", {"probe.depth_mm=30"});
+  EXPECT_NE(from_file.find("nosuch: unknown key"), std::string::npos) << from_file;
+  EXPECT_EQ(from_file.find("--set"), std::string::npos) << from_file;
 }
 
 TEST(Config, BadSetSyntax) {

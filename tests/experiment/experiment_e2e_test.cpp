@@ -230,7 +230,8 @@ TEST(ExperimentE2E, BadFilesFailBeforeAnythingRuns) {
     test::write_text(file, head + c.body);
     const auto r =
         test::run_shell("cd '" + dir.path().string() + "' && '" + binary() + "' run bad.yaml --runs-dir runs");
-    EXPECT_EQ(r.exit_code, 1) << r.output;
+    // Exit codes (README): 2 for a missing file, 1 for any other bad input.
+    EXPECT_EQ(r.exit_code, c.hint == "no such file" ? 2 : 1) << r.output;
     EXPECT_NE(r.output.find("bad.yaml: " + c.key + ": "), std::string::npos) << r.output;
     EXPECT_NE(r.output.find(c.hint), std::string::npos) << r.output;
     EXPECT_FALSE(fs::exists(dir / "runs")) << c.body;

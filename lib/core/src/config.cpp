@@ -21,6 +21,12 @@ std::string Document::where(const std::string& key_path) const {
     }
   }
   if (!best_source.empty()) return best_source;
+  // An error at a mapping that a --set created or extended below it (--set probe.x=1 where the
+  // options have no `probe`): that --set is the origin, not the file.
+  if (!key_path.empty())
+    for (const auto& [key, source] : set_sources)
+      if (key.size() > key_path.size() && key.compare(0, key_path.size(), key_path) == 0 && key[key_path.size()] == '.')
+        return source;
   return file.empty() ? std::string("<defaults>") : file;
 }
 
