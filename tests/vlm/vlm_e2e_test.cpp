@@ -11,6 +11,7 @@
 #include <sstream>
 
 #include "ragruss/core/fileio.h"
+#include "ragruss/workflow/workflow.h"
 #include "support/test_support.h"
 
 namespace fs = std::filesystem;
@@ -48,7 +49,31 @@ TEST(VlmEndToEnd, MiniatureChainTrainsAndAnswers) {
   must("features --dataset " + d + "/ds --encoder " + d + "/enc --out " + d + "/feat/feat.h5 --set encoder.shift_grid=1");
   must("train-retriever --dataset " + d + "/ds --features " + d +
        "/feat/feat.h5 --config configs/train/retriever_tiny.yaml --set epochs=1 --set model.input_dim=80 --out " + d + "/ret");
-  must("icl --dataset " + d + "/ds --retriever " + d + "/ret --features " + d + "/feat/feat.h5 --out " + d + "/icl");
+  must("icl --dataset " + d + "/ds --retriever " + d + "/ret --features " + d + "/feat/feat.h5 --out " + d +
+       "/icl --set train_previous_lag=0.5");
+  // The previous-stage lag: a share of the training samples that stay in a stage >= 2 name the stage
+  // before as previous, in the field and the question; their answer stays the truth; the test split
+  // keeps its previous stages.
+  {
+    const auto wf = workflow::Workflow::load_default();
+    std::int64_t lagged = 0, stays = 0;
+    for (const auto& s : lines(fs::path(d) / "icl" / "c_train.jsonl")) {
+      const int prev = wf.find_stage(s.value("previous_stage", std::string()));
+      const int stage = wf.find_stage(s["stage"].get<std::string>());
+      if (s.value("previous_stage_lagged", false)) {
+        ++lagged;
+        EXPECT_EQ(prev, stage - 1) << s.dump();
+        EXPECT_NE(s["conversations"][0]["value"].get<std::string>().find(wf.stage(prev).name), std::string::npos);
+        EXPECT_EQ(s["conversations"][1]["value"], s["stage"]);
+      } else if (prev == stage && prev >= 2) {
+        ++stays;
+      }
+    }
+    EXPECT_GT(lagged, 0);
+    EXPECT_GT(stays, 0);
+    EXPECT_EQ(nlohmann::json::parse(read_text_file(fs::path(d) / "icl" / "icl.json"))["train_previous_lagged"].get<std::int64_t>(), lagged);
+    for (const auto& s : lines(fs::path(d) / "icl" / "c_test.jsonl")) EXPECT_FALSE(s.contains("previous_stage_lagged"));
+  }
   // Contexts never come from the query's subject; the test split keeps k = 2, training samples a mix.
   std::set<int> ks;
   for (const char* split : {"c_train.jsonl", "c_test.jsonl"})

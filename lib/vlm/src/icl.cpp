@@ -44,6 +44,38 @@ void check_rows(const std::vector<nlohmann::ordered_json>& samples, std::int64_t
                   file.string() << ":" << i + 1 << ": entry: expected " << i);
 }
 
+std::string replace_all(std::string text, const std::string& from, const std::string& to) {
+  for (std::size_t pos = text.find(from); pos != std::string::npos; pos = text.find(from, pos + to.size()))
+    text.replace(pos, from.size(), to);
+  return text;
+}
+
+// Moves the previous stage of the training samples drawn for it back by one (IclOptions::
+// train_previous_lag): the sample's previous_stage and its human turns, and the stage-embedding
+// columns of its retriever input (the last embedding_dim columns, retriever_input's layout).
+// Returns the modified inputs and counts the samples lagged.
+at::Tensor lag_previous_stages(std::vector<nlohmann::ordered_json>& samples, const at::Tensor& inputs,
+                               const workflow::Workflow& wf, const IclOptions& o, std::int64_t& lagged) {
+  if (o.train_previous_lag <= 0.0) return inputs;
+  at::Tensor out = inputs.clone();
+  const std::int64_t e = wf.embedding_dim();
+  for (std::size_t i = 0; i < samples.size(); ++i) {
+    auto& s = samples[i];
+    const int prev = wf.find_stage(s.value("previous_stage", std::string()));
+    const int stage = wf.find_stage(s.value("stage", std::string()));
+    if (prev < 2 || stage != prev || !Rng(o.seed, {0x6c6167ULL, i}).bernoulli(o.train_previous_lag)) continue;
+    const std::string from = wf.stage(prev).name, to = wf.stage(prev - 1).name;
+    for (auto& turn : s["conversations"])
+      if (turn.value("from", std::string()) == "human") turn["value"] = replace_all(turn["value"].get<std::string>(), from, to);
+    s["previous_stage"] = to;
+    s["previous_stage_lagged"] = true;
+    const auto emb = wf.embedding(prev - 1);
+    out[static_cast<std::int64_t>(i)].narrow(0, out.size(1) - e, e).copy_(torch::tensor(emb));
+    ++lagged;
+  }
+  return out;
+}
+
 }  // namespace
 
 IclSummary run_icl(const IclRequest& r) {
@@ -94,9 +126,11 @@ IclSummary run_icl(const IclRequest& r) {
   summary.database_size = db.size();
   double similarity_sum = 0.0;
   std::int64_t stage_match = 0, queries = 0;
+  std::int64_t lagged = 0;
   auto fill = [&](std::vector<nlohmann::ordered_json>& samples, const rag::RetrieverData& data, bool train) {
     if (samples.empty()) return;
-    const at::Tensor q = rag::embed_all(model, data.inputs, 256);
+    const at::Tensor inputs = train ? lag_previous_stages(samples, data.inputs, wf, o, lagged) : data.inputs;
+    const at::Tensor q = rag::embed_all(model, inputs, 256);
     std::vector<std::string> exclude;
     for (const auto& s : samples) exclude.push_back(s["subject"].get<std::string>());
     const auto top = db.search(q, o.k, exclude);
@@ -146,7 +180,8 @@ IclSummary run_icl(const IclRequest& r) {
                       {"test_samples", summary.test_samples},
                       {"database_size", summary.database_size},
                       {"mean_top1_similarity", summary.mean_similarity},
-                      {"top1_stage_match", summary.top1_stage_match}};
+                      {"top1_stage_match", summary.top1_stage_match},
+                      {"train_previous_lagged", lagged}};
   write_file_atomic(r.out_dir / "icl.json", info.dump(2) + "\n");
   manifest.add_input(r.dataset_dir / "a.h5");
   manifest.add_input(c_train_file);

@@ -36,11 +36,19 @@ struct IclOptions {
   // (ours) The k each training sample trains with, drawn uniformly from this list per sample, so one
   // fine-tuned model serves every ablation (k = 0 VLM only, 1, 2). Test samples keep k.
   std::vector<int> train_k_mix = {0, 1, 2};
-  std::uint64_t seed = 0;  // the per-sample k draw
+  // (ours) Share of the training samples that stay in one stage s >= 2 whose previous stage is moved
+  // back to s - 1, as the closed loop's own previous prediction lags behind a transition it missed:
+  // the question names s - 1, the contexts are retrieved with s - 1, the answers stay the truth (s).
+  // Without it ~95 % of the samples answer "the previous stage", and a model that misses one
+  // transition in the closed loop never advances again. 0 = the paper's samples. Test samples keep
+  // their previous stage.
+  double train_previous_lag = 0.0;
+  std::uint64_t seed = 0;  // the per-sample k and lag draws
   template <class V>
   void fields(V& v) {
     v("k", k, config::between(1, 64));
     v("train_k_mix", train_k_mix);
+    v("train_previous_lag", train_previous_lag, config::unit_interval());
     v("seed", seed);
   }
   void validate() const;
