@@ -6,11 +6,13 @@
 #include <opencv2/imgproc.hpp>
 #include <unordered_map>
 
+#include "contexts.h"
 #include "ragruss/bundle/bundle.h"
 #include "ragruss/core/error.h"
 #include "ragruss/core/fileio.h"
 #include "ragruss/dataset/prompt.h"
 #include "ragruss/demo/h5.h"
+#include "ragruss/llm/lora.h"
 #include "ragruss/rag/database.h"
 #include "ragruss/rag/retriever.h"
 #include "ragruss/rag/train_retriever.h"
@@ -85,7 +87,7 @@ Assistant Assistant::load(const fs::path& dir, const llm::LlamaLoadOptions& opti
     impl->encoder = std::make_unique<vision::VisionEncoder>(vision::VisionEncoder::load(dir / "encoder", impl->ask.encoder));
     impl->rows = impl->cols = static_cast<int>(impl->encoder->config().image_size);
     impl->retriever = rag::load_retriever(dir / "retriever");
-    impl->db = rag::ContextDatabase::load(dir / "database");
+    impl->db = read_contexts(dir / "database" / "contexts.h5");
     std::vector<float> table;
     for (int s = 0; s <= impl->wf->stage_count(); ++s) {
       const auto e = impl->wf->embedding(s);
@@ -103,7 +105,17 @@ Assistant Assistant::load(const fs::path& dir, const llm::LlamaLoadOptions& opti
                                           static_cast<std::int64_t>(ps[2])});
     if (ps[0]) pd.read_rows(0, ps[0], impl->context_patches.data_ptr<float>());
     for (std::size_t i = 0; i < ids.size(); ++i) impl->patch_row[ids[i]] = static_cast<std::int64_t>(i);
-    impl->model = vlm::load_vlm(dir / "vlm", options);
+    if (impl->manifest["llm"]["packaging"] == "adapter") {
+      // The base (verified above) with the adapter merged in fp32, as a "merged" export does it.
+      llm::LlamaLoadOptions fp32 = options;
+      fp32.precision = "fp32";
+      impl->model = vlm::load_vlm(dir / "vlm", fp32);
+      llm::merge_lora(impl->model.llm);
+      impl->model.llm->set_precision(llm::resolve_precision(options));
+      impl->model.llm->eval();
+    } else {
+      impl->model = vlm::load_vlm(dir / "vlm", options);
+    }
     RAGRUSS_CHECK(impl->model.spec.projector.input_dim == impl->encoder->config().hidden_size,
                   "vlm/vlm.yaml: the projector takes width " << impl->model.spec.projector.input_dim << ", the encoder gives "
                                                              << impl->encoder->config().hidden_size);

@@ -3,6 +3,7 @@
 
 #include <fstream>
 
+#include "contexts.h"
 #include "ragruss/bundle/bundle.h"
 #include "ragruss/checkpoint/checkpoint.h"
 #include "ragruss/core/error.h"
@@ -38,6 +39,55 @@ fs::path recipe_of(const fs::path& dataset_dir) {
   RAGRUSS_FAIL(dataset_dir.string() << ": holds neither recipe.yaml nor config.yaml (not a dataset or icl folder)");
 }
 
+// bundle.json's hash of itself: SHA-256 of its canonical text (nlohmann::json's sorted keys,
+// dump(2)) without this key. With the check that the file is that canonical text, any changed byte
+// of bundle.json is detected, not only those of the files it lists.
+constexpr const char* kSelfHashKey = "bundle_sha256";
+
+std::string self_hash(nlohmann::json j) {
+  j.erase(kSelfHashKey);
+  return sha256_hex(j.dump(2) + "\n");
+}
+
+// The files of a base LLM folder that loading it reads (config, weights, shard indexes, tokenizer),
+// relative names, sorted. Other files there (a training run's logs, checkpoint/) are not the model.
+std::vector<std::string> base_llm_files(const fs::path& dir) {
+  std::vector<std::string> out;
+  for (const auto& e : fs::directory_iterator(dir)) {
+    if (!e.is_regular_file()) continue;
+    const std::string name = e.path().filename().string();
+    const std::string ext = e.path().extension().string();
+    const bool index = name.size() > 11 && name.compare(name.size() - 11, 11, ".index.json") == 0;
+    if (name == "config.json" || name == vlm::kTokenizerFile || ext == ".safetensors" || ext == ".bin" || index)
+      out.push_back(name);
+  }
+  std::sort(out.begin(), out.end());
+  RAGRUSS_CHECK(std::find(out.begin(), out.end(), "config.json") != out.end(),
+                dir.string() << ": no config.json (not a Hugging Face LLM folder)");
+  return out;
+}
+
+// The base LLM an "adapter" bundle references: each listed file present with its size and SHA-256.
+void verify_base_llm(const nlohmann::json& llm) {
+  RAGRUSS_CHECK(llm.contains("base") && llm["base"].is_object() && llm["base"].contains("path") &&
+                    llm["base"]["path"].is_string() && llm["base"].contains("files") && llm["base"]["files"].is_object(),
+                kManifestFile << ": llm.base: expected {path, files}");
+  const fs::path base = llm["base"]["path"].get<std::string>();
+  for (const auto& [rel, meta] : llm["base"]["files"].items()) {
+    const fs::path p = base / rel;
+    const std::string what = "base LLM " + p.string();
+    RAGRUSS_CHECK(fs::is_regular_file(p), what << ": missing (the bundle references the base by path; export the bundle again "
+                                                  "or restore the base)");
+    RAGRUSS_CHECK(meta.is_object() && meta.contains("size") && meta.contains("sha256"),
+                  kManifestFile << ": llm.base.files." << rel << ": expected {size, sha256}");
+    RAGRUSS_CHECK(static_cast<std::int64_t>(fs::file_size(p)) == meta["size"].get<std::int64_t>(),
+                  what << ": " << fs::file_size(p) << " bytes, " << kManifestFile << " says " << meta["size"].get<std::int64_t>()
+                       << " (the base changed after export)");
+    RAGRUSS_CHECK(sha256_file(p) == meta["sha256"].get<std::string>(),
+                  what << ": SHA-256 differs from " << kManifestFile << "'s (the base changed after export)");
+  }
+}
+
 }  // namespace
 
 ExportSummary run_export(const ExportRequest& r) {
@@ -48,12 +98,12 @@ ExportSummary run_export(const ExportRequest& r) {
                                     {"--dataset", &r.dataset_dir}})
       RAGRUSS_CHECK(fs::is_directory(*dir), flag << " " << dir->string() << ": no such folder");
     RAGRUSS_CHECK(fs::exists(r.features_file), "--features " << r.features_file.string() << ": no such file");
+    const ExportOptions& o = r.options;
+    RAGRUSS_CHECK(o.llm == "merged" || o.llm == "adapter", "llm \"" << o.llm << "\": expected merged or adapter");
     fs::path tmp = r.out_dir;
     tmp += ".partial";
     fs::remove_all(tmp);
-    fs::create_directories(tmp);
-    RunManifest manifest("export", tmp, 0);
-    manifest.write_config(YAML::Node(YAML::NodeType::Map));
+    ensure_output_dir(tmp);
     ExportSummary summary;
 
     // Workflow and questions.
@@ -121,10 +171,8 @@ ExportSummary run_export(const ExportRequest& r) {
       items.push_back(std::move(it));
     }
     RAGRUSS_CHECK(!items.empty(), r.retriever_dir.string() << "/database: no entries of this dataset");
-    rag::DatabaseOptions save_only;
-    save_only.projection = 0;
-    rag::ContextDatabase(full.embeddings().index_select(0, torch::tensor(rows, torch::kLong)), items, save_only)
-        .save(tmp / "database");
+    fs::create_directories(tmp / "database");
+    write_contexts(tmp / "database" / "contexts.h5", full.embeddings().index_select(0, torch::tensor(rows, torch::kLong)), items);
     summary.contexts = static_cast<std::int64_t>(items.size());
     std::sort(frames.begin(), frames.end());
     frames.erase(std::unique(frames.begin(), frames.end()), frames.end());
@@ -143,36 +191,52 @@ ExportSummary run_export(const ExportRequest& r) {
       f.close();
     }
 
-    // The VLM: the LLM with its adapter merged, the projector (ours and LLaVA's names).
+    // The VLM: the LLM (merged, or the adapter over a referenced base), the projector (ours and
+    // LLaVA's names).
     vlm::VlmModel m = vlm::load_vlm(r.model_dir);
     RAGRUSS_CHECK(m.spec.encoder_id == features.encoder_id(),
                   r.model_dir.string() << ": the model was trained on features of another encoder than " << r.features_file.string());
-    const std::int64_t merged = llm::merge_lora(m.llm);
-    llm::export_hf_folder(m.llm, tmp / "llm");
-    m.tokenizer->save(tmp / "llm" / vlm::kTokenizerFile);
-    m.llm_dir = tmp / "llm";
-    m.spec.adapter.clear();
-    vlm::save_vlm(tmp / "vlm", m, nullptr);
-    m.spec.llm = "../llm";  // relative: the bundle moves as one folder
-    config::write_yaml(tmp / "vlm" / vlm::kVlmSpecFile, config::to_yaml(m.spec));
+    std::int64_t merged = 0;
+    nlohmann::json llm_section{{"packaging", o.llm}};
+    if (o.llm == "merged") {
+      merged = llm::merge_lora(m.llm);
+      llm::export_hf_folder(m.llm, tmp / "llm");
+      m.tokenizer->save(tmp / "llm" / vlm::kTokenizerFile);
+      m.llm_dir = tmp / "llm";
+      m.spec.adapter.clear();
+      vlm::save_vlm(tmp / "vlm", m, nullptr);
+      m.spec.llm = "../llm";  // relative: the bundle moves as one folder
+      config::write_yaml(tmp / "vlm" / vlm::kVlmSpecFile, config::to_yaml(m.spec));
+    } else {
+      RAGRUSS_CHECK(!m.spec.adapter.empty(), "--llm adapter: " << r.model_dir.string()
+                                                               << " holds no adapter (not a finetune output?); export with --llm merged");
+      const fs::path base = fs::canonical(m.llm_dir);
+      m.llm_dir = base;
+      vlm::save_vlm(tmp / "vlm", m, nullptr);  // vlm.yaml: llm = the base's absolute path, adapter kept
+      const fs::path adapter_dir = r.model_dir / m.spec.adapter;
+      for (const auto& e : fs::directory_iterator(adapter_dir))
+        if (e.is_regular_file()) copy_file_to(e.path(), tmp / "vlm" / m.spec.adapter / e.path().filename());
+      nlohmann::json files = nlohmann::json::object();
+      for (const auto& f : base_llm_files(base))
+        files[f] = {{"size", static_cast<std::int64_t>(fs::file_size(base / f))}, {"sha256", sha256_file(base / f)}};
+      llm_section["base"] = {{"path", base.string()}, {"files", files}};
+    }
     c10::Dict<std::string, at::Tensor> llava;
     for (const auto& p : m.projector->named_parameters())
       llava.insert("model.mm_projector." + p.key(), p.value().detach().contiguous());
     const std::vector<char> pickled = torch::pickle_save(c10::IValue(llava));
     write_file_atomic(tmp / "vlm" / "mm_projector.bin", std::string_view(pickled.data(), pickled.size()));
-    fs::remove(tmp / "log.txt");
 
     // bundle.json: every file with its size and SHA-256.
     nlohmann::json list = nlohmann::json::object();
     for (const auto& e : fs::recursive_directory_iterator(tmp)) {
       if (!e.is_regular_file()) continue;
       const std::string rel = fs::relative(e.path(), tmp).generic_string();
-      if (rel == kManifestFile || rel == "config.yaml" || rel == "log.txt") continue;
+      if (rel == kManifestFile) continue;
       list[rel] = {{"size", static_cast<std::int64_t>(fs::file_size(e.path()))}, {"sha256", sha256_file(e.path())}};
       summary.bytes += static_cast<std::int64_t>(fs::file_size(e.path()));
       ++summary.files;
     }
-    fs::remove(tmp / "config.yaml");
     nlohmann::json j{{"format", kBundleFormat},
                      {"format_version", kBundleFormatVersion},
                      {"toolkit_version", version_string()},
@@ -188,9 +252,12 @@ ExportSummary run_export(const ExportRequest& r) {
                       {{"ask", read_text_file(tmp / "ask.yaml")},
                        {"vlm", read_text_file(tmp / "vlm" / vlm::kVlmSpecFile)},
                        {"retriever", read_text_file(tmp / "retriever" / "retriever.yaml")},
+                       {"export", {{"llm", o.llm}}},
                        {"merged_adapters", merged}}},
+                     {"llm", llm_section},
                      {"contexts", summary.contexts},
                      {"files", list}};
+    j[kSelfHashKey] = self_hash(j);
     write_file_atomic(tmp / kManifestFile, j.dump(2) + "\n");
     fs::remove_all(r.out_dir);
     fs::rename(tmp, r.out_dir);
@@ -204,9 +271,10 @@ nlohmann::json verify_bundle(const fs::path& dir) {
   return with_context("bundle " + dir.string(), [&] {
     const fs::path mf = dir / kManifestFile;
     RAGRUSS_CHECK(fs::exists(mf), kManifestFile << ": no such file (not a bundle of ragruss export)");
+    const std::string text = read_text_file(mf);
     nlohmann::json j;
     try {
-      j = nlohmann::json::parse(read_text_file(mf));
+      j = nlohmann::json::parse(text);
     } catch (const nlohmann::json::exception& e) {
       RAGRUSS_FAIL(kManifestFile << ": malformed JSON (" << e.what() << ")");
     }
@@ -214,6 +282,9 @@ nlohmann::json verify_bundle(const fs::path& dir) {
     RAGRUSS_CHECK(j.value("format_version", 0) == kBundleFormatVersion,
                   kManifestFile << ": format_version " << j.value("format_version", 0) << ", this ragruss reads version "
                                 << kBundleFormatVersion << " (export the bundle again with this version)");
+    RAGRUSS_CHECK(j.contains(kSelfHashKey) && j[kSelfHashKey].is_string() && j[kSelfHashKey].get<std::string>() == self_hash(j) &&
+                      text == j.dump(2) + "\n",
+                  kManifestFile << ": changed after export (its content does not match its " << kSelfHashKey << ")");
     RAGRUSS_CHECK(j.contains("files") && j["files"].is_object(), kManifestFile << ": files: expected an object");
     for (const auto& [rel, meta] : j["files"].items()) {
       const fs::path p = dir / rel;
@@ -231,6 +302,12 @@ nlohmann::json verify_bundle(const fs::path& dir) {
       RAGRUSS_CHECK(rel == kManifestFile || j["files"].contains(rel), rel << ": not listed in " << kManifestFile
                                                                            << " (added after export)");
     }
+    RAGRUSS_CHECK(j.contains("llm") && j["llm"].is_object() && j["llm"].contains("packaging") && j["llm"]["packaging"].is_string(),
+                  kManifestFile << ": llm: expected {packaging}");
+    const std::string packaging = j["llm"]["packaging"].get<std::string>();
+    RAGRUSS_CHECK(packaging == "merged" || packaging == "adapter",
+                  kManifestFile << ": llm.packaging \"" << packaging << "\": expected merged or adapter");
+    if (packaging == "adapter") verify_base_llm(j["llm"]);
     return j;
   });
 }

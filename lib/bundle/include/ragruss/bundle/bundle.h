@@ -2,19 +2,25 @@
 // The deployable bundle (DESIGN section 8): one self-contained folder that `ragruss ask`,
 // `ask --serve` and `ragruss evaluate --bundle` load, verified before anything in it is used.
 //
-//   bundle.json              format ragruss.bundle v1, toolkit version and git hash, the resolved
-//                            configs, SHA-256 and size of every other file (a changed, missing or
-//                            extra file, or another format version, is one clear error)
+//   bundle.json              format ragruss.bundle v2, toolkit version and git hash, the resolved
+//                            configs, SHA-256 and size of every other file, how the LLM is packaged,
+//                            and bundle_sha256 over its own content (a changed, missing or extra
+//                            file, or another format version, is one clear error)
 //   workflow.yaml            the examination
 //   ask.yaml                 AskSpec: the questions, the encoder options the features used
 //   encoder/                 the frozen CLIP vision tower (Hugging Face folder)
 //   retriever/               retriever.safetensors, retriever.yaml
-//   database/                embeddings.safetensors, items.jsonl, database.json (the training split's entries),
-//                            contexts.jsonl (row i: context i's frames, previous stage and answers),
-//                            context_patches.h5 (frame_id (F) int64, patches (F, P, D) float32: h5py reads it)
+//   database/                contexts.h5 (the training split's entries: embeddings (N, E) float32, id,
+//                            subject, frames, stages, the answers as JSON; lib/bundle/src/contexts.h),
+//                            context_patches.h5 (frame_id (F) int64, patches (F, P, D) float32); h5py reads both
 //   vlm/                     vlm.yaml, projector.safetensors, mm_projector.bin (LLaVA's
 //                            "model.mm_projector.*" names, torch.load reads it)
-//   llm/                     the LLaMA with LoRA merged (Hugging Face folder + tokenizer.model)
+//   llm/                     the LLaMA with LoRA merged (Hugging Face folder + tokenizer.model),
+//                            when packaged "merged"
+//   vlm/adapter/             packaged "adapter": the LoRA in the PEFT layout (adapter_config.json,
+//                            adapter_model.safetensors); the base LLM folder stays where it is,
+//                            named in vlm.yaml and bundle.json by absolute path with the size and
+//                            SHA-256 of each file the loader reads, and is merged with the adapter at load
 #include <ATen/core/Tensor.h>
 
 #include <cstdint>
@@ -35,7 +41,7 @@ class Workflow;
 namespace ragruss::bundle {
 
 inline constexpr const char* kBundleFormat = "ragruss.bundle";
-inline constexpr int kBundleFormatVersion = 1;
+inline constexpr int kBundleFormatVersion = 2;
 inline constexpr const char* kManifestFile = "bundle.json";
 
 // What `ask` needs besides the models: the dataset-C question phrasings the model was tuned on.
@@ -57,6 +63,17 @@ struct AskSpec {
   }
 };
 
+struct ExportOptions {
+  // How the bundle carries the language model: "merged" (LoRA merged, the whole LLM copied into
+  // llm/) or "adapter" (the PEFT adapter copied, the base LLM referenced by path + hashes: for 7B
+  // bases, whose 13 GB need not be copied per bundle; every load re-hashes the base's files).
+  std::string llm = "merged";
+  template <class V>
+  void fields(V& v) {
+    v("llm", llm, config::one_of({"merged", "adapter"}));
+  }
+};
+
 struct ExportRequest {
   std::filesystem::path encoder_dir;    // the vision tower the features came from
   std::filesystem::path features_file;  // the dataset's features.h5 (its config.yaml beside it gives the encoder options)
@@ -64,15 +81,20 @@ struct ExportRequest {
   std::filesystem::path model_dir;      // finetune output
   std::filesystem::path dataset_dir;    // the dataset (or icl) folder: c_train.jsonl and its recipe
   std::filesystem::path out_dir;
+  ExportOptions options;
 };
 struct ExportSummary {
   std::int64_t files = 0, bytes = 0, contexts = 0;
 };
-// Writes the bundle into a temporary folder and renames it to out_dir when complete.
+// Writes the bundle into a temporary folder (<out_dir>.partial) and renames it to out_dir when
+// complete. bundle.json, written last, is the step's manifest (the resolved configs, sources and
+// file hashes); the bundle holds no manifest.json or config.yaml of its own.
 ExportSummary run_export(const ExportRequest& request);
 
-// Checks bundle.json's format and version and every file's size and SHA-256, and that no file
-// exists that it does not list; throws one Error naming the bundle and the file. Returns bundle.json.
+// Checks bundle.json's format and version, that bundle.json is as export wrote it (bundle_sha256),
+// every file's size and SHA-256, that no file exists that it does not list and, for an "adapter"
+// bundle, the size and SHA-256 of each referenced base LLM file; throws one Error naming the bundle
+// and the file. Returns bundle.json.
 nlohmann::json verify_bundle(const std::filesystem::path& dir);
 
 enum class Mode { rag, rag_only, vlm_only };
@@ -105,6 +127,8 @@ struct AskOptions {
 // A loaded, verified bundle. ask() is safe to call from several threads at once.
 class Assistant {
  public:
+  // verify_bundle first. An "adapter" bundle's base is loaded in fp32 and the adapter merged into
+  // it, then the model is set to options' precision: the same weights a "merged" export holds.
   static Assistant load(const std::filesystem::path& dir, const llm::LlamaLoadOptions& options = {});
   Assistant(Assistant&&) noexcept;
   ~Assistant();

@@ -1,0 +1,412 @@
+// The bundle from a miniature run's own models: export (merged and adapter packaging), load, the
+// same answers as the run's models computed directly; every changed, missing or extra file refused
+// with one error naming it; the parts read by /usr/bin/python3's torch, numpy and h5py.
+#include <gtest/gtest.h>
+#include <torch/torch.h>
+
+#include "ragruss/bundle/bundle.h"
+#include "ragruss/checkpoint/checkpoint.h"
+#include "ragruss/core/fileio.h"
+#include "ragruss/dataset/dataset.h"
+#include "ragruss/dataset/prompt.h"
+#include "ragruss/features/features.h"
+#include "ragruss/rag/database.h"
+#include "ragruss/rag/retriever.h"
+#include "ragruss/rag/train_retriever.h"
+#include "ragruss/train/distributed.h"
+#include "ragruss/vision/clip_vision.h"
+#include "ragruss/vision/encoder.h"
+#include "ragruss/vlm/answers.h"
+#include "ragruss/vlm/steps.h"
+#include "support/test_support.h"
+#include "vlm/fixture.h"
+
+namespace fs = std::filesystem;
+
+namespace ragruss::bundle {
+namespace {
+
+using test::error_of;
+
+constexpr std::int64_t kMaxNewTokens = 12;
+
+// The run: MiniWorld's dataset and LLaMA, a random CLIP tower (64 px, patch 32: 4 patch tokens of
+// width 12, as the features), a random retriever with its database over the training entries, and
+// two fine-tuning steps with LoRA.
+struct MiniRun {
+  vlm::testing::MiniWorld w;
+  fs::path features, encoder, retriever, model, merged, adapter;
+  MiniRun();
+  ExportRequest export_request(const fs::path& out, const std::string& llm) const {
+    ExportRequest r;
+    r.encoder_dir = encoder;
+    r.features_file = features;
+    r.retriever_dir = retriever;
+    r.model_dir = model;
+    r.dataset_dir = w.dataset;
+    r.out_dir = out;
+    r.options.llm = llm;
+    return r;
+  }
+};
+
+at::Tensor stage_table(const workflow::Workflow& wf) {
+  std::vector<float> table;
+  for (int s = 0; s <= wf.stage_count(); ++s) {
+    const auto e = wf.embedding(s);
+    table.insert(table.end(), e.begin(), e.end());
+  }
+  return torch::tensor(table).view({wf.stage_count() + 1, wf.embedding_dim()});
+}
+
+void write_clip_folder(const fs::path& dir, const vision::VisionConfig& c, std::uint64_t seed) {
+  const auto enc = vision::VisionEncoder::random(c, seed);
+  checkpoint::TensorMap named;
+  for (auto& [k, v] : checkpoint::state_of(enc.model())) named["vision_model." + k] = v.contiguous();
+  fs::create_directories(dir);
+  checkpoint::write_safetensors(dir / "model.safetensors", named, {{"format", "pt"}});
+  const nlohmann::json cfg{{"architectures", {"CLIPVisionModel"}},
+                           {"model_type", "clip_vision_model"},
+                           {"hidden_size", c.hidden_size},
+                           {"intermediate_size", c.intermediate_size},
+                           {"num_hidden_layers", c.num_hidden_layers},
+                           {"num_attention_heads", c.num_attention_heads},
+                           {"image_size", c.image_size},
+                           {"patch_size", c.patch_size},
+                           {"num_channels", c.num_channels},
+                           {"hidden_act", c.hidden_act},
+                           {"layer_norm_eps", c.layer_norm_eps}};
+  test::write_text(dir / "config.json", cfg.dump(2));
+}
+
+MiniRun::MiniRun() {
+  w.patches = 4;  // the encoder's grid: (64 / 32)^2
+  features = w.other_features("encoder-a", w.feature_dim);
+  encoder = w.tmp / "encoder";
+  vision::VisionConfig vc;
+  vc.hidden_size = w.feature_dim;
+  vc.intermediate_size = 2 * w.feature_dim;
+  vc.num_hidden_layers = 2;
+  vc.num_attention_heads = 2;
+  vc.image_size = 64;
+  vc.patch_size = 32;
+  write_clip_folder(encoder, vc, 5);
+
+  // The retriever (untrained: the round trip needs the same model, not a good one) and its database,
+  // one row per training entry as train-retriever writes it (id train_<c_train row>).
+  retriever = w.tmp / "retriever";
+  rag::ResMlpOptions ro;
+  ro.input_dim = 2 * w.feature_dim + w.wf.embedding_dim();
+  ro.hidden_dim = 16;
+  ro.blocks = 1;
+  ro.output_dim = 8;
+  torch::manual_seed(9);
+  rag::ResMlp net(ro);
+  net->eval();
+  rag::save_retriever(retriever, net);
+  const auto f = features::FeatureFile::open(features);
+  const at::Tensor cls = f.cls();
+  const auto c_train = dataset::read_conversations(w.dataset / "c_train.jsonl");
+  std::vector<rag::ContextItem> items;
+  std::vector<std::int64_t> first, last, prev;
+  for (std::size_t e = 0; e < c_train.size(); ++e) {
+    const auto& s = c_train[e];
+    rag::ContextItem it;
+    it.id = "train_" + std::to_string(e);
+    it.subject = s["subject"].get<std::string>();
+    first.push_back(s["frames"][0].get<std::int64_t>());
+    last.push_back(s["frames"][1].get<std::int64_t>());
+    it.frame_first = std::to_string(first.back());
+    it.frame_last = std::to_string(last.back());
+    it.prev_stage = w.wf.find_stage(s["previous_stage"].get<std::string>());
+    it.stage = w.wf.find_stage(s["stage"].get<std::string>());
+    prev.push_back(it.prev_stage);
+    items.push_back(std::move(it));
+  }
+  const at::Tensor inputs = rag::retriever_input(cls.index_select(0, torch::tensor(last)), cls.index_select(0, torch::tensor(first)),
+                                                 torch::tensor(prev), stage_table(w.wf));
+  rag::DatabaseOptions save_only;
+  save_only.projection = 0;
+  rag::ContextDatabase(rag::embed_all(net, inputs, 64), items, save_only).save(retriever / "database");
+
+  model = w.tmp / "finetune";
+  vlm::FinetuneRequest ft;
+  ft.dataset_dir = w.dataset;
+  ft.features_file = features;
+  ft.llm_dir = w.llm;
+  ft.out_dir = model;
+  ft.options.train.lr = 1e-2;
+  ft.options.train.batch_size = 4;
+  ft.options.train.micro_batch_size = 2;
+  ft.options.train.max_steps = 2;
+  ft.options.train.epochs = 1;
+  ft.options.train.validation_samples = 4;
+  ft.options.train.warmup_fraction = 0.0;
+  ft.options.lora.r = 4;
+  ft.options.lora.alpha = 8;
+  static train::ProcessGroup group(train::DistributedEnv{});
+  vlm::run_finetune(ft, group);
+
+  merged = w.tmp / "bundle_merged";
+  adapter = w.tmp / "bundle_adapter";
+  run_export(export_request(merged, "merged"));
+  run_export(export_request(adapter, "adapter"));
+}
+
+MiniRun& run() {
+  static MiniRun r;
+  return r;
+}
+
+struct Query {
+  int previous_stage;
+  int k;
+  Mode mode;
+};
+const std::vector<Query> kQueries = {{0, 2, Mode::rag}, {2, 1, Mode::rag}, {3, 0, Mode::vlm_only}, {1, 2, Mode::rag_only}};
+
+// (64, 64) uint8 frames: I_t and I_{t-D} of query q.
+std::pair<at::Tensor, at::Tensor> images(int q) {
+  torch::manual_seed(100 + q);
+  const at::Tensor current = torch::randint(0, 256, {64, 64}, torch::kUInt8);
+  const at::Tensor previous = torch::randint(0, 256, {64, 64}, torch::kUInt8);
+  return {current, previous};
+}
+
+std::string replace_all(std::string text, const std::string& from, const std::string& to) {
+  for (auto pos = text.find(from); pos != std::string::npos; pos = text.find(from, pos + to.size())) text.replace(pos, from.size(), to);
+  return text;
+}
+
+// What the run's own models answer, each loaded from its own folder: encoder -> retriever ->
+// database top-k -> the dataset-C prompt with those contexts -> generate_turns on the finetune output
+// (adapter unmerged).
+struct Direct {
+  const MiniRun& r;
+  vision::VisionEncoder encoder = vision::VisionEncoder::load(r.encoder);
+  rag::ResMlp retriever = rag::load_retriever(r.retriever);
+  rag::ContextDatabase db = rag::ContextDatabase::load(r.retriever / "database");
+  features::FeatureFile features = features::FeatureFile::open(r.features);
+  vlm::VlmModel model = vlm::load_vlm(r.model);
+  std::vector<nlohmann::ordered_json> c_train = dataset::read_conversations(r.w.dataset / "c_train.jsonl");
+  dataset::Recipe recipe = dataset::load_recipe(r.w.dataset / "recipe.yaml");
+
+  struct Result {
+    std::vector<std::string> ids;
+    std::vector<float> similarities;
+    std::vector<std::string> texts;
+  };
+  Result answer(const at::Tensor& current, const at::Tensor& previous, int previous_stage, int k, bool generate) {
+    const auto& wf = r.w.wf;
+    c10::InferenceMode guard;
+    const auto enc = encoder.encode_images({previous, current}, -2);
+    Result out;
+    nlohmann::ordered_json contexts = nlohmann::ordered_json::array();
+    if (k > 0) {
+      const at::Tensor q = retriever->forward(rag::retriever_input(enc.cls.narrow(0, 1, 1), enc.cls.narrow(0, 0, 1),
+                                                                   torch::tensor({static_cast<std::int64_t>(previous_stage)}),
+                                                                   stage_table(wf)));
+      const auto top = db.search(q, k);
+      for (int j = 0; j < k; ++j) {
+        const auto& item = db.item(top.indices[0][j].item<std::int64_t>());
+        out.ids.push_back(item.id);
+        out.similarities.push_back(top.scores[0][j].item<float>());
+        contexts.push_back(dataset::make_context(c_train.at(std::stoul(item.id.substr(6))), out.similarities.back()));
+      }
+    }
+    if (!generate) return out;
+    const auto& qs = recipe.dataset_c;
+    const std::string prev = previous_stage > 0 ? wf.stage(previous_stage).name : qs.no_previous_stage;
+    const std::string& ph = model.spec.prompt.image_placeholder;
+    auto ask = [&](const std::string& question) { return replace_all(question, "{previous_stage}", prev); };
+    nlohmann::ordered_json sample{{"id", "query"}, {"image", {"previous", "current"}}, {"frames", {-1, -2}}};
+    sample["conversations"] = nlohmann::ordered_json::array(
+        {{{"from", "human"}, {"value", ph + "\n" + ph + "\n" + ask(qs.stage_questions.front())}},
+         {{"from", "gpt"}, {"value", ""}},
+         {{"from", "human"}, {"value", ask(qs.explanation_questions.front())}},
+         {{"from", "gpt"}, {"value", ""}},
+         {{"from", "human"}, {"value", ask(qs.api_questions.front())}},
+         {{"from", "gpt"}, {"value", ""}}});
+    sample["contexts"] = contexts;
+    const auto prompt = dataset::build_prompt(sample, k, dataset::task_description(wf, model.spec.prompt), model.spec.prompt);
+    std::vector<at::Tensor> patches;
+    for (auto id : prompt.frames)
+      patches.push_back(id < 0 ? enc.patches[id == -1 ? 0 : 1] : features.patch_tokens({id})[0]);
+    out.texts = vlm::generate_turns(model, prompt.conversations, torch::stack(patches), kMaxNewTokens).texts;
+    return out;
+  }
+};
+
+TEST(BundleRoundTrip, AnswersAsTheRunsOwnModels) {
+  const MiniRun& r = run();
+  Direct direct{r};
+  const auto a = Assistant::load(r.merged);
+  EXPECT_EQ(a.manifest()["llm"]["packaging"], "merged");
+  EXPECT_EQ(a.image_rows(), 64);
+  for (std::size_t q = 0; q < kQueries.size(); ++q) {
+    const auto& query = kQueries[q];
+    const auto [current, previous] = images(static_cast<int>(q));
+    const Answer got = a.ask(current, previous, query.previous_stage, query.k, query.mode, kMaxNewTokens);
+    const int k = query.mode == Mode::vlm_only ? 0 : query.k;
+    const auto want = direct.answer(current, previous, query.previous_stage, k, query.mode != Mode::rag_only);
+    ASSERT_EQ(got.contexts.size(), want.ids.size()) << "query " << q;
+    for (std::size_t j = 0; j < want.ids.size(); ++j) {
+      EXPECT_EQ(got.contexts[j]["id"], want.ids[j]) << "query " << q << " context " << j;
+      EXPECT_EQ(got.contexts[j]["similarity"].get<double>(), static_cast<double>(want.similarities[j])) << "query " << q;
+    }
+    EXPECT_EQ(got.texts, want.texts) << "query " << q;
+    if (query.mode == Mode::rag_only) {
+      const auto& top = direct.c_train.at(std::stoul(want.ids[0].substr(6)));
+      EXPECT_EQ(got.stage, r.w.wf.find_stage(top["stage"].get<std::string>()));
+      EXPECT_EQ(got.api, r.w.wf.api_index(top["next_api"].get<std::string>()));
+    } else {
+      ASSERT_EQ(want.texts.size(), 3u);
+      EXPECT_EQ(got.stage, vlm::parse_stage(want.texts[0], r.w.wf));
+      EXPECT_EQ(got.api, vlm::parse_api(want.texts[2], r.w.wf));
+    }
+  }
+}
+
+TEST(BundleRoundTrip, AdapterBundleReferencesTheBaseAndAnswersAsTheMergedOne) {
+  const MiniRun& r = run();
+  EXPECT_FALSE(fs::exists(r.adapter / "llm"));
+  EXPECT_TRUE(fs::exists(r.adapter / "vlm" / "adapter" / "adapter_config.json"));
+  EXPECT_TRUE(fs::exists(r.adapter / "vlm" / "adapter" / "adapter_model.safetensors"));
+  const auto m = verify_bundle(r.adapter);
+  EXPECT_EQ(m["llm"]["packaging"], "adapter");
+  EXPECT_EQ(m["llm"]["base"]["path"], fs::canonical(r.w.llm).string());
+  for (const char* f : {"config.json", "model.safetensors", "tokenizer.model"}) {
+    ASSERT_TRUE(m["llm"]["base"]["files"].contains(f)) << f;
+    EXPECT_EQ(m["llm"]["base"]["files"][f]["sha256"], sha256_file(r.w.llm / f)) << f;
+  }
+  const auto merged = Assistant::load(r.merged);
+  const auto adapter = Assistant::load(r.adapter);
+  for (std::size_t q = 0; q < kQueries.size(); ++q) {
+    const auto& query = kQueries[q];
+    const auto [current, previous] = images(static_cast<int>(q));
+    const Answer a = merged.ask(current, previous, query.previous_stage, query.k, query.mode, kMaxNewTokens);
+    const Answer b = adapter.ask(current, previous, query.previous_stage, query.k, query.mode, kMaxNewTokens);
+    EXPECT_EQ(a.texts, b.texts) << "query " << q;
+    EXPECT_EQ(a.contexts, b.contexts) << "query " << q;
+    EXPECT_EQ(a.stage, b.stage);
+    EXPECT_EQ(a.api, b.api);
+  }
+  // The base changed or gone: one error naming the base's file.
+  const fs::path weights = r.w.llm / "model.safetensors";
+  const std::string original = read_text_file(weights);
+  std::string changed = original;
+  changed[changed.size() / 2] ^= 0x01;
+  test::write_text(weights, changed);
+  const std::string e = error_of([&] { Assistant::load(r.adapter); });
+  test::write_text(weights, original);
+  EXPECT_NE(e.find("base LLM " + fs::canonical(weights).string() + ": SHA-256 differs"), std::string::npos) << e;
+  fs::rename(r.w.llm / "tokenizer.model", r.w.tmp / "tokenizer.model.away");
+  const std::string gone = error_of([&] { verify_bundle(r.adapter); });
+  fs::rename(r.w.tmp / "tokenizer.model.away", r.w.llm / "tokenizer.model");
+  EXPECT_NE(gone.find("base LLM " + (fs::canonical(r.w.llm) / "tokenizer.model").string() + ": missing"), std::string::npos)
+      << gone;
+  EXPECT_NO_THROW(verify_bundle(r.adapter));
+  // A model folder without an adapter (pretrain-projector's) cannot be exported as one.
+  auto no_adapter = r.export_request(r.w.tmp / "bundle_none", "adapter");
+  no_adapter.model_dir = r.w.tmp / "no_adapter";
+  fs::create_directories(no_adapter.model_dir);
+  fs::copy_file(r.model / vlm::kProjectorFile, no_adapter.model_dir / vlm::kProjectorFile);
+  test::write_text(no_adapter.model_dir / vlm::kVlmSpecFile,
+                   replace_all(read_text_file(r.model / vlm::kVlmSpecFile), "adapter: adapter", "adapter: \"\""));
+  EXPECT_NE(error_of([&] { run_export(no_adapter); }).find("holds no adapter"), std::string::npos);
+}
+
+// Each file of the bundle (bundle.json included) with one byte changed, removed, and a file added:
+// verify_bundle and Assistant::load refuse it with one error that names the file.
+void expect_tamper_refused(const fs::path& dir) {
+  const auto manifest = verify_bundle(dir);
+  std::vector<std::string> files{kManifestFile};
+  for (const auto& [rel, meta] : manifest["files"].items()) files.push_back(rel);
+  const std::string prefix = "bundle " + dir.string() + ": ";
+  for (const auto& rel : files) {
+    const fs::path p = dir / rel;
+    const std::string original = read_text_file(p);
+    std::string changed = original;
+    changed[changed.size() / 2] ^= 0x01;
+    test::write_text(p, changed);
+    const std::string e = error_of([&] { verify_bundle(dir); });
+    EXPECT_EQ(e.rfind(prefix + rel + ": ", 0), 0u) << rel << " changed: " << e;
+    EXPECT_EQ(e, error_of([&] { Assistant::load(dir); })) << rel;
+    test::write_text(p, original);
+    fs::rename(p, dir.parent_path() / "away");
+    const std::string removed = error_of([&] { verify_bundle(dir); });
+    fs::rename(dir.parent_path() / "away", p);
+    EXPECT_EQ(removed.rfind(prefix + rel + ": ", 0), 0u) << rel << " removed: " << removed;
+    EXPECT_TRUE(removed.find("missing") != std::string::npos || removed.find("no such file") != std::string::npos) << removed;
+  }
+  for (const std::string rel : {"extra.txt", "vlm/extra.bin"}) {
+    test::write_text(dir / rel, "x");
+    const std::string e = error_of([&] { Assistant::load(dir); });
+    fs::remove(dir / rel);
+    EXPECT_EQ(e, prefix + rel + ": not listed in bundle.json (added after export)");
+  }
+  EXPECT_NO_THROW(verify_bundle(dir));
+}
+
+TEST(BundleVerify, EveryChangedRemovedOrAddedFileIsRefused) {
+  expect_tamper_refused(run().merged);
+  expect_tamper_refused(run().adapter);
+}
+
+TEST(BundleVerify, AnotherFormatVersionIsRefused) {
+  const MiniRun& r = run();
+  test::TempDir tmp;
+  const fs::path dir = tmp / "b";
+  fs::copy(r.merged, dir, fs::copy_options::recursive);
+  auto j = nlohmann::json::parse(read_text_file(dir / kManifestFile));
+  j["format_version"] = kBundleFormatVersion + 1;
+  test::write_text(dir / kManifestFile, j.dump(2) + "\n");
+  EXPECT_NE(error_of([&] { verify_bundle(dir); }).find("bundle.json: format_version 3, this ragruss reads version 2 (export the bundle again"),
+            std::string::npos);
+}
+
+TEST(BundleExport, WritesNoRunFilesBesideBundleJson) {
+  // bundle.json is the step's manifest (experiments' `manifest: bundle/bundle.json`): no
+  // manifest.json, config.yaml or log.txt in the bundle, and nothing left beside it.
+  const MiniRun& r = run();
+  for (const char* f : {"manifest.json", "config.yaml", "log.txt"}) EXPECT_FALSE(fs::exists(r.merged / f)) << f;
+  EXPECT_FALSE(fs::exists(r.w.tmp / "bundle_merged.partial"));
+  const auto m = verify_bundle(r.merged);
+  EXPECT_EQ(m["configs"]["export"]["llm"], "merged");
+  EXPECT_EQ(m["sources"]["model"], fs::absolute(r.model).string());
+  EXPECT_EQ(m["contexts"].get<std::int64_t>(),
+            static_cast<std::int64_t>(dataset::read_conversations(r.w.dataset / "c_train.jsonl").size()));
+  EXPECT_NE(error_of([&] { run_export(r.export_request(r.w.tmp / "b_bad", "split")); }).find("llm \"split\": expected merged or adapter"),
+            std::string::npos);
+}
+
+// The parts open in the Python tools our users have: tests/bundle/read_bundle.py checks the LLM as a
+// Hugging Face LLaMA folder, the projector under LLaVA's names, the adapter in the PEFT layout, the
+// database in HDF5 and bundle.json's hashes with hashlib, and prints what it found.
+TEST(BundleInterop, PartsOpenInPythonTools) {
+  for (const char* module : {"torch", "numpy", "h5py"})
+    if (!test::python_has(module)) GTEST_SKIP() << "/usr/bin/python3 lacks " << module;
+  const MiniRun& r = run();
+  const fs::path script = test::source_dir() / "tests" / "bundle" / "read_bundle.py";
+  for (const fs::path& dir : {r.merged, r.adapter}) {
+    const auto out = test::run_shell("/usr/bin/python3 '" + script.string() + "' '" + dir.string() + "'");
+    ASSERT_EQ(out.exit_code, 0) << out.output;
+    const auto j = nlohmann::json::parse(out.output.substr(out.output.rfind("\n{") + 1));
+    const auto m = verify_bundle(dir);
+    EXPECT_EQ(j["files_hashed"].get<std::size_t>(), m["files"].size());
+    EXPECT_EQ(j["contexts"], m["contexts"]);
+    EXPECT_EQ(j["projector"], nlohmann::json({"model.mm_projector.0.bias", "model.mm_projector.0.weight",
+                                              "model.mm_projector.2.bias", "model.mm_projector.2.weight"}));
+    EXPECT_EQ(j["context_patches"], nlohmann::json({j["context_frames"], 4, r.w.feature_dim}));
+    if (dir == r.merged) {
+      EXPECT_EQ(j["llm_tensors"].get<int>(), 2 * 9 + 3);  // 9 per layer, embeddings, norm, lm_head
+      EXPECT_FALSE(j.contains("adapter_tensors"));
+    } else {
+      EXPECT_EQ(j["llm_tensors"].get<int>(), 2 * 9 + 3);  // the base, read at its path
+      EXPECT_EQ(j["adapter_tensors"].get<int>(), 2 * 7 * 2);
+    }
+  }
+}
+
+}  // namespace
+}  // namespace ragruss::bundle
