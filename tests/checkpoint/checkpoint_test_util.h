@@ -12,20 +12,7 @@
 
 namespace ragruss::checkpoint::testing {
 
-// Runs f and returns the ragruss::Error message; fails the test when f does not throw Error.
-template <class F>
-std::string error_of(F&& f) {
-  try {
-    f();
-  } catch (const ragruss::Error& e) {
-    return e.what();
-  } catch (const std::exception& e) {
-    ADD_FAILURE() << "threw a non-ragruss exception: " << e.what();
-    return e.what();
-  }
-  ADD_FAILURE() << "did not throw";
-  return {};
-}
+using ragruss::test::error_of;
 
 // A safetensors file from raw parts: 8-byte LE `header_len` (default: header.size()), header, buffer.
 inline void write_raw_safetensors(const std::filesystem::path& path, const std::string& header,

@@ -36,12 +36,7 @@ struct Fixture : ::testing::Test {
   // The Error message of loading `body`, or "" when it loads.
   std::string error_of(const std::string& body, const std::vector<std::string>& sets = {}) {
     const fs::path p = write(body);
-    try {
-      load_experiment(p, sets, commands());
-    } catch (const Error& e) {
-      return e.what();
-    }
-    return "";
+    return test::error_of([&] { load_experiment(p, sets, commands()); });
   }
 };
 

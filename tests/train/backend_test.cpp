@@ -2,23 +2,16 @@
 // CUDA; asking for it elsewhere is a clear one-line error, before any process group starts.
 #include <gtest/gtest.h>
 
-#include <functional>
 #include <string>
 
 #include "ragruss/core/error.h"
 #include "ragruss/train/distributed.h"
+#include "support/test_support.h"
 
 namespace ragruss::train {
 namespace {
 
-std::string error_of(const std::function<void()>& f) {
-  try {
-    f();
-  } catch (const Error& e) {
-    return e.what();
-  }
-  return "";
-}
+using test::error_of;
 
 TEST(DistributedBackend, ParsesTheThreeNamesAndRejectsOthers) {
   EXPECT_EQ(parse_backend("auto"), Backend::kAuto);

@@ -20,14 +20,7 @@ using test::max_abs_diff;
 
 constexpr double kParityTol = 1e-4;
 
-std::string error_of(const std::function<void()>& f) {
-  try {
-    f();
-  } catch (const Error& e) {
-    return e.what();
-  }
-  return "";
-}
+using test::error_of;
 
 // A random-weight tower small enough for quick tests: width 32, 224 px, patch 32.
 VisionConfig small_config(int layers) {

@@ -18,14 +18,7 @@ namespace fs = std::filesystem;
 using test::expected_tensor;
 using test::max_abs_diff;
 
-std::string error_of(const std::function<void()>& f) {
-  try {
-    f();
-  } catch (const Error& e) {
-    return e.what();
-  }
-  return "";
-}
+using test::error_of;
 
 PreprocessConfig fixture_config(const fs::path& fixture) {
   const auto j = nlohmann::json::parse(read_text_file(fixture / "preprocessor_config.json"));
