@@ -49,20 +49,22 @@ int main() {
     ragruss::bundle::Mode mode;
     int k;
     bool cache;
+    bool constrained = false;
   };
   const std::vector<Case> cases = {{"rag@2", ragruss::bundle::Mode::rag, 2, true},
                                    {"rag@2 (no prefix cache)", ragruss::bundle::Mode::rag, 2, false},
+                                   {"rag@2+constrained", ragruss::bundle::Mode::rag, 2, true, true},
                                    {"rag@1", ragruss::bundle::Mode::rag, 1, true},
                                    {"vlm-only", ragruss::bundle::Mode::vlm_only, 0, true},
                                    {"vlm-only (no prefix cache)", ragruss::bundle::Mode::vlm_only, 0, false},
                                    {"rag-only", ragruss::bundle::Mode::rag_only, 1, true}};
   for (const auto& c : cases) {
     assistant.set_prefix_cache(c.cache);
-    assistant.ask(inputs[0].first, inputs[0].second, 1, c.k, c.mode);  // warm-up (fills the prefix cache)
+    assistant.ask(inputs[0].first, inputs[0].second, 1, c.k, c.mode, 48, c.constrained);  // warm-up (fills the prefix cache)
     std::vector<double> total, encode, retrieve, prefill, decode;
     for (std::size_t i = 0; i < inputs.size(); ++i) {
       const auto t0 = std::chrono::steady_clock::now();
-      const auto a = assistant.ask(inputs[i].first, inputs[i].second, 1 + static_cast<int>(i % 3), c.k, c.mode);
+      const auto a = assistant.ask(inputs[i].first, inputs[i].second, 1 + static_cast<int>(i % 3), c.k, c.mode, 48, c.constrained);
       total.push_back(std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count());
       encode.push_back(a.encode_ms);
       retrieve.push_back(a.retrieve_ms);
