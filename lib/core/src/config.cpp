@@ -123,6 +123,8 @@ void write_yaml(const std::filesystem::path& path, const YAML::Node& node) {
 namespace detail {
 
 std::string describe(const YAML::Node& node) {
+  // A missing key of a const mapping is an invalid node: Type() would throw YAML::InvalidNode.
+  if (!node.IsDefined()) return "nothing";
   switch (node.Type()) {
     case YAML::NodeType::Scalar: {
       std::string s = node.Scalar();
