@@ -36,15 +36,12 @@ struct Outer {
 };
 
 std::string error_of(const std::string& yaml, const std::vector<std::string>& sets = {}) {
-  try {
+  return test::error_of([&] {
     auto doc = config::load_string(yaml, "configs/x.yaml");
     for (const auto& s : sets) config::apply_set(doc, s);
     Outer o;
     config::read(doc, o);
-  } catch (const Error& e) {
-    return e.what();
-  }
-  return "";
+  });
 }
 
 TEST(Config, ReadsValuesAndKeepsDefaults) {

@@ -23,14 +23,7 @@ std::vector<demo::SubjectFrames> synthetic_demos(const workflow::Workflow& wf, i
   return v;
 }
 
-std::string error_of(const std::function<void()>& f) {
-  try {
-    f();
-  } catch (const Error& e) {
-    return e.what();
-  }
-  return "(no error)";
-}
+using test::error_of;
 
 TEST(Split, CountsListsAndErrors) {
   const std::vector<std::string> subjects = {"a", "b", "c", "d", "e"};

@@ -71,14 +71,7 @@ class Pipeline : public ::testing::Test {
 test::TempDir* Pipeline::dir_ = nullptr;
 demo::DemosOptions* Pipeline::demo_options_ = nullptr;
 
-std::string error_of(const std::function<void()>& f) {
-  try {
-    f();
-  } catch (const Error& e) {
-    return e.what();
-  }
-  return "(no error)";
-}
+using test::error_of;
 
 TEST_F(Pipeline, OutputsAndManifests) {
   for (const auto& s : subjects()) {

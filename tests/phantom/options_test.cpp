@@ -16,12 +16,7 @@ std::string emit(const PhantomOptions& o) {
 }
 
 std::string error_of(const std::string& yaml) {
-  try {
-    load_options("default", config::load_string(yaml, "bad.yaml"));
-  } catch (const Error& e) {
-    return e.what();
-  }
-  return "";
+  return test::error_of([&] { load_options("default", config::load_string(yaml, "bad.yaml")); });
 }
 
 TEST(PhantomOptions, DefaultPresetFileEqualsInClassDefaults) {
