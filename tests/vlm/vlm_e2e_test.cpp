@@ -111,10 +111,12 @@ TEST(VlmEndToEnd, MiniatureChainTrainsAndAnswers) {
        " --set max_samples=10 --set max_new_tokens=24 --out " + d + "/answers");
   const auto answers = nlohmann::json::parse(read_text_file(fs::path(d) / "answers" / "answers.json"));
   for (const char* k : {"0", "2"}) {
-    // Trained on the dataset's own strings: the answers parse as workflow stages and APIs.
+    // Trained on the dataset's own strings: the answers parse as workflow stages and APIs; decoded
+    // over the workflow's allowed answers, none is invalid.
     EXPECT_LT(answers["k"][k]["overall"]["invalid"].get<double>(), 0.5) << "k = " << k;
+    EXPECT_EQ(answers["k"][std::string(k) + "+constrained"]["overall"]["invalid"].get<double>(), 0.0) << "k = " << k;
   }
-  EXPECT_EQ(lines(fs::path(d) / "answers" / "generations.jsonl").size(), 20u);
+  EXPECT_EQ(lines(fs::path(d) / "answers" / "generations.jsonl").size(), 40u);  // 10 samples x 2 k x 2 decodings
 
   // The bundle: export, verify, ask, serve, and the closed loop with the paper's modes.
   must("export --encoder " + d + "/enc --features " + d + "/feat/feat.h5 --retriever " + d + "/ret --model " + d +
