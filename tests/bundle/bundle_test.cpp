@@ -61,22 +61,7 @@ at::Tensor stage_table(const workflow::Workflow& wf) {
 
 void write_clip_folder(const fs::path& dir, const vision::VisionConfig& c, std::uint64_t seed) {
   const auto enc = vision::VisionEncoder::random(c, seed);
-  checkpoint::TensorMap named;
-  for (auto& [k, v] : checkpoint::state_of(enc.model())) named["vision_model." + k] = v.contiguous();
-  fs::create_directories(dir);
-  checkpoint::write_safetensors(dir / "model.safetensors", named, {{"format", "pt"}});
-  const nlohmann::json cfg{{"architectures", {"CLIPVisionModel"}},
-                           {"model_type", "clip_vision_model"},
-                           {"hidden_size", c.hidden_size},
-                           {"intermediate_size", c.intermediate_size},
-                           {"num_hidden_layers", c.num_hidden_layers},
-                           {"num_attention_heads", c.num_attention_heads},
-                           {"image_size", c.image_size},
-                           {"patch_size", c.patch_size},
-                           {"num_channels", c.num_channels},
-                           {"hidden_act", c.hidden_act},
-                           {"layer_norm_eps", c.layer_norm_eps}};
-  test::write_text(dir / "config.json", cfg.dump(2));
+  vision::write_hf_folder(dir, enc.model(), c);
 }
 
 MiniRun::MiniRun() {

@@ -186,4 +186,39 @@ std::string VisionEncoder::precision_description() const {
   return "?";
 }
 
+void write_hf_folder(const fs::path& dir, ClipVisionTransformerImpl& model, const VisionConfig& c, const nlohmann::json& extra) {
+  RAGRUSS_CHECK(extra.is_object(), "write_hf_folder: extra config keys must be a JSON object");
+  ensure_output_dir(dir);
+  checkpoint::TensorMap named;
+  for (auto& [k, v] : checkpoint::state_of(model)) named["vision_model." + k] = v.to(torch::kFloat).contiguous();
+  checkpoint::write_safetensors(dir / "model.safetensors", named, {{"format", "pt"}});
+  nlohmann::json cfg{{"architectures", {"CLIPVisionModel"}},
+                     {"model_type", "clip_vision_model"},
+                     {"hidden_size", c.hidden_size},
+                     {"intermediate_size", c.intermediate_size},
+                     {"num_hidden_layers", c.num_hidden_layers},
+                     {"num_attention_heads", c.num_attention_heads},
+                     {"image_size", c.image_size},
+                     {"patch_size", c.patch_size},
+                     {"num_channels", c.num_channels},
+                     {"hidden_act", c.hidden_act},
+                     {"layer_norm_eps", c.layer_norm_eps},
+                     {"torch_dtype", "float32"}};
+  cfg.update(extra);
+  write_file_atomic(dir / "config.json", cfg.dump(2) + "\n");
+  const auto pre = PreprocessConfig::for_image_size(c.image_size);
+  nlohmann::json pj{{"do_resize", pre.do_resize},
+                    {"size", {{"shortest_edge", pre.shortest_edge}}},
+                    {"resample", pre.resample},
+                    {"do_center_crop", pre.do_center_crop},
+                    {"crop_size", {{"height", pre.crop_height}, {"width", pre.crop_width}}},
+                    {"do_rescale", pre.do_rescale},
+                    {"rescale_factor", pre.rescale_factor},
+                    {"do_normalize", pre.do_normalize},
+                    {"image_mean", pre.image_mean},
+                    {"image_std", pre.image_std},
+                    {"image_processor_type", "CLIPImageProcessor"}};
+  write_file_atomic(dir / "preprocessor_config.json", pj.dump(2) + "\n");
+}
+
 }  // namespace ragruss::vision

@@ -8,6 +8,7 @@
 #include <cstdint>
 #include <filesystem>
 #include <memory>
+#include <nlohmann/json.hpp>
 #include <vector>
 
 #include "ragruss/vision/config.h"
@@ -56,5 +57,12 @@ class VisionEncoder {
 // True when libtorch's bf16 matmul kernels are fast on this CPU (AVX512-BW/VL/DQ, which oneDNN's
 // bf16 GEMM requires in libtorch 1.13): compat::cpu_has_fast_bf16, which lib/llm uses too.
 bool cpu_has_fast_bf16();
+
+// Writes `model` as a Hugging Face CLIPVisionModel folder that VisionEncoder::load and the
+// transformers library read: model.safetensors (float32, "vision_model." names), config.json (the
+// config's keys, torch_dtype float32, and the keys of `extra` merged in) and preprocessor_config.json
+// (PreprocessConfig::for_image_size). Creates `dir`; each file is written atomically.
+void write_hf_folder(const std::filesystem::path& dir, ClipVisionTransformerImpl& model, const VisionConfig& config,
+                     const nlohmann::json& extra = nlohmann::json::object());
 
 }  // namespace ragruss::vision
