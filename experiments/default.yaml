@@ -41,6 +41,10 @@ steps:
     args: {retriever: "${train_retriever}", dataset: "${dataset}", features: "${features}/features.h5"}
   icl:
     command: icl
+    # (ours) 30 % of the training samples that stay in one stage name the stage before as previous,
+    # as the closed loop's own lagging prediction does (vlm::IclOptions::train_previous_lag); without
+    # it the fine-tuned model copies the previous stage and never advances in the closed loop.
+    set: {train_previous_lag: 0.3}
     args: {dataset: "${dataset}", retriever: "${train_retriever}", features: "${features}/features.h5"}
   pretrain_lm:
     command: pretrain-lm

@@ -43,6 +43,10 @@ steps:
     args: {retriever: "${train_retriever}", dataset: "${dataset}", features: "${features}/features.h5"}
   icl:
     command: icl
+    # (ours) 30 % of the training samples that stay in one stage name the stage before as previous,
+    # as the closed loop's own lagging prediction does (vlm::IclOptions::train_previous_lag); without
+    # it the fine-tuned model copies the previous stage and never advances in the closed loop.
+    set: {train_previous_lag: 0.3}
     args: {dataset: "${dataset}", retriever: "${train_retriever}", features: "${features}/features.h5"}
   pretrain_lm:
     command: pretrain-lm
@@ -68,4 +72,4 @@ steps:
   evaluate:
     command: evaluate
     args: {bundle: "${export}/bundle", subjects: "${phantom}", subject_ids: "${dataset:info.subjects.test}",
-           modes: "rag-only,vlm-only,rag@1,rag@2"}
+           modes: "rag-only,vlm-only,rag@1,rag@2,rag@2+constrained"}
