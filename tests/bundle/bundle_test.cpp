@@ -252,6 +252,23 @@ TEST(BundleRoundTrip, AnswersAsTheRunsOwnModels) {
   }
 }
 
+TEST(BundleRoundTrip, ConstrainedAnswersAreWorkflowNamesAfterThePreviousStage) {
+  // A barely trained model answers free text; constrained, the stage is the previous stage or the
+  // next one and the API a workflow API, never invalid.
+  const MiniRun& r = run();
+  const auto a = Assistant::load(r.merged);
+  for (int previous = 0; previous <= r.w.wf.stage_count(); previous += 3) {
+    const auto [current, prev_image] = images(previous);
+    const Answer got = a.ask(current, prev_image, previous, 2, Mode::rag, kMaxNewTokens, /*constrained=*/true);
+    ASSERT_GT(got.stage, 0) << got.texts.at(0);
+    if (previous > 0) {
+      EXPECT_GE(got.stage, previous);
+      EXPECT_LE(got.stage, previous + 1);
+    }
+    EXPECT_GE(got.api, 0) << got.texts.at(2);
+  }
+}
+
 TEST(BundleRoundTrip, AdapterBundleReferencesTheBaseAndAnswersAsTheMergedOne) {
   const MiniRun& r = run();
   EXPECT_FALSE(fs::exists(r.adapter / "llm"));
