@@ -2,6 +2,8 @@
 // same answers as the run's models computed directly; every changed, missing or extra file refused
 // with one error naming it; the parts read by /usr/bin/python3's torch, numpy and h5py.
 #include <gtest/gtest.h>
+
+#include <functional>
 #include <torch/torch.h>
 
 #include "ragruss/bundle/bundle.h"
@@ -364,6 +366,36 @@ TEST(BundleVerify, AnotherFormatVersionIsRefused) {
   j["format_version"] = kBundleFormatVersion + 1;
   test::write_text(dir / kManifestFile, j.dump(2) + "\n");
   EXPECT_NE(error_of([&] { verify_bundle(dir); }).find("bundle.json: format_version 3, this ragruss reads version 2 (export the bundle again"),
+            std::string::npos);
+}
+
+TEST(BundleVerify, ForgedManifestsAreOneClearError) {
+  // bundle.json edited and its own hash recomputed (so the self-check passes): names outside the
+  // bundle and values of the wrong type are refused as errors, never followed or thrown as internal.
+  const MiniRun& r = run();
+  test::TempDir tmp;
+  const auto forged = [&](const std::string& name, const std::function<void(nlohmann::json&)>& edit) {
+    const fs::path dir = tmp / name;
+    fs::copy(r.merged, dir, fs::copy_options::recursive);
+    auto j = nlohmann::json::parse(read_text_file(dir / kManifestFile));
+    edit(j);
+    j.erase("bundle_sha256");
+    j["bundle_sha256"] = sha256_hex(j.dump(2) + "\n");
+    test::write_text(dir / kManifestFile, j.dump(2) + "\n");
+    return error_of([&] { verify_bundle(dir); });
+  };
+  test::write_text(tmp / "outside.txt", "x");
+  EXPECT_NE(forged("escape", [](nlohmann::json& j) { j["files"]["../outside.txt"] = {{"size", 1}, {"sha256", "0"}}; })
+                .find("bundle.json: files: \"../outside.txt\" is not a file inside the bundle"),
+            std::string::npos);
+  EXPECT_NE(forged("absolute", [&](nlohmann::json& j) { j["files"][(tmp / "outside.txt").string()] = {{"size", 1}, {"sha256", "0"}}; })
+                .find("is not a file inside the bundle"),
+            std::string::npos);
+  EXPECT_NE(forged("size", [](nlohmann::json& j) { j["files"]["workflow.yaml"]["size"] = "big"; })
+                .find("files.workflow.yaml: expected {size: integer, sha256: string}"),
+            std::string::npos);
+  EXPECT_NE(forged("format", [](nlohmann::json& j) { j["format"] = 7; }).find("bundle.json: format: expected"), std::string::npos);
+  EXPECT_NE(forged("version", [](nlohmann::json& j) { j["format_version"] = "2"; }).find("format_version: expected an integer"),
             std::string::npos);
 }
 

@@ -278,19 +278,28 @@ nlohmann::json verify_bundle(const fs::path& dir) {
     } catch (const nlohmann::json::exception& e) {
       RAGRUSS_FAIL(kManifestFile << ": malformed JSON (" << e.what() << ")");
     }
-    RAGRUSS_CHECK(j.is_object() && j.value("format", "") == kBundleFormat, kManifestFile << ": format: expected " << kBundleFormat);
-    RAGRUSS_CHECK(j.value("format_version", 0) == kBundleFormatVersion,
-                  kManifestFile << ": format_version " << j.value("format_version", 0) << ", this ragruss reads version "
+    RAGRUSS_CHECK(j.is_object() && j.contains("format") && j["format"].is_string() && j["format"] == kBundleFormat,
+                  kManifestFile << ": format: expected " << kBundleFormat);
+    RAGRUSS_CHECK(j.contains("format_version") && j["format_version"].is_number_integer(),
+                  kManifestFile << ": format_version: expected an integer");
+    RAGRUSS_CHECK(j["format_version"].get<std::int64_t>() == kBundleFormatVersion,
+                  kManifestFile << ": format_version " << j["format_version"].get<std::int64_t>() << ", this ragruss reads version "
                                 << kBundleFormatVersion << " (export the bundle again with this version)");
     RAGRUSS_CHECK(j.contains(kSelfHashKey) && j[kSelfHashKey].is_string() && j[kSelfHashKey].get<std::string>() == self_hash(j) &&
                       text == j.dump(2) + "\n",
                   kManifestFile << ": changed after export (its content does not match its " << kSelfHashKey << ")");
     RAGRUSS_CHECK(j.contains("files") && j["files"].is_object(), kManifestFile << ": files: expected an object");
     for (const auto& [rel, meta] : j["files"].items()) {
+      // Only names inside the bundle: relative, without "..", as export writes them.
+      const fs::path name(rel);
+      bool inside = !rel.empty() && name.is_relative() && !name.has_root_name();
+      for (const auto& part : name) inside = inside && part != "..";
+      RAGRUSS_CHECK(inside, kManifestFile << ": files: \"" << rel << "\" is not a file inside the bundle");
       const fs::path p = dir / rel;
       RAGRUSS_CHECK(fs::is_regular_file(p), rel << ": missing (listed in " << kManifestFile << ")");
-      RAGRUSS_CHECK(meta.is_object() && meta.contains("size") && meta.contains("sha256"), kManifestFile << ": files." << rel
-                                                                                                    << ": expected {size, sha256}");
+      RAGRUSS_CHECK(meta.is_object() && meta.contains("size") && meta["size"].is_number_integer() && meta.contains("sha256") &&
+                        meta["sha256"].is_string(),
+                    kManifestFile << ": files." << rel << ": expected {size: integer, sha256: string}");
       RAGRUSS_CHECK(static_cast<std::int64_t>(fs::file_size(p)) == meta["size"].get<std::int64_t>(),
                     rel << ": " << fs::file_size(p) << " bytes, the manifest says " << meta["size"].get<std::int64_t>()
                         << " (changed after export)");
