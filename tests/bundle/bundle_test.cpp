@@ -13,6 +13,7 @@
 #include "ragruss/dataset/prompt.h"
 #include "ragruss/features/features.h"
 #include "ragruss/rag/database.h"
+#include "ragruss/rag/pipeline.h"
 #include "ragruss/rag/retriever.h"
 #include "ragruss/rag/train_retriever.h"
 #include "ragruss/train/distributed.h"
@@ -52,14 +53,6 @@ struct MiniRun {
   }
 };
 
-at::Tensor stage_table(const workflow::Workflow& wf) {
-  std::vector<float> table;
-  for (int s = 0; s <= wf.stage_count(); ++s) {
-    const auto e = wf.embedding(s);
-    table.insert(table.end(), e.begin(), e.end());
-  }
-  return torch::tensor(table).view({wf.stage_count() + 1, wf.embedding_dim()});
-}
 
 void write_clip_folder(const fs::path& dir, const vision::VisionConfig& c, std::uint64_t seed) {
   const auto enc = vision::VisionEncoder::random(c, seed);
@@ -111,7 +104,7 @@ MiniRun::MiniRun() {
     items.push_back(std::move(it));
   }
   const at::Tensor inputs = rag::retriever_input(cls.index_select(0, torch::tensor(last)), cls.index_select(0, torch::tensor(first)),
-                                                 torch::tensor(prev), stage_table(w.wf));
+                                                 torch::tensor(prev), rag::stage_embedding_table(w.wf));
   rag::DatabaseOptions save_only;
   save_only.projection = 0;
   rag::ContextDatabase(rag::embed_all(net, inputs, 64), items, save_only).save(retriever / "database");
@@ -192,7 +185,7 @@ struct Direct {
     if (k > 0) {
       const at::Tensor q = retriever->forward(rag::retriever_input(enc.cls.narrow(0, 1, 1), enc.cls.narrow(0, 0, 1),
                                                                    torch::tensor({static_cast<std::int64_t>(previous_stage)}),
-                                                                   stage_table(wf)));
+                                                                   rag::stage_embedding_table(wf)));
       const auto top = db.search(q, k);
       for (int j = 0; j < k; ++j) {
         const auto& item = db.item(top.indices[0][j].item<std::int64_t>());

@@ -14,6 +14,7 @@
 #include "ragruss/demo/h5.h"
 #include "ragruss/llm/lora.h"
 #include "ragruss/rag/database.h"
+#include "ragruss/rag/pipeline.h"
 #include "ragruss/rag/retriever.h"
 #include "ragruss/rag/train_retriever.h"
 #include "ragruss/vision/encoder.h"
@@ -88,12 +89,7 @@ Assistant Assistant::load(const fs::path& dir, const llm::LlamaLoadOptions& opti
     impl->rows = impl->cols = static_cast<int>(impl->encoder->config().image_size);
     impl->retriever = rag::load_retriever(dir / "retriever");
     impl->db = read_contexts(dir / "database" / "contexts.h5");
-    std::vector<float> table;
-    for (int s = 0; s <= impl->wf->stage_count(); ++s) {
-      const auto e = impl->wf->embedding(s);
-      table.insert(table.end(), e.begin(), e.end());
-    }
-    impl->stage_table = torch::tensor(table).view({impl->wf->stage_count() + 1, impl->wf->embedding_dim()});
+    impl->stage_table = rag::stage_embedding_table(*impl->wf);
     auto f = demo::h5::File::open(dir / "database" / "context_patches.h5");
     f.require_format("ragruss.context_patches", 1);
     std::vector<std::uint64_t> shape;

@@ -20,12 +20,6 @@ namespace h5 = ragruss::demo::h5;
 
 namespace ragruss::rag {
 
-namespace {
-
-workflow::Workflow load_workflow(const fs::path& file) {
-  return file.empty() ? workflow::Workflow::load_default() : workflow::Workflow::load(file);
-}
-
 at::Tensor stage_embedding_table(const workflow::Workflow& wf) {
   std::vector<float> rows;
   for (int s = 0; s <= wf.stage_count(); ++s) {
@@ -34,6 +28,13 @@ at::Tensor stage_embedding_table(const workflow::Workflow& wf) {
   }
   return torch::tensor(rows).view({wf.stage_count() + 1, wf.embedding_dim()});
 }
+
+namespace {
+
+workflow::Workflow load_workflow(const fs::path& file) {
+  return file.empty() ? workflow::Workflow::load_default() : workflow::Workflow::load(file);
+}
+
 
 at::Tensor as_long(const std::vector<std::int32_t>& v) {
   std::vector<std::int64_t> w(v.begin(), v.end());

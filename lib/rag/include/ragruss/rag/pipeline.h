@@ -22,6 +22,10 @@ struct RetrieverSplits {
   std::string features_encoder_id;
 };
 
+// The workflow's stage embeddings as retriever_input's table: (stage_count + 1, embedding_dim)
+// float32, row 0 = no previous stage.
+at::Tensor stage_embedding_table(const workflow::Workflow& wf);
+
 // Reads <dataset>/a.h5 and the features file; checks every frame of the dataset has features and the
 // widths agree. Row i of each split is a.h5's row i.
 RetrieverSplits load_retriever_splits(const std::filesystem::path& dataset_dir, const std::filesystem::path& features_file,
