@@ -10,7 +10,7 @@
 #   ragruss run experiments/encoder_tiny.yaml
 #   cp runs/encoder_tiny/encoder/{config.json,model.safetensors} models/encoder_tiny/
 # The folder shipped now holds stage 1's output (runs/encoder_tiny/encoder_stage1/): stages 2 and 3
-# did not fit the session that made it (models/encoder_tiny/MODEL_CARD.md).
+# did not fit the time available when it was made (models/encoder_tiny/MODEL_CARD.md).
 # (and the model card's commit, date and this file). Float sums differ with the thread count, so the
 # weights are reproducible bit for bit only at the same --threads.
 format: ragruss.experiment
