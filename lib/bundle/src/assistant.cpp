@@ -126,11 +126,6 @@ double ms_since(std::chrono::steady_clock::time_point t) {
   return std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t).count();
 }
 
-std::string replace_all(std::string text, const std::string& from, const std::string& to) {
-  for (std::size_t pos = text.find(from); pos != std::string::npos; pos = text.find(from, pos + to.size()))
-    text.replace(pos, from.size(), to);
-  return text;
-}
 
 }  // namespace
 
@@ -184,11 +179,11 @@ Answer Assistant::ask(const at::Tensor& current, const at::Tensor& previous, int
   sample["image"] = nlohmann::ordered_json::array({"previous", "current"});
   sample["frames"] = nlohmann::ordered_json::array({-1, -2});
   sample["conversations"] = nlohmann::ordered_json::array(
-      {{{"from", "human"}, {"value", ph + "\n" + ph + "\n" + replace_all(im.ask.stage_question, "{previous_stage}", prev_name)}},
+      {{{"from", "human"}, {"value", ph + "\n" + ph + "\n" + dataset::replace_all(im.ask.stage_question, "{previous_stage}", prev_name)}},
        {{"from", "gpt"}, {"value", ""}},
-       {{"from", "human"}, {"value", replace_all(im.ask.explanation_question, "{previous_stage}", prev_name)}},
+       {{"from", "human"}, {"value", dataset::replace_all(im.ask.explanation_question, "{previous_stage}", prev_name)}},
        {{"from", "gpt"}, {"value", ""}},
-       {{"from", "human"}, {"value", replace_all(im.ask.api_question, "{previous_stage}", prev_name)}},
+       {{"from", "human"}, {"value", dataset::replace_all(im.ask.api_question, "{previous_stage}", prev_name)}},
        {{"from", "gpt"}, {"value", ""}}});
   sample["contexts"] = nlohmann::ordered_json(contexts);
   const auto prompt = dataset::build_prompt(sample, k, im.task, im.model.spec.prompt);

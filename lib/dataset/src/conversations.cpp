@@ -18,11 +18,6 @@ constexpr const char* kImageToken = "<image>";
 
 const std::string& pick(const std::vector<std::string>& list, Rng& rng) { return list[rng.uniform_int(list.size())]; }
 
-std::string replace_all(std::string text, const std::string& from, const std::string& to) {
-  for (std::size_t pos = text.find(from); pos != std::string::npos; pos = text.find(from, pos + to.size()))
-    text.replace(pos, from.size(), to);
-  return text;
-}
 
 std::string image_prefix(int images) {
   std::string s;

@@ -7,13 +7,6 @@ namespace ragruss::dataset {
 
 namespace {
 
-std::string replace_all(std::string text, const std::string& from, const std::string& to) {
-  if (from.empty()) return text;
-  for (std::size_t pos = text.find(from); pos != std::string::npos; pos = text.find(from, pos + to.size()))
-    text.replace(pos, from.size(), to);
-  return text;
-}
-
 std::size_t count_of(const std::string& text, const std::string& what) {
   std::size_t n = 0;
   if (what.empty()) return 0;
@@ -34,6 +27,13 @@ std::string answer_of(const nlohmann::ordered_json& sample, std::size_t turn, co
 }
 
 }  // namespace
+
+std::string replace_all(std::string text, const std::string& from, const std::string& to) {
+  if (from.empty()) return text;
+  for (std::size_t pos = text.find(from); pos != std::string::npos; pos = text.find(from, pos + to.size()))
+    text.replace(pos, from.size(), to);
+  return text;
+}
 
 void PromptOptions::validate() const {
   RAGRUSS_CHECK(!image_placeholder.empty(), "prompt.image_placeholder: must not be empty");

@@ -10,6 +10,7 @@
 #include "ragruss/core/manifest.h"
 #include "ragruss/core/rng.h"
 #include "ragruss/dataset/dataset.h"
+#include "ragruss/dataset/prompt.h"
 #include "ragruss/features/features.h"
 #include "ragruss/rag/database.h"
 #include "ragruss/rag/pipeline.h"
@@ -44,11 +45,6 @@ void check_rows(const std::vector<nlohmann::ordered_json>& samples, std::int64_t
                   file.string() << ":" << i + 1 << ": entry: expected " << i);
 }
 
-std::string replace_all(std::string text, const std::string& from, const std::string& to) {
-  for (std::size_t pos = text.find(from); pos != std::string::npos; pos = text.find(from, pos + to.size()))
-    text.replace(pos, from.size(), to);
-  return text;
-}
 
 // Moves the previous stage of the training samples drawn for it back by one (IclOptions::
 // train_previous_lag): the sample's previous_stage and its human turns, and the stage-embedding
@@ -66,7 +62,7 @@ at::Tensor lag_previous_stages(std::vector<nlohmann::ordered_json>& samples, con
     if (prev < 2 || stage != prev || !Rng(o.seed, {0x6c6167ULL, i}).bernoulli(o.train_previous_lag)) continue;
     const std::string from = wf.stage(prev).name, to = wf.stage(prev - 1).name;
     for (auto& turn : s["conversations"])
-      if (turn.value("from", std::string()) == "human") turn["value"] = replace_all(turn["value"].get<std::string>(), from, to);
+      if (turn.value("from", std::string()) == "human") turn["value"] = dataset::replace_all(turn["value"].get<std::string>(), from, to);
     s["previous_stage"] = to;
     s["previous_stage_lagged"] = true;
     const auto emb = wf.embedding(prev - 1);

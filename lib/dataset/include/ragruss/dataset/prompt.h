@@ -49,6 +49,10 @@ struct PromptOptions {
   void validate() const;
 };
 
+// `text` with every occurrence of `from` replaced by `to` (left to right, replacements not rescanned;
+// an empty `from` leaves the text as is): how the prompt templates' {placeholders} are filled.
+std::string replace_all(std::string text, const std::string& from, const std::string& to);
+
 // The task text with the workflow's stages and APIs filled in.
 std::string task_description(const workflow::Workflow& wf, const PromptOptions& options);
 
