@@ -14,7 +14,7 @@ struct Args {
   std::vector<std::string> images;
   int k = 2;
   std::int64_t max_new_tokens = 48;
-  bool json = false, serve = false, no_prefix_cache = false, constrained = false;
+  bool json = false, serve = false, no_prefix_cache = false, no_frame_cache = false, constrained = false;
 };
 
 int stage_of(const ragruss::workflow::Workflow& wf, const std::string& name) {
@@ -104,6 +104,9 @@ void setup(ragruss::app::Command& cmd) {
   cmd.app->add_flag("--json", args.json, "print the answer as one JSON object");
   cmd.app->add_flag("--no-prefix-cache", args.no_prefix_cache,
                     "recompute the prompt's fixed beginning every query (the latency ablation)");
+  cmd.app->add_flag("--no-frame-cache", args.no_frame_cache,
+                    "project the contexts' frames again every query instead of keeping them by frame id (the latency "
+                    "ablation; answers are the same)");
   cmd.app->add_flag("--serve", args.serve,
                     "keep the bundle loaded and answer one JSON request per stdin line with one JSON line:\n"
                     "  {\"id\": 1, \"current\": {\"path\": \"a.png\"} | {\"base64\": \"...\"}, \"previous\": ..., "
@@ -112,6 +115,7 @@ void setup(ragruss::app::Command& cmd) {
   cmd.run = [&cmd] {
     auto assistant = ragruss::bundle::Assistant::load(args.bundle);
     assistant.set_prefix_cache(!args.no_prefix_cache);
+    assistant.set_frame_cache(!args.no_frame_cache);
     if (args.serve) {
       serve(assistant, args);
       return;

@@ -22,6 +22,7 @@ struct EvaluateArgs {
   std::string bundle;
   std::int64_t max_new_tokens = 48;
   bool no_prefix_cache = false;
+  bool no_frame_cache = false;
 };
 
 std::vector<std::string> split_list(const std::string& text) {
@@ -40,6 +41,7 @@ void add_policies(ragruss::eval::EvaluateRequest& request, const EvaluateArgs& a
   if (!args.bundle.empty()) {
     auto loaded = ragruss::bundle::Assistant::load(args.bundle);
     loaded.set_prefix_cache(!args.no_prefix_cache);
+    loaded.set_frame_cache(!args.no_frame_cache);
     auto assistant = std::make_shared<const ragruss::bundle::Assistant>(std::move(loaded));
     request.factory = ragruss::bundle::bundle_policy_factory(assistant, args.max_new_tokens);
     request.known_modes = ragruss::bundle::bundle_modes();
@@ -70,6 +72,9 @@ void setup(ragruss::app::Command& cmd) {
   cmd.app->add_option("--max-new-tokens", args.max_new_tokens, "per generated answer (bundle modes)")->capture_default_str();
   cmd.app->add_flag("--no-prefix-cache", args.no_prefix_cache,
                     "recompute the prompt's fixed beginning every step (latency ablation; answers are the same)");
+  cmd.app->add_flag("--no-frame-cache", args.no_frame_cache,
+                    "project the contexts' frames again every step instead of keeping them by frame id (latency "
+                    "ablation; answers are the same)");
   cmd.app->add_option("--subject-ids", args.subject_ids,
                       "comma-separated subject folder names (default: every subject)");
   cmd.run = [&cmd] {

@@ -1,6 +1,7 @@
 // Per-query latency of a bundle (what a robot waits for each closed-loop step), split into encode /
-// retrieve / prefill / decode, median and p95 over a fixed set of frame pairs, per mode, with and
-// without the prompt-prefix KV cache. Needs a bundle: RAGRUSS_BENCH_BUNDLE=DIR (ragruss export) and
+// retrieve / project / prefill / decode, median and p95 over a fixed set of frame pairs, per mode,
+// with and without the prompt-prefix KV cache and the projected-frame cache (which starts empty in
+// every case: cached_frames counts the context frames it supplied). Needs a bundle: RAGRUSS_BENCH_BUNDLE=DIR (ragruss export) and
 // frames: RAGRUSS_BENCH_FRAMES=DIR of PNG files (e.g. a dataset's --export-llava frames/), taken in
 // name order as (previous, current) pairs. Threads: RAGRUSS_BENCH_THREADS (default 2).
 // Prints one line per (mode, cache) as JSON, not a Google Benchmark table: the split is the point.
@@ -50,9 +51,12 @@ int main() {
     int k;
     bool cache;
     bool constrained = false;
+    bool frame_cache = true;
   };
   const std::vector<Case> cases = {{"rag@2", ragruss::bundle::Mode::rag, 2, true},
                                    {"rag@2 (no prefix cache)", ragruss::bundle::Mode::rag, 2, false},
+                                   {"rag@2 (no frame cache)", ragruss::bundle::Mode::rag, 2, true, false, false},
+                                   {"rag@2 (no caches)", ragruss::bundle::Mode::rag, 2, false, false, false},
                                    {"rag@2+constrained", ragruss::bundle::Mode::rag, 2, true, true},
                                    {"rag@1", ragruss::bundle::Mode::rag, 1, true},
                                    {"vlm-only", ragruss::bundle::Mode::vlm_only, 0, true},
@@ -60,21 +64,28 @@ int main() {
                                    {"rag-only", ragruss::bundle::Mode::rag_only, 1, true}};
   for (const auto& c : cases) {
     assistant.set_prefix_cache(c.cache);
+    assistant.set_frame_cache(c.frame_cache);
     assistant.ask(inputs[0].first, inputs[0].second, 1, c.k, c.mode, 48, c.constrained);  // warm-up (fills the prefix cache)
-    std::vector<double> total, encode, retrieve, prefill, decode;
+    std::vector<double> total, encode, retrieve, project, prefill, decode;
+    std::int64_t cached = 0, context_frames = 0;
     for (std::size_t i = 0; i < inputs.size(); ++i) {
       const auto t0 = std::chrono::steady_clock::now();
       const auto a = assistant.ask(inputs[i].first, inputs[i].second, 1 + static_cast<int>(i % 3), c.k, c.mode, 48, c.constrained);
       total.push_back(std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count());
       encode.push_back(a.encode_ms);
       retrieve.push_back(a.retrieve_ms);
+      project.push_back(a.project_ms);
       prefill.push_back(a.prefill_ms);
+      cached += a.cached_frames;
+      context_frames += 2 * static_cast<std::int64_t>(a.contexts.size());
       decode.push_back(a.decode_ms);
     }
     nlohmann::json row{{"mode", c.name}, {"queries", inputs.size()}, {"threads", torch::get_num_threads()}};
     for (const auto& [name, v] : {std::pair<const char*, std::vector<double>*>{"total", &total},
-                                  {"encode", &encode}, {"retrieve", &retrieve}, {"prefill", &prefill}, {"decode", &decode}})
+                                  {"encode", &encode}, {"retrieve", &retrieve}, {"project", &project}, {"prefill", &prefill}, {"decode", &decode}})
       row[name] = {{"median_ms", quantile(*v, 0.5)}, {"p95_ms", quantile(*v, 0.95)}};
+    row["context_frames"] = context_frames;
+    row["cached_frames"] = cached;
     std::cout << row.dump() << std::endl;
   }
   return 0;

@@ -247,6 +247,31 @@ TEST(BundleRoundTrip, AnswersAsTheRunsOwnModels) {
   }
 }
 
+TEST(BundleRoundTrip, FrameCacheGivesTheSameAnswersAndServesRepeatedContexts) {
+  // The contexts' projected frames kept by frame id: the same bits as projecting them again, so the
+  // same answers; a query asked again takes every context frame from the cache.
+  const MiniRun& r = run();
+  auto a = Assistant::load(r.merged);
+  a.set_frame_cache(false);
+  std::vector<Answer> plain;
+  for (int q = 0; q < 3; ++q) {
+    const auto [current, previous] = images(q);
+    plain.push_back(a.ask(current, previous, q + 1, 2, Mode::rag, kMaxNewTokens));
+    EXPECT_EQ(plain.back().cached_frames, 0);
+  }
+  a.set_frame_cache(true);
+  for (int pass = 0; pass < 2; ++pass)
+    for (int q = 0; q < 3; ++q) {
+      const auto [current, previous] = images(q);
+      const Answer got = a.ask(current, previous, q + 1, 2, Mode::rag, kMaxNewTokens);
+      EXPECT_EQ(got.texts, plain[static_cast<std::size_t>(q)].texts) << "pass " << pass << " query " << q;
+      EXPECT_EQ(got.contexts, plain[static_cast<std::size_t>(q)].contexts);
+      if (pass == 1) EXPECT_EQ(got.cached_frames, 4) << "query " << q;  // 2 contexts x 2 frames
+      EXPECT_EQ(got.work_json()["cached_frames"], got.cached_frames);
+      EXPECT_TRUE(got.work_json()["timing_ms"].contains("project"));
+    }
+}
+
 TEST(BundleRoundTrip, ConstrainedAnswersAreWorkflowNamesAfterThePreviousStage) {
   // A barely trained model answers free text; constrained, the stage is the previous stage or the
   // next one and the API a workflow API, never invalid.

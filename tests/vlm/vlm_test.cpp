@@ -299,6 +299,48 @@ TEST(VlmTraining, GenerationAnswersEveryTurnWithTheCache) {
   EXPECT_EQ(first.tokens, gen.tokens);
 }
 
+TEST(VlmAnswers, ProjectedFrameCacheKeepsDatabaseFramesByIdLeastRecentlyUsedFirstOut) {
+  const auto& w = world();
+  VlmModel m = model_of(w);
+  const auto f = features::FeatureFile::open(w.features);
+  const at::Tensor patches = f.patch_tokens({0, 1, 2});
+  ProjectedFrameCache cache(2);
+  std::int64_t hits = -1;
+  // Query frames (id < 0) are projected together and never kept; database frames one by one.
+  const at::Tensor first = cache.project(m, {-1, -2, 7}, patches, &hits);
+  EXPECT_EQ(hits, 0);
+  EXPECT_EQ(cache.size(), 1u);
+  EXPECT_TRUE(torch::equal(first.narrow(0, 0, 2), m.project(patches.narrow(0, 0, 2))));
+  EXPECT_TRUE(torch::equal(first[2], m.project(patches.narrow(0, 2, 1))[0]));
+  // A held frame comes back from the cache, with the same bits, whatever patches are passed for it.
+  const at::Tensor again = cache.project(m, {7, 8}, torch::stack({patches[1], patches[0]}), &hits);
+  EXPECT_EQ(hits, 1);
+  EXPECT_TRUE(torch::equal(again[0], first[2]));
+  EXPECT_EQ(cache.size(), 2u);
+  // Using 7 again makes 8 the least recently used: a new frame evicts it.
+  cache.project(m, {7}, patches.narrow(0, 2, 1), &hits);  // 7 is now the most recent
+  EXPECT_EQ(hits, 1);
+  cache.project(m, {9}, patches.narrow(0, 0, 1), &hits);  // evicts 8
+  EXPECT_EQ(hits, 0);
+  EXPECT_EQ(cache.size(), 2u);
+  cache.project(m, {7, 9}, patches.narrow(0, 0, 2), &hits);
+  EXPECT_EQ(hits, 2);
+  cache.project(m, {8}, patches.narrow(0, 0, 1), &hits);
+  EXPECT_EQ(hits, 0);
+  EXPECT_EQ(cache.hits(), 4u);
+  EXPECT_EQ(cache.misses(), 4u);  // 7, 8, 9, 8 again
+  // Capacity 0 keeps nothing; clear() empties.
+  ProjectedFrameCache none(0);
+  none.project(m, {1}, patches.narrow(0, 0, 1), &hits);
+  none.project(m, {1}, patches.narrow(0, 0, 1), &hits);
+  EXPECT_EQ(hits, 0);
+  EXPECT_EQ(none.size(), 0u);
+  cache.clear();
+  EXPECT_EQ(cache.size(), 0u);
+  EXPECT_NE(error_of([&] { cache.project(m, {1, 2}, patches, nullptr); }).find("2 frame ids for patch tokens of shape"),
+            std::string::npos);
+}
+
 TEST(VlmAnswers, WorkflowChoicesFollowTheStageOrder) {
   const auto& wf = world().wf;
   const auto none = workflow_choices(wf, 0);

@@ -33,15 +33,21 @@ Mode parse_mode(const std::string& name) {
   RAGRUSS_FAIL("mode \"" << name << "\": expected rag, rag-only or vlm-only");
 }
 
+nlohmann::json Answer::work_json() const {
+  return {{"contexts", contexts},
+          {"timing_ms",
+           {{"encode", encode_ms}, {"retrieve", retrieve_ms}, {"project", project_ms}, {"prefill", prefill_ms}, {"decode", decode_ms}}},
+          {"prompt_tokens", prompt_tokens},
+          {"reused_tokens", reused_tokens},
+          {"cached_frames", cached_frames}};
+}
+
 nlohmann::json Answer::to_json(const workflow::Workflow& wf) const {
   nlohmann::json j{{"stage", stage > 0 ? wf.stage(stage).name : ""},
                    {"stage_number", stage},
                    {"next_api", api >= 0 ? wf.apis()[static_cast<std::size_t>(api)].name : ""},
-                   {"valid", stage > 0 && api >= 0},
-                   {"contexts", contexts},
-                   {"timing_ms", {{"encode", encode_ms}, {"retrieve", retrieve_ms}, {"prefill", prefill_ms}, {"decode", decode_ms}}},
-                   {"prompt_tokens", prompt_tokens},
-                   {"reused_tokens", reused_tokens}};
+                   {"valid", stage > 0 && api >= 0}};
+  j.update(work_json());
   if (!texts.empty()) {
     j["answers"] = texts;
     j["explanation"] = texts.size() > 1 ? vlm::normalize_answer(texts[1]) : "";
@@ -67,6 +73,8 @@ struct Assistant::Impl {
   int rows = 224, cols = 224;
   bool use_prefix_cache = true;
   vlm::PrefixCache prefix;
+  bool use_frame_cache = true;
+  vlm::ProjectedFrameCache frames;
 };
 
 Assistant::Assistant(std::unique_ptr<Impl> impl) : impl_(std::move(impl)) {}
@@ -74,6 +82,10 @@ Assistant::Assistant(Assistant&&) noexcept = default;
 Assistant::~Assistant() = default;
 const workflow::Workflow& Assistant::workflow() const { return *impl_->wf; }
 void Assistant::set_prefix_cache(bool enabled) { impl_->use_prefix_cache = enabled; }
+void Assistant::set_frame_cache(bool enabled) {
+  impl_->use_frame_cache = enabled;
+  impl_->frames.clear();
+}
 const nlohmann::json& Assistant::manifest() const { return impl_->manifest; }
 int Assistant::image_rows() const { return impl_->rows; }
 int Assistant::image_cols() const { return impl_->cols; }
@@ -198,8 +210,15 @@ Answer Assistant::ask(const at::Tensor& current, const at::Tensor& previous, int
     patches.push_back(im.context_patches[it->second]);
   }
   const auto choices = vlm::workflow_choices(wf, previous_stage);
-  auto gen = vlm::generate_turns(im.model, prompt.conversations, torch::stack(patches), max_new_tokens,
-                                 im.use_prefix_cache ? &im.prefix : nullptr, constrained ? &choices : nullptr);
+  // The contexts' frames come projected from the frame cache; the query's (ids -1, -2) never do.
+  t = std::chrono::steady_clock::now();
+  // Without the cache, the same projections (a capacity-0 cache keeps nothing): the same bits.
+  vlm::ProjectedFrameCache uncached(0);
+  const at::Tensor visual =
+      (im.use_frame_cache ? im.frames : uncached).project(im.model, prompt.frames, torch::stack(patches), &a.cached_frames);
+  a.project_ms = ms_since(t);
+  auto gen = vlm::generate_turns_projected(im.model, prompt.conversations, visual, max_new_tokens,
+                                           im.use_prefix_cache ? &im.prefix : nullptr, constrained ? &choices : nullptr);
   a.prompt_tokens = gen.prompt_tokens;
   a.reused_tokens = gen.reused_tokens;
   a.prefill_ms = gen.prefill_ms;
@@ -234,7 +253,7 @@ at::Tensor decode_grayscale_image(const std::string& bytes, const std::string& w
 }
 
 at::Tensor read_grayscale_image(const fs::path& path) {
-  RAGRUSS_CHECK(fs::exists(path), path.string() << ": no such file");
+  RAGRUSS_CHECK_FOUND(fs::exists(path), path.string() << ": no such file");
   return decode_grayscale_image(read_text_file(path), path.string());
 }
 

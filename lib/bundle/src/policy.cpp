@@ -59,10 +59,7 @@ eval::PolicyFactory bundle_policy_factory(std::shared_ptr<const Assistant> assis
       d.stage = a.stage;
       d.api = a.api;
       for (const auto& t : a.texts) d.text += (d.text.empty() ? "" : " | ") + t;
-      d.extra = {{"contexts", a.contexts},
-                 {"timing_ms", {{"encode", a.encode_ms}, {"retrieve", a.retrieve_ms}, {"prefill", a.prefill_ms}, {"decode", a.decode_ms}}},
-                 {"prompt_tokens", a.prompt_tokens},
-                 {"reused_tokens", a.reused_tokens}};
+      d.extra = a.work_json();
       return d;
     };
   };

@@ -139,8 +139,91 @@ std::int64_t PrefixCache::length() const {
   return static_cast<std::int64_t>(ids_.size());
 }
 
+at::Tensor ProjectedFrameCache::project(VlmModel& m, const std::vector<std::int64_t>& ids, const at::Tensor& patches,
+                                        std::int64_t* hits) {
+  c10::InferenceMode guard;
+  RAGRUSS_CHECK(patches.dim() == 3 && patches.size(0) == static_cast<std::int64_t>(ids.size()),
+                "projected frame cache: " << ids.size() << " frame ids for patch tokens of shape " << patches.sizes());
+  std::vector<at::Tensor> rows(ids.size());
+  std::vector<std::int64_t> missing;
+  {
+    std::lock_guard<std::mutex> lock(mutex_);
+    for (std::size_t i = 0; i < ids.size(); ++i) {
+      const auto it = ids[i] >= 0 ? held_.find(ids[i]) : held_.end();
+      if (it == held_.end()) {
+        missing.push_back(static_cast<std::int64_t>(i));
+        continue;
+      }
+      rows[i] = it->second.first;
+      order_.splice(order_.begin(), order_, it->second.second);
+      ++hits_;
+    }
+  }
+  if (hits) *hits = static_cast<std::int64_t>(ids.size() - missing.size());
+  // Query frames (id < 0) in one batch; every database frame alone, so its tokens are the same bits
+  // whether it is projected now or came from the cache (whichever thread filled it, whenever).
+  std::vector<std::int64_t> query;
+  for (auto i : missing)
+    if (ids[static_cast<std::size_t>(i)] < 0) query.push_back(i);
+  if (!query.empty()) {
+    const at::Tensor projected = m.project(patches.index_select(0, torch::tensor(query, torch::kLong)));
+    for (std::size_t j = 0; j < query.size(); ++j) rows[static_cast<std::size_t>(query[j])] = projected[static_cast<std::int64_t>(j)];
+  }
+  for (auto i : missing) {
+    const auto r = static_cast<std::size_t>(i);
+    if (ids[r] < 0) continue;
+    rows[r] = m.project(patches.narrow(0, i, 1))[0];
+    std::lock_guard<std::mutex> lock(mutex_);
+    ++misses_;
+    if (capacity_ == 0 || held_.count(ids[r])) continue;
+    order_.push_front(ids[r]);
+    held_.emplace(ids[r], std::make_pair(rows[r], order_.begin()));
+    if (held_.size() > capacity_) {
+      held_.erase(order_.back());
+      order_.pop_back();
+    }
+  }
+  return torch::stack(rows);
+}
+
+void ProjectedFrameCache::clear() {
+  std::lock_guard<std::mutex> lock(mutex_);
+  held_.clear();
+  order_.clear();
+}
+
+std::size_t ProjectedFrameCache::size() const {
+  std::lock_guard<std::mutex> lock(mutex_);
+  return held_.size();
+}
+
+std::uint64_t ProjectedFrameCache::hits() const {
+  std::lock_guard<std::mutex> lock(mutex_);
+  return hits_;
+}
+
+std::uint64_t ProjectedFrameCache::misses() const {
+  std::lock_guard<std::mutex> lock(mutex_);
+  return misses_;
+}
+
 GeneratedTurns generate_turns(VlmModel& m, const nlohmann::ordered_json& conversations, const at::Tensor& patches,
                               std::int64_t max_new_tokens, PrefixCache* prefix, const std::vector<TurnChoices>* choices) {
+  c10::InferenceMode guard;
+  // Frames are projected only for a prompt with image slots (all of them sit in the first turn).
+  const bool images = !conversations.empty() && conversations[0].at("value").get<std::string>().find(
+                                                    m.spec.conversation.image_placeholder) != std::string::npos;
+  const auto start = std::chrono::steady_clock::now();
+  const at::Tensor visual = images && patches.defined() ? m.project(patches) : at::Tensor();
+  const double project_ms = ms_since(start);
+  auto out = generate_turns_projected(m, conversations, visual, max_new_tokens, prefix, choices);
+  out.prefill_ms += project_ms;  // as before the frames could come projected: prefill includes the projection
+  return out;
+}
+
+GeneratedTurns generate_turns_projected(VlmModel& m, const nlohmann::ordered_json& conversations, const at::Tensor& visual,
+                                        std::int64_t max_new_tokens, PrefixCache* prefix,
+                                        const std::vector<TurnChoices>* choices) {
   c10::InferenceMode guard;
   GeneratedTurns out;
   const auto& t = m.spec.conversation;
@@ -156,7 +239,7 @@ GeneratedTurns generate_turns(VlmModel& m, const nlohmann::ordered_json& convers
   const nlohmann::ordered_json first = nlohmann::ordered_json::array(
       {{{"from", "human"}, {"value", questions[0]}}, {{"from", "gpt"}, {"value", ""}}});
   const auto conv = m.tokenize(first);
-  const auto seq = m.splice(conv, patches);
+  const auto seq = m.splice_projected(conv, conv.image_positions.empty() ? at::Tensor() : visual);
   out.prompt_tokens = seq.embeds.size(0);
   RAGRUSS_CHECK(out.prompt_tokens < m.llm->config().max_position_embeddings,
                 "generate: the prompt has " << out.prompt_tokens << " positions, the model takes "

@@ -52,7 +52,10 @@ llm::TokenizedConversation VlmModel::tokenize(const nlohmann::ordered_json& conv
 }
 
 llm::SplicedSequence VlmModel::splice(const llm::TokenizedConversation& conversation, const at::Tensor& patches) {
-  const at::Tensor visual = conversation.image_positions.empty() ? at::Tensor() : project(patches);
+  return splice_projected(conversation, conversation.image_positions.empty() ? at::Tensor() : project(patches));
+}
+
+llm::SplicedSequence VlmModel::splice_projected(const llm::TokenizedConversation& conversation, const at::Tensor& visual) {
   return llm::splice_image_embeddings(conversation, visual, [&](const at::Tensor& ids) { return llm->embed(ids); });
 }
 
@@ -69,7 +72,7 @@ void check_tokenizer_covers(const llm::Tokenizer& tok, const std::vector<std::st
 void load_llm_folder(const fs::path& dir, const llm::LlamaLoadOptions& options, VlmModel& m) {
   with_context("loading the language model " + dir.string(), [&] {
     const fs::path tok_file = dir / kTokenizerFile;
-    RAGRUSS_CHECK(fs::exists(tok_file), tok_file.string() << ": no such file (an LLM folder holds its tokenizer.model)");
+    RAGRUSS_CHECK_FOUND(fs::exists(tok_file), tok_file.string() << ": no such file (an LLM folder holds its tokenizer.model)");
     m.tokenizer = std::make_shared<llm::Tokenizer>(llm::Tokenizer::load(tok_file));
     m.llm = llm::load_llama(dir, options);
     m.tokenizer->check_fits(m.llm->config().vocab_size, dir.string());
@@ -80,7 +83,7 @@ void load_llm_folder(const fs::path& dir, const llm::LlamaLoadOptions& options, 
 VlmModel load_vlm(const fs::path& dir, const llm::LlamaLoadOptions& options) {
   return with_context("loading the vision-language model " + dir.string(), [&] {
     const fs::path spec_file = dir / kVlmSpecFile;
-    RAGRUSS_CHECK(fs::exists(spec_file), spec_file.string() << ": no such file (not a model folder of pretrain-projector or finetune)");
+    RAGRUSS_CHECK_FOUND(fs::exists(spec_file), spec_file.string() << ": no such file (not a model folder of pretrain-projector or finetune)");
     VlmModel m;
     config::read(config::load_file(spec_file), m.spec);
     fs::path llm_dir = m.spec.llm;

@@ -107,9 +107,13 @@ struct Answer {
   int api = -1;                  // index into the workflow's APIs, -1 = invalid
   std::vector<std::string> texts;  // generated answers (stage, explanation, next API); empty in rag-only
   nlohmann::json contexts = nlohmann::json::array();  // [{id, subject, stage, similarity}]
-  double encode_ms = 0, retrieve_ms = 0, prefill_ms = 0, decode_ms = 0;
+  double encode_ms = 0, retrieve_ms = 0, project_ms = 0, prefill_ms = 0, decode_ms = 0;
   std::int64_t prompt_tokens = 0, reused_tokens = 0;  // positions prefilled; of those, from the prefix cache
+  std::int64_t cached_frames = 0;                     // context frames whose projected tokens came from the frame cache
   nlohmann::json to_json(const workflow::Workflow& wf) const;
+  // {"contexts", "timing_ms", "prompt_tokens", "reused_tokens", "cached_frames"}: what to_json and the
+  // closed loop's steps.jsonl report of the query's work.
+  nlohmann::json work_json() const;
 };
 
 struct AskOptions {
@@ -140,6 +144,10 @@ class Assistant {
   // The KV cache of the prompt's fixed beginning (system prompt, task, context header), computed by
   // the first query and reused by the later ones (on by default; off for the latency ablation).
   void set_prefix_cache(bool enabled);
+  // The contexts' projected patch tokens kept by frame id (vlm::ProjectedFrameCache), so a frame
+  // retrieved again is not projected again (on by default; off for the latency ablation). Either
+  // way the cache starts empty; the answers are the same bits with and without it.
+  void set_frame_cache(bool enabled);
   const workflow::Workflow& workflow() const;
   const nlohmann::json& manifest() const;
   int image_rows() const;

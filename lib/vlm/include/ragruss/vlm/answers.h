@@ -5,7 +5,9 @@
 #include <ATen/core/Tensor.h>
 
 #include <cstdint>
+#include <list>
 #include <mutex>
+#include <unordered_map>
 #include <nlohmann/json.hpp>
 #include <string>
 #include <vector>
@@ -41,6 +43,31 @@ class PrefixCache {
   std::vector<at::Tensor> k_, v_;  // per layer (1, Hkv, L, Dh)
 };
 
+// Projected patch tokens of database frames by frame id (what a context contributes to every prompt
+// that retrieves it), so a frame retrieved again is not projected again. Least recently used frames
+// leave once `capacity` frames are held; capacity 0 = nothing is kept. Query frames (id < 0) are
+// never kept: they change every query. Thread-safe.
+class ProjectedFrameCache {
+ public:
+  explicit ProjectedFrameCache(std::size_t capacity = 4096) : capacity_(capacity) {}
+  // (N, P', D) visual tokens for frames `ids` whose patch tokens are `patches` (N, P, Dv): the rows
+  // of frames already held come from the cache, the others are projected (in one batch) and kept.
+  // `hits`, when given, receives how many rows came from the cache.
+  at::Tensor project(VlmModel& model, const std::vector<std::int64_t>& ids, const at::Tensor& patches,
+                     std::int64_t* hits = nullptr);
+  void clear();
+  std::size_t size() const;
+  std::uint64_t hits() const;
+  std::uint64_t misses() const;
+
+ private:
+  mutable std::mutex mutex_;
+  std::size_t capacity_;
+  std::list<std::int64_t> order_;  // most recently used first
+  std::unordered_map<std::int64_t, std::pair<at::Tensor, std::list<std::int64_t>::iterator>> held_;
+  std::uint64_t hits_ = 0, misses_ = 0;
+};
+
 // Trimmed, one trailing '.' dropped: the form answers are compared in.
 std::string normalize_answer(const std::string& text);
 // 1-based stage whose name equals the normalised text exactly, 0 = none (an invalid answer).
@@ -73,5 +100,9 @@ std::vector<TurnChoices> workflow_choices(const workflow::Workflow& wf, int prev
 GeneratedTurns generate_turns(VlmModel& model, const nlohmann::ordered_json& conversations, const at::Tensor& patches,
                               std::int64_t max_new_tokens, PrefixCache* prefix = nullptr,
                               const std::vector<TurnChoices>* choices = nullptr);
+// The same with the frames already projected: visual (N_img, P', D) as VlmModel::project returns.
+GeneratedTurns generate_turns_projected(VlmModel& model, const nlohmann::ordered_json& conversations,
+                                        const at::Tensor& visual, std::int64_t max_new_tokens,
+                                        PrefixCache* prefix = nullptr, const std::vector<TurnChoices>* choices = nullptr);
 
 }  // namespace ragruss::vlm

@@ -106,6 +106,8 @@ struct VlmModel {
   llm::TokenizedConversation tokenize(const nlohmann::ordered_json& conversations) const;
   // The embedded sequence with the projected frames spliced at the image slots. patches (N_img, P, Dv).
   llm::SplicedSequence splice(const llm::TokenizedConversation& conversation, const at::Tensor& patches);
+  // The same with the frames already projected: visual (N_img, P', D) as project returns.
+  llm::SplicedSequence splice_projected(const llm::TokenizedConversation& conversation, const at::Tensor& visual);
 };
 
 // Loads an LLM folder (config.json, weights, tokenizer.model) and checks that the tokenizer fits the
