@@ -7,6 +7,7 @@
 #include <system_error>
 
 #include "ragruss/core/error.h"
+#include "ragruss/core/fileio.h"
 
 namespace fs = std::filesystem;
 
@@ -15,9 +16,10 @@ namespace ragruss {
 std::string read_text_file_bounded(const fs::path& path, std::uint64_t max_bytes) {
   std::ifstream in(path, std::ios::binary);
   if (!in) {
+    const int err = errno;
     std::error_code ec;
-    if (!fs::exists(path, ec)) throw Error(path.string() + ": no such file");
-    throw Error(path.string() + ": cannot open for reading: " + std::strerror(errno));
+    if (!fs::exists(path, ec)) throw Error(path.string() + ": no such file", ErrorKind::missing_file);
+    throw_file_error(path, "cannot open for reading", err);
   }
   std::error_code ec;
   const bool regular = fs::is_regular_file(path, ec);

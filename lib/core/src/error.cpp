@@ -2,7 +2,7 @@
 
 namespace ragruss::detail {
 
-void throw_error(const std::string& message) { throw Error(message); }
+void throw_error(const std::string& message, ErrorKind kind) { throw Error(message, kind); }
 
 void throw_internal(const char* expr, const char* file, int line, const std::string& message) {
   std::ostringstream os;

@@ -35,6 +35,8 @@ std::string utc_timestamp(std::chrono::system_clock::time_point t) {
 RunManifest::RunManifest(std::string step, fs::path out_dir, std::uint64_t seed)
     : step_(std::move(step)), out_dir_(std::move(out_dir)), seed_(seed), start_(std::chrono::system_clock::now()) {
   ensure_output_dir(out_dir_);
+  // Before anything in the folder changes: a second process stops here, the first one's files intact.
+  lock_ = std::make_unique<OutputLock>(OutputLock::folder_lock_file(out_dir_), "output folder " + out_dir_.string());
   std::error_code ec;
   fs::remove(out_dir_ / "manifest.json", ec);  // a rerun is unfinished until it completes
   log::set_file(out_dir_ / "log.txt");         // this step's messages also go to its folder
@@ -68,7 +70,7 @@ nlohmann::json hash_tree(const fs::path& path, const fs::path& relative_to) {
   } else if (fs::is_regular_file(path)) {
     out[rel(path)] = sha256_file(path);
   } else {
-    throw Error(path.string() + ": cannot hash: no such file or folder");
+    throw Error(path.string() + ": cannot hash: no such file or folder", ErrorKind::missing_file);
   }
   return out;
 }

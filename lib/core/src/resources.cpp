@@ -44,7 +44,7 @@ fs::path resolve_path(const std::string& path_or_resource) {
     } catch (const Error&) {
     }
   }
-  throw Error(path_or_resource + ": no such file");
+  throw Error(path_or_resource + ": no such file", ErrorKind::missing_file);
 }
 
 }  // namespace ragruss

@@ -195,7 +195,7 @@ void read_struct(const Document& doc, const YAML::Node& node, const std::string&
     try {
       out.validate();
     } catch (const Error& e) {
-      throw Error(doc.where(path) + ": " + e.what());
+      throw Error(doc.where(path) + ": " + e.what(), e.kind());
     }
   }
 }

@@ -8,11 +8,14 @@
 #include <chrono>
 #include <cstdint>
 #include <filesystem>
+#include <memory>
 #include <nlohmann/json.hpp>
 #include <string>
 #include <vector>
 
 namespace ragruss {
+
+class OutputLock;  // ragruss/core/fileio.h
 
 // Process-wide facts set once by main.
 struct ProcessInfo {
@@ -27,7 +30,9 @@ class RunManifest {
   static constexpr const char* kFormat = "ragruss.manifest";
   static constexpr int kFormatVersion = 1;
 
-  // `step` names the operation ("phantom", "dataset", ...). Creates out_dir (checking it is writable).
+  // `step` names the operation ("phantom", "dataset", ...). Creates out_dir (checking it is writable)
+  // and holds its OutputLock until destroyed, so a second ragruss process writing the same folder
+  // stops at once (Error naming the folder and the holder's PID) before it changes anything there.
   // Also sends log messages to <out>/log.txt until destroyed.
   RunManifest(std::string step, std::filesystem::path out_dir, std::uint64_t seed);
   ~RunManifest();
@@ -48,6 +53,7 @@ class RunManifest {
  private:
   std::string step_;
   std::filesystem::path out_dir_;
+  std::unique_ptr<OutputLock> lock_;
   std::uint64_t seed_;
   std::chrono::system_clock::time_point start_;
   std::vector<std::filesystem::path> inputs_, outputs_;
