@@ -105,17 +105,25 @@ void add_common_flags(Command& cmd) {
   cmd.app->add_flag("-q,--quiet", cmd.common.quiet, "no progress bars");
 }
 
-// Whether an error reports a missing input: the libraries' phrasing ("<path>: no such file", "...:
-// subjects folder not found") and CLI11's ExistingFile/ExistingDirectory ("File does not exist: <path>").
-bool reports_missing_file(const std::string& message) {
-  for (const char* phrase : {"no such file", "no such folder", "no such directory", "file not found", "folder not found",
-                             "does not exist"})
-    if (message.find(phrase) != std::string::npos) return true;
-  return false;
+// The one mapping from an error's class to the exit code (README, "exit codes").
+int exit_code_for(ErrorKind kind) {
+  switch (kind) {
+    case ErrorKind::bad_input:
+      return kExitBadInput;
+    case ErrorKind::missing_file:
+      return kExitMissingFile;
+    case ErrorKind::environment:
+      return kExitEnvironment;
+  }
+  return kExitInternal;
 }
 
-int exit_code_for(const std::string& message) {
-  return reports_missing_file(message) ? kExitMissingFile : kExitBadInput;
+// CLI11's own errors carry no kind: its ExistingFile/ExistingDirectory validators say "File does not
+// exist: <path>" / "Directory does not exist: <path>"; every other parse error is bad input.
+int exit_code_for(const CLI::ParseError& e) {
+  const std::string message = e.what();
+  return message.find("does not exist") != std::string::npos ? exit_code_for(ErrorKind::missing_file)
+                                                              : exit_code_for(ErrorKind::bad_input);
 }
 
 // The first word that is not a flag names the subcommand (the main app has no option with a value).
@@ -161,7 +169,7 @@ int main_entry(int argc, char** argv) {
     std::string list;
     for (const auto& r : reg) list += (list.empty() ? "" : ", ") + r.name;
     std::cerr << "ragruss: error: unknown command \"" << name << "\" (commands: " << list << "; see ragruss --help)\n";
-    return kExitBadInput;
+    return exit_code_for(ErrorKind::bad_input);
   }
   try {
     app.parse(argc, argv);
@@ -174,7 +182,7 @@ int main_entry(int argc, char** argv) {
   } catch (const CLI::ParseError& e) {
     const std::string command = app.get_subcommands().empty() ? "" : app.get_subcommands().front()->get_name();
     std::cerr << "ragruss: error: " << e.what() << " (see ragruss " << (command.empty() ? "" : command + " ") << "--help)\n";
-    return exit_code_for(e.what());
+    return exit_code_for(e);
   }
 
   Command* chosen = nullptr;
@@ -198,7 +206,7 @@ int main_entry(int argc, char** argv) {
     chosen->run();
   } catch (const Error& e) {
     std::cerr << "ragruss " << name << ": error: " << e.what() << "\n";
-    return exit_code_for(e.what());
+    return exit_code_for(e.kind());
   } catch (const std::exception& e) {
     std::cerr << "ragruss " << name << ": internal error: " << e.what() << "\n";
     return kExitInternal;

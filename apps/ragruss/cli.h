@@ -14,7 +14,9 @@
 //
 // Exit codes, one per class of error (README, "Every subcommand accepts"):
 //   0 success; 1 bad input (a flag, option, config value or data that is wrong, an unknown command);
-//   2 missing file (an input file or folder that does not exist); 70 internal error (a bug).
+//   2 missing file (an input file or folder that does not exist); 74 environment (the system refused:
+//   a full disk, a read-only or unwritable folder, a permission denied, an output folder locked by
+//   another ragruss process); 70 internal error (a bug). exit_code_for() maps ragruss::ErrorKind.
 #include <CLI/CLI.hpp>
 
 #include <cstdint>
@@ -81,7 +83,8 @@ CLI::Validator between(long long min, long long max);
 
 inline constexpr int kExitBadInput = 1;
 inline constexpr int kExitMissingFile = 2;
-inline constexpr int kExitInternal = 70;
+inline constexpr int kExitInternal = 70;     // sysexits EX_SOFTWARE
+inline constexpr int kExitEnvironment = 74;  // sysexits EX_IOERR
 
 using SetupFn = void (*)(Command&);
 

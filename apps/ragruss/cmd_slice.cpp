@@ -36,7 +36,10 @@ void write_png(const fs::path& path, const std::vector<std::uint8_t>& pixels, in
   // OpenCV does not write through a const pointer; the Mat only wraps the buffer.
   const cv::Mat image(rows, columns, CV_8UC1, const_cast<std::uint8_t*>(pixels.data()));
   ragruss::write_atomically(path, [&](const fs::path& tmp) {
-    RAGRUSS_CHECK(cv::imwrite(tmp.string(), image), path.string() << ": cannot write the PNG");
+    // OpenCV only says false; with a valid 8-bit image that is the file system refusing the write.
+    if (!cv::imwrite(tmp.string(), image))
+      throw ragruss::Error(path.string() + ": cannot write the PNG (a full disk or a file size limit?)",
+                           ragruss::ErrorKind::environment);
   });
 }
 

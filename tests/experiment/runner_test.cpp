@@ -339,8 +339,12 @@ TEST_F(RunnerTest, OneRunPerExperimentFolderAtATime) {
     run_experiment(r);
     ADD_FAILURE() << "the second run was not refused";
   } catch (const Error& e) {
-    EXPECT_NE(std::string(e.what()).find("another `ragruss run` is running this experiment"), std::string::npos)
+    // The core OutputLock: the folder, the holder's PID (this process: the first runner is a thread).
+    EXPECT_NE(std::string(e.what()).find("experiment folder " + (runs / "t").string() +
+                                         ": in use by another ragruss process (PID " + std::to_string(::getpid())),
+              std::string::npos)
         << e.what();
+    EXPECT_EQ(e.kind(), ErrorKind::environment);
   }
   test::write_text(dir / "go", "");
   first.join();

@@ -28,7 +28,7 @@ namespace ragruss::bundle {
 namespace {
 
 void copy_file_to(const fs::path& from, const fs::path& to) {
-  RAGRUSS_CHECK(fs::exists(from), from.string() << ": no such file");
+  RAGRUSS_CHECK_FOUND(fs::exists(from), from.string() << ": no such file");
   fs::create_directories(to.parent_path());
   fs::copy_file(from, to, fs::copy_options::overwrite_existing);
 }
@@ -96,8 +96,8 @@ ExportSummary run_export(const ExportRequest& r) {
                                     {"--retriever", &r.retriever_dir},
                                     {"--model", &r.model_dir},
                                     {"--dataset", &r.dataset_dir}})
-      RAGRUSS_CHECK(fs::is_directory(*dir), flag << " " << dir->string() << ": no such folder");
-    RAGRUSS_CHECK(fs::exists(r.features_file), "--features " << r.features_file.string() << ": no such file");
+      RAGRUSS_CHECK_FOUND(fs::is_directory(*dir), flag << " " << dir->string() << ": no such folder");
+    RAGRUSS_CHECK_FOUND(fs::exists(r.features_file), "--features " << r.features_file.string() << ": no such file");
     const ExportOptions& o = r.options;
     RAGRUSS_CHECK(o.llm == "merged" || o.llm == "adapter", "llm \"" << o.llm << "\": expected merged or adapter");
     fs::path tmp = r.out_dir;
@@ -270,7 +270,7 @@ ExportSummary run_export(const ExportRequest& r) {
 nlohmann::json verify_bundle(const fs::path& dir) {
   return with_context("bundle " + dir.string(), [&] {
     const fs::path mf = dir / kManifestFile;
-    RAGRUSS_CHECK(fs::exists(mf), kManifestFile << ": no such file (not a bundle of ragruss export)");
+    RAGRUSS_CHECK_FOUND(fs::exists(mf), kManifestFile << ": no such file (not a bundle of ragruss export)");
     const std::string text = read_text_file(mf);
     nlohmann::json j;
     try {

@@ -54,7 +54,7 @@ std::vector<fs::path> index_shards(const fs::path& index_path, std::map<std::str
 }  // namespace
 
 HfFolder open_hf_folder(const fs::path& dir) {
-  RAGRUSS_CHECK(fs::is_directory(dir), dir.string() << ": not a model folder (no such directory)");
+  RAGRUSS_CHECK_FOUND(fs::is_directory(dir), dir.string() << ": not a model folder (no such directory)");
   HfFolder f;
   f.dir = dir;
   const fs::path config = dir / "config.json";

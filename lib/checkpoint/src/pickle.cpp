@@ -103,7 +103,7 @@ class Unpickler {
       try {
         step(op);
       } catch (const Error& e) {
-        throw Error(std::string(e.what()) + " (opcode 0x" + hex(op) + " at byte " + std::to_string(at) + ")");
+        throw Error(std::string(e.what()) + " (opcode 0x" + hex(op) + " at byte " + std::to_string(at) + ")", e.kind());
       }
     }
   }

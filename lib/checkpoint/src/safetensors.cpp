@@ -44,7 +44,7 @@ class Mapping {
   explicit Mapping(const fs::path& path) {
     fd_ = ::open(path.c_str(), O_RDONLY | O_CLOEXEC);
     if (fd_ < 0) {
-      if (!fs::exists(path)) RAGRUSS_FAIL(path.string() << ": no such file");
+      if (!fs::exists(path)) throw Error(path.string() + ": no such file", ErrorKind::missing_file);
       RAGRUSS_FAIL(path.string() << ": cannot open for reading: " << std::strerror(errno));
     }
     struct stat st {};

@@ -41,7 +41,7 @@ TensorMap read_torch_zip(const fs::path& path) {
     {
       std::ifstream in(path, std::ios::binary);
       if (!in) {
-        RAGRUSS_CHECK(fs::exists(path), "no such file");
+        RAGRUSS_CHECK_FOUND(fs::exists(path), "no such file");
         RAGRUSS_FAIL("cannot open for reading");
       }
       char magic[4] = {0, 0, 0, 0};

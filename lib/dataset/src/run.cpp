@@ -184,7 +184,7 @@ nlohmann::ordered_json stage_counts_json(const std::vector<std::string>& names, 
 }  // namespace
 
 std::vector<std::string> demo_subjects(const fs::path& demos_dir) {
-  RAGRUSS_CHECK(fs::is_directory(demos_dir), demos_dir.string() << ": demos folder not found");
+  RAGRUSS_CHECK_FOUND(fs::is_directory(demos_dir), demos_dir.string() << ": demos folder not found");
   RAGRUSS_CHECK(fs::exists(demos_dir / "manifest.json"),
                 demos_dir.string() << ": no manifest.json (an unfinished `ragruss demos` run, or not a demos folder)");
   const auto m = nlohmann::json::parse(read_text_file(demos_dir / "manifest.json"), nullptr, false);
@@ -197,7 +197,7 @@ std::vector<std::string> demo_subjects(const fs::path& demos_dir) {
   std::vector<std::string> names;
   for (const auto& [name, _] : m["info"]["per_subject"].items()) {
     const fs::path f = demos_dir / name / "frames.h5";
-    RAGRUSS_CHECK(fs::exists(f), f.string() << ": file not found (listed in " << (demos_dir / "manifest.json").string() << ")");
+    RAGRUSS_CHECK_FOUND(fs::exists(f), f.string() << ": file not found (listed in " << (demos_dir / "manifest.json").string() << ")");
     names.push_back(name);
   }
   std::sort(names.begin(), names.end());

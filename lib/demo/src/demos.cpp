@@ -112,7 +112,7 @@ void write_trajectory_png(const fs::path& path, const SubjectFrames& sf, const S
 DemosSummary run_demos(const fs::path& subjects_dir, const fs::path& out_dir, const DemosOptions& options,
                        std::uint64_t seed, int threads) {
   const workflow::Workflow wf = workflow::Workflow::load(resolve_path(options.workflow));
-  RAGRUSS_CHECK(fs::is_directory(subjects_dir), subjects_dir.string() << ": subjects folder not found");
+  RAGRUSS_CHECK_FOUND(fs::is_directory(subjects_dir), subjects_dir.string() << ": subjects folder not found");
   const std::vector<fs::path> dirs = volume::list_subjects(subjects_dir);
   RAGRUSS_CHECK(!dirs.empty(), subjects_dir.string() << ": no subject folders (folders holding annotation.yaml)");
 

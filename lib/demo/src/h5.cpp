@@ -300,7 +300,7 @@ File File::create(const fs::path& path) {
 
 File File::open(const fs::path& path) {
   silence_hdf5();
-  RAGRUSS_CHECK(fs::exists(path), path.string() << ": file not found");
+  RAGRUSS_CHECK_FOUND(fs::exists(path), path.string() << ": file not found");
   RAGRUSS_CHECK(H5Fis_hdf5(path.c_str()) > 0, path.string() << ": not an HDF5 file");
   File f;
   f.path_ = path;

@@ -53,12 +53,13 @@ class Parser {
 
   // The origin of key_path: the --set that wrote it or one below it (a --set of a key the file lacks
   // creates its parents), else the file.
-  [[noreturn]] void fail_at(const std::string& path, const std::string& message) const {
+  [[noreturn]] void fail_at(const std::string& path, const std::string& message,
+                            ErrorKind kind = ErrorKind::bad_input) const {
     std::string origin = doc_.where(path);
     if (origin.rfind("--set", 0) != 0)
       for (const auto& [key, source] : doc_.set_sources)
         if (key.rfind(path + ".", 0) == 0 && !in_file(path)) origin = source;
-    throw Error(origin + ": " + path + ": " + message);
+    throw Error(origin + ": " + path + ": " + message, kind);
   }
 
   void check_keys(const YAML::Node& node, const std::string& path, const std::vector<std::string>& known) const {
@@ -248,7 +249,7 @@ class Parser {
       const std::string p = join_path(path, "path");
       step.path = value_text(scalar(node["path"], p), p, step);
       if (!step.inputs.empty()) fail_at(p, "a path step cannot refer to other steps");
-      if (!fs::exists(step.path)) fail_at(p, "no such file or folder: " + step.path.string());
+      if (!fs::exists(step.path)) fail_at(p, "no such file or folder: " + step.path.string(), ErrorKind::missing_file);
       return step;
     }
     check_keys(node, path, {"command", "description", "config", "set", "args", "out", "manifest"});
@@ -276,7 +277,7 @@ class Parser {
       try {
         step.config_file = resolve_path(step.config);
       } catch (const Error&) {
-        fail_at(p, "no such file: " + step.config);
+        fail_at(p, "no such file: " + step.config, ErrorKind::missing_file);
       }
       if (!fs::is_regular_file(step.config_file)) fail_at(p, step.config + " is not a file");
     }

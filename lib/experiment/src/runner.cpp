@@ -100,26 +100,6 @@ std::string json_map_difference(const json& before, const json& now, const std::
   return out.empty() ? "" : what + " " + out + " changed";
 }
 
-// One `ragruss run` per experiment folder at a time (an advisory lock, released when the process ends).
-class RunLock {
- public:
-  explicit RunLock(const fs::path& file) {
-    fd_ = ::open(file.c_str(), O_CREAT | O_RDWR | O_CLOEXEC, 0644);
-    RAGRUSS_CHECK(fd_ >= 0, file.string() << ": cannot open: " << std::strerror(errno));
-    if (::flock(fd_, LOCK_EX | LOCK_NB) != 0) {
-      ::close(fd_);
-      RAGRUSS_FAIL("another `ragruss run` is running this experiment (" << file.parent_path().string()
-                                                                        << " is locked); wait for it to finish");
-    }
-  }
-  ~RunLock() { ::close(fd_); }
-  RunLock(const RunLock&) = delete;
-  RunLock& operator=(const RunLock&) = delete;
-
- private:
-  int fd_ = -1;
-};
-
 class Runner {
  public:
   explicit Runner(const ExperimentRequest& r) : req_(r), out_(r.out ? *r.out : std::cout) {}
@@ -140,7 +120,8 @@ class Runner {
     summary.dir = dir_;
     if (!req_.dry_run) {
       fs::create_directories(dir_);
-      const RunLock lock(dir_ / ".run.lock");
+      // One `ragruss run` per experiment folder at a time (each step also locks its own folder).
+      const OutputLock lock(dir_ / ".run.lock", "experiment folder " + dir_.string());
       config::write_yaml(dir_ / "experiment.yaml", exp_.resolved);
       try {
         execute();
@@ -179,7 +160,7 @@ class Runner {
   std::string manifest_field(const std::string& step, const std::string& field) const {
     const std::string ref = "${" + step + ":" + field + "}";
     const fs::path file = manifest_file(exp_.steps[exp_.find(step)]);
-    RAGRUSS_CHECK(fs::is_regular_file(file), ref << ": " << file.string() << " does not exist");
+    RAGRUSS_CHECK_FOUND(fs::is_regular_file(file), ref << ": " << file.string() << " does not exist");
     json node;
     try {
       node = json::parse(read_text_file(file));
@@ -539,9 +520,14 @@ class Runner {
         write_file_atomic(f / kRunStepFile, rec.dump(2) + "\n");
         const std::string how = r.signal ? "was killed by signal " + std::to_string(r.signal)
                                          : "failed with exit status " + std::to_string(r.exit_code);
-        RAGRUSS_FAIL("step " << s.name << " (ragruss " << s.command << ") " << how << " after " << std::fixed
-                             << std::setprecision(1) << o.seconds << " s; its output is in " << log.string()
-                             << "; `ragruss run` again resumes at this step");
+        std::ostringstream message;
+        message << "step " << s.name << " (ragruss " << s.command << ") " << how << " after " << std::fixed
+                << std::setprecision(1) << o.seconds << " s; its output is in " << log.string()
+                << "; `ragruss run` again resumes at this step";
+        // The step's class of error is the run's (exit codes 2 and 74 in the README); others are 1.
+        throw Error(message.str(), r.exit_code == 2    ? ErrorKind::missing_file
+                                   : r.exit_code == 74 ? ErrorKind::environment
+                                                       : ErrorKind::bad_input);
       }
       RAGRUSS_CHECK(fs::is_regular_file(manifest_file(s)),
                     "step " << s.name << " (ragruss " << s.command << ") exited 0 but wrote no "
@@ -615,7 +601,7 @@ const char* action_name(StepAction a) {
 
 std::string content_hash(const fs::path& path) {
   if (fs::is_regular_file(path)) return sha256_file(path);
-  RAGRUSS_CHECK(fs::is_directory(path), path.string() << ": no such file or folder");
+  RAGRUSS_CHECK_FOUND(fs::is_directory(path), path.string() << ": no such file or folder");
   return sha256_hex(hash_tree(path, path).dump());
 }
 

@@ -38,7 +38,7 @@ std::string encoder_fingerprint(const FeaturesRequest& r, const vision::VisionEn
 vision::VisionEncoder load_encoder(const FeaturesRequest& r) {
   const fs::path p = r.encoder;
   if (fs::is_directory(p)) return vision::VisionEncoder::load(p, r.options.encoder);
-  RAGRUSS_CHECK(fs::is_regular_file(p), "--encoder " << r.encoder << ": no such folder or file");
+  RAGRUSS_CHECK_FOUND(fs::is_regular_file(p), "--encoder " << r.encoder << ": no such folder or file");
   RAGRUSS_LOG(warn, "--encoder " << r.encoder << " is an architecture, not weights: encoding with seeded random weights");
   return vision::VisionEncoder::random(vision::load_vision_config_yaml(p), r.options.seed, r.options.encoder);
 }

@@ -183,7 +183,7 @@ struct WindowSet {
 
 WindowSet read_windows(const fs::path& dataset_dir, const std::string& split, const FrameStore& store) {
   const fs::path path = dataset_dir / "a.h5";
-  RAGRUSS_CHECK(fs::exists(path), path.string() << ": no such file (window_weight > 0 trains on dataset A's windows; "
+  RAGRUSS_CHECK_FOUND(fs::exists(path), path.string() << ": no such file (window_weight > 0 trains on dataset A's windows; "
                                                    "run ragruss dataset, or set window_weight: 0)");
   auto a = h5::File::open(path);
   a.require_format(dataset::kDatasetAFormat, dataset::kDatasetAFormatVersion);

@@ -47,7 +47,9 @@ struct CsvValues {
 void write_png(const fs::path& path, int rows, int cols, const std::uint8_t* pixels) {
   const cv::Mat image(rows, cols, CV_8UC1, const_cast<std::uint8_t*>(pixels));
   write_atomically(path, [&](const fs::path& tmp) {
-    RAGRUSS_CHECK(cv::imwrite(tmp.string(), image), "cannot write " << path.string());
+    // OpenCV only says false; with a valid 8-bit image that is the file system refusing the write.
+    if (!cv::imwrite(tmp.string(), image))
+      throw Error(path.string() + ": cannot write the PNG (a full disk or a file size limit?)", ErrorKind::environment);
   });
 }
 

@@ -225,7 +225,7 @@ CrossValidation run_cross_validate(const CrossValidateRequest& r) {
   CrossValidation cv;
   cv.fold_subjects = subject_folds(subjects, r.folds);
   RAGRUSS_CHECK(r.k >= 1, "k: " << r.k << " must be at least 1");
-  RAGRUSS_CHECK(fs::exists(r.features_file), r.features_file.string() << ": features file not found");
+  RAGRUSS_CHECK_FOUND(fs::exists(r.features_file), r.features_file.string() << ": features file not found");
   ensure_output_dir(r.out_dir);
 
   // What the folds were made with; a rerun into the same folder must match it, or its finished
@@ -237,7 +237,7 @@ CrossValidation run_cross_validate(const CrossValidateRequest& r) {
   plan["features_sha256"] = sha256_file(r.features_file);
   nlohmann::ordered_json extra = nlohmann::ordered_json::array();
   for (const auto& x : r.extra) {
-    RAGRUSS_CHECK(fs::exists(x.features_file), x.features_file.string() << ": features file not found");
+    RAGRUSS_CHECK_FOUND(fs::exists(x.features_file), x.features_file.string() << ": features file not found");
     extra.push_back({{"dataset", fs::absolute(x.dataset_dir).lexically_normal().string()},
                      {"features", fs::absolute(x.features_file).lexically_normal().string()},
                      {"features_sha256", sha256_file(x.features_file)}});

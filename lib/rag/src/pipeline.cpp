@@ -82,7 +82,7 @@ void read_split(const h5::File& a, const std::string& group, const at::Tensor& c
 RetrieverSplits load_retriever_splits(const fs::path& dataset_dir, const fs::path& features_file, const workflow::Workflow& wf) {
   return with_context("loading dataset A from " + dataset_dir.string(), [&] {
     const fs::path a_path = dataset_dir / "a.h5";
-    RAGRUSS_CHECK(fs::exists(a_path), a_path.string() << ": no such file (run ragruss dataset first)");
+    RAGRUSS_CHECK_FOUND(fs::exists(a_path), a_path.string() << ": no such file (run ragruss dataset first)");
     auto a = h5::File::open(a_path);
     a.require_format(dataset::kDatasetAFormat, dataset::kDatasetAFormatVersion);
     RetrieverSplits s;

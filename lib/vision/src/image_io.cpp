@@ -10,7 +10,7 @@
 namespace ragruss::vision {
 
 at::Tensor read_image_u8(const std::filesystem::path& path) {
-  RAGRUSS_CHECK(std::filesystem::is_regular_file(path), path.string() << ": image file not found");
+  RAGRUSS_CHECK_FOUND(std::filesystem::is_regular_file(path), path.string() << ": image file not found");
   cv::Mat m;
   try {
     m = cv::imread(path.string(), cv::IMREAD_UNCHANGED);

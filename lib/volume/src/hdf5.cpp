@@ -210,7 +210,7 @@ void write_hdf5_volume(const fs::path& path, const AnyVolume& volume, const Writ
 AnyVolume read_hdf5_volume(const fs::path& path, const std::string& dataset) {
   const std::string where = path.string();
   std::error_code ec;
-  RAGRUSS_CHECK(fs::exists(path, ec), where << ": file not found");
+  RAGRUSS_CHECK_FOUND(fs::exists(path, ec), where << ": file not found");
   QuietHdf5 quiet;
   RAGRUSS_CHECK(H5Fis_hdf5(path.c_str()) > 0, where << ": not an HDF5 file");
   Hid file(H5Fopen(path.c_str(), H5F_ACC_RDONLY, H5P_DEFAULT), H5Fclose);

@@ -18,7 +18,7 @@ namespace ragruss::volume::detail {
 
 InputFile::InputFile(const std::filesystem::path& path) : path_(path) {
   std::error_code ec;
-  RAGRUSS_CHECK(std::filesystem::exists(path, ec), path.string() << ": file not found");
+  RAGRUSS_CHECK_FOUND(std::filesystem::exists(path, ec), path.string() << ": file not found");
   RAGRUSS_CHECK(!std::filesystem::is_directory(path, ec), path.string() << ": is a folder, expected a file");
   f_ = std::fopen(path.c_str(), "rb");
   RAGRUSS_CHECK(f_ != nullptr, path.string() << ": cannot open: " << std::strerror(errno));

@@ -329,13 +329,17 @@ std::string header_text(const AnyVolume& v, bool compressed, std::size_t compres
   return os.str();
 }
 
-void write_blocks(const fs::path& tmp, std::initializer_list<std::pair<const void*, std::size_t>> blocks) {
+// Writes the blocks to `tmp`, the temporary of `final_path` (which the errors name, with errno's
+// reason: a full disk is kind environment).
+void write_blocks(const fs::path& final_path, const fs::path& tmp,
+                  std::initializer_list<std::pair<const void*, std::size_t>> blocks) {
   std::FILE* f = std::fopen(tmp.c_str(), "wb");
-  RAGRUSS_CHECK(f != nullptr, tmp.string() << ": cannot create: " << std::strerror(errno));
-  bool ok = true;
-  for (const auto& [p, n] : blocks) ok = ok && (n == 0 || std::fwrite(p, 1, n, f) == n);
-  ok = (std::fclose(f) == 0) && ok;
-  RAGRUSS_CHECK(ok, tmp.string() << ": write failed: " << std::strerror(errno));
+  if (f == nullptr) throw_file_error(final_path, "cannot create", errno);
+  int err = 0;
+  for (const auto& [p, n] : blocks)
+    if (err == 0 && n != 0 && std::fwrite(p, 1, n, f) != n) err = errno ? errno : EIO;
+  if (std::fclose(f) != 0 && err == 0) err = errno ? errno : EIO;
+  if (err != 0) throw_file_error(final_path, "cannot write", err);
 }
 }  // namespace
 
@@ -363,12 +367,15 @@ void write_metaimage(const fs::path& path, const AnyVolume& volume, const WriteO
   }
   if (ext == ".mha") {
     const std::string header = header_text(volume, options.compress, data_size, "LOCAL");
-    write_atomically(path, [&](const fs::path& tmp) { write_blocks(tmp, {{header.data(), header.size()}, {data, data_size}}); });
+    write_atomically(path, [&](const fs::path& tmp) {
+      write_blocks(path, tmp, {{header.data(), header.size()}, {data, data_size}});
+    });
   } else {
     const std::string data_name = path.stem().string() + (options.compress ? ".zraw" : ".raw");
     const std::string header = header_text(volume, options.compress, data_size, data_name);
     // Data first: a header never points at a missing or half-written data file.
-    write_atomically(path.parent_path() / data_name, [&](const fs::path& tmp) { write_blocks(tmp, {{data, data_size}}); });
+    const fs::path data_path = path.parent_path() / data_name;
+    write_atomically(data_path, [&](const fs::path& tmp) { write_blocks(data_path, tmp, {{data, data_size}}); });
     write_file_atomic(path, header);
   }
 }

@@ -138,14 +138,14 @@ void write_annotation(const fs::path& file, const Annotation& annotation) {
 
 Subject load_subject(const fs::path& dir, const workflow::Workflow& wf) {
   std::error_code ec;
-  RAGRUSS_CHECK(fs::is_directory(dir, ec), dir.string() << ": subject folder not found");
+  RAGRUSS_CHECK_FOUND(fs::is_directory(dir, ec), dir.string() << ": subject folder not found");
   Subject s;
   s.dir = dir;
   const fs::path annotation_file = dir / "annotation.yaml";
   const fs::path volume_file = dir / "volume.mha";
   const fs::path labels_file = dir / "labels.mha";
   for (const fs::path& p : {annotation_file, volume_file, labels_file})
-    RAGRUSS_CHECK(fs::exists(p, ec), p.string() << ": file not found (a subject folder holds volume.mha, labels.mha and annotation.yaml)");
+    RAGRUSS_CHECK_FOUND(fs::exists(p, ec), p.string() << ": file not found (a subject folder holds volume.mha, labels.mha and annotation.yaml)");
   s.annotation = parse_annotation(annotation_file, wf);
   s.image = read_volume_u8(volume_file);
   s.labels = read_volume_u8(labels_file);
@@ -174,7 +174,7 @@ Subject load_subject(const fs::path& dir, const workflow::Workflow& wf) {
 
 std::vector<fs::path> list_subjects(const fs::path& root) {
   std::error_code ec;
-  RAGRUSS_CHECK(fs::is_directory(root, ec), root.string() << ": subjects folder not found");
+  RAGRUSS_CHECK_FOUND(fs::is_directory(root, ec), root.string() << ": subjects folder not found");
   std::vector<fs::path> out;
   fs::directory_iterator it(root, ec);
   RAGRUSS_CHECK(!ec, root.string() << ": cannot list: " << ec.message());
