@@ -102,6 +102,11 @@ ExportSummary run_export(const ExportRequest& r) {
     RAGRUSS_CHECK(o.llm == "merged" || o.llm == "adapter", "llm \"" << o.llm << "\": expected merged or adapter");
     fs::path tmp = r.out_dir;
     tmp += ".partial";
+    // One export into a folder at a time: the lock sits beside it (the folder itself is replaced).
+    fs::path lock_file = r.out_dir;
+    lock_file += ".lock";
+    if (lock_file.has_parent_path()) ensure_output_dir(lock_file.parent_path());
+    const OutputLock lock(lock_file, "bundle folder " + r.out_dir.string());
     fs::remove_all(tmp);
     ensure_output_dir(tmp);
     ExportSummary summary;
