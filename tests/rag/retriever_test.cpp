@@ -4,6 +4,7 @@
 
 #include <algorithm>
 #include <fstream>
+#include <iostream>
 #include <sstream>
 
 #include "ragruss/checkpoint/checkpoint.h"
@@ -327,6 +328,57 @@ TEST(Retriever, TwoProcessesMatchOneProcessWithTheCombinedBatch) {
   expect_two_processes_match_one(o, 31000 + (::getpid() % 1000));
   o.proxy_weight = 1.0;
   expect_two_processes_match_one(o, 32000 + (::getpid() % 1000));
+}
+
+// synthetic() with weakly informative images and each row's previous stage (stage - 1) embedded at
+// the end, as retriever_input lays it out: without noise the previous stage decides.
+RetrieverData with_previous(const RetrieverData& base, double image_scale) {
+  constexpr int kEmb = 4;
+  RetrieverData d = base;
+  d.previous = (base.stages - 1).clamp_min(0);
+  d.stage_table = torch::arange(kStages + 1, torch::kFloat).unsqueeze(1).repeat({1, kEmb}) * 1.5;
+  d.inputs = torch::cat({base.inputs * image_scale, d.stage_table.index_select(0, d.previous)}, 1);
+  return d;
+}
+
+// Top-1 stage accuracy of queries whose previous stage is one ahead of the truth (the closed loop
+// after a premature transition), against the training split as the database.
+double top1_with_previous_ahead(const std::filesystem::path& dir, const RetrieverData& train, const RetrieverData& val) {
+  ResMlp m = load_retriever(dir);
+  m->eval();
+  at::Tensor q = val.inputs.clone();
+  const auto width = val.stage_table.size(1);
+  q.narrow(1, q.size(1) - width, width).copy_(val.stage_table.index_select(0, (val.previous + 1).clamp_max(kStages)));
+  const at::Tensor db = torch::nn::functional::normalize(embed_all(m, train.inputs, 64), torch::nn::functional::NormalizeFuncOptions().dim(1));
+  const at::Tensor e = torch::nn::functional::normalize(embed_all(m, q, 64), torch::nn::functional::NormalizeFuncOptions().dim(1));
+  const at::Tensor best = torch::matmul(e, db.t()).argmax(1);
+  return (train.stages.index_select(0, best) == val.stages).to(torch::kFloat).mean().item<double>();
+}
+
+TEST(Retriever, PreviousStageNoiseMakesTheImageDecideAndResumesExactly) {
+  torch::set_num_threads(1);
+  test::TempDir a, b, c;
+  const auto train = with_previous(synthetic(5, 6, 1), 0.5), val = with_previous(synthetic(2, 6, 2, 100), 0.5);
+  auto o = small_options();
+  o.model.input_dim = static_cast<int>(train.inputs.size(1));
+  o.epochs = 12;
+  o.checkpoint_every_steps = 7;
+  train::ProcessGroup single(train::DistributedEnv{});
+  o.previous_stage_noise = 0.5;
+  train_retriever(o, train, &val, a.path(), single);
+  // Killed mid-epoch and resumed: the same final weights (the swaps are a function of seed and step).
+  const auto sa = expect_resume_matches(o, train, val, a.path(), b.path(), 22);
+  o.previous_stage_noise = 0.0;
+  train_retriever(o, train, &val, c.path(), single);
+  const double noisy = top1_with_previous_ahead(a.path(), train, val), plain = top1_with_previous_ahead(c.path(), train, val);
+  std::cout << "top-1 with the previous stage one ahead: noise 0.5 " << noisy << ", none " << plain << "\n";
+  EXPECT_GT(noisy, plain + 0.1);
+  // Noise asks for the previous stages and the table; without them, one clear error.
+  RetrieverData bare = train;
+  bare.previous = at::Tensor();
+  o.previous_stage_noise = 0.3;
+  EXPECT_NE(test::error_of([&] { train_retriever(o, bare, nullptr, c / "bare", single); }).find("carries no previous stages"),
+            std::string::npos);
 }
 
 TEST(Retriever, InputWidthMismatchIsAClearError) {

@@ -61,6 +61,8 @@ void read_split(const h5::File& a, const std::string& group, const at::Tensor& c
   const at::Tensor f = torch::tensor(first, torch::kLong), l = torch::tensor(last, torch::kLong);
   data.stages = as_long(stage);
   data.subjects = as_long(subject);
+  data.previous = as_long(prev);
+  data.stage_table = stage_table;
   data.inputs = n ? retriever_input(cls.index_select(0, l), cls.index_select(0, f), as_long(prev), stage_table)
                   : torch::empty({0, 2 * cls.size(1) + stage_table.size(1)});
   items.resize(static_cast<std::size_t>(n));

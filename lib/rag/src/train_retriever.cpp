@@ -37,6 +37,7 @@ void RetrieverTrainOptions::fields(V& v) {
   v("balance_stages", balance_stages);
   v("proxy_weight", proxy_weight, config::non_negative());
   v("proxy_scale", proxy_scale, config::positive());
+  v("previous_stage_noise", previous_stage_noise, config::between(0.0, 1.0));
   v("checkpoint_every_steps", checkpoint_every_steps, config::between(1, 1 << 30));
   v("top_k", top_k, config::between(1, 64));
   v("backend", backend, config::one_of({"auto", "gloo", "nccl"}));
@@ -101,6 +102,25 @@ EpochPlan plan_epoch(std::uint64_t seed, std::int64_t epoch, const at::Tensor& s
   p.choice.resize(n);  // the dataset triplet used at each position
   for (std::int64_t i = 0; i < n; ++i) p.choice[i] = static_cast<std::int64_t>(rng.uniform_int(k));
   return p;
+}
+
+// previous_stage_noise: row r of `anchors` (training row rows[r], global batch position first + r)
+// gets, with probability p, the embedding of the stage before or after its previous stage. A function
+// of (seed, step, batch position) only: the same on every rank and after a resume.
+void swap_previous_stages(at::Tensor& anchors, const std::vector<std::int64_t>& rows, std::int64_t first,
+                          const RetrieverData& train, double p, std::uint64_t seed, std::int64_t step) {
+  const std::int64_t last_stage = train.stage_table.size(0) - 1, width = train.stage_table.size(1);
+  const std::int64_t* prev = train.previous.data_ptr<std::int64_t>();
+  for (std::size_t r = 0; r < rows.size(); ++r) {
+    const std::uint64_t h =
+        mix64(mix64(seed ^ 0x9e5f1a7cULL) ^ (static_cast<std::uint64_t>(step) * 0x100000001b3ULL) ^
+              static_cast<std::uint64_t>(first + static_cast<std::int64_t>(r)));
+    if (static_cast<double>(h >> 11) * 0x1.0p-53 >= p) continue;
+    const std::int64_t was = prev[rows[r]];
+    std::int64_t now = (h & 1) ? was + 1 : was - 1;
+    if (now < 0 || now > last_stage) now = (h & 1) ? was - 1 : was + 1;  // the other neighbour at the ends
+    anchors[static_cast<std::int64_t>(r)].narrow(0, anchors.size(1) - width, width).copy_(train.stage_table[now]);
+  }
 }
 
 // For each anchor, a negative drawn uniformly from its `pool` most similar entries (cosine of the
@@ -176,6 +196,15 @@ RetrieverTrainResult train_retriever(const RetrieverTrainOptions& o, const Retri
   RAGRUSS_CHECK(train.inputs.size(1) == o.model.input_dim,
                 "features give " << train.inputs.size(1) << "-d retriever inputs, model.input_dim is " << o.model.input_dim
                                  << " (set model.input_dim = 2 x vision width + stage embedding width)");
+  if (o.previous_stage_noise > 0) {
+    RAGRUSS_CHECK(train.previous.defined() && train.previous.dim() == 1 && train.previous.size(0) == train.size() &&
+                      train.stage_table.defined() && train.stage_table.dim() == 2,
+                  "previous_stage_noise " << o.previous_stage_noise
+                                          << ": the training split carries no previous stages and stage table");
+    RAGRUSS_CHECK(train.stage_table.size(1) < train.inputs.size(1),
+                  "previous_stage_noise: stage embeddings of width " << train.stage_table.size(1) << " in inputs of width "
+                                                                     << train.inputs.size(1));
+  }
   const auto& env = group.env();
   RAGRUSS_CHECK(o.batch_size >= env.world_size,
                 "batch_size " << o.batch_size << " is smaller than the " << env.world_size << " processes");
@@ -283,7 +312,10 @@ RetrieverTrainResult train_retriever(const RetrieverTrainOptions& o, const Retri
     at::Tensor loss_sum = torch::zeros({});
     if (!a.empty()) {
       auto idx = [](const std::vector<std::int64_t>& v) { return torch::tensor(v, torch::kLong); };
-      const at::Tensor ea = model->forward(train.inputs.index_select(0, idx(a)));
+      at::Tensor anchors = train.inputs.index_select(0, idx(a));
+      if (o.previous_stage_noise > 0)
+        swap_previous_stages(anchors, a, lo, train, o.previous_stage_noise, o.seed, step);
+      const at::Tensor ea = model->forward(anchors);
       const at::Tensor ep = model->forward(train.inputs.index_select(0, idx(p)));
       const at::Tensor en = model->forward(train.inputs.index_select(0, idx(ng)));
       // Sum over the shard / global batch: averaged gradients x world size = the full-batch gradient.

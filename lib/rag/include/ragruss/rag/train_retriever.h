@@ -42,6 +42,13 @@ struct RetrieverTrainOptions {
   // training; retrieval stays cosine top-k over the database.
   double proxy_weight = 0.0;         // >= 0
   double proxy_scale = 16.0;         // inverse temperature of the proxy logits, > 0
+  // (ours) With this probability, each training anchor's previous stage is replaced, for that step, by
+  // an adjacent one (the stage before or after it, half each): the query a closed loop makes after
+  // its own transition came a step early or late. Positives, negatives and the database keep their
+  // recorded previous stage. 0 = off (the paper's inputs). Without it the retriever learns that the
+  // previous stage decides, and in the closed loop one premature "Examine bifurcation" retrieves
+  // only bifurcation contexts from then on.
+  double previous_stage_noise = 0.0;  // [0, 1]
   int checkpoint_every_steps = 500;  // >= 1
   int top_k = 2;                     // validation Top@k, >= 1
   std::string backend = "auto";      // data-parallel c10d backend: auto | gloo | nccl (auto: nccl for CUDA tensors)
@@ -56,6 +63,10 @@ struct RetrieverData {
   at::Tensor stages;    // (N) int64, 1-based stage of the last frame
   at::Tensor subjects;  // (N) int64 subject index
   at::Tensor triplets;  // (N, K, 2) int64: K sampled [positive, negative] rows per anchor (training split)
+  // For previous_stage_noise: (N) int64 previous stage of each row (0 = none) and the (S + 1, E)
+  // stage-embedding table whose rows end each input (retriever_input's layout).
+  at::Tensor previous;
+  at::Tensor stage_table;
   std::int64_t size() const { return inputs.defined() ? inputs.size(0) : 0; }
   void validate(const std::string& name) const;
 };
