@@ -23,6 +23,14 @@ if(RAGRUSS_FUZZ)
   add_link_options(-fsanitize=address,undefined)
 endif()
 
+# `make test-asan`: gcc or clang with AddressSanitizer + UBSan in a separate build folder (build-asan);
+# the tests then run under the suppressions of tests/sanitizers/ (third-party libraries only).
+option(RAGRUSS_SANITIZE "Build everything with -fsanitize=address,undefined" OFF)
+if(RAGRUSS_SANITIZE AND NOT RAGRUSS_FUZZ)
+  add_compile_options(-fsanitize=address,undefined -fno-sanitize-recover=undefined -fno-omit-frame-pointer)
+  add_link_options(-fsanitize=address,undefined)
+endif()
+
 list(APPEND CMAKE_MODULE_PATH ${CMAKE_CURRENT_SOURCE_DIR}/cmake)
 include(RagrussModule)
 include(RagrussDependencies)

@@ -11,8 +11,11 @@ DEMO_ARGS ?=
 FUZZ_BUILD ?= build-fuzz
 FUZZ_SECONDS ?= 60
 FUZZ_TARGETS ?=
+# make test-asan: a gcc build in $(ASAN_BUILD) with ASan + UBSan (RAGRUSS_SANITIZE=ON) of the tests of
+# the modules that parse outside data, run with ctest; ASAN_TESTS="core_test volume_test" picks some.
+ASAN_BUILD ?= build-asan
 
-.PHONY: all deps configure build demo test test-fast test-slow fuzz bench clean
+.PHONY: all deps configure build demo test test-fast test-slow test-asan fuzz bench clean
 
 all: build
 
@@ -38,6 +41,9 @@ test-fast: build
 
 test-slow: build
 	cd $(BUILD) && ctest --output-on-failure -j $(JOBS) -L slow
+
+test-asan: | deps
+	CMAKE_FLAGS="$(CMAKE_FLAGS)" bash scripts/test-asan.sh $(ASAN_BUILD) $(JOBS)
 
 fuzz:
 	@bash scripts/install-deps.sh fuzz
