@@ -31,7 +31,7 @@ void setup(ragruss::app::Command& cmd) {
     cfg["k"] = args.k;
     manifest.write_config(cfg);
     const auto report = ragruss::rag::run_eval_topk(r);
-    manifest.add_input(std::filesystem::path(args.retriever) / "retriever.safetensors");
+    manifest.add_input(std::filesystem::path(args.retriever) / ragruss::rag::kRetrieverWeightsFile);
     manifest.add_input(std::filesystem::path(args.dataset) / "a.h5");
     manifest.add_output(r.out_dir / "topk.json");
     manifest.add_output(r.out_dir / "topk.md");

@@ -50,8 +50,8 @@ void setup(ragruss::app::Command& cmd) {
     manifest->add_input(std::filesystem::path(args.dataset) / "a.h5");
     manifest->add_input(args.features);
     args.extra.add_inputs(*manifest);
-    manifest->add_output(r.out_dir / "retriever.safetensors");
-    manifest->add_output(r.out_dir / "retriever.yaml");
+    manifest->add_output(r.out_dir / ragruss::rag::kRetrieverWeightsFile);
+    manifest->add_output(r.out_dir / ragruss::rag::kRetrieverOptionsFile);
     manifest->add_output(r.out_dir / "database");
     manifest->info() = {{"steps", result.steps},
                         {"final_train_loss", result.final_train_loss},

@@ -396,6 +396,66 @@ TEST(Retriever, InputWidthMismatchIsAClearError) {
   EXPECT_THROW(train_retriever(small_options(), empty, nullptr, dir.path(), single), Error);
 }
 
+// The loader checks the weights' format and version and names the file for every fault.
+TEST(Retriever, LoaderRefusesAWrongFormatVersionOrMissingFile) {
+  test::TempDir root;
+  ResMlp saved(small_options().model);
+  const auto save = [&](const std::string& name) {
+    save_retriever(root / name, saved);
+    return root / name;
+  };
+  const auto expect_error = [](const std::filesystem::path& dir, std::vector<std::string> parts) {
+    const std::string message = test::error_of([&] { load_retriever(dir); });
+    for (const auto& part : parts) EXPECT_NE(message.find(part), std::string::npos) << part << " in: " << message;
+  };
+  // What save_retriever writes loads, and carries format and format_version in the weights' metadata.
+  const auto good = save("good");
+  EXPECT_EQ(load_retriever(good)->options().hidden_dim, 32);
+  const auto meta = checkpoint::read_safetensors(good / kRetrieverWeightsFile).metadata;
+  EXPECT_EQ(meta.at("format"), kRetrieverFormat);
+  EXPECT_EQ(meta.at("format_version"), std::to_string(kRetrieverFormatVersion));
+
+  // Another format, a newer version, no metadata at all.
+  const auto rewrite = [&](const std::string& name, const std::map<std::string, std::string>& metadata) {
+    const auto dir = save(name);
+    checkpoint::write_safetensors(dir / kRetrieverWeightsFile, checkpoint::state_of(*saved), metadata);
+    return dir;
+  };
+  expect_error(rewrite("projector", {{"format", "ragruss.projector"}, {"format_version", "1"}}),
+               {"projector/retriever.safetensors: format ragruss.projector, expected ragruss.retriever"});
+  expect_error(rewrite("v2", {{"format", kRetrieverFormat}, {"format_version", "2"}}),
+               {"v2/retriever.safetensors: format_version 2, this ragruss reads version 1"});
+  expect_error(rewrite("bare", {}), {"bare/retriever.safetensors: format (none), expected ragruss.retriever"});
+
+  // A tampered retriever.yaml: an unknown key, a wrong type, a width the weights do not have.
+  const auto tamper = [&](const std::string& name, const std::string& from, const std::string& to) {
+    const auto dir = save(name);
+    std::string text = read_text_file(dir / kRetrieverOptionsFile);
+    const auto at = text.find(from);
+    EXPECT_NE(at, std::string::npos) << from << " in " << text;
+    if (at != std::string::npos) text.replace(at, from.size(), to);
+    test::write_text(dir / kRetrieverOptionsFile, text);
+    return dir;
+  };
+  expect_error(tamper("unknown", "blocks:", "block_count:"), {"unknown/retriever.yaml", "block_count"});
+  expect_error(tamper("type", "hidden_dim: 32", "hidden_dim: wide"), {"type/retriever.yaml", "hidden_dim"});
+  expect_error(tamper("width", "hidden_dim: 32", "hidden_dim: 64"),
+               {"width/retriever.safetensors against", "width/retriever.yaml", "shape mismatches"});
+
+  // A missing file: an Error of kind missing_file that names it.
+  for (const char* file : {kRetrieverWeightsFile, kRetrieverOptionsFile}) {
+    const auto dir = save(std::string("missing_") + file);
+    std::filesystem::remove(dir / file);
+    try {
+      load_retriever(dir);
+      ADD_FAILURE() << file;
+    } catch (const Error& e) {
+      EXPECT_EQ(e.kind(), ErrorKind::missing_file) << e.what();
+      EXPECT_NE(std::string(e.what()).find((dir / file).string() + ": no such file"), std::string::npos) << e.what();
+    }
+  }
+}
+
 TEST(ContextDatabase, TopKMatchesBruteForceAndRoundTrips) {
   torch::manual_seed(1);
   const auto emb = torch::randn({200, 16});

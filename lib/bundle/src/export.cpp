@@ -18,6 +18,7 @@
 #include "ragruss/features/features.h"
 #include "ragruss/llm/lora.h"
 #include "ragruss/rag/database.h"
+#include "ragruss/rag/train_retriever.h"
 #include "ragruss/vlm/vlm.h"
 #include "ragruss/workflow/workflow.h"
 
@@ -152,7 +153,7 @@ ExportSummary run_export(const ExportRequest& r) {
     RAGRUSS_CHECK(files >= 2, r.encoder_dir.string() << ": no Hugging Face vision tower (config.json + weights)");
 
     // The retriever and its database: the dataset's own training entries, each with its context.
-    for (const char* f : {"retriever.safetensors", "retriever.yaml"}) copy_file_to(r.retriever_dir / f, tmp / "retriever" / f);
+    for (const char* f : {rag::kRetrieverWeightsFile, rag::kRetrieverOptionsFile}) copy_file_to(r.retriever_dir / f, tmp / "retriever" / f);
     if (fs::exists(r.retriever_dir / "features_encoder_id.txt"))
       copy_file_to(r.retriever_dir / "features_encoder_id.txt", tmp / "retriever" / "features_encoder_id.txt");
     const auto c_train = dataset::read_conversations(r.dataset_dir / "c_train.jsonl");
@@ -256,7 +257,7 @@ ExportSummary run_export(const ExportRequest& r) {
                      {"configs",
                       {{"ask", read_text_file(tmp / "ask.yaml")},
                        {"vlm", read_text_file(tmp / "vlm" / vlm::kVlmSpecFile)},
-                       {"retriever", read_text_file(tmp / "retriever" / "retriever.yaml")},
+                       {"retriever", read_text_file(tmp / "retriever" / rag::kRetrieverOptionsFile)},
                        {"export", {{"llm", o.llm}}},
                        {"merged_adapters", merged}}},
                      {"llm", llm_section},

@@ -386,17 +386,34 @@ RetrieverTrainResult train_retriever(const RetrieverTrainOptions& o, const Retri
 
 void save_retriever(const fs::path& dir, ResMlp& model) {
   ensure_output_dir(dir);
-  checkpoint::write_safetensors(dir / "retriever.safetensors", checkpoint::state_of(*model),
-                                {{"format", "ragruss.retriever"}, {"format_version", "1"}});
-  config::write_yaml(dir / "retriever.yaml", config::to_yaml(model->options()));
+  checkpoint::write_safetensors(dir / kRetrieverWeightsFile, checkpoint::state_of(*model),
+                                {{"format", kRetrieverFormat}, {"format_version", std::to_string(kRetrieverFormatVersion)}});
+  config::write_yaml(dir / kRetrieverOptionsFile, config::to_yaml(model->options()));
 }
 
 ResMlp load_retriever(const fs::path& dir) {
   return with_context("loading retriever " + dir.string(), [&] {
+    const fs::path weights_file = dir / kRetrieverWeightsFile, options_file = dir / kRetrieverOptionsFile;
+    for (const fs::path& f : {weights_file, options_file})
+      RAGRUSS_CHECK_FOUND(fs::exists(f), f.string() << ": no such file (a retriever folder holds "
+                                                             << kRetrieverWeightsFile << " and " << kRetrieverOptionsFile
+                                                             << ", as ragruss train-retriever writes them)");
+    auto weights = checkpoint::read_safetensors(weights_file);
+    const auto meta = [&](const char* key) {
+      const auto it = weights.metadata.find(key);
+      return it == weights.metadata.end() ? std::string("(none)") : it->second;
+    };
+    RAGRUSS_CHECK(meta("format") == kRetrieverFormat,
+                  weights_file.string() << ": format " << meta("format") << ", expected " << kRetrieverFormat
+                                        << " (not a retriever written by ragruss train-retriever)");
+    RAGRUSS_CHECK(meta("format_version") == std::to_string(kRetrieverFormatVersion),
+                  weights_file.string() << ": format_version " << meta("format_version") << ", this ragruss reads version "
+                                        << kRetrieverFormatVersion << " (train the retriever again)");
     ResMlpOptions options;
-    config::read(config::load_file(dir / "retriever.yaml"), options);
+    config::read(config::load_file(options_file), options);
     ResMlp model(options);
-    checkpoint::load_into(*model, checkpoint::read_safetensors(dir / "retriever.safetensors").tensors);
+    with_context(weights_file.string() + " against " + options_file.string(),
+                 [&] { checkpoint::load_into(*model, weights.tensors); });
     model->eval();
     return model;
   });

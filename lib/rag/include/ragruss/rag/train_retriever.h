@@ -94,7 +94,18 @@ RetrieverTrainResult train_retriever(const RetrieverTrainOptions& options, const
 // Embeds rows (N, input_dim) in batches without autograd -> (N, output_dim).
 at::Tensor embed_all(ResMlp& model, const at::Tensor& inputs, int batch_size);
 
-// Loads retriever.safetensors + retriever.yaml from a training output folder.
+// A saved retriever is a folder (a train-retriever output, a bundle's retriever/) with two files:
+// kRetrieverWeightsFile, safetensors whose metadata carries format = kRetrieverFormat and
+// format_version = kRetrieverFormatVersion (as a decimal string), and kRetrieverOptionsFile, the
+// ResMlpOptions as YAML (strict: unknown keys are errors).
+inline constexpr const char* kRetrieverWeightsFile = "retriever.safetensors";
+inline constexpr const char* kRetrieverOptionsFile = "retriever.yaml";
+inline constexpr const char* kRetrieverFormat = "ragruss.retriever";
+inline constexpr int kRetrieverFormatVersion = 1;
+
+// Loads a retriever folder. Throws an Error naming the file when a file is missing (kind
+// missing_file), when the weights' format or format_version is not this one, when the options file
+// is malformed, or when the weights do not match the options.
 ResMlp load_retriever(const std::filesystem::path& dir);
 void save_retriever(const std::filesystem::path& dir, ResMlp& model);
 
