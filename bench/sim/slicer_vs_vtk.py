@@ -2,7 +2,8 @@
 
 Usage: /usr/bin/python3 slicer_vs_vtk.py FIXTURE_DIR [OURS_JSON]
 FIXTURE_DIR comes from `bench_slicer --write-fixture DIR`; OURS_JSON is bench_slicer's
---benchmark_out JSON, printed side by side with VTK's frames/s.
+--benchmark_out JSON, printed side by side with VTK's frames/s; its rows BM_SlicerTransverse and
+BM_SlicerOblique45 must each appear exactly once (matched by full name), or the script exits.
 Also checks that VTK's frames equal ours to within rounding (max |difference| <= 1 grey level),
 which validates our geometry (pixel centres, pose convention, interpolation) independently.
 """
@@ -83,19 +84,32 @@ def render(reslice, matrix, rows, cols):
     return numpy_support.vtk_to_numpy(scalars).reshape(rows, cols)
 
 
+NAMES = {"transverse": "BM_SlicerTransverse", "oblique45": "BM_SlicerOblique45"}
+
+
+def read_ours(path):
+    """pose kind -> (frames/s by CPU time, frames/s by wall clock) from bench_slicer's JSON, each row
+    matched by its full name. Exits when a row is missing or appears twice."""
+    scale = {"ns": 1e9, "us": 1e6, "ms": 1e3, "s": 1.0}
+    rows = [b for b in json.loads(Path(path).read_text())["benchmarks"] if b.get("run_type", "iteration") == "iteration"]
+    ours = {}
+    for kind, name in NAMES.items():
+        found = [b for b in rows if b["name"] == name]
+        if len(found) != 1:
+            sys.exit(f"slicer_vs_vtk: {len(found)} rows named {name} in {path} (expected exactly one; rows: "
+                     f"{', '.join(b['name'] for b in rows) or 'none'})")
+        per_s = scale[found[0]["time_unit"]]
+        ours[kind] = (per_s / found[0]["cpu_time"], per_s / found[0]["real_time"])
+    return ours
+
+
 def main():
     fixture = Path(sys.argv[1])
-    ours = {}  # name -> (frames/s by CPU time, frames/s by wall clock)
-    if len(sys.argv) > 2:
-        scale = {"ns": 1e9, "us": 1e6, "ms": 1e3, "s": 1.0}
-        for b in json.loads(Path(sys.argv[2]).read_text())["benchmarks"]:
-            per_s = scale[b["time_unit"]]
-            ours[b["name"]] = (per_s / b["cpu_time"], per_s / b["real_time"])
+    ours = read_ours(sys.argv[2]) if len(sys.argv) > 2 else None  # before the VTK timing
     size, spacing, origin, probe, voxels, poses, frames = load_fixture(fixture)
     vtk.vtkMultiThreader.SetGlobalMaximumNumberOfThreads(1)
     reslice = make_reslice(size, spacing, origin, probe, voxels)
     cols, rows = probe[2], probe[3]
-    names = {"transverse": "BM_SlicerTransverse", "oblique45": "BM_SlicerOblique45"}
     ok = True
     offset = 0
     results = []
@@ -124,7 +138,7 @@ def main():
             if cpu >= MIN_SECONDS:
                 break
         wall = time.perf_counter() - wall_start
-        results.append((kind, count / cpu, count / wall, ours.get(names[kind])))
+        results.append((kind, count / cpu, count / wall, ours[kind] if ours else None))
     print("frames/s, 224 x 224 uint8 linear, one thread; cpu = CPU time, wall = wall clock")
     print(f"{'poses':<12} {'VTK cpu':>9} {'ours cpu':>9} {'ratio':>6}   {'VTK wall':>9} {'ours wall':>9} {'ratio':>6}")
     for kind, theirs_cpu, theirs_wall, mine in results:
@@ -132,7 +146,7 @@ def main():
             print(f"{kind:<12} {theirs_cpu:9.0f} {mine[0]:9.0f} {mine[0] / theirs_cpu:6.2f}   "
                   f"{theirs_wall:9.0f} {mine[1]:9.0f} {mine[1] / theirs_wall:6.2f}")
         else:
-            print(f"{kind:<12} {theirs_cpu:9.0f} {'n/a':>9} {'':>6}   {theirs_wall:9.0f}")
+            print(f"{kind:<12} {theirs_cpu:9.0f} {'-':>9} {'':>6}   {theirs_wall:9.0f}   (no OURS_JSON given)")
     return 0 if ok else 1
 
 

@@ -4,14 +4,13 @@ timed the same way, printed next to bench_vit's JSON results.
 usage: vit_python.py THREADS BATCH OURS.json
 """
 import json
+import re
 import sys
 import time
 
 import torch
 import torch.nn as nn
 
-threads, batch, ours_json = int(sys.argv[1]), int(sys.argv[2]), sys.argv[3]
-torch.set_num_threads(threads)
 D, LAYERS, HEADS, MLP, PATCH, IMAGE = 768, 12, 12, 3072, 32, 224
 RUN_LAYERS = LAYERS - 1  # hidden_states[-2]
 MIN_TIME_S = 5.0
@@ -77,39 +76,63 @@ def bf16_gemm_gflops():
     return 3 * 2 * 64 * D * D / (time.perf_counter() - start) / 1e9
 
 
-torch.manual_seed(11)
-rows = {}
-with torch.inference_mode():
-    model = Vit().eval()
-    x = torch.randn(batch, 3, IMAGE, IMAGE)
-    wall, cpu = time_forward(model, x)
-    rows["fp32"] = (batch / wall, cpu / batch, "")
-    model = model.to(torch.bfloat16)
-    if bf16_gemm_gflops() > 5.0:
-        wall, cpu = time_forward(model, x.to(torch.bfloat16))
-        rows["bf16"] = (batch / wall, cpu / batch, "")
-    else:
-        # libtorch's bf16 GEMM is a scalar fallback on this CPU (no AVX512): a full batch would take
-        # minutes. Time a 2-image batch through 0 and 1 layers and extrapolate to RUN_LAYERS.
-        xs = x[:2].to(torch.bfloat16)
-        w0, c0 = time_forward(model, xs, 0, 1.0)
-        w1, c1 = time_forward(model, xs, 1, 1.0)
-        rows["bf16"] = (2 / (w0 + RUN_LAYERS * (w1 - w0)), (c0 + RUN_LAYERS * (c1 - c0)) / 2,
-                        "extrapolated: 2 images, 1 layer")
+# Google Benchmark appends the run's settings to the registered name:
+# "BM_VitB32/fp32/min_time:5.000/process_time/real_time" was registered as "BM_VitB32/fp32".
+SETTINGS = re.compile(r"/(min_time:[^/]*|min_warmup_time:[^/]*|iterations:\d+|repeats:\d+|threads:\d+|"
+                      r"process_time|real_time|manual_time)(?=/|$)")
 
-ours = {}
-with open(ours_json) as f:
-    for b in json.load(f)["benchmarks"]:
-        precision = b["name"].split("/")[1]
+
+def read_ours(path, batch):
+    """bench_vit's rows BM_VitB32/fp32 and BM_VitB32/bf16, each matched by its full registered name:
+    precision -> (images/s, CPU s per image, label). Exits when a row is missing or appears twice."""
+    with open(path) as f:
+        rows = [b for b in json.load(f)["benchmarks"] if b.get("run_type", "iteration") == "iteration"]
+    ours = {}
+    for precision in ("fp32", "bf16"):
+        name = f"BM_VitB32/{precision}"
+        found = [b for b in rows if SETTINGS.sub("", b["name"]) == name]
+        if len(found) != 1:
+            sys.exit(f"vit_python: {len(found)} rows named {name} in {path} (expected exactly one; rows: "
+                     f"{', '.join(b['name'] for b in rows) or 'none'})")
+        b = found[0]
         # cpu_time: process CPU time per iteration (all threads), in the benchmark's time unit (ms).
         ours[precision] = (b["items_per_second"], b["cpu_time"] / 1000.0 / batch, b.get("label", ""))
+    return ours
 
-print(f"ViT-B/32 to hidden_states[-2], batch {batch}, {threads} threads")
-print("images/s (wall clock) and CPU seconds per image (all threads; fairer when the machine is shared)")
-print(f"{'precision':<10} {'C++ img/s':>10} {'Python img/s':>13} {'ratio':>6} {'C++ CPU s/img':>14} "
-      f"{'Python CPU s/img':>17} {'ratio':>6}  notes")
-for p in ("fp32", "bf16"):
-    c = ours.get(p, (float("nan"), float("nan"), ""))
-    py = rows[p]
-    print(f"{p:<10} {c[0]:>10.2f} {py[0]:>13.2f} {c[0] / py[0]:>5.2f}x {c[1]:>14.3f} {py[1]:>17.3f} "
-          f"{py[1] / c[1]:>5.2f}x  C++: {c[2]}; Python: {py[2] or 'full batch'}")
+
+def main():
+    threads, batch, ours_json = int(sys.argv[1]), int(sys.argv[2]), sys.argv[3]
+    ours = read_ours(ours_json, batch)  # before the minutes of Python timing
+    torch.set_num_threads(threads)
+    torch.manual_seed(11)
+    rows = {}
+    with torch.inference_mode():
+        model = Vit().eval()
+        x = torch.randn(batch, 3, IMAGE, IMAGE)
+        wall, cpu = time_forward(model, x)
+        rows["fp32"] = (batch / wall, cpu / batch, "")
+        model = model.to(torch.bfloat16)
+        if bf16_gemm_gflops() > 5.0:
+            wall, cpu = time_forward(model, x.to(torch.bfloat16))
+            rows["bf16"] = (batch / wall, cpu / batch, "")
+        else:
+            # libtorch's bf16 GEMM is a scalar fallback on this CPU (no AVX512): a full batch would take
+            # minutes. Time a 2-image batch through 0 and 1 layers and extrapolate to RUN_LAYERS.
+            xs = x[:2].to(torch.bfloat16)
+            w0, c0 = time_forward(model, xs, 0, 1.0)
+            w1, c1 = time_forward(model, xs, 1, 1.0)
+            rows["bf16"] = (2 / (w0 + RUN_LAYERS * (w1 - w0)), (c0 + RUN_LAYERS * (c1 - c0)) / 2,
+                            "extrapolated: 2 images, 1 layer")
+
+    print(f"ViT-B/32 to hidden_states[-2], batch {batch}, {threads} threads")
+    print("images/s (wall clock) and CPU seconds per image (all threads; fairer when the machine is shared)")
+    print(f"{'precision':<10} {'C++ img/s':>10} {'Python img/s':>13} {'ratio':>6} {'C++ CPU s/img':>14} "
+          f"{'Python CPU s/img':>17} {'ratio':>6}  notes")
+    for p in ("fp32", "bf16"):
+        c, py = ours[p], rows[p]
+        print(f"{p:<10} {c[0]:>10.2f} {py[0]:>13.2f} {c[0] / py[0]:>5.2f}x {c[1]:>14.3f} {py[1]:>17.3f} "
+              f"{py[1] / c[1]:>5.2f}x  C++: {c[2]}; Python: {py[2] or 'full batch'}")
+
+
+if __name__ == "__main__":
+    main()
