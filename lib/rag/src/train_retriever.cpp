@@ -256,6 +256,9 @@ RetrieverTrainResult train_retriever(const RetrieverTrainOptions& o, const Retri
       proxies.copy_(saved);
     }
     RAGRUSS_LOG(info, "resuming retriever training at step " << step << " from " << ckpt_dir.string());
+  } else {
+    // No checkpoint yet: records a killed run wrote before its first checkpoint are redone.
+    metrics.truncate_after(-1);
   }
   const std::int64_t total = steps_per_epoch * o.epochs;
   const std::int64_t stop = max_steps >= 0 ? std::min(total, max_steps) : total;
