@@ -5,6 +5,7 @@
 #include <fstream>
 
 #include "ragruss/core/error.h"
+#include "ragruss/core/fileio.h"
 #include "ragruss/train/distributed.h"
 #include "ragruss/train/schedule.h"
 #include "ragruss/train/state.h"
@@ -53,6 +54,19 @@ TEST(TrainState, ResumeReproducesUninterruptedRun) {
   EXPECT_TRUE(torch::equal(straight, resumed));
 }
 
+TEST(TrainState, EqualStatesSaveEqualModelBytes) {
+  // The model archive does not name the temporary it was written through (whose name holds the
+  // pid and a counter), so a resumed run's checkpoint can be compared with an uninterrupted one's.
+  test::TempDir a, b;
+  torch::manual_seed(0);
+  torch::nn::Linear model(4, 2);
+  torch::optim::AdamW opt(model->parameters());
+  save_state(a.path(), *model, opt, {1, 0, {}});
+  save_state(b.path(), *model, opt, {1, 0, {}});
+  EXPECT_EQ(read_text_file(a / "model.pt"), read_text_file(b / "model.pt"));
+  EXPECT_EQ(read_text_file(a / "model.pt").find(".model.tmp"), std::string::npos);
+}
+
 TEST(TrainState, MismatchedModelIsAClearError) {
   test::TempDir dir;
   torch::nn::Linear small(2, 2), big(3, 3);
@@ -70,6 +84,25 @@ TEST(MetricsLog, TruncatesRecordsAfterResumePoint) {
   int lines = 0;
   for (std::string l; std::getline(in, l);) ++lines;
   EXPECT_EQ(lines, 3);
+}
+
+std::vector<std::string> lines_of(const std::filesystem::path& file) {
+  std::ifstream in(file);
+  std::vector<std::string> out;
+  for (std::string l; std::getline(in, l);) out.push_back(l);
+  return out;
+}
+
+TEST(MetricsLog, FreshStartDropsEveryRecordAndATornLineGoes) {
+  test::TempDir dir;
+  MetricsLog log(dir / "m.jsonl");
+  log.write({{"step", 0}, {"val_loss", 1.0}});
+  log.write({{"step", 1}});
+  std::ofstream(dir / "m.jsonl", std::ios::app) << "{\"step\": 2, \"train_lo";  // killed mid-record
+  log.truncate_after(1);
+  EXPECT_EQ(lines_of(dir / "m.jsonl"), (std::vector<std::string>{R"({"step":0,"val_loss":1.0})", R"({"step":1})"}));
+  log.truncate_after(-1);  // a run that starts over (no checkpoint) repeats none of them
+  EXPECT_TRUE(lines_of(dir / "m.jsonl").empty());
 }
 
 TEST(Distributed, EnvironmentParsing) {

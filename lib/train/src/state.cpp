@@ -3,6 +3,7 @@
 #include <torch/torch.h>
 
 #include <fstream>
+#include <functional>
 #include <sstream>
 
 #include "ragruss/core/error.h"
@@ -15,12 +16,26 @@ namespace ragruss::train {
 void save_state(const fs::path& dir, torch::nn::Module& model, torch::optim::Optimizer& optimizer,
                 const TrainProgress& progress) {
   ensure_output_dir(dir);
+  // Through a stream, not a file name: saved to a file name, the zip's records sit under a folder
+  // named after the file, and the temporary's name holds the pid, so two runs that reach the same
+  // state wrote different bytes. From a stream the folder is always "archive".
+  auto save_archive = [](const fs::path& tmp, const std::function<void(std::ostream&)>& save) {
+    std::ofstream out(tmp, std::ios::binary | std::ios::trunc);
+    RAGRUSS_CHECK(out, tmp.string() << ": cannot open for writing");
+    save(out);
+    out.flush();
+    RAGRUSS_CHECK(out, tmp.string() << ": write failed");
+  };
   write_atomically(dir / "model.pt", [&](const fs::path& tmp) {
-    torch::serialize::OutputArchive archive;
-    model.save(archive);
-    archive.save_to(tmp.string());
+    save_archive(tmp, [&](std::ostream& out) {
+      torch::serialize::OutputArchive archive;
+      model.save(archive);
+      archive.save_to(out);
+    });
   });
-  write_atomically(dir / "optimizer.pt", [&](const fs::path& tmp) { torch::save(optimizer, tmp.string()); });
+  write_atomically(dir / "optimizer.pt", [&](const fs::path& tmp) {
+    save_archive(tmp, [&](std::ostream& out) { torch::save(optimizer, out); });
+  });
   nlohmann::json j;
   j["format"] = kStateFormat;
   j["format_version"] = kStateFormatVersion;
@@ -81,7 +96,8 @@ void MetricsLog::truncate_after(std::int64_t step) {
   for (std::string line; std::getline(in, line);) {
     if (line.empty()) continue;
     const auto j = nlohmann::json::parse(line, nullptr, false);
-    if (j.is_discarded() || j.value("step", std::int64_t(0)) <= step) kept += line + "\n";
+    // An unreadable line is the record a killed run was writing: it goes too.
+    if (!j.is_discarded() && j.value("step", std::int64_t(0)) <= step) kept += line + "\n";
   }
   write_file_atomic(path_, kept);
 }

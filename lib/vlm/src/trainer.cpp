@@ -106,9 +106,13 @@ TrainResult run_training(const TrainOptions& o, TrainingProblem& p, const fs::pa
     result.resumed = true;
     metrics.truncate_after(step);
     RAGRUSS_LOG(info, p.name << ": resuming at step " << step << " of " << total << " from " << ckpt_dir.string());
-  } else if (writer && p.validation_loss) {
-    result.first_validation_loss = p.validation_loss();
-    metrics.write({{"step", 0}, {"val_loss", result.first_validation_loss}});
+  } else {
+    // A fresh start: records of a run killed before its first checkpoint go, or they would repeat.
+    metrics.truncate_after(-1);
+    if (writer && p.validation_loss) {
+      result.first_validation_loss = p.validation_loss();
+      metrics.write({{"step", 0}, {"val_loss", result.first_validation_loss}});
+    }
   }
   const std::int64_t stop = stop_after_steps >= 0 ? std::min(total, stop_after_steps) : total;
   Progress progress(p.name, static_cast<std::uint64_t>(total), "steps");

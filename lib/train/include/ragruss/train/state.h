@@ -40,7 +40,8 @@ class MetricsLog {
  public:
   explicit MetricsLog(std::filesystem::path path, bool enabled = true);
   void write(const nlohmann::json& record);
-  // Drops records with step > `step` (a resumed run rewrites what it redoes).
+  // Drops records with step > `step` (a resumed run rewrites what it redoes; -1: every record, for a
+  // fresh start) and any line that is not a JSON record (one a killed run left half-written).
   void truncate_after(std::int64_t step);
   const std::filesystem::path& path() const { return path_; }
 
