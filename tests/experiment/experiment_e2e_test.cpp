@@ -15,9 +15,9 @@
 #include <sstream>
 #include <thread>
 
+#include "mini_fixture.h"
 #include "ragruss/core/fileio.h"
 #include "ragruss/experiment/runner.h"
-#include "support/test_support.h"
 
 namespace fs = std::filesystem;
 using nlohmann::json;
@@ -25,50 +25,15 @@ using namespace ragruss;
 
 namespace {
 
-const std::vector<std::string> kSteps = {
-    "phantom",      "demos",          "dataset", "pretrain_encoder", "features",           "train_retriever",
-    "eval_topk",    "cross_validate", "icl",     "pretrain_lm",      "pretrain_projector", "finetune",
-    "eval_answers", "export",         "evaluate"};
+using test::kMiniSteps;
+using test::Mini;
 // Downstream of train_retriever in mini.yaml.
 const std::vector<std::string> kRetrieverDownstream = {"train_retriever", "eval_topk", "icl",     "finetune",
                                                        "eval_answers",    "export",    "evaluate"};
 
-std::string binary() {
-  const char* b = std::getenv("RAGRUSS_BINARY");
-  return b ? b : "";
-}
+std::string binary() { return test::ragruss_binary(); }
 
-struct Mini {
-  test::TempDir dir;
-  fs::path runs = dir / "runs";
-  fs::path exp = test::source_dir() / "experiments" / "mini.yaml";
-
-  // `ragruss run` from the scratch folder (the experiment's relative paths resolve as shipped files).
-  test::CommandResult run(const std::string& extra) const {
-    return test::run_shell("cd '" + dir.path().string() + "' && '" + binary() + "' run '" + exp.string() +
-                           "' --runs-dir runs -q " + extra);
-  }
-  // step -> action of the last run.
-  std::map<std::string, std::string> actions() const {
-    const json s = json::parse(read_text_file(runs / "mini" / "run_summary.json"));
-    std::map<std::string, std::string> out;
-    for (const auto& st : s["steps"]) out[st["step"]] = st["action"];
-    return out;
-  }
-  // Every path under runs with its size and modification time.
-  std::map<std::string, std::string> snapshot() const {
-    std::map<std::string, std::string> out;
-    for (const auto& e : fs::recursive_directory_iterator(runs)) {
-      std::ostringstream os;
-      os << (e.is_regular_file() ? e.file_size() : 0) << " "
-         << fs::last_write_time(e.path()).time_since_epoch().count();
-      out[fs::relative(e.path(), runs).string()] = os.str();
-    }
-    return out;
-  }
-};
-
-std::map<std::string, std::string> all(const std::string& action, const std::vector<std::string>& steps = kSteps) {
+std::map<std::string, std::string> all(const std::string& action, const std::vector<std::string>& steps = kMiniSteps) {
   std::map<std::string, std::string> out;
   for (const auto& s : steps) out[s] = action;
   return out;
@@ -84,7 +49,7 @@ TEST(ExperimentE2E, MiniRunsSkipsRerunsDownstreamAndResumes) {
   ASSERT_EQ(r.exit_code, 0) << r.output;
   EXPECT_EQ(m.actions(), all("run"));
   const fs::path d = m.runs / "mini";
-  for (const auto& s : kSteps) {
+  for (const auto& s : kMiniSteps) {
     if (s != "export") {
       EXPECT_TRUE(fs::exists(d / s / "manifest.json")) << s;
       EXPECT_TRUE(fs::exists(d / s / "config.yaml")) << s;
@@ -119,7 +84,7 @@ TEST(ExperimentE2E, MiniRunsSkipsRerunsDownstreamAndResumes) {
   // report.md: every step, the tables of the steps that write one, dataset counts, environment, commands.
   EXPECT_NE(r.output.find("report: runs/mini/report.md"), std::string::npos) << r.output;
   const std::string report = read_text_file(d / "report.md");
-  for (const auto& s : kSteps) EXPECT_NE(report.find("| " + s + " | "), std::string::npos) << s;
+  for (const auto& s : kMiniSteps) EXPECT_NE(report.find("| " + s + " | "), std::string::npos) << s;
   for (const char* t :
        {"### eval_topk: topk.md", "### cross_validate: summary.md", "### eval_answers: answers.md",
         "### evaluate: closed_loop.md", "## Datasets", "| stage | A train | A test |",
@@ -156,12 +121,7 @@ TEST(ExperimentE2E, MiniRunsSkipsRerunsDownstreamAndResumes) {
   const std::string change = "--set steps.train_retriever.set.epochs=2";
   std::ostringstream out;
   experiment::ChildResult killed;
-  std::thread runner([&] {
-    killed = experiment::run_child({"/bin/sh", "-c",
-                                    "cd '" + m.dir.path().string() + "' && exec '" + binary() + "' run '" +
-                                        m.exp.string() + "' --runs-dir runs -q " + change},
-                                   "", out, {});
-  });
+  std::thread runner([&] { killed = experiment::run_child({"/bin/sh", "-c", m.command(change)}, "", out, {}); });
   std::string victim;
   for (int i = 0; i < 3000 && victim.empty(); ++i) {
     for (const auto& s : {"train_retriever", "eval_topk"}) {
