@@ -14,8 +14,12 @@ FUZZ_TARGETS ?=
 # make test-asan: a gcc build in $(ASAN_BUILD) with ASan + UBSan (RAGRUSS_SANITIZE=ON) of the tests of
 # the modules that parse outside data, run with ctest; ASAN_TESTS="core_test volume_test" picks some.
 ASAN_BUILD ?= build-asan
+# make soak: bench/bundle/soak_serve.py, 100,000 requests through one `ragruss ask --serve` (about 12
+# minutes on 2 cores), its bundle made from experiments/mini.yaml in $(BUILD)/soak/; SOAK_ARGS passes
+# options (e.g. SOAK_ARGS="--requests 10000 --warmup 2000").
+SOAK_ARGS ?=
 
-.PHONY: all deps configure build demo test test-fast test-slow test-asan fuzz bench clean
+.PHONY: all deps configure build demo test test-fast test-slow test-asan fuzz bench soak clean
 
 all: build
 
@@ -54,6 +58,9 @@ fuzz:
 
 bench: build
 	bash scripts/bench.sh $(BUILD)
+
+soak: build
+	/usr/bin/python3 bench/bundle/soak_serve.py --binary $(BUILD)/apps/ragruss --work $(BUILD)/soak $(SOAK_ARGS)
 
 clean:
 	rm -rf $(BUILD)
