@@ -37,10 +37,6 @@ steps:
   train_retriever:
     command: train-retriever
     config: configs/train/retriever_tiny.yaml
-    # (ours) 30 % of the anchors per step see an adjacent previous stage (rag::RetrieverTrainOptions::
-    # previous_stage_noise), so the image decides: without it one premature "Examine bifurcation" in
-    # the closed loop retrieves only bifurcation contexts from then on.
-    set: {previous_stage_noise: 0.3}
     args: {dataset: "${dataset}", features: "${features}/features.h5"}
   eval_topk:
     command: eval-topk

@@ -19,7 +19,6 @@ nearest_negatives: 0       # (ours) > 0: each epoch, negatives from the N neares
 balance_stages: false      # (ours) true: every stage equally likely as an anchor
 proxy_weight: 0.0          # (ours) > 0: add a normalised-softmax stage term (one learnt proxy per stage) to the triplet loss
 proxy_scale: 16.0          # (ours) inverse temperature of that term's cosine logits
-previous_stage_noise: 0.0  # (ours) per anchor and step, its previous stage swapped for an adjacent one (0 = the paper's inputs)
 checkpoint_every_steps: 500
 top_k: 2
 backend: auto             # data-parallel c10d backend: auto (nccl for CUDA tensors, else gloo) | gloo | nccl

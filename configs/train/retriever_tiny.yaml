@@ -23,7 +23,6 @@ balance_stages: false      # true: every stage equally likely as an anchor
 # 74.1 with 0.25, against 90.1 / 92.6 and 68.7 without (experiments/history.md, the stage-proxy term).
 proxy_weight: 0.25
 proxy_scale: 16.0          # (ours) inverse temperature of that term's cosine logits
-previous_stage_noise: 0.0  # (ours) per anchor and step, its previous stage swapped for an adjacent one (0 = the paper's inputs)
 checkpoint_every_steps: 500
 top_k: 2
 backend: auto
