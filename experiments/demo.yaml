@@ -62,6 +62,9 @@ steps:
     args: {dataset: "${icl}", features: "${features}/features.h5", init: "${pretrain_projector}"}
   eval_answers:
     command: eval-answers
+    # 200 test windows, 25 from each stage (ours): the macro average then rests on 25 answers per stage
+    # instead of 2 for Return completed when the 200 are spread evenly over the test split.
+    set: {sampling: per_stage}
     args: {model: "${finetune}", dataset: "${icl}", features: "${features}/features.h5"}
   export:
     command: export

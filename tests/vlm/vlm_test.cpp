@@ -1,7 +1,10 @@
 #include <gtest/gtest.h>
 #include <torch/torch.h>
 
+#include <map>
+
 #include "ragruss/checkpoint/checkpoint.h"
+#include "ragruss/core/config.h"
 #include "ragruss/core/error.h"
 #include "ragruss/core/fileio.h"
 #include "ragruss/core/rng.h"
@@ -262,6 +265,30 @@ TEST(VlmAnswers, EvalAnswersCountsUnparsableAnswersWithoutFailing) {
   const std::string generations = read_text_file(out / "answers" / "generations.jsonl");
   EXPECT_EQ(std::count(generations.begin(), generations.end(), '\n'), 12);  // 3 samples x (2 k) x (2 decodings)
   EXPECT_NE(read_text_file(out / "answers" / "answers.md").find("| k | stage |"), std::string::npos);
+  // per_stage sampling: the same number of windows from every stage the test split holds (all of a
+  // stage with fewer), chosen before any answer.
+  {
+    const auto test = dataset::read_conversations(w.dataset / "c_test.jsonl");
+    std::map<std::string, std::int64_t> have;
+    for (const auto& s : test) ++have[s["conversations"][1]["value"].get<std::string>()];
+    EvalAnswersRequest per = r;
+    per.out_dir = out / "answers_per_stage";
+    per.options.k = {0};
+    per.options.decodings = {"free"};
+    per.options.sampling = "per_stage";
+    per.options.max_samples = 2 * static_cast<std::int64_t>(have.size());
+    const auto res = run_eval_answers(per);
+    std::int64_t total = 0;
+    for (const auto& [stage, n] : have) {
+      const std::int64_t want = std::min<std::int64_t>(2, n);
+      EXPECT_EQ(res["k"]["0"]["per_stage"][stage]["samples"].get<std::int64_t>(), want) << stage;
+      total += want;
+    }
+    EXPECT_EQ(res["samples"].get<std::int64_t>(), total);
+    EXPECT_NE(read_text_file(per.out_dir / "answers.md").find("up to 2 per stage"), std::string::npos);
+    EXPECT_NE(error_of([] { config::load<EvalAnswersOptions>("", {"sampling=by_subject"}); }).find("sampling"),
+              std::string::npos);
+  }
   // k above the contexts present is one clear error.
   r.options.k = {3};
   r.out_dir = out / "answers3";

@@ -329,7 +329,23 @@ nlohmann::json run_eval_answers(const EvalAnswersRequest& r) {
   const auto all = dataset::read_conversations(test_file);
   RAGRUSS_CHECK(!all.empty(), test_file.string() << ": no test samples");
   std::vector<nlohmann::ordered_json> samples;
-  for (auto i : even_subset(static_cast<std::int64_t>(all.size()), o.max_samples)) samples.push_back(all[static_cast<std::size_t>(i)]);
+  const auto true_stage_of = [&](const nlohmann::ordered_json& s) {
+    return wf.stage_number(s["conversations"][1]["value"].get<std::string>());
+  };
+  std::vector<std::int64_t> chosen;
+  std::string chosen_how = "evenly spaced over " + std::to_string(all.size());
+  if (o.sampling == "per_stage" && o.max_samples > 0) {
+    std::map<int, std::vector<std::int64_t>> by_stage;
+    for (std::size_t i = 0; i < all.size(); ++i) by_stage[true_stage_of(all[i])].push_back(static_cast<std::int64_t>(i));
+    const std::int64_t per = std::max<std::int64_t>(1, o.max_samples / static_cast<std::int64_t>(by_stage.size()));
+    for (const auto& [stage, rows] : by_stage)
+      for (auto j : even_subset(static_cast<std::int64_t>(rows.size()), per)) chosen.push_back(rows[static_cast<std::size_t>(j)]);
+    std::sort(chosen.begin(), chosen.end());
+    chosen_how = "up to " + std::to_string(per) + " per stage, evenly spaced within each stage, of " + std::to_string(all.size());
+  } else {
+    chosen = even_subset(static_cast<std::int64_t>(all.size()), o.max_samples);
+  }
+  for (auto i : chosen) samples.push_back(all[static_cast<std::size_t>(i)]);
   const int present = static_cast<int>(samples[0]["contexts"].size());
   for (int k : o.k)
     RAGRUSS_CHECK(k >= 0 && k <= present, "k: " << k << " contexts asked for, " << test_file.string() << " holds " << present
@@ -369,7 +385,7 @@ nlohmann::json run_eval_answers(const EvalAnswersRequest& r) {
                                       row.constrained ? &choices : nullptr);
       prefill_ms += gen.prefill_ms;
       decode_ms += gen.decode_ms;
-      const int true_stage = wf.stage_number(s["conversations"][1]["value"].get<std::string>());
+      const int true_stage = true_stage_of(s);
       const std::string true_expl = s["conversations"][3]["value"], true_api = s["conversations"][5]["value"];
       const int stage = parse_stage(gen.texts.at(0), wf);
       const int api = gen.texts.size() > 2 ? parse_api(gen.texts[2], wf) : -1;
@@ -410,7 +426,7 @@ nlohmann::json run_eval_answers(const EvalAnswersRequest& r) {
 
   // answers.md: one table per k (stage / explanation / next-API accuracy and invalid share, %).
   std::string md = "# Open-loop answers on the test subjects' dataset-C windows\n\n";
-  md += std::to_string(samples.size()) + " samples (evenly spaced over " + std::to_string(all.size()) +
+  md += std::to_string(samples.size()) + " samples (" + chosen_how +
         "); accuracy in %, macro average over stages; invalid = stage or API not a workflow name. "
         "\"+constrained\": stage and API decoded over the workflow's allowed answers only (the stage after the "
         "previous one: the same or the next).\n\n";

@@ -161,7 +161,12 @@ TrainSummary run_finetune(const FinetuneRequest& request, train::ProcessGroup& g
 // ---- eval-answers -------------------------------------------------------------------------------
 struct EvalAnswersOptions {
   std::vector<int> k = {0, 1, 2};   // context counts to evaluate
-  std::int64_t max_samples = 200;   // (ours) test samples, evenly spaced; 0 = all
+  std::int64_t max_samples = 200;   // (ours) test samples answered; 0 = all
+  // (ours) how max_samples are chosen: "even" (evenly spaced over the test split, so stages in
+  // proportion to their windows) or "per_stage" (max_samples / stages from each stage, evenly spaced
+  // within it, all of a stage that has fewer): an estimate of the macro average over stages whose
+  // rare stages (Return completed is ~2 % of the windows) rest on more than one or two answers.
+  std::string sampling = "even";
   std::int64_t max_new_tokens = 48; // per answer, >= 1
   // (ours) decodings to evaluate: "free" (greedy over the vocabulary, the paper's) and "constrained"
   // (stage and API restricted to the workflow's allowed answers, vlm::workflow_choices); rows of the
@@ -173,6 +178,7 @@ struct EvalAnswersOptions {
     v("k", k);
     v("decodings", decodings);
     v("max_samples", max_samples, config::at_least(0));
+    v("sampling", sampling, config::one_of({"even", "per_stage"}));
     v("max_new_tokens", max_new_tokens, config::at_least(1));
     v("llm", llm);
   }
