@@ -81,10 +81,8 @@ CLI::Validator between(long long min, long long max) {
 CLI::Validator at_least(long long min) { return between(min, LLONG_MAX); }
 
 config::Document Command::document() const {
-  config::Document doc =
-      common.config_file.empty() ? config::empty_document() : config::load_file(resolve_path(common.config_file));
-  for (const auto& s : common.sets) config::apply_set(doc, s);
-  return doc;
+  return config::load_document(common.config_file.empty() ? std::filesystem::path() : resolve_path(common.config_file),
+                               common.sets);
 }
 
 namespace {

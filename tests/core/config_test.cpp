@@ -38,7 +38,7 @@ struct Outer {
 std::string error_of(const std::string& yaml, const std::vector<std::string>& sets = {}) {
   return test::error_of([&] {
     auto doc = config::load_string(yaml, "configs/x.yaml");
-    for (const auto& s : sets) config::apply_set(doc, s);
+    config::apply_sets(doc, sets);
     Outer o;
     config::read(doc, o);
   });
@@ -151,6 +151,28 @@ TEST(Config, SectionsOfOneDocumentLeaveItUnchanged) {
   EXPECT_EQ(b.root["y"].as<int>(), 2);
   EXPECT_TRUE(doc.root["a"].IsMap());
   EXPECT_EQ(doc.root["b"]["y"].as<int>(), 2);
+}
+
+TEST(Config, LoadDocumentIsTheFileThenEachSetInOrder) {
+  test::TempDir dir;
+  test::write_text(dir / "x.yaml", "name: a\nprobe:\n  depth_mm: 30\n");
+  const auto doc = config::load_document(dir / "x.yaml", {"probe.depth_mm=35", "probe.depth_mm=36"});
+  Outer o;
+  config::read(doc, o);
+  EXPECT_EQ(o.name, "a");
+  EXPECT_DOUBLE_EQ(o.probe.depth_mm, 36.0);
+  EXPECT_EQ(doc.where("probe.depth_mm"), "--set probe.depth_mm=36");
+  EXPECT_EQ(doc.where("name"), (dir / "x.yaml").string());
+  // No file: the defaults, then the --set.
+  Outer d;
+  config::read(config::load_document("", {"name=b"}), d);
+  EXPECT_EQ(d.name, "b");
+  EXPECT_DOUBLE_EQ(d.probe.depth_mm, Outer{}.probe.depth_mm);
+  // The same messages as load_file and apply_set.
+  EXPECT_EQ(test::error_of([] { config::load_document("/nonexistent/file.yaml", {"name=b"}); }),
+            "/nonexistent/file.yaml: no such file");
+  EXPECT_NE(test::error_of([] { config::load_document("", {"novalue"}); }).find("--set novalue: expected key.path=value"),
+            std::string::npos);
 }
 
 TEST(Config, MissingFileIsOneClearError) {

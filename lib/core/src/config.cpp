@@ -58,6 +58,16 @@ Document empty_document(const std::string& label) {
   return doc;
 }
 
+void apply_sets(Document& doc, const std::vector<std::string>& assignments) {
+  for (const auto& a : assignments) apply_set(doc, a);
+}
+
+Document load_document(const std::filesystem::path& file, const std::vector<std::string>& sets) {
+  Document doc = file.empty() ? empty_document() : load_file(file);
+  apply_sets(doc, sets);
+  return doc;
+}
+
 void apply_set(Document& doc, const std::string& assignment) {
   const auto eq = assignment.find('=');
   const std::string origin = "--set " + assignment;

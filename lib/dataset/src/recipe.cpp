@@ -88,10 +88,8 @@ void Recipe::check_against(const workflow::Workflow& wf, const std::string& wher
 
 Recipe load_recipe(const std::filesystem::path& file, const std::vector<std::string>& sets) {
   RAGRUSS_CHECK(std::filesystem::exists(file), file.string() << ": recipe not found");
-  config::Document doc = config::load_file(file);
-  for (const auto& s : sets) config::apply_set(doc, s);
   Recipe r;
-  config::read(doc, r);
+  config::read(config::load_document(file, sets), r);
   return r;
 }
 

@@ -421,8 +421,8 @@ int Experiment::find(const std::string& step_name) const {
 
 Experiment load_experiment(const fs::path& file, const std::vector<std::string>& sets, const CommandTable& commands) {
   Document doc = config::load_file(file);
-  YAML::Node file_root = YAML::Clone(doc.root);
-  for (const auto& s : sets) config::apply_set(doc, s);
+  YAML::Node file_root = YAML::Clone(doc.root);  // the file as written, before the --set
+  config::apply_sets(doc, sets);
   Parser parser(std::move(doc), commands);
   parser.file_root_ = file_root;
   return parser.parse();

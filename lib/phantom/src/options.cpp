@@ -286,9 +286,7 @@ PhantomOptions load_options(const std::string& preset, const config::Document& o
 
 PhantomOptions load_options(const std::string& preset, const std::string& config_file,
                             const std::vector<std::string>& sets) {
-  config::Document doc = config_file.empty() ? config::empty_document() : config::load_file(config_file);
-  for (const auto& s : sets) config::apply_set(doc, s);
-  return load_options(preset, doc);
+  return load_options(preset, config::load_document(config_file, sets));
 }
 
 }  // namespace ragruss::phantom

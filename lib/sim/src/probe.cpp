@@ -43,10 +43,9 @@ struct ProbeFile {
 ProbeOptions load_probe_options(const std::string& file) { return load_probe_options(file, {}); }
 
 ProbeOptions load_probe_options(const std::string& file, const std::vector<std::string>& sets) {
-  config::Document doc = config::load_file(file);
-  for (const auto& s : sets) config::apply_set(doc, s);
+  // A probe file is required: an empty name is a missing file here, not "every option at its default".
   ProbeFile parsed;
-  config::read(doc, parsed);
+  config::read(file.empty() ? config::load_file(file) : config::load_document(file, sets), parsed);
   return parsed.probe;
 }
 

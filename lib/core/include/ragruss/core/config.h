@@ -56,6 +56,12 @@ Document empty_document(const std::string& label = "");
 
 // Applies "a.b.c=value" (value parsed as YAML: numbers, strings, [lists]). Bad syntax throws.
 void apply_set(Document& doc, const std::string& assignment);
+// Applies each assignment in order (later ones win).
+void apply_sets(Document& doc, const std::vector<std::string>& assignments);
+
+// The one config path of a step: `file` (empty: no file, every option at its default) with each
+// `--set` assignment of `sets` applied in order. Errors name the file (load_file) or the --set.
+Document load_document(const std::filesystem::path& file, const std::vector<std::string>& sets = {});
 
 // Selects the sub-tree at `key` (a top-level section); keeps origin information.
 Document section(const Document& doc, const std::string& key);
@@ -290,10 +296,8 @@ void read(const Document& doc, T& options) {
 // Convenience: defaults <- file (if non-empty) <- each --set assignment.
 template <class T>
 T load(const std::filesystem::path& file, const std::vector<std::string>& sets = {}) {
-  Document doc = file.empty() ? empty_document() : load_file(file);
-  for (const auto& s : sets) apply_set(doc, s);
   T options;
-  read(doc, options);
+  read(load_document(file, sets), options);
   return options;
 }
 
