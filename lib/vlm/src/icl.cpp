@@ -183,7 +183,7 @@ IclSummary run_icl(const IclRequest& r) {
   manifest.add_input(c_train_file);
   manifest.add_input(c_test_file);
   manifest.add_input(r.features_file);
-  manifest.add_input(r.retriever_dir / "retriever.safetensors");
+  manifest.add_input(r.retriever_dir / rag::kRetrieverWeightsFile);
   for (const char* f : {"c_train.jsonl", "c_test.jsonl", "recipe.yaml", "icl.json"}) manifest.add_output(r.out_dir / f);
   manifest.info() = info;
   manifest.finish();
