@@ -53,6 +53,13 @@ void expect_nothing_finished(const fs::path& out) {
 
 void make_open_to_all(const fs::path& p) { fs::permissions(p, fs::perms::all, fs::perm_options::add); }
 
+// Once the cause is fixed, the same command finishes: exit 0 and its manifest written.
+void expect_rerun_finishes(const std::string& command, const fs::path& out) {
+  const auto again = test::run_shell(command);
+  EXPECT_EQ(again.exit_code, 0) << again.output;
+  EXPECT_TRUE(fs::exists(out / "manifest.json"));
+}
+
 TEST(CliHostileEnv, FullDisk) {
   test::TempDir dir;
   const fs::path out = dir / "phantom";
@@ -60,9 +67,7 @@ TEST(CliHostileEnv, FullDisk) {
   const auto r = test::run_shell("ulimit -f 256; trap '' XFSZ; " + phantom(out));
   expect_one_line(r, kExitEnvironment, "volume.mha: cannot write: File too large");
   expect_nothing_finished(out);
-  const auto again = test::run_shell(phantom(out));
-  EXPECT_EQ(again.exit_code, 0) << again.output;
-  EXPECT_TRUE(fs::exists(out / "manifest.json"));
+  expect_rerun_finishes(phantom(out), out);
 }
 
 TEST(CliHostileEnv, ReadOnlyOutputFolder) {
@@ -76,9 +81,7 @@ TEST(CliHostileEnv, ReadOnlyOutputFolder) {
   expect_one_line(r, kExitEnvironment, out.string() + ": output folder is not writable: Permission denied");
   EXPECT_TRUE(fs::is_empty(out));
   make_open_to_all(out);
-  const auto again = test::run_shell(as_unprivileged() + phantom(out));
-  EXPECT_EQ(again.exit_code, 0) << again.output;
-  EXPECT_TRUE(fs::exists(out / "manifest.json"));
+  expect_rerun_finishes(as_unprivileged() + phantom(out), out);
 }
 
 TEST(CliHostileEnv, UnreadableInput) {
@@ -93,9 +96,7 @@ TEST(CliHostileEnv, UnreadableInput) {
   expect_one_line(r, kExitEnvironment, config.string() + ": cannot open for reading: Permission denied");
   expect_nothing_finished(out);
   fs::permissions(config, fs::perms::owner_read | fs::perms::others_read, fs::perm_options::add);
-  const auto again = test::run_shell(as_unprivileged() + phantom(out, "--config '" + config.string() + "'"));
-  EXPECT_EQ(again.exit_code, 0) << again.output;
-  EXPECT_TRUE(fs::exists(out / "manifest.json"));
+  expect_rerun_finishes(as_unprivileged() + phantom(out, "--config '" + config.string() + "'"), out);
 }
 
 TEST(CliHostileEnv, OutputFolderLockedByAnotherProcess) {
@@ -113,9 +114,7 @@ TEST(CliHostileEnv, OutputFolderLockedByAnotherProcess) {
     EXPECT_EQ(read_text_file(out / "config.yaml"), "# the first run's\n") << "the refused run changed the folder";
     expect_nothing_finished(out);
   }
-  const auto again = test::run_shell(phantom(out));
-  EXPECT_EQ(again.exit_code, 0) << again.output;
-  EXPECT_TRUE(fs::exists(out / "manifest.json"));
+  expect_rerun_finishes(phantom(out), out);
   EXPECT_FALSE(fs::exists(out / ".ragruss.lock"));
 }
 
