@@ -35,7 +35,7 @@ void setup(ragruss::app::Command& cmd) {
     const auto r = ragruss::features::pretrain_encoder(args.dataset, cmd.common.out, o);
     manifest.add_input(std::filesystem::path(args.dataset) / "frames.h5");
     if (o.window_weight > 0) manifest.add_input(std::filesystem::path(args.dataset) / "a.h5");
-    manifest.add_output(cmd.common.out);
+    for (const auto& f : r.files) manifest.add_output(f);  // not the folder: it holds the runner's records too
     manifest.info() = {{"train_frames", r.train_frames},
                        {"train_windows", r.train_windows},
                        {"final_loss", r.final_loss},

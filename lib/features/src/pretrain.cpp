@@ -621,7 +621,7 @@ PretrainEncoderResult pretrain_encoder(const fs::path& dataset_dir, const fs::pa
   }
   if (!o.init.empty()) training["init"] = o.init;
   if (resize) training["init_patch_size"] = o.init_patch_size;
-  vision::write_hf_folder(out_dir, *model, vc, {{"ragruss_training", training}});
+  result.files = vision::write_hf_folder(out_dir, *model, vc, {{"ragruss_training", training}});
   return result;
 }
 

@@ -186,7 +186,7 @@ std::string VisionEncoder::precision_description() const {
   return "?";
 }
 
-void write_hf_folder(const fs::path& dir, ClipVisionTransformerImpl& model, const VisionConfig& c, const nlohmann::json& extra) {
+std::vector<fs::path> write_hf_folder(const fs::path& dir, ClipVisionTransformerImpl& model, const VisionConfig& c, const nlohmann::json& extra) {
   RAGRUSS_CHECK(extra.is_object(), "write_hf_folder: extra config keys must be a JSON object");
   ensure_output_dir(dir);
   checkpoint::TensorMap named;
@@ -219,6 +219,7 @@ void write_hf_folder(const fs::path& dir, ClipVisionTransformerImpl& model, cons
                     {"image_std", pre.image_std},
                     {"image_processor_type", "CLIPImageProcessor"}};
   write_file_atomic(dir / "preprocessor_config.json", pj.dump(2) + "\n");
+  return {dir / "model.safetensors", dir / "config.json", dir / "preprocessor_config.json"};
 }
 
 }  // namespace ragruss::vision

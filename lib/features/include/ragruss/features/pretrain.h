@@ -14,6 +14,7 @@
 #include <cstdint>
 #include <filesystem>
 #include <string>
+#include <vector>
 
 #include "ragruss/core/config.h"
 #include "ragruss/core/rng.h"
@@ -124,6 +125,7 @@ struct PretrainEncoderResult {
   double window_probe_train_accuracy = 0.0;
   double window_probe_test_accuracy = 0.0;
   double seconds = 0.0;
+  std::vector<std::filesystem::path> files;  // the encoder folder's files written (the manifest's outputs)
 };
 
 // The boundary-offset targets (position_weight > 0), computed from what the demonstrations recorded

@@ -61,8 +61,10 @@ bool cpu_has_fast_bf16();
 // Writes `model` as a Hugging Face CLIPVisionModel folder that VisionEncoder::load and the
 // transformers library read: model.safetensors (float32, "vision_model." names), config.json (the
 // config's keys, torch_dtype float32, and the keys of `extra` merged in) and preprocessor_config.json
-// (PreprocessConfig::for_image_size). Creates `dir`; each file is written atomically.
-void write_hf_folder(const std::filesystem::path& dir, ClipVisionTransformerImpl& model, const VisionConfig& config,
+// (PreprocessConfig::for_image_size). Creates `dir`; each file is written atomically. Returns the
+// three files' paths (what a manifest lists as the step's outputs: not the folder, which may hold
+// other files, such as a runner's records).
+std::vector<std::filesystem::path> write_hf_folder(const std::filesystem::path& dir, ClipVisionTransformerImpl& model, const VisionConfig& config,
                      const nlohmann::json& extra = nlohmann::json::object());
 
 }  // namespace ragruss::vision
