@@ -18,7 +18,13 @@ triplets:
   per_entry: 20               # the paper: 20 triplets per dataset-A entry
   adjacent_negative_fraction: 0.0   # > 0: that share of negatives comes from the adjacent stages (harder)
 
-# Dataset B (projector alignment): one frame, a stage-specific question, the stage's anatomical features.
+# Dataset B (projector alignment): one frame, a question, the stage's anatomical features.
+# b_questions (ours): the paper's "a stage-specific question (several phrasings)" read two ways:
+#   generic         each stage's `questions`, phrasings that do not name what the view shows (the default)
+#   stage_specific  each stage's `specific_questions`, phrasings about that stage's own anatomy
+# Dataset A and the frames do not depend on it (Top@k is the same bits); it changes what the projector
+# pretrains on and the language model's text. The ablation is in experiments/README.md.
+b_questions: generic
 dataset_b:
   Examine CCA proximal:
     questions:
@@ -26,6 +32,10 @@ dataset_b:
       - Describe the anatomy shown in this transverse carotid ultrasound frame.
       - Which structures can you identify in this image of the neck?
       - What does this ultrasound frame show?
+    specific_questions:      # b_questions: stage_specific
+      - Describe the common carotid artery and the tissue beside it near the base of the neck in this frame.
+      - Is the thyroid lobe in view next to the carotid lumen in this image, and what does the lumen look like?
+      - What does the proximal common carotid artery look like in this transverse frame?
     answer: >-
       A transverse view of the proximal common carotid artery: a single round anechoic lumen with a bright
       vessel wall, and the homogeneous, finely echogenic thyroid lobe next to it on the medial side.
@@ -35,6 +45,10 @@ dataset_b:
       - Describe the anatomy shown in this transverse carotid ultrasound frame.
       - Which structures can you identify in this image of the neck?
       - What does this ultrasound frame show?
+    specific_questions:      # b_questions: stage_specific
+      - Describe the common carotid artery below the bulb in this transverse frame.
+      - Is the thyroid still in view beside the carotid lumen here, and what covers the artery?
+      - What does the distal common carotid artery look like in this frame?
     answer: >-
       A transverse view of the distal common carotid artery: a single round anechoic lumen with a bright
       wall under the sternocleidomastoid muscle; the thyroid is no longer in view.
@@ -44,6 +58,10 @@ dataset_b:
       - Describe the anatomy shown in this transverse carotid ultrasound frame.
       - Which structures can you identify in this image of the neck?
       - What does this ultrasound frame show?
+    specific_questions:      # b_questions: stage_specific
+      - Describe the carotid bulb in this transverse frame.
+      - Has the carotid lumen started to widen or divide in this image?
+      - What does the lumen look like where the common carotid artery begins to divide?
     answer: >-
       The carotid bulb: the lumen is dilated and becomes oval as it starts to divide toward the internal
       and external carotid arteries.
@@ -53,6 +71,10 @@ dataset_b:
       - Describe the anatomy shown in this transverse carotid ultrasound frame.
       - Which structures can you identify in this image of the neck?
       - What does this ultrasound frame show?
+    specific_questions:      # b_questions: stage_specific
+      - Describe the internal and external carotid arteries above the flow divider in this frame.
+      - How many lumens are in view in this image, and what separates them?
+      - What do the carotid branches look like above the bifurcation in this transverse frame?
     answer: >-
       Two separate anechoic lumens, the internal and the external carotid artery, divided by a clear
       echogenic wall above the flow divider.
@@ -62,6 +84,10 @@ dataset_b:
       - Describe the anatomy shown in this transverse carotid ultrasound frame.
       - Which structures can you identify in this image of the neck?
       - What does this ultrasound frame show?
+    specific_questions:      # b_questions: stage_specific
+      - Describe the two carotid branches as the probe moves back toward the bifurcation.
+      - Are the internal and external carotid lumens approaching each other in this image?
+      - What do the carotid branches look like just above the bulb in this frame?
     answer: >-
       The internal and external carotid arteries close together, their lumens approaching each other
       toward the bifurcation.
@@ -71,6 +97,10 @@ dataset_b:
       - Describe the anatomy shown in this transverse carotid ultrasound frame.
       - Which structures can you identify in this image of the neck?
       - What does this ultrasound frame show?
+    specific_questions:      # b_questions: stage_specific
+      - Describe the carotid bulb the probe has returned to in this frame.
+      - Have the two branches merged into one lumen in this image?
+      - What does the lumen look like at the bulb after the return?
     answer: >-
       The carotid bulb in transverse view: the two branches have merged into one wide oval lumen of the
       common carotid artery.
@@ -80,6 +110,10 @@ dataset_b:
       - Describe the anatomy shown in this ultrasound frame.
       - Which structures can you identify in this image of the neck?
       - What does this ultrasound frame show?
+    specific_questions:      # b_questions: stage_specific
+      - Describe how the carotid lumen is cut while the probe turns in this frame.
+      - Is the carotid lumen round, or cut obliquely, in this image?
+      - What does the artery look like in this oblique section?
     answer: >-
       An oblique section of the carotid artery: the lumen is cut at an angle and appears as an elongated
       ellipse that widens as the probe turns.
@@ -89,6 +123,10 @@ dataset_b:
       - Describe the anatomy shown in this ultrasound frame.
       - Which structures can you identify in this image of the neck?
       - What does this ultrasound frame show?
+    specific_questions:      # b_questions: stage_specific
+      - Describe the carotid artery in this longitudinal section.
+      - Do the carotid walls run across the image as two parallel lines in this frame?
+      - What does the artery look like along its length in this view?
     answer: >-
       A longitudinal section of the carotid artery: the lumen runs across the image as a dark band between
       two bright parallel walls.

@@ -1,5 +1,8 @@
 #include <gtest/gtest.h>
 
+#include <algorithm>
+#include <set>
+
 #include "dataset/synthetic.h"
 #include "ragruss/core/error.h"
 #include "ragruss/dataset/dataset.h"
@@ -44,6 +47,33 @@ TEST(Conversations, DatasetBSample) {
   for (std::int64_t id = 0; id < static_cast<std::int64_t>(fx.idx.frames.size()); ++id)
     questions.insert(make_b_sample(fx.idx, id, fx.recipe, 5)["conversations"][0]["value"].get<std::string>());
   EXPECT_GE(questions.size(), 4u);
+}
+
+// The two readings of the paper's "stage-specific question": generic phrasings (the default, above)
+// or each stage's own; the answer and the frame are the same either way.
+TEST(Conversations, DatasetBStageSpecificQuestions) {
+  Fixture fx;
+  Recipe specific = fx.recipe;
+  specific.b_questions = "stage_specific";
+  specific.check_against(fx.wf, "carotid.yaml");  // the shipped recipe carries both readings
+  std::set<std::string> seen;
+  for (std::int64_t id = 0; id < static_cast<std::int64_t>(fx.idx.frames.size()); ++id) {
+    const auto g = make_b_sample(fx.idx, id, fx.recipe, 5), s = make_b_sample(fx.idx, id, specific, 5);
+    const std::string stage = s["stage"];
+    const auto& qs = specific.dataset_b.at(stage).specific_questions;
+    const std::string q = s["conversations"][0]["value"].get<std::string>().substr(8);
+    EXPECT_NE(std::find(qs.begin(), qs.end(), q), qs.end()) << stage;
+    const auto& generic = specific.dataset_b.at(stage).questions;
+    EXPECT_EQ(std::find(generic.begin(), generic.end(), q), generic.end()) << stage;
+    EXPECT_EQ(s["conversations"][1], g["conversations"][1]);
+    EXPECT_EQ(s["image"], g["image"]);
+    seen.insert(q);
+  }
+  // Different stages ask different questions.
+  std::set<std::string> stages;
+  for (std::int64_t id = 0; id < static_cast<std::int64_t>(fx.idx.frames.size()); ++id)
+    stages.insert(fx.idx.stage_names[fx.idx.frames[id].record.stage - 1]);
+  EXPECT_GE(seen.size(), stages.size());
 }
 
 TEST(Conversations, DatasetCSampleFollowsTheWorkflow) {

@@ -165,6 +165,14 @@ TEST(Recipe, BadRecipesNameTheKey) {
   EXPECT_NE(error_of([&] { u.check_against(wf, "x.yaml"); }).find("dataset_b.Examine the heart: unknown stage"),
             std::string::npos);
   EXPECT_NE(error_of([&] { load_recipe(dir / "none.yaml"); }).find("recipe not found"), std::string::npos);
+  EXPECT_NE(error_of([&] { load_recipe(base, {"b_questions=specific"}); }).find("b_questions"), std::string::npos);
+  Recipe s = load_recipe(base, {"b_questions=stage_specific"});
+  s.dataset_b.at("Return completed").specific_questions.clear();
+  EXPECT_NE(error_of([&] { s.check_against(wf, "x.yaml"); })
+                .find("x.yaml: dataset_b.Return completed.specific_questions: needs at least one phrasing"),
+            std::string::npos);
+  s.b_questions = "generic";  // the generic reading does not need them
+  s.check_against(wf, "x.yaml");
 }
 
 }  // namespace

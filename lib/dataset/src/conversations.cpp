@@ -90,7 +90,10 @@ nlohmann::ordered_json make_b_sample(const DatasetIndex& index, std::int64_t fra
   s["stage"] = stage;
   s["image"] = nlohmann::ordered_json::array({frame_image_name(frame_id)});
   s["conversations"] = nlohmann::ordered_json::array(
-      {turn("human", image_prefix(1) + pick(it->second.questions, rng)), turn("gpt", it->second.answer)});
+      {turn("human", image_prefix(1) + pick(recipe.b_questions == "stage_specific" ? it->second.specific_questions
+                                                                                   : it->second.questions,
+                                            rng)),
+       turn("gpt", it->second.answer)});
   return s;
 }
 

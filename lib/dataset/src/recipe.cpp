@@ -27,6 +27,7 @@ void TripletOptions::fields(V& v) {
 template <class V>
 void StageQA::fields(V& v) {
   v("questions", questions, required);
+  v("specific_questions", specific_questions);
   v("answer", answer, required);
 }
 
@@ -50,6 +51,7 @@ void Recipe::fields(V& v) {
   v("deflate_level", deflate_level, between(1, 9));
   v("split", split);
   v("triplets", triplets);
+  v("b_questions", b_questions, one_of({"generic", "stage_specific"}));
   v("dataset_b", dataset_b, required);
   v("dataset_c", dataset_c, required);
 }
@@ -64,6 +66,12 @@ void Recipe::check_against(const workflow::Workflow& wf, const std::string& wher
     RAGRUSS_CHECK(!qa.questions.empty(), where << ": dataset_b." << name << ".questions: needs at least one phrasing");
     for (std::size_t i = 0; i < qa.questions.size(); ++i)
       RAGRUSS_CHECK(!qa.questions[i].empty(), where << ": dataset_b." << name << ".questions[" << i << "]: empty");
+    for (std::size_t i = 0; i < qa.specific_questions.size(); ++i)
+      RAGRUSS_CHECK(!qa.specific_questions[i].empty(),
+                    where << ": dataset_b." << name << ".specific_questions[" << i << "]: empty");
+    RAGRUSS_CHECK(b_questions != "stage_specific" || !qa.specific_questions.empty(),
+                  where << ": dataset_b." << name
+                        << ".specific_questions: needs at least one phrasing (b_questions is stage_specific)");
     RAGRUSS_CHECK(!qa.answer.empty(), where << ": dataset_b." << name << ".answer: empty");
   }
   for (int s = 1; s <= wf.stage_count(); ++s)

@@ -36,8 +36,13 @@ struct TripletOptions {
 };
 
 struct StageQA {
-  std::vector<std::string> questions;  // several phrasings, one drawn per sample
-  std::string answer;                  // the stage's anatomical features
+  // Several phrasings, one drawn per sample (b_questions: generic): questions that do not name what
+  // the stage shows, the same for every transverse stage.
+  std::vector<std::string> questions;
+  // Phrasings that ask about this stage's own anatomy (b_questions: stage_specific); needed for every
+  // stage only under that reading.
+  std::vector<std::string> specific_questions;
+  std::string answer;  // the stage's anatomical features
   template <class V>
   void fields(V& v);
 };
@@ -63,6 +68,10 @@ struct Recipe {
   int deflate_level = 1;   // zlib level of the frame store's images when they cannot be copied compressed, [1, 9]
   SplitOptions split;
   TripletOptions triplets;
+  // (ours) The paper's dataset B: "a stage-specific question (several phrasings)". generic: each
+  // sample's question is drawn from its stage's `questions` (phrasings that do not name the view);
+  // stage_specific: from its `specific_questions` (phrasings about that stage's own anatomy).
+  std::string b_questions = "generic";
   std::map<std::string, StageQA> dataset_b;  // stage name -> question phrasings and answer
   DatasetCOptions dataset_c;
   template <class V>
