@@ -19,6 +19,8 @@ expert:
   perturbation:              # per step, uniform
     along_mm: 0.3            # +-0.3 mm along the scan direction
     lateral_mm: 0.2          # +-0.2 mm laterally
+    mode: per_pose           # (ours) the paper: perturbations "added to the motion commands"; per_pose (each pose drawn around the nominal one) | accumulated (each draw added to the step command: a random walk)
+    max_lateral_mm: 1.0      # (ours) accumulated only: the lateral error is clamped to +-1 mm (the expert keeps the artery centred)
   short_scans:               # extra scans over the under-represented stages, assigned in turn
     count: 20
     stages: [Transverse scan completed, Return completed, Longitudinal scan completed]

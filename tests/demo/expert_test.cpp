@@ -2,8 +2,11 @@
 
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
 #include <functional>
+#include <string>
+#include <vector>
 
 #include "ragruss/core/config.h"
 #include "ragruss/core/error.h"
@@ -138,6 +141,139 @@ TEST(Expert, PerturbationsAreSeededPerSubjectAndScan) {
   still.start_jitter_mm = 0.0;
   const auto d = plan_complete_scan(track, fx.regions, fx.wf, still, 42, 3, 1);
   EXPECT_DOUBLE_EQ(d[1].position_mm.z() - d[0].position_mm.z(), fx.wf.api("tracking forward").step_mm);
+}
+
+// The probe's lateral error: its footprint centre against the lumen-centred track, mm.
+double lateral_error_mm(const LumenTrack& track, const PlannedStep& s) {
+  return s.position_mm.x() - track.centre_at(s.position_mm.z()).x();
+}
+
+// What every expert trajectory must show, whatever the perturbation mode: forward through stages
+// 1..4 in order, the return through 5 to its first stage-6 frame, rotation 7 and the longitudinal 8,
+// each label the stage rule applied to the actual pose.
+void expect_every_stage_in_order(const Fixture& fx, const std::vector<PlannedStep>& steps, const std::string& what) {
+  const MotionPhase phase_of_stage[9] = {MotionPhase::forward, MotionPhase::forward,  MotionPhase::forward,
+                                         MotionPhase::forward, MotionPhase::forward,  MotionPhase::return_,
+                                         MotionPhase::return_, MotionPhase::rotation, MotionPhase::longitudinal};
+  int last_stage = 0;
+  std::vector<int> seen(9, 0);
+  for (std::size_t i = 0; i < steps.size(); ++i) {
+    const PlannedStep& s = steps[i];
+    EXPECT_EQ(s.stage, stage_at(fx.regions, {s.position_mm.z(), s.rotation_deg, s.phase})) << what << " step " << i;
+    EXPECT_GE(s.stage, last_stage) << what << " step " << i;
+    if (s.stage != 8) EXPECT_EQ(s.phase, phase_of_stage[s.stage]) << what << " step " << i;
+    last_stage = s.stage;
+    ++seen[s.stage];
+  }
+  for (int st = 1; st <= 8; ++st) EXPECT_GT(seen[st], 0) << what << ": stage " << st << " never reached";
+  // The return stops at its first converged frame.
+  EXPECT_EQ(seen[6], 1) << what;
+}
+
+TEST(Expert, AccumulatedPerturbationsAreARandomWalkOfTheMotionCommands) {
+  Fixture fx;
+  const LumenTrack track(fx.subject, fx.regions, fx.probe, -5.0, 70.0, 0.25);
+  ExpertOptions acc = fx.options;
+  acc.perturbation.mode = "accumulated";
+  const auto per_pose = plan_complete_scan(track, fx.regions, fx.wf, fx.options, 42, 3, 1);
+  const auto a = plan_complete_scan(track, fx.regions, fx.wf, acc, 42, 3, 1);
+  const auto b = plan_complete_scan(track, fx.regions, fx.wf, acc, 42, 3, 1);
+  // Deterministic for a seed.
+  ASSERT_EQ(a.size(), b.size());
+  for (std::size_t i = 0; i < a.size(); ++i) {
+    EXPECT_EQ(a[i].position_mm, b[i].position_mm);
+    EXPECT_EQ(a[i].stage, b[i].stage);
+  }
+  // The same draws: the first pose agrees, later ones carry the sum of the earlier draws.
+  EXPECT_EQ(a[0].position_mm, per_pose[0].position_mm);
+  int differ = 0;
+  for (std::size_t i = 1; i < std::min(a.size(), per_pose.size()); ++i)
+    differ += a[i].position_mm != per_pose[i].position_mm;
+  EXPECT_GT(differ, 50);
+  // Forward: each step is the command (1 mm) plus one draw, so consecutive poses are within along_mm
+  // of the step, while the error against the nominal 1 mm grid wanders beyond a single draw.
+  const double along = acc.perturbation.along_mm;
+  double max_grid_error = 0.0, max_lateral = 0.0;
+  for (std::size_t i = 1; i < a.size() && a[i].phase == MotionPhase::forward; ++i) {
+    EXPECT_NEAR(a[i].position_mm.z() - a[i - 1].position_mm.z(), 1.0, along + 1e-9) << "step " << i;
+    max_grid_error = std::max(max_grid_error, std::abs(a[i].position_mm.z() - a[0].position_mm.z() - double(i)));
+  }
+  for (const auto& s : a) max_lateral = std::max(max_lateral, std::abs(lateral_error_mm(track, s)));
+  EXPECT_GT(max_grid_error, 2 * along);
+  EXPECT_GT(max_lateral, acc.perturbation.lateral_mm);  // per_pose never leaves +-lateral_mm
+  EXPECT_LE(max_lateral, acc.perturbation.max_lateral_mm + 1e-9);
+  expect_every_stage_in_order(fx, a, "accumulated");
+}
+
+TEST(Expert, AccumulatedLateralErrorStaysWithinItsBound) {
+  Fixture fx;
+  const LumenTrack track(fx.subject, fx.regions, fx.probe, -10.0, 75.0, 0.25);
+  ExpertOptions acc = fx.options;
+  acc.perturbation.mode = "accumulated";
+  acc.perturbation.max_lateral_mm = 0.3;
+  double max_lateral = 0.0;
+  for (std::uint64_t scan = 0; scan < 20; ++scan)
+    for (const auto& s : plan_complete_scan(track, fx.regions, fx.wf, acc, 5, 0, scan)) {
+      const double e = std::abs(lateral_error_mm(track, s));
+      EXPECT_LE(e, 0.3 + 1e-9) << "scan " << scan;
+      max_lateral = std::max(max_lateral, e);
+    }
+  EXPECT_GT(max_lateral, 0.29);  // the walk reaches the bound: the clamp is what holds it
+  // A zero bound: no lateral error at all.
+  acc.perturbation.max_lateral_mm = 0.0;
+  for (const auto& s : plan_complete_scan(track, fx.regions, fx.wf, acc, 5, 0, 0))
+    EXPECT_NEAR(lateral_error_mm(track, s), 0.0, 1e-9);
+}
+
+TEST(Expert, EveryTrajectoryReachesEveryStageInBothModes) {
+  Fixture fx;
+  const LumenTrack track(fx.subject, fx.regions, fx.probe, -10.0, 75.0, 0.25);
+  for (const std::string mode : {"per_pose", "accumulated"}) {
+    ExpertOptions o = fx.options;
+    o.perturbation.mode = mode;
+    for (std::uint64_t scan = 0; scan < 40; ++scan) {
+      const auto steps = plan_complete_scan(track, fx.regions, fx.wf, o, 11, 2, scan);
+      expect_every_stage_in_order(fx, steps, mode + " scan " + std::to_string(scan));
+      // The forward scan ends past the stage-4 waypoint plus forward_beyond_mm (less one step), on the
+      // actual position in both modes.
+      std::size_t i = 0;
+      while (i + 1 < steps.size() && steps[i + 1].phase == MotionPhase::forward) ++i;
+      EXPECT_GT(steps[i].position_mm.z(), 55.0 + o.forward_beyond_mm - 1.0 - o.perturbation.along_mm - 1e-9)
+          << mode << " scan " << scan;
+      EXPECT_LE(steps[i].position_mm.z(), 55.0 + o.forward_beyond_mm + o.perturbation.along_mm + 1e-9)
+          << mode << " scan " << scan;
+    }
+  }
+  // Short scans cut from accumulated trajectories still find their target stages (it throws if not).
+  fx.options.perturbation.mode = "accumulated";
+  fx.options.short_scans.count = 6;
+  const SubjectFrames sf = make_subject_demos(fx.subject, fx.wf, fx.probe, fx.options, 7, 0);
+  const auto counts = sf.stage_counts();
+  for (int s = 0; s < 8; ++s) EXPECT_GT(counts[s], 0) << "stage " << s + 1;
+}
+
+TEST(Expert, PerPoseIsTheDefaultAndUnknownModesAreErrors) {
+  Fixture fx;
+  const LumenTrack track(fx.subject, fx.regions, fx.probe, -5.0, 70.0, 0.25);
+  EXPECT_EQ(fx.options.perturbation.mode, "per_pose");
+  ExpertOptions named = fx.options;
+  named.perturbation.mode = "per_pose";
+  named.perturbation.max_lateral_mm = 0.05;  // not used by per_pose
+  const auto a = plan_complete_scan(track, fx.regions, fx.wf, fx.options, 42, 0, 0);
+  const auto b = plan_complete_scan(track, fx.regions, fx.wf, named, 42, 0, 0);
+  ASSERT_EQ(a.size(), b.size());
+  for (std::size_t i = 0; i < a.size(); ++i) EXPECT_EQ(a[i].position_mm, b[i].position_mm);
+
+  const std::string from_config =
+      test::error_of([] { config::load<DemosOptions>("", {"expert.perturbation.mode=sideways"}); });
+  EXPECT_NE(from_config.find("expert.perturbation.mode"), std::string::npos) << from_config;
+  EXPECT_NE(from_config.find("sideways"), std::string::npos) << from_config;
+  EXPECT_NE(from_config.find("accumulated"), std::string::npos) << from_config;  // names the choices
+  EXPECT_THROW(config::load<DemosOptions>("", {"expert.perturbation.max_lateral_mm=-1"}), Error);
+
+  named.perturbation.mode = "sideways";
+  const std::string from_api = test::error_of([&] { plan_complete_scan(track, fx.regions, fx.wf, named, 42, 0, 0); });
+  EXPECT_NE(from_api.find("expert.perturbation.mode"), std::string::npos) << from_api;
 }
 
 TEST(Expert, SubjectDemosRenderEveryFrame) {

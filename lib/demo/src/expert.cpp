@@ -21,6 +21,8 @@ template <class V>
 void PerturbationOptions::fields(V& v) {
   v("along_mm", along_mm, non_negative());
   v("lateral_mm", lateral_mm, non_negative());
+  v("mode", mode, config::one_of({"per_pose", "accumulated"}));
+  v("max_lateral_mm", max_lateral_mm, non_negative());
 }
 
 template <class V>
@@ -243,11 +245,24 @@ std::vector<PlannedStep> plan_complete_scan(const LumenTrack& track, const Stage
   Rng start_rng = base.child(1);
   Rng step_rng = base.child(2);
   const Eigen::Vector3d lateral(1.0, 0.0, 0.0);  // probe x at rotation 0 (sim::probe_pose)
+  const PerturbationOptions& perturb = o.perturbation;
+  RAGRUSS_CHECK(perturb.mode == "per_pose" || perturb.mode == "accumulated",
+                "expert.perturbation.mode: unknown mode \"" << perturb.mode << "\" (expected per_pose or accumulated)");
+  const bool accumulated = perturb.mode == "accumulated";
+  double side_error_mm = 0.0;  // accumulated: the lateral error carried from step to step
   std::vector<PlannedStep> steps;
 
-  auto emit = [&](double nominal_mm, double rotation_deg, MotionPhase phase) {
-    const double along = nominal_mm + step_rng.uniform(-o.perturbation.along_mm, o.perturbation.along_mm);
-    const double side = step_rng.uniform(-o.perturbation.lateral_mm, o.perturbation.lateral_mm);
+  // One probe pose at the commanded position `pos_mm` along the scan. Accumulated: the draw is added
+  // to the command itself (pos_mm moves), so the loops below test the probe's actual position.
+  auto emit = [&](double& pos_mm, double rotation_deg, MotionPhase phase) {
+    const double along_draw = step_rng.uniform(-perturb.along_mm, perturb.along_mm);
+    const double side_draw = step_rng.uniform(-perturb.lateral_mm, perturb.lateral_mm);
+    double along = pos_mm + along_draw, side = side_draw;
+    if (accumulated) {
+      pos_mm = along;
+      side_error_mm = std::clamp(side_error_mm + side_draw, -perturb.max_lateral_mm, perturb.max_lateral_mm);
+      side = side_error_mm;
+    }
     PlannedStep s;
     s.position_mm = track.centre_at(along) + lateral * side;
     s.rotation_deg = rotation_deg;
@@ -272,7 +287,8 @@ std::vector<PlannedStep> plan_complete_scan(const LumenTrack& track, const Stage
     emit(pos, 0.0, MotionPhase::forward);
     pos += dir * (k == 0 ? fwd.first_step_mm : fwd.step_mm);
   }
-  pos -= dir * (steps.size() == 1 ? fwd.first_step_mm : fwd.step_mm);  // back to the last emitted frame
+  // Back to the last emitted frame's command (accumulated: its actual position).
+  pos -= dir * (steps.size() == 1 ? fwd.first_step_mm : fwd.step_mm);
 
   // Return: the last forward stage's API (tracking backward: 2 mm, then 1.5 mm) until converged.
   const workflow::ApiSpec& back = wf.next_api(last_fwd);

@@ -21,9 +21,23 @@ class Workflow;
 
 namespace ragruss::demo {
 
+// Per step, one uniform draw along the scan and one across the vessel. How a draw becomes a pose
+// error is `mode` (ours): the paper only says perturbations are "added to the motion commands".
+//   per_pose     each pose is the nominal pose plus that step's draw: the error never exceeds
+//                along_mm / lateral_mm and does not carry over to the next step.
+//   accumulated  each draw is added to the step's motion command and stays, so the pose error is the
+//                running sum of the draws (a random walk). Along the scan the walk is left free: the
+//                loop stops a phase on the probe's actual position (the forward scan once it is past
+//                its end, the return once the actual pose shows the converged stage), so the scan
+//                still ends where planned and only the number of steps varies. Across the vessel the
+//                expert keeps the artery centred: the lateral error is clamped to +-max_lateral_mm
+//                after each step (a draw pushing further out is cut at the bound, the next inward
+//                draw moves the probe back).
 struct PerturbationOptions {
-  double along_mm = 0.3;    // per step, uniform in +-along_mm along the scan, mm, >= 0
-  double lateral_mm = 0.2;  // per step, uniform in +-lateral_mm across the vessel, mm, >= 0
+  double along_mm = 0.3;          // per step, uniform in +-along_mm along the scan, mm, >= 0
+  double lateral_mm = 0.2;        // per step, uniform in +-lateral_mm across the vessel, mm, >= 0
+  std::string mode = "per_pose";  // (ours) "per_pose" or "accumulated", see above
+  double max_lateral_mm = 1.0;    // (ours) accumulated only: bound of the lateral error, mm, >= 0
   template <class V>
   void fields(V& v);
 };
@@ -99,8 +113,8 @@ struct PlannedStep {
 };
 
 // A complete expert trajectory (forward, return, rotation, longitudinal) with perturbations drawn
-// from Rng(seed, {subject_index, scan_index}): the same arguments give the same steps, whatever the
-// thread or call order.
+// from Rng(seed, {subject_index, scan_index}) and applied as options.perturbation.mode says: the same
+// arguments give the same steps, whatever the thread or call order. Throws Error for an unknown mode.
 std::vector<PlannedStep> plan_complete_scan(const LumenTrack& track, const StageRegions& regions,
                                             const workflow::Workflow& wf, const ExpertOptions& options,
                                             std::uint64_t seed, std::uint64_t subject_index, std::uint64_t scan_index);
