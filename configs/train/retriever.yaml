@@ -15,6 +15,7 @@ val_batch_size: 64
 warmup_fraction: 0.1       # cosine decay after a 10 % warm-up
 margin: 0.75               # triplet margin, L2
 mining: none               # none | batch_hard | semi_hard (added to the dataset's triplets)
+triplets_per_anchor: one   # (ours) the paper samples "20 per entry" and does not say how many an epoch uses: one (a random one per anchor per epoch) | all (every pair once per epoch: K x the steps)
 nearest_negatives: 0       # (ours) > 0: each epoch, negatives from the N nearest other-stage entries
 balance_stages: false      # (ours) true: every stage equally likely as an anchor
 proxy_weight: 0.0          # (ours) > 0: add a normalised-softmax stage term (one learnt proxy per stage) to the triplet loss

@@ -16,6 +16,7 @@ val_batch_size: 64
 warmup_fraction: 0.1
 margin: 0.75
 mining: none
+triplets_per_anchor: one   # (ours) the paper samples "20 per entry" and does not say how many an epoch uses: one (a random one per anchor per epoch) | all (every pair once per epoch: K x the steps)
 nearest_negatives: 0       # > 0: negatives mined from the N nearest other-stage entries each epoch
 balance_stages: false      # true: every stage equally likely as an anchor
 # proxy_weight (ours): a normalised-softmax stage term beside the triplet loss (0 = off). Over four

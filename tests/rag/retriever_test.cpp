@@ -8,6 +8,7 @@
 #include <sstream>
 
 #include "ragruss/checkpoint/checkpoint.h"
+#include "ragruss/core/config.h"
 #include "ragruss/core/error.h"
 #include "ragruss/core/fileio.h"
 #include "ragruss/core/rng.h"
@@ -281,6 +282,119 @@ TEST(Retriever, BalancedAnchorsDrawEveryStageEquallyOften) {
   }
   const double expected = static_cast<double>(st.size()) / 8;  // 878
   for (int s = 1; s <= 8; ++s) EXPECT_NEAR(per[s], expected, 0.15 * expected) << "stage " << s;
+}
+
+TEST(Retriever, AllTripletsPerAnchorVisitEveryPairOncePerEpoch) {
+  const auto data = synthetic(4, 4, 5);
+  const std::int64_t n = data.size(), k = data.triplets.size(1);
+  // one: every anchor once, the order epoch_anchor_order gives, one triplet each.
+  const auto one = epoch_positions(data.stages, k, 7, 0, false, "one");
+  EXPECT_EQ(one.anchors, epoch_anchor_order(data.stages, 7, 0, false));
+  ASSERT_EQ(one.triplets.size(), static_cast<std::size_t>(n));
+  for (auto t : one.triplets) ASSERT_TRUE(t >= 0 && t < k);
+  // all: every (anchor, triplet) pair exactly once, shuffled, a function of (seed, epoch).
+  const auto all = epoch_positions(data.stages, k, 7, 0, false, "all");
+  ASSERT_EQ(all.anchors.size(), static_cast<std::size_t>(n * k));
+  ASSERT_EQ(all.triplets.size(), all.anchors.size());
+  std::vector<std::int64_t> pairs;
+  for (std::size_t i = 0; i < all.anchors.size(); ++i) {
+    ASSERT_TRUE(all.anchors[i] >= 0 && all.anchors[i] < n);
+    ASSERT_TRUE(all.triplets[i] >= 0 && all.triplets[i] < k);
+    pairs.push_back(all.anchors[i] * k + all.triplets[i]);
+  }
+  std::vector<std::int64_t> sorted(pairs);
+  std::sort(sorted.begin(), sorted.end());
+  for (std::size_t i = 0; i < sorted.size(); ++i) ASSERT_EQ(sorted[i], static_cast<std::int64_t>(i));
+  EXPECT_NE(pairs, sorted);  // shuffled, not anchor by anchor
+  const auto again = epoch_positions(data.stages, k, 7, 0, false, "all");
+  EXPECT_EQ(all.anchors, again.anchors);
+  EXPECT_EQ(all.triplets, again.triplets);
+  EXPECT_NE(all.anchors, epoch_positions(data.stages, k, 7, 1, false, "all").anchors);
+  EXPECT_NE(all.anchors, epoch_positions(data.stages, k, 8, 0, false, "all").anchors);
+  // all with balance_stages: n x K balanced draws with replacement.
+  std::vector<std::int64_t> st;
+  for (int s = 1; s <= 8; ++s)
+    for (int i = 0; i < (s == 6 ? 10 : 400); ++i) st.push_back(s);
+  const at::Tensor skewed = torch::tensor(st, torch::kLong);
+  const auto balanced = epoch_positions(skewed, 5, 7, 0, true, "all");
+  ASSERT_EQ(balanced.anchors.size(), st.size() * 5);
+  std::vector<int> per(9, 0), per_triplet(5, 0);
+  for (std::size_t i = 0; i < balanced.anchors.size(); ++i) {
+    ++per[st[balanced.anchors[i]]];
+    ++per_triplet[balanced.triplets[i]];
+  }
+  const double expected = static_cast<double>(balanced.anchors.size()) / 8;
+  for (int s = 1; s <= 8; ++s) EXPECT_NEAR(per[s], expected, 0.1 * expected) << "stage " << s;
+  for (int t = 0; t < 5; ++t) EXPECT_NEAR(per_triplet[t], balanced.anchors.size() / 5.0, 0.1 * balanced.anchors.size() / 5.0);
+  EXPECT_NE(test::error_of([&] { epoch_positions(data.stages, k, 7, 0, false, "every"); }).find("triplets_per_anchor"),
+            std::string::npos);
+}
+
+// The lr and step of each metrics record of a finished run.
+std::vector<std::pair<std::int64_t, double>> epoch_steps_and_lr(const std::filesystem::path& dir) {
+  std::ifstream in(dir / "metrics.jsonl");
+  std::vector<std::pair<std::int64_t, double>> out;
+  for (std::string line; std::getline(in, line);) {
+    const auto j = nlohmann::json::parse(line);
+    out.emplace_back(j.at("step").get<std::int64_t>(), j.at("lr").get<double>());
+  }
+  return out;
+}
+
+TEST(Retriever, AllTripletsPerAnchorTrainsKTimesTheStepsAndResumesExactly) {
+  torch::set_num_threads(1);
+  test::TempDir a, b, c, d;
+  const auto train = synthetic(4, 4, 5), val = synthetic(2, 4, 2, 100);
+  const std::int64_t n = train.size(), k = train.triplets.size(1);  // 128 entries, 4 triplets each
+  auto o = small_options();
+  o.epochs = 2;
+  o.checkpoint_every_steps = 7;
+  o.previous_stage_noise = 0.0;
+  o.triplets_per_anchor = "all";
+  train::ProcessGroup single(train::DistributedEnv{});
+  const std::int64_t per_epoch = (n * k + o.batch_size - 1) / o.batch_size;  // 32 steps, 8 under "one"
+  const auto r = train_retriever(o, train, &val, a.path(), single);
+  EXPECT_EQ(r.steps, 2 * per_epoch);
+  EXPECT_GT(r.last_validation["val_top1"].get<double>(), 0.5);
+  const auto records = epoch_steps_and_lr(a.path());
+  ASSERT_EQ(records.size(), 2u);  // validation and metrics once per (longer) epoch
+  EXPECT_EQ(records[0].first, per_epoch);
+  EXPECT_EQ(records[1].first, 2 * per_epoch);
+  // Killed mid-epoch 2 and resumed: the same final weights and metrics.
+  expect_resume_matches(o, train, val, a.path(), b.path(), per_epoch + 12);
+  EXPECT_EQ(epoch_steps_and_lr(b.path()), records);
+  // The schedule spans all the steps: "one" with K x the epochs has the same step count, and the same
+  // learning rate at the same step.
+  auto one = o;
+  one.triplets_per_anchor = "one";
+  one.epochs = static_cast<int>(o.epochs * k);
+  const auto r_one = train_retriever(one, train, &val, c.path(), single);
+  EXPECT_EQ(r_one.steps, r.steps);
+  const auto one_records = epoch_steps_and_lr(c.path());
+  ASSERT_EQ(one_records.size(), static_cast<std::size_t>(one.epochs));
+  EXPECT_EQ(one_records[k - 1], records[0]);
+  EXPECT_EQ(one_records.back(), records[1]);
+  // A checkpoint of one setting does not resume under the other.
+  train_retriever(one, train, nullptr, d.path(), single, 5);
+  EXPECT_NE(test::error_of([&] { train_retriever(o, train, nullptr, d.path(), single); })
+                .find("written with triplets_per_anchor: one, this run has all"),
+            std::string::npos);
+}
+
+TEST(Retriever, TripletsPerAnchorIsReadFromYamlAndUnknownValuesNameTheKey) {
+  RetrieverTrainOptions o;
+  EXPECT_EQ(o.triplets_per_anchor, "one");
+  config::read(config::load_string("triplets_per_anchor: all\n", "configs/train/x.yaml"), o);
+  EXPECT_EQ(o.triplets_per_anchor, "all");
+  EXPECT_EQ(test::error_of([&] {
+              config::read(config::load_string("triplets_per_anchor: every\n", "configs/train/x.yaml"), o);
+            }),
+            "configs/train/x.yaml: triplets_per_anchor: \"every\" is not one of: one, all");
+  for (const char* shipped : {"configs/train/retriever.yaml", "configs/train/retriever_tiny.yaml"}) {
+    RetrieverTrainOptions s;
+    config::read(config::load_file(test::source_dir() / shipped), s);
+    EXPECT_EQ(s.triplets_per_anchor, "one") << shipped;
+  }
 }
 
 // Trains on 1 process and on 2 (ranks forked, Gloo on 127.0.0.1) and compares the final weights.

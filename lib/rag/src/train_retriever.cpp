@@ -33,6 +33,7 @@ void RetrieverTrainOptions::fields(V& v) {
   v("warmup_fraction", warmup_fraction, config::Range{0.0, 1.0, false, true});
   v("margin", margin, config::positive());
   v("mining", mining, config::one_of({"none", "batch_hard", "semi_hard"}));
+  v("triplets_per_anchor", triplets_per_anchor, config::one_of({"one", "all"}));
   v("nearest_negatives", nearest_negatives, config::between(0, 4096));
   v("balance_stages", balance_stages);
   v("proxy_weight", proxy_weight, config::non_negative());
@@ -72,25 +73,39 @@ at::Tensor embed_all(ResMlp& model, const at::Tensor& inputs, int batch_size) {
 
 namespace {
 
-// Anchor order for an epoch and the triplet picked for each anchor: a function of (seed, epoch) only.
+// Anchor order for an epoch and the triplet picked at each position: a function of (seed, epoch) only.
+// `all` (triplets_per_anchor: all): n x k positions instead of n.
 struct EpochPlan {
   std::vector<std::int64_t> order;
   std::vector<std::int64_t> choice;
 };
-EpochPlan plan_epoch(std::uint64_t seed, std::int64_t epoch, const at::Tensor& stages, std::int64_t k, bool balance) {
+EpochPlan plan_epoch(std::uint64_t seed, std::int64_t epoch, const at::Tensor& stages, std::int64_t k, bool balance,
+                     bool all) {
   EpochPlan p;
-  const std::int64_t n = stages.size(0);
+  const std::int64_t n = stages.size(0), m = all ? n * k : n;
   Rng rng(seed, {0x7472706cULL, static_cast<std::uint64_t>(epoch)});
-  p.order.resize(n);
+  p.order.resize(m);
+  if (all && !balance) {
+    // Every (anchor, triplet) pair once: a shuffled permutation of the n x k pairs.
+    std::vector<std::int64_t> pair(m);
+    for (std::int64_t i = 0; i < m; ++i) pair[i] = i;
+    for (std::int64_t i = m - 1; i > 0; --i) std::swap(pair[i], pair[rng.uniform_int(i + 1)]);
+    p.choice.resize(m);
+    for (std::int64_t i = 0; i < m; ++i) {
+      p.order[i] = pair[i] / k;
+      p.choice[i] = pair[i] % k;
+    }
+    return p;
+  }
   if (balance) {
-    // n anchors drawn with replacement, each stage equally likely: P(a) = 1 / (S * count(stage[a])).
+    // m anchors drawn with replacement, each stage equally likely: P(a) = 1 / (S * count(stage[a])).
     auto st = stages.accessor<std::int64_t, 1>();
     std::map<std::int64_t, double> count;
     for (std::int64_t i = 0; i < n; ++i) count[st[i]] += 1.0;
     std::vector<double> cumulative(n);
     double total = 0.0;
     for (std::int64_t i = 0; i < n; ++i) cumulative[i] = total += 1.0 / count[st[i]];
-    for (std::int64_t i = 0; i < n; ++i) {
+    for (std::int64_t i = 0; i < m; ++i) {
       const double u = rng.uniform() * total;
       const auto it = std::upper_bound(cumulative.begin(), cumulative.end(), u);
       p.order[i] = std::min<std::int64_t>(n - 1, it - cumulative.begin());
@@ -99,8 +114,8 @@ EpochPlan plan_epoch(std::uint64_t seed, std::int64_t epoch, const at::Tensor& s
     for (std::int64_t i = 0; i < n; ++i) p.order[i] = i;
     for (std::int64_t i = n - 1; i > 0; --i) std::swap(p.order[i], p.order[rng.uniform_int(i + 1)]);
   }
-  p.choice.resize(n);  // the dataset triplet used at each position
-  for (std::int64_t i = 0; i < n; ++i) p.choice[i] = static_cast<std::int64_t>(rng.uniform_int(k));
+  p.choice.resize(m);  // the dataset triplet used at each position
+  for (std::int64_t i = 0; i < m; ++i) p.choice[i] = static_cast<std::int64_t>(rng.uniform_int(k));
   return p;
 }
 
@@ -158,7 +173,16 @@ at::Tensor mine_nearest_negatives(ResMlp& model, const RetrieverData& train, int
 
 std::vector<std::int64_t> epoch_anchor_order(const at::Tensor& stages, std::uint64_t seed, std::int64_t epoch,
                                              bool balance_stages) {
-  return plan_epoch(seed, epoch, stages, 1, balance_stages).order;
+  return plan_epoch(seed, epoch, stages, 1, balance_stages, false).order;
+}
+
+EpochPositions epoch_positions(const at::Tensor& stages, std::int64_t triplets_per_row, std::uint64_t seed,
+                               std::int64_t epoch, bool balance_stages, const std::string& triplets_per_anchor) {
+  RAGRUSS_CHECK(triplets_per_anchor == "one" || triplets_per_anchor == "all",
+                "triplets_per_anchor: \"" << triplets_per_anchor << "\" is not one of: one, all");
+  RAGRUSS_CHECK(triplets_per_row >= 1, "epoch_positions: " << triplets_per_row << " triplets per row");
+  auto p = plan_epoch(seed, epoch, stages, triplets_per_row, balance_stages, triplets_per_anchor == "all");
+  return {std::move(p.order), std::move(p.choice)};
 }
 
 namespace {
@@ -225,8 +249,13 @@ RetrieverTrainResult train_retriever(const RetrieverTrainOptions& o, const Retri
   group.broadcast(params, 0);  // identical start on every rank
   torch::optim::AdamW optimizer(params, torch::optim::AdamWOptions(o.lr).weight_decay(o.weight_decay));
 
+  RAGRUSS_CHECK(o.triplets_per_anchor == "one" || o.triplets_per_anchor == "all",
+                "triplets_per_anchor: \"" << o.triplets_per_anchor << "\" is not one of: one, all");
+  const bool all_triplets = o.triplets_per_anchor == "all";
   const std::int64_t n = train.size();
-  const std::int64_t steps_per_epoch = (n + o.batch_size - 1) / o.batch_size;
+  // Positions (anchor, triplet) per epoch: every anchor once, or every (anchor, triplet) pair once.
+  const std::int64_t positions = all_triplets ? n * train.triplets.size(1) : n;
+  const std::int64_t steps_per_epoch = (positions + o.batch_size - 1) / o.batch_size;
   train::CosineSchedule schedule{o.lr, 0.0, o.warmup_fraction, steps_per_epoch * o.epochs};
   train::MetricsLog metrics(out_dir / "metrics.jsonl", writer);
 
@@ -239,6 +268,13 @@ RetrieverTrainResult train_retriever(const RetrieverTrainOptions& o, const Retri
                   ckpt_dir.string() << ": the checkpoint was written for " << p->extra.at("entries").get<std::int64_t>()
                                     << " training entries, this run has " << n << " (other datasets?); remove "
                                     << ckpt_dir.string() << " to start over");
+    // Its steps count positions of epochs of another length under the other triplets_per_anchor.
+    const std::string saved_tpa =
+        p->extra.contains("triplets_per_anchor") ? p->extra.at("triplets_per_anchor").get<std::string>() : "one";
+    RAGRUSS_CHECK(saved_tpa == o.triplets_per_anchor,
+                  ckpt_dir.string() << ": the checkpoint was written with triplets_per_anchor: " << saved_tpa
+                                    << ", this run has " << o.triplets_per_anchor << "; remove " << ckpt_dir.string()
+                                    << " to start over");
     step = p->step;
     result.resumed = true;
     metrics.truncate_after(step);
@@ -289,14 +325,14 @@ RetrieverTrainResult train_retriever(const RetrieverTrainOptions& o, const Retri
   while (step < stop) {
     const std::int64_t epoch = step / steps_per_epoch, batch = step % steps_per_epoch;
     if (plan_epoch_index != epoch) {
-      plan = plan_epoch(o.seed, epoch, train.stages, k_triplets, o.balance_stages);
+      plan = plan_epoch(o.seed, epoch, train.stages, k_triplets, o.balance_stages, all_triplets);
       plan_epoch_index = epoch;
     }
     if (o.nearest_negatives > 0 && mined_epoch != epoch) {
       mined = mine_nearest_negatives(model, train, o.nearest_negatives, o.val_batch_size, o.seed, epoch);
       mined_epoch = epoch;
     }
-    const std::int64_t begin = batch * o.batch_size, end = std::min(n, begin + o.batch_size);
+    const std::int64_t begin = batch * o.batch_size, end = std::min(positions, begin + o.batch_size);
     const std::int64_t global = end - begin;
     // This rank's shard of the global batch.
     const std::int64_t lo = begin + global * env.rank / env.world_size;
@@ -377,7 +413,8 @@ RetrieverTrainResult train_retriever(const RetrieverTrainOptions& o, const Retri
       if (proxies.defined())
         checkpoint::write_safetensors(proxy_file, {{"proxies", proxies.detach()}},
                                       {{"format", "ragruss.stage_proxies"}, {"step", std::to_string(step)}});
-      train::save_state(ckpt_dir, *model, optimizer, {step, step / steps_per_epoch, {{"entries", n}}});
+      train::save_state(ckpt_dir, *model, optimizer,
+                        {step, step / steps_per_epoch, {{"entries", n}, {"triplets_per_anchor", o.triplets_per_anchor}}});
     }
   }
   progress.finish();

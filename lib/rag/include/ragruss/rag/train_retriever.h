@@ -28,6 +28,15 @@ struct RetrieverTrainOptions {
   double warmup_fraction = 0.1;      // of all steps, [0, 1)
   double margin = 0.75;              // triplet margin (L2), > 0
   std::string mining = "none";       // none (dataset triplets) | batch_hard | semi_hard (added to the triplet loss)
+  // (ours) How many of an anchor's K dataset triplets an epoch trains on; the paper samples "20 per
+  // entry" and does not say. one: each epoch visits every anchor once with one triplet drawn at
+  // random. all: each epoch visits every (anchor, triplet) pair once in a shuffled order, so an epoch
+  // has K times the positions and steps (the schedule, checkpoints and per-epoch validation follow
+  // the longer epoch). With balance_stages, all draws N x K positions with replacement, every stage
+  // equally likely, each with a triplet drawn at random (no visit-once guarantee). With
+  // nearest_negatives, an anchor's K visits share its one mined negative of the epoch. A checkpoint
+  // resumes only under the setting it was written with.
+  std::string triplets_per_anchor = "one";  // one | all
   // (ours) Negatives mined by current embedding distance over the whole training split: at the start
   // of each epoch every entry is embedded and each anchor's negative is drawn from its
   // `nearest_negatives` most similar entries of another stage (0 = off: the dataset's negative).
@@ -76,6 +85,17 @@ struct RetrieverData {
 // (stages, seed, epoch) only.
 std::vector<std::int64_t> epoch_anchor_order(const at::Tensor& stages, std::uint64_t seed, std::int64_t epoch,
                                              bool balance_stages);
+
+// What one training epoch visits, position by position: the anchor row and which of its K dataset
+// triplets (0..K-1). N positions with triplets_per_anchor "one", N x K with "all" (see
+// RetrieverTrainOptions). A function of (stages, K, seed, epoch, the two switches) only; this is the
+// order train_retriever trains in.
+struct EpochPositions {
+  std::vector<std::int64_t> anchors;   // row indices into the training split
+  std::vector<std::int64_t> triplets;  // triplet index per position, [0, K)
+};
+EpochPositions epoch_positions(const at::Tensor& stages, std::int64_t triplets_per_row, std::uint64_t seed,
+                               std::int64_t epoch, bool balance_stages, const std::string& triplets_per_anchor);
 
 struct RetrieverTrainResult {
   std::int64_t steps = 0;
