@@ -17,6 +17,7 @@ struct Args {
   bool json = false, serve = false, no_prefix_cache = false, no_frame_cache = false, constrained = false;
 };
 
+// --previous-stage: a stage name of the workflow, or none.
 int stage_of(const ragruss::workflow::Workflow& wf, const std::string& name) {
   if (name.empty() || name == "none" || name == "No previous stage") return 0;
   const int s = wf.find_stage(name);
@@ -24,58 +25,22 @@ int stage_of(const ragruss::workflow::Workflow& wf, const std::string& name) {
   return s;
 }
 
-std::string base64_decode(const std::string& in) {
-  static const std::string chars = "ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz0123456789+/";
-  std::string out;
-  int val = 0, bits = -8;
-  for (unsigned char c : in) {
-    if (c == '=' || c == '\n' || c == '\r') continue;
-    const auto p = chars.find(static_cast<char>(c));
-    RAGRUSS_CHECK(p != std::string::npos, "image: not valid base64");
-    val = (val << 6) + static_cast<int>(p);
-    bits += 6;
-    if (bits >= 0) {
-      out.push_back(static_cast<char>((val >> bits) & 0xff));
-      bits -= 8;
-    }
-  }
-  return out;
-}
-
-// An image of a request: {"path": FILE} or {"base64": PNG bytes}, or a plain string path.
-at::Tensor request_image(const nlohmann::json& v, const std::string& key) {
-  if (v.is_string()) return ragruss::bundle::read_grayscale_image(v.get<std::string>());
-  RAGRUSS_CHECK(v.is_object(), key << ": expected a file path or {\"path\"} / {\"base64\"}");
-  if (v.contains("path") && v["path"].is_string()) return ragruss::bundle::read_grayscale_image(v["path"].get<std::string>());
-  RAGRUSS_CHECK(v.contains("base64") && v["base64"].is_string(), key << ": expected \"path\" or \"base64\" (a string)");
-  return ragruss::bundle::decode_grayscale_image(base64_decode(v["base64"].get<std::string>()), key);
-}
-
 void serve(const ragruss::bundle::Assistant& a, const Args& defaults) {
+  ragruss::bundle::ServeDefaults serve_defaults;
+  serve_defaults.k = defaults.k;
+  serve_defaults.mode = defaults.mode;
+  serve_defaults.constrained = defaults.constrained;
   std::string line;
   while (std::getline(std::cin, line)) {
     if (line.empty()) continue;
     nlohmann::json reply;
+    // The request's id, echoed in the reply (an error reply too) once the line is an object holding one.
+    nlohmann::json id(nlohmann::json::value_t::discarded);
     try {
-      nlohmann::json req;
-      try {
-        req = nlohmann::json::parse(line);
-      } catch (const nlohmann::json::exception&) {
-        RAGRUSS_FAIL("request: not valid JSON");
-      }
-      RAGRUSS_CHECK(req.is_object(), "request: expected a JSON object");
-      if (req.contains("id")) reply["id"] = req["id"];
-      RAGRUSS_CHECK(req.contains("current") && req.contains("previous"), "request: needs \"current\" and \"previous\" images");
-      const int k = req.contains("k") ? (req["k"].is_number_integer() ? req["k"].get<int>() : -1) : defaults.k;
-      RAGRUSS_CHECK(k >= 0, "k: expected a non-negative integer");
-      const std::string stage = req.contains("previous_stage") ? (req["previous_stage"].is_string() ? req["previous_stage"].get<std::string>() : "\x01") : "";
-      RAGRUSS_CHECK(stage != "\x01", "previous_stage: expected a string");
-      const std::string mode = req.contains("mode") ? (req["mode"].is_string() ? req["mode"].get<std::string>() : "\x01") : defaults.mode;
-      RAGRUSS_CHECK(mode != "\x01", "mode: expected a string (rag, rag-only, vlm-only)");
-      RAGRUSS_CHECK(!req.contains("constrained") || req["constrained"].is_boolean(), "constrained: expected true or false");
-      const bool constrained = req.value("constrained", defaults.constrained);
-      const auto answer = a.ask(request_image(req["current"], "current"), request_image(req["previous"], "previous"),
-                                stage_of(a.workflow(), stage), k, ragruss::bundle::parse_mode(mode), defaults.max_new_tokens, constrained);
+      const auto r = ragruss::bundle::parse_serve_request(line, a.workflow(), serve_defaults, &id);
+      const at::Tensor previous = ragruss::bundle::load_request_image(r.previous, "previous");
+      const at::Tensor current = ragruss::bundle::load_request_image(r.current, "current");
+      const auto answer = a.ask(current, previous, r.previous_stage, r.k, r.mode, defaults.max_new_tokens, r.constrained);
       reply.update(answer.to_json(a.workflow()));
       reply["ok"] = true;
     } catch (const ragruss::Error& e) {
@@ -85,6 +50,7 @@ void serve(const ragruss::bundle::Assistant& a, const Args& defaults) {
       reply["ok"] = false;
       reply["error"] = std::string("internal: ") + e.what();
     }
+    if (!id.is_discarded()) reply["id"] = id;
     std::cout << reply.dump() << std::endl;
   }
 }

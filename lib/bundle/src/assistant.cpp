@@ -2,8 +2,6 @@
 #include <torch/torch.h>
 
 #include <chrono>
-#include <opencv2/imgcodecs.hpp>
-#include <opencv2/imgproc.hpp>
 #include <unordered_map>
 
 #include "contexts.h"
@@ -25,13 +23,6 @@
 namespace fs = std::filesystem;
 
 namespace ragruss::bundle {
-
-Mode parse_mode(const std::string& name) {
-  if (name == "rag") return Mode::rag;
-  if (name == "rag-only") return Mode::rag_only;
-  if (name == "vlm-only") return Mode::vlm_only;
-  RAGRUSS_FAIL("mode \"" << name << "\": expected rag, rag-only or vlm-only");
-}
 
 nlohmann::json Answer::work_json() const {
   return {{"contexts", contexts},
@@ -227,34 +218,6 @@ Answer Assistant::ask(const at::Tensor& current, const at::Tensor& previous, int
   a.stage = vlm::parse_stage(gen.texts.at(0), wf);
   a.api = gen.texts.size() > 2 ? vlm::parse_api(gen.texts[2], wf) : -1;
   return a;
-}
-
-at::Tensor decode_grayscale_image(const std::string& bytes, const std::string& what) {
-  const std::vector<std::uint8_t> buf(bytes.begin(), bytes.end());
-  cv::Mat m;
-  try {
-    m = cv::imdecode(buf, cv::IMREAD_UNCHANGED);
-  } catch (const cv::Exception&) {
-    m = cv::Mat();
-  }
-  RAGRUSS_CHECK(!m.empty(), what << ": not a readable image (PNG expected)");
-  RAGRUSS_CHECK(m.depth() == CV_8U, what << ": expected 8-bit pixels, got depth " << m.depth() << " (16-bit or float images are not B-mode frames)");
-  if (m.channels() == 3 || m.channels() == 4) {
-    std::vector<cv::Mat> ch;
-    cv::split(m, ch);
-    RAGRUSS_CHECK(cv::countNonZero(ch[0] != ch[1]) == 0 && cv::countNonZero(ch[1] != ch[2]) == 0,
-                  what << ": a colour image; expected a grayscale B-mode frame");
-    m = ch[0];
-  }
-  RAGRUSS_CHECK(m.channels() == 1, what << ": expected one channel, got " << m.channels());
-  at::Tensor t = torch::empty({m.rows, m.cols}, torch::kUInt8);
-  for (int r = 0; r < m.rows; ++r) std::memcpy(t.data_ptr<std::uint8_t>() + static_cast<std::size_t>(r) * m.cols, m.ptr(r), m.cols);
-  return t;
-}
-
-at::Tensor read_grayscale_image(const fs::path& path) {
-  RAGRUSS_CHECK_FOUND(fs::exists(path), path.string() << ": no such file");
-  return decode_grayscale_image(read_text_file(path), path.string());
 }
 
 }  // namespace ragruss::bundle

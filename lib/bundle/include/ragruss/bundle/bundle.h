@@ -30,6 +30,7 @@
 #include <string>
 #include <vector>
 
+#include "ragruss/bundle/request.h"
 #include "ragruss/core/config.h"
 #include "ragruss/llm/llama.h"
 #include "ragruss/vision/config.h"
@@ -97,11 +98,6 @@ ExportSummary run_export(const ExportRequest& request);
 // and the file. Returns bundle.json.
 nlohmann::json verify_bundle(const std::filesystem::path& dir);
 
-enum class Mode { rag, rag_only, vlm_only };
-// "rag" (RAG-RUSS: k retrieved contexts, then the VLM), "rag-only" (stage and API of the top-1
-// context), "vlm-only" (the VLM with k = 0).
-Mode parse_mode(const std::string& name);
-
 struct Answer {
   int stage = 0;                 // 1-based, 0 = not a workflow stage
   int api = -1;                  // index into the workflow's APIs, -1 = invalid
@@ -158,10 +154,5 @@ class Assistant {
   explicit Assistant(std::unique_ptr<Impl> impl);
   std::unique_ptr<Impl> impl_;
 };
-
-// Reads a PNG (or any OpenCV format) as a (rows, cols) uint8 tensor; 8-bit grayscale only (a
-// colour image is converted when its three channels are equal, else an error).
-at::Tensor read_grayscale_image(const std::filesystem::path& path);
-at::Tensor decode_grayscale_image(const std::string& bytes, const std::string& what);
 
 }  // namespace ragruss::bundle
