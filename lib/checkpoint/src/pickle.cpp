@@ -96,8 +96,8 @@ class Unpickler {
       const std::size_t at = pos_;
       const std::uint8_t op = u8();
       if (op == '.') {  // STOP
-        RAGRUSS_CHECK(stack_.size() == 1 && marks_.empty(),
-                      "pickle STOP with " << stack_.size() << " values on the stack (expected 1)");
+        RAGRUSS_CHECK(marks_.empty(), "pickle STOP with " << marks_.size() << " MARKs still open");
+        RAGRUSS_CHECK(stack_.size() == 1, "pickle STOP with " << stack_.size() << " values on the stack (expected 1)");
         return stack_.back();
       }
       try {
@@ -109,6 +109,7 @@ class Unpickler {
   }
 
   const Value& value(Id id) const { return values_[id]; }
+  std::size_t value_count() const { return values_.size(); }
   const at::Tensor& tensor(const Value& v) const { return tensors_[v.tensor]; }
 
  private:
@@ -566,10 +567,17 @@ class Unpickler {
   std::unordered_map<std::string, at::Tensor> storages_;
 };
 
+// `entries_left`: entries this walk may still visit. The memo lets one dict appear under many keys
+// (d_i = {a: d_(i-1), b: d_(i-1)} is 2^i paths from a few bytes), so the walk is bounded by the
+// values the pickle created, which a state dict without such sharing never exceeds, plus the nesting
+// limit (a dict that contains itself is reported as too deep).
 void flatten(const Unpickler& u, const Value& dict, const std::string& prefix, std::size_t depth,
-             const UnpicklerLimits& limits, TensorMap& out) {
+             const UnpicklerLimits& limits, std::size_t& entries_left, TensorMap& out) {
   RAGRUSS_CHECK(depth <= limits.max_nesting, "state dict nested deeper than " << limits.max_nesting << " levels");
   for (std::size_t k = 0; k + 1 < dict.items.size(); k += 2) {
+    RAGRUSS_CHECK(entries_left > 0, "state dict has more entries than the pickle has values (one dict shared under "
+                                    "many keys: a memo bomb?)");
+    --entries_left;
     const Value& key = u.value(dict.items[k]);
     const Value& val = u.value(dict.items[k + 1]);
     std::string name;
@@ -588,7 +596,7 @@ void flatten(const Unpickler& u, const Value& dict, const std::string& prefix, s
         break;
       }
       case Kind::Dict:
-        flatten(u, val, name + ".", depth + 1, limits, out);
+        flatten(u, val, name + ".", depth + 1, limits, entries_left, out);
         break;
       case Kind::None:
       case Kind::Bool:
@@ -612,7 +620,8 @@ TensorMap unpickle_state_dict(std::string_view pickle, const StorageLoader& load
     const Value& v = u.value(root);
     RAGRUSS_CHECK(v.kind == Kind::Dict, "the pickle holds a " << kind_name(v.kind) << ", not a state dict");
     TensorMap out;
-    flatten(u, v, "", 0, limits, out);
+    std::size_t entries_left = u.value_count() + limits.max_nesting + 1;
+    flatten(u, v, "", 0, limits, entries_left, out);
     return out;
   });
 }
