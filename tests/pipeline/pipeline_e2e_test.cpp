@@ -7,6 +7,7 @@
 #include <iterator>
 #include <map>
 #include <nlohmann/json.hpp>
+#include <set>
 #include <sstream>
 
 #include "ragruss/core/fileio.h"
@@ -37,9 +38,16 @@ TEST(PipelineEndToEnd, FastPhantomsToTopkTable) {
   test::write_text(tmp / "arch.yaml",
                    "hidden_size: 64\nintermediate_size: 128\nnum_hidden_layers: 3\nnum_attention_heads: 2\n"
                    "image_size: 224\npatch_size: 32\nnum_channels: 3\nhidden_act: quick_gelu\nlayer_norm_eps: 1.0e-5\n");
+  // A file of someone else's in the folder (as `ragruss run` keeps run_step.log there, whose bytes
+  // differ between a killed and an uninterrupted run) is not one of the step's outputs.
+  test::write_text(tmp / "enc" / "run_step.log", "not the encoder's\n");
   must("pretrain-encoder --dataset " + d + "/ds --out " + d + "/enc --set architecture=" + d +
        "/arch.yaml --set epochs=1 --set max_frames=256 --set probe_frames=128 --set probe_steps=50 --set batch_size=32");
   EXPECT_TRUE(manifest(d + "/enc")["info"].contains("linear_probe_test_accuracy"));
+  std::set<std::string> enc_outputs;
+  const auto enc_manifest = manifest(d + "/enc");
+  for (const auto& [name, hash] : enc_manifest["outputs"].items()) enc_outputs.insert(name);
+  EXPECT_EQ(enc_outputs, (std::set<std::string>{"config.json", "model.safetensors", "preprocessor_config.json"}));
   // The shipped window objective (configs/train/encoder.yaml): dataset A windows, boundary offsets,
   // displacement (the weights are set here too, so the test does not follow the shipped values), and
   // the lumen-shape term on the columns the demos recorded, with the zoom augmentation.
