@@ -2,7 +2,9 @@
 #   RAGRUSS_FUZZ=ON (clang, `make fuzz`): <name>_fuzz, a libFuzzer binary, ASan + UBSan.
 #   otherwise: <name>_replay (the same source with replay_main.cpp), and the unit test
 #   fuzz_replay_<name> that replays the corpus, so `make test` needs no clang.
-# All of them are torch-free (the vision config reader is compiled in from its torch-free source).
+# Most are torch-free (the vision config reader is compiled in from its torch-free source); the
+# checkpoint readers (safetensors, torch_zip, pickle) and the bundle's parsers (bundle_manifest,
+# serve_request) link libtorch.
 add_library(ragruss_fuzz_support STATIC fuzz_support.cpp)
 target_link_libraries(ragruss_fuzz_support PUBLIC ragruss::core)
 target_include_directories(ragruss_fuzz_support PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
@@ -11,6 +13,31 @@ target_include_directories(ragruss_fuzz_support PUBLIC ${CMAKE_CURRENT_SOURCE_DI
 add_library(ragruss_fuzz_vision_config STATIC ${PROJECT_SOURCE_DIR}/lib/vision/src/config.cpp)
 target_include_directories(ragruss_fuzz_vision_config PUBLIC ${PROJECT_SOURCE_DIR}/lib/vision/include)
 target_link_libraries(ragruss_fuzz_vision_config PUBLIC ragruss::core nlohmann_json::nlohmann_json)
+
+# The torch targets. In the normal build they link the modules. Under RAGRUSS_FUZZ the modules'
+# torch sources are compiled here without the shared precompiled header: ragruss_checkpoint reuses
+# ragruss_bundle's, and building that one pulls in every torch module (about a full build with the
+# sanitizers); what these targets need is lib/checkpoint and two torch-light files of lib/bundle.
+if(RAGRUSS_FUZZ)
+  file(GLOB _fuzz_checkpoint_srcs CONFIGURE_DEPENDS ${PROJECT_SOURCE_DIR}/lib/checkpoint/src/*.cpp)
+  add_library(ragruss_fuzz_checkpoint STATIC ${_fuzz_checkpoint_srcs})
+  target_include_directories(ragruss_fuzz_checkpoint PUBLIC ${PROJECT_SOURCE_DIR}/lib/checkpoint/include)
+  target_link_libraries(ragruss_fuzz_checkpoint PUBLIC ragruss::core nlohmann_json::nlohmann_json ${TORCH_LIBRARIES}
+                        PRIVATE ZLIB::ZLIB)
+  # verify_bundle and the request parser; bundle.h's other declarations are headers only here.
+  add_library(ragruss_fuzz_bundle STATIC ${PROJECT_SOURCE_DIR}/lib/bundle/src/verify.cpp
+                                         ${PROJECT_SOURCE_DIR}/lib/bundle/src/request.cpp)
+  target_include_directories(ragruss_fuzz_bundle PUBLIC ${PROJECT_SOURCE_DIR}/lib/bundle/include
+                             ${PROJECT_SOURCE_DIR}/lib/llm/include ${PROJECT_SOURCE_DIR}/lib/vision/include
+                             PRIVATE ${OpenCV_INCLUDE_DIRS})
+  target_link_libraries(ragruss_fuzz_bundle PUBLIC ragruss::core ragruss::workflow nlohmann_json::nlohmann_json
+                        ${TORCH_LIBRARIES} ${OpenCV_LIBS})
+  set(_fuzz_checkpoint ragruss_fuzz_checkpoint)
+  set(_fuzz_bundle ragruss_fuzz_bundle)
+else()
+  set(_fuzz_checkpoint ragruss::checkpoint)
+  set(_fuzz_bundle ragruss::bundle)
+endif()
 
 set(RAGRUSS_FUZZ_CORPORA ${PROJECT_SOURCE_DIR}/tests/data/fuzz)
 
@@ -39,6 +66,11 @@ ragruss_add_fuzz_target(config_yaml ragruss::phantom ragruss::sim ragruss_fuzz_v
 ragruss_add_fuzz_target(recipe ragruss::dataset ragruss::workflow)
 ragruss_add_fuzz_target(conversations ragruss::dataset)
 ragruss_add_fuzz_target(experiment ragruss::experiment)
+ragruss_add_fuzz_target(safetensors ${_fuzz_checkpoint})
+ragruss_add_fuzz_target(torch_zip ${_fuzz_checkpoint})
+ragruss_add_fuzz_target(pickle ${_fuzz_checkpoint})
+ragruss_add_fuzz_target(bundle_manifest ${_fuzz_bundle} ragruss::workflow)
+ragruss_add_fuzz_target(serve_request ${_fuzz_bundle} ragruss::workflow)
 
 if(RAGRUSS_FUZZ)
   get_property(_fuzz_targets GLOBAL PROPERTY RAGRUSS_FUZZ_TARGETS)
