@@ -1,7 +1,9 @@
 #!/usr/bin/env bash
 # `make fuzz`: runs every libFuzzer target of a RAGRUSS_FUZZ build for a set time and prints the
 # executions per target. Usage: scripts/fuzz.sh BUILD_DIR SECONDS [TARGET...]
-#   seeds:    tests/data/fuzz/<target>/ (read only; crash inputs are copied here once fixed)
+#   seeds:    the files directly in tests/data/fuzz/<target>/ (read only; crash inputs are copied here
+#             once fixed), copied to BUILD_DIR/fuzz-seeds/<target>/: libFuzzer reads folders
+#             recursively, and crashes/ and upstream/ (unfixed inputs) would stop every run at once
 #   corpus:   BUILD_DIR/fuzz-corpus/<target>/ (what libFuzzer found; kept between runs)
 #   crashes:  tests/data/fuzz/<target>/crashes/ (crash-*, leak-*, timeout-*, oom-*; not replayed)
 #   logs:     BUILD_DIR/fuzz-logs/<target>.log
@@ -30,12 +32,15 @@ for t in "${targets[@]}"; do
   corpus=$build/fuzz-corpus/$t
   crashes=$seeds/crashes
   log=$build/fuzz-logs/$t.log
-  mkdir -p "$corpus" "$crashes" "$(dirname "$log")"
+  top=$build/fuzz-seeds/$t
+  rm -rf "$top"
+  mkdir -p "$corpus" "$crashes" "$top" "$(dirname "$log")"
+  find "$seeds" -maxdepth 1 -type f -exec cp {} "$top"/ \;
   before=$(find "$crashes" -type f | wc -l)
   echo "fuzz $t: ${seconds}s (log $log)"
   # -rss_limit_mb also bounds single allocations: a header that makes a parser ask for more is a crash.
   "$build/tests/fuzz/${t}_fuzz" -max_total_time="$seconds" -timeout=10 -rss_limit_mb=2048 -max_len=65536 \
-    -print_final_stats=1 -artifact_prefix="$crashes/" "$corpus" "$seeds" >"$log" 2>&1
+    -print_final_stats=1 -artifact_prefix="$crashes/" "$corpus" "$top" >"$log" 2>&1
   rc=$?
   runs=$(grep -o 'stat::number_of_executed_units: *[0-9]*' "$log" | grep -o '[0-9]*$' | tail -1)
   [ -n "$runs" ] || runs=$(grep -oE '^#[0-9]+' "$log" | tail -1 | tr -d '#')
