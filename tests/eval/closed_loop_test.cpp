@@ -69,6 +69,41 @@ TEST(ClosedLoop, OracleScoresOneOnEveryMetric) {
   }
 }
 
+// "+confirm": a change of stage counts at its second consecutive answer; a single different answer
+// reports the held stage and its next API; invalid answers pass through.
+TEST(ClosedLoop, ConfirmHoldsAStageUntilTwoAnswersAgree) {
+  const workflow::Workflow& wf = carotid();
+  const std::vector<int> answered{1, 1, 2, 1, 2, 2, 3, 0, 3, 4};
+  const std::vector<int> reported{1, 1, 1, 1, 1, 2, 2, 0, 3, 3};
+  std::size_t call = 0;
+  const Policy scripted = [&](const Observation&) {
+    Decision d;
+    d.stage = answered.at(call++);
+    d.api = d.stage ? demo::next_api_index(wf, d.stage) : -1;
+    return d;
+  };
+  const Policy policy = confirm_stage_changes(scripted, wf);
+  for (std::size_t t = 0; t < answered.size(); ++t) {
+    const Decision d = policy(Observation{});
+    EXPECT_EQ(d.stage, reported[t]) << "step " << t;
+    EXPECT_EQ(d.api, d.stage ? demo::next_api_index(wf, d.stage) : -1) << "step " << t;
+    EXPECT_EQ(d.extra.contains("confirm"), answered[t] != 0 && answered[t] != reported[t]) << "step " << t;
+  }
+  // In the loop: the oracle confirmed reaches every stage one step late and still stops.
+  Case run;
+  const LoopResult r = run_closed_loop(run.subject, wf, run.options,
+                                       confirm_stage_changes(builtin("oracle", run.subject, run.regions, run.options), wf));
+  ASSERT_EQ(r.outcome, "stop");
+  int changes = 0;
+  for (std::size_t t = 1; t < r.steps.size(); ++t)
+    if (r.steps[t].stage != r.steps[t - 1].stage) {
+      ++changes;
+      EXPECT_TRUE(r.steps[t - 1].decision.extra.contains("confirm")) << "step " << t;
+      EXPECT_EQ(r.steps[t].stage, r.steps[t - 1].truth) << "step " << t;
+    }
+  EXPECT_EQ(changes, wf.stage_count() - 1);
+}
+
 TEST(ClosedLoop, AlwaysWrongScoresWhatTheDefinitionsSay) {
   Case run;
   const Policy oracle = builtin("oracle", run.subject, run.regions, run.options);

@@ -189,10 +189,17 @@ TEST(VlmEndToEnd, MiniatureChainTrainsAndAnswers) {
   const long rss_100 = soak(100), rss_1000 = soak(1000);
   EXPECT_LT(rss_1000, rss_100 + rss_100 / 20 + 4096) << "100 requests: " << rss_100 << " kB, 1000: " << rss_1000 << " kB";
 
-  must("evaluate --bundle " + d + "/bundle --subjects " + d + "/ph --subject-ids vol_000 --modes rag-only,vlm-only,rag@2"
+  must("evaluate --bundle " + d + "/bundle --subjects " + d + "/ph --subject-ids vol_000 --modes rag-only,vlm-only,rag@2,rag@2+confirm"
        " --set loop.max_steps=8 --max-new-tokens 24 --out " + d + "/closed");
   const auto cl = nlohmann::json::parse(read_text_file(fs::path(d) / "closed" / "closed_loop.json"));
-  for (const char* m : {"rag-only", "vlm-only", "rag@2"}) EXPECT_TRUE(cl["modes"].contains(m)) << m;
+  for (const char* m : {"rag-only", "vlm-only", "rag@2", "rag@2+confirm"}) EXPECT_TRUE(cl["modes"].contains(m)) << m;
+  // The suffixes go in one order: +constrained, then +confirm.
+  const auto bad_mode = test::run_ragruss("evaluate --bundle " + d + "/bundle --subjects " + d +
+                                          "/ph --subject-ids vol_000 --modes rag@2+confirm+constrained --out " + d +
+                                          "/closed_bad --quiet");
+  EXPECT_NE(bad_mode.exit_code, 0);
+  EXPECT_NE(bad_mode.output.find("rag@2+confirm+constrained"), std::string::npos) << bad_mode.output;
+  EXPECT_FALSE(fs::exists(fs::path(d) / "closed_bad" / "closed_loop.json"));
   // A bundle with one byte changed, a file removed or a file added is refused before use.
   fs::copy(fs::path(d) / "bundle", fs::path(d) / "b2", fs::copy_options::recursive);
   test::write_text(fs::path(d) / "b2" / "workflow.yaml", read_text_file(fs::path(d) / "bundle" / "workflow.yaml") + " ");

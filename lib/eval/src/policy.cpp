@@ -22,6 +22,29 @@ int phase_after_motion(int phase_index, const workflow::Workflow& wf, int api_in
   return std::max(phase_index, implied);
 }
 
+Policy confirm_stage_changes(Policy inner, const workflow::Workflow& wf) {
+  struct State {
+    int held = 0;     // the stage the policy stands by (0: none yet)
+    int pending = 0;  // another stage answered once, waiting for its second answer
+  };
+  auto st = std::make_shared<State>();
+  const workflow::Workflow* w = &wf;
+  return [inner = std::move(inner), st, w](const Observation& o) {
+    Decision d = inner(o);
+    if (d.stage < 1 || d.stage > w->stage_count()) return d;
+    if (st->held == 0 || d.stage == st->held || d.stage == st->pending) {
+      st->held = d.stage;
+      st->pending = 0;
+      return d;
+    }
+    st->pending = d.stage;
+    d.extra["confirm"] = {{"answered_stage", w->stage(d.stage).name}, {"held_stage", w->stage(st->held).name}};
+    d.stage = st->held;
+    d.api = demo::next_api_index(*w, st->held);
+    return d;
+  };
+}
+
 std::string answer_text(const workflow::Workflow& wf, int stage, int api) {
   std::string text = stage >= 1 && stage <= wf.stage_count() ? wf.stage(stage).name + "; " + wf.stage(stage).explanation
                                                              : std::string("?");

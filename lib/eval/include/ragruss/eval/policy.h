@@ -90,6 +90,15 @@ bool is_builtin_mode(const std::string& mode);
 // The factory of the built-in policies (throws Error for other modes, naming the known ones).
 PolicyFactory builtin_policy_factory();
 
+// The "+confirm" filter (ours) around any policy of one (mode, subject): it keeps the stage it holds
+// until two consecutive answers name the same other stage. An answer that differs once is logged in
+// extra.confirm ({answered_stage, held_stage}), but the step reports the held stage and executes that
+// stage's next API, so the next observation's previous stage is still the held one. Invalid answers
+// pass through unchanged (counted as invalid) and leave the held stage as it is. Against a single
+// early answer, which the plain loop feeds back as the previous stage and rarely takes back.
+// `wf` must outlive the returned policy.
+Policy confirm_stage_changes(Policy inner, const workflow::Workflow& wf);
+
 // The text a reference policy answers for (stage, api): "<stage>; <explanation>; <api>".
 std::string answer_text(const workflow::Workflow& wf, int stage, int api);
 
