@@ -358,6 +358,29 @@ TEST(TorchZip, FuzzedZipsNeverCrash) {
   EXPECT_EQ(loaded + rejected, trials);
 }
 
+// A record whose central-directory sizes claim more than the file holds is refused before libtorch's
+// reader allocates it (it allocates the claimed size first): here the zip64 marker 0xFFFFFFFF with no
+// zip64 field, found by the torch_zip fuzz target (a 4 GiB allocation), and a stored record claiming
+// 1 GB.
+TEST(TorchZip, RecordSizesBeyondTheFileAreRefusedBeforeReading) {
+  const fs::path marker = test::source_dir() / "tests/data/fuzz/torch_zip/zip64_size_marker_oom.pt";
+  const std::string msg = error_of([&] { read_torch_zip(marker); });
+  EXPECT_NE(msg.find("claims 4294967295 bytes"), std::string::npos) << msg;
+  EXPECT_NE(msg.find("zip64_size_marker_oom.pt"), std::string::npos) << msg;
+  const std::string good = testing::read_bytes(test::source_dir() / "tests/data/fuzz/torch_zip/state_dict.pt");
+  EXPECT_FALSE(read_torch_zip(test::source_dir() / "tests/data/fuzz/torch_zip/state_dict.pt").empty());
+  // The first central-directory entry's compressed and uncompressed sizes set to 10^9.
+  const std::size_t cd = good.find("PK\x01\x02");
+  ASSERT_NE(cd, std::string::npos);
+  std::string big = good;
+  for (std::size_t field : {cd + 20, cd + 24})
+    for (int i = 0; i < 4; ++i) big[field + i] = static_cast<char>((1000000000u >> (8 * i)) & 0xFF);
+  test::TempDir dir;
+  test::write_text(dir / "big.pt", big);
+  const std::string big_msg = error_of([&] { read_torch_zip(dir / "big.pt"); });
+  EXPECT_NE(big_msg.find("claims 1000000000 bytes"), std::string::npos) << big_msg;
+}
+
 TEST(TorchZip, NonZipAndTruncatedFilesAreRejected) {
   test::TempDir dir;
   test::write_text(dir / "text.bin", "hello world");

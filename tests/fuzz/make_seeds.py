@@ -203,8 +203,9 @@ put("torch_zip", "corrupt_pickle.pt", bytes(corrupt_pkl))
 corrupt_dir = bytearray(plain)
 cd = plain.rfind(b"PK\x01\x02")
 corrupt_dir[cd + 20:cd + 28] = b"\xff" * 8  # a central directory entry's sizes
-# libtorch's reader allocates the claimed 4 GiB before reading: tests/data/fuzz/torch_zip/upstream/README.md.
-put(os.path.join("torch_zip", "upstream"), "zip64_size_marker_oom.pt", bytes(corrupt_dir))
+# The zip64 marker without a zip64 field: libtorch's reader would allocate the claimed 4 GiB before
+# reading; read_torch_zip's central-directory check refuses it first (found by this target).
+put("torch_zip", "zip64_size_marker_oom.pt", bytes(corrupt_dir))
 
 # Hand-made pickles: protocol 2 GLOBAL of a forbidden callable, nesting, memo bombs.
 put("pickle", "forbidden_global.pkl", b"\x80\x02cos\nsystem\nq\x00X\x02\x00\x00\x00lsq\x01\x85q\x02Rq\x03.")
