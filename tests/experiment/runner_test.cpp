@@ -199,7 +199,7 @@ TEST_F(RunnerTest, DryRunPrintsThePlanAndChangesNothing) {
   const std::string plan = log.str();
   EXPECT_NE(plan.find("a     skip"), std::string::npos) << plan;
   EXPECT_NE(plan.find("b     run"), std::string::npos) << plan;
-  EXPECT_NE(plan.find("c     run         input b runs first"), std::string::npos) << plan;
+  EXPECT_NE(plan.find("c     run          input b runs first"), std::string::npos) << plan;
   EXPECT_NE(plan.find("d     skip"), std::string::npos) << plan;
 }
 

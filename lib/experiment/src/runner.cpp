@@ -463,8 +463,8 @@ class Runner {
     out_ << "ragruss run: " << exp_.name << " (" << exp_.file.string() << ", " << exp_.steps.size() << " steps) -> "
          << dir_.string() << (req_.dry_run ? "  [dry run]" : "") << "\n";
     for (const auto& o : outcomes_)
-      out_ << "  " << std::left << std::setw(static_cast<int>(width)) << o.name << "  " << std::setw(12)
-           << action_name(o.action) << o.reason << "\n";
+      out_ << "  " << std::left << std::setw(static_cast<int>(width)) << o.name << "  " << std::setw(13)
+           << action_name(o.action) << o.reason << "\n";  // 13: "not selected" and a space
     out_.flush();
   }
 
