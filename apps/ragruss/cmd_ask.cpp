@@ -17,14 +17,6 @@ struct Args {
   bool json = false, serve = false, no_prefix_cache = false, no_frame_cache = false, constrained = false;
 };
 
-// --previous-stage: a stage name of the workflow, or none.
-int stage_of(const ragruss::workflow::Workflow& wf, const std::string& name) {
-  if (name.empty() || name == "none" || name == "No previous stage") return 0;
-  const int s = wf.find_stage(name);
-  RAGRUSS_CHECK(s > 0, "previous stage \"" << name << "\" is not a stage of the workflow (" << wf.stage_list() << ")");
-  return s;
-}
-
 void serve(const ragruss::bundle::Assistant& a, const Args& defaults) {
   ragruss::bundle::ServeDefaults serve_defaults;
   serve_defaults.k = defaults.k;
@@ -89,7 +81,7 @@ void setup(ragruss::app::Command& cmd) {
     RAGRUSS_CHECK(args.images.size() == 2, "--image: give CURRENT.png and PREVIOUS.png (got " << args.images.size() << ")");
     const auto answer = assistant.ask(ragruss::bundle::read_grayscale_image(args.images[0]),
                                       ragruss::bundle::read_grayscale_image(args.images[1]),
-                                      stage_of(assistant.workflow(), args.previous_stage), args.k,
+                                      ragruss::bundle::previous_stage_number(assistant.workflow(), args.previous_stage), args.k,
                                       ragruss::bundle::parse_mode(args.mode), args.max_new_tokens, args.constrained);
     const auto j = answer.to_json(assistant.workflow());
     if (args.json) {

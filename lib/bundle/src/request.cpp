@@ -19,14 +19,6 @@ namespace ragruss::bundle {
 
 namespace {
 
-// A request's previous stage by name: 0 for none, else its 1-based index in the workflow.
-int stage_of(const workflow::Workflow& wf, const std::string& name) {
-  if (name.empty() || name == "none" || name == "No previous stage") return 0;
-  const int s = wf.find_stage(name);
-  RAGRUSS_CHECK(s > 0, "previous stage \"" << name << "\" is not a stage of the workflow (" << wf.stage_list() << ")");
-  return s;
-}
-
 // {"path": FILE} or {"base64": PNG bytes}, or a plain string path.
 RequestImage request_image(const nlohmann::json& v, const std::string& key) {
   RequestImage image;
@@ -46,6 +38,13 @@ RequestImage request_image(const nlohmann::json& v, const std::string& key) {
 }
 
 }  // namespace
+
+int previous_stage_number(const workflow::Workflow& wf, const std::string& name) {
+  if (name.empty() || name == "none" || name == "No previous stage") return 0;
+  const int s = wf.find_stage(name);
+  RAGRUSS_CHECK(s > 0, "previous stage \"" << name << "\" is not a stage of the workflow (" << wf.stage_list() << ")");
+  return s;
+}
 
 Mode parse_mode(const std::string& name) {
   if (name == "rag") return Mode::rag;
@@ -133,7 +132,7 @@ ServeRequest parse_serve_request(std::string_view line, const workflow::Workflow
   RAGRUSS_CHECK(!req.contains("constrained") || req["constrained"].is_boolean(), "constrained: expected true or false");
   r.constrained = req.value("constrained", defaults.constrained);
   r.mode = parse_mode(mode);
-  r.previous_stage = stage_of(wf, stage);
+  r.previous_stage = previous_stage_number(wf, stage);
   r.previous = request_image(req["previous"], "previous");
   r.current = request_image(req["current"], "current");
   return r;

@@ -169,6 +169,14 @@ at::Tensor mine_nearest_negatives(ResMlp& model, const RetrieverData& train, int
   return out;
 }
 
+// triplets_per_anchor: true for "all", false for "one", Error otherwise (for callers from code; the
+// YAML reader checks the same list).
+bool all_triplets(const std::string& triplets_per_anchor) {
+  RAGRUSS_CHECK(triplets_per_anchor == "one" || triplets_per_anchor == "all",
+                "triplets_per_anchor: \"" << triplets_per_anchor << "\" is not one of: one, all");
+  return triplets_per_anchor == "all";
+}
+
 }  // namespace
 
 std::vector<std::int64_t> epoch_anchor_order(const at::Tensor& stages, std::uint64_t seed, std::int64_t epoch,
@@ -178,10 +186,9 @@ std::vector<std::int64_t> epoch_anchor_order(const at::Tensor& stages, std::uint
 
 EpochPositions epoch_positions(const at::Tensor& stages, std::int64_t triplets_per_row, std::uint64_t seed,
                                std::int64_t epoch, bool balance_stages, const std::string& triplets_per_anchor) {
-  RAGRUSS_CHECK(triplets_per_anchor == "one" || triplets_per_anchor == "all",
-                "triplets_per_anchor: \"" << triplets_per_anchor << "\" is not one of: one, all");
+  const bool all = all_triplets(triplets_per_anchor);
   RAGRUSS_CHECK(triplets_per_row >= 1, "epoch_positions: " << triplets_per_row << " triplets per row");
-  auto p = plan_epoch(seed, epoch, stages, triplets_per_row, balance_stages, triplets_per_anchor == "all");
+  auto p = plan_epoch(seed, epoch, stages, triplets_per_row, balance_stages, all);
   return {std::move(p.order), std::move(p.choice)};
 }
 
@@ -249,12 +256,10 @@ RetrieverTrainResult train_retriever(const RetrieverTrainOptions& o, const Retri
   group.broadcast(params, 0);  // identical start on every rank
   torch::optim::AdamW optimizer(params, torch::optim::AdamWOptions(o.lr).weight_decay(o.weight_decay));
 
-  RAGRUSS_CHECK(o.triplets_per_anchor == "one" || o.triplets_per_anchor == "all",
-                "triplets_per_anchor: \"" << o.triplets_per_anchor << "\" is not one of: one, all");
-  const bool all_triplets = o.triplets_per_anchor == "all";
+  const bool all_triplets_per_anchor = all_triplets(o.triplets_per_anchor);
   const std::int64_t n = train.size();
   // Positions (anchor, triplet) per epoch: every anchor once, or every (anchor, triplet) pair once.
-  const std::int64_t positions = all_triplets ? n * train.triplets.size(1) : n;
+  const std::int64_t positions = all_triplets_per_anchor ? n * train.triplets.size(1) : n;
   const std::int64_t steps_per_epoch = (positions + o.batch_size - 1) / o.batch_size;
   train::CosineSchedule schedule{o.lr, 0.0, o.warmup_fraction, steps_per_epoch * o.epochs};
   train::MetricsLog metrics(out_dir / "metrics.jsonl", writer);
@@ -325,7 +330,7 @@ RetrieverTrainResult train_retriever(const RetrieverTrainOptions& o, const Retri
   while (step < stop) {
     const std::int64_t epoch = step / steps_per_epoch, batch = step % steps_per_epoch;
     if (plan_epoch_index != epoch) {
-      plan = plan_epoch(o.seed, epoch, train.stages, k_triplets, o.balance_stages, all_triplets);
+      plan = plan_epoch(o.seed, epoch, train.stages, k_triplets, o.balance_stages, all_triplets_per_anchor);
       plan_epoch_index = epoch;
     }
     if (o.nearest_negatives > 0 && mined_epoch != epoch) {

@@ -34,6 +34,10 @@ struct RequestImage {
 // The (rows, cols) uint8 image: read_grayscale_image(path) or decode_grayscale_image(bytes, key).
 at::Tensor load_request_image(const RequestImage& image, const std::string& key);
 
+// A previous stage given by name (`--previous-stage`, a request's "previous_stage"): 0 for none ("",
+// "none", "No previous stage"), else its 1-based number in the workflow; another name throws Error.
+int previous_stage_number(const workflow::Workflow& wf, const std::string& name);
+
 // Standard base64 (RFC 4648 alphabet; '=', CR and LF ignored); other characters throw Error.
 std::string base64_decode(std::string_view text);
 
