@@ -20,11 +20,13 @@ triplets:
 
 # Dataset B (projector alignment): one frame, a question, the stage's anatomical features.
 # b_questions (ours): the paper's "a stage-specific question (several phrasings)" read two ways:
-#   generic         each stage's `questions`, phrasings that do not name what the view shows (the default)
-#   stage_specific  each stage's `specific_questions`, phrasings about that stage's own anatomy
+#   generic         each stage's `questions`, phrasings that do not name what the view shows (a recipe
+#                   without the key reads this)
+#   stage_specific  each stage's `specific_questions`, phrasings about that stage's own anatomy (shipped:
+#                   it raised the stage and API answers and closed-loop rag@2 on two subject seeds)
 # Dataset A and the frames do not depend on it (Top@k is the same bits); it changes what the projector
 # pretrains on and the language model's text. The ablation is in experiments/README.md.
-b_questions: generic
+b_questions: stage_specific
 dataset_b:
   Examine CCA proximal:
     questions:

@@ -9,13 +9,13 @@
 #   ragruss run experiments/default.yaml --set params.seed=5 --set name=default_seed5
 # (the headline on a second subject seed: never 1, the encoder's cohort, nor 2 and 3, development's
 # retriever cohorts).
-# Where the paper reads two ways, this experiment uses the first reading of each switch (ours; the
-# other reading's Top@k is in experiments/README.md, "The paper's ambiguities"):
+# Where the paper reads two ways, this experiment uses the reading named first for each switch (ours;
+# the other reading's numbers are in experiments/README.md, "The paper's ambiguities"):
 #   demos          expert.perturbation.mode: per_pose   (or accumulated: "added to the motion commands")
 #                  configs/demos/default.yaml
 #   train-retriever triplets_per_anchor: one            (or all 20 of dataset A's triplets per epoch)
 #                  configs/train/retriever_tiny.yaml
-#   dataset        b_questions: generic                 (or stage_specific: "a stage-specific question")
+#   dataset        b_questions: stage_specific          (or generic: phrasings that do not name the view)
 #                  datasets/carotid.yaml
 format: ragruss.experiment
 format_version: 1

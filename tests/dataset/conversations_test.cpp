@@ -39,7 +39,7 @@ TEST(Conversations, DatasetBSample) {
     EXPECT_EQ(s["conversations"][1]["value"], fx.recipe.dataset_b.at(stage).answer);
     const std::string q = s["conversations"][0]["value"];
     EXPECT_EQ(q.rfind("<image>\n", 0), 0u);
-    const auto& qs = fx.recipe.dataset_b.at(stage).questions;
+    const auto& qs = fx.recipe.dataset_b.at(stage).specific_questions;  // the shipped b_questions
     EXPECT_NE(std::find(qs.begin(), qs.end(), q.substr(8)), qs.end());
   }
   // Several phrasings are in use.
@@ -49,22 +49,27 @@ TEST(Conversations, DatasetBSample) {
   EXPECT_GE(questions.size(), 4u);
 }
 
-// The two readings of the paper's "stage-specific question": generic phrasings (the default, above)
-// or each stage's own; the answer and the frame are the same either way.
+// The two readings of the paper's "stage-specific question": each stage's own phrasings (the shipped
+// recipe, above) or generic ones; the answer and the frame are the same either way.
 TEST(Conversations, DatasetBStageSpecificQuestions) {
   Fixture fx;
-  Recipe specific = fx.recipe;
-  specific.b_questions = "stage_specific";
+  ASSERT_EQ(fx.recipe.b_questions, "stage_specific");
+  Recipe generic_recipe = fx.recipe;
+  generic_recipe.b_questions = "generic";
+  const Recipe& specific = fx.recipe;
   specific.check_against(fx.wf, "carotid.yaml");  // the shipped recipe carries both readings
+  generic_recipe.check_against(fx.wf, "carotid.yaml");
   std::set<std::string> seen;
   for (std::int64_t id = 0; id < static_cast<std::int64_t>(fx.idx.frames.size()); ++id) {
-    const auto g = make_b_sample(fx.idx, id, fx.recipe, 5), s = make_b_sample(fx.idx, id, specific, 5);
+    const auto g = make_b_sample(fx.idx, id, generic_recipe, 5), s = make_b_sample(fx.idx, id, specific, 5);
     const std::string stage = s["stage"];
     const auto& qs = specific.dataset_b.at(stage).specific_questions;
     const std::string q = s["conversations"][0]["value"].get<std::string>().substr(8);
     EXPECT_NE(std::find(qs.begin(), qs.end(), q), qs.end()) << stage;
     const auto& generic = specific.dataset_b.at(stage).questions;
     EXPECT_EQ(std::find(generic.begin(), generic.end(), q), generic.end()) << stage;
+    const std::string gq = g["conversations"][0]["value"].get<std::string>().substr(8);
+    EXPECT_NE(std::find(generic.begin(), generic.end(), gq), generic.end()) << stage;
     EXPECT_EQ(s["conversations"][1], g["conversations"][1]);
     EXPECT_EQ(s["image"], g["image"]);
     seen.insert(q);
