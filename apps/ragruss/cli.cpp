@@ -37,6 +37,18 @@ CLI::Option* Command::add_seed(std::uint64_t default_seed, const std::string& he
   return app->add_option("--seed", common.seed, help)->capture_default_str();
 }
 
+void Command::override_seed(std::uint64_t& seed) const {
+  if (app->count("--seed")) seed = common.seed;
+}
+
+CLI::Option* Command::add_workflow(std::string& file, const std::string& when_absent) {
+  return app->add_option("--workflow", file, "workflow file (default: " + when_absent + ")");
+}
+
+CLI::Option* Command::add_top_k(int& k) {
+  return app->add_option("-k,--top-k", k, "report Top@1 .. Top@k")->capture_default_str()->check(at_least(1));
+}
+
 void ExtraTrainingArgs::add_to(CLI::App* app) {
   app->add_option("--extra-dataset", datasets,
                   "another dataset folder whose training split the retriever also trains on and its database holds "

@@ -51,6 +51,12 @@ struct Command {
   // Shared flags, defined once here.
   CLI::Option* add_out(const std::string& help, bool required = true);
   CLI::Option* add_seed(std::uint64_t default_seed, const std::string& help = "random seed (same seed, same outputs)");
+  // After add_seed: a --seed given on the command line replaces `seed` (the options file's); else it stays.
+  void override_seed(std::uint64_t& seed) const;
+  // --workflow FILE into `file`; `when_absent` says which workflow an empty value means.
+  CLI::Option* add_workflow(std::string& file, const std::string& when_absent = "configs/workflow/carotid.yaml");
+  // -k,--top-k K (>= 1): the retrieval report's Top@1 .. Top@K.
+  CLI::Option* add_top_k(int& k);
 
   // defaults <- --config file <- --set overrides, as a Document (origins kept for errors).
   config::Document document() const;
@@ -64,6 +70,9 @@ struct Command {
     return value;
   }
 };
+
+// The dataset recipe of `ragruss dataset --recipe` and `ragruss cross-validate --recipe` when none is given.
+inline constexpr const char* kDefaultRecipe = "datasets/carotid.yaml";
 
 // --extra-dataset DIR / --extra-features FILE, repeatable and paired in order: training splits of
 // further datasets for the retriever (train-retriever, cross-validate).

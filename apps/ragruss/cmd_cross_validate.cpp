@@ -11,7 +11,7 @@ namespace {
 
 struct Args {
   std::string demos, features, workflow;
-  std::string recipe = "datasets/carotid.yaml";
+  std::string recipe = ragruss::app::kDefaultRecipe;
   std::vector<std::string> recipe_sets;
   int folds = 8;
   int k = 2;
@@ -30,8 +30,8 @@ void setup(ragruss::app::Command& cmd) {
   cmd.app->add_option("--recipe-set", args.recipe_sets, "recipe override KEY=VALUE (repeatable), as --set on `ragruss dataset`");
   cmd.app->add_option("--folds", args.folds, "number of folds K (subjects dealt round-robin in name order)")
       ->capture_default_str();
-  cmd.app->add_option("-k,--top-k", args.k, "report Top@1 .. Top@k")->capture_default_str()->check(ragruss::app::at_least(1));
-  cmd.app->add_option("--workflow", args.workflow, "workflow file (default: configs/workflow/carotid.yaml)");
+  cmd.add_top_k(args.k);
+  cmd.add_workflow(args.workflow);
   args.extra.add_to(cmd.app);
   cmd.add_out("output folder: summary.md, summary.json, plan.json, fold_<f>/{dataset,retriever,topk}/");
   cmd.add_seed(0, "the retrievers' seed (overrides the config's)");
@@ -54,7 +54,7 @@ void setup(ragruss::app::Command& cmd) {
     for (const auto& [d, f] : args.extra.pairs()) r.extra.push_back({d, f});
     r.threads = cmd.common.threads;
     r.options = cmd.options<ragruss::rag::RetrieverTrainOptions>();
-    if (cmd.app->count("--seed")) r.options.seed = cmd.common.seed;
+    cmd.override_seed(r.options.seed);
     ragruss::RunManifest manifest("cross-validate", r.out_dir, r.options.seed);
     YAML::Node cfg;
     cfg["retriever"] = ragruss::config::to_yaml(r.options);

@@ -8,7 +8,7 @@ namespace {
 
 struct DatasetArgs {
   std::string demos;
-  std::string recipe = "datasets/carotid.yaml";
+  std::string recipe = ragruss::app::kDefaultRecipe;
   std::string export_llava;
 };
 

@@ -17,7 +17,7 @@ void setup(ragruss::app::Command& cmd) {
   cmd.app->add_option("--model", args.model, "finetune (or pretrain-projector) model folder")->required()->check(CLI::ExistingDirectory);
   cmd.app->add_option("--dataset", args.dataset, "icl output folder (c_test.jsonl with contexts)")->required()->check(CLI::ExistingDirectory);
   cmd.app->add_option("--features", args.features, "features.h5 of the dataset's frames")->required()->check(CLI::ExistingFile);
-  cmd.app->add_option("--workflow", args.workflow, "workflow file (default: the dataset recipe's)");
+  cmd.add_workflow(args.workflow, "the dataset recipe's");
   cmd.app->add_option("--k", args.k, "context counts to evaluate, comma-separated (default 0,1,2)");
   cmd.add_out("output folder: answers.json, answers.md, generations.jsonl");
   cmd.app->footer("Options (--config/--set): k, max_samples (evenly spaced test samples, 0 = all), max_new_tokens, llm.");

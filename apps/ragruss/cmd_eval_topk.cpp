@@ -19,8 +19,8 @@ void setup(ragruss::app::Command& cmd) {
       ->required()
       ->check(CLI::ExistingDirectory);
   cmd.app->add_option("--features", args.features, "features.h5 of that dataset")->required()->check(CLI::ExistingFile);
-  cmd.app->add_option("-k,--top-k", args.k, "report Top@1 .. Top@k")->capture_default_str()->check(ragruss::app::at_least(1));
-  cmd.app->add_option("--workflow", args.workflow, "workflow file (default: configs/workflow/carotid.yaml)");
+  cmd.add_top_k(args.k);
+  cmd.add_workflow(args.workflow);
   cmd.add_out(
       "output folder: topk.md, topk.json (per stage and per test subject), confusion.csv, queries.csv (every query "
       "and what it retrieved)");

@@ -18,7 +18,7 @@ void setup(ragruss::app::Command& cmd) {
   cmd.app->add_option("--retriever", args.retriever, "train-retriever output folder (weights and database/)")
       ->required()->check(CLI::ExistingDirectory);
   cmd.app->add_option("--features", args.features, "features.h5 the retriever was trained on")->required()->check(CLI::ExistingFile);
-  cmd.app->add_option("--workflow", args.workflow, "workflow file (default: the dataset recipe's)");
+  cmd.add_workflow(args.workflow, "the dataset recipe's");
   cmd.app->add_option("--k", args.k, "contexts per sample (overrides the config's k; default 2)");
   cmd.add_out("output folder: c_train.jsonl, c_test.jsonl with contexts, recipe.yaml, icl.json");
   cmd.add_seed(0, "the per-sample k drawn from train_k_mix (overrides the config's seed)");
@@ -35,7 +35,7 @@ void setup(ragruss::app::Command& cmd) {
     r.out_dir = cmd.common.out;
     r.options = cmd.options<ragruss::vlm::IclOptions>();
     if (cmd.app->count("--k")) r.options.k = args.k;
-    if (cmd.app->count("--seed")) r.options.seed = cmd.common.seed;
+    cmd.override_seed(r.options.seed);
     const auto s = ragruss::vlm::run_icl(r);
     std::cout << "icl: " << s.train_samples << " training + " << s.test_samples << " test samples, " << r.options.k
               << " contexts each from " << s.database_size << " entries (top-1 of the sample's stage: " << s.top1_stage_match

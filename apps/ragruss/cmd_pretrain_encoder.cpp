@@ -29,7 +29,7 @@ void setup(ragruss::app::Command& cmd) {
       "synthetic cohort; make demo starts from its shipped result, models/encoder_tiny.");
   cmd.run = [&cmd] {
     auto o = cmd.options<ragruss::features::PretrainEncoderOptions>();
-    if (cmd.app->count("--seed")) o.seed = cmd.common.seed;
+    cmd.override_seed(o.seed);
     ragruss::RunManifest manifest("pretrain-encoder", cmd.common.out, o.seed);
     manifest.write_config(ragruss::config::to_yaml(o));
     const auto r = ragruss::features::pretrain_encoder(args.dataset, cmd.common.out, o);

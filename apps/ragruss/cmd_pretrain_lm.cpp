@@ -29,7 +29,7 @@ void setup(ragruss::app::Command& cmd) {
     r.dataset_dir = args.dataset;
     r.out_dir = cmd.common.out;
     r.options = cmd.options<ragruss::vlm::PretrainLmOptions>();
-    if (cmd.app->count("--seed")) r.options.train.seed = cmd.common.seed;
+    cmd.override_seed(r.options.train.seed);
     r.stop_after_steps = args.stop_after;
     auto group = ragruss::app::make_group(r.options.train.backend);
     const auto s = ragruss::vlm::run_pretrain_lm(r, *group);

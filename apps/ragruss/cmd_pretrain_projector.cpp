@@ -32,7 +32,7 @@ void setup(ragruss::app::Command& cmd) {
     r.llm_dir = args.llm;
     r.out_dir = cmd.common.out;
     r.options = cmd.options<ragruss::vlm::ProjectorTrainOptions>();
-    if (cmd.app->count("--seed")) r.options.train.seed = cmd.common.seed;
+    cmd.override_seed(r.options.train.seed);
     r.stop_after_steps = args.stop_after;
     auto group = ragruss::app::make_group(r.options.train.backend);
     const auto s = ragruss::vlm::run_pretrain_projector(r, *group);

@@ -54,15 +54,19 @@ void setup(ragruss::app::Command& cmd) {
   cmd.app->add_option("--rotation-deg", args.rotation_deg, "probe rotation about its depth axis (0 transverse, 90 longitudinal)")
       ->capture_default_str();
   cmd.app->add_option("--lateral-mm", args.lateral_mm, "footprint centre, world x, mm (default: the first waypoint's x)");
-  cmd.app->add_option("--probe", args.probe, "probe options file (--set probe.key=value overrides it)")->capture_default_str();
+  cmd.app->add_option("--probe", args.probe, "probe options file, the same as --config (--set probe.key=value overrides it)")
+      ->capture_default_str();
   cmd.app->add_option("--labels-out", args.labels_out, "also write the label frame (nearest neighbour ids) as PNG");
   cmd.add_out("output PNG (8-bit grey, rows x columns of the probe)");
   cmd.run = [&cmd] {
-    RAGRUSS_CHECK(cmd.common.config_file.empty(), "slice: give the probe options file with --probe, not --config");
+    // --config is the probe options file, as --probe (its named flag) is: give it one way.
+    RAGRUSS_CHECK(cmd.common.config_file.empty() || cmd.app->count("--probe") == 0,
+                  "slice: --config and --probe both name the probe options file: give one");
+    const std::string probe_file = cmd.common.config_file.empty() ? args.probe : cmd.common.config_file;
     check_png_name("--out", cmd.common.out);
     if (!args.labels_out.empty()) check_png_name("--labels-out", args.labels_out);
     const ragruss::sim::ProbeOptions probe = ragruss::with_context("loading the probe options", [&] {
-      return ragruss::sim::load_probe_options(ragruss::resolve_path(args.probe).string(), cmd.common.sets);
+      return ragruss::sim::load_probe_options(ragruss::resolve_path(probe_file).string(), cmd.common.sets);
     });
     const ragruss::workflow::Workflow wf = ragruss::workflow::Workflow::load_default();
     const ragruss::volume::Subject subject = ragruss::volume::load_subject(args.subject, wf);

@@ -20,7 +20,7 @@ void setup(ragruss::app::Command& cmd) {
   static Args args;
   cmd.app->add_option("--dataset", args.dataset, "dataset folder (a.h5, frames.h5)")->required()->check(CLI::ExistingDirectory);
   cmd.app->add_option("--features", args.features, "features.h5 from ragruss features")->required()->check(CLI::ExistingFile);
-  cmd.app->add_option("--workflow", args.workflow, "workflow file (default: configs/workflow/carotid.yaml)");
+  cmd.add_workflow(args.workflow);
   args.extra.add_to(cmd.app);
   cmd.add_out("output folder: retriever.safetensors, retriever.yaml, database/, metrics.jsonl, checkpoint/");
   cmd.add_seed(0, "batch order, triplet choice, initial weights (overrides the config's seed)");
@@ -35,7 +35,7 @@ void setup(ragruss::app::Command& cmd) {
     r.workflow_file = args.workflow;
     for (const auto& [d, f] : args.extra.pairs()) r.extra.push_back({d, f});
     r.options = cmd.options<ragruss::rag::RetrieverTrainOptions>();
-    if (cmd.app->count("--seed")) r.options.seed = cmd.common.seed;
+    cmd.override_seed(r.options.seed);
     ragruss::train::ProcessGroupOptions pg;
     pg.backend = ragruss::train::parse_backend(r.options.backend, "backend");
     ragruss::train::ProcessGroup group(ragruss::train::DistributedEnv::from_environment(), pg);

@@ -128,6 +128,14 @@ TEST(Slice, CommandWritesTheFrameAndLabelPngs) {
   int files = 0;
   for (const auto& e : fs::directory_iterator(dir / "out")) files += e.is_regular_file();
   EXPECT_EQ(files, 2);
+  // --config names the probe options file, as --probe does.
+  test::write_text(dir / "probe.yaml", "probe:\n  rows: 200\n  columns: 96\n");
+  const auto r2 = test::run_ragruss("slice --subject '" + s.string() + "' --z 14 --rotation-deg 45 --config '" +
+                                    (dir / "probe.yaml").string() + "' --out '" + (dir / "config/frame.png").string() + "'");
+  ASSERT_EQ(r2.exit_code, 0) << r2.output;
+  const SliceFrame frame2 = slice_subject(subject, load_probe_options((dir / "probe.yaml").string()), request);
+  EXPECT_EQ(cv::imread((dir / "config/frame.png").string(), cv::IMREAD_UNCHANGED).cols, 96);
+  EXPECT_EQ(read_png(dir / "config/frame.png"), frame2.image);
 }
 
 TEST(Slice, CommandErrorsAreOneClearLine) {
@@ -144,6 +152,9 @@ TEST(Slice, CommandErrorsAreOneClearLine) {
   expect_failure("slice --subject '" + s.string() + "' --z 80" + out, "coverage 0");
   expect_failure("slice --subject '" + s.string() + "' --z 10 --out '" + (dir / "f.jpg").string() + "'",
                  "must end in .png");
+  const std::string probe = (test::source_dir() / "configs/probe/linear.yaml").string();
+  expect_failure("slice --subject '" + s.string() + "' --z 10 --probe '" + probe + "' --config '" + probe + "'" + out,
+                 "--config and --probe both name the probe options file");
 }
 
 }  // namespace
