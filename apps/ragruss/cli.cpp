@@ -162,7 +162,10 @@ int main_entry(int argc, char** argv) {
       "ragruss"};
   app.require_subcommand(0, 1);
   app.set_version_flag("-V,--version", std::string("ragruss ") + version_string() + " (git " + git_hash() + ")");
-  app.footer("Every command writes config.yaml (resolved options) and manifest.json next to its outputs.");
+  app.footer(
+      "Pipeline steps write config.yaml (resolved options) first and manifest.json last next to their outputs\n"
+      "(export: bundle.json; run: run_summary.json and report.md); slice, encode, generate, tokenize, ask, info\n"
+      "and launch write only the outputs they name.");
 
   auto& reg = registry();
   std::stable_sort(reg.begin(), reg.end(), [](const auto& a, const auto& b) { return a.order < b.order; });
@@ -211,7 +214,11 @@ int main_entry(int argc, char** argv) {
     info.threads = configure_threads(chosen->common.threads);
     set_process_info(info);
     if (!chosen->run) throw InternalError("subcommand " + name + " has no run function");
-    // Every command checks its --config file and --set syntax up front, even one that reads no options.
+    // Every command checks its --config file and --set syntax up front; one that reads no options
+    // refuses them, so that a key given there is never silently ignored.
+    RAGRUSS_CHECK(chosen->reads_options || (chosen->common.config_file.empty() && chosen->common.sets.empty()),
+                  "takes no options file: --config and --set have nothing to set here (its inputs are the flags in "
+                  "ragruss " << name << " --help)");
     (void)chosen->document();
     chosen->run();
   } catch (const Error& e) {

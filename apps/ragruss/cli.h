@@ -47,6 +47,9 @@ struct Command {
   CLI::App* app = nullptr;
   CommonOptions common;
   std::function<void()> run;
+  // False for a command whose inputs are all flags (no options struct): then a --config or --set is
+  // refused instead of being read and ignored.
+  bool reads_options = true;
 
   // Shared flags, defined once here.
   CLI::Option* add_out(const std::string& help, bool required = true);

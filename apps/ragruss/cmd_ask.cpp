@@ -70,6 +70,7 @@ void setup(ragruss::app::Command& cmd) {
                     "  {\"id\": 1, \"current\": {\"path\": \"a.png\"} | {\"base64\": \"...\"}, \"previous\": ..., "
                     "\"previous_stage\": \"Examine CCA proximal\", \"k\": 2, \"mode\": \"rag\", \"constrained\": false}\n"
                     "a malformed request gets {\"ok\": false, \"error\": ...} and the server goes on");
+  cmd.reads_options = false;  // every input is a flag
   cmd.run = [&cmd] {
     auto assistant = ragruss::bundle::Assistant::load(args.bundle);
     assistant.set_prefix_cache(!args.no_prefix_cache);

@@ -24,6 +24,7 @@ void setup(ragruss::app::Command& cmd) {
   cmd.add_out(
       "output folder: topk.md, topk.json (per stage and per test subject), confusion.csv, queries.csv (every query "
       "and what it retrieved)");
+  cmd.reads_options = false;  // every input is a flag
   cmd.run = [&cmd] {
     ragruss::rag::EvalTopkRequest r{args.retriever, args.dataset, args.features, cmd.common.out, args.k, args.workflow};
     ragruss::RunManifest manifest("eval-topk", r.out_dir, 0);

@@ -29,6 +29,7 @@ void setup(ragruss::app::Command& cmd) {
       "frames' patch tokens), projector (also as LLaVA's mm_projector.bin), the LLM with LoRA merged (or with\n"
       "--llm adapter the PEFT adapter and the base LLM's path and file hashes), and bundle.json with the SHA-256\n"
       "and size of every file; ask, ask --serve and evaluate --bundle verify it first.");
+  cmd.reads_options = false;  // every input is a flag
   cmd.run = [&cmd] {
     ragruss::bundle::ExportRequest r;
     r.encoder_dir = args.encoder;

@@ -11,6 +11,7 @@
 namespace {
 
 void setup(ragruss::app::Command& cmd) {
+  cmd.reads_options = false;  // every input is a flag
   cmd.run = [] {
     std::cout << "ragruss " << ragruss::version_string() << " (git " << ragruss::git_hash() << ")\n"
               << "torch intra-op threads: " << at::get_num_threads() << "\n"

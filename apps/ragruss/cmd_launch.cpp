@@ -20,6 +20,7 @@ void setup(ragruss::app::Command& cmd) {
       "Example: ragruss launch --nproc 2 -- train-retriever --dataset ds --features f.h5 --out r\n"
       "Each process gets RANK, LOCAL_RANK, WORLD_SIZE, MASTER_ADDR=127.0.0.1 and a free MASTER_PORT;\n"
       "commands that train read them (as under torchrun) and only rank 0 writes outputs.");
+  cmd.reads_options = false;  // every input is a flag
   cmd.run = [] {
     const int code = ragruss::train::launch_local(args.nproc, args.command);
     if (code != 0) throw ragruss::Error("a launched process failed with exit code " + std::to_string(code));

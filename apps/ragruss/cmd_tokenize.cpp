@@ -21,6 +21,7 @@ void setup(ragruss::app::Command& cmd) {
   cmd.app->add_option("--text", args.text, "text to encode")->required();
   cmd.app->add_flag("--no-bos", args.no_bos, "do not prepend BOS");
   cmd.app->add_flag("--eos", args.eos, "append EOS");
+  cmd.reads_options = false;  // every input is a flag
   cmd.run = [] {
     const ragruss::llm::Tokenizer tok = ragruss::llm::Tokenizer::load(args.tokenizer);
     const auto ids = tok.encode(args.text, !args.no_bos, args.eos);

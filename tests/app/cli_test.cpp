@@ -67,9 +67,28 @@ TEST(Cli, UnknownOptionIsOneClearLine) {
 }
 
 TEST(Cli, MissingConfigFileIsAnError) {
-  const auto r = run_ragruss("info --config /nonexistent/x.yaml");
+  const auto r = run_ragruss("phantom --config /nonexistent/x.yaml --out /nonexistent/out");
   EXPECT_NE(r.exit_code, 0);
   EXPECT_NE(r.output.find("/nonexistent/x.yaml"), std::string::npos) << r.output;
+}
+
+// A command whose inputs are all flags refuses --config and --set instead of ignoring their keys.
+TEST(Cli, CommandsWithoutOptionsRefuseConfigAndSet) {
+  test::TempDir dir;
+  test::write_text(dir / "opts.yaml", "k: 5\n");
+  test::write_text(dir / "f.h5", "");  // the flags' own checks pass: only --set is wrong
+  std::filesystem::create_directories(dir / "r");
+  std::filesystem::create_directories(dir / "d");
+  const std::string d = "'" + dir.path().string() + "/";
+  for (const std::string& args : {"info --config '" + (dir / "opts.yaml").string() + "'", std::string("info --set k=5"),
+                                  "eval-topk --retriever " + d + "r' --dataset " + d + "d' --features " + d + "f.h5' --out " +
+                                      d + "out' --set top_k=5"}) {
+    const auto r = run_ragruss(args);
+    EXPECT_EQ(r.exit_code, 1) << args << ": " << r.output;  // bad input
+    EXPECT_NE(r.output.find("takes no options file"), std::string::npos) << r.output;
+    EXPECT_EQ(std::count(r.output.begin(), r.output.end(), '\n'), 1) << r.output;
+  }
+  EXPECT_FALSE(std::filesystem::exists(dir / "out"));
 }
 
 TEST(Cli, ThreadsFlagReachesTorch) {
@@ -168,7 +187,7 @@ TEST(Cli, ExitCodesPerClass) {
   EXPECT_EQ(run_ragruss("phantom --subjects 0 --out " + (dir / "o").string()).exit_code, 1);
   EXPECT_EQ(run_ragruss("phantom --subjects 1 --out " + (dir / "o").string() + " --set grid.spacing_mm=deep").exit_code, 1);
   EXPECT_EQ(run_ragruss("phantom").exit_code, 1);  // --out is required
-  EXPECT_EQ(run_ragruss("info --config /nonexistent/x.yaml").exit_code, 2);
+  EXPECT_EQ(run_ragruss("phantom --config /nonexistent/x.yaml --out /nonexistent/out").exit_code, 2);
   const auto r = run_ragruss("eval-topk --retriever /nonexistent/r --dataset /nonexistent/d --features /nonexistent/f.h5");
   EXPECT_EQ(r.exit_code, 2) << r.output;
   EXPECT_NE(r.output.find("/nonexistent/"), std::string::npos) << r.output;
