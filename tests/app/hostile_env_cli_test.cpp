@@ -1,5 +1,5 @@
 // The CLI in hostile environments, through a real step (phantom: config.yaml, volumes, PNGs,
-// manifest.json): a full disk (ulimit -f with SIGXFSZ ignored: write() returns EFBIG), a read-only
+// manifest.json; demos for HDF5): a full disk (ulimit -f with SIGXFSZ ignored: write() returns EFBIG), a read-only
 // output folder, an unreadable input, an output folder locked by another process. Each: one line,
 // exit 74 (README, exit codes), no manifest.json and no output at its final name, and the next run
 // after the cause is fixed succeeds.
@@ -68,6 +68,24 @@ TEST(CliHostileEnv, FullDisk) {
   expect_one_line(r, kExitEnvironment, "volume.mha: cannot write: File too large");
   expect_nothing_finished(out);
   expect_rerun_finishes(phantom(out), out);
+}
+
+// The same through HDF5 (demos writes frames.h5 with libhdf5): exit 74 naming the limit, one line.
+// libhdf5's exit handler used to crash (SIGSEGV, exit 139) closing the file whose close had failed.
+TEST(CliHostileEnv, FullDiskUnderHdf5) {
+  test::TempDir dir;
+  ASSERT_EQ(test::run_shell(phantom(dir / "phantom")).exit_code, 0);
+  const fs::path out = dir / "demos";
+  const std::string demos = binary() + " demos --quiet --log-level warn --subjects '" + (dir / "phantom").string() +
+                            "' --out '" + out.string() + "'";
+  const auto r = test::run_shell("ulimit -f 256; trap '' XFSZ; " + demos);
+  expect_one_line(r, kExitEnvironment, "File too large (over the file size limit");
+  EXPECT_NE(r.output.find("frames"), std::string::npos) << r.output;
+  EXPECT_FALSE(fs::exists(out / "manifest.json"));
+  EXPECT_FALSE(fs::exists(out / "vol_000" / "frames.h5"));
+  for (const auto& e : fs::recursive_directory_iterator(out))
+    EXPECT_EQ(e.path().filename().string().find(".tmp"), std::string::npos) << "temporary left: " << e.path();
+  expect_rerun_finishes(demos, out);
 }
 
 TEST(CliHostileEnv, ReadOnlyOutputFolder) {

@@ -1,7 +1,9 @@
 #include <gtest/gtest.h>
+#include <sys/resource.h>
 #include <sys/wait.h>
 #include <torch/torch.h>
 
+#include <csignal>
 #include <fstream>
 
 #include "ragruss/core/error.h"
@@ -65,6 +67,43 @@ TEST(TrainState, EqualStatesSaveEqualModelBytes) {
   save_state(b.path(), *model, opt, {1, 0, {}});
   EXPECT_EQ(read_text_file(a / "model.pt"), read_text_file(b / "model.pt"));
   EXPECT_EQ(read_text_file(a / "model.pt").find(".model.tmp"), std::string::npos);
+}
+
+// A full disk while a checkpoint is written (here a file size limit, so write() fails with EFBIG):
+// an Error of kind environment naming the file, no temporary and no state.json left, and a save once
+// the space is back succeeds. libtorch's zip writer, finishing into a failed file stream, used to
+// throw from its destructor here and abort the process.
+TEST(TrainState, FullDiskIsAnEnvironmentErrorAndLeavesNoCheckpoint) {
+  test::TempDir dir;
+  torch::manual_seed(0);
+  torch::nn::Linear model(256, 256);  // 257 KB of weights, 514 KB of optimizer moments
+  torch::optim::AdamW opt(model->parameters());
+  rlimit old{};
+  ASSERT_EQ(::getrlimit(RLIMIT_FSIZE, &old), 0);
+  if (old.rlim_max != RLIM_INFINITY && old.rlim_max < 64 * 1024) GTEST_SKIP() << "file size limit below 64 KiB already";
+  const auto previous_handler = std::signal(SIGXFSZ, SIG_IGN);
+  rlimit small = old;
+  small.rlim_cur = 64 * 1024;
+  ASSERT_EQ(::setrlimit(RLIMIT_FSIZE, &small), 0);
+  ErrorKind kind = ErrorKind::bad_input;
+  std::string message;
+  try {
+    save_state(dir.path(), *model, opt, {1, 0, {}});
+  } catch (const Error& e) {
+    kind = e.kind();
+    message = e.what();
+  }
+  ::setrlimit(RLIMIT_FSIZE, &old);
+  std::signal(SIGXFSZ, previous_handler);
+  EXPECT_EQ(kind, ErrorKind::environment) << message;
+  EXPECT_NE(message.find("model.pt"), std::string::npos) << message;
+  EXPECT_NE(message.find("File too large"), std::string::npos) << message;
+  for (const auto& e : std::filesystem::directory_iterator(dir.path()))
+    EXPECT_EQ(e.path().filename().string().find(".tmp"), std::string::npos) << "temporary left: " << e.path();
+  EXPECT_FALSE(std::filesystem::exists(dir / "state.json"));
+  EXPECT_FALSE(load_state(dir.path(), *model, opt).has_value());
+  save_state(dir.path(), *model, opt, {1, 0, {}});
+  EXPECT_EQ(load_state(dir.path(), *model, opt)->step, 1);
 }
 
 TEST(TrainState, MismatchedModelIsAClearError) {

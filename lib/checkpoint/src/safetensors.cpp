@@ -17,6 +17,7 @@
 #include "ragruss/checkpoint/checkpoint.h"
 #include "ragruss/core/error.h"
 #include "ragruss/core/fileio.h"
+#include "ragruss/core/write_error.h"
 
 namespace fs = std::filesystem;
 
@@ -294,8 +295,9 @@ void write_safetensors(const fs::path& path, const TensorMap& tensors,
     std::string json = header.dump();
     json.append((8 - json.size() % 8) % 8, ' ');
     write_atomically(path, [&](const fs::path& tmp) {
+      errno = 0;
       std::ofstream os(tmp, std::ios::binary | std::ios::trunc);
-      RAGRUSS_CHECK(os, "cannot open " << tmp.string() << " for writing: " << std::strerror(errno));
+      if (!os) throw_write_error("cannot open " + tmp.string() + " for writing", errno);
       std::uint8_t len[8];
       std::uint64_t n = json.size();
       for (int i = 0; i < 8; ++i) len[i] = static_cast<std::uint8_t>(n >> (8 * i));
@@ -306,7 +308,7 @@ void write_safetensors(const fs::path& path, const TensorMap& tensors,
         if (nbytes) os.write(static_cast<const char*>(t.data_ptr()), static_cast<std::streamsize>(nbytes));
       }
       os.flush();
-      RAGRUSS_CHECK(os, "write failed: " << std::strerror(errno));
+      if (!os) throw_write_error(tmp.string() + ": write failed", errno);
     });
   });
 }

@@ -1,4 +1,5 @@
 #include "ragruss/core/fileio.h"
+#include "ragruss/core/write_error.h"
 
 #include <fcntl.h>
 #include <openssl/evp.h>
@@ -34,12 +35,24 @@ ErrorKind error_kind_of_errno(int err) {
   }
 }
 
+namespace {
+std::string full_disk_hint(int err) {
+  if (err == ENOSPC || err == EDQUOT) return " (the disk or quota is full: free space and rerun)";
+  if (err == EFBIG) return " (over the file size limit: see ulimit -f)";
+  return "";
+}
+}  // namespace
+
 void throw_file_error(const fs::path& path, const std::string& action, int err) {
-  std::string message = path.string() + ": " + action + ": " + std::strerror(err);
-  if (err == ENOSPC || err == EDQUOT) message += " (the disk or quota is full: free space and rerun)";
-  if (err == EFBIG) message += " (over the file size limit: see ulimit -f)";
+  std::string message = path.string() + ": " + action + ": " + std::strerror(err) + full_disk_hint(err);
   if (err == ENOENT) message = path.string() + ": no such file";
   throw Error(message, error_kind_of_errno(err));
+}
+
+void throw_write_error(const std::string& what, int err) {
+  if (err != 0 && error_kind_of_errno(err) == ErrorKind::environment)
+    throw Error(what + ": " + std::strerror(err) + full_disk_hint(err), ErrorKind::environment);
+  throw Error(what);
 }
 
 std::string read_text_file(const fs::path& path) {

@@ -2,12 +2,14 @@
 
 #include <torch/torch.h>
 
+#include <cerrno>
 #include <fstream>
 #include <functional>
 #include <sstream>
 
 #include "ragruss/core/error.h"
 #include "ragruss/core/fileio.h"
+#include "ragruss/core/write_error.h"
 
 namespace fs = std::filesystem;
 
@@ -16,26 +18,24 @@ namespace ragruss::train {
 void save_state(const fs::path& dir, torch::nn::Module& model, torch::optim::Optimizer& optimizer,
                 const TrainProgress& progress) {
   ensure_output_dir(dir);
-  // Through a stream, not a file name: saved to a file name, the zip's records sit under a folder
-  // named after the file, and the temporary's name holds the pid, so two runs that reach the same
-  // state wrote different bytes. From a stream the folder is always "archive".
-  auto save_archive = [](const fs::path& tmp, const std::function<void(std::ostream&)>& save) {
-    std::ofstream out(tmp, std::ios::binary | std::ios::trunc);
-    RAGRUSS_CHECK(out, tmp.string() << ": cannot open for writing");
+  // Into memory first, then written atomically: libtorch's zip writer finishes the archive in its
+  // destructor, and a file stream that fails there (a full disk) makes it throw from the destructor,
+  // which aborts the process and leaves the temporary behind. A memory stream cannot fail, and
+  // write_file_atomic gives the full disk its one-line error. Through a stream, not a file name:
+  // saved to a file name, the zip's records sit under a folder named after the file, and the
+  // temporary's name holds the pid, so two runs that reach the same state wrote different bytes.
+  // From a stream the folder is always "archive".
+  auto archive_bytes = [](const std::function<void(std::ostream&)>& save) {
+    std::ostringstream out(std::ios::binary);
     save(out);
-    out.flush();
-    RAGRUSS_CHECK(out, tmp.string() << ": write failed");
+    return out.str();
   };
-  write_atomically(dir / "model.pt", [&](const fs::path& tmp) {
-    save_archive(tmp, [&](std::ostream& out) {
-      torch::serialize::OutputArchive archive;
-      model.save(archive);
-      archive.save_to(out);
-    });
-  });
-  write_atomically(dir / "optimizer.pt", [&](const fs::path& tmp) {
-    save_archive(tmp, [&](std::ostream& out) { torch::save(optimizer, out); });
-  });
+  write_file_atomic(dir / "model.pt", archive_bytes([&](std::ostream& out) {
+                      torch::serialize::OutputArchive archive;
+                      model.save(archive);
+                      archive.save_to(out);
+                    }));
+  write_file_atomic(dir / "optimizer.pt", archive_bytes([&](std::ostream& out) { torch::save(optimizer, out); }));
   nlohmann::json j;
   j["format"] = kStateFormat;
   j["format_version"] = kStateFormatVersion;
@@ -84,9 +84,12 @@ MetricsLog::MetricsLog(fs::path path, bool enabled) : path_(std::move(path)), en
 
 void MetricsLog::write(const nlohmann::json& record) {
   if (!enabled_) return;
+  errno = 0;
   std::ofstream out(path_, std::ios::app);
-  RAGRUSS_CHECK(out, path_.string() << ": cannot open metrics log for writing");
+  if (!out) throw_write_error(path_.string() + ": cannot open metrics log for writing", errno);
   out << record.dump() << "\n";
+  out.flush();
+  if (!out) throw_write_error(path_.string() + ": cannot append to the metrics log", errno);
 }
 
 void MetricsLog::truncate_after(std::int64_t step) {

@@ -2,11 +2,13 @@
 #include <hdf5.h>
 
 #include <Eigen/Dense>
+#include <cerrno>
 #include <cstring>
 
 #include "io_internal.h"
 #include "ragruss/core/error.h"
 #include "ragruss/core/fileio.h"
+#include "ragruss/core/write_error.h"
 #include "ragruss/volume/io.h"
 
 namespace fs = std::filesystem;
@@ -95,7 +97,8 @@ void write_string_attr(hid_t obj, const char* name, const std::string& value, co
   Hid attr(H5Acreate2(obj, name, type.get(), space.get(), H5P_DEFAULT, H5P_DEFAULT), H5Aclose);
   RAGRUSS_CHECK(attr.valid(), where << ": cannot create attribute " << name);
   const char* p = value.c_str();
-  RAGRUSS_CHECK(H5Awrite(attr.get(), type.get(), &p) >= 0, where << ": cannot write attribute " << name);
+  errno = 0;
+  if (H5Awrite(attr.get(), type.get(), &p) < 0) throw_write_error(where + ": cannot write attribute " + name, errno);
 }
 
 void write_doubles_attr(hid_t obj, const char* name, const double* values, int rank, const hsize_t* dims,
@@ -103,14 +106,16 @@ void write_doubles_attr(hid_t obj, const char* name, const double* values, int r
   Hid space(H5Screate_simple(rank, dims, nullptr), H5Sclose);
   Hid attr(H5Acreate2(obj, name, H5T_IEEE_F64LE, space.get(), H5P_DEFAULT, H5P_DEFAULT), H5Aclose);
   RAGRUSS_CHECK(attr.valid(), where << ": cannot create attribute " << name);
-  RAGRUSS_CHECK(H5Awrite(attr.get(), H5T_NATIVE_DOUBLE, values) >= 0, where << ": cannot write attribute " << name);
+  errno = 0;
+  if (H5Awrite(attr.get(), H5T_NATIVE_DOUBLE, values) < 0) throw_write_error(where + ": cannot write attribute " + name, errno);
 }
 
 void write_int_attr(hid_t obj, const char* name, int value, const std::string& where) {
   Hid space(H5Screate(H5S_SCALAR), H5Sclose);
   Hid attr(H5Acreate2(obj, name, H5T_STD_I32LE, space.get(), H5P_DEFAULT, H5P_DEFAULT), H5Aclose);
   RAGRUSS_CHECK(attr.valid(), where << ": cannot create attribute " << name);
-  RAGRUSS_CHECK(H5Awrite(attr.get(), H5T_NATIVE_INT, &value) >= 0, where << ": cannot write attribute " << name);
+  errno = 0;
+  if (H5Awrite(attr.get(), H5T_NATIVE_INT, &value) < 0) throw_write_error(where + ": cannot write attribute " + name, errno);
 }
 
 bool has_attr(hid_t obj, const char* name) { return H5Aexists(obj, name) > 0; }
@@ -190,8 +195,9 @@ void write_hdf5_volume(const fs::path& path, const AnyVolume& volume, const Writ
                         dcpl.get(), H5P_DEFAULT),
              H5Dclose);
     RAGRUSS_CHECK(dset.valid(), where << ": cannot create dataset \"" << options.hdf5_dataset << "\"");
-    RAGRUSS_CHECK(H5Dwrite(dset.get(), native_type(volume.type), H5S_ALL, H5S_ALL, H5P_DEFAULT, volume.bytes.data()) >= 0,
-                  where << ": cannot write dataset \"" << options.hdf5_dataset << "\"");
+    errno = 0;
+    if (H5Dwrite(dset.get(), native_type(volume.type), H5S_ALL, H5S_ALL, H5P_DEFAULT, volume.bytes.data()) < 0)
+      throw_write_error(where + ": cannot write dataset \"" + options.hdf5_dataset + "\"", errno);
     write_string_attr(dset.get(), "format", kHdf5VolumeFormat, where);
     write_int_attr(dset.get(), "format_version", kHdf5VolumeFormatVersion, where);
     const hsize_t three[1] = {3};
@@ -203,7 +209,8 @@ void write_hdf5_volume(const fs::path& path, const AnyVolume& volume, const Writ
       for (int c = 0; c < 3; ++c) m[3 * r + c] = g.direction(c, r);  // row r = direction of index axis r
     write_doubles_attr(dset.get(), "direction", m, 2, three_by_three, where);
     dset.reset();
-    RAGRUSS_CHECK(H5Fflush(file.get(), H5F_SCOPE_GLOBAL) >= 0, where << ": cannot flush");
+    errno = 0;
+    if (H5Fflush(file.get(), H5F_SCOPE_GLOBAL) < 0) throw_write_error(where + ": cannot flush", errno);
   });
 }
 
