@@ -88,6 +88,41 @@ TEST(CliHostileEnv, FullDiskUnderHdf5) {
   expect_rerun_finishes(demos, out);
 }
 
+// A real full disk (ENOSPC, not a size limit): a 1 MiB tmpfs over the output's folder in a private
+// mount namespace (unshare -rm: no root needed where user namespaces are allowed; skipped where they
+// are not). phantom writes through ragruss's own writers, demos through libhdf5. Each: exit 74 with
+// one error line naming the full disk, nothing that looks finished, and, once the tmpfs is grown,
+// the same command finishes.
+TEST(CliHostileEnv, RealFullDisk) {
+  if (test::run_shell("unshare -rm sh -c 'mount -t tmpfs -o size=64k tmpfs /mnt'").exit_code != 0)
+    GTEST_SKIP() << "no private mount namespace here (unshare -rm with a tmpfs mount)";
+  test::TempDir dir;
+  ASSERT_EQ(test::run_shell(phantom(dir / "source")).exit_code, 0);
+  fs::create_directories(dir / "disk");
+  const std::string disk = dir.path().string() + "/disk";
+  const std::string demos = binary() + " demos --quiet --log-level warn --subjects '" + (dir / "source").string() +
+                            "' --out '" + disk + "/out'";
+  // 256 KiB holds no volume of phantom's; 1 MiB holds no frames.h5 of demos.
+  for (const auto& [command, size] : {std::pair{phantom(disk + "/out"), "256k"}, std::pair{demos, "1m"}}) {
+    // What the namespace saw is printed from inside it: the tmpfs goes when the shell ends.
+    const auto r = test::run_shell("unshare -rm sh -c \"mount -t tmpfs -o size=" + std::string(size) + " tmpfs '" +
+                                   disk + "' && { " +
+                                   command + "; echo rc=\\$?; find '" + disk + "' -name '*.tmp*' | sed 's/^/left: /'; " +
+                                   "test -e '" + disk + "/out/manifest.json' && echo finished; mount -o remount,size=256m '" +
+                                   disk + "' && " + command + " && test -e '" + disk + "/out/manifest.json' && echo rerun finished; }\"");
+    SCOPED_TRACE(command);
+    EXPECT_NE(r.output.find("rc=74\n"), std::string::npos) << r.output;
+    EXPECT_NE(r.output.find("No space left on device (the disk or quota is full"), std::string::npos) << r.output;
+    std::size_t errors = 0;
+    for (std::size_t at = r.output.find("error:"); at != std::string::npos; at = r.output.find("error:", at + 1)) ++errors;
+    EXPECT_EQ(errors, 1u) << r.output;
+    EXPECT_EQ(r.output.find("HDF5-DIAG"), std::string::npos) << r.output;
+    EXPECT_EQ(r.output.find("left: "), std::string::npos) << r.output;
+    EXPECT_EQ(r.output.find("\nfinished"), std::string::npos) << r.output;
+    EXPECT_NE(r.output.find("rerun finished"), std::string::npos) << r.output;
+  }
+}
+
 TEST(CliHostileEnv, ReadOnlyOutputFolder) {
   if (!can_drop_root()) GTEST_SKIP() << "running as root without setpriv: chmod does not stop root";
   test::TempDir dir;

@@ -4,7 +4,6 @@
 #include <zlib.h>
 
 #include <cerrno>
-#include <mutex>
 
 #include "ragruss/core/error.h"
 #include "ragruss/core/write_error.h"
@@ -35,10 +34,12 @@ namespace {
     }                                           \
   } while (0)
 
-// HDF5 prints its own error stacks by default; ours are ragruss::Error messages instead.
+// HDF5 prints its own error stacks by default; ours are ragruss::Error messages instead. Debian's
+// libhdf5 is the thread-safe build, whose printing switch is per thread: each thread that opens or
+// creates a file turns it off for itself (demos and features write from several threads).
 void silence_hdf5() {
-  static std::once_flag once;
-  std::call_once(once, [] { H5Eset_auto2(H5E_DEFAULT, nullptr, nullptr); });
+  thread_local bool silenced = false;
+  if (!silenced) silenced = H5Eset_auto2(H5E_DEFAULT, nullptr, nullptr) >= 0;
 }
 
 // Owns one HDF5 id and closes it with the matching function.
