@@ -53,7 +53,8 @@ void setup(ragruss::app::Command& cmd) {
   cmd.app->add_option("--image", args.images, "CURRENT.png then PREVIOUS.png (I_t, I_t-D), 8-bit grayscale");
   cmd.app->add_option("--previous-stage", args.previous_stage, "the previously predicted stage (default: none)");
   cmd.app->add_option("--k", args.k, "retrieved contexts")->capture_default_str();
-  cmd.app->add_option("--mode", args.mode, "rag (RAG-RUSS), rag-only (top-1 context's answers) or vlm-only (k = 0)")
+  cmd.app->add_option("--mode", args.mode, "rag (RAG-RUSS), rag-only (the answers of the stage most of the k contexts name; k <= 2: the top-1 "
+                      "context's) or vlm-only (k = 0)")
       ->capture_default_str()->check(CLI::IsMember({"rag", "rag-only", "vlm-only"}));
   cmd.app->add_option("--max-new-tokens", args.max_new_tokens, "per answer")->capture_default_str();
   cmd.app->add_flag("--constrained", args.constrained,

@@ -6,6 +6,7 @@
 #include <algorithm>
 #include <cstdlib>
 #include <fstream>
+#include <map>
 #include <nlohmann/json.hpp>
 #include <set>
 #include <sstream>
@@ -138,6 +139,21 @@ TEST(VlmEndToEnd, MiniatureChainTrainsAndAnswers) {
   const auto again = test::run_ragruss("ask --bundle " + d + "/bundle --image " + d + "/cur.png --image " + d +
                                        "/prev.png --previous-stage \"Examine CCA proximal\" --json --quiet");
   EXPECT_EQ(nlohmann::json::parse(again.output.substr(again.output.find('{')))["answers"], answer["answers"]);
+  // rag-only over k contexts answers the stage most of them name (ties to the better ranked).
+  for (int k : {1, 5, 9}) {
+    const auto vote = test::run_ragruss("ask --bundle " + d + "/bundle --image " + d + "/cur.png --image " + d +
+                                        "/prev.png --mode rag-only --k " + std::to_string(k) + " --json --quiet");
+    ASSERT_EQ(vote.exit_code, 0) << vote.output;
+    const auto v = nlohmann::json::parse(vote.output.substr(vote.output.find('{')));
+    ASSERT_EQ(v["contexts"].size(), static_cast<std::size_t>(k));
+    std::map<std::string, int> count;
+    for (const auto& c : v["contexts"]) ++count[c["stage"].get<std::string>()];
+    std::string expected;
+    for (const auto& c : v["contexts"])  // in rank order: the first stage to reach the top count wins ties
+      if (expected.empty() || count[c["stage"].get<std::string>()] > count[expected]) expected = c["stage"];
+    EXPECT_EQ(v["stage"], expected) << v.dump();
+    if (k == 1) EXPECT_EQ(v["stage"], v["contexts"][0]["stage"]);
+  }
   // --serve: one JSON line per request; malformed requests get an error line and the server goes on.
   test::write_text(tmp / "requests.jsonl",
                    "{\"id\": 1, \"current\": \"" + d + "/cur.png\", \"previous\": {\"path\": \"" + d + "/prev.png\"}}\n"
@@ -189,10 +205,10 @@ TEST(VlmEndToEnd, MiniatureChainTrainsAndAnswers) {
   const long rss_100 = soak(100), rss_1000 = soak(1000);
   EXPECT_LT(rss_1000, rss_100 + rss_100 / 20 + 4096) << "100 requests: " << rss_100 << " kB, 1000: " << rss_1000 << " kB";
 
-  must("evaluate --bundle " + d + "/bundle --subjects " + d + "/ph --subject-ids vol_000 --modes rag-only,vlm-only,rag@2,rag@2+confirm"
+  must("evaluate --bundle " + d + "/bundle --subjects " + d + "/ph --subject-ids vol_000 --modes rag-only,vlm-only,rag@2,rag@2+confirm,rag-only@3"
        " --set loop.max_steps=8 --max-new-tokens 24 --out " + d + "/closed");
   const auto cl = nlohmann::json::parse(read_text_file(fs::path(d) / "closed" / "closed_loop.json"));
-  for (const char* m : {"rag-only", "vlm-only", "rag@2", "rag@2+confirm"}) EXPECT_TRUE(cl["modes"].contains(m)) << m;
+  for (const char* m : {"rag-only", "vlm-only", "rag@2", "rag@2+confirm", "rag-only@3"}) EXPECT_TRUE(cl["modes"].contains(m)) << m;
   // The suffixes go in one order: +constrained, then +confirm.
   const auto bad_mode = test::run_ragruss("evaluate --bundle " + d + "/bundle --subjects " + d +
                                           "/ph --subject-ids vol_000 --modes rag@2+confirm+constrained --out " + d +

@@ -1,4 +1,5 @@
 // Loading a bundle and answering one query (what `ask`, `ask --serve` and the closed loop call).
+#include <algorithm>
 #include <torch/torch.h>
 
 #include <chrono>
@@ -132,6 +133,27 @@ double ms_since(std::chrono::steady_clock::time_point t) {
 
 }  // namespace
 
+namespace {
+
+// The rank of the first context naming the stage that most of `stages` (in rank order) name; a tie
+// goes to the stage ranked first.
+std::size_t majority_rank(const std::vector<int>& stages) {
+  std::size_t best = 0;
+  std::ptrdiff_t best_count = 0;
+  for (std::size_t i = 0; i < stages.size(); ++i) {
+    const auto here = stages.begin() + static_cast<std::ptrdiff_t>(i);
+    if (std::find(stages.begin(), here, stages[i]) != here) continue;  // counted at its first rank
+    const std::ptrdiff_t count = std::count(stages.begin(), stages.end(), stages[i]);
+    if (count > best_count) {
+      best = i;
+      best_count = count;
+    }
+  }
+  return best;
+}
+
+}  // namespace
+
 Answer Assistant::ask(const at::Tensor& current, const at::Tensor& previous, int previous_stage, int k, Mode mode,
                       std::int64_t max_new_tokens, bool constrained) const {
   Impl& im = *impl_;  // read-only here; the modules hold no per-call state
@@ -170,8 +192,13 @@ Answer Assistant::ask(const at::Tensor& current, const at::Tensor& previous, int
     a.retrieve_ms = ms_since(t);
   }
   if (mode == Mode::rag_only) {
-    a.stage = wf.find_stage(contexts[0]["stage"].get<std::string>());
-    a.api = wf.api_index(contexts[0]["next_api"].get<std::string>());
+    // The stage most of the k contexts name (ties to the one ranked first), and the next API of its
+    // best-ranked context: with k = 1 or 2, the top-1 context's answers (the paper's RAG only).
+    std::vector<int> stages;
+    for (const auto& c : contexts) stages.push_back(wf.find_stage(c["stage"].get<std::string>()));
+    const std::size_t chosen = majority_rank(stages);
+    a.stage = stages[chosen];
+    a.api = wf.api_index(contexts[chosen]["next_api"].get<std::string>());
     return a;
   }
   // The query as a dataset-C sample (previous frame first), its questions as the model was tuned.

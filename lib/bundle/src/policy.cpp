@@ -27,18 +27,23 @@ bool strip_suffix(std::string& name, const std::string& suffix) {
 ModeSpec mode_of(std::string name) {
   const bool confirm = strip_suffix(name, "+confirm");
   const bool constrained = strip_suffix(name, "+constrained");
-  if (name == "rag-only") return {Mode::rag_only, constrained ? -1 : 1, false, confirm};  // no model answers to constrain
-  if (name == "vlm-only") return {Mode::vlm_only, 0, constrained, confirm};
-  if (name.rfind("rag@", 0) == 0) {
+  // K of "<prefix>K" in 1..16, or -1.
+  const auto k_after = [&name](const std::string& prefix) {
+    if (name.rfind(prefix, 0) != 0) return -1;
     std::size_t used = 0;
     int k = -1;
     try {
-      k = std::stoi(name.substr(4), &used);
+      k = std::stoi(name.substr(prefix.size()), &used);
     } catch (const std::exception&) {
       used = 0;
     }
-    if (used == name.size() - 4 && k >= 1 && k <= 16) return {Mode::rag, k, constrained, confirm};
-  }
+    return used == name.size() - prefix.size() && k >= 1 && k <= 16 ? k : -1;
+  };
+  // rag-only answers no model text, so there is nothing to constrain.
+  if (name == "rag-only") return {Mode::rag_only, constrained ? -1 : 1, false, confirm};
+  if (const int k = k_after("rag-only@"); k > 0) return {Mode::rag_only, constrained ? -1 : k, false, confirm};
+  if (name == "vlm-only") return {Mode::vlm_only, 0, constrained, confirm};
+  if (const int k = k_after("rag@"); k > 0) return {Mode::rag, k, constrained, confirm};
   return {};
 }
 
@@ -52,7 +57,7 @@ eval::PolicyFactory bundle_policy_factory(std::shared_ptr<const Assistant> assis
   return [assistant, max_new_tokens](const std::string& name, const eval::PolicyContext& context) -> eval::Policy {
     const ModeSpec m = mode_of(name);
     RAGRUSS_CHECK(m.k >= 0, "mode \"" << name
-                                     << "\": not a bundle mode (rag-only, vlm-only, rag@K; vlm-only and rag@K take "
+                                     << "\": not a bundle mode (rag-only, rag-only@K, vlm-only, rag@K; vlm-only and rag@K take "
                                         "+constrained; any of them +confirm, last)");
     eval::Policy plain = [assistant, m, max_new_tokens](const eval::Observation& o) {
       const auto wrap = [&](const std::uint8_t* p) {

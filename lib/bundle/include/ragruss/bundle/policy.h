@@ -1,6 +1,7 @@
 #pragma once
 // A bundle as closed-loop policies (the paper's ablation modes): "rag-only" (stage and API of the
-// top-1 retrieved context), "vlm-only" (k = 0), "rag@K" (RAG-RUSS with K contexts); a "+constrained"
+// top-1 retrieved context), "vlm-only" (k = 0), "rag@K" (RAG-RUSS with K contexts); "rag-only@K"
+// (ours): the stage most of the top K contexts name, ties to the better ranked; a "+constrained"
 // suffix decodes the model's stage and API over the workflow's allowed answers only; a "+confirm"
 // suffix (ours, last: "rag@2+constrained+confirm") accepts a change of stage only when two consecutive
 // answers name the same new stage (until then the step reports the held stage, executes its next API
@@ -17,7 +18,7 @@ namespace ragruss::bundle {
 
 // The modes a bundle serves by default, in the paper's table order.
 std::vector<std::string> bundle_modes();
-// True for "rag-only", "vlm-only" and "rag@K" (K in 1..16), and for "vlm-only+constrained" and
+// True for "rag-only", "rag-only@K", "vlm-only" and "rag@K" (K in 1..16), and for "vlm-only+constrained" and
 // "rag@K+constrained" (the workflow-constrained answers ablation: vlm::workflow_choices), each of
 // them also with "+confirm" appended.
 bool is_bundle_mode(const std::string& mode);

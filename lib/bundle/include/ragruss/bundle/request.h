@@ -16,8 +16,9 @@ class Workflow;
 namespace ragruss::bundle {
 
 enum class Mode { rag, rag_only, vlm_only };
-// "rag" (RAG-RUSS: k retrieved contexts, then the VLM), "rag-only" (stage and API of the top-1
-// context), "vlm-only" (the VLM with k = 0).
+// "rag" (RAG-RUSS: k retrieved contexts, then the VLM), "rag-only" (the stage most of the k contexts
+// name, ties to the better ranked, and that context's next API: for k <= 2 the top-1 context's
+// answers), "vlm-only" (the VLM with k = 0).
 Mode parse_mode(const std::string& name);
 
 // Reads a PNG (or any OpenCV format) as a (rows, cols) uint8 tensor; 8-bit grayscale only (a
