@@ -2,7 +2,8 @@
 # (the retriever and the VLM train on the experiment's 28 training volunteers only), sized for 2 cores:
 #   phantom (32 volunteers, seed 0) -> demos -> dataset (28 train / 4 test) -> features -> train-retriever
 #   -> eval-topk -> icl -> pretrain-lm -> pretrain-projector -> finetune -> eval-answers -> export
-#   -> evaluate (closed loop on the 4 test volunteers: rag-only, vlm-only, rag@1, rag@2)
+#   -> evaluate (closed loop on the 4 test volunteers: rag-only, vlm-only, rag@1, rag@2, and the ablations
+#      (ours) rag@2+constrained, rag@2+confirm and rag-only@8+confirm)
 # The encoder is not trained here: like the paper's PubMedCLIP it is a pretrained model given as a
 # path, the shipped stand-in models/encoder_tiny (its MODEL_CARD.md names the recipe,
 # experiments/encoder_tiny.yaml, on its own cohort of phantom seed 1). The tiny language model is
@@ -74,5 +75,7 @@ steps:
     manifest: bundle/bundle.json
   evaluate:
     command: evaluate
+    # (ours) +constrained: stage and API decoded over the workflow's allowed answers; +confirm: a new
+    # stage counts at its second consecutive answer; rag-only@8: the stage most of the top 8 contexts name.
     args: {bundle: "${export}/bundle", subjects: "${phantom}", subject_ids: "${dataset:info.subjects.test}",
-           modes: "rag-only,vlm-only,rag@1,rag@2,rag@2+constrained"}
+           modes: "rag-only,vlm-only,rag@1,rag@2,rag@2+constrained,rag@2+confirm,rag-only@8+confirm"}
