@@ -21,15 +21,18 @@ function(ragruss_add_module name)
   set_property(GLOBAL APPEND PROPERTY RAGRUSS_MODULES ragruss_${name})
 endfunction()
 
-# Shared precompiled header for torch-heavy targets: built once, reused.
+# Shared precompiled header for torch-heavy targets: built once, reused. Its owner is a target of its
+# own (one empty source, the modules' flags), so a module waits for the header only, not for the first
+# module configured (ragruss_bundle, which links every torch module: building checkpoint_test alone,
+# as `make test-asan` does, would otherwise build them all).
 function(ragruss_torch_pch target)
-  get_property(_have GLOBAL PROPERTY RAGRUSS_TORCH_PCH_OWNER)
-  if(NOT _have)
-    target_precompile_headers(${target} PRIVATE <torch/torch.h>)
-    set_property(GLOBAL PROPERTY RAGRUSS_TORCH_PCH_OWNER ${target})
-  else()
-    target_precompile_headers(${target} REUSE_FROM ${_have})
+  if(NOT TARGET ragruss_torch_pch)
+    add_library(ragruss_torch_pch STATIC ${PROJECT_SOURCE_DIR}/cmake/torch_pch.cpp)
+    target_link_libraries(ragruss_torch_pch PRIVATE ${TORCH_LIBRARIES})
+    target_compile_options(ragruss_torch_pch PRIVATE -Wall -Wextra -Wno-unused-parameter)
+    target_precompile_headers(ragruss_torch_pch PRIVATE <torch/torch.h>)
   endif()
+  target_precompile_headers(${target} REUSE_FROM ragruss_torch_pch)
 endfunction()
 
 # ragruss_add_test(NAME SOURCES <files...> DEPS <targets...> [LABELS unit|slow] [TIMEOUT s])

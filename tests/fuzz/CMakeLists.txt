@@ -14,10 +14,10 @@ add_library(ragruss_fuzz_vision_config STATIC ${PROJECT_SOURCE_DIR}/lib/vision/s
 target_include_directories(ragruss_fuzz_vision_config PUBLIC ${PROJECT_SOURCE_DIR}/lib/vision/include)
 target_link_libraries(ragruss_fuzz_vision_config PUBLIC ragruss::core nlohmann_json::nlohmann_json)
 
-# The torch targets. In the normal build they link the modules. Under RAGRUSS_FUZZ the modules'
-# torch sources are compiled here without the shared precompiled header: ragruss_checkpoint reuses
-# ragruss_bundle's, and building that one pulls in every torch module (about a full build with the
-# sanitizers); what these targets need is lib/checkpoint and two torch-light files of lib/bundle.
+# The torch targets. In the normal build they link the modules. Under RAGRUSS_FUZZ (clang) the torch
+# sources they need are compiled here without the shared precompiled header: ragruss::bundle links
+# every torch module (about a full build with the sanitizers), and what these targets need is
+# lib/checkpoint and two torch-light files of lib/bundle.
 if(RAGRUSS_FUZZ)
   file(GLOB _fuzz_checkpoint_srcs CONFIGURE_DEPENDS ${PROJECT_SOURCE_DIR}/lib/checkpoint/src/*.cpp)
   add_library(ragruss_fuzz_checkpoint STATIC ${_fuzz_checkpoint_srcs})
