@@ -1,6 +1,7 @@
 #include "ragruss/core/manifest.h"
 
 #include <gtest/gtest.h>
+#include <unistd.h>
 
 #include "ragruss/core/fileio.h"
 #include "support/test_support.h"
@@ -9,6 +10,29 @@ namespace fs = std::filesystem;
 
 namespace ragruss {
 namespace {
+
+// A rerun removes what a killed run of the step left under temporary names (any depth), and keeps
+// everything else: other files, and temporaries of live processes (ragruss run's run_step.json).
+TEST(Manifest, RerunRemovesTemporariesOfDeadProcesses) {
+  test::TempDir dir;
+  const fs::path out = dir / "out";
+  fs::create_directories(out / "vol_000" / ".database.tmp999999998_1");
+  const std::string dead = "999999999";  // above any pid_max: no such process
+  const std::string live = std::to_string(::getppid());
+  write_file_atomic(out / (".frames.tmp" + dead + "_1.h5"), "x");
+  write_file_atomic(out / "vol_000" / (".frames.tmp" + dead + "_3.h5"), "x");
+  write_file_atomic(out / "vol_000" / ".database.tmp999999998_1" / "items.h5", "x");
+  write_file_atomic(out / (".run_step.tmp" + live + "_2.json"), "x");
+  write_file_atomic(out / "frames.h5", "x");
+  write_file_atomic(out / ".hidden", "x");
+  { RunManifest m("demos", out, 0); }
+  EXPECT_FALSE(fs::exists(out / (".frames.tmp" + dead + "_1.h5")));
+  EXPECT_FALSE(fs::exists(out / "vol_000" / (".frames.tmp" + dead + "_3.h5")));
+  EXPECT_FALSE(fs::exists(out / "vol_000" / ".database.tmp999999998_1"));
+  EXPECT_TRUE(fs::exists(out / (".run_step.tmp" + live + "_2.json")));
+  EXPECT_TRUE(fs::exists(out / "frames.h5"));
+  EXPECT_TRUE(fs::exists(out / ".hidden"));
+}
 
 TEST(Manifest, RecordsRunFactsAndHashes) {
   test::TempDir dir;

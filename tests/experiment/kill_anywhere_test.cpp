@@ -4,10 +4,12 @@
 // experiment finishes. It checks that
 //  - after every kill nothing looks finished before it is: a step folder holding its manifest holds
 //    exactly the reference's files; one without holds no final-named file that differs from the
-//    reference's (allowed: temporaries ".name.tmp<pid>_<n>", checkpoint/, logs, and *.jsonl files
-//    whose complete lines are the reference's first lines);
+//    reference's (allowed: temporaries ".name.tmp<pid>_<n>", export's "<out>.partial/" and
+//    "<out>.lock", checkpoint/, logs, and *.jsonl files whose complete lines are the reference's
+//    first lines);
 //  - the finished run's files equal the reference's byte for byte (weights bit for bit), except the
-//    values that record when or how fast something ran (see kVolatileKeys and normalized()) and the
+//    values that record when or how fast something ran, or how the process got there (cache hits,
+//    resumes: see kVolatileKeys and normalized()) and the
 //    optimizer archives (see kOptimizerArchive), and no temporary is left behind.
 // Not compared: the runner's own records (run_step.json: pid, times; run_step.log and every log.txt:
 // timed log lines; <experiment>/report.md and run_summary.json: timings of the last run).
@@ -78,6 +80,15 @@ const VolatileKey kVolatileKeys[] = {
     {"created", "bundle.json"},        // UTC time of the export
     {"bundle_sha256", "bundle.json"},  // bundle.json's hash of itself, so of "created"
     {"fingerprint", "result.json"},    // evaluate: SHA-256 of the options and of bundle.json
+    // evaluate's steps.jsonl: what the process's caches supplied (the prefix KV cache and the
+    // projected-frame cache, shared by the subjects' threads). They depend on which query came first
+    // in this process, so on thread timing and on a resume, while the answers do not.
+    {"reused_tokens", "steps.jsonl"},
+    {"cached_frames", "steps.jsonl"},
+    // manifest.json info: how this process got there (steps resumed from a checkpoint, subjects
+    // already evaluated by a killed run), not what it wrote.
+    {"resumed", "manifest.json"},
+    {"evaluated", "manifest.json"},
 };
 
 bool volatile_key(const std::string& key, const std::string& file) {
@@ -187,6 +198,15 @@ bool runner_record(const std::string& name) {
   return name == "run_step.json" || name == "run_step.log" || name == "log.txt";
 }
 bool temporary(const std::string& name) { return !name.empty() && name[0] == '.'; }
+// A path inside a staging folder or a lock that no finished step keeps: export assembles the bundle
+// in "<out>.partial/" beside its lock "<out>.lock" and renames it into place last.
+bool staging(const std::string& relative) {
+  for (const auto& part : fs::path(relative)) {
+    const std::string p = part.string();
+    if (temporary(p) || ends_with(p, ".partial") || ends_with(p, ".lock")) return true;
+  }
+  return false;
+}
 
 // Regular files under `dir`, relative, except the runner's records and logs.
 std::set<std::string> files_under(const fs::path& dir) {
@@ -222,7 +242,7 @@ std::vector<std::string> compare_unfinished(const fs::path& got, const fs::path&
   std::vector<std::string> problems;
   for (const auto& f : files_under(got)) {
     const std::string name = fs::path(f).filename().string();
-    if (temporary(name) || f.rfind("checkpoint/", 0) == 0 || f.find("/checkpoint/") != std::string::npos)
+    if (staging(f) || f.rfind("checkpoint/", 0) == 0 || f.find("/checkpoint/") != std::string::npos)
       continue;  // not final-named: replaced at every save, compared once the step is done
     if (!fs::exists(want / f)) {
       problems.push_back(f + ": not in the reference");

@@ -1,7 +1,13 @@
 #include "ragruss/core/manifest.h"
 
+#include <signal.h>
+#include <unistd.h>
+
 #include <algorithm>
+#include <cerrno>
 #include <ctime>
+#include <regex>
+#include <vector>
 
 #include "ragruss/core/config.h"
 #include "ragruss/core/error.h"
@@ -17,6 +23,29 @@ namespace {
 ProcessInfo& mutable_info() {
   static ProcessInfo info;
   return info;
+}
+
+// Removes the temporaries that killed processes left under `dir`: AtomicOutput's
+// ".<stem>.tmp<pid>_<n><ext>" (core/fileio.cpp) whose pid is no live process. The caller holds the
+// folder's lock, so no other step writes here; a live pid is kept all the same (`ragruss run` writes
+// its run_step.json into the step's folder while the step starts). Returns how many went.
+std::size_t remove_stale_temporaries(const fs::path& dir) {
+  static const std::regex temporary(R"(^\..*\.tmp([0-9]{1,9})_[0-9]+.*$)");
+  std::vector<fs::path> stale;
+  std::error_code ec;
+  for (auto it = fs::recursive_directory_iterator(dir, fs::directory_options::skip_permission_denied, ec);
+       !ec && it != fs::recursive_directory_iterator(); it.increment(ec)) {
+    const std::string name = it->path().filename().string();
+    std::smatch m;
+    if (!std::regex_match(name, m, temporary)) continue;
+    const pid_t pid = static_cast<pid_t>(std::stol(m[1].str()));
+    if (pid == ::getpid() || ::kill(pid, 0) == 0 || errno == EPERM) continue;
+    stale.push_back(it->path());
+    if (it->is_directory(ec)) it.disable_recursion_pending();
+  }
+  std::size_t removed = 0;
+  for (const auto& p : stale) removed += fs::remove_all(p, ec) > 0;
+  return removed;
 }
 }  // namespace
 
@@ -39,8 +68,11 @@ RunManifest::RunManifest(std::string step, fs::path out_dir, std::uint64_t seed)
   lock_ = std::make_unique<OutputLock>(OutputLock::folder_lock_file(out_dir_), "output folder " + out_dir_.string());
   std::error_code ec;
   fs::remove(out_dir_ / "manifest.json", ec);  // a rerun is unfinished until it completes
+  // A killed run of this step cannot remove its temporaries; the rerun does, before writing its own.
+  const std::size_t stale = remove_stale_temporaries(out_dir_);
   log::set_file(out_dir_ / "log.txt");         // this step's messages also go to its folder
   RAGRUSS_LOG(info, step_ << ": writing to " << out_dir_.string());
+  if (stale > 0) RAGRUSS_LOG(info, step_ << ": removed " << stale << " temporaries of a killed run");
 }
 
 RunManifest::~RunManifest() { log::set_file({}); }
