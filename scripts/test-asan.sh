@@ -14,11 +14,13 @@ cd "$(dirname "$0")/.."
 # annotation.yaml; workflow; dataset: recipes and JSONL records; experiment files), and the replay of
 # every torch-free fuzz corpus (tests/data/fuzz/<target>/, each crash ever found included), and the
 # checkpoint readers (safetensors, the restricted unpickler, the PyTorch zip reader: checkpoint_test
-# and their corpora), the one torch module built here (README, `make test-asan`).
+# and their corpora), the one torch module built here, and the bundle's parsers (bundle manifests,
+# `ask --serve` requests: their corpora, over verify.cpp and request.cpp alone; README, `make test-asan`).
 default_tests=(core_test volume_test workflow_test dataset_test experiment_test
   fuzz_replay_metaimage fuzz_replay_nrrd fuzz_replay_hdf5_volume fuzz_replay_annotation fuzz_replay_workflow
   fuzz_replay_hf_config fuzz_replay_config_yaml fuzz_replay_recipe fuzz_replay_conversations fuzz_replay_experiment
-  checkpoint_test fuzz_replay_safetensors fuzz_replay_torch_zip fuzz_replay_pickle)
+  checkpoint_test fuzz_replay_safetensors fuzz_replay_torch_zip fuzz_replay_pickle
+  fuzz_replay_bundle_manifest fuzz_replay_serve_request)
 read -r -a tests <<<"${ASAN_TESTS:-${default_tests[*]}}"
 targets=()
 for t in "${tests[@]}"; do

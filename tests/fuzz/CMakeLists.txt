@@ -14,16 +14,12 @@ add_library(ragruss_fuzz_vision_config STATIC ${PROJECT_SOURCE_DIR}/lib/vision/s
 target_include_directories(ragruss_fuzz_vision_config PUBLIC ${PROJECT_SOURCE_DIR}/lib/vision/include)
 target_link_libraries(ragruss_fuzz_vision_config PUBLIC ragruss::core nlohmann_json::nlohmann_json)
 
-# The torch targets. In the normal build they link the modules. Under RAGRUSS_FUZZ (clang) the torch
-# sources they need are compiled here without the shared precompiled header: ragruss::bundle links
-# every torch module (about a full build with the sanitizers), and what these targets need is
-# lib/checkpoint and two torch-light files of lib/bundle.
-if(RAGRUSS_FUZZ)
-  file(GLOB _fuzz_checkpoint_srcs CONFIGURE_DEPENDS ${PROJECT_SOURCE_DIR}/lib/checkpoint/src/*.cpp)
-  add_library(ragruss_fuzz_checkpoint STATIC ${_fuzz_checkpoint_srcs})
-  target_include_directories(ragruss_fuzz_checkpoint PUBLIC ${PROJECT_SOURCE_DIR}/lib/checkpoint/include)
-  target_link_libraries(ragruss_fuzz_checkpoint PUBLIC ragruss::core nlohmann_json::nlohmann_json ${TORCH_LIBRARIES}
-                        PRIVATE ZLIB::ZLIB)
+# The torch targets. In the normal build they link the modules. ragruss::bundle links every torch
+# module (about a full build with the sanitizers), and what these targets need of it is two
+# torch-light files: under RAGRUSS_FUZZ (clang, `make fuzz`) and RAGRUSS_SANITIZE (`make test-asan`)
+# those are compiled here. Under RAGRUSS_FUZZ lib/checkpoint is compiled here too, without the shared
+# precompiled header; `make test-asan` links ragruss::checkpoint, whose header has an owner of its own.
+if(RAGRUSS_FUZZ OR RAGRUSS_SANITIZE)
   # verify_bundle and the request parser; bundle.h's other declarations are headers only here.
   add_library(ragruss_fuzz_bundle STATIC ${PROJECT_SOURCE_DIR}/lib/bundle/src/verify.cpp
                                          ${PROJECT_SOURCE_DIR}/lib/bundle/src/request.cpp)
@@ -32,11 +28,19 @@ if(RAGRUSS_FUZZ)
                              PRIVATE ${OpenCV_INCLUDE_DIRS})
   target_link_libraries(ragruss_fuzz_bundle PUBLIC ragruss::core ragruss::workflow nlohmann_json::nlohmann_json
                         ${TORCH_LIBRARIES} ${OpenCV_LIBS})
-  set(_fuzz_checkpoint ragruss_fuzz_checkpoint)
   set(_fuzz_bundle ragruss_fuzz_bundle)
 else()
-  set(_fuzz_checkpoint ragruss::checkpoint)
   set(_fuzz_bundle ragruss::bundle)
+endif()
+if(RAGRUSS_FUZZ)
+  file(GLOB _fuzz_checkpoint_srcs CONFIGURE_DEPENDS ${PROJECT_SOURCE_DIR}/lib/checkpoint/src/*.cpp)
+  add_library(ragruss_fuzz_checkpoint STATIC ${_fuzz_checkpoint_srcs})
+  target_include_directories(ragruss_fuzz_checkpoint PUBLIC ${PROJECT_SOURCE_DIR}/lib/checkpoint/include)
+  target_link_libraries(ragruss_fuzz_checkpoint PUBLIC ragruss::core nlohmann_json::nlohmann_json ${TORCH_LIBRARIES}
+                        PRIVATE ZLIB::ZLIB)
+  set(_fuzz_checkpoint ragruss_fuzz_checkpoint)
+else()
+  set(_fuzz_checkpoint ragruss::checkpoint)
 endif()
 
 set(RAGRUSS_FUZZ_CORPORA ${PROJECT_SOURCE_DIR}/tests/data/fuzz)
