@@ -21,18 +21,6 @@ namespace {
 // call must precede every other HDF5 call, hence a static initialiser).
 [[maybe_unused]] const bool hdf5_atexit_off = [] { return H5dont_atexit() >= 0; }();
 
-// A write call of HDF5 with errno cleared first, so that the file driver's refusal (a full disk, a
-// file size limit) reaches the error's kind (core/fileio.h throw_write_error).
-#define RAGRUSS_H5_WRITE(call, msg)             \
-  do {                                          \
-    errno = 0;                                  \
-    if ((call) < 0) {                           \
-      const int ragruss_h5_errno_ = errno;      \
-      std::ostringstream ragruss_h5_os_;        \
-      ragruss_h5_os_ << msg;                    \
-      throw_write_error(ragruss_h5_os_.str(), ragruss_h5_errno_); \
-    }                                           \
-  } while (0)
 
 // HDF5 prints its own error stacks by default; ours are ragruss::Error messages instead. Debian's
 // libhdf5 is the thread-safe build, whose printing switch is per thread: each thread that opens or
@@ -142,7 +130,8 @@ void write_attr(hid_t obj, const std::string& where, const std::string& name, hi
            H5Sclose);
   Id attr(H5Acreate2(obj, name.c_str(), file_type, space.get(), H5P_DEFAULT, H5P_DEFAULT), H5Aclose);
   RAGRUSS_CHECK(attr.ok(), where << ": cannot create attribute " << name);
-  RAGRUSS_H5_WRITE(H5Awrite(attr.get(), mem_type, data), where << ": cannot write attribute " << name);
+  checked_write([&] { return H5Awrite(attr.get(), mem_type, data); },
+                [&] { return where + ": cannot write attribute " + name; });
 }
 
 void write_attr_strings(hid_t obj, const std::string& where, const std::string& name,
@@ -260,8 +249,8 @@ void Dataset::write_rows(std::uint64_t row, std::uint64_t n, const void* data) {
   if (n == 0) return;
   Id fspace(H5Dget_space(id_), H5Sclose);
   Id mspace = row_space(shape_, row, n, fspace.get());
-  RAGRUSS_H5_WRITE(H5Dwrite(id_, native_type(dtype_), mspace.get(), fspace.get(), H5P_DEFAULT, data),
-                   where_ << ": write failed");
+  checked_write([&] { return H5Dwrite(id_, native_type(dtype_), mspace.get(), fspace.get(), H5P_DEFAULT, data); },
+                [&] { return where_ + ": write failed"; });
 }
 
 void Dataset::read_rows(std::uint64_t row, std::uint64_t n, void* out) const {
@@ -295,8 +284,8 @@ void Dataset::write_chunk_raw(std::uint64_t row, const std::vector<std::uint8_t>
   RAGRUSS_CHECK(row < shape_[0], where_ << ": row " << row << " out of range " << shape_[0]);
   std::vector<hsize_t> offset(shape_.size(), 0);
   offset[0] = row;
-  RAGRUSS_H5_WRITE(H5Dwrite_chunk(id_, H5P_DEFAULT, 0, offset.data(), bytes.size(), bytes.data()),
-                   where_ << ": cannot write chunk of row " << row);
+  checked_write([&] { return H5Dwrite_chunk(id_, H5P_DEFAULT, 0, offset.data(), bytes.size(), bytes.data()); },
+                [&] { return where_ + ": cannot write chunk of row " + std::to_string(row); });
 }
 
 void Dataset::set_attribute(const std::string& name, const std::string& value) {
@@ -350,7 +339,8 @@ void File::close() {
   if (id_ < 0) return;
   const hid_t id = id_;
   id_ = -1;
-  RAGRUSS_H5_WRITE(H5Fclose(id), path_.string() << ": closing the HDF5 file failed (its last writes)");
+  checked_write([&] { return H5Fclose(id); },
+                [&] { return path_.string() + ": closing the HDF5 file failed (its last writes)"; });
 }
 
 void File::create_group(const std::string& name) {
@@ -469,7 +459,8 @@ void File::write_strings(const std::string& name, const std::vector<std::string>
   Id d(H5Dcreate2(id_, name.c_str(), t.get(), space.get(), H5P_DEFAULT, dcpl.get(), H5P_DEFAULT), H5Dclose);
   RAGRUSS_CHECK(d.ok(), where << ": cannot create dataset");
   if (!values.empty())
-    RAGRUSS_H5_WRITE(H5Dwrite(d.get(), t.get(), H5S_ALL, H5S_ALL, H5P_DEFAULT, ptrs.data()), where << ": write failed");
+    checked_write([&] { return H5Dwrite(d.get(), t.get(), H5S_ALL, H5S_ALL, H5P_DEFAULT, ptrs.data()); },
+                  [&] { return where + ": write failed"; });
 }
 
 std::vector<std::string> File::read_strings(const std::string& name) const {

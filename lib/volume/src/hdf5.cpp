@@ -97,8 +97,7 @@ void write_string_attr(hid_t obj, const char* name, const std::string& value, co
   Hid attr(H5Acreate2(obj, name, type.get(), space.get(), H5P_DEFAULT, H5P_DEFAULT), H5Aclose);
   RAGRUSS_CHECK(attr.valid(), where << ": cannot create attribute " << name);
   const char* p = value.c_str();
-  errno = 0;
-  if (H5Awrite(attr.get(), type.get(), &p) < 0) throw_write_error(where + ": cannot write attribute " + name, errno);
+  checked_write([&] { return H5Awrite(attr.get(), type.get(), &p); }, [&] { return where + ": cannot write attribute " + name; });
 }
 
 void write_doubles_attr(hid_t obj, const char* name, const double* values, int rank, const hsize_t* dims,
@@ -106,16 +105,16 @@ void write_doubles_attr(hid_t obj, const char* name, const double* values, int r
   Hid space(H5Screate_simple(rank, dims, nullptr), H5Sclose);
   Hid attr(H5Acreate2(obj, name, H5T_IEEE_F64LE, space.get(), H5P_DEFAULT, H5P_DEFAULT), H5Aclose);
   RAGRUSS_CHECK(attr.valid(), where << ": cannot create attribute " << name);
-  errno = 0;
-  if (H5Awrite(attr.get(), H5T_NATIVE_DOUBLE, values) < 0) throw_write_error(where + ": cannot write attribute " + name, errno);
+  checked_write([&] { return H5Awrite(attr.get(), H5T_NATIVE_DOUBLE, values); },
+                [&] { return where + ": cannot write attribute " + name; });
 }
 
 void write_int_attr(hid_t obj, const char* name, int value, const std::string& where) {
   Hid space(H5Screate(H5S_SCALAR), H5Sclose);
   Hid attr(H5Acreate2(obj, name, H5T_STD_I32LE, space.get(), H5P_DEFAULT, H5P_DEFAULT), H5Aclose);
   RAGRUSS_CHECK(attr.valid(), where << ": cannot create attribute " << name);
-  errno = 0;
-  if (H5Awrite(attr.get(), H5T_NATIVE_INT, &value) < 0) throw_write_error(where + ": cannot write attribute " + name, errno);
+  checked_write([&] { return H5Awrite(attr.get(), H5T_NATIVE_INT, &value); },
+                [&] { return where + ": cannot write attribute " + name; });
 }
 
 bool has_attr(hid_t obj, const char* name) { return H5Aexists(obj, name) > 0; }
@@ -195,9 +194,8 @@ void write_hdf5_volume(const fs::path& path, const AnyVolume& volume, const Writ
                         dcpl.get(), H5P_DEFAULT),
              H5Dclose);
     RAGRUSS_CHECK(dset.valid(), where << ": cannot create dataset \"" << options.hdf5_dataset << "\"");
-    errno = 0;
-    if (H5Dwrite(dset.get(), native_type(volume.type), H5S_ALL, H5S_ALL, H5P_DEFAULT, volume.bytes.data()) < 0)
-      throw_write_error(where + ": cannot write dataset \"" + options.hdf5_dataset + "\"", errno);
+    checked_write([&] { return H5Dwrite(dset.get(), native_type(volume.type), H5S_ALL, H5S_ALL, H5P_DEFAULT, volume.bytes.data()); },
+                  [&] { return where + ": cannot write dataset \"" + options.hdf5_dataset + "\""; });
     write_string_attr(dset.get(), "format", kHdf5VolumeFormat, where);
     write_int_attr(dset.get(), "format_version", kHdf5VolumeFormatVersion, where);
     const hsize_t three[1] = {3};
@@ -209,8 +207,7 @@ void write_hdf5_volume(const fs::path& path, const AnyVolume& volume, const Writ
       for (int c = 0; c < 3; ++c) m[3 * r + c] = g.direction(c, r);  // row r = direction of index axis r
     write_doubles_attr(dset.get(), "direction", m, 2, three_by_three, where);
     dset.reset();
-    errno = 0;
-    if (H5Fflush(file.get(), H5F_SCOPE_GLOBAL) < 0) throw_write_error(where + ": cannot flush", errno);
+    checked_write([&] { return H5Fflush(file.get(), H5F_SCOPE_GLOBAL); }, [&] { return where + ": cannot flush"; });
   });
 }
 
