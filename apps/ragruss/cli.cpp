@@ -60,8 +60,9 @@ void ExtraTrainingArgs::add_to(CLI::App* app) {
 }
 
 std::vector<std::pair<std::string, std::string>> ExtraTrainingArgs::pairs() const {
-  RAGRUSS_CHECK(datasets.size() == features.size(), "--extra-dataset given " << datasets.size() << " times but --extra-features "
-                                                                               << features.size() << " times: give one features file per dataset");
+  RAGRUSS_CHECK(datasets.size() == features.size(),
+                "--extra-dataset given " << datasets.size() << " times but --extra-features " << features.size()
+                                         << " times: give one features file per dataset");
   std::vector<std::pair<std::string, std::string>> out;
   for (std::size_t i = 0; i < datasets.size(); ++i) out.emplace_back(datasets[i], features[i]);
   return out;
@@ -75,8 +76,9 @@ void ExtraTrainingArgs::add_inputs(RunManifest& manifest) const {
 }
 
 CLI::Validator between(long long min, long long max) {
-  const std::string expected = max == LLONG_MAX ? "an integer >= " + std::to_string(min)
-                                                : "an integer in [" + std::to_string(min) + ", " + std::to_string(max) + "]";
+  const std::string expected = max == LLONG_MAX
+                                   ? "an integer >= " + std::to_string(min)
+                                   : "an integer in [" + std::to_string(min) + ", " + std::to_string(max) + "]";
   return CLI::Validator(
       [=](std::string& input) -> std::string {
         errno = 0;
@@ -103,7 +105,8 @@ void add_common_flags(Command& cmd) {
   cmd.app->add_option("-c,--config", cmd.common.config_file,
                       "YAML options file (keys as in configs/; unknown keys are errors); a path, or a shipped file "
                       "such as configs/train/retriever.yaml");
-  cmd.app->add_option("--set", cmd.common.sets, "override one option, key.path=value (repeatable, applied after --config)")
+  cmd.app
+      ->add_option("--set", cmd.common.sets, "override one option, key.path=value (repeatable, applied after --config)")
       ->type_name("KEY=VALUE")
       ->allow_extra_args(false);
   cmd.app->add_option("-j,--threads", cmd.common.threads, "worker threads for torch, OpenMP and OpenCV (0 = all cores)")
@@ -133,7 +136,7 @@ int exit_code_for(ErrorKind kind) {
 int exit_code_for(const CLI::ParseError& e) {
   const std::string message = e.what();
   return message.find("does not exist") != std::string::npos ? exit_code_for(ErrorKind::missing_file)
-                                                              : exit_code_for(ErrorKind::bad_input);
+                                                             : exit_code_for(ErrorKind::bad_input);
 }
 
 // The first word that is not a flag names the subcommand (the main app has no option with a value).
@@ -194,7 +197,8 @@ int main_entry(int argc, char** argv) {
     return app.exit(e);
   } catch (const CLI::ParseError& e) {
     const std::string command = app.get_subcommands().empty() ? "" : app.get_subcommands().front()->get_name();
-    std::cerr << "ragruss: error: " << e.what() << " (see ragruss " << (command.empty() ? "" : command + " ") << "--help)\n";
+    std::cerr << "ragruss: error: " << e.what() << " (see ragruss " << (command.empty() ? "" : command + " ")
+              << "--help)\n";
     return exit_code_for(e);
   }
 
@@ -218,7 +222,8 @@ int main_entry(int argc, char** argv) {
     // refuses them, so that a key given there is never silently ignored.
     RAGRUSS_CHECK(chosen->reads_options || (chosen->common.config_file.empty() && chosen->common.sets.empty()),
                   "takes no options file: --config and --set have nothing to set here (its inputs are the flags in "
-                  "ragruss " << name << " --help)");
+                  "ragruss "
+                      << name << " --help)");
     (void)chosen->document();
     chosen->run();
   } catch (const Error& e) {

@@ -18,7 +18,6 @@
 //   a full disk, a read-only or unwritable folder, a permission denied, an output folder locked by
 //   another ragruss process); 70 internal error (a bug). exit_code_for() maps ragruss::ErrorKind.
 #include <CLI/CLI.hpp>
-
 #include <cstdint>
 #include <functional>
 #include <string>
@@ -34,11 +33,11 @@ class RunManifest;
 namespace ragruss::app {
 
 struct CommonOptions {
-  std::string config_file;            // --config FILE
-  std::vector<std::string> sets;      // --set a.b=value, applied in order after the file
-  std::string out;                    // --out (where the subcommand declares it)
-  std::uint64_t seed = 0;             // --seed (where declared)
-  int threads = 0;                    // --threads; 0 = all cores
+  std::string config_file;        // --config FILE
+  std::vector<std::string> sets;  // --set a.b=value, applied in order after the file
+  std::string out;                // --out (where the subcommand declares it)
+  std::uint64_t seed = 0;         // --seed (where declared)
+  int threads = 0;                // --threads; 0 = all cores
   std::string log_level = "info";
   bool quiet = false;
 };

@@ -32,7 +32,8 @@ void serve(const ragruss::bundle::Assistant& a, const Args& defaults) {
       const auto r = ragruss::bundle::parse_serve_request(line, a.workflow(), serve_defaults, &id);
       const at::Tensor previous = ragruss::bundle::load_request_image(r.previous, "previous");
       const at::Tensor current = ragruss::bundle::load_request_image(r.current, "current");
-      const auto answer = a.ask(current, previous, r.previous_stage, r.k, r.mode, defaults.max_new_tokens, r.constrained);
+      const auto answer =
+          a.ask(current, previous, r.previous_stage, r.k, r.mode, defaults.max_new_tokens, r.constrained);
       reply.update(answer.to_json(a.workflow()));
       reply["ok"] = true;
     } catch (const ragruss::Error& e) {
@@ -49,28 +50,35 @@ void serve(const ragruss::bundle::Assistant& a, const Args& defaults) {
 
 void setup(ragruss::app::Command& cmd) {
   static Args args;
-  cmd.app->add_option("--bundle", args.bundle, "bundle folder (ragruss export)")->required()->check(CLI::ExistingDirectory);
+  cmd.app->add_option("--bundle", args.bundle, "bundle folder (ragruss export)")
+      ->required()
+      ->check(CLI::ExistingDirectory);
   cmd.app->add_option("--image", args.images, "CURRENT.png then PREVIOUS.png (I_t, I_t-D), 8-bit grayscale");
   cmd.app->add_option("--previous-stage", args.previous_stage, "the previously predicted stage (default: none)");
   cmd.app->add_option("--k", args.k, "retrieved contexts")->capture_default_str();
-  cmd.app->add_option("--mode", args.mode, "rag (RAG-RUSS), rag-only (the answers of the stage most of the k contexts name; k <= 2: the top-1 "
-                      "context's) or vlm-only (k = 0)")
-      ->capture_default_str()->check(CLI::IsMember({"rag", "rag-only", "vlm-only"}));
+  cmd.app
+      ->add_option("--mode", args.mode,
+                   "rag (RAG-RUSS), rag-only (the answers of the stage most of the k contexts name; k <= 2: the top-1 "
+                   "context's) or vlm-only (k = 0)")
+      ->capture_default_str()
+      ->check(CLI::IsMember({"rag", "rag-only", "vlm-only"}));
   cmd.app->add_option("--max-new-tokens", args.max_new_tokens, "per answer")->capture_default_str();
-  cmd.app->add_flag("--constrained", args.constrained,
-                    "decode the stage and API over the workflow's allowed answers only (the stage after the previous one: "
-                    "the same or the next)");
+  cmd.app->add_flag(
+      "--constrained", args.constrained,
+      "decode the stage and API over the workflow's allowed answers only (the stage after the previous one: "
+      "the same or the next)");
   cmd.app->add_flag("--json", args.json, "print the answer as one JSON object");
   cmd.app->add_flag("--no-prefix-cache", args.no_prefix_cache,
                     "recompute the prompt's fixed beginning every query (the latency ablation)");
   cmd.app->add_flag("--no-frame-cache", args.no_frame_cache,
                     "project the contexts' frames again every query instead of keeping them by frame id (the latency "
                     "ablation; answers are the same)");
-  cmd.app->add_flag("--serve", args.serve,
-                    "keep the bundle loaded and answer one JSON request per stdin line with one JSON line:\n"
-                    "  {\"id\": 1, \"current\": {\"path\": \"a.png\"} | {\"base64\": \"...\"}, \"previous\": ..., "
-                    "\"previous_stage\": \"Examine CCA proximal\", \"k\": 2, \"mode\": \"rag\", \"constrained\": false}\n"
-                    "a malformed request gets {\"ok\": false, \"error\": ...} and the server goes on");
+  cmd.app->add_flag(
+      "--serve", args.serve,
+      "keep the bundle loaded and answer one JSON request per stdin line with one JSON line:\n"
+      "  {\"id\": 1, \"current\": {\"path\": \"a.png\"} | {\"base64\": \"...\"}, \"previous\": ..., "
+      "\"previous_stage\": \"Examine CCA proximal\", \"k\": 2, \"mode\": \"rag\", \"constrained\": false}\n"
+      "a malformed request gets {\"ok\": false, \"error\": ...} and the server goes on");
   cmd.reads_options = false;  // every input is a flag
   cmd.run = [&cmd] {
     auto assistant = ragruss::bundle::Assistant::load(args.bundle);
@@ -80,11 +88,12 @@ void setup(ragruss::app::Command& cmd) {
       serve(assistant, args);
       return;
     }
-    RAGRUSS_CHECK(args.images.size() == 2, "--image: give CURRENT.png and PREVIOUS.png (got " << args.images.size() << ")");
-    const auto answer = assistant.ask(ragruss::bundle::read_grayscale_image(args.images[0]),
-                                      ragruss::bundle::read_grayscale_image(args.images[1]),
-                                      ragruss::bundle::previous_stage_number(assistant.workflow(), args.previous_stage), args.k,
-                                      ragruss::bundle::parse_mode(args.mode), args.max_new_tokens, args.constrained);
+    RAGRUSS_CHECK(args.images.size() == 2,
+                  "--image: give CURRENT.png and PREVIOUS.png (got " << args.images.size() << ")");
+    const auto answer = assistant.ask(
+        ragruss::bundle::read_grayscale_image(args.images[0]), ragruss::bundle::read_grayscale_image(args.images[1]),
+        ragruss::bundle::previous_stage_number(assistant.workflow(), args.previous_stage), args.k,
+        ragruss::bundle::parse_mode(args.mode), args.max_new_tokens, args.constrained);
     const auto j = answer.to_json(assistant.workflow());
     if (args.json) {
       std::cout << j.dump(2) << "\n";
@@ -92,13 +101,15 @@ void setup(ragruss::app::Command& cmd) {
     }
     std::cout << "stage:       " << j["stage"].get<std::string>() << (answer.stage ? "" : " (invalid answer)") << "\n"
               << "explanation: " << j.value("explanation", std::string()) << "\n"
-              << "next API:    " << j["next_api"].get<std::string>() << (answer.api >= 0 ? "" : " (invalid answer)") << "\n";
+              << "next API:    " << j["next_api"].get<std::string>() << (answer.api >= 0 ? "" : " (invalid answer)")
+              << "\n";
     for (const auto& c : answer.contexts)
       std::cout << "context:     " << c["stage"].get<std::string>() << " (" << c["subject"].get<std::string>()
                 << ", similarity " << c["similarity"].get<double>() << ")\n";
   };
 }
 
-const ragruss::app::Registration reg{"ask", "answer one query (stage, explanation, next API) against a bundle", setup, 85};
+const ragruss::app::Registration reg{"ask", "answer one query (stage, explanation, next API) against a bundle", setup,
+                                     85};
 
 }  // namespace

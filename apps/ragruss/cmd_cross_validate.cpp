@@ -26,8 +26,10 @@ void setup(ragruss::app::Command& cmd) {
   cmd.app->add_option("--features", args.features, "features.h5 of a dataset built from those demos with this recipe")
       ->required()
       ->check(CLI::ExistingFile);
-  cmd.app->add_option("--recipe", args.recipe, "dataset recipe (its split is replaced by each fold's)")->capture_default_str();
-  cmd.app->add_option("--recipe-set", args.recipe_sets, "recipe override KEY=VALUE (repeatable), as --set on `ragruss dataset`");
+  cmd.app->add_option("--recipe", args.recipe, "dataset recipe (its split is replaced by each fold's)")
+      ->capture_default_str();
+  cmd.app->add_option("--recipe-set", args.recipe_sets,
+                      "recipe override KEY=VALUE (repeatable), as --set on `ragruss dataset`");
   cmd.app->add_option("--folds", args.folds, "number of folds K (subjects dealt round-robin in name order)")
       ->capture_default_str();
   cmd.add_top_k(args.k);
@@ -70,7 +72,8 @@ void setup(ragruss::app::Command& cmd) {
     manifest.add_output(r.out_dir / "summary.json");
     manifest.add_output(r.out_dir / "summary.md");
     const auto summary = cv.summary();
-    manifest.info() = {{"folds", r.folds}, {"mean", summary["mean"]["average"]}, {"pooled", summary["pooled"]["average"]}};
+    manifest.info() = {
+        {"folds", r.folds}, {"mean", summary["mean"]["average"]}, {"pooled", summary["pooled"]["average"]}};
     manifest.finish();
     std::cout << cv.to_markdown();
   };

@@ -32,11 +32,14 @@ struct EncodeArgs {
 
 void setup(ragruss::app::Command& cmd) {
   static EncodeArgs args;
-  cmd.app->add_option("--encoder", args.encoder, "Hugging Face CLIP folder (config.json + weights; CLIPModel or CLIPVisionModel)")
+  cmd.app
+      ->add_option("--encoder", args.encoder,
+                   "Hugging Face CLIP folder (config.json + weights; CLIPModel or CLIPVisionModel)")
       ->required();
   cmd.app->add_option("--image", args.images, "image file (PNG, JPEG, ...; grayscale or RGB), repeatable")->required();
-  auto* layer_opt = cmd.app->add_option("--layer", args.layer, "hidden-state index as in HF hidden_states (negative from the end)")
-                        ->capture_default_str();
+  auto* layer_opt =
+      cmd.app->add_option("--layer", args.layer, "hidden-state index as in HF hidden_states (negative from the end)")
+          ->capture_default_str();
   auto* precision_opt = cmd.app->add_option("--precision", args.precision, "fp32 or bf16")
                             ->capture_default_str()
                             ->check(CLI::IsMember({"fp32", "bf16"}));
@@ -48,7 +51,8 @@ void setup(ragruss::app::Command& cmd) {
     if (layer_opt->count() > 0) options.layer = args.layer;
     if (precision_opt->count() > 0) options.precision = args.precision;
     const fs::path out = cmd.common.out;
-    RAGRUSS_CHECK(out.extension() == ".safetensors", "--out " << out.string() << ": the file name must end in .safetensors");
+    RAGRUSS_CHECK(out.extension() == ".safetensors",
+                  "--out " << out.string() << ": the file name must end in .safetensors");
     const fs::path out_dir = out.has_parent_path() ? out.parent_path() : fs::path(".");
     ragruss::ensure_output_dir(out_dir);
 
@@ -73,6 +77,7 @@ void setup(ragruss::app::Command& cmd) {
   };
 }
 
-const ragruss::app::Registration reg{"encode", "CLS and patch tokens of images through a CLIP vision encoder", setup, 35};
+const ragruss::app::Registration reg{"encode", "CLS and patch tokens of images through a CLIP vision encoder", setup,
+                                     35};
 
 }  // namespace

@@ -14,13 +14,20 @@ struct Args {
 
 void setup(ragruss::app::Command& cmd) {
   static Args args;
-  cmd.app->add_option("--model", args.model, "finetune (or pretrain-projector) model folder")->required()->check(CLI::ExistingDirectory);
-  cmd.app->add_option("--dataset", args.dataset, "icl output folder (c_test.jsonl with contexts)")->required()->check(CLI::ExistingDirectory);
-  cmd.app->add_option("--features", args.features, "features.h5 of the dataset's frames")->required()->check(CLI::ExistingFile);
+  cmd.app->add_option("--model", args.model, "finetune (or pretrain-projector) model folder")
+      ->required()
+      ->check(CLI::ExistingDirectory);
+  cmd.app->add_option("--dataset", args.dataset, "icl output folder (c_test.jsonl with contexts)")
+      ->required()
+      ->check(CLI::ExistingDirectory);
+  cmd.app->add_option("--features", args.features, "features.h5 of the dataset's frames")
+      ->required()
+      ->check(CLI::ExistingFile);
   cmd.add_workflow(args.workflow, "the dataset recipe's");
   cmd.app->add_option("--k", args.k, "context counts to evaluate, comma-separated (default 0,1,2)");
   cmd.add_out("output folder: answers.json, answers.md, generations.jsonl");
-  cmd.app->footer("Options (--config/--set): k, max_samples (evenly spaced test samples, 0 = all), max_new_tokens, llm.");
+  cmd.app->footer(
+      "Options (--config/--set): k, max_samples (evenly spaced test samples, 0 = all), max_new_tokens, llm.");
   cmd.run = [&cmd] {
     ragruss::vlm::EvalAnswersRequest r;
     r.model_dir = args.model;
@@ -41,19 +48,21 @@ void setup(ragruss::app::Command& cmd) {
         } catch (const std::exception&) {
           used = 0;
         }
-        RAGRUSS_CHECK(used == item.size() && v >= 0, "--k: \"" << item << "\" is not a context count (expected e.g. 0,1,2)");
+        RAGRUSS_CHECK(used == item.size() && v >= 0,
+                      "--k: \"" << item << "\" is not a context count (expected e.g. 0,1,2)");
         r.options.k.push_back(v);
       }
     }
     const auto result = ragruss::vlm::run_eval_answers(r);
     for (const auto& [k, block] : result["k"].items())
       std::cout << "eval-answers: k = " << k << ": stage " << block["average"]["stage"].get<double>() << ", next API "
-                << block["average"]["next_api"].get<double>() << ", invalid " << block["average"]["invalid"].get<double>()
-                << "\n";
+                << block["average"]["next_api"].get<double>() << ", invalid "
+                << block["average"]["invalid"].get<double>() << "\n";
     std::cout << "-> " << r.out_dir.string() << "/answers.md\n";
   };
 }
 
-const ragruss::app::Registration reg{"eval-answers", "open-loop stage / explanation / next-API accuracy on test windows", setup, 68};
+const ragruss::app::Registration reg{"eval-answers",
+                                     "open-loop stage / explanation / next-API accuracy on test windows", setup, 68};
 
 }  // namespace

@@ -14,7 +14,9 @@ struct Args {
 
 void setup(ragruss::app::Command& cmd) {
   static Args args;
-  cmd.app->add_option("--retriever", args.retriever, "train-retriever output folder")->required()->check(CLI::ExistingDirectory);
+  cmd.app->add_option("--retriever", args.retriever, "train-retriever output folder")
+      ->required()
+      ->check(CLI::ExistingDirectory);
   cmd.app->add_option("--dataset", args.dataset, "dataset folder (a.h5: its test split gives the queries)")
       ->required()
       ->check(CLI::ExistingDirectory);
@@ -44,6 +46,7 @@ void setup(ragruss::app::Command& cmd) {
   };
 }
 
-const ragruss::app::Registration reg{"eval-topk", "retrieval Top@k per stage on test subjects (the paper's table)", setup, 55};
+const ragruss::app::Registration reg{"eval-topk", "retrieval Top@k per stage on test subjects (the paper's table)",
+                                     setup, 55};
 
 }  // namespace

@@ -1,9 +1,9 @@
 // `ragruss evaluate`: the closed-loop examination on held-out subjects (DESIGN section 9).
 #include <algorithm>
 #include <filesystem>
-#include <memory>
 #include <iomanip>
 #include <iostream>
+#include <memory>
 #include <sstream>
 #include <string>
 #include <vector>
@@ -46,10 +46,11 @@ void add_policies(ragruss::eval::EvaluateRequest& request, const EvaluateArgs& a
     request.factory = ragruss::bundle::bundle_policy_factory(assistant, args.max_new_tokens);
     request.known_modes = ragruss::bundle::bundle_modes();
     for (const auto& m : request.modes)
-      if (ragruss::bundle::is_bundle_mode(m) && std::find(request.known_modes.begin(), request.known_modes.end(), m) ==
-                                                    request.known_modes.end())
+      if (ragruss::bundle::is_bundle_mode(m) &&
+          std::find(request.known_modes.begin(), request.known_modes.end(), m) == request.known_modes.end())
         request.known_modes.push_back(m);  // rag@K for any K in 1..16
-    request.policy_fingerprint = ragruss::sha256_file(std::filesystem::path(args.bundle) / ragruss::bundle::kManifestFile);
+    request.policy_fingerprint =
+        ragruss::sha256_file(std::filesystem::path(args.bundle) / ragruss::bundle::kManifestFile);
     request.inputs.push_back(args.bundle);
   }
   ragruss::eval::add_builtin_policies(request);
@@ -64,12 +65,19 @@ void setup(ragruss::app::Command& cmd) {
   cmd.app->add_option("--subjects", args.subjects, "folder of subject folders (e.g. `ragruss phantom` output)")
       ->required()
       ->check(CLI::ExistingDirectory);
-  cmd.app->add_option("--modes", args.modes, "comma-separated policy modes (built in: oracle, always-wrong; with --bundle: rag-only, vlm-only, rag@1, rag@2, rag-only@K (ours: the stage most of the top K contexts name), and vlm-only+constrained / rag@K+constrained for the workflow-constrained answers; +confirm after any of them (ours): a new stage counts once two consecutive answers name it)")
+  cmd.app
+      ->add_option("--modes", args.modes,
+                   "comma-separated policy modes (built in: oracle, always-wrong; with --bundle: rag-only, vlm-only, "
+                   "rag@1, rag@2, rag-only@K (ours: the stage most of the top K contexts name), and "
+                   "vlm-only+constrained / rag@K+constrained for the workflow-constrained answers; +confirm after any "
+                   "of them (ours): a new stage counts once two consecutive answers name it)")
       ->capture_default_str();
-  cmd.app->add_option("--bundle", args.bundle,
-                      "bundle folder (ragruss export): adds the modes rag-only, vlm-only, rag@1, rag@2 (rag@K for any K)")
+  cmd.app
+      ->add_option("--bundle", args.bundle,
+                   "bundle folder (ragruss export): adds the modes rag-only, vlm-only, rag@1, rag@2 (rag@K for any K)")
       ->check(CLI::ExistingDirectory);
-  cmd.app->add_option("--max-new-tokens", args.max_new_tokens, "per generated answer (bundle modes)")->capture_default_str();
+  cmd.app->add_option("--max-new-tokens", args.max_new_tokens, "per generated answer (bundle modes)")
+      ->capture_default_str();
   cmd.app->add_flag("--no-prefix-cache", args.no_prefix_cache,
                     "recompute the prompt's fixed beginning every step (latency ablation; answers are the same)");
   cmd.app->add_flag("--no-frame-cache", args.no_frame_cache,

@@ -14,13 +14,17 @@ struct Args {
 void setup(ragruss::app::Command& cmd) {
   static Args args;
   cmd.app->add_option("--encoder", args.encoder, "vision encoder folder (Hugging Face CLIP vision tower)")->required();
-  cmd.app->add_option("--features", args.features, "the dataset's features.h5 (its config.yaml gives the encoder options)")->required();
+  cmd.app
+      ->add_option("--features", args.features, "the dataset's features.h5 (its config.yaml gives the encoder options)")
+      ->required();
   cmd.app->add_option("--retriever", args.retriever, "train-retriever output folder")->required();
   cmd.app->add_option("--model", args.model, "finetune output folder (vlm.yaml, projector, adapter)")->required();
-  cmd.app->add_option("--dataset", args.dataset, "the dataset or icl folder (c_train.jsonl: the contexts' answers)")->required();
-  cmd.app->add_option("--llm", args.llm,
-                      "merged: the LLM with LoRA merged, copied; adapter: the PEFT adapter, the base LLM referenced by "
-                      "path + SHA-256 (7B bases)")
+  cmd.app->add_option("--dataset", args.dataset, "the dataset or icl folder (c_train.jsonl: the contexts' answers)")
+      ->required();
+  cmd.app
+      ->add_option("--llm", args.llm,
+                   "merged: the LLM with LoRA merged, copied; adapter: the PEFT adapter, the base LLM referenced by "
+                   "path + SHA-256 (7B bases)")
       ->check(CLI::IsMember({"merged", "adapter"}))
       ->capture_default_str();
   cmd.add_out("bundle folder (written beside as <out>.partial and renamed when complete)");
@@ -45,6 +49,7 @@ void setup(ragruss::app::Command& cmd) {
   };
 }
 
-const ragruss::app::Registration reg{"export", "write a verified, self-contained bundle for ask / evaluate / a robot", setup, 80};
+const ragruss::app::Registration reg{"export", "write a verified, self-contained bundle for ask / evaluate / a robot",
+                                     setup, 80};
 
 }  // namespace

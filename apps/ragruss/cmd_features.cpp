@@ -16,10 +16,13 @@ struct Args {
 
 void setup(ragruss::app::Command& cmd) {
   static Args args;
-  cmd.app->add_option("--dataset", args.dataset, "dataset folder (holds frames.h5)")->required()->check(CLI::ExistingDirectory);
-  cmd.app->add_option("--encoder", args.encoder,
-                      "Hugging Face CLIP folder (CLIPVisionModel or a full CLIPModel such as PubMedCLIP), or a YAML "
-                      "architecture such as configs/models/tiny.yaml (seeded random weights)")
+  cmd.app->add_option("--dataset", args.dataset, "dataset folder (holds frames.h5)")
+      ->required()
+      ->check(CLI::ExistingDirectory);
+  cmd.app
+      ->add_option("--encoder", args.encoder,
+                   "Hugging Face CLIP folder (CLIPVisionModel or a full CLIPModel such as PubMedCLIP), or a YAML "
+                   "architecture such as configs/models/tiny.yaml (seeded random weights)")
       ->required();
   cmd.add_out("features file to write (features.h5); work in progress lives in <out>.parts/ and resumes");
   cmd.app->footer("Options (--config/--set): configs/features/default.yaml");
@@ -35,7 +38,8 @@ void setup(ragruss::app::Command& cmd) {
     const auto s = ragruss::features::run_features(r);
     manifest.add_input(std::filesystem::path(args.dataset) / "frames.h5");
     manifest.add_output(r.out_file);
-    manifest.info() = {{"frames", s.frames}, {"encoded_now", s.encoded_now}, {"dim", s.dim}, {"patches", s.patches},
+    manifest.info() = {{"frames", s.frames},   {"encoded_now", s.encoded_now},
+                       {"dim", s.dim},         {"patches", s.patches},
                        {"seconds", s.seconds}, {"frames_per_second", s.encoded_now / std::max(1e-9, s.seconds)}};
     manifest.finish();
     std::cout << "features: " << s.frames << " frames (" << s.encoded_now << " encoded now), D = " << s.dim
@@ -43,6 +47,7 @@ void setup(ragruss::app::Command& cmd) {
   };
 }
 
-const ragruss::app::Registration reg{"features", "encode every dataset frame with the frozen vision encoder (HDF5 cache)", setup, 40};
+const ragruss::app::Registration reg{
+    "features", "encode every dataset frame with the frozen vision encoder (HDF5 cache)", setup, 40};
 
 }  // namespace

@@ -15,11 +15,15 @@ struct Args {
 void setup(ragruss::app::Command& cmd) {
   static Args args;
   cmd.app->add_option("--dataset", args.dataset, "icl output folder (c_train.jsonl, c_test.jsonl with contexts)")
-      ->required()->check(CLI::ExistingDirectory);
-  cmd.app->add_option("--features", args.features, "features.h5 of the dataset's frames")->required()->check(CLI::ExistingFile);
+      ->required()
+      ->check(CLI::ExistingDirectory);
+  cmd.app->add_option("--features", args.features, "features.h5 of the dataset's frames")
+      ->required()
+      ->check(CLI::ExistingFile);
   cmd.app->add_option("--init", args.init, "pretrain-projector model folder (its LLM, projector and prompt layout)")
       ->check(CLI::ExistingDirectory);
-  cmd.app->add_option("--llm", args.llm, "LLaMA folder (without --init, or to replace its LLM)")->check(CLI::ExistingDirectory);
+  cmd.app->add_option("--llm", args.llm, "LLaMA folder (without --init, or to replace its LLM)")
+      ->check(CLI::ExistingDirectory);
   cmd.app->add_option("--stop-after-steps", args.stop_after, "stop (with a checkpoint) after N steps")->group("");
   cmd.add_out("model folder: vlm.yaml, projector.safetensors, adapter/ (PEFT), metrics.jsonl, checkpoint/");
   cmd.add_seed(0, "LoRA initialisation, dropout and data order (overrides train.seed)");
@@ -47,6 +51,7 @@ void setup(ragruss::app::Command& cmd) {
   };
 }
 
-const ragruss::app::Registration reg{"finetune", "instruction-tune projector + LoRA on dataset C with retrieved contexts", setup, 66};
+const ragruss::app::Registration reg{
+    "finetune", "instruction-tune projector + LoRA on dataset C with retrieved contexts", setup, 66};
 
 }  // namespace

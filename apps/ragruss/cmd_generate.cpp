@@ -53,18 +53,21 @@ std::vector<std::int64_t> parse_ids(const std::string& text) {
 
 void setup(ragruss::app::Command& cmd) {
   static GenerateArgs args;
-  cmd.app->add_option("--model", args.model, "Hugging Face LLaMA folder (config.json + safetensors or .bin)")->required();
+  cmd.app->add_option("--model", args.model, "Hugging Face LLaMA folder (config.json + safetensors or .bin)")
+      ->required();
   cmd.app->add_option("--ids", args.ids, "prompt token ids, comma-separated (BOS included if wanted)")->required();
   cmd.app->add_option("--max-new-tokens", args.max_new_tokens, "tokens to generate")->capture_default_str();
   cmd.app->add_flag("--no-cache", args.no_cache, "recompute the whole sequence every step (verifies the KV cache)");
-  cmd.app->add_option("--dump-logits", args.dump_logits, "write the prompt's logits (1, T, V) float32 as tensor `logits`");
+  cmd.app->add_option("--dump-logits", args.dump_logits,
+                      "write the prompt's logits (1, T, V) float32 as tensor `logits`");
   auto* precision_opt = cmd.app->add_option("--precision", args.precision, "fp32 or bf16")
                             ->capture_default_str()
                             ->check(CLI::IsMember({"fp32", "bf16"}));
   auto* matmul_opt =
-      cmd.app->add_option("--bf16-matmul", args.bf16_matmul,
-                          "bf16 matrix products: native (libtorch bf16 kernels), emulated (bf16 values, fp32 GEMM) or "
-                          "auto (native where the CPU/device has fast bf16 kernels)")
+      cmd.app
+          ->add_option("--bf16-matmul", args.bf16_matmul,
+                       "bf16 matrix products: native (libtorch bf16 kernels), emulated (bf16 values, fp32 GEMM) or "
+                       "auto (native where the CPU/device has fast bf16 kernels)")
           ->capture_default_str()
           ->check(CLI::IsMember({"auto", "native", "emulated"}));
   cmd.app->add_option("--temperature", args.temperature, "0 = greedy")->capture_default_str();
@@ -97,9 +100,9 @@ void setup(ragruss::app::Command& cmd) {
     if (!args.dump_logits.empty()) {
       const fs::path out(args.dump_logits);
       ragruss::ensure_output_dir(out.has_parent_path() ? out.parent_path() : fs::path("."));
-      ragruss::checkpoint::write_safetensors(out, {{"logits", result.prompt_logits.to(at::kCPU).contiguous()}},
-                                             {{"format", "ragruss.prompt_logits"}, {"format_version", "1"},
-                                              {"model", args.model}});
+      ragruss::checkpoint::write_safetensors(
+          out, {{"logits", result.prompt_logits.to(at::kCPU).contiguous()}},
+          {{"format", "ragruss.prompt_logits"}, {"format_version", "1"}, {"model", args.model}});
       std::cout << "logits: " << out.string() << "\n";
     }
   };

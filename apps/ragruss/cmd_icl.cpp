@@ -14,10 +14,14 @@ struct Args {
 void setup(ragruss::app::Command& cmd) {
   static Args args;
   cmd.app->add_option("--dataset", args.dataset, "dataset folder (a.h5, c_train.jsonl, c_test.jsonl, recipe.yaml)")
-      ->required()->check(CLI::ExistingDirectory);
+      ->required()
+      ->check(CLI::ExistingDirectory);
   cmd.app->add_option("--retriever", args.retriever, "train-retriever output folder (weights and database/)")
-      ->required()->check(CLI::ExistingDirectory);
-  cmd.app->add_option("--features", args.features, "features.h5 the retriever was trained on")->required()->check(CLI::ExistingFile);
+      ->required()
+      ->check(CLI::ExistingDirectory);
+  cmd.app->add_option("--features", args.features, "features.h5 the retriever was trained on")
+      ->required()
+      ->check(CLI::ExistingFile);
   cmd.add_workflow(args.workflow, "the dataset recipe's");
   cmd.app->add_option("--k", args.k, "contexts per sample (overrides the config's k; default 2)");
   cmd.add_out("output folder: c_train.jsonl, c_test.jsonl with contexts, recipe.yaml, icl.json");
@@ -38,11 +42,13 @@ void setup(ragruss::app::Command& cmd) {
     cmd.override_seed(r.options.seed);
     const auto s = ragruss::vlm::run_icl(r);
     std::cout << "icl: " << s.train_samples << " training + " << s.test_samples << " test samples, " << r.options.k
-              << " contexts each from " << s.database_size << " entries (top-1 of the sample's stage: " << s.top1_stage_match
-              << ") -> " << r.out_dir.string() << "\n";
+              << " contexts each from " << s.database_size
+              << " entries (top-1 of the sample's stage: " << s.top1_stage_match << ") -> " << r.out_dir.string()
+              << "\n";
   };
 }
 
-const ragruss::app::Registration reg{"icl", "fill dataset C with retrieved in-context examples (top-k, other subjects)", setup, 60};
+const ragruss::app::Registration reg{"icl", "fill dataset C with retrieved in-context examples (top-k, other subjects)",
+                                     setup, 60};
 
 }  // namespace

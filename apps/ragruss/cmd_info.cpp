@@ -20,6 +20,7 @@ void setup(ragruss::app::Command& cmd) {
   };
 }
 
-const ragruss::app::Registration reg{"info", "show version, thread settings, libtorch build and shipped files", setup, 1000};
+const ragruss::app::Registration reg{"info", "show version, thread settings, libtorch build and shipped files", setup,
+                                     1000};
 
 }  // namespace

@@ -27,6 +27,7 @@ void setup(ragruss::app::Command& cmd) {
   };
 }
 
-const ragruss::app::Registration reg{"launch", "run a command as N data-parallel processes on this machine", setup, 900};
+const ragruss::app::Registration reg{"launch", "run a command as N data-parallel processes on this machine", setup,
+                                     900};
 
 }  // namespace

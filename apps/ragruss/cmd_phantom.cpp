@@ -35,6 +35,7 @@ void setup(ragruss::app::Command& cmd) {
   };
 }
 
-const ragruss::app::Registration reg{"phantom", "generate synthetic volunteers (volumes, labels, annotations)", setup, 10};
+const ragruss::app::Registration reg{"phantom", "generate synthetic volunteers (volumes, labels, annotations)", setup,
+                                     10};
 
 }  // namespace

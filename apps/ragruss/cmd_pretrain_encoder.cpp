@@ -14,7 +14,9 @@ struct Args {
 
 void setup(ragruss::app::Command& cmd) {
   static Args args;
-  cmd.app->add_option("--dataset", args.dataset, "dataset folder (frames.h5: training-subject frames; a.h5 too when window_weight > 0)")
+  cmd.app
+      ->add_option("--dataset", args.dataset,
+                   "dataset folder (frames.h5: training-subject frames; a.h5 too when window_weight > 0)")
       ->required()
       ->check(CLI::ExistingDirectory);
   cmd.add_out("encoder folder to write (Hugging Face layout: config.json, model.safetensors)");
@@ -51,16 +53,19 @@ void setup(ragruss::app::Command& cmd) {
     manifest.finish();
     std::cout << "pretrain-encoder: ";
     if (r.train_windows)
-      std::cout << r.train_windows << " windows, final loss " << r.final_loss << " + window loss " << r.final_window_loss;
+      std::cout << r.train_windows << " windows, final loss " << r.final_loss << " + window loss "
+                << r.final_window_loss;
     else
       std::cout << r.train_frames << " frames, final loss " << r.final_loss;
     std::cout << "; linear-probe stage accuracy train " << r.probe_train_accuracy << ", test subjects "
               << r.probe_test_accuracy;
-    if (r.train_windows) std::cout << "; window probe on test subjects (mean over stages) " << r.window_probe_test_accuracy;
+    if (r.train_windows)
+      std::cout << "; window probe on test subjects (mean over stages) " << r.window_probe_test_accuracy;
     std::cout << " -> " << cmd.common.out << "\n";
   };
 }
 
-const ragruss::app::Registration reg{"pretrain-encoder", "train the embedded default ViT encoder on a dataset's frames or dataset A windows", setup, 35};
+const ragruss::app::Registration reg{
+    "pretrain-encoder", "train the embedded default ViT encoder on a dataset's frames or dataset A windows", setup, 35};
 
 }  // namespace

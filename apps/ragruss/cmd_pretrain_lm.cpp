@@ -15,7 +15,8 @@ struct Args {
 void setup(ragruss::app::Command& cmd) {
   static Args args;
   cmd.app->add_option("--dataset", args.dataset, "dataset folder (b_train.jsonl, c_train.jsonl, recipe.yaml)")
-      ->required()->check(CLI::ExistingDirectory);
+      ->required()
+      ->check(CLI::ExistingDirectory);
   cmd.app->add_option("--stop-after-steps", args.stop_after, "stop (with a checkpoint) after N steps, as a kill would")
       ->group("");
   cmd.add_out("output folder: a Hugging Face LLaMA folder (config.json, model.safetensors, tokenizer.model)");
@@ -41,6 +42,7 @@ void setup(ragruss::app::Command& cmd) {
   };
 }
 
-const ragruss::app::Registration reg{"pretrain-lm", "train the embedded default's tokenizer and small LLaMA on the dataset text", setup, 62};
+const ragruss::app::Registration reg{
+    "pretrain-lm", "train the embedded default's tokenizer and small LLaMA on the dataset text", setup, 62};
 
 }  // namespace

@@ -14,10 +14,17 @@ struct Args {
 
 void setup(ragruss::app::Command& cmd) {
   static Args args;
-  cmd.app->add_option("--dataset", args.dataset, "dataset folder (b_train.jsonl, b_test.jsonl)")->required()->check(CLI::ExistingDirectory);
-  cmd.app->add_option("--features", args.features, "features.h5 of the dataset's frames")->required()->check(CLI::ExistingFile);
-  cmd.app->add_option("--llm", args.llm, "Hugging Face LLaMA folder with tokenizer.model (pretrain-lm's output, or Vicuna)")
-      ->required()->check(CLI::ExistingDirectory);
+  cmd.app->add_option("--dataset", args.dataset, "dataset folder (b_train.jsonl, b_test.jsonl)")
+      ->required()
+      ->check(CLI::ExistingDirectory);
+  cmd.app->add_option("--features", args.features, "features.h5 of the dataset's frames")
+      ->required()
+      ->check(CLI::ExistingFile);
+  cmd.app
+      ->add_option("--llm", args.llm,
+                   "Hugging Face LLaMA folder with tokenizer.model (pretrain-lm's output, or Vicuna)")
+      ->required()
+      ->check(CLI::ExistingDirectory);
   cmd.app->add_option("--stop-after-steps", args.stop_after, "stop (with a checkpoint) after N steps")->group("");
   cmd.add_out("model folder: vlm.yaml, projector.safetensors, metrics.jsonl, checkpoint/");
   cmd.add_seed(0, "projector initialisation and data order (overrides train.seed)");
@@ -43,6 +50,7 @@ void setup(ragruss::app::Command& cmd) {
   };
 }
 
-const ragruss::app::Registration reg{"pretrain-projector", "align the projector on dataset B (LLM and encoder frozen)", setup, 64};
+const ragruss::app::Registration reg{"pretrain-projector", "align the projector on dataset B (LLM and encoder frozen)",
+                                     setup, 64};
 
 }  // namespace

@@ -1,9 +1,8 @@
 // `ragruss slice`: one B-mode frame (and optionally its label frame) of a subject folder as PNG.
-#include <opencv2/core.hpp>
-#include <opencv2/imgcodecs.hpp>
-
 #include <cmath>
 #include <filesystem>
+#include <opencv2/core.hpp>
+#include <opencv2/imgcodecs.hpp>
 #include <optional>
 #include <string>
 
@@ -49,12 +48,18 @@ void check_png_name(const std::string& flag, const std::string& path) {
 
 void setup(ragruss::app::Command& cmd) {
   static SliceArgs args;
-  cmd.app->add_option("--subject", args.subject, "subject folder (volume.mha, labels.mha, annotation.yaml)")->required();
+  cmd.app->add_option("--subject", args.subject, "subject folder (volume.mha, labels.mha, annotation.yaml)")
+      ->required();
   cmd.app->add_option("--z", args.z_mm, "footprint centre along the vessel, world z, mm")->required();
-  cmd.app->add_option("--rotation-deg", args.rotation_deg, "probe rotation about its depth axis (0 transverse, 90 longitudinal)")
+  cmd.app
+      ->add_option("--rotation-deg", args.rotation_deg,
+                   "probe rotation about its depth axis (0 transverse, 90 longitudinal)")
       ->capture_default_str();
-  cmd.app->add_option("--lateral-mm", args.lateral_mm, "footprint centre, world x, mm (default: the first waypoint's x)");
-  cmd.app->add_option("--probe", args.probe, "probe options file, the same as --config (--set probe.key=value overrides it)")
+  cmd.app->add_option("--lateral-mm", args.lateral_mm,
+                      "footprint centre, world x, mm (default: the first waypoint's x)");
+  cmd.app
+      ->add_option("--probe", args.probe,
+                   "probe options file, the same as --config (--set probe.key=value overrides it)")
       ->capture_default_str();
   cmd.app->add_option("--labels-out", args.labels_out, "also write the label frame (nearest neighbour ids) as PNG");
   cmd.add_out("output PNG (8-bit grey, rows x columns of the probe)");

@@ -18,8 +18,12 @@ struct Args {
 
 void setup(ragruss::app::Command& cmd) {
   static Args args;
-  cmd.app->add_option("--dataset", args.dataset, "dataset folder (a.h5, frames.h5)")->required()->check(CLI::ExistingDirectory);
-  cmd.app->add_option("--features", args.features, "features.h5 from ragruss features")->required()->check(CLI::ExistingFile);
+  cmd.app->add_option("--dataset", args.dataset, "dataset folder (a.h5, frames.h5)")
+      ->required()
+      ->check(CLI::ExistingDirectory);
+  cmd.app->add_option("--features", args.features, "features.h5 from ragruss features")
+      ->required()
+      ->check(CLI::ExistingFile);
   cmd.add_workflow(args.workflow);
   args.extra.add_to(cmd.app);
   cmd.add_out("output folder: retriever.safetensors, retriever.yaml, database/, metrics.jsonl, checkpoint/");
@@ -65,6 +69,7 @@ void setup(ragruss::app::Command& cmd) {
   };
 }
 
-const ragruss::app::Registration reg{"train-retriever", "train the ResMLP retriever (triplet loss) and build its context database", setup, 50};
+const ragruss::app::Registration reg{
+    "train-retriever", "train the ResMLP retriever (triplet loss) and build its context database", setup, 50};
 
 }  // namespace

@@ -21,7 +21,8 @@ void warn_if_reference_blas() {
     if (pos == std::string::npos) continue;
     const std::string path = line.substr(pos);
     if (path.find("libblas.so") != std::string::npos && path.find("/blas/") != std::string::npos) {
-      RAGRUSS_LOG(warn, "libtorch uses the reference BLAS (" << path << "), about 20x slower: install libopenblas0-openmp");
+      RAGRUSS_LOG(warn,
+                  "libtorch uses the reference BLAS (" << path << "), about 20x slower: install libopenblas0-openmp");
       return;
     }
   }

@@ -1,10 +1,10 @@
 // Per-query latency of a bundle (what a robot waits for each closed-loop step), split into encode /
 // retrieve / project / prefill / decode, median and p95 over a fixed set of frame pairs, per mode,
 // with and without the prompt-prefix KV cache and the projected-frame cache (which starts empty in
-// every case: cached_frames counts the context frames it supplied). Needs a bundle: RAGRUSS_BENCH_BUNDLE=DIR (ragruss export) and
-// frames: RAGRUSS_BENCH_FRAMES=DIR of PNG files (e.g. a dataset's --export-llava frames/), taken in
-// name order as (previous, current) pairs. Threads: RAGRUSS_BENCH_THREADS (default 2).
-// Prints one line per (mode, cache) as JSON, not a Google Benchmark table: the split is the point.
+// every case: cached_frames counts the context frames it supplied). Needs a bundle: RAGRUSS_BENCH_BUNDLE=DIR (ragruss
+// export) and frames: RAGRUSS_BENCH_FRAMES=DIR of PNG files (e.g. a dataset's --export-llava frames/), taken in name
+// order as (previous, current) pairs. Threads: RAGRUSS_BENCH_THREADS (default 2). Prints one line per (mode, cache) as
+// JSON, not a Google Benchmark table: the split is the point.
 #include <torch/torch.h>
 
 #include <algorithm>
@@ -44,7 +44,8 @@ int main() {
   const std::size_t pairs = std::min<std::size_t>(32, files.size() / 2);
   std::vector<std::pair<at::Tensor, at::Tensor>> inputs;
   for (std::size_t i = 0; i < pairs; ++i)
-    inputs.emplace_back(ragruss::bundle::read_grayscale_image(files[2 * i + 1]), ragruss::bundle::read_grayscale_image(files[2 * i]));
+    inputs.emplace_back(ragruss::bundle::read_grayscale_image(files[2 * i + 1]),
+                        ragruss::bundle::read_grayscale_image(files[2 * i]));
   struct Case {
     const char* name;
     ragruss::bundle::Mode mode;
@@ -65,12 +66,14 @@ int main() {
   for (const auto& c : cases) {
     assistant.set_prefix_cache(c.cache);
     assistant.set_frame_cache(c.frame_cache);
-    assistant.ask(inputs[0].first, inputs[0].second, 1, c.k, c.mode, 48, c.constrained);  // warm-up (fills the prefix cache)
+    assistant.ask(inputs[0].first, inputs[0].second, 1, c.k, c.mode, 48,
+                  c.constrained);  // warm-up (fills the prefix cache)
     std::vector<double> total, encode, retrieve, project, prefill, decode;
     std::int64_t cached = 0, context_frames = 0;
     for (std::size_t i = 0; i < inputs.size(); ++i) {
       const auto t0 = std::chrono::steady_clock::now();
-      const auto a = assistant.ask(inputs[i].first, inputs[i].second, 1 + static_cast<int>(i % 3), c.k, c.mode, 48, c.constrained);
+      const auto a =
+          assistant.ask(inputs[i].first, inputs[i].second, 1 + static_cast<int>(i % 3), c.k, c.mode, 48, c.constrained);
       total.push_back(std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count());
       encode.push_back(a.encode_ms);
       retrieve.push_back(a.retrieve_ms);
@@ -82,7 +85,11 @@ int main() {
     }
     nlohmann::json row{{"mode", c.name}, {"queries", inputs.size()}, {"threads", torch::get_num_threads()}};
     for (const auto& [name, v] : {std::pair<const char*, std::vector<double>*>{"total", &total},
-                                  {"encode", &encode}, {"retrieve", &retrieve}, {"project", &project}, {"prefill", &prefill}, {"decode", &decode}})
+                                  {"encode", &encode},
+                                  {"retrieve", &retrieve},
+                                  {"project", &project},
+                                  {"prefill", &prefill},
+                                  {"decode", &decode}})
       row[name] = {{"median_ms", quantile(*v, 0.5)}, {"p95_ms", quantile(*v, 0.95)}};
     row["context_frames"] = context_frames;
     row["cached_frames"] = cached;

@@ -66,12 +66,13 @@ void BM_Demos(benchmark::State& state) {
   ragruss::demo::DemosSummary summary;
   const double cpu0 = process_cpu_s();
   for (auto _ : state)
-    summary = ragruss::demo::run_demos(s.root / "phantoms", s.root / "demos", ragruss::demo::DemosOptions{}, 0, s.threads);
+    summary =
+        ragruss::demo::run_demos(s.root / "phantoms", s.root / "demos", ragruss::demo::DemosOptions{}, 0, s.threads);
   state.counters["process_cpu_s"] = process_cpu_s() - cpu0;
   state.counters["subjects"] = summary.subjects;
   state.counters["frames"] = static_cast<double>(summary.frames);
-  state.counters["frames_per_s"] = benchmark::Counter(static_cast<double>(summary.frames) * state.iterations(),
-                                                      benchmark::Counter::kIsRate);
+  state.counters["frames_per_s"] =
+      benchmark::Counter(static_cast<double>(summary.frames) * state.iterations(), benchmark::Counter::kIsRate);
 }
 
 void BM_Dataset(benchmark::State& state) {
@@ -82,7 +83,8 @@ void BM_Dataset(benchmark::State& state) {
   o.demos_dir = s.root / "demos";
   o.recipe_file = "datasets/carotid.yaml";
   const int test = std::max(1, s.subjects / 8);
-  o.recipe_sets = {"split.train_count=" + std::to_string(s.subjects - test), "split.test_count=" + std::to_string(test)};
+  o.recipe_sets = {"split.train_count=" + std::to_string(s.subjects - test),
+                   "split.test_count=" + std::to_string(test)};
   o.out_dir = s.root / "dataset";
   o.threads = s.threads;
   ragruss::dataset::DatasetCounts c;

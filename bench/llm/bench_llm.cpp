@@ -29,9 +29,9 @@ struct BenchOptions {
   std::int64_t context_tokens = 512;
   std::int64_t short_context_tokens = 64;  // bf16_native prefill / recompute on CPUs without fast bf16
   int threads = 2;
-  std::int64_t cached_steps = 16;          // timed decode steps with the cache (context 512 -> 528)
+  std::int64_t cached_steps = 16;  // timed decode steps with the cache (context 512 -> 528)
   std::int64_t native_cached_steps = 4;
-  std::int64_t recompute_steps = 2;        // timed decode steps without it
+  std::int64_t recompute_steps = 2;  // timed decode steps without it
   std::int64_t prefill_repeats = 2;
 };
 const BenchOptions kOptions;

@@ -1,15 +1,16 @@
 // Retriever speed: training triplets/s (the paper's ResMLP 1552 -> 256, batch 32) and top-2 query
 // latency against a database the size of the default dataset A (13,608 entries x 256) and of the
 // default with the encoder cohort's training split added (58,507 entries x 256, --extra-dataset) and of
-// the database of the two-cohort retriever recipe (experiments/history.md), with the retriever-only cohort too (104,378 entries).
+// the database of the two-cohort retriever recipe (experiments/history.md), with the retriever-only cohort too (104,378
+// entries).
 #include <benchmark/benchmark.h>
 #include <torch/torch.h>
 
 #include <cstdlib>
 #include <filesystem>
 #include <initializer_list>
-#include <memory>
 #include <map>
+#include <memory>
 
 #include "ragruss/rag/database.h"
 #include "ragruss/rag/retriever.h"
@@ -35,7 +36,8 @@ void BM_TrainStep(benchmark::State& state) {
     opt.step();
   }
   state.SetItemsProcessed(state.iterations() * batch);
-  state.counters["triplets_per_s"] = benchmark::Counter(static_cast<double>(state.iterations() * batch), benchmark::Counter::kIsRate);
+  state.counters["triplets_per_s"] =
+      benchmark::Counter(static_cast<double>(state.iterations() * batch), benchmark::Counter::kIsRate);
 }
 BENCHMARK(BM_TrainStep)->Arg(1)->Arg(2)->Unit(benchmark::kMillisecond)->UseRealTime();
 
@@ -68,17 +70,18 @@ const ContextDatabase& database_of(std::int64_t n) {
   auto it = built.find(n);
   if (it == built.end()) {
     torch::manual_seed(1);
-    it = built.emplace(n, ContextDatabase(torch::randn({n, 256}), std::vector<ContextItem>(static_cast<std::size_t>(n)))).first;
+    it =
+        built.emplace(n, ContextDatabase(torch::randn({n, 256}), std::vector<ContextItem>(static_cast<std::size_t>(n))))
+            .first;
   }
   return it->second;
 }
 
 TopK old_gemv_search(const ContextDatabase& db, const at::Tensor& queries, int k) {
   torch::NoGradGuard no_grad;
-  const at::Tensor qn =
-      torch::nn::functional::normalize(queries, torch::nn::functional::NormalizeFuncOptions().dim(1));
-  const at::Tensor scores = qn.size(0) == 1 ? at::mv(db.embeddings(), qn[0]).unsqueeze(0)
-                                            : torch::matmul(qn, db.embeddings().t());
+  const at::Tensor qn = torch::nn::functional::normalize(queries, torch::nn::functional::NormalizeFuncOptions().dim(1));
+  const at::Tensor scores =
+      qn.size(0) == 1 ? at::mv(db.embeddings(), qn[0]).unsqueeze(0) : torch::matmul(qn, db.embeddings().t());
   auto [values, indices] = torch::topk(scores, k, 1, true, true);
   return {indices, values};
 }
@@ -185,7 +188,8 @@ void BM_Top2Real(benchmark::State& state) {
     }
     const std::int64_t q0 = next % (64 / batch) * batch;
     const std::vector<std::string> ex(real->excluded.begin() + q0, real->excluded.begin() + q0 + batch);
-    benchmark::DoNotOptimize(real->db.search(real->queries.narrow(0, q0, batch), 2, ex, static_cast<SearchMethod>(Method), &stats));
+    benchmark::DoNotOptimize(
+        real->db.search(real->queries.narrow(0, q0, batch), 2, ex, static_cast<SearchMethod>(Method), &stats));
     ++next;
   }
   state.counters["entries"] = static_cast<double>(real->db.size());
@@ -203,16 +207,42 @@ void sizes(benchmark::internal::Benchmark* b, std::initializer_list<std::int64_t
     for (const std::int64_t q : queries) b->Args({q, n});
   b->Unit(benchmark::kMicrosecond)->UseRealTime();
 }
-BENCHMARK_TEMPLATE(BM_Top2, kOld, false)->Name("Top2/OldGemv")->Apply([](benchmark::internal::Benchmark* b) { sizes(b, {1, 8, 64}); });
-BENCHMARK_TEMPLATE(BM_Top2, kCompact, false)->Name("Top2/Compact")->Apply([](benchmark::internal::Benchmark* b) { sizes(b, {1, 8, 64}); });
-BENCHMARK_TEMPLATE(BM_Top2, kDense, false)->Name("Top2/Dense")->Apply([](benchmark::internal::Benchmark* b) { sizes(b, {1, 8, 64}); });
-BENCHMARK_TEMPLATE(BM_Top2, kAuto, false)->Name("Top2/Auto")->Apply([](benchmark::internal::Benchmark* b) { sizes(b, {1, 64}); });
-BENCHMARK_TEMPLATE(BM_Top2, kOld, true)->Name("Top2Cold/OldGemv")->Apply([](benchmark::internal::Benchmark* b) { sizes(b, {1}); });
-BENCHMARK_TEMPLATE(BM_Top2, kAuto, true)->Name("Top2Cold/Auto")->Apply([](benchmark::internal::Benchmark* b) { sizes(b, {1}); });
+BENCHMARK_TEMPLATE(BM_Top2, kOld, false)->Name("Top2/OldGemv")->Apply([](benchmark::internal::Benchmark* b) {
+  sizes(b, {1, 8, 64});
+});
+BENCHMARK_TEMPLATE(BM_Top2, kCompact, false)->Name("Top2/Compact")->Apply([](benchmark::internal::Benchmark* b) {
+  sizes(b, {1, 8, 64});
+});
+BENCHMARK_TEMPLATE(BM_Top2, kDense, false)->Name("Top2/Dense")->Apply([](benchmark::internal::Benchmark* b) {
+  sizes(b, {1, 8, 64});
+});
+BENCHMARK_TEMPLATE(BM_Top2, kAuto, false)->Name("Top2/Auto")->Apply([](benchmark::internal::Benchmark* b) {
+  sizes(b, {1, 64});
+});
+BENCHMARK_TEMPLATE(BM_Top2, kOld, true)->Name("Top2Cold/OldGemv")->Apply([](benchmark::internal::Benchmark* b) {
+  sizes(b, {1});
+});
+BENCHMARK_TEMPLATE(BM_Top2, kAuto, true)->Name("Top2Cold/Auto")->Apply([](benchmark::internal::Benchmark* b) {
+  sizes(b, {1});
+});
 
-BENCHMARK_TEMPLATE(BM_Top2Real, kAuto, false)->Name("Top2Real/Auto")->Arg(1)->Arg(64)->Unit(benchmark::kMicrosecond)->UseRealTime();
-BENCHMARK_TEMPLATE(BM_Top2Real, kCompact, false)->Name("Top2Real/Compact")->Arg(1)->Arg(64)->Unit(benchmark::kMicrosecond)->UseRealTime();
-BENCHMARK_TEMPLATE(BM_Top2Real, kAuto, true)->Name("Top2RealCold/Auto")->Arg(1)->Unit(benchmark::kMicrosecond)->UseRealTime();
+BENCHMARK_TEMPLATE(BM_Top2Real, kAuto, false)
+    ->Name("Top2Real/Auto")
+    ->Arg(1)
+    ->Arg(64)
+    ->Unit(benchmark::kMicrosecond)
+    ->UseRealTime();
+BENCHMARK_TEMPLATE(BM_Top2Real, kCompact, false)
+    ->Name("Top2Real/Compact")
+    ->Arg(1)
+    ->Arg(64)
+    ->Unit(benchmark::kMicrosecond)
+    ->UseRealTime();
+BENCHMARK_TEMPLATE(BM_Top2Real, kAuto, true)
+    ->Name("Top2RealCold/Auto")
+    ->Arg(1)
+    ->Unit(benchmark::kMicrosecond)
+    ->UseRealTime();
 
 }  // namespace
 

@@ -28,10 +28,10 @@ using ragruss::volume::VolumeU8;
 
 struct BenchSetup {
   int size_x = 233, size_y = 150, size_z = 400;  // voxels (the reference grid)
-  double spacing_mm = 0.3;                        // isotropic, DESIGN default grid
-  int pose_count = 64;                            // poses cycled through by the timing loops
-  double z_first_mm = 20.0, z_last_mm = 100.0;    // pose spread along the vessel axis, mm
-  double lateral_jitter_mm = 1.0;                 // +- lateral offset per pose, mm
+  double spacing_mm = 0.3;                       // isotropic, DESIGN default grid
+  int pose_count = 64;                           // poses cycled through by the timing loops
+  double z_first_mm = 20.0, z_last_mm = 100.0;   // pose spread along the vessel axis, mm
+  double lateral_jitter_mm = 1.0;                // +- lateral offset per pose, mm
   std::uint64_t seed = 7;
 };
 
@@ -73,7 +73,8 @@ void run_frames(benchmark::State& state, double rotation_deg, const ProbeOptions
   const Slicer slicer(bench_volume(), options);
   auto poses = bench_poses(rotation_deg);
   // A tilt about the probe's lateral axis leaves no index axis in the plane: the general path.
-  for (auto& p : poses) p.linear() = p.linear() * Eigen::AngleAxisd(tilt_deg * M_PI / 180.0, Eigen::Vector3d::UnitX()).toRotationMatrix();
+  for (auto& p : poses)
+    p.linear() = p.linear() * Eigen::AngleAxisd(tilt_deg * M_PI / 180.0, Eigen::Vector3d::UnitX()).toRotationMatrix();
   std::vector<std::uint8_t> frame(std::size_t(options.rows) * options.columns);
   std::size_t i = 0;
   double coverage = 0.0;
@@ -140,13 +141,15 @@ int write_fixture(const std::filesystem::path& dir) {
   const VolumeU8& v = bench_volume();
   const Geometry& g = v.geometry;
   const ProbeOptions options;
-  ragruss::write_file_atomic(dir / "volume.raw", std::string_view(reinterpret_cast<const char*>(v.voxels.data()), v.voxels.size()));
+  ragruss::write_file_atomic(dir / "volume.raw",
+                             std::string_view(reinterpret_cast<const char*>(v.voxels.data()), v.voxels.size()));
   std::ostringstream grid;
   grid.precision(17);
   grid << g.size[0] << " " << g.size[1] << " " << g.size[2] << "\n"
        << g.spacing_mm.x() << " " << g.spacing_mm.y() << " " << g.spacing_mm.z() << "\n"
        << g.origin_mm.x() << " " << g.origin_mm.y() << " " << g.origin_mm.z() << "\n"
-       << options.footprint_width_mm << " " << options.depth_mm << " " << options.columns << " " << options.rows << "\n";
+       << options.footprint_width_mm << " " << options.depth_mm << " " << options.columns << " " << options.rows
+       << "\n";
   ragruss::write_file_atomic(dir / "grid.txt", grid.str());
   const Slicer slicer(v, options);
   std::ostringstream poses_text;

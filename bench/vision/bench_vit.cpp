@@ -24,10 +24,10 @@ using ragruss::vision::VisionConfig;
 using ragruss::vision::VisionEncoder;
 
 struct BenchSetup {
-  int threads = 2;           // torch intra-op threads
-  int batch = 32;            // images per forward pass
-  int layer = -2;            // hidden state the pipeline uses
-  std::uint64_t seed = 11;   // weights and pixels
+  int threads = 2;          // torch intra-op threads
+  int batch = 32;           // images per forward pass
+  int layer = -2;           // hidden state the pipeline uses
+  std::uint64_t seed = 11;  // weights and pixels
 };
 BenchSetup g_setup;
 

@@ -73,8 +73,10 @@ void train_step(benchmark::State& state, std::int64_t batch, std::int64_t text, 
     loss.backward();
     opt.step();
   }
-  state.counters["tokens_per_s"] = benchmark::Counter(static_cast<double>(batch * t), benchmark::Counter::kIsIterationInvariantRate);
-  state.counters["samples_per_s"] = benchmark::Counter(static_cast<double>(batch), benchmark::Counter::kIsIterationInvariantRate);
+  state.counters["tokens_per_s"] =
+      benchmark::Counter(static_cast<double>(batch * t), benchmark::Counter::kIsIterationInvariantRate);
+  state.counters["samples_per_s"] =
+      benchmark::Counter(static_cast<double>(batch), benchmark::Counter::kIsIterationInvariantRate);
 }
 
 void LmStep(benchmark::State& s) { train_step(s, 8, 256, 0, false); }

@@ -2,9 +2,9 @@
 // zlib, from the page cache. The volume holds speckle-like noise over smooth structure so that zlib
 // sees a realistic ratio rather than a trivially compressible block.
 #include <benchmark/benchmark.h>
+#include <unistd.h>
 
 #include <filesystem>
-#include <unistd.h>
 
 #include "ragruss/core/rng.h"
 #include "ragruss/volume/io.h"

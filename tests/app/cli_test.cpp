@@ -81,8 +81,8 @@ TEST(Cli, CommandsWithoutOptionsRefuseConfigAndSet) {
   std::filesystem::create_directories(dir / "d");
   const std::string d = "'" + dir.path().string() + "/";
   for (const std::string& args : {"info --config '" + (dir / "opts.yaml").string() + "'", std::string("info --set k=5"),
-                                  "eval-topk --retriever " + d + "r' --dataset " + d + "d' --features " + d + "f.h5' --out " +
-                                      d + "out' --set top_k=5"}) {
+                                  "eval-topk --retriever " + d + "r' --dataset " + d + "d' --features " + d +
+                                      "f.h5' --out " + d + "out' --set top_k=5"}) {
     const auto r = run_ragruss(args);
     EXPECT_EQ(r.exit_code, 1) << args << ": " << r.output;  // bad input
     EXPECT_NE(r.output.find("takes no options file"), std::string::npos) << r.output;
@@ -185,10 +185,12 @@ TEST(Cli, ExitCodesPerClass) {
   EXPECT_EQ(run_ragruss("frobnicate").exit_code, 1);
   EXPECT_EQ(run_ragruss("info --no-such-flag").exit_code, 1);
   EXPECT_EQ(run_ragruss("phantom --subjects 0 --out " + (dir / "o").string()).exit_code, 1);
-  EXPECT_EQ(run_ragruss("phantom --subjects 1 --out " + (dir / "o").string() + " --set grid.spacing_mm=deep").exit_code, 1);
+  EXPECT_EQ(run_ragruss("phantom --subjects 1 --out " + (dir / "o").string() + " --set grid.spacing_mm=deep").exit_code,
+            1);
   EXPECT_EQ(run_ragruss("phantom").exit_code, 1);  // --out is required
   EXPECT_EQ(run_ragruss("phantom --config /nonexistent/x.yaml --out /nonexistent/out").exit_code, 2);
-  const auto r = run_ragruss("eval-topk --retriever /nonexistent/r --dataset /nonexistent/d --features /nonexistent/f.h5");
+  const auto r =
+      run_ragruss("eval-topk --retriever /nonexistent/r --dataset /nonexistent/d --features /nonexistent/f.h5");
   EXPECT_EQ(r.exit_code, 2) << r.output;
   EXPECT_NE(r.output.find("/nonexistent/"), std::string::npos) << r.output;
 }

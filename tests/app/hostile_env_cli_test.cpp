@@ -3,10 +3,9 @@
 // output folder, an unreadable input, an output folder locked by another process. Each: one line,
 // exit 74 (README, exit codes), no manifest.json and no output at its final name, and the next run
 // after the cause is fixed succeeds.
+#include <gtest/gtest.h>
 #include <sys/stat.h>
 #include <unistd.h>
-
-#include <gtest/gtest.h>
 
 #include <algorithm>
 #include <cstdlib>
@@ -27,13 +26,12 @@ std::string binary() {
 }
 
 std::string phantom(const fs::path& out, const std::string& extra = "") {
-  return binary() + " phantom --subjects 1 --preset fast --quiet --log-level warn --out '" + out.string() + "' " + extra;
+  return binary() + " phantom --subjects 1 --preset fast --quiet --log-level warn --out '" + out.string() + "' " +
+         extra;
 }
 
 // Root reads and writes through chmod: as root the command runs as nobody (setpriv, util-linux).
-std::string as_unprivileged() {
-  return ::geteuid() == 0 ? "setpriv --reuid=65534 --regid=65534 --clear-groups " : "";
-}
+std::string as_unprivileged() { return ::geteuid() == 0 ? "setpriv --reuid=65534 --regid=65534 --clear-groups " : ""; }
 bool can_drop_root() { return ::geteuid() != 0 || fs::exists("/usr/bin/setpriv"); }
 
 void expect_one_line(const test::CommandResult& r, int exit_code, const std::string& needle) {
@@ -105,16 +103,17 @@ TEST(CliHostileEnv, RealFullDisk) {
   // 256 KiB holds no volume of phantom's; 1 MiB holds no frames.h5 of demos.
   for (const auto& [command, size] : {std::pair{phantom(disk + "/out"), "256k"}, std::pair{demos, "1m"}}) {
     // What the namespace saw is printed from inside it: the tmpfs goes when the shell ends.
-    const auto r = test::run_shell("unshare -rm sh -c \"mount -t tmpfs -o size=" + std::string(size) + " tmpfs '" +
-                                   disk + "' && { " +
-                                   command + "; echo rc=\\$?; find '" + disk + "' -name '*.tmp*' | sed 's/^/left: /'; " +
-                                   "test -e '" + disk + "/out/manifest.json' && echo finished; mount -o remount,size=256m '" +
-                                   disk + "' && " + command + " && test -e '" + disk + "/out/manifest.json' && echo rerun finished; }\"");
+    const auto r = test::run_shell(
+        "unshare -rm sh -c \"mount -t tmpfs -o size=" + std::string(size) + " tmpfs '" + disk + "' && { " + command +
+        "; echo rc=\\$?; find '" + disk + "' -name '*.tmp*' | sed 's/^/left: /'; " + "test -e '" + disk +
+        "/out/manifest.json' && echo finished; mount -o remount,size=256m '" + disk + "' && " + command +
+        " && test -e '" + disk + "/out/manifest.json' && echo rerun finished; }\"");
     SCOPED_TRACE(command);
     EXPECT_NE(r.output.find("rc=74\n"), std::string::npos) << r.output;
     EXPECT_NE(r.output.find("No space left on device (the disk or quota is full"), std::string::npos) << r.output;
     std::size_t errors = 0;
-    for (std::size_t at = r.output.find("error:"); at != std::string::npos; at = r.output.find("error:", at + 1)) ++errors;
+    for (std::size_t at = r.output.find("error:"); at != std::string::npos; at = r.output.find("error:", at + 1))
+      ++errors;
     EXPECT_EQ(errors, 1u) << r.output;
     EXPECT_EQ(r.output.find("HDF5-DIAG"), std::string::npos) << r.output;
     EXPECT_EQ(r.output.find("left: "), std::string::npos) << r.output;

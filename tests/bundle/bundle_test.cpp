@@ -1,12 +1,13 @@
 // The bundle from a miniature run's own models: export (merged and adapter packaging), load, the
 // same answers as the run's models computed directly; every changed, missing or extra file refused
 // with one error naming it; the parts read by /usr/bin/python3's torch, numpy and h5py.
-#include <gtest/gtest.h>
+#include "ragruss/bundle/bundle.h"
 
-#include <functional>
+#include <gtest/gtest.h>
 #include <torch/torch.h>
 
-#include "ragruss/bundle/bundle.h"
+#include <functional>
+
 #include "ragruss/checkpoint/checkpoint.h"
 #include "ragruss/core/fileio.h"
 #include "ragruss/dataset/dataset.h"
@@ -52,7 +53,6 @@ struct MiniRun {
     return r;
   }
 };
-
 
 void write_clip_folder(const fs::path& dir, const vision::VisionConfig& c, std::uint64_t seed) {
   const auto enc = vision::VisionEncoder::random(c, seed);
@@ -103,8 +103,9 @@ MiniRun::MiniRun() {
     prev.push_back(it.prev_stage);
     items.push_back(std::move(it));
   }
-  const at::Tensor inputs = rag::retriever_input(cls.index_select(0, torch::tensor(last)), cls.index_select(0, torch::tensor(first)),
-                                                 torch::tensor(prev), rag::stage_embedding_table(w.wf));
+  const at::Tensor inputs =
+      rag::retriever_input(cls.index_select(0, torch::tensor(last)), cls.index_select(0, torch::tensor(first)),
+                           torch::tensor(prev), rag::stage_embedding_table(w.wf));
   rag::DatabaseOptions save_only;
   save_only.projection = 0;
   rag::ContextDatabase(rag::embed_all(net, inputs, 64), items, save_only).save(retriever / "database");
@@ -143,7 +144,8 @@ struct Query {
   int k;
   Mode mode;
 };
-const std::vector<Query> kQueries = {{0, 2, Mode::rag}, {2, 1, Mode::rag}, {3, 0, Mode::vlm_only}, {1, 2, Mode::rag_only}};
+const std::vector<Query> kQueries = {
+    {0, 2, Mode::rag}, {2, 1, Mode::rag}, {3, 0, Mode::vlm_only}, {1, 2, Mode::rag_only}};
 
 // (64, 64) uint8 frames: I_t and I_{t-D} of query q.
 std::pair<at::Tensor, at::Tensor> images(int q) {
@@ -154,7 +156,8 @@ std::pair<at::Tensor, at::Tensor> images(int q) {
 }
 
 std::string replace_all(std::string text, const std::string& from, const std::string& to) {
-  for (auto pos = text.find(from); pos != std::string::npos; pos = text.find(from, pos + to.size())) text.replace(pos, from.size(), to);
+  for (auto pos = text.find(from); pos != std::string::npos; pos = text.find(from, pos + to.size()))
+    text.replace(pos, from.size(), to);
   return text;
 }
 
@@ -183,9 +186,9 @@ struct Direct {
     Result out;
     nlohmann::ordered_json contexts = nlohmann::ordered_json::array();
     if (k > 0) {
-      const at::Tensor q = retriever->forward(rag::retriever_input(enc.cls.narrow(0, 1, 1), enc.cls.narrow(0, 0, 1),
-                                                                   torch::tensor({static_cast<std::int64_t>(previous_stage)}),
-                                                                   rag::stage_embedding_table(wf)));
+      const at::Tensor q = retriever->forward(rag::retriever_input(
+          enc.cls.narrow(0, 1, 1), enc.cls.narrow(0, 0, 1), torch::tensor({static_cast<std::int64_t>(previous_stage)}),
+          rag::stage_embedding_table(wf)));
       const auto top = db.search(q, k);
       for (int j = 0; j < k; ++j) {
         const auto& item = db.item(top.indices[0][j].item<std::int64_t>());
@@ -208,7 +211,8 @@ struct Direct {
          {{"from", "human"}, {"value", ask(qs.api_questions.front())}},
          {{"from", "gpt"}, {"value", ""}}});
     sample["contexts"] = contexts;
-    const auto prompt = dataset::build_prompt(sample, k, dataset::task_description(wf, model.spec.prompt), model.spec.prompt);
+    const auto prompt =
+        dataset::build_prompt(sample, k, dataset::task_description(wf, model.spec.prompt), model.spec.prompt);
     std::vector<at::Tensor> patches;
     for (auto id : prompt.frames)
       patches.push_back(id < 0 ? enc.patches[id == -1 ? 0 : 1] : features.patch_tokens({id})[0]);
@@ -232,7 +236,8 @@ TEST(BundleRoundTrip, AnswersAsTheRunsOwnModels) {
     ASSERT_EQ(got.contexts.size(), want.ids.size()) << "query " << q;
     for (std::size_t j = 0; j < want.ids.size(); ++j) {
       EXPECT_EQ(got.contexts[j]["id"], want.ids[j]) << "query " << q << " context " << j;
-      EXPECT_EQ(got.contexts[j]["similarity"].get<double>(), static_cast<double>(want.similarities[j])) << "query " << q;
+      EXPECT_EQ(got.contexts[j]["similarity"].get<double>(), static_cast<double>(want.similarities[j]))
+          << "query " << q;
     }
     EXPECT_EQ(got.texts, want.texts) << "query " << q;
     if (query.mode == Mode::rag_only) {
@@ -325,7 +330,8 @@ TEST(BundleRoundTrip, AdapterBundleReferencesTheBaseAndAnswersAsTheMergedOne) {
   fs::rename(r.w.llm / "tokenizer.model", r.w.tmp / "tokenizer.model.away");
   const std::string gone = error_of([&] { verify_bundle(r.adapter); });
   fs::rename(r.w.tmp / "tokenizer.model.away", r.w.llm / "tokenizer.model");
-  EXPECT_NE(gone.find("base LLM " + (fs::canonical(r.w.llm) / "tokenizer.model").string() + ": missing"), std::string::npos)
+  EXPECT_NE(gone.find("base LLM " + (fs::canonical(r.w.llm) / "tokenizer.model").string() + ": missing"),
+            std::string::npos)
       << gone;
   EXPECT_NO_THROW(verify_bundle(r.adapter));
   // A model folder without an adapter (pretrain-projector's) cannot be exported as one.
@@ -359,7 +365,8 @@ void expect_tamper_refused(const fs::path& dir) {
     const std::string removed = error_of([&] { verify_bundle(dir); });
     fs::rename(dir.parent_path() / "away", p);
     EXPECT_EQ(removed.rfind(prefix + rel + ": ", 0), 0u) << rel << " removed: " << removed;
-    EXPECT_TRUE(removed.find("missing") != std::string::npos || removed.find("no such file") != std::string::npos) << removed;
+    EXPECT_TRUE(removed.find("missing") != std::string::npos || removed.find("no such file") != std::string::npos)
+        << removed;
   }
   for (const std::string rel : {"extra.txt", "vlm/extra.bin"}) {
     test::write_text(dir / rel, "x");
@@ -383,7 +390,9 @@ TEST(BundleVerify, AnotherFormatVersionIsRefused) {
   auto j = nlohmann::json::parse(read_text_file(dir / kManifestFile));
   j["format_version"] = kBundleFormatVersion + 1;
   test::write_text(dir / kManifestFile, j.dump(2) + "\n");
-  EXPECT_NE(error_of([&] { verify_bundle(dir); }).find("bundle.json: format_version 3, this ragruss reads version 2 (export the bundle again"),
+  EXPECT_NE(error_of([&] {
+              verify_bundle(dir);
+            }).find("bundle.json: format_version 3, this ragruss reads version 2 (export the bundle again"),
             std::string::npos);
 }
 
@@ -403,17 +412,25 @@ TEST(BundleVerify, ForgedManifestsAreOneClearError) {
     return error_of([&] { verify_bundle(dir); });
   };
   test::write_text(tmp / "outside.txt", "x");
-  EXPECT_NE(forged("escape", [](nlohmann::json& j) { j["files"]["../outside.txt"] = {{"size", 1}, {"sha256", "0"}}; })
+  EXPECT_NE(forged("escape",
+                   [](nlohmann::json& j) {
+                     j["files"]["../outside.txt"] = {{"size", 1}, {"sha256", "0"}};
+                   })
                 .find("bundle.json: files: \"../outside.txt\" is not a file inside the bundle"),
             std::string::npos);
-  EXPECT_NE(forged("absolute", [&](nlohmann::json& j) { j["files"][(tmp / "outside.txt").string()] = {{"size", 1}, {"sha256", "0"}}; })
+  EXPECT_NE(forged("absolute",
+                   [&](nlohmann::json& j) {
+                     j["files"][(tmp / "outside.txt").string()] = {{"size", 1}, {"sha256", "0"}};
+                   })
                 .find("is not a file inside the bundle"),
             std::string::npos);
   EXPECT_NE(forged("size", [](nlohmann::json& j) { j["files"]["workflow.yaml"]["size"] = "big"; })
                 .find("files.workflow.yaml: expected {size: integer, sha256: string}"),
             std::string::npos);
-  EXPECT_NE(forged("format", [](nlohmann::json& j) { j["format"] = 7; }).find("bundle.json: format: expected"), std::string::npos);
-  EXPECT_NE(forged("version", [](nlohmann::json& j) { j["format_version"] = "2"; }).find("format_version: expected an integer"),
+  EXPECT_NE(forged("format", [](nlohmann::json& j) { j["format"] = 7; }).find("bundle.json: format: expected"),
+            std::string::npos);
+  EXPECT_NE(forged("version", [](nlohmann::json& j) { j["format_version"] = "2"; })
+                .find("format_version: expected an integer"),
             std::string::npos);
 }
 
@@ -428,7 +445,9 @@ TEST(BundleExport, WritesNoRunFilesBesideBundleJson) {
   EXPECT_EQ(m["sources"]["model"], fs::absolute(r.model).string());
   EXPECT_EQ(m["contexts"].get<std::int64_t>(),
             static_cast<std::int64_t>(dataset::read_conversations(r.w.dataset / "c_train.jsonl").size()));
-  EXPECT_NE(error_of([&] { run_export(r.export_request(r.w.tmp / "b_bad", "split")); }).find("llm \"split\": expected merged or adapter"),
+  EXPECT_NE(error_of([&] {
+              run_export(r.export_request(r.w.tmp / "b_bad", "split"));
+            }).find("llm \"split\": expected merged or adapter"),
             std::string::npos);
 }
 

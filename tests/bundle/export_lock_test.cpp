@@ -1,8 +1,7 @@
 // Two exports into one bundle folder: the second stops at once (the lock beside the folder), before it
 // removes the first one's <out>.partial.
-#include <unistd.h>
-
 #include <gtest/gtest.h>
+#include <unistd.h>
 
 #include "ragruss/bundle/bundle.h"
 #include "ragruss/core/error.h"

@@ -1,11 +1,12 @@
 // Size bounds on outside text: a file or a line that is too large is refused before it is buffered.
+#include "ragruss/core/bounded_io.h"
+
 #include <gtest/gtest.h>
 
 #include <filesystem>
 #include <fstream>
 #include <sstream>
 
-#include "ragruss/core/bounded_io.h"
 #include "ragruss/core/config.h"
 #include "support/test_support.h"
 
@@ -25,8 +26,9 @@ TEST(BoundedIo, ReadsAFileUnderTheBound) {
   test::write_text(tmp / "a.yaml", "a: 1\n");
   EXPECT_EQ(read_text_file_bounded(tmp / "a.yaml"), "a: 1\n");
   EXPECT_EQ(read_text_file_bounded(tmp / "a.yaml", 5), "a: 1\n");
-  EXPECT_NE(test::error_of([&] { read_text_file_bounded(tmp / "a.yaml", 4); }).find("5 bytes, more than the 4-byte limit"),
-            std::string::npos);
+  EXPECT_NE(
+      test::error_of([&] { read_text_file_bounded(tmp / "a.yaml", 4); }).find("5 bytes, more than the 4-byte limit"),
+      std::string::npos);
   EXPECT_NE(test::error_of([&] { read_text_file_bounded(tmp / "missing.yaml"); }).find("missing.yaml: no such file"),
             std::string::npos);
 }

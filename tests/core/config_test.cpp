@@ -58,7 +58,8 @@ TEST(Config, ReadsValuesAndKeepsDefaults) {
 TEST(Config, WrongTypeNamesFileAndKeyPath) {
   EXPECT_EQ(error_of("name: a\nprobe:\n  depth_mm: deep\n"),
             "configs/x.yaml: probe.depth_mm: expected a number, got \"deep\"");
-  EXPECT_EQ(error_of("name: a\nprobe:\n  pixels: 1.5\n"), "configs/x.yaml: probe.pixels: expected an integer, got \"1.5\"");
+  EXPECT_EQ(error_of("name: a\nprobe:\n  pixels: 1.5\n"),
+            "configs/x.yaml: probe.pixels: expected an integer, got \"1.5\"");
   EXPECT_EQ(error_of("name: a\nflag: maybe\n"), "configs/x.yaml: flag: expected true or false, got \"maybe\"");
   EXPECT_EQ(error_of("name: a\nweights: 3\n"), "configs/x.yaml: weights: expected a list, got \"3\"");
   EXPECT_EQ(error_of("name: a\nprobe: 3\n"), "configs/x.yaml: probe: expected a mapping, got \"3\"");
@@ -107,7 +108,8 @@ TEST(Config, SetOverridesTakePrecedenceInOrder) {
 TEST(Config, ErrorsFromOverridesNameTheOverride) {
   EXPECT_EQ(error_of("name: a\n", {"probe.depth_mm=deep"}),
             "--set probe.depth_mm=deep: probe.depth_mm: expected a number, got \"deep\"");
-  EXPECT_NE(error_of("name: a\n", {"probe.nope=1"}).find("--set probe.nope=1: probe.nope: unknown key"), std::string::npos);
+  EXPECT_NE(error_of("name: a\n", {"probe.nope=1"}).find("--set probe.nope=1: probe.nope: unknown key"),
+            std::string::npos);
   // An unknown mapping that only the --set created: the error is at its top, the origin is the --set.
   EXPECT_NE(error_of("name: a\n", {"nosuch.x=1"}).find("--set nosuch.x=1: nosuch: unknown key"), std::string::npos);
   // A --set below a key the file wrote wrongly does not take the blame for it.
@@ -171,8 +173,9 @@ TEST(Config, LoadDocumentIsTheFileThenEachSetInOrder) {
   // The same messages as load_file and apply_set.
   EXPECT_EQ(test::error_of([] { config::load_document("/nonexistent/file.yaml", {"name=b"}); }),
             "/nonexistent/file.yaml: no such file");
-  EXPECT_NE(test::error_of([] { config::load_document("", {"novalue"}); }).find("--set novalue: expected key.path=value"),
-            std::string::npos);
+  EXPECT_NE(
+      test::error_of([] { config::load_document("", {"novalue"}); }).find("--set novalue: expected key.path=value"),
+      std::string::npos);
 }
 
 TEST(Config, MissingFileIsOneClearError) {

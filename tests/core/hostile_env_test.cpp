@@ -3,12 +3,11 @@
 // output folder locked by another process. Each gives one Error of the documented kind, leaves nothing
 // that looks finished, and the next try after the cause is gone succeeds.
 #include <grp.h>
+#include <gtest/gtest.h>
 #include <signal.h>
 #include <sys/resource.h>
 #include <sys/wait.h>
 #include <unistd.h>
-
-#include <gtest/gtest.h>
 
 #include <functional>
 #include <string>
@@ -103,13 +102,14 @@ TEST(HostileEnv, FullDiskLeavesNoFileAndNamesTheFile) {
 TEST(HostileEnv, FullDiskDuringARunLeavesNoManifest) {
   test::TempDir dir;
   const fs::path out = dir / "step";
-  const std::string r = in_child([] { limit_file_size(64 * 1024); }, [&] {
-    RunManifest m("test-step", out, 1);
-    m.write_config(YAML::Load("a: 1"));
-    write_file_atomic(out / "result.bin", std::string(256 * 1024, 'r'));
-    m.add_output(out / "result.bin");
-    m.finish();
-  });
+  const std::string r = in_child([] { limit_file_size(64 * 1024); },
+                                 [&] {
+                                   RunManifest m("test-step", out, 1);
+                                   m.write_config(YAML::Load("a: 1"));
+                                   write_file_atomic(out / "result.bin", std::string(256 * 1024, 'r'));
+                                   m.add_output(out / "result.bin");
+                                   m.finish();
+                                 });
   expect_error(r, "environment", "result.bin: cannot write: File too large");
   EXPECT_TRUE(fs::exists(out / "config.yaml"));  // written first: the failed run shows what it was asked
   EXPECT_FALSE(fs::exists(out / "manifest.json"));
@@ -121,8 +121,8 @@ TEST(HostileEnv, ReadOnlyOutputFolder) {
   test::TempDir dir;
   const fs::path out = dir / "out";
   fs::create_directories(out);
-  fs::permissions(out, fs::perms::owner_read | fs::perms::owner_exec | fs::perms::group_read |
-                           fs::perms::group_exec | fs::perms::others_read | fs::perms::others_exec);
+  fs::permissions(out, fs::perms::owner_read | fs::perms::owner_exec | fs::perms::group_read | fs::perms::group_exec |
+                           fs::perms::others_read | fs::perms::others_exec);
   expect_error(in_child(drop_root, [&] { ensure_output_dir(out); }), "environment",
                out.string() + ": output folder is not writable: Permission denied");
   expect_error(in_child(drop_root, [&] { RunManifest m("test-step", out, 1); }), "environment",
@@ -131,10 +131,11 @@ TEST(HostileEnv, ReadOnlyOutputFolder) {
                (out / "a.txt").string() + ": cannot create: Permission denied");
   EXPECT_TRUE(fs::is_empty(out));
   fs::permissions(out, fs::perms::owner_all | fs::perms::others_all, fs::perm_options::add);
-  EXPECT_EQ(in_child(drop_root, [&] {
-              RunManifest m("test-step", out, 1);
-              m.finish();
-            }),
+  EXPECT_EQ(in_child(drop_root,
+                     [&] {
+                       RunManifest m("test-step", out, 1);
+                       m.finish();
+                     }),
             "ok");
   EXPECT_TRUE(fs::exists(out / "manifest.json"));
 }

@@ -29,10 +29,12 @@ TEST(DemosDatasetCli, EndToEndAndOneLineErrors) {
   r = run_ragruss("dataset --demos " + d + " --out " + s + " -q --set split.train_count=2 --set split.test_count=1" +
                   " --export-llava " + (dir / "l").string());
   ASSERT_EQ(r.exit_code, 0) << r.output;
-  for (const char* f : {"s/frames.h5", "s/a.h5", "s/c_train.jsonl", "s/manifest.json", "l/c_train.json", "l/frames/000000.png"})
+  for (const char* f :
+       {"s/frames.h5", "s/a.h5", "s/c_train.jsonl", "s/manifest.json", "l/c_train.json", "l/frames/000000.png"})
     EXPECT_TRUE(fs::exists(dir / f)) << f;
   // Bad input: exit code 1 and one line naming the problem.
-  r = run_ragruss("dataset --demos " + d + " --out " + (dir / "bad").string() + " -q --set split.test_subjects=[vol_999]");
+  r = run_ragruss("dataset --demos " + d + " --out " + (dir / "bad").string() +
+                  " -q --set split.test_subjects=[vol_999]");
   EXPECT_EQ(r.exit_code, 1);
   EXPECT_EQ(lines(r.output), 1) << r.output;
   EXPECT_NE(r.output.find("unknown subject \"vol_999\""), std::string::npos) << r.output;

@@ -107,11 +107,14 @@ TEST(Conversations, SchemaIsChecked) {
   const auto good = make_c_sample(fx.idx, Split::train, 3, fx.recipe, fx.wf, 5);
   auto s = good;
   s["conversations"][0]["value"] = "no placeholders";
-  EXPECT_NE(error_of([&] { validate_sample(s, "f:1", 2); }).find("f:1: conversations hold 0 <image> placeholders for 2 images"),
+  EXPECT_NE(error_of([&] {
+              validate_sample(s, "f:1", 2);
+            }).find("f:1: conversations hold 0 <image> placeholders for 2 images"),
             std::string::npos);
   s = good;
   s["conversations"][1]["from"] = "human";
-  EXPECT_NE(error_of([&] { validate_sample(s, "f:1", 2); }).find("conversations[1].from: expected \"gpt\""), std::string::npos);
+  EXPECT_NE(error_of([&] { validate_sample(s, "f:1", 2); }).find("conversations[1].from: expected \"gpt\""),
+            std::string::npos);
   s = good;
   s.erase("id");
   EXPECT_THROW(validate_sample(s, "f:1", 2), Error);
@@ -149,7 +152,8 @@ TEST(Conversations, SchemaIsChecked) {
   // A JSONL with a broken line names the line.
   test::TempDir dir;
   test::write_text(dir / "c.jsonl", good.dump() + "\n{not json\n");
-  EXPECT_NE(error_of([&] { read_conversations(dir / "c.jsonl"); }).find("c.jsonl:2: not valid JSON"), std::string::npos);
+  EXPECT_NE(error_of([&] { read_conversations(dir / "c.jsonl"); }).find("c.jsonl:2: not valid JSON"),
+            std::string::npos);
   // B samples export with a plain string image, as stock LLaVA reads it.
   EXPECT_TRUE(to_llava(make_b_sample(fx.idx, 0, fx.recipe, 5), "", PromptOptions{})["image"].is_string());
 }

@@ -49,7 +49,8 @@ TEST(Split, CountsListsAndErrors) {
   EXPECT_NE(error_of([&] { resolve_split(subjects, empty, 0); }).find("the test split is empty"), std::string::npos);
   SplitOptions all_test;
   all_test.test_subjects = subjects;
-  EXPECT_NE(error_of([&] { resolve_split(subjects, all_test, 0); }).find("the train split is empty"), std::string::npos);
+  EXPECT_NE(error_of([&] { resolve_split(subjects, all_test, 0); }).find("the train split is empty"),
+            std::string::npos);
   SplitOptions mismatch;  // defaults 28 + 4
   EXPECT_NE(error_of([&] { resolve_split(subjects, mismatch, 0); }).find("the demos hold 5"), std::string::npos);
 }
@@ -113,7 +114,8 @@ TEST(Index, WorkflowMismatchIsAClearError) {
   const auto wf = workflow::Workflow::load_default();
   auto demos = synthetic_demos(wf, 6);
   demos[2].stage_names[0] = "Something else";
-  EXPECT_NE(error_of([&] { build_index(demos, test_recipe(4, 2), wf, 0); }).find("other workflow stages"), std::string::npos);
+  EXPECT_NE(error_of([&] { build_index(demos, test_recipe(4, 2), wf, 0); }).find("other workflow stages"),
+            std::string::npos);
 }
 
 TEST(Triplets, PositivesFromOtherVolumesNegativesFromOtherStages) {
@@ -158,8 +160,9 @@ TEST(Recipe, BadRecipesNameTheKey) {
   EXPECT_NE(error_of([&] { load_recipe(base, {"triplets.bogus=1"}); }).find("triplets.bogus"), std::string::npos);
   Recipe r = load_recipe(base);
   r.dataset_b.erase("Return completed");
-  EXPECT_NE(error_of([&] { r.check_against(wf, "x.yaml"); }).find("x.yaml: dataset_b: stage 6 \"Return completed\" has no"),
-            std::string::npos);
+  EXPECT_NE(
+      error_of([&] { r.check_against(wf, "x.yaml"); }).find("x.yaml: dataset_b: stage 6 \"Return completed\" has no"),
+      std::string::npos);
   Recipe u = load_recipe(base);
   u.dataset_b["Examine the heart"] = u.dataset_b.begin()->second;
   EXPECT_NE(error_of([&] { u.check_against(wf, "x.yaml"); }).find("dataset_b.Examine the heart: unknown stage"),
@@ -168,8 +171,9 @@ TEST(Recipe, BadRecipesNameTheKey) {
   EXPECT_NE(error_of([&] { load_recipe(base, {"b_questions=specific"}); }).find("b_questions"), std::string::npos);
   Recipe s = load_recipe(base, {"b_questions=stage_specific"});
   s.dataset_b.at("Return completed").specific_questions.clear();
-  EXPECT_NE(error_of([&] { s.check_against(wf, "x.yaml"); })
-                .find("x.yaml: dataset_b.Return completed.specific_questions: needs at least one phrasing"),
+  EXPECT_NE(error_of([&] {
+              s.check_against(wf, "x.yaml");
+            }).find("x.yaml: dataset_b.Return completed.specific_questions: needs at least one phrasing"),
             std::string::npos);
   s.b_questions = "generic";  // the generic reading does not need them
   s.check_against(wf, "x.yaml");

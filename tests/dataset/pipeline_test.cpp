@@ -200,23 +200,34 @@ TEST_F(Pipeline, H5pyReadsEveryFileAndLlavaJsonLoads) {
   if (!test::python_has("h5py")) GTEST_SKIP() << "h5py not available under /usr/bin/python3";
   std::string files;
   for (const auto& s : subjects()) files += "'" + (path("demos") / s / "frames.h5").string() + "',";
-  const std::string script = "import h5py, json, os\n"
-                             "for p in [" + files + "'" + (path("ds1") / "frames.h5").string() + "']:\n"
-                             "    f = h5py.File(p, 'r'); im = f['images']\n"
-                             "    assert im.dtype == 'uint8' and im.shape[1:] == (224, 224), im.shape\n"
-                             "    assert im[im.shape[0] - 1].max() > 0\n"
-                             "    assert f['pose'].shape == (im.shape[0], 4, 4)\n"
-                             "a = h5py.File('" + (path("ds1") / "a.h5").string() + "', 'r')\n"
-                             "assert a['train/triplets'].shape[1:] == (20, 2)\n"
-                             "assert a.attrs['format'] == 'ragruss.dataset_a'\n"
-                             "c = json.load(open('" + (path("llava") / "c_train.json").string() + "'))\n"
-                             "assert isinstance(c, list) and len(c) == a['train/last_frame'].shape[0]\n"
-                             "for s in c[:50]:\n"
-                             "    assert len(s['image']) == 2 and s['conversations'][0]['value'].count('<image>') == 2\n"
-                             "    for i in s['image']: assert os.path.exists(os.path.join('" + path("llava").string() + "', i))\n"
-                             "b = json.load(open('" + (path("llava") / "b_test.json").string() + "'))\n"
-                             "assert isinstance(b[0]['image'], str)\n"
-                             "print('ok', len(c))\n";
+  const std::string script =
+      "import h5py, json, os\n"
+      "for p in [" +
+      files + "'" + (path("ds1") / "frames.h5").string() +
+      "']:\n"
+      "    f = h5py.File(p, 'r'); im = f['images']\n"
+      "    assert im.dtype == 'uint8' and im.shape[1:] == (224, 224), im.shape\n"
+      "    assert im[im.shape[0] - 1].max() > 0\n"
+      "    assert f['pose'].shape == (im.shape[0], 4, 4)\n"
+      "a = h5py.File('" +
+      (path("ds1") / "a.h5").string() +
+      "', 'r')\n"
+      "assert a['train/triplets'].shape[1:] == (20, 2)\n"
+      "assert a.attrs['format'] == 'ragruss.dataset_a'\n"
+      "c = json.load(open('" +
+      (path("llava") / "c_train.json").string() +
+      "'))\n"
+      "assert isinstance(c, list) and len(c) == a['train/last_frame'].shape[0]\n"
+      "for s in c[:50]:\n"
+      "    assert len(s['image']) == 2 and s['conversations'][0]['value'].count('<image>') == 2\n"
+      "    for i in s['image']: assert os.path.exists(os.path.join('" +
+      path("llava").string() +
+      "', i))\n"
+      "b = json.load(open('" +
+      (path("llava") / "b_test.json").string() +
+      "'))\n"
+      "assert isinstance(b[0]['image'], str)\n"
+      "print('ok', len(c))\n";
   test::write_text(path("check.py"), script);
   const auto r = test::run_shell("/usr/bin/python3 " + path("check.py").string());
   EXPECT_EQ(r.exit_code, 0) << r.output;
@@ -249,7 +260,8 @@ TEST_F(Pipeline, BadInputIsOneClearError) {
     o.recipe_sets.insert(o.recipe_sets.end(), sets.begin(), sets.end());
     return error_of([&] { run_dataset(o); });
   };
-  EXPECT_NE(dataset_error({"window_frames=900"}).find("shorter than the window (window_frames = 900)"), std::string::npos);
+  EXPECT_NE(dataset_error({"window_frames=900"}).find("shorter than the window (window_frames = 900)"),
+            std::string::npos);
   EXPECT_NE(dataset_error({"split.train_count=4", "split.test_count=0"}).find("split: the test split is empty"),
             std::string::npos);
   const std::string unknown = dataset_error({"split.test_subjects=[vol_999]"});
@@ -258,8 +270,9 @@ TEST_F(Pipeline, BadInputIsOneClearError) {
             std::string::npos);
   RunOptions no_demos = make_run("bad");
   no_demos.demos_dir = path("phantoms");
-  EXPECT_NE(error_of([&] { run_dataset(no_demos); }).find("manifest.json is from step \"phantom\", not `ragruss demos`"),
-            std::string::npos);
+  EXPECT_NE(
+      error_of([&] { run_dataset(no_demos); }).find("manifest.json is from step \"phantom\", not `ragruss demos`"),
+      std::string::npos);
 }
 
 }  // namespace

@@ -16,15 +16,18 @@ inline demo::SubjectFrames synthetic_subject(const workflow::Workflow& wf, const
   sf.columns = 8;
   for (int s = 1; s <= wf.stage_count(); ++s) sf.stage_names.push_back(wf.stage(s).name);
   for (const auto& a : wf.apis()) sf.api_names.push_back(a.name);
-  const std::vector<std::vector<int>> scans = {
-      {1, 1, 1, 1, 2, 2, 2, 3, 3, 3, 4, 4, 5, 5, 6, 7, 7, 7, 8, 8},
-      {1, 1, 1, 2, 2, 2, 2, 3, 3, 4, 4, 4, 5, 6, 7, 7, 8},
-      {3, 3, 4, 4, 4, 4}};
+  const std::vector<std::vector<int>> scans = {{1, 1, 1, 1, 2, 2, 2, 3, 3, 3, 4, 4, 5, 5, 6, 7, 7, 7, 8, 8},
+                                               {1, 1, 1, 2, 2, 2, 2, 3, 3, 4, 4, 4, 5, 6, 7, 7, 8},
+                                               {3, 3, 4, 4, 4, 4}};
   for (std::size_t k = 0; k < scans.size(); ++k) {
     std::vector<int> stages = scans[k];
     for (int e = 0; e < extra; ++e) stages.push_back(stages.back());
-    demo::ScanInfo info{static_cast<int>(k), k < 2 ? "complete" : "short", k < 2 ? 0 : 4,
-                        static_cast<int>(sf.frames.size()), static_cast<int>(stages.size()), 0};
+    demo::ScanInfo info{static_cast<int>(k),
+                        k < 2 ? "complete" : "short",
+                        k < 2 ? 0 : 4,
+                        static_cast<int>(sf.frames.size()),
+                        static_cast<int>(stages.size()),
+                        0};
     sf.scans.push_back(info);
     for (std::size_t i = 0; i < stages.size(); ++i) {
       demo::FrameRecord r;

@@ -342,13 +342,15 @@ TEST(LumenShape, ComponentsElongationAndGapOfTheLumen) {
   EXPECT_EQ(none.elongation, 0.0f);
   EXPECT_EQ(none.gap_mm, 0.0f);
   // One disc: one component, round.
-  const auto disc = lumen_shape(label_slice([](double x, double y) { return std::hypot(x - 20, y - 15) < 4; }).data(), probe, 1);
+  const auto disc =
+      lumen_shape(label_slice([](double x, double y) { return std::hypot(x - 20, y - 15) < 4; }).data(), probe, 1);
   EXPECT_EQ(disc.components, 1);
   EXPECT_NEAR(disc.elongation, 1.0, 0.02);
   EXPECT_EQ(disc.gap_mm, 0.0f);
   // An ellipse of semi-axes 6 (lateral) and 3 mm: elongation 2, the ratio of its axes.
   const auto ellipse = lumen_shape(
-      label_slice([](double x, double y) { return std::pow((x - 20) / 6, 2) + std::pow((y - 15) / 3, 2) < 1; }).data(), probe, 1);
+      label_slice([](double x, double y) { return std::pow((x - 20) / 6, 2) + std::pow((y - 15) / 3, 2) < 1; }).data(),
+      probe, 1);
   EXPECT_EQ(ellipse.components, 1);
   EXPECT_NEAR(ellipse.elongation, 2.0, 0.05);
   // Two discs of radius 3 mm, centres 10 mm apart (a 4 mm wall gap), and a one-pixel speck far off:
@@ -376,8 +378,9 @@ TEST(Expert, WaypointOffTheArteryIsAClearError) {
     make_subject_demos(fx.subject, fx.wf, fx.probe, fx.options, 7, 0);
     FAIL();
   } catch (const Error& e) {
-    EXPECT_NE(std::string(e.what()).find("the slice through the waypoint of stage 3 \"Examine bifurcation\" shows no lumen"),
-              std::string::npos)
+    EXPECT_NE(
+        std::string(e.what()).find("the slice through the waypoint of stage 3 \"Examine bifurcation\" shows no lumen"),
+        std::string::npos)
         << e.what();
   }
 }
@@ -385,7 +388,8 @@ TEST(Expert, WaypointOffTheArteryIsAClearError) {
 TEST(DemosOptions, ShippedConfigEqualsTheDefaults) {
   const auto file = config::load<DemosOptions>(test::source_dir() / "configs/demos/default.yaml");
   EXPECT_EQ(YAML::Dump(config::to_yaml(file)), YAML::Dump(config::to_yaml(DemosOptions{})));
-  EXPECT_THROW(config::load<DemosOptions>(test::source_dir() / "configs/demos/default.yaml", {"expert.bogus=1"}), Error);
+  EXPECT_THROW(config::load<DemosOptions>(test::source_dir() / "configs/demos/default.yaml", {"expert.bogus=1"}),
+               Error);
   EXPECT_THROW(config::load<DemosOptions>("", {"expert.perturbation.along_mm=-1"}), Error);
 }
 

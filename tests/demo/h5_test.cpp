@@ -98,7 +98,8 @@ TEST(Frames, H5pyReadsTheFile) {
   const SubjectFrames sf = synthetic_frames(10, 2);
   long sum = 0;
   for (std::size_t i = 3 * sf.frame_bytes(); i < 4 * sf.frame_bytes(); ++i) sum += sf.images[i];
-  EXPECT_NE(r.output.find("(10, 16, 12) uint8 " + std::to_string(sum) + " ragruss.demo_frames ['a', 'b', 'c'] (10, 4, 4) ['complete', 'short']"),
+  EXPECT_NE(r.output.find("(10, 16, 12) uint8 " + std::to_string(sum) +
+                          " ragruss.demo_frames ['a', 'b', 'c'] (10, 4, 4) ['complete', 'short']"),
             std::string::npos)
       << r.output;
 }

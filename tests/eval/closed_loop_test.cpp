@@ -91,8 +91,9 @@ TEST(ClosedLoop, ConfirmHoldsAStageUntilTwoAnswersAgree) {
   }
   // In the loop: the oracle confirmed reaches every stage one step late and still stops.
   Case run;
-  const LoopResult r = run_closed_loop(run.subject, wf, run.options,
-                                       confirm_stage_changes(builtin("oracle", run.subject, run.regions, run.options), wf));
+  const LoopResult r =
+      run_closed_loop(run.subject, wf, run.options,
+                      confirm_stage_changes(builtin("oracle", run.subject, run.regions, run.options), wf));
   ASSERT_EQ(r.outcome, "stop");
   int changes = 0;
   for (std::size_t t = 1; t < r.steps.size(); ++t)

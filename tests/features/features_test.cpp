@@ -1,3 +1,5 @@
+#include "ragruss/features/features.h"
+
 #include <gtest/gtest.h>
 #include <torch/torch.h>
 
@@ -7,11 +9,10 @@
 
 #include "ragruss/checkpoint/checkpoint.h"
 #include "ragruss/core/error.h"
+#include "ragruss/core/fileio.h"
 #include "ragruss/core/rng.h"
 #include "ragruss/dataset/dataset.h"
 #include "ragruss/demo/h5.h"
-#include "ragruss/features/features.h"
-#include "ragruss/core/fileio.h"
 #include "ragruss/features/pretrain.h"
 #include "ragruss/vision/clip_vision.h"
 #include "ragruss/vision/encoder.h"
@@ -67,9 +68,10 @@ void write_store(const fs::path& dir, int frames, int stages) {
 }
 
 void write_tiny_architecture(const fs::path& file) {
-  test::write_text(file,
-                   "hidden_size: 32\nintermediate_size: 64\nnum_hidden_layers: 2\nnum_attention_heads: 2\n"
-                   "image_size: 224\npatch_size: 32\nnum_channels: 3\nhidden_act: quick_gelu\nlayer_norm_eps: 1.0e-5\n");
+  test::write_text(
+      file,
+      "hidden_size: 32\nintermediate_size: 64\nnum_hidden_layers: 2\nnum_attention_heads: 2\n"
+      "image_size: 224\npatch_size: 32\nnum_channels: 3\nhidden_act: quick_gelu\nlayer_norm_eps: 1.0e-5\n");
 }
 
 // A 10-frame store, the tiny architecture and a request over them, shards of 4 frames.
@@ -255,7 +257,8 @@ TEST(PretrainEncoder, DepthGainAugmentationAddsALinearRampToEchoesOnly) {
     EXPECT_LE(std::abs(ramp), 40.0 + 1.0) << "seed " << seed;
     EXPECT_NEAR(top + bottom, 200.0, 1.0) << "seed " << seed;  // centred on the image's middle row
     for (int r = 0; r < 224; r += 37)
-      EXPECT_NEAR(img[r * 224 + 5], top + ramp * r / 223.0, 1.0) << "seed " << seed << " row " << r;  // linear, the same across a row
+      EXPECT_NEAR(img[r * 224 + 5], top + ramp * r / 223.0, 1.0)
+          << "seed " << seed << " row " << r;  // linear, the same across a row
     EXPECT_EQ(img[110 * 224 + 110], 0) << "black stays black";
     steepest = std::max(steepest, std::abs(ramp));
   }
@@ -392,8 +395,9 @@ TEST(PretrainEncoder, InitPatchSizeRetrainsTheInitOnAFinerGrid) {
   EXPECT_EQ(e.patches.size(1), 196);
   // Only the embeddings were resized; the transformer layers are the init's.
   const checkpoint::TensorMap sa = checkpoint::state_of(a.model()), sb = checkpoint::state_of(b.model());
-  EXPECT_LT((sa.at("encoder.layers.1.mlp.fc1.weight") - sb.at("encoder.layers.1.mlp.fc1.weight")).abs().max().item<double>(),
-            1e-6);
+  EXPECT_LT(
+      (sa.at("encoder.layers.1.mlp.fc1.weight") - sb.at("encoder.layers.1.mlp.fc1.weight")).abs().max().item<double>(),
+      1e-6);
   EXPECT_EQ(sb.at("embeddings.position_embedding.weight").size(0), 197);
 
   o.init.clear();  // a patch size to resize to needs an encoder to resize
@@ -489,7 +493,8 @@ TEST(PretrainEncoder, ShapeTermWithoutLumenColumnsIsAClearError) {
     ADD_FAILURE() << "no error";
   } catch (const Error& e) {
     const std::string m = e.what();
-    for (const char* part : {"frames.h5", "lumen_elongation", "shape_weight: 0"}) EXPECT_NE(m.find(part), std::string::npos) << m;
+    for (const char* part : {"frames.h5", "lumen_elongation", "shape_weight: 0"})
+      EXPECT_NE(m.find(part), std::string::npos) << m;
   }
   EXPECT_FALSE(fs::exists(dir / "enc"));
 }
@@ -522,7 +527,9 @@ TEST(PretrainEncoder, BoundaryOffsetsComeFromTheStageCrossingsOfEachSubject) {
   const auto b = boundary_offsets(t, 5, 2.0);
   ASSERT_EQ(b.boundaries, 4);
   ASSERT_EQ(b.offset.size(), t.stage.size() * 4);
-  auto at = [&](const std::vector<float>& v, std::size_t frame_row, int k) { return v[frame_row * 4 + static_cast<std::size_t>(k)]; };
+  auto at = [&](const std::vector<float>& v, std::size_t frame_row, int k) {
+    return v[frame_row * 4 + static_cast<std::size_t>(k)];
+  };
   // Boundary 1|2 of subject 0: mean of 1.5 and 1.0 = 1.25.
   EXPECT_FLOAT_EQ(at(b.offset, 0, 0), (0.0 - 1.25) / 2.0);
   EXPECT_FLOAT_EQ(at(b.offset, 2, 0), (2.0 - 1.25) / 2.0);

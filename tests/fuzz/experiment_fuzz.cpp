@@ -10,7 +10,8 @@
 extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size) {
   static const ragruss::experiment::CommandTable kNoCommands;
   static const ragruss::experiment::CommandTable commands = {
-      {"phantom", {{"out", true}, {"subjects", true}, {"preset", true}, {"seed", true}, {"config", true}, {"set", true}}},
+      {"phantom",
+       {{"out", true}, {"subjects", true}, {"preset", true}, {"seed", true}, {"config", true}, {"set", true}}},
       {"demos", {{"out", true}, {"volumes", true}, {"seed", true}, {"config", true}, {"set", true}}},
       {"dataset", {{"out", true}, {"demos", true}, {"recipe", true}, {"retriever-only", false}, {"set", true}}},
       {"export", {{"out", true}, {"encoder", true}, {"features", true}}},

@@ -26,8 +26,10 @@ TEST(GenerateCommand, GreedyIdsAndLogitsDump) {
   auto expected = checkpoint::read_safetensors(dir / "expected.safetensors").tensors;
   const at::Tensor prompt = expected.at("input_ids"), greedy = expected.at("greedy_ids");
   std::string ids, want;
-  for (std::int64_t i = 0; i < prompt.size(1); ++i) ids += (i ? "," : "") + std::to_string(prompt[0][i].item<std::int64_t>());
-  for (std::int64_t i = prompt.size(1); i < greedy.size(1); ++i) want += " " + std::to_string(greedy[0][i].item<std::int64_t>());
+  for (std::int64_t i = 0; i < prompt.size(1); ++i)
+    ids += (i ? "," : "") + std::to_string(prompt[0][i].item<std::int64_t>());
+  for (std::int64_t i = prompt.size(1); i < greedy.size(1); ++i)
+    want += " " + std::to_string(greedy[0][i].item<std::int64_t>());
   const auto n = std::to_string(greedy.size(1) - prompt.size(1));
   test::TempDir tmp;
   for (const std::string extra : {"", " --no-cache"}) {
@@ -50,8 +52,10 @@ TEST(GenerateCommand, Bf16PrecisionModes) {
   auto expected = checkpoint::read_safetensors(dir / "expected.safetensors").tensors;
   const at::Tensor prompt = expected.at("input_ids"), greedy = expected.at("greedy_ids");
   std::string ids, want;
-  for (std::int64_t i = 0; i < prompt.size(1); ++i) ids += (i ? "," : "") + std::to_string(prompt[0][i].item<std::int64_t>());
-  for (std::int64_t i = prompt.size(1); i < greedy.size(1); ++i) want += " " + std::to_string(greedy[0][i].item<std::int64_t>());
+  for (std::int64_t i = 0; i < prompt.size(1); ++i)
+    ids += (i ? "," : "") + std::to_string(prompt[0][i].item<std::int64_t>());
+  for (std::int64_t i = prompt.size(1); i < greedy.size(1); ++i)
+    want += " " + std::to_string(greedy[0][i].item<std::int64_t>());
   const std::string base = "generate --model " + dir.string() + " --ids " + ids + " --max-new-tokens " +
                            std::to_string(greedy.size(1) - prompt.size(1)) + " --precision bf16";
   // bf16 reproduces the fp32 greedy tokens on this fixture (llm_test PrecisionFixture); the flag and

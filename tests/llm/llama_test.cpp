@@ -56,8 +56,9 @@ TEST(LlamaFixture, SafetensorsShardsMatchExpectedLogits) {
 TEST(LlamaFixture, BinShardsMatchExpectedLogits) {
   RAGRUSS_REQUIRE_SHARED(dir, kFixture);
   ragruss::test::TempDir tmp;
-  const fs::path bin = copy_fixture(dir, tmp / "bin", {"config.json", "pytorch_model-00001-of-00002.bin",
-                                                       "pytorch_model-00002-of-00002.bin", "pytorch_model.bin.index.json"});
+  const fs::path bin = copy_fixture(dir, tmp / "bin",
+                                    {"config.json", "pytorch_model-00001-of-00002.bin",
+                                     "pytorch_model-00002-of-00002.bin", "pytorch_model.bin.index.json"});
   auto expected = expected_tensors(dir);
   LlamaForCausalLM model = load_llama(bin);  // the .bin shards also hold rotary_emb.inv_freq, skipped
   torch::NoGradGuard no_grad;
@@ -111,8 +112,9 @@ TEST(LlamaFixture, ConfigIsRead) {
 TEST(LlamaBadInput, ShapesDisagreeWithConfig) {
   RAGRUSS_REQUIRE_SHARED(dir, kFixture);
   ragruss::test::TempDir tmp;
-  const fs::path d = copy_fixture(dir, tmp / "m", {"model-00001-of-00002.safetensors", "model-00002-of-00002.safetensors",
-                                                   "model.safetensors.index.json"});
+  const fs::path d = copy_fixture(
+      dir, tmp / "m",
+      {"model-00001-of-00002.safetensors", "model-00002-of-00002.safetensors", "model.safetensors.index.json"});
   auto cfg = nlohmann::json::parse(read_text_file(dir / "config.json"));
   cfg["intermediate_size"] = 128;
   write_file_atomic(d / "config.json", cfg.dump());
@@ -131,12 +133,13 @@ TEST(LlamaBadInput, MissingKey) {
 }
 
 TEST(LlamaBadInput, UnsupportedModelTypeAndRopeScaling) {
-  nlohmann::json good = {{"model_type", "llama"}, {"hidden_size", 64}, {"num_attention_heads", 4},
+  nlohmann::json good = {{"model_type", "llama"},  {"hidden_size", 64},       {"num_attention_heads", 4},
                          {"num_hidden_layers", 2}, {"intermediate_size", 96}, {"vocab_size", 100}};
   EXPECT_NO_THROW(config_from_hf_json(good, "config.json"));
   auto bad = good;
   bad["model_type"] = "mistral";
-  expect_error_containing([&] { config_from_hf_json(bad, "x/config.json"); }, {"x/config.json", "model_type", "mistral"});
+  expect_error_containing([&] { config_from_hf_json(bad, "x/config.json"); },
+                          {"x/config.json", "model_type", "mistral"});
   bad = good;
   bad["rope_scaling"] = {{"type", "linear"}, {"factor", 2.0}};
   expect_error_containing([&] { config_from_hf_json(bad, "x/config.json"); }, {"rope_scaling"});
@@ -157,8 +160,9 @@ TEST(LlamaBadInput, UnsupportedModelTypeAndRopeScaling) {
 TEST(LlamaBadInput, UnsupportedModelTypeInFolder) {
   RAGRUSS_REQUIRE_SHARED(dir, kFixture);
   ragruss::test::TempDir tmp;
-  const fs::path d = copy_fixture(dir, tmp / "m", {"model-00001-of-00002.safetensors", "model-00002-of-00002.safetensors",
-                                                   "model.safetensors.index.json"});
+  const fs::path d = copy_fixture(
+      dir, tmp / "m",
+      {"model-00001-of-00002.safetensors", "model-00002-of-00002.safetensors", "model.safetensors.index.json"});
   auto cfg = nlohmann::json::parse(read_text_file(dir / "config.json"));
   cfg["model_type"] = "gpt2";
   write_file_atomic(d / "config.json", cfg.dump());
@@ -252,10 +256,12 @@ TEST(Llama, BadForwardInput) {
 
 TEST(Llama, CausalLmLossIgnoresLabels) {
   at::Tensor logits = torch::randn({1, 4, 5});
-  at::Tensor labels = torch::tensor(std::vector<std::int64_t>{kIgnoreIndex, 2, kIgnoreIndex, 4}, at::kLong).view({1, 4});
+  at::Tensor labels =
+      torch::tensor(std::vector<std::int64_t>{kIgnoreIndex, 2, kIgnoreIndex, 4}, at::kLong).view({1, 4});
   // Position 0 predicts label 2, position 2 predicts label 4; the others carry no loss.
   at::Tensor expected = (at::cross_entropy_loss(logits[0][0].view({1, 5}), torch::tensor({2}, at::kLong)) +
-                         at::cross_entropy_loss(logits[0][2].view({1, 5}), torch::tensor({4}, at::kLong))) / 2;
+                         at::cross_entropy_loss(logits[0][2].view({1, 5}), torch::tensor({4}, at::kLong))) /
+                        2;
   EXPECT_NEAR(causal_lm_loss(logits, labels).item<double>(), expected.item<double>(), 1e-6);
 }
 

@@ -61,7 +61,8 @@ at::Tensor teacher_forced_logits(LlamaForCausalLM& m, const at::Tensor& sequence
     for (std::int64_t t = prompt_len; t < total - 1; ++t)
       out.push_back(m->forward(sequence.narrow(1, t, 1), {}, &kv).select(1, 0));
   } else {
-    for (std::int64_t t = prompt_len; t < total; ++t) out.push_back(m->forward(sequence.narrow(1, 0, t)).select(1, t - 1));
+    for (std::int64_t t = prompt_len; t < total; ++t)
+      out.push_back(m->forward(sequence.narrow(1, 0, t)).select(1, t - 1));
   }
   return at::cat(out, 0);
 }
@@ -92,9 +93,18 @@ TEST(Precision, RoundToBf16EqualsLibtorchConversion) {
   const float inf = std::numeric_limits<float>::infinity(), nan = std::numeric_limits<float>::quiet_NaN();
   // Ties (1 + 2^-8 rounds to even 1, 1 + 3 * 2^-8 up), the largest finite float (rounds to inf),
   // denormals, signed zeros, infinities.
-  std::vector<float> special = {0.0f, -0.0f, 1.0f + 1.0f / 256, 1.0f + 3.0f / 256, -1.0f - 3.0f / 256,
-                                std::numeric_limits<float>::max(), std::numeric_limits<float>::denorm_min(),
-                                -1e-40f, inf, -inf, 65504.0f, 3.14159265f};
+  std::vector<float> special = {0.0f,
+                                -0.0f,
+                                1.0f + 1.0f / 256,
+                                1.0f + 3.0f / 256,
+                                -1.0f - 3.0f / 256,
+                                std::numeric_limits<float>::max(),
+                                std::numeric_limits<float>::denorm_min(),
+                                -1e-40f,
+                                inf,
+                                -inf,
+                                65504.0f,
+                                3.14159265f};
   at::Tensor x = at::cat({at::tensor(special), torch::randn({100000}) * 100, torch::randn({7, 33}).t().reshape(-1)});
   const at::Tensor want = x.to(at::kBFloat16).to(at::kFloat);
   const at::Tensor got = round_to_bf16(x);

@@ -42,9 +42,9 @@ TEST(TokenizerLlama2, KnownIds) {
 TEST(TokenizerLlama2, RoundTrips) {
   RAGRUSS_REQUIRE_SHARED(file, kLlama2);
   Tokenizer tok = Tokenizer::load(file);
-  for (const std::string text : {"Hello world", "Examine CCA proximal", "The carotid bulb is reached.",
-                                 "two  spaces and\ttab\nnewline", "ünïcödé 超声 \xF0\x9F\xA9\xBA", "123456 mm, 10.5 deg",
-                                 "  leading and trailing  "}) {
+  for (const std::string text :
+       {"Hello world", "Examine CCA proximal", "The carotid bulb is reached.", "two  spaces and\ttab\nnewline",
+        "ünïcödé 超声 \xF0\x9F\xA9\xBA", "123456 mm, 10.5 deg", "  leading and trailing  "}) {
     EXPECT_EQ(tok.decode(tok.encode(text)), text);
     EXPECT_EQ(tok.decode(tok.encode(text, true, true)), text);  // BOS/EOS drop out of the text
     // Decoding drops one leading "▁" (the dummy prefix), so only texts without a leading space.
@@ -81,8 +81,8 @@ TEST(Tokenizer, BadFiles) {
 
 std::vector<std::string> corpus() {
   std::vector<std::string> lines;
-  const char* stages[] = {"Examine CCA proximal", "Examine CCA distal", "Examine bifurcation",
-                          "Transverse scan completed", "Return to carotid bulb", "Return completed",
+  const char* stages[] = {"Examine CCA proximal",        "Examine CCA distal",         "Examine bifurcation",
+                          "Transverse scan completed",   "Return to carotid bulb",     "Return completed",
                           "Rotate to longitudinal view", "Longitudinal scan completed"};
   const char* reasons[] = {"Thyroid is near the CCA", "Thyroid is not visible",
                            "The lumen is clearly divided into ICA and ECA",
@@ -90,7 +90,8 @@ std::vector<std::string> corpus() {
   for (int i = 0; i < 8; ++i)
     for (int j = 0; j < 4; ++j) {
       lines.push_back(std::string("<image>\nWhich stage is this? The current stage is ") + stages[i] + ".");
-      lines.push_back(std::string("Why? ") + reasons[j] + ". Next: tracking forward " + std::to_string(i * 4 + j) + " mm.");
+      lines.push_back(std::string("Why? ") + reasons[j] + ". Next: tracking forward " + std::to_string(i * 4 + j) +
+                      " mm.");
     }
   return lines;
 }

@@ -33,10 +33,12 @@ TEST(PhantomCli, WritesSubjectFoldersTableConfigAndManifest) {
   const std::string mha = read_text_file(dir / "a" / "vol_000" / "volume.mha");
   EXPECT_NE(mha.find("CompressedData = True"), std::string::npos);
   // Reproducible: the same command gives the same volumes.
-  const auto again = run_ragruss("phantom --out '" + (dir / "b").string() + "' --subjects 1 --seed 11 --preset fast -q");
+  const auto again =
+      run_ragruss("phantom --out '" + (dir / "b").string() + "' --subjects 1 --seed 11 --preset fast -q");
   ASSERT_EQ(again.exit_code, 0) << again.output;
   EXPECT_EQ(sha256_file(dir / "a" / "vol_000" / "volume.mha"), sha256_file(dir / "b" / "vol_000" / "volume.mha"));
-  EXPECT_EQ(sha256_file(dir / "a" / "vol_000" / "annotation.yaml"), sha256_file(dir / "b" / "vol_000" / "annotation.yaml"));
+  EXPECT_EQ(sha256_file(dir / "a" / "vol_000" / "annotation.yaml"),
+            sha256_file(dir / "b" / "vol_000" / "annotation.yaml"));
 }
 
 void expect_one_line_error(const std::string& args, const std::string& needle) {
@@ -62,7 +64,8 @@ TEST(PhantomCli, BadConfigsGiveOneLineNamingTheKey) {
 TEST(PhantomCli, UnwritableOutputIsAClearError) {
   TempDir dir;
   ragruss::test::write_text(dir / "file", "x");
-  expect_one_line_error("phantom --out '" + (dir / "file" / "sub").string() + "' --subjects 1 --preset fast -q", "error");
+  expect_one_line_error("phantom --out '" + (dir / "file" / "sub").string() + "' --subjects 1 --preset fast -q",
+                        "error");
 }
 
 }  // namespace

@@ -2,11 +2,10 @@
 // rendered with sim::Slicer at the annotated waypoints, and the B-mode statistics.
 #include <gtest/gtest.h>
 
-#include <opencv2/imgproc.hpp>
-
 #include <algorithm>
 #include <cmath>
 #include <limits>
+#include <opencv2/imgproc.hpp>
 
 #include "fixture.h"
 #include "ragruss/sim/probe.h"
@@ -52,7 +51,7 @@ Frame labels_at(const GeneratedSubject& s, int stage) {
 }
 
 struct Components {
-  int count = 0;                       // components of at least min_pixels
+  int count = 0;                               // components of at least min_pixels
   std::vector<std::vector<cv::Point>> pixels;  // largest first
   std::vector<cv::Rect> boxes;
 };
@@ -122,7 +121,8 @@ TEST(PhantomCues, LumenWidensIntoTheBulbAtStage3) {
     const Eigen::Vector3d p3 = position(w3);
     double cca = 0;
     int n = 0;
-    for (double dz = -15; dz <= -5; dz += 1, ++n) cca += render(s, p3 + Eigen::Vector3d(0, 0, dz), 0, true).count(kLumen);
+    for (double dz = -15; dz <= -5; dz += 1, ++n)
+      cca += render(s, p3 + Eigen::Vector3d(0, 0, dz), 0, true).count(kLumen);
     cca /= n;
     const double into_bulb_mm = peak_fraction * s.parameters.bulb_length_mm;
     const double bulb = render(s, p3 + Eigen::Vector3d(0, 0, into_bulb_mm), 0, true).count(kLumen);
@@ -217,7 +217,8 @@ void for_interior(const volume::VolumeU8& labels, std::uint8_t label, int r, F&&
         if (labels.at(i, j, k) != label) continue;
         bool inside = true;
         for (int d = -r; d <= r && inside; ++d)
-          inside = labels.at(i + d, j, k) == label && labels.at(i, j + d, k) == label && labels.at(i, j, k + d) == label;
+          inside =
+              labels.at(i + d, j, k) == label && labels.at(i, j + d, k) == label && labels.at(i, j, k + d) == label;
         if (inside) f(i, j, k);
       }
 }

@@ -1,9 +1,10 @@
+#include "ragruss/phantom/options.h"
+
 #include <gtest/gtest.h>
 
 #include "ragruss/core/config.h"
 #include "ragruss/core/error.h"
 #include "ragruss/core/resources.h"
-#include "ragruss/phantom/options.h"
 #include "support/test_support.h"
 
 namespace ragruss::phantom {

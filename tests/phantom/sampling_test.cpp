@@ -42,7 +42,8 @@ TEST(PhantomSampling, ParametersWithinConfiguredRanges) {
     in_normal(p.bifurcation_angle_deg, o.vessels.bifurcation_angle_deg, k, "bifurcation angle");
     in_normal(p.ica_angle_deg, o.vessels.ica_angle_deg, k, "ica angle");
     EXPECT_GE(p.eca_angle_deg, o.vessels.eca_min_angle_deg);
-    EXPECT_NEAR(p.eca_angle_deg, std::max(p.bifurcation_angle_deg - p.ica_angle_deg, o.vessels.eca_min_angle_deg), 1e-9);
+    EXPECT_NEAR(p.eca_angle_deg, std::max(p.bifurcation_angle_deg - p.ica_angle_deg, o.vessels.eca_min_angle_deg),
+                1e-9);
     in_uniform(p.ica_azimuth_deg, p.variant_azimuth ? o.vessels.variant_ica_azimuth_deg : o.vessels.ica_azimuth_deg,
                "ica azimuth");
     variants += p.variant_azimuth;

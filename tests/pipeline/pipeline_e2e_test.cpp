@@ -35,14 +35,16 @@ TEST(PipelineEndToEnd, FastPhantomsToTopkTable) {
   must("dataset --demos " + d + "/demos --recipe datasets/carotid.yaml --out " + d +
        "/ds --set split.train_count=3 --set split.test_count=1");
   // A narrow ViT keeps the test quick; the default (configs/models/tiny.yaml) runs in make demo.
-  test::write_text(tmp / "arch.yaml",
-                   "hidden_size: 64\nintermediate_size: 128\nnum_hidden_layers: 3\nnum_attention_heads: 2\n"
-                   "image_size: 224\npatch_size: 32\nnum_channels: 3\nhidden_act: quick_gelu\nlayer_norm_eps: 1.0e-5\n");
+  test::write_text(
+      tmp / "arch.yaml",
+      "hidden_size: 64\nintermediate_size: 128\nnum_hidden_layers: 3\nnum_attention_heads: 2\n"
+      "image_size: 224\npatch_size: 32\nnum_channels: 3\nhidden_act: quick_gelu\nlayer_norm_eps: 1.0e-5\n");
   // A file of someone else's in the folder (as `ragruss run` keeps run_step.log there, whose bytes
   // differ between a killed and an uninterrupted run) is not one of the step's outputs.
   test::write_text(tmp / "enc" / "run_step.log", "not the encoder's\n");
-  must("pretrain-encoder --dataset " + d + "/ds --out " + d + "/enc --set architecture=" + d +
-       "/arch.yaml --set epochs=1 --set max_frames=256 --set probe_frames=128 --set probe_steps=50 --set batch_size=32");
+  must(
+      "pretrain-encoder --dataset " + d + "/ds --out " + d + "/enc --set architecture=" + d +
+      "/arch.yaml --set epochs=1 --set max_frames=256 --set probe_frames=128 --set probe_steps=50 --set batch_size=32");
   EXPECT_TRUE(manifest(d + "/enc")["info"].contains("linear_probe_test_accuracy"));
   std::set<std::string> enc_outputs;
   const auto enc_manifest = manifest(d + "/enc");
@@ -51,10 +53,12 @@ TEST(PipelineEndToEnd, FastPhantomsToTopkTable) {
   // The shipped window objective (configs/train/encoder.yaml): dataset A windows, boundary offsets,
   // displacement (the weights are set here too, so the test does not follow the shipped values), and
   // the lumen-shape term on the columns the demos recorded, with the zoom augmentation.
-  must("pretrain-encoder --dataset " + d + "/ds --out " + d + "/enc_windows --config configs/train/encoder.yaml --set architecture=" +
-       d + "/arch.yaml --set epochs=1 --set window_weight=1 --set position_weight=2 --set displacement_weight=4" +
-       " --set shape_weight=2 --set augment_scale=0.1 --set max_windows=128 --set probe_frames=64 --set probe_steps=50" +
-       " --set batch_size=32");
+  must(
+      "pretrain-encoder --dataset " + d + "/ds --out " + d +
+      "/enc_windows --config configs/train/encoder.yaml --set architecture=" + d +
+      "/arch.yaml --set epochs=1 --set window_weight=1 --set position_weight=2 --set displacement_weight=4" +
+      " --set shape_weight=2 --set augment_scale=0.1 --set max_windows=128 --set probe_frames=64 --set probe_steps=50" +
+      " --set batch_size=32");
   const auto wm = manifest(d + "/enc_windows")["info"];
   EXPECT_EQ(wm["train_windows"].get<int>(), 128);
   EXPECT_GT(wm["window_probe_test_accuracy"].get<double>(), 0.0);
@@ -62,22 +66,27 @@ TEST(PipelineEndToEnd, FastPhantomsToTopkTable) {
   EXPECT_GT(wm["final_displacement_loss"].get<double>(), 0.0);
   EXPECT_GT(wm["final_shape_loss"].get<double>(), 0.0);
   // make demo's second and third stages: the shipped fine-tuning config from the previous stage's folder.
-  must("pretrain-encoder --dataset " + d + "/ds --out " + d + "/enc_tuned --config configs/train/encoder_finetune.yaml --set init=" + d +
-       "/enc_windows --set epochs=1 --set max_windows=64 --set probe_frames=64 --set probe_steps=20 --set batch_size=32");
+  must("pretrain-encoder --dataset " + d + "/ds --out " + d +
+       "/enc_tuned --config configs/train/encoder_finetune.yaml --set init=" + d +
+       "/enc_windows --set epochs=1 --set max_windows=64 --set probe_frames=64 --set probe_steps=20 --set "
+       "batch_size=32");
   EXPECT_EQ(manifest(d + "/enc_tuned")["info"]["train_windows"].get<int>(), 64);
-  must("pretrain-encoder --dataset " + d + "/ds --out " + d + "/enc_polished --config configs/train/encoder_polish.yaml --set init=" +
-       d + "/enc_tuned --set epochs=1 --set max_windows=64 --set probe_frames=64 --set probe_steps=20 --set batch_size=32");
+  must("pretrain-encoder --dataset " + d + "/ds --out " + d +
+       "/enc_polished --config configs/train/encoder_polish.yaml --set init=" + d +
+       "/enc_tuned --set epochs=1 --set max_windows=64 --set probe_frames=64 --set probe_steps=20 --set batch_size=32");
   EXPECT_EQ(manifest(d + "/enc_polished")["info"]["train_windows"].get<int>(), 64);
   // The shipped features config: test-time shift averaging over 2 x 2 views.
   must("features --dataset " + d + "/ds --encoder " + d + "/enc --config configs/features/default.yaml --out " + d +
        "/feat/features.h5");
-  const std::string train_args = "train-retriever --dataset " + d + "/ds --features " + d +
-                                 "/feat/features.h5 --config configs/train/retriever_tiny.yaml --set epochs=2 --set model.input_dim=144";
+  const std::string train_args =
+      "train-retriever --dataset " + d + "/ds --features " + d +
+      "/feat/features.h5 --config configs/train/retriever_tiny.yaml --set epochs=2 --set model.input_dim=144";
   must(train_args + " --out " + d + "/ret");
   // Two processes reach (within float tolerance) the single-process result; only rank 0 writes.
   must("launch --nproc 2 -- " + train_args + " --out " + d + "/ret2");
   EXPECT_EQ(manifest(d + "/ret2")["info"]["world_size"], 2);
-  must("eval-topk --retriever " + d + "/ret --dataset " + d + "/ds --features " + d + "/feat/features.h5 --out " + d + "/topk");
+  must("eval-topk --retriever " + d + "/ret --dataset " + d + "/ds --features " + d + "/feat/features.h5 --out " + d +
+       "/topk");
   const auto topk = nlohmann::json::parse(read_text_file(tmp / "topk/topk.json"));
   ASSERT_TRUE(topk.contains("per_stage") && topk.contains("average"));
   for (const char* k : {"top1", "top2"}) {
@@ -94,7 +103,7 @@ TEST(PipelineEndToEnd, FastPhantomsToTopkTable) {
     std::string line;
     std::getline(csv, line);
     EXPECT_EQ(line, "query,subject,last_frame,stage,stage_1,subject_1,score_1,stage_2,subject_2,score_2");
-    std::map<int, std::pair<int, int>> per_stage;  // stage -> (hits, queries)
+    std::map<int, std::pair<int, int>> per_stage;                            // stage -> (hits, queries)
     std::map<std::pair<std::string, int>, std::pair<int, int>> per_subject;  // (subject, stage) -> (hits, queries)
     int rows = 0;
     while (std::getline(csv, line)) {
@@ -121,7 +130,8 @@ TEST(PipelineEndToEnd, FastPhantomsToTopkTable) {
       const std::string stage_name = topk["stages"][key.second - 1];
       const auto& e = topk["per_subject"][key.first][stage_name];
       EXPECT_EQ(e["queries"].get<int>(), p.second) << key.first << " " << stage_name;
-      EXPECT_NEAR(e["top1"].get<double>(), static_cast<double>(p.first) / p.second, 1e-12) << key.first << " " << stage_name;
+      EXPECT_NEAR(e["top1"].get<double>(), static_cast<double>(p.first) / p.second, 1e-12)
+          << key.first << " " << stage_name;
     }
     EXPECT_NE(read_text_file(tmp / "topk/topk.md").find("## Top-1 per test subject"), std::string::npos);
   }
@@ -131,7 +141,8 @@ TEST(PipelineEndToEnd, FastPhantomsToTopkTable) {
   {
     const std::string cv = "cross-validate --demos " + d + "/demos --features " + d +
                            "/feat/features.h5 --config configs/train/retriever_tiny.yaml --set epochs=1"
-                           " --set model.input_dim=144 --folds 2 --out " + d + "/cv";
+                           " --set model.input_dim=144 --folds 2 --out " +
+                           d + "/cv";
     must(cv);
     const auto s = nlohmann::json::parse(read_text_file(tmp / "cv/summary.json"));
     std::vector<std::string> subjects;
@@ -147,7 +158,8 @@ TEST(PipelineEndToEnd, FastPhantomsToTopkTable) {
     EXPECT_EQ(pooled_queries, manifest(d + "/ds")["info"]["windows"]["total"].get<std::int64_t>());
     double mean = 0;
     for (int f = 0; f < 2; ++f) {
-      const auto fold = nlohmann::json::parse(read_text_file(tmp / ("cv/fold_" + std::to_string(f) + "/topk/topk.json")));
+      const auto fold =
+          nlohmann::json::parse(read_text_file(tmp / ("cv/fold_" + std::to_string(f) + "/topk/topk.json")));
       EXPECT_DOUBLE_EQ(fold["average"]["top1"].get<double>(), s["folds"][f]["average"]["top1"].get<double>());
       mean += fold["average"]["top1"].get<double>() / 2;
     }
@@ -161,8 +173,8 @@ TEST(PipelineEndToEnd, FastPhantomsToTopkTable) {
     auto other = run_ragruss(cv + " --set epochs=2");
     EXPECT_NE(other.exit_code, 0);
     EXPECT_NE(other.output.find("holds folds of other inputs or options"), std::string::npos) << other.output;
-    auto too_many = run_ragruss("cross-validate --demos " + d + "/demos --features " + d + "/feat/features.h5 --folds 5 --out " +
-                                d + "/cv5");
+    auto too_many = run_ragruss("cross-validate --demos " + d + "/demos --features " + d +
+                                "/feat/features.h5 --folds 5 --out " + d + "/cv5");
     EXPECT_NE(too_many.exit_code, 0);
     EXPECT_NE(too_many.output.find("folds: 5 needs 2 to 4"), std::string::npos) << too_many.output;
     EXPECT_FALSE(fs::exists(tmp / "cv5/summary.json"));
@@ -196,11 +208,12 @@ TEST(PipelineEndToEnd, FastPhantomsToTopkTable) {
     EXPECT_GT(from_extra, 0);
     const auto inputs = manifest(d + "/ret_extra")["inputs"].dump();
     EXPECT_NE(inputs.find("feat2/features.h5"), std::string::npos) << inputs;
-    must("eval-topk --retriever " + d + "/ret_extra --dataset " + d + "/ds --features " + d + "/feat/features.h5 --out " + d +
-         "/topk_extra");
+    must("eval-topk --retriever " + d + "/ret_extra --dataset " + d + "/ds --features " + d +
+         "/feat/features.h5 --out " + d + "/topk_extra");
     // cross-validate passes the extra data to every fold and records it in its plan.
     must("cross-validate --demos " + d + "/demos --features " + d + "/feat/features.h5" + extra +
-         " --config configs/train/retriever_tiny.yaml --set epochs=1 --set model.input_dim=144 --folds 2 --out " + d + "/cv_extra");
+         " --config configs/train/retriever_tiny.yaml --set epochs=1 --set model.input_dim=144 --folds 2 --out " + d +
+         "/cv_extra");
     const auto plan = nlohmann::json::parse(read_text_file(tmp / "cv_extra/plan.json"));
     ASSERT_EQ(plan["extra_training"].size(), 1u);
     EXPECT_EQ(plan["extra_training"][0]["features_sha256"], sha256_file(tmp / "feat2/features.h5"));
@@ -215,18 +228,21 @@ TEST(PipelineEndToEnd, FastPhantomsToTopkTable) {
     auto wrong_frames = run_ragruss(train_args + " --extra-dataset " + d + "/ds2 --extra-features " + d +
                                     "/feat/features.h5 --out " + d + "/bad2");
     EXPECT_NE(wrong_frames.exit_code, 0);
-    EXPECT_NE(wrong_frames.output.find("run ragruss features on this dataset"), std::string::npos) << wrong_frames.output;
+    EXPECT_NE(wrong_frames.output.find("run ragruss features on this dataset"), std::string::npos)
+        << wrong_frames.output;
     must("features --dataset " + d + "/ds2 --encoder " + d + "/enc_tuned --set encoder.shift_grid=1 --out " + d +
          "/feat2_other/features.h5");
     auto other_encoder = run_ragruss(train_args + " --extra-dataset " + d + "/ds2 --extra-features " + d +
                                      "/feat2_other/features.h5 --out " + d + "/bad3");
     EXPECT_NE(other_encoder.exit_code, 0);
-    EXPECT_NE(other_encoder.output.find("another encoder than the main dataset's"), std::string::npos) << other_encoder.output;
-    auto itself = run_ragruss(train_args + " --extra-dataset " + d + "/ds --extra-features " + d + "/feat/features.h5 --out " +
-                              d + "/bad4");
+    EXPECT_NE(other_encoder.output.find("another encoder than the main dataset's"), std::string::npos)
+        << other_encoder.output;
+    auto itself = run_ragruss(train_args + " --extra-dataset " + d + "/ds --extra-features " + d +
+                              "/feat/features.h5 --out " + d + "/bad4");
     EXPECT_NE(itself.exit_code, 0);
     EXPECT_NE(itself.output.find("must be another dataset than --dataset"), std::string::npos) << itself.output;
-    for (const char* bad : {"bad1", "bad2", "bad3", "bad4"}) EXPECT_FALSE(fs::exists(tmp / bad / "retriever.safetensors")) << bad;
+    for (const char* bad : {"bad1", "bad2", "bad3", "bad4"})
+      EXPECT_FALSE(fs::exists(tmp / bad / "retriever.safetensors")) << bad;
   }
 
   // Bad input: k larger than the database, a features file of another dataset.

@@ -2,6 +2,8 @@
 // reference (every row scored with kernel::exact_dot, sorted by score descending then index ascending),
 // on random and adversarial data. Plus the kernels themselves: AVX2 == scalar bit for bit, the exact dot
 // is within an ulp of a long-double dot, and the int8 and projection error bounds hold.
+#include "ragruss/rag/database.h"
+
 #include <gtest/gtest.h>
 #include <torch/torch.h>
 
@@ -11,7 +13,6 @@
 #include <limits>
 
 #include "ragruss/core/error.h"
-#include "ragruss/rag/database.h"
 #include "ragruss/rag/search_kernel.h"
 #include "support/test_support.h"
 
@@ -31,9 +32,11 @@ std::vector<ContextItem> items_with_subjects(std::int64_t n, int subjects) {
 
 // The reference, written independently of the search: exact scores of all rows (scalar kernel), a full
 // sort, excluded rows at -inf after every eligible one, in index order.
-TopK brute_force(const ContextDatabase& db, const at::Tensor& queries, int k, const std::vector<std::string>& exclude = {}) {
-  const auto qn = torch::nn::functional::normalize(queries.to(torch::kFloat), torch::nn::functional::NormalizeFuncOptions().dim(1))
-                      .contiguous();
+TopK brute_force(const ContextDatabase& db, const at::Tensor& queries, int k,
+                 const std::vector<std::string>& exclude = {}) {
+  const auto qn =
+      torch::nn::functional::normalize(queries.to(torch::kFloat), torch::nn::functional::NormalizeFuncOptions().dim(1))
+          .contiguous();
   const auto& e = db.embeddings();
   const std::int64_t n = db.size(), d = db.dim(), nq = qn.size(0);
   auto idx = torch::empty({nq, k}, torch::kLong);
@@ -64,8 +67,8 @@ bool same_bits(const at::Tensor& a, const at::Tensor& b) {
 }
 
 // Every method equals the brute force, bit for bit; returns the rows kAuto rescored per query.
-double expect_exact(const ContextDatabase& db, const at::Tensor& queries, int k, const std::vector<std::string>& exclude = {},
-                    const std::string& what = "") {
+double expect_exact(const ContextDatabase& db, const at::Tensor& queries, int k,
+                    const std::vector<std::string>& exclude = {}, const std::string& what = "") {
   SCOPED_TRACE(what + " k=" + std::to_string(k) + " N=" + std::to_string(db.size()) + " E=" + std::to_string(db.dim()));
   const auto ref = brute_force(db, queries, k, exclude);
   SearchStats stats;
@@ -136,8 +139,8 @@ TEST(SearchKernel, ProjectedScoresAreTheSameOnAvx2AndScalarAndTheBoundHolds) {
     for (std::int64_t n : {1, 7, 8, 9, 501}) {
       for (bool low_rank : {true, false}) {
         const auto rows = low_rank ? low_rank_rows(n, d, 6, 4, 1e-3)
-                                   : torch::nn::functional::normalize(torch::randn({n, d}),
-                                                                      torch::nn::functional::NormalizeFuncOptions().dim(1))
+                                   : torch::nn::functional::normalize(
+                                         torch::randn({n, d}), torch::nn::functional::NormalizeFuncOptions().dim(1))
                                          .contiguous();
         const auto basis = kernel::principal_basis(rows.data_ptr<float>(), n, d, 8);
         const auto p = kernel::build_projected(rows.data_ptr<float>(), n, d, basis, 8);
@@ -230,8 +233,9 @@ TEST(ContextDatabaseSearch, NearTiesAndDuplicatesEqualBruteForce) {
   const auto emb = torch::stack(rows);
   const std::int64_t n = emb.size(0);
   ContextDatabase db(emb, items_with_subjects(n, 5));
-  std::vector<at::Tensor> qs = {centres[0].clone(), centres[1] + 1e-6 * torch::randn({d}), -centres[2], emb[13].clone(),
-                                emb[7 * 5 % 997].clone(), torch::randn({d})};
+  std::vector<at::Tensor> qs = {
+      centres[0].clone(), centres[1] + 1e-6 * torch::randn({d}), -centres[2], emb[13].clone(), emb[7 * 5 % 997].clone(),
+      torch::randn({d})};
   const auto q = torch::stack(qs);
   for (int k : {1, 2, 3, 16, 64}) {
     const double rescored = expect_exact(db, q, k, {}, "near ties");
@@ -270,7 +274,7 @@ TEST(ContextDatabaseSearch, DefaultSizeMatchesTheBlasGemvAndDoesNotDependOnThrea
   ContextDatabase db(torch::randn({n, d}), items_with_subjects(n, 11));
   const auto q = torch::randn({8, d});
   const double rescored = expect_exact(db, q, 2, {}, "default size");
-  EXPECT_LT(rescored, 200.0);  // the int8 bound leaves few rows to rescore on random data
+  EXPECT_LT(rescored, 200.0);      // the int8 bound leaves few rows to rescore on random data
   EXPECT_EQ(db.projected().m, 0);  // random rows: no projection is chosen
   const auto qn = torch::nn::functional::normalize(q, torch::nn::functional::NormalizeFuncOptions().dim(1));
   const auto top = db.search(q, 2);

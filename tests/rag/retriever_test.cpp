@@ -1,3 +1,5 @@
+#include "ragruss/rag/retriever.h"
+
 #include <gtest/gtest.h>
 #include <sys/wait.h>
 #include <torch/torch.h>
@@ -15,7 +17,6 @@
 #include "ragruss/rag/cross_validate.h"
 #include "ragruss/rag/database.h"
 #include "ragruss/rag/pipeline.h"
-#include "ragruss/rag/retriever.h"
 #include "ragruss/rag/train_retriever.h"
 #include "ragruss/train/distributed.h"
 #include "support/test_support.h"
@@ -55,8 +56,10 @@ RetrieverData synthetic(int subjects, int per_stage, std::uint64_t seed, int sub
   for (std::int64_t a = 0; a < n; ++a)
     for (int k = 0; k < K; ++k) {
       std::int64_t p, ng;
-      do p = static_cast<std::int64_t>(rng.uniform_int(n)); while (stage[p] != stage[a] || subject[p] == subject[a]);
-      do ng = static_cast<std::int64_t>(rng.uniform_int(n)); while (stage[ng] == stage[a]);
+      do p = static_cast<std::int64_t>(rng.uniform_int(n));
+      while (stage[p] != stage[a] || subject[p] == subject[a]);
+      do ng = static_cast<std::int64_t>(rng.uniform_int(n));
+      while (stage[ng] == stage[a]);
       trip.push_back(p);
       trip.push_back(ng);
     }
@@ -137,7 +140,8 @@ TEST(Retriever, ResumeWithOtherTrainingDataIsRefused) {
     train_retriever(small_options(), more, nullptr, dir.path(), single);
     ADD_FAILURE() << "resumed on other data";
   } catch (const Error& e) {
-    EXPECT_NE(std::string(e.what()).find("training entries, this run has " + std::to_string(more.size())), std::string::npos)
+    EXPECT_NE(std::string(e.what()).find("training entries, this run has " + std::to_string(more.size())),
+              std::string::npos)
         << e.what();
   }
 }
@@ -159,7 +163,8 @@ TEST(Retriever, StandardizedInputsUseTrainingStatisticsAndSurviveSaveLoadAndResu
   const at::Tensor mean = buffers["input_mean"], sd = buffers["input_std"];
   const at::Tensor x = train.inputs.to(torch::kDouble);
   EXPECT_TRUE(torch::allclose(mean, x.mean(0).to(torch::kFloat), 1e-5, 1e-7));
-  EXPECT_TRUE(torch::allclose(sd.narrow(0, 2, kDim - 2), x.std(0, false).narrow(0, 2, kDim - 2).to(torch::kFloat), 1e-5, 1e-7));
+  EXPECT_TRUE(
+      torch::allclose(sd.narrow(0, 2, kDim - 2), x.std(0, false).narrow(0, 2, kDim - 2).to(torch::kFloat), 1e-5, 1e-7));
   EXPECT_NEAR(sd[0].item<double>(), x.select(1, 0).std(false).item<double>(), 1e-7);
   EXPECT_EQ(sd[1].item<float>(), 1.0f);  // no spread: left at 1, no division by zero
   // Standardisation is part of the model: scaling every input dimension leaves the embedding alone
@@ -325,7 +330,8 @@ TEST(Retriever, AllTripletsPerAnchorVisitEveryPairOncePerEpoch) {
   }
   const double expected = static_cast<double>(balanced.anchors.size()) / 8;
   for (int s = 1; s <= 8; ++s) EXPECT_NEAR(per[s], expected, 0.1 * expected) << "stage " << s;
-  for (int t = 0; t < 5; ++t) EXPECT_NEAR(per_triplet[t], balanced.anchors.size() / 5.0, 0.1 * balanced.anchors.size() / 5.0);
+  for (int t = 0; t < 5; ++t)
+    EXPECT_NEAR(per_triplet[t], balanced.anchors.size() / 5.0, 0.1 * balanced.anchors.size() / 5.0);
   EXPECT_NE(test::error_of([&] { epoch_positions(data.stages, k, 7, 0, false, "every"); }).find("triplets_per_anchor"),
             std::string::npos);
 }
@@ -376,8 +382,9 @@ TEST(Retriever, AllTripletsPerAnchorTrainsKTimesTheStepsAndResumesExactly) {
   EXPECT_EQ(one_records.back(), records[1]);
   // A checkpoint of one setting does not resume under the other.
   train_retriever(one, train, nullptr, d.path(), single, 5);
-  EXPECT_NE(test::error_of([&] { train_retriever(o, train, nullptr, d.path(), single); })
-                .find("written with triplets_per_anchor: one, this run has all"),
+  EXPECT_NE(test::error_of([&] {
+              train_retriever(o, train, nullptr, d.path(), single);
+            }).find("written with triplets_per_anchor: one, this run has all"),
             std::string::npos);
 }
 
@@ -386,9 +393,8 @@ TEST(Retriever, TripletsPerAnchorIsReadFromYamlAndUnknownValuesNameTheKey) {
   EXPECT_EQ(o.triplets_per_anchor, "one");
   config::read(config::load_string("triplets_per_anchor: all\n", "configs/train/x.yaml"), o);
   EXPECT_EQ(o.triplets_per_anchor, "all");
-  EXPECT_EQ(test::error_of([&] {
-              config::read(config::load_string("triplets_per_anchor: every\n", "configs/train/x.yaml"), o);
-            }),
+  EXPECT_EQ(test::error_of(
+                [&] { config::read(config::load_string("triplets_per_anchor: every\n", "configs/train/x.yaml"), o); }),
             "configs/train/x.yaml: triplets_per_anchor: \"every\" is not one of: one, all");
   for (const char* shipped : {"configs/train/retriever.yaml", "configs/train/retriever_tiny.yaml"}) {
     RetrieverTrainOptions s;
@@ -457,14 +463,17 @@ RetrieverData with_previous(const RetrieverData& base, double image_scale) {
 
 // Top-1 stage accuracy of queries whose previous stage is one ahead of the truth (the closed loop
 // after a premature transition), against the training split as the database.
-double top1_with_previous_ahead(const std::filesystem::path& dir, const RetrieverData& train, const RetrieverData& val) {
+double top1_with_previous_ahead(const std::filesystem::path& dir, const RetrieverData& train,
+                                const RetrieverData& val) {
   ResMlp m = load_retriever(dir);
   m->eval();
   at::Tensor q = val.inputs.clone();
   const auto width = val.stage_table.size(1);
   q.narrow(1, q.size(1) - width, width).copy_(val.stage_table.index_select(0, (val.previous + 1).clamp_max(kStages)));
-  const at::Tensor db = torch::nn::functional::normalize(embed_all(m, train.inputs, 64), torch::nn::functional::NormalizeFuncOptions().dim(1));
-  const at::Tensor e = torch::nn::functional::normalize(embed_all(m, q, 64), torch::nn::functional::NormalizeFuncOptions().dim(1));
+  const at::Tensor db = torch::nn::functional::normalize(embed_all(m, train.inputs, 64),
+                                                         torch::nn::functional::NormalizeFuncOptions().dim(1));
+  const at::Tensor e =
+      torch::nn::functional::normalize(embed_all(m, q, 64), torch::nn::functional::NormalizeFuncOptions().dim(1));
   const at::Tensor best = torch::matmul(e, db.t()).argmax(1);
   return (train.stages.index_select(0, best) == val.stages).to(torch::kFloat).mean().item<double>();
 }
@@ -484,15 +493,17 @@ TEST(Retriever, PreviousStageNoiseMakesTheImageDecideAndResumesExactly) {
   const auto sa = expect_resume_matches(o, train, val, a.path(), b.path(), 22);
   o.previous_stage_noise = 0.0;
   train_retriever(o, train, &val, c.path(), single);
-  const double noisy = top1_with_previous_ahead(a.path(), train, val), plain = top1_with_previous_ahead(c.path(), train, val);
+  const double noisy = top1_with_previous_ahead(a.path(), train, val),
+               plain = top1_with_previous_ahead(c.path(), train, val);
   std::cout << "top-1 with the previous stage one ahead: noise 0.5 " << noisy << ", none " << plain << "\n";
   EXPECT_GT(noisy, plain + 0.1);
   // Noise asks for the previous stages and the table; without them, one clear error.
   RetrieverData bare = train;
   bare.previous = at::Tensor();
   o.previous_stage_noise = 0.3;
-  EXPECT_NE(test::error_of([&] { train_retriever(o, bare, nullptr, c / "bare", single); }).find("carries no previous stages"),
-            std::string::npos);
+  EXPECT_NE(
+      test::error_of([&] { train_retriever(o, bare, nullptr, c / "bare", single); }).find("carries no previous stages"),
+      std::string::npos);
 }
 
 TEST(Retriever, InputWidthMismatchIsAClearError) {
@@ -653,12 +664,12 @@ TEST(CrossValidation, FoldsAreRoundRobinAndTheSummaryPoolsAndAverages) {
   cv.reports.push_back(topk_report(torch::tensor({1, 1, 2}, torch::kLong),
                                    torch::tensor({1, 2, 1, 1, 1, 2}, torch::kLong).view({3, 2}), {"x", "y"}, 2,
                                    {"a", "a", "c"}));
-  cv.reports.push_back(topk_report(torch::tensor({1, 2}, torch::kLong), torch::tensor({2, 2, 2, 1}, torch::kLong).view({2, 2}),
-                                   {"x", "y"}, 2, {"b", "b"}));
+  cv.reports.push_back(topk_report(torch::tensor({1, 2}, torch::kLong),
+                                   torch::tensor({2, 2, 2, 1}, torch::kLong).view({2, 2}), {"x", "y"}, 2, {"b", "b"}));
   const auto j = cv.summary();
-  EXPECT_DOUBLE_EQ(j["folds"][0]["average"]["top1"].get<double>(), 0.5);  // (1 + 0) / 2
-  EXPECT_DOUBLE_EQ(j["folds"][1]["average"]["top1"].get<double>(), 0.5);  // (0 + 1) / 2
-  EXPECT_DOUBLE_EQ(j["mean"]["per_stage"]["x"]["top1"].get<double>(), 0.5);     // mean of 1 and 0
+  EXPECT_DOUBLE_EQ(j["folds"][0]["average"]["top1"].get<double>(), 0.5);     // (1 + 0) / 2
+  EXPECT_DOUBLE_EQ(j["folds"][1]["average"]["top1"].get<double>(), 0.5);     // (0 + 1) / 2
+  EXPECT_DOUBLE_EQ(j["mean"]["per_stage"]["x"]["top1"].get<double>(), 0.5);  // mean of 1 and 0
   EXPECT_NEAR(j["mean"]["per_stage"]["x"]["top1_sd"].get<double>(), std::sqrt(0.5), 1e-12);
   EXPECT_EQ(j["pooled"]["per_stage"]["x"]["queries"].get<int>(), 3);
   EXPECT_DOUBLE_EQ(j["pooled"]["per_stage"]["x"]["top1"].get<double>(), 2.0 / 3.0);
@@ -706,7 +717,8 @@ TEST(ExtraTrainingData, AppendedSplitKeepsTripletsInsideEachDatasetAndSubjectsAp
   EXPECT_TRUE(torch::equal(main.train.triplets.slice(0, 0, n0), main_triplets));
   EXPECT_TRUE(torch::equal(main.train.triplets.slice(0, n0), extra.train.triplets + n0));
   EXPECT_GE(main.train.triplets.slice(0, n0).min().item<std::int64_t>(), n0);
-  EXPECT_EQ(main.subjects, (std::vector<std::string>{"vol_0", "vol_1", "vol_2", "runs/cohort/dataset/vol_0", "runs/cohort/dataset/vol_1"}));
+  EXPECT_EQ(main.subjects, (std::vector<std::string>{"vol_0", "vol_1", "vol_2", "runs/cohort/dataset/vol_0",
+                                                     "runs/cohort/dataset/vol_1"}));
   ASSERT_EQ(main.train_items.size(), static_cast<std::size_t>(n0 + n1));
   EXPECT_EQ(main.train_items[0].source, "");
   const auto& last = main.train_items.back();

@@ -1,9 +1,10 @@
+#include "ragruss/sim/probe.h"
+
 #include <gtest/gtest.h>
 
 #include <cmath>
 
 #include "ragruss/core/error.h"
-#include "ragruss/sim/probe.h"
 #include "support/test_support.h"
 
 namespace ragruss::sim {
@@ -62,9 +63,7 @@ TEST(ProbeOptions, StrictErrorsNameFileAndKey) {
             "(not the file) --set probe.rows=big: probe.rows: expected an integer, got \"big\"");
 }
 
-TEST(ProbeOptions, MissingFileIsAnError) {
-  EXPECT_THROW(load_probe_options("/nonexistent/probe.yaml"), Error);
-}
+TEST(ProbeOptions, MissingFileIsAnError) { EXPECT_THROW(load_probe_options("/nonexistent/probe.yaml"), Error); }
 
 TEST(ProbeOptions, CheckRejectsOutOfRangeValuesBuiltInCode) {
   ProbeOptions o;
@@ -84,8 +83,8 @@ TEST(ProbePose, TransverseIsIdentityRotation) {
 
 TEST(ProbePose, ClockwiseTurnsImageXTowardsPlusZ) {
   const auto p90 = probe_pose(Eigen::Vector3d::Zero(), 90.0);
-  EXPECT_EQ(p90.linear().col(0), Eigen::Vector3d(0, 0, 1));   // exact: image x along the vessel
-  EXPECT_EQ(p90.linear().col(1), Eigen::Vector3d(0, 1, 0));   // depth unchanged
+  EXPECT_EQ(p90.linear().col(0), Eigen::Vector3d(0, 0, 1));  // exact: image x along the vessel
+  EXPECT_EQ(p90.linear().col(1), Eigen::Vector3d(0, 1, 0));  // depth unchanged
   EXPECT_EQ(p90.linear().col(2), Eigen::Vector3d(-1, 0, 0));
   const auto p45 = probe_pose(Eigen::Vector3d::Zero(), 45.0);
   const double h = std::sqrt(0.5);

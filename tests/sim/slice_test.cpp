@@ -2,6 +2,7 @@
 #include "ragruss/sim/slice.h"
 
 #include <gtest/gtest.h>
+
 #include <opencv2/imgcodecs.hpp>
 
 #include "ragruss/core/error.h"
@@ -130,8 +131,9 @@ TEST(Slice, CommandWritesTheFrameAndLabelPngs) {
   EXPECT_EQ(files, 2);
   // --config names the probe options file, as --probe does.
   test::write_text(dir / "probe.yaml", "probe:\n  rows: 200\n  columns: 96\n");
-  const auto r2 = test::run_ragruss("slice --subject '" + s.string() + "' --z 14 --rotation-deg 45 --config '" +
-                                    (dir / "probe.yaml").string() + "' --out '" + (dir / "config/frame.png").string() + "'");
+  const auto r2 =
+      test::run_ragruss("slice --subject '" + s.string() + "' --z 14 --rotation-deg 45 --config '" +
+                        (dir / "probe.yaml").string() + "' --out '" + (dir / "config/frame.png").string() + "'");
   ASSERT_EQ(r2.exit_code, 0) << r2.output;
   const SliceFrame frame2 = slice_subject(subject, load_probe_options((dir / "probe.yaml").string()), request);
   EXPECT_EQ(cv::imread((dir / "config/frame.png").string(), cv::IMREAD_UNCHANGED).cols, 96);

@@ -287,7 +287,8 @@ TEST(Slicer, BatchEqualsSingleRenders) {
   const std::size_t n = o.rows * o.columns;
   std::vector<std::uint8_t> single(poses.size() * n);
   std::vector<double> coverage;
-  for (std::size_t i = 0; i < poses.size(); ++i) coverage.push_back(slicer.render(poses[i], single.data() + i * n).coverage);
+  for (std::size_t i = 0; i < poses.size(); ++i)
+    coverage.push_back(slicer.render(poses[i], single.data() + i * n).coverage);
   for (int threads : {1, 2}) {
     std::vector<std::uint8_t> batch(poses.size() * n, 77);
     const auto results = slicer.render_batch(poses, batch.data(), threads);

@@ -1,7 +1,5 @@
 #include "support/test_support.h"
 
-#include "ragruss/core/error.h"
-
 #include <unistd.h>
 
 #include <array>
@@ -10,6 +8,8 @@
 #include <cstdlib>
 #include <fstream>
 #include <stdexcept>
+
+#include "ragruss/core/error.h"
 
 namespace fs = std::filesystem;
 

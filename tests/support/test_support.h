@@ -42,6 +42,6 @@ std::string error_of(const std::function<void()>& f);
 
 }  // namespace ragruss::test
 
-#define RAGRUSS_REQUIRE_SHARED(var, rel)                                         \
-  const std::filesystem::path var = ::ragruss::test::shared_path(rel);           \
+#define RAGRUSS_REQUIRE_SHARED(var, rel)                               \
+  const std::filesystem::path var = ::ragruss::test::shared_path(rel); \
   if (var.empty()) GTEST_SKIP() << "../shared/" << rel << " not present"

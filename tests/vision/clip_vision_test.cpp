@@ -33,7 +33,8 @@ VisionConfig small_config(int layers) {
 }
 
 // Writes `dir`/config.json from the fixture's with `edit` applied to its vision_config.
-void write_edited_config(const fs::path& fixture, const fs::path& dir, const std::function<void(nlohmann::json&)>& edit) {
+void write_edited_config(const fs::path& fixture, const fs::path& dir,
+                         const std::function<void(nlohmann::json&)>& edit) {
   nlohmann::json j = nlohmann::json::parse(read_text_file(fixture / "config.json"));
   edit(j["vision_config"]);
   write_file_atomic(dir / "config.json", j.dump(2));
@@ -135,7 +136,8 @@ TEST(ClipVision, Bf16IsCloseToFp32) {
     const VisionEncoder enc = VisionEncoder::load(fixture, o);
     const EncodedImages e = enc.encode(pixels);
     EXPECT_EQ(e.patches.scalar_type(), at::kFloat);
-    const double err = std::max(max_abs_diff(e.cls, minus2.select(1, 0)), max_abs_diff(e.patches, minus2.narrow(1, 1, 49)));
+    const double err =
+        std::max(max_abs_diff(e.cls, minus2.select(1, 0)), max_abs_diff(e.patches, minus2.narrow(1, 1, 49)));
     // bf16 has 8 significant bits: a few percent of the range, but not fp32-exact either.
     EXPECT_LT(err, 0.05 * scale) << matmul;
     EXPECT_GT(err, 1e-6) << matmul << ": bf16 rounding did not happen";
@@ -154,7 +156,8 @@ TEST(ClipVision, Fp16AndUnknownPrecisionsAreRejected) {
   o.bf16_matmul = "emulated";
   EXPECT_EQ(VisionEncoder::random(c, 1, o).precision_description().rfind("bf16 (emulated", 0), 0u);
   auto doc = config::load_string("precision: fp16\n", "enc.yaml");
-  EXPECT_NE(error_of([&] { config::read(doc, o); }).find("enc.yaml: precision: \"fp16\" is not one of"), std::string::npos);
+  EXPECT_NE(error_of([&] { config::read(doc, o); }).find("enc.yaml: precision: \"fp16\" is not one of"),
+            std::string::npos);
 }
 
 TEST(ClipVision, ShapeMismatchIsOneClearError) {
@@ -210,7 +213,8 @@ TEST(VisionConfig, BadConfigsNameFileAndKey) {
     return error_of([&] { vision_config_from_json(nlohmann::json::parse(text), "m/config.json"); });
   };
   EXPECT_NE(err(R"({"model_type": "llama"})").find("m/config.json: no vision tower config"), std::string::npos);
-  EXPECT_NE(err(R"({"vision_config": {"hidden_size": "wide"}})").find("m/config.json: vision_config.hidden_size: expected an integer"),
+  EXPECT_NE(err(R"({"vision_config": {"hidden_size": "wide"}})")
+                .find("m/config.json: vision_config.hidden_size: expected an integer"),
             std::string::npos)
       << err(R"({"vision_config": {"hidden_size": "wide"}})");
   EXPECT_NE(err(R"({"vision_config": {"hidden_size": 100, "num_attention_heads": 3}})").find("not divisible"),
@@ -237,10 +241,10 @@ TEST(ClipVision, RandomEncoderIsSeededAndHasHfNames) {
   EXPECT_TRUE(a.encode(pixels).patches.equal(b.encode(pixels).patches));
   EXPECT_FALSE(a.encode(pixels).patches.equal(d.encode(pixels).patches));
   const checkpoint::TensorMap state = checkpoint::state_of(a.model());
-  for (const char* key : {"embeddings.class_embedding", "embeddings.patch_embedding.weight",
-                          "embeddings.position_embedding.weight", "pre_layrnorm.weight",
-                          "encoder.layers.1.self_attn.out_proj.bias", "encoder.layers.0.mlp.fc2.weight",
-                          "encoder.layers.0.layer_norm2.bias", "post_layernorm.weight"})
+  for (const char* key :
+       {"embeddings.class_embedding", "embeddings.patch_embedding.weight", "embeddings.position_embedding.weight",
+        "pre_layrnorm.weight", "encoder.layers.1.self_attn.out_proj.bias", "encoder.layers.0.mlp.fc2.weight",
+        "encoder.layers.0.layer_norm2.bias", "post_layernorm.weight"})
     EXPECT_EQ(state.count(key), 1u) << key;
   EXPECT_EQ(state.size(), 3u + 2u + 2u + 2 * 16u);  // embeddings, two norms, 16 per layer
   EXPECT_EQ(state.count("embeddings.patch_embedding.bias"), 0u);
@@ -289,10 +293,9 @@ TEST(ClipVision, ResizedPatchGridSeesEachPatchMagnifiedToTheOldSize) {
   const at::Tensor tokens =
       (b->embeddings->forward(pixels) - b->embeddings->position_embedding->weight).narrow(1, 1, 196)[0];  // (196, D)
   const at::Tensor patches = pixels.reshape({3, 14, 16, 14, 16}).permute({1, 3, 0, 2, 4}).reshape({196, 3, 16, 16});
-  const at::Tensor magnified = F::interpolate(patches, F::InterpolateFuncOptions()
-                                                          .size(std::vector<int64_t>{32, 32})
-                                                          .mode(torch::kBilinear)
-                                                          .align_corners(false));
+  const at::Tensor magnified = F::interpolate(
+      patches,
+      F::InterpolateFuncOptions().size(std::vector<int64_t>{32, 32}).mode(torch::kBilinear).align_corners(false));
   const at::Tensor reference =
       at::linear(magnified.reshape({196, 3 * 32 * 32}), a->embeddings->patch_embedding->weight.reshape({32, -1}));
   EXPECT_LT(max_abs_diff(tokens, reference), 1e-4);
@@ -308,7 +311,8 @@ TEST(ClipVision, ResizedPatchGridSeesEachPatchMagnifiedToTheOldSize) {
   VisionConfig wider = fine;
   wider.hidden_size = 64;
   ClipVisionTransformer c(wider);
-  EXPECT_NE(error_of([&] { load_resized_patch_grid(*c, *a); }).find("differ in more than patch_size"), std::string::npos);
+  EXPECT_NE(error_of([&] { load_resized_patch_grid(*c, *a); }).find("differ in more than patch_size"),
+            std::string::npos);
 }
 
 TEST(ClipVision, ShiftAveragingIsTheMeanOverShiftedImages) {
@@ -333,8 +337,7 @@ TEST(ClipVision, ShiftAveragingIsTheMeanOverShiftedImages) {
     at::Tensor out = at::zeros_like(img);
     for (int64_t y = 0; y < 224; ++y)
       for (int64_t x = 0; x < 224; ++x)
-        if (y - dy >= 0 && y - dy < 224 && x - dx >= 0 && x - dx < 224)
-          out[y][x] = img[y - dy][x - dx];
+        if (y - dy >= 0 && y - dy < 224 && x - dx >= 0 && x - dx < 224) out[y][x] = img[y - dy][x - dx];
     return out;
   };
   at::Tensor cls = at::zeros({3, 32}), patches = at::zeros({3, 49, 32});

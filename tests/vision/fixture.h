@@ -30,8 +30,7 @@ inline double max_abs_diff(const at::Tensor& a, const at::Tensor& b) {
 inline void copy_fixture(const std::filesystem::path& fixture, const std::filesystem::path& dest,
                          const std::string& weights) {
   std::filesystem::create_directories(dest);
-  for (const char* f : {"config.json", "preprocessor_config.json"})
-    std::filesystem::copy_file(fixture / f, dest / f);
+  for (const char* f : {"config.json", "preprocessor_config.json"}) std::filesystem::copy_file(fixture / f, dest / f);
   std::filesystem::copy_file(fixture / weights, dest / weights);
 }
 

@@ -37,7 +37,8 @@ TEST(Preprocess, ReproducesTransformersPixelValues) {
 }
 
 TEST(Preprocess, ReadsBothSizeSpellings) {
-  const auto old_style = nlohmann::json::parse(R"({"size": 256, "crop_size": 240, "image_mean": 0.5, "image_std": [1, 2, 3]})");
+  const auto old_style =
+      nlohmann::json::parse(R"({"size": 256, "crop_size": 240, "image_mean": 0.5, "image_std": [1, 2, 3]})");
   const PreprocessConfig a = preprocess_config_from_json(old_style, "p.json", PreprocessConfig{});
   EXPECT_EQ(a.shortest_edge, 256);
   EXPECT_EQ(a.crop_height, 240);
@@ -79,9 +80,11 @@ TEST(Preprocess, SmallerImageIsZeroPaddedAsTransformersDoes) {
   const at::Tensor image = at::full({5, 6}, 255, at::kByte);
   const at::Tensor p = preprocess_image(image, c);  // 5x6 -> crop 8x8: rows 2..6, cols 1..6 hold the image
   ASSERT_EQ(p.sizes(), (at::IntArrayRef{3, 8, 8}));
-  const float zero = static_cast<float>((0.0f - static_cast<float>(c.image_mean[0])) / static_cast<float>(c.image_std[0]));
-  const float full = static_cast<float>((static_cast<float>(255 * c.rescale_factor) - static_cast<float>(c.image_mean[0])) /
-                                        static_cast<float>(c.image_std[0]));
+  const float zero =
+      static_cast<float>((0.0f - static_cast<float>(c.image_mean[0])) / static_cast<float>(c.image_std[0]));
+  const float full =
+      static_cast<float>((static_cast<float>(255 * c.rescale_factor) - static_cast<float>(c.image_mean[0])) /
+                         static_cast<float>(c.image_std[0]));
   EXPECT_FLOAT_EQ(p[0][0][0].item<float>(), zero);
   EXPECT_FLOAT_EQ(p[0][1][1].item<float>(), zero);  // top pad: ceil(3 / 2) = 2 rows
   EXPECT_FLOAT_EQ(p[0][2][1].item<float>(), full);
@@ -102,7 +105,10 @@ TEST(Preprocess, RgbKeepsChannelsAndGreyReplicates) {
   EXPECT_TRUE(g[0].equal(g[2]));
   EXPECT_FLOAT_EQ(g[1][0][0].item<float>(), static_cast<float>(51.0 / 255.0));
   EXPECT_NE(error_of([&] { preprocess_image(at::zeros({4, 4}, at::kFloat), c); }).find("uint8"), std::string::npos);
-  EXPECT_NE(error_of([&] { preprocess_image(at::zeros({4, 4, 2}, at::kByte), c); }).find("channels"), std::string::npos);
+  EXPECT_NE(error_of([&] {
+              preprocess_image(at::zeros({4, 4, 2}, at::kByte), c);
+            }).find("channels"),
+            std::string::npos);
 }
 
 // Our PIL resampling against PIL itself, bit for bit.
@@ -162,7 +168,8 @@ TEST(Preprocess, ReadImageFiles) {
   EXPECT_EQ(c[0][0][2].item<int>(), 10);
   test::write_text(tmp / "bad.png", "not an image");
   EXPECT_NE(error_of([&] { read_image_u8(tmp / "bad.png"); }).find("bad.png: cannot decode image"), std::string::npos);
-  EXPECT_NE(error_of([&] { read_image_u8(tmp / "none.png"); }).find("none.png: image file not found"), std::string::npos);
+  EXPECT_NE(error_of([&] { read_image_u8(tmp / "none.png"); }).find("none.png: image file not found"),
+            std::string::npos);
   cv::Mat deep(4, 4, CV_16UC1, cv::Scalar(1000));
   ASSERT_TRUE(cv::imwrite((tmp / "d.png").string(), deep));
   EXPECT_NE(error_of([&] { read_image_u8(tmp / "d.png"); }).find("only 8-bit"), std::string::npos);

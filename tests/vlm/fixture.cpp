@@ -29,7 +29,8 @@ void write_features(const fs::path& path, std::int64_t frames, int patches, int 
   f.set_attribute("/", "format_version", static_cast<std::int64_t>(features::kFeaturesFormatVersion));
   f.set_attribute("/", "encoder_id", encoder_id);
   f.set_attribute("/", "layer", static_cast<std::int64_t>(-2));
-  const auto F = static_cast<std::uint64_t>(frames), P = static_cast<std::uint64_t>(patches), D = static_cast<std::uint64_t>(dim);
+  const auto F = static_cast<std::uint64_t>(frames), P = static_cast<std::uint64_t>(patches),
+             D = static_cast<std::uint64_t>(dim);
   f.create_dataset("cls", demo::h5::DType::f32, {F, D}).write_rows(0, F, cls.data_ptr<float>());
   f.create_dataset("patches", demo::h5::DType::f32, {F, P, D}).write_rows(0, F, patch.data_ptr<float>());
   f.close();
@@ -62,8 +63,10 @@ MiniWorld::MiniWorld(int llm_width) {
     auto s = dataset::make_b_sample(index, f, recipe, 3);
     (s["split"] == "train" ? b_train : b_test).push_back(s);
   }
-  for (std::size_t e = 0; e < index.train.size(); ++e) c_train.push_back(dataset::make_c_sample(index, dataset::Split::train, e, recipe, wf, 3));
-  for (std::size_t e = 0; e < index.test.size(); ++e) c_test.push_back(dataset::make_c_sample(index, dataset::Split::test, e, recipe, wf, 3));
+  for (std::size_t e = 0; e < index.train.size(); ++e)
+    c_train.push_back(dataset::make_c_sample(index, dataset::Split::train, e, recipe, wf, 3));
+  for (std::size_t e = 0; e < index.test.size(); ++e)
+    c_test.push_back(dataset::make_c_sample(index, dataset::Split::test, e, recipe, wf, 3));
   // Two contexts per sample from training samples of other subjects (what ragruss icl writes).
   auto with_contexts = [&](std::vector<nlohmann::ordered_json>& samples, bool train) {
     for (std::size_t i = 0; i < samples.size(); ++i) {
@@ -97,8 +100,9 @@ MiniWorld::MiniWorld(int llm_width) {
     for (const auto& t : p.conversations) m.push_back({t["from"], t["value"]});
     sentences.push_back(llm::render_prompt(m));
   }
-  for (const auto& s : b_train) sentences.push_back(s["conversations"][0]["value"].get<std::string>() + " " +
-                                                    s["conversations"][1]["value"].get<std::string>());
+  for (const auto& s : b_train)
+    sentences.push_back(s["conversations"][0]["value"].get<std::string>() + " " +
+                        s["conversations"][1]["value"].get<std::string>());
   llm::TokenizerTrainOptions to;
   to.vocab_size = 400;
   const auto tok = llm::train_tokenizer(sentences, to);

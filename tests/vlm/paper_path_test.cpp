@@ -83,8 +83,8 @@ const std::vector<std::string> kSafetensorsShards = {"model.safetensors.index.js
                                                      "model-00002-of-00002.safetensors"};
 
 // The fixture's config.json with a longer max_position_embeddings: its 256 is below a dataset-C
-// prompt with two contexts (6 x 49 visual tokens alone) and below the dataset-B samples here. Rotary positions have no weights, so the
-// checkpoint is unchanged (Vicuna v1.5 has 4096).
+// prompt with two contexts (6 x 49 visual tokens alone) and below the dataset-B samples here. Rotary positions have no
+// weights, so the checkpoint is unchanged (Vicuna v1.5 has 4096).
 void lengthen_positions(const fs::path& folder, int positions) {
   std::ifstream in(folder / "config.json");
   auto j = nlohmann::json::parse(in);
@@ -138,10 +138,10 @@ TEST(PaperConfig, ModelsAgreeWithEachOtherAndTheTrainConfigs) {
   EXPECT_EQ(p.lora.target_modules, ft.lora.target_modules);
   // 7B: 32 x (4 x 4096^2 + 3 x 4096 x 11008 + 2 x 4096) + 2 x 32000 x 4096 + 4096 = 6.74e9.
   const auto& c = p.language;
-  const double params = static_cast<double>(c.num_hidden_layers) *
-                            (4.0 * c.hidden_size * c.hidden_size + 3.0 * c.hidden_size * c.intermediate_size +
-                             2.0 * c.hidden_size) +
-                        2.0 * c.vocab_size * c.hidden_size + c.hidden_size;
+  const double params =
+      static_cast<double>(c.num_hidden_layers) *
+          (4.0 * c.hidden_size * c.hidden_size + 3.0 * c.hidden_size * c.intermediate_size + 2.0 * c.hidden_size) +
+      2.0 * c.vocab_size * c.hidden_size + c.hidden_size;
   EXPECT_NEAR(params, 6.738e9, 1e7);
 }
 
@@ -393,7 +393,8 @@ TEST(PaperPath, AnswersNeverChooseIdsTheTokenizerLacks) {
   const auto prompt = dataset::build_prompt(sample, 2, dataset::task_description(c.w.wf, m.spec.prompt), m.spec.prompt);
   const auto feats = features::FeatureFile::open(c.features);
   GeneratedTurns gen;
-  const std::string e = error_of([&] { gen = generate_turns(m, prompt.conversations, feats.patch_tokens(prompt.frames), 8); });
+  const std::string e =
+      error_of([&] { gen = generate_turns(m, prompt.conversations, feats.patch_tokens(prompt.frames), 8); });
   ASSERT_EQ(e, "");
   ASSERT_EQ(gen.texts.size(), 3u);
   for (const auto& t : gen.tokens)

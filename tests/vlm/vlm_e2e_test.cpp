@@ -42,14 +42,17 @@ TEST(VlmEndToEnd, MiniatureChainTrainsAndAnswers) {
   must("demos --subjects " + d + "/ph --out " + d + "/demos");
   must("dataset --demos " + d + "/demos --recipe datasets/carotid.yaml --out " + d +
        "/ds --set split.train_count=3 --set split.test_count=1");
-  test::write_text(tmp / "arch.yaml",
-                   "hidden_size: 32\nintermediate_size: 64\nnum_hidden_layers: 2\nnum_attention_heads: 2\n"
-                   "image_size: 224\npatch_size: 32\nnum_channels: 3\nhidden_act: quick_gelu\nlayer_norm_eps: 1.0e-5\n");
+  test::write_text(
+      tmp / "arch.yaml",
+      "hidden_size: 32\nintermediate_size: 64\nnum_hidden_layers: 2\nnum_attention_heads: 2\n"
+      "image_size: 224\npatch_size: 32\nnum_channels: 3\nhidden_act: quick_gelu\nlayer_norm_eps: 1.0e-5\n");
   must("pretrain-encoder --dataset " + d + "/ds --out " + d + "/enc --set architecture=" + d +
        "/arch.yaml --set epochs=1 --set max_frames=128 --set probe_frames=64 --set probe_steps=10 --set batch_size=32");
-  must("features --dataset " + d + "/ds --encoder " + d + "/enc --out " + d + "/feat/feat.h5 --set encoder.shift_grid=1");
+  must("features --dataset " + d + "/ds --encoder " + d + "/enc --out " + d +
+       "/feat/feat.h5 --set encoder.shift_grid=1");
   must("train-retriever --dataset " + d + "/ds --features " + d +
-       "/feat/feat.h5 --config configs/train/retriever_tiny.yaml --set epochs=1 --set model.input_dim=80 --out " + d + "/ret");
+       "/feat/feat.h5 --config configs/train/retriever_tiny.yaml --set epochs=1 --set model.input_dim=80 --out " + d +
+       "/ret");
   must("icl --dataset " + d + "/ds --retriever " + d + "/ret --features " + d + "/feat/feat.h5 --out " + d +
        "/icl --set train_previous_lag=0.5");
   // The previous-stage lag: a share of the training samples that stay in a stage >= 2 name the stage
@@ -72,7 +75,9 @@ TEST(VlmEndToEnd, MiniatureChainTrainsAndAnswers) {
     }
     EXPECT_GT(lagged, 0);
     EXPECT_GT(stays, 0);
-    EXPECT_EQ(nlohmann::json::parse(read_text_file(fs::path(d) / "icl" / "icl.json"))["train_previous_lagged"].get<std::int64_t>(), lagged);
+    EXPECT_EQ(nlohmann::json::parse(read_text_file(fs::path(d) / "icl" / "icl.json"))["train_previous_lagged"]
+                  .get<std::int64_t>(),
+              lagged);
     for (const auto& s : lines(fs::path(d) / "icl" / "c_test.jsonl")) EXPECT_FALSE(s.contains("previous_stage_lagged"));
   }
   // Contexts never come from the query's subject; the test split keeps k = 2, training samples a mix.
@@ -84,8 +89,10 @@ TEST(VlmEndToEnd, MiniatureChainTrainsAndAnswers) {
         EXPECT_NE(c["subject"], s["subject"]);
         EXPECT_TRUE(c.contains("similarity"));
       }
-      if (std::string(split) == "c_train.jsonl") ks.insert(s["k"].get<int>());
-      else EXPECT_EQ(s["k"].get<int>(), 2);
+      if (std::string(split) == "c_train.jsonl")
+        ks.insert(s["k"].get<int>());
+      else
+        EXPECT_EQ(s["k"].get<int>(), 2);
     }
   EXPECT_EQ(ks, (std::set<int>{0, 1, 2}));
 
@@ -93,23 +100,31 @@ TEST(VlmEndToEnd, MiniatureChainTrainsAndAnswers) {
   test::write_text(tmp / "llm.yaml",
                    "vocab_size: 1000\nhidden_size: 64\nintermediate_size: 128\nnum_hidden_layers: 2\n"
                    "num_attention_heads: 2\nmax_position_embeddings: 1024\n");
-  must("pretrain-lm --dataset " + d + "/ds --config configs/train/lm_tiny.yaml --set tokenizer.vocab_size=500"
-       " --set model=" + d + "/llm.yaml --set max_sequences=600 --set train.epochs=3 --set train.lr=3e-3 --out " + d + "/lm");
+  must("pretrain-lm --dataset " + d +
+       "/ds --config configs/train/lm_tiny.yaml --set tokenizer.vocab_size=500"
+       " --set model=" +
+       d + "/llm.yaml --set max_sequences=600 --set train.epochs=3 --set train.lr=3e-3 --out " + d + "/lm");
   const auto lm = manifest(d + "/lm")["info"];
   EXPECT_LT(lm["last_validation_loss"].get<double>(), lm["first_validation_loss"].get<double>());
   must("generate --model " + d + "/lm --ids 1 --max-new-tokens 4");
-  must("pretrain-projector --dataset " + d + "/ds --features " + d + "/feat/feat.h5 --llm " + d + "/lm"
-       " --config configs/train/projector_tiny.yaml --set train.max_samples=300 --set train.lr=3e-3 --out " + d + "/proj");
+  must("pretrain-projector --dataset " + d + "/ds --features " + d + "/feat/feat.h5 --llm " + d +
+       "/lm"
+       " --config configs/train/projector_tiny.yaml --set train.max_samples=300 --set train.lr=3e-3 --out " +
+       d + "/proj");
   const auto proj = manifest(d + "/proj")["info"];
   EXPECT_LT(proj["last_validation_loss"].get<double>(), proj["first_validation_loss"].get<double>());
-  must("finetune --dataset " + d + "/icl --features " + d + "/feat/feat.h5 --init " + d + "/proj"
+  must("finetune --dataset " + d + "/icl --features " + d + "/feat/feat.h5 --init " + d +
+       "/proj"
        " --config configs/train/finetune_tiny.yaml --set train.max_samples=600 --set train.epochs=2 --set train.lr=3e-3"
-       " --out " + d + "/ft");
+       " --out " +
+       d + "/ft");
   const auto ft = manifest(d + "/ft")["info"];
   EXPECT_LT(ft["last_validation_loss"].get<double>(), ft["first_validation_loss"].get<double>());
   EXPECT_TRUE(fs::exists(fs::path(d) / "ft" / "adapter" / "adapter_config.json"));
-  must("eval-answers --model " + d + "/ft --dataset " + d + "/icl --features " + d + "/feat/feat.h5 --k 0,2"
-       " --set max_samples=10 --set max_new_tokens=24 --out " + d + "/answers");
+  must("eval-answers --model " + d + "/ft --dataset " + d + "/icl --features " + d +
+       "/feat/feat.h5 --k 0,2"
+       " --set max_samples=10 --set max_new_tokens=24 --out " +
+       d + "/answers");
   const auto answers = nlohmann::json::parse(read_text_file(fs::path(d) / "answers" / "answers.json"));
   for (const char* k : {"0", "2"}) {
     // Trained on the dataset's own strings: the answers parse as workflow stages and APIs; decoded
@@ -156,13 +171,19 @@ TEST(VlmEndToEnd, MiniatureChainTrainsAndAnswers) {
   }
   // --serve: one JSON line per request; malformed requests get an error line and the server goes on.
   test::write_text(tmp / "requests.jsonl",
-                   "{\"id\": 1, \"current\": \"" + d + "/cur.png\", \"previous\": {\"path\": \"" + d + "/prev.png\"}}\n"
-                   "{not json\n"
-                   "{\"id\": 3, \"current\": \"" + d + "/missing.png\", \"previous\": \"" + d + "/prev.png\"}\n"
-                   "{\"id\": 4, \"current\": \"" + d + "/cur.png\", \"previous\": \"" + d + "/prev.png\", \"previous_stage\": \"Nope\"}\n"
-                   "{\"id\": 5, \"current\": \"" + d + "/cur.png\", \"previous\": \"" + d + "/prev.png\", \"mode\": \"rag-only\"}\n");
-  const auto served = test::run_shell(std::string(std::getenv("RAGRUSS_BINARY")) + " ask --serve --bundle " + d + "/bundle --quiet < " +
-                                      (tmp / "requests.jsonl").string() + " 2>/dev/null");
+                   "{\"id\": 1, \"current\": \"" + d + "/cur.png\", \"previous\": {\"path\": \"" + d +
+                       "/prev.png\"}}\n"
+                       "{not json\n"
+                       "{\"id\": 3, \"current\": \"" +
+                       d + "/missing.png\", \"previous\": \"" + d +
+                       "/prev.png\"}\n"
+                       "{\"id\": 4, \"current\": \"" +
+                       d + "/cur.png\", \"previous\": \"" + d +
+                       "/prev.png\", \"previous_stage\": \"Nope\"}\n"
+                       "{\"id\": 5, \"current\": \"" +
+                       d + "/cur.png\", \"previous\": \"" + d + "/prev.png\", \"mode\": \"rag-only\"}\n");
+  const auto served = test::run_shell(std::string(std::getenv("RAGRUSS_BINARY")) + " ask --serve --bundle " + d +
+                                      "/bundle --quiet < " + (tmp / "requests.jsonl").string() + " 2>/dev/null");
   ASSERT_EQ(served.exit_code, 0) << served.output;
   std::vector<nlohmann::json> replies;
   std::istringstream rs(served.output);
@@ -203,12 +224,16 @@ TEST(VlmEndToEnd, MiniatureChainTrainsAndAnswers) {
     return std::stol(read_text_file(tmp / "rss.txt"));
   };
   const long rss_100 = soak(100), rss_1000 = soak(1000);
-  EXPECT_LT(rss_1000, rss_100 + rss_100 / 20 + 4096) << "100 requests: " << rss_100 << " kB, 1000: " << rss_1000 << " kB";
+  EXPECT_LT(rss_1000, rss_100 + rss_100 / 20 + 4096)
+      << "100 requests: " << rss_100 << " kB, 1000: " << rss_1000 << " kB";
 
-  must("evaluate --bundle " + d + "/bundle --subjects " + d + "/ph --subject-ids vol_000 --modes rag-only,vlm-only,rag@2,rag@2+confirm,rag-only@3"
-       " --set loop.max_steps=8 --max-new-tokens 24 --out " + d + "/closed");
+  must("evaluate --bundle " + d + "/bundle --subjects " + d +
+       "/ph --subject-ids vol_000 --modes rag-only,vlm-only,rag@2,rag@2+confirm,rag-only@3"
+       " --set loop.max_steps=8 --max-new-tokens 24 --out " +
+       d + "/closed");
   const auto cl = nlohmann::json::parse(read_text_file(fs::path(d) / "closed" / "closed_loop.json"));
-  for (const char* m : {"rag-only", "vlm-only", "rag@2", "rag@2+confirm", "rag-only@3"}) EXPECT_TRUE(cl["modes"].contains(m)) << m;
+  for (const char* m : {"rag-only", "vlm-only", "rag@2", "rag@2+confirm", "rag-only@3"})
+    EXPECT_TRUE(cl["modes"].contains(m)) << m;
   // The suffixes go in one order: +constrained, then +confirm.
   const auto bad_mode = test::run_ragruss("evaluate --bundle " + d + "/bundle --subjects " + d +
                                           "/ph --subject-ids vol_000 --modes rag@2+confirm+constrained --out " + d +
@@ -218,11 +243,14 @@ TEST(VlmEndToEnd, MiniatureChainTrainsAndAnswers) {
   EXPECT_FALSE(fs::exists(fs::path(d) / "closed_bad" / "closed_loop.json"));
   // A bundle with one byte changed, a file removed or a file added is refused before use.
   fs::copy(fs::path(d) / "bundle", fs::path(d) / "b2", fs::copy_options::recursive);
-  test::write_text(fs::path(d) / "b2" / "workflow.yaml", read_text_file(fs::path(d) / "bundle" / "workflow.yaml") + " ");
-  auto bad = test::run_ragruss("ask --bundle " + d + "/b2 --image " + d + "/cur.png --image " + d + "/prev.png --quiet");
+  test::write_text(fs::path(d) / "b2" / "workflow.yaml",
+                   read_text_file(fs::path(d) / "bundle" / "workflow.yaml") + " ");
+  auto bad =
+      test::run_ragruss("ask --bundle " + d + "/b2 --image " + d + "/cur.png --image " + d + "/prev.png --quiet");
   EXPECT_NE(bad.exit_code, 0);
   EXPECT_NE(bad.output.find("workflow.yaml"), std::string::npos) << bad.output;
-  fs::copy_file(fs::path(d) / "bundle" / "workflow.yaml", fs::path(d) / "b2" / "workflow.yaml", fs::copy_options::overwrite_existing);
+  fs::copy_file(fs::path(d) / "bundle" / "workflow.yaml", fs::path(d) / "b2" / "workflow.yaml",
+                fs::copy_options::overwrite_existing);
   test::write_text(fs::path(d) / "b2" / "extra.txt", "x");
   bad = test::run_ragruss("ask --bundle " + d + "/b2 --image " + d + "/cur.png --image " + d + "/prev.png --quiet");
   EXPECT_NE(bad.output.find("extra.txt: not listed"), std::string::npos) << bad.output;
@@ -233,7 +261,9 @@ TEST(VlmEndToEnd, MiniatureChainTrainsAndAnswers) {
 
   // Bad input: a missing retriever folder, k above the stored contexts.
   EXPECT_NE(test::run_ragruss("icl --dataset " + d + "/ds --retriever " + d + "/nothing --features " + d +
-                              "/feat/feat.h5 --out " + d + "/icl2 --quiet").exit_code, 0);
+                              "/feat/feat.h5 --out " + d + "/icl2 --quiet")
+                .exit_code,
+            0);
   const auto bad_k = test::run_ragruss("eval-answers --model " + d + "/ft --dataset " + d + "/icl --features " + d +
                                        "/feat/feat.h5 --k 5 --out " + d + "/answers5 --quiet");
   EXPECT_NE(bad_k.exit_code, 0);

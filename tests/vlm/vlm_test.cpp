@@ -105,7 +105,10 @@ TEST(VlmSequence, PoolingAveragesThePatchGridBeforeTheProjector) {
       const at::Tensor block = grid.narrow(1, 2 * r, 2).narrow(2, 2 * c, 2).mean({1, 2});
       EXPECT_TRUE(torch::allclose(pooled.select(1, 2 * r + c), m.projector->forward(block), 1e-5, 1e-6)) << r << c;
     }
-  EXPECT_NE(error_of([&] { m.project(torch::randn({1, 3, w.feature_dim})); }).find("not a square grid"), std::string::npos);
+  EXPECT_NE(error_of([&] {
+              m.project(torch::randn({1, 3, w.feature_dim}));
+            }).find("not a square grid"),
+            std::string::npos);
 }
 
 TEST(VlmSequence, LabelsCoverOnlyTheSamplesOwnAnswers) {
@@ -114,8 +117,8 @@ TEST(VlmSequence, LabelsCoverOnlyTheSamplesOwnAnswers) {
   const auto sample = first_test_sample(w);
   const auto prompt = dataset::build_prompt(sample, 2, dataset::task_description(w.wf, m.spec.prompt), m.spec.prompt);
   // The contexts' answers are prompt text of the first human turn.
-  EXPECT_NE(prompt.conversations[0]["value"].get<std::string>().find(
-                "Stage: " + sample["contexts"][0]["stage"].get<std::string>()),
+  EXPECT_NE(prompt.conversations[0]["value"].get<std::string>().find("Stage: " +
+                                                                     sample["contexts"][0]["stage"].get<std::string>()),
             std::string::npos);
   ASSERT_EQ(prompt.conversations.size(), 6u);
   const auto conv = m.tokenize(prompt.conversations);
@@ -235,7 +238,8 @@ TEST(VlmTraining, FinetuneKeepsTheBaseAndResumesToTheSameWeights) {
   auto changed = finetune_request(w, out / "resumed", 4);
   changed.options.train.lr = 5e-3;
   fs::remove(out / "resumed" / "manifest.json");
-  EXPECT_NE(error_of([&] { run_finetune(changed, single_process()); }).find("written with other options"), std::string::npos);
+  EXPECT_NE(error_of([&] { run_finetune(changed, single_process()); }).find("written with other options"),
+            std::string::npos);
 }
 
 TEST(VlmAnswers, EvalAnswersCountsUnparsableAnswersWithoutFailing) {
@@ -307,17 +311,19 @@ TEST(VlmTraining, GenerationAnswersEveryTurnWithTheCache) {
   const auto f = features::FeatureFile::open(w.features);
   const auto gen = generate_turns(m, prompt.conversations, f.patch_tokens(prompt.frames), 3);
   ASSERT_EQ(gen.texts.size(), 3u);
-  EXPECT_EQ(gen.prompt_tokens, static_cast<std::int64_t>(m.tokenize(nlohmann::ordered_json::array(
-                                                               {prompt.conversations[0], {{"from", "gpt"}, {"value", ""}}}))
-                                                               .input_ids.size()) +
-                                   4 * (w.patches - 1));
+  EXPECT_EQ(gen.prompt_tokens,
+            static_cast<std::int64_t>(
+                m.tokenize(nlohmann::ordered_json::array({prompt.conversations[0], {{"from", "gpt"}, {"value", ""}}}))
+                    .input_ids.size()) +
+                4 * (w.patches - 1));
   for (const auto& t : gen.tokens) EXPECT_LE(t.size(), 3u);
   // The prefix cache: the first prompt fills it, a later one reuses it, and the answers are the same.
   PrefixCache prefix;
   const auto first = generate_turns(m, prompt.conversations, f.patch_tokens(prompt.frames), 3, &prefix);
   EXPECT_EQ(first.reused_tokens, 0);
   EXPECT_GT(prefix.length(), 0);
-  const auto other = dataset::build_prompt(dataset::read_conversations(w.dataset / "c_test.jsonl").at(3), 1, "", m.spec.prompt);
+  const auto other =
+      dataset::build_prompt(dataset::read_conversations(w.dataset / "c_test.jsonl").at(3), 1, "", m.spec.prompt);
   const auto second = generate_turns(m, other.conversations, f.patch_tokens(other.frames), 3, &prefix);
   const auto plain = generate_turns(m, other.conversations, f.patch_tokens(other.frames), 3);
   EXPECT_GT(second.reused_tokens, 0);
@@ -364,7 +370,9 @@ TEST(VlmAnswers, ProjectedFrameCacheKeepsDatabaseFramesByIdLeastRecentlyUsedFirs
   EXPECT_EQ(none.size(), 0u);
   cache.clear();
   EXPECT_EQ(cache.size(), 0u);
-  EXPECT_NE(error_of([&] { cache.project(m, {1, 2}, patches, nullptr); }).find("2 frame ids for patch tokens of shape"),
+  EXPECT_NE(error_of([&] {
+              cache.project(m, {1, 2}, patches, nullptr);
+            }).find("2 frame ids for patch tokens of shape"),
             std::string::npos);
 }
 
@@ -456,7 +464,9 @@ TEST(VlmBadInput, OneClearErrorEach) {
     to.vocab_size = 16;
     to.byte_fallback = false;
     const auto tok = llm::train_tokenizer({"abc abd abe", "bcd cde def", "aaa bbb ccc"}, to);
-    EXPECT_NE(error_of([&] { check_tokenizer_covers(tok, {"Examine CCA proximal"}, "tok.model"); }).find("tok.model: cannot encode"),
+    EXPECT_NE(error_of([&] {
+                check_tokenizer_covers(tok, {"Examine CCA proximal"}, "tok.model");
+              }).find("tok.model: cannot encode"),
               std::string::npos);
   }
 }

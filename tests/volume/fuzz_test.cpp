@@ -1,9 +1,8 @@
 // Mutated files never crash, hang or throw anything but ragruss::Error (declared sizes are checked
 // against the file before allocating, so a mutated DimSize cannot ask for terabytes).
 #include <gtest/gtest.h>
-#include <zlib.h>
-
 #include <unistd.h>
+#include <zlib.h>
 
 #include <cstring>
 
@@ -24,7 +23,8 @@ class ScratchDir {
   ScratchDir() {
     std::error_code ec;
     if (fs::is_directory("/dev/shm", ec) && ::access("/dev/shm", W_OK) == 0) {
-      path_ = fs::path("/dev/shm") / ("ragruss_volume_fuzz_" + std::to_string(::getpid()) + "_" + std::to_string(counter_++));
+      path_ = fs::path("/dev/shm") /
+              ("ragruss_volume_fuzz_" + std::to_string(::getpid()) + "_" + std::to_string(counter_++));
       fs::create_directories(path_, ec);
       if (!ec) return;
     }

@@ -114,8 +114,8 @@ TEST(Hdf5Volume, BadInput) {
     const double v3[3] = {1, 1, 1}, zero3[3] = {0, 0, 0}, eye[9] = {1, 0, 0, 0, 1, 0, 0, 0, 1};
     const hsize_t n3 = 3, n9 = 9;
     hid_t s3 = H5Screate_simple(1, &n3, nullptr), s9 = H5Screate_simple(1, &n9, nullptr);
-    for (auto [name, values, space] : {std::tuple{"spacing_mm", v3, s3}, std::tuple{"origin_mm", zero3, s3},
-                                       std::tuple{"direction", eye, s9}}) {
+    for (auto [name, values, space] :
+         {std::tuple{"spacing_mm", v3, s3}, std::tuple{"origin_mm", zero3, s3}, std::tuple{"direction", eye, s9}}) {
       a = H5Acreate2(d, name, H5T_IEEE_F64LE, space, H5P_DEFAULT, H5P_DEFAULT);
       H5Awrite(a, H5T_NATIVE_DOUBLE, values);
       H5Aclose(a);

@@ -63,10 +63,11 @@ VtkCase write_vtk_case(const fs::path& dir, const std::string& name, bool compre
 TEST(Interop, VtkReadsOurMetaImage) {
   if (!test::python_has("vtk")) GTEST_SKIP() << "/usr/bin/python3 has no vtk";
   test::TempDir dir;
-  const std::vector<VtkCase> cases = {
-      write_vtk_case<std::uint8_t>(dir.path(), "u8_raw", false),   write_vtk_case<std::uint8_t>(dir.path(), "u8_zlib", true),
-      write_vtk_case<std::int16_t>(dir.path(), "i16_raw", false),  write_vtk_case<std::uint16_t>(dir.path(), "u16_zlib", true),
-      write_vtk_case<float>(dir.path(), "f32_raw", false)};
+  const std::vector<VtkCase> cases = {write_vtk_case<std::uint8_t>(dir.path(), "u8_raw", false),
+                                      write_vtk_case<std::uint8_t>(dir.path(), "u8_zlib", true),
+                                      write_vtk_case<std::int16_t>(dir.path(), "i16_raw", false),
+                                      write_vtk_case<std::uint16_t>(dir.path(), "u16_zlib", true),
+                                      write_vtk_case<float>(dir.path(), "f32_raw", false)};
   const std::string script =
       "import vtk, sys, os\n"
       "from vtk.util.numpy_support import vtk_to_numpy\n"
@@ -80,11 +81,13 @@ TEST(Interop, VtkReadsOurMetaImage) {
       "    print(name + '.spacing', *['%.17g' % x for x in im.GetSpacing()])\n"
       "    print(name + '.origin', *['%.17g' % x for x in im.GetOrigin()])\n"
       "    print(name + '.scalar_size', im.GetScalarSize())\n"
-      "    open(os.path.join(folder, name + '.vtk.bin'), 'wb').write(vtk_to_numpy(im.GetPointData().GetScalars()).tobytes())\n";
+      "    open(os.path.join(folder, name + '.vtk.bin'), "
+      "'wb').write(vtk_to_numpy(im.GetPointData().GetScalars()).tobytes())\n";
   test::write_text(dir / "vtk_read.py", script);
   std::string args;
   for (const auto& c : cases) args += " " + c.name;
-  const auto r = test::run_shell("/usr/bin/python3 '" + (dir / "vtk_read.py").string() + "' '" + dir.path().string() + "'" + args);
+  const auto r =
+      test::run_shell("/usr/bin/python3 '" + (dir / "vtk_read.py").string() + "' '" + dir.path().string() + "'" + args);
   ASSERT_EQ(r.exit_code, 0) << r.output;
   const auto rep = parse_report(r.output);
   for (const auto& c : cases) {
@@ -122,8 +125,8 @@ TEST(Interop, H5pyReadsOurHdf5Volume) {
       "print('voxel_k3_j2_i5', int(a[3, 2, 5]))\n"
       "open(sys.argv[2], 'wb').write(a.astype('<i2').tobytes())\n";
   test::write_text(dir / "h5_read.py", script);
-  const auto r = test::run_shell("/usr/bin/python3 '" + (dir / "h5_read.py").string() + "' '" + (dir / "v.h5").string() +
-                                 "' '" + (dir / "h5.bin").string() + "'");
+  const auto r = test::run_shell("/usr/bin/python3 '" + (dir / "h5_read.py").string() + "' '" +
+                                 (dir / "v.h5").string() + "' '" + (dir / "h5.bin").string() + "'");
   ASSERT_EQ(r.exit_code, 0) << r.output;
   const auto rep = parse_report(r.output);
   EXPECT_EQ(rep.at("shape"), (std::vector<double>{4, 5, 7}));
@@ -173,7 +176,8 @@ TEST(Interop, WeReadVtkWrittenMetaImage) {
       "    w.SetCompression(compress)\n"
       "    w.Write()\n";
   test::write_text(dir / "vtk_write.py", script);
-  const auto r = test::run_shell("/usr/bin/python3 '" + (dir / "vtk_write.py").string() + "' '" + dir.path().string() + "'");
+  const auto r =
+      test::run_shell("/usr/bin/python3 '" + (dir / "vtk_write.py").string() + "' '" + dir.path().string() + "'");
   ASSERT_EQ(r.exit_code, 0) << r.output;
   for (const char* name : {"u8", "i16", "f32"}) {
     SCOPED_TRACE(name);

@@ -110,8 +110,9 @@ TEST(MetaImage, ReadsHandWrittenHeaders) {
   EXPECT_EQ(v.geometry.direction, Eigen::Matrix3d::Identity());
 
   // CRLF line ends and a detached file with HeaderSize.
-  test::write_text(dir / "b.mhd",
-                   "NDims = 3\r\nDimSize = 2 2 1\r\nElementType = MET_UCHAR\r\nHeaderSize = 3\r\nElementDataFile = b.dat\r\n");
+  test::write_text(
+      dir / "b.mhd",
+      "NDims = 3\r\nDimSize = 2 2 1\r\nElementType = MET_UCHAR\r\nHeaderSize = 3\r\nElementDataFile = b.dat\r\n");
   test::write_text(dir / "b.dat", "xyz\x01\x02\x03\x04");
   EXPECT_EQ(read_volume(dir / "b.mhd").as<std::uint8_t>().voxels, (std::vector<std::uint8_t>{1, 2, 3, 4}));
 }
@@ -137,7 +138,8 @@ TEST(MetaImage, WriteRejectsBadVolumes) {
   VolumeU8 w(rotated_geometry(2, 2, 2));
   w.geometry.spacing_mm[0] = -1;
   expect_error([&] { write_volume(dir / "x.mha", w); }, {"x.mha", "spacing"});
-  expect_error([&] { write_volume(dir / "x.png", VolumeU8(rotated_geometry(2, 2, 2))); }, {"x.png", "unknown volume format"});
+  expect_error([&] { write_volume(dir / "x.png", VolumeU8(rotated_geometry(2, 2, 2))); },
+               {"x.png", "unknown volume format"});
   expect_error([&] { write_volume(dir / "x.nrrd", VolumeU8(rotated_geometry(2, 2, 2))); }, {"read-only"});
   EXPECT_TRUE(fs::is_empty(dir.path()));
 }
@@ -147,11 +149,11 @@ class BadMetaImage : public ::testing::Test {
  protected:
   std::string header(const std::string& replace_key = "", const std::string& value = "") const {
     const std::vector<std::pair<std::string, std::string>> keys = {
-        {"ObjectType", "Image"},        {"NDims", "3"},
-        {"BinaryData", "True"},         {"BinaryDataByteOrderMSB", "False"},
-        {"CompressedData", "False"},    {"TransformMatrix", "1 0 0 0 1 0 0 0 1"},
-        {"Offset", "0 0 0"},            {"ElementSpacing", "1 1 1"},
-        {"DimSize", "4 3 2"},           {"ElementType", "MET_UCHAR"},
+        {"ObjectType", "Image"},     {"NDims", "3"},
+        {"BinaryData", "True"},      {"BinaryDataByteOrderMSB", "False"},
+        {"CompressedData", "False"}, {"TransformMatrix", "1 0 0 0 1 0 0 0 1"},
+        {"Offset", "0 0 0"},         {"ElementSpacing", "1 1 1"},
+        {"DimSize", "4 3 2"},        {"ElementType", "MET_UCHAR"},
         {"ElementDataFile", "LOCAL"}};
     std::string out;
     for (const auto& [k, v] : keys) {
@@ -183,8 +185,10 @@ TEST_F(BadMetaImage, Good) {
 TEST_F(BadMetaImage, TruncatedData) { expect_bad(header() + data(23), {"bad.mha", "truncated data", "24 bytes"}); }
 TEST_F(BadMetaImage, SizeMismatch) { expect_bad(header() + data(25), {"bad.mha", "header/data size mismatch"}); }
 TEST_F(BadMetaImage, UnknownElementType) {
-  expect_bad(header("ElementType", "MET_BANANA") + data(24), {"bad.mha", "ElementType", "unknown element type \"MET_BANANA\""});
-  expect_bad(header("ElementType", "MET_DOUBLE") + data(192), {"bad.mha", "ElementType", "unsupported element type MET_DOUBLE"});
+  expect_bad(header("ElementType", "MET_BANANA") + data(24),
+             {"bad.mha", "ElementType", "unknown element type \"MET_BANANA\""});
+  expect_bad(header("ElementType", "MET_DOUBLE") + data(192),
+             {"bad.mha", "ElementType", "unsupported element type MET_DOUBLE"});
 }
 TEST_F(BadMetaImage, NDimsOtherThanThree) {
   expect_bad(header("NDims", "2") + data(24), {"bad.mha", "NDims", "3-D"});
@@ -213,7 +217,8 @@ TEST_F(BadMetaImage, GarbageValues) {
   expect_bad(header("CompressedData", "Maybe") + data(24), {"bad.mha", "CompressedData", "True or False"});
   expect_bad(header("ObjectType", "Mesh") + data(24), {"bad.mha", "ObjectType"});
   expect_bad(header("Offset", "0 0 0\nOrigin = 1 1 1") + data(24), {"bad.mha", "Origin", "disagrees with Offset"});
-  EXPECT_NO_THROW(read_volume(write(header("Offset", "0 0 0\nPosition = 0  0 0\nElementByteOrderMSB = False") + data(24))));
+  EXPECT_NO_THROW(
+      read_volume(write(header("Offset", "0 0 0\nPosition = 0  0 0\nElementByteOrderMSB = False") + data(24))));
   expect_bad("this is not a header\n" + header() + data(24), {"bad.mha", "line 1"});
   expect_bad(header("DimSize", "100000 100000 10") + data(24), {"bad.mha", "truncated data"});
   expect_bad(header("DimSize", "4000000000 1 1") + data(24), {"bad.mha", "DimSize", "out of range"});
@@ -235,7 +240,8 @@ TEST_F(BadMetaImage, CorruptZlibStream) {
   auto zheader = [&](std::size_t n) {
     return header("CompressedData", "True\nCompressedDataSize = " + std::to_string(n));
   };
-  EXPECT_EQ(read_volume(write(zheader(packed_good.size()) + packed_good)).to_u8().voxels, std::vector<std::uint8_t>(24, 7));
+  EXPECT_EQ(read_volume(write(zheader(packed_good.size()) + packed_good)).to_u8().voxels,
+            std::vector<std::uint8_t>(24, 7));
   std::string flipped = packed_good;
   flipped[2] = static_cast<char>(flipped[2] ^ 0x5a);
   flipped[3] = static_cast<char>(flipped[3] ^ 0xff);

@@ -50,10 +50,15 @@ std::string header(const std::string& encoding, const std::string& endian, const
          "sizes: 4 3 2\n"
          "space directions: (0,0.5,0) (-0.7,0,0) (0,0,2)\n"
          "kinds: domain domain domain\n"
-         "endian: " + endian + "\n"
-         "encoding: " + encoding + "\n"
+         "endian: " +
+         endian +
+         "\n"
+         "encoding: " +
+         encoding +
+         "\n"
          "space origin: (1.5,-2,30)\n"
-         "Segment0_Name:=lumen\n" + extra;
+         "Segment0_Name:=lumen\n" +
+         extra;
 }
 
 void expect_geometry_and_voxels(const AnyVolume& v) {
@@ -66,7 +71,8 @@ void expect_geometry_and_voxels(const AnyVolume& v) {
   EXPECT_NEAR((v.geometry.direction - d).norm(), 0, 1e-12);
   const auto typed = v.as<std::int16_t>();
   for (int n = 0; n < 24; ++n) EXPECT_EQ(typed.voxels[n], n % 2 ? -n : n);
-  EXPECT_NEAR((v.geometry.index_to_world(Eigen::Vector3d(1, 1, 1)) - Eigen::Vector3d(1.5 - 0.7, -2 + 0.5, 32)).norm(), 0, 1e-12);
+  EXPECT_NEAR((v.geometry.index_to_world(Eigen::Vector3d(1, 1, 1)) - Eigen::Vector3d(1.5 - 0.7, -2 + 0.5, 32)).norm(),
+              0, 1e-12);
 }
 
 TEST(Nrrd, AttachedRawAndGzip) {
@@ -95,13 +101,16 @@ TEST(Nrrd, DetachedRawAndGzip) {
 
 TEST(Nrrd, SpacingsWithoutSpaceAndOtherTypes) {
   test::TempDir dir;
-  test::write_text(dir / "u8.nrrd", "NRRD0001\ntype: uchar\ndimension: 3\nsizes: 2 2 1\nspacings: 0.3 0.3 1\nencoding: raw\n\n\x01\x02\x03\x04");
+  test::write_text(
+      dir / "u8.nrrd",
+      "NRRD0001\ntype: uchar\ndimension: 3\nsizes: 2 2 1\nspacings: 0.3 0.3 1\nencoding: raw\n\n\x01\x02\x03\x04");
   const auto v = read_volume(dir / "u8.nrrd").to_u8();
   EXPECT_EQ(v.voxels, (std::vector<std::uint8_t>{1, 2, 3, 4}));
   EXPECT_EQ(v.geometry.spacing_mm, Eigen::Vector3d(0.3, 0.3, 1));
   float f[2] = {1.5f, -2.25f};
-  test::write_text(dir / "f.nrrd", "NRRD0005\ntype: float\ndimension: 3\nsizes: 2 1 1\nendian: little\nencoding: raw\n\n" +
-                                       std::string(reinterpret_cast<const char*>(f), 8));
+  test::write_text(dir / "f.nrrd",
+                   "NRRD0005\ntype: float\ndimension: 3\nsizes: 2 1 1\nendian: little\nencoding: raw\n\n" +
+                       std::string(reinterpret_cast<const char*>(f), 8));
   EXPECT_EQ(read_volume(dir / "f.nrrd").to_f32().voxels, (std::vector<float>{1.5f, -2.25f}));
 }
 
@@ -116,23 +125,29 @@ TEST(Nrrd, BadInput) {
   bad("trunc.nrrd", header("raw", "little") + "\n" + data.substr(0, 40), {"trunc.nrrd", "truncated data"});
   bad("extra.nrrd", header("raw", "little") + "\n" + data + "xx", {"extra.nrrd", "header/data size mismatch"});
   std::string h = header("raw", "little");
-  bad("dim.nrrd", std::string(h).replace(h.find("dimension: 3"), 12, "dimension: 2") + "\n" + data, {"dim.nrrd", "dimension", "3-D"});
+  bad("dim.nrrd", std::string(h).replace(h.find("dimension: 3"), 12, "dimension: 2") + "\n" + data,
+      {"dim.nrrd", "dimension", "3-D"});
   bad("type.nrrd", std::string(h).replace(h.find("type: short"), 11, "type: double") + "\n" + data,
       {"type.nrrd", "type", "\"double\""});
   bad("enc.nrrd", header("bzip2", "little") + "\n" + data, {"enc.nrrd", "encoding", "bzip2"});
   bad("endian.nrrd", header("raw", "middle") + "\n" + data, {"endian.nrrd", "endian"});
   bad("gz.nrrd", header("gzip", "little") + "\n" + std::string(30, 'x'), {"gz.nrrd", "gzip"});
   const std::string zipped = gzip(data);
-  bad("gzcut.nrrd", header("gzip", "little") + "\n" + zipped.substr(0, zipped.size() / 2), {"gzcut.nrrd", "truncated gzip stream"});
+  bad("gzcut.nrrd", header("gzip", "little") + "\n" + zipped.substr(0, zipped.size() / 2),
+      {"gzcut.nrrd", "truncated gzip stream"});
   bad("zero.nrrd", std::string(h).replace(h.find("(-0.7,0,0)"), 10, "(0,0,0)") + "\n" + data,
       {"zero.nrrd", "space directions", "zero length"});
   bad("skew.nrrd", std::string(h).replace(h.find("(-0.7,0,0)"), 10, "(0.7,0.7,0)") + "\n" + data,
       {"skew.nrrd", "space directions", "not orthogonal"});
-  bad("garbage.nrrd", std::string(h).replace(h.find("sizes: 4 3 2"), 12, "sizes: 4 3 z") + "\n" + data, {"garbage.nrrd", "sizes"});
-  bad("nosizes.nrrd", std::string(h).replace(h.find("sizes: 4 3 2\n"), 13, "") + "\n" + data, {"nosizes.nrrd", "sizes", "missing"});
-  bad("missing.nhdr", header("raw", "little", "data file: absent.raw\n"), {"missing.nhdr", "data file", "absent.raw", "not found"});
+  bad("garbage.nrrd", std::string(h).replace(h.find("sizes: 4 3 2"), 12, "sizes: 4 3 z") + "\n" + data,
+      {"garbage.nrrd", "sizes"});
+  bad("nosizes.nrrd", std::string(h).replace(h.find("sizes: 4 3 2\n"), 13, "") + "\n" + data,
+      {"nosizes.nrrd", "sizes", "missing"});
+  bad("missing.nhdr", header("raw", "little", "data file: absent.raw\n"),
+      {"missing.nhdr", "data file", "absent.raw", "not found"});
   bad("nodata.nhdr", header("raw", "little"), {"nodata.nhdr", "data file"});
-  bad("origin.nrrd", std::string(h).replace(h.find("(1.5,-2,30)"), 11, "(1.5,-2)") + "\n" + data, {"origin.nrrd", "space origin"});
+  bad("origin.nrrd", std::string(h).replace(h.find("(1.5,-2,30)"), 11, "(1.5,-2)") + "\n" + data,
+      {"origin.nrrd", "space origin"});
 }
 
 }  // namespace

@@ -113,7 +113,8 @@ TEST_F(BadSubject, WaypointOutsideTheVolume) {
   Annotation a = good_annotation();
   // File index 4 is stage 4 (written in reverse order).
   a.waypoints[4].position_mm = {4.5, 0.0, 70.0};
-  expect_bad(a, {"annotation.yaml: waypoints[4].position_mm: waypoint of stage \"Transverse scan completed\" lies outside the volume"});
+  expect_bad(a, {"annotation.yaml: waypoints[4].position_mm: waypoint of stage \"Transverse scan completed\" lies "
+                 "outside the volume"});
   a = good_annotation();
   a.waypoints[0].position_mm = {-0.5, 0.0, 60.0};
   expect_bad(a, {"waypoints[0].position_mm", "Longitudinal scan completed", "outside the volume"});
@@ -147,19 +148,26 @@ TEST_F(BadSubject, LabelsMustNameLumenAndThyroid) {
 }
 
 TEST_F(BadSubject, FormatAndKeys) {
-  expect_bad_text("format: ragruss.workflow\nformat_version: 1\n", {"annotation.yaml: format", "ragruss.annotation", "annotation.yaml?"});
+  expect_bad_text("format: ragruss.workflow\nformat_version: 1\n",
+                  {"annotation.yaml: format", "ragruss.annotation", "annotation.yaml?"});
   expect_bad_text("subject: a\n", {"annotation.yaml: format: required value is missing"});
   expect_bad_text("format: ragruss.annotation\nformat_version: 2\nsubject: a\n",
                   {"annotation.yaml: format_version: version 2 is not supported", "ragruss phantom"});
-  expect_bad_text("format: ragruss.annotation\nformat_version: 1\nsubject: a\nlabels: {lumen: 1, thyroid: 2}\nwaypoints: []\ncolour: red\n",
-                  {"annotation.yaml", "colour"});
-  expect_bad_text("format: ragruss.annotation\nformat_version: 1\nsubject: a\nlabels: {lumen: 1, thyroid: 2}\n"
-                  "waypoints:\n  - {stage: Examine CCA proximal, position_mm: [1, 2]}\n",
-                  {"annotation.yaml: waypoints[0].position_mm", "3 values"});
-  expect_bad_text("format: ragruss.annotation\nformat_version: 1\nsubject: a\nlabels: {lumen: one, thyroid: 2}\nwaypoints: []\n",
-                  {"annotation.yaml: labels.lumen", "integer"});
-  expect_bad_text("format: ragruss.annotation\nformat_version: 1\nsubject: a\nworkflow: thyroid\nlabels: {lumen: 1, thyroid: 2}\nwaypoints: []\n",
-                  {"annotation.yaml: workflow", "\"thyroid\""});
+  expect_bad_text(
+      "format: ragruss.annotation\nformat_version: 1\nsubject: a\nlabels: {lumen: 1, thyroid: 2}\nwaypoints: "
+      "[]\ncolour: red\n",
+      {"annotation.yaml", "colour"});
+  expect_bad_text(
+      "format: ragruss.annotation\nformat_version: 1\nsubject: a\nlabels: {lumen: 1, thyroid: 2}\n"
+      "waypoints:\n  - {stage: Examine CCA proximal, position_mm: [1, 2]}\n",
+      {"annotation.yaml: waypoints[0].position_mm", "3 values"});
+  expect_bad_text(
+      "format: ragruss.annotation\nformat_version: 1\nsubject: a\nlabels: {lumen: one, thyroid: 2}\nwaypoints: []\n",
+      {"annotation.yaml: labels.lumen", "integer"});
+  expect_bad_text(
+      "format: ragruss.annotation\nformat_version: 1\nsubject: a\nworkflow: thyroid\nlabels: {lumen: 1, thyroid: "
+      "2}\nwaypoints: []\n",
+      {"annotation.yaml: workflow", "\"thyroid\""});
   expect_bad_text("format: [unclosed\n", {"annotation.yaml", "malformed YAML"});
 }
 

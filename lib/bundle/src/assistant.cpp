@@ -1,7 +1,7 @@
 // Loading a bundle and answering one query (what `ask`, `ask --serve` and the closed loop call).
-#include <algorithm>
 #include <torch/torch.h>
 
+#include <algorithm>
 #include <chrono>
 #include <unordered_map>
 
@@ -28,7 +28,11 @@ namespace ragruss::bundle {
 nlohmann::json Answer::work_json() const {
   return {{"contexts", contexts},
           {"timing_ms",
-           {{"encode", encode_ms}, {"retrieve", retrieve_ms}, {"project", project_ms}, {"prefill", prefill_ms}, {"decode", decode_ms}}},
+           {{"encode", encode_ms},
+            {"retrieve", retrieve_ms},
+            {"project", project_ms},
+            {"prefill", prefill_ms},
+            {"decode", decode_ms}}},
           {"prompt_tokens", prompt_tokens},
           {"reused_tokens", reused_tokens},
           {"cached_frames", cached_frames}};
@@ -57,7 +61,7 @@ struct Assistant::Impl {
   std::unique_ptr<vision::VisionEncoder> encoder;
   rag::ResMlp retriever{nullptr};
   rag::ContextDatabase db;
-  at::Tensor stage_table;  // (S + 1, E) float32
+  at::Tensor stage_table;      // (S + 1, E) float32
   at::Tensor context_patches;  // (F, P, D) float32
   std::unordered_map<std::int64_t, std::int64_t> patch_row;
   vlm::VlmModel model;
@@ -89,7 +93,8 @@ Assistant Assistant::load(const fs::path& dir, const llm::LlamaLoadOptions& opti
     impl->dir = dir;
     impl->wf = std::make_unique<workflow::Workflow>(workflow::Workflow::load(dir / "workflow.yaml"));
     config::read(config::load_file(dir / "ask.yaml"), impl->ask);
-    impl->encoder = std::make_unique<vision::VisionEncoder>(vision::VisionEncoder::load(dir / "encoder", impl->ask.encoder));
+    impl->encoder =
+        std::make_unique<vision::VisionEncoder>(vision::VisionEncoder::load(dir / "encoder", impl->ask.encoder));
     impl->rows = impl->cols = static_cast<int>(impl->encoder->config().image_size);
     impl->retriever = rag::load_retriever(dir / "retriever");
     impl->db = read_contexts(dir / "database" / "contexts.h5");
@@ -101,8 +106,8 @@ Assistant Assistant::load(const fs::path& dir, const llm::LlamaLoadOptions& opti
     auto pd = f.open_dataset("patches");
     const auto& ps = pd.shape();
     RAGRUSS_CHECK(ps.size() == 3 && ps[0] == ids.size(), "database/context_patches.h5: patches: expected (F, P, D)");
-    impl->context_patches = torch::empty({static_cast<std::int64_t>(ps[0]), static_cast<std::int64_t>(ps[1]),
-                                          static_cast<std::int64_t>(ps[2])});
+    impl->context_patches = torch::empty(
+        {static_cast<std::int64_t>(ps[0]), static_cast<std::int64_t>(ps[1]), static_cast<std::int64_t>(ps[2])});
     if (ps[0]) pd.read_rows(0, ps[0], impl->context_patches.data_ptr<float>());
     for (std::size_t i = 0; i < ids.size(); ++i) impl->patch_row[ids[i]] = static_cast<std::int64_t>(i);
     if (impl->manifest["llm"]["packaging"] == "adapter") {
@@ -117,7 +122,8 @@ Assistant Assistant::load(const fs::path& dir, const llm::LlamaLoadOptions& opti
       impl->model = vlm::load_vlm(dir / "vlm", options);
     }
     RAGRUSS_CHECK(impl->model.spec.projector.input_dim == impl->encoder->config().hidden_size,
-                  "vlm/vlm.yaml: the projector takes width " << impl->model.spec.projector.input_dim << ", the encoder gives "
+                  "vlm/vlm.yaml: the projector takes width " << impl->model.spec.projector.input_dim
+                                                             << ", the encoder gives "
                                                              << impl->encoder->config().hidden_size);
     impl->task = dataset::task_description(*impl->wf, impl->model.spec.prompt);
   });
@@ -129,7 +135,6 @@ namespace {
 double ms_since(std::chrono::steady_clock::time_point t) {
   return std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t).count();
 }
-
 
 }  // namespace
 
@@ -159,11 +164,12 @@ Answer Assistant::ask(const at::Tensor& current, const at::Tensor& previous, int
   Impl& im = *impl_;  // read-only here; the modules hold no per-call state
   const auto& wf = *im.wf;
   for (const auto* img : {&current, &previous})
-    RAGRUSS_CHECK(img->defined() && img->dim() == 2 && img->scalar_type() == at::kByte && img->size(0) == im.rows &&
-                      img->size(1) == im.cols,
-                  "image: expected a " << im.rows << " x " << im.cols << " 8-bit grayscale frame, got "
-                                       << (img->defined() ? img->sizes() : at::IntArrayRef{}) << " "
-                                       << (img->defined() ? std::string(c10::toString(img->scalar_type())) : std::string()));
+    RAGRUSS_CHECK(
+        img->defined() && img->dim() == 2 && img->scalar_type() == at::kByte && img->size(0) == im.rows &&
+            img->size(1) == im.cols,
+        "image: expected a " << im.rows << " x " << im.cols << " 8-bit grayscale frame, got "
+                             << (img->defined() ? img->sizes() : at::IntArrayRef{}) << " "
+                             << (img->defined() ? std::string(c10::toString(img->scalar_type())) : std::string()));
   RAGRUSS_CHECK(previous_stage >= 0 && previous_stage <= wf.stage_count(),
                 "previous stage " << previous_stage << " is not a stage of the workflow (" << wf.stage_list() << ")");
   if (mode == Mode::vlm_only) k = 0;
@@ -177,8 +183,9 @@ Answer Assistant::ask(const at::Tensor& current, const at::Tensor& previous, int
   std::vector<nlohmann::ordered_json> contexts;
   if (k > 0) {
     t = std::chrono::steady_clock::now();
-    const at::Tensor input = rag::retriever_input(enc.cls.narrow(0, 1, 1), enc.cls.narrow(0, 0, 1),
-                                                  torch::tensor({static_cast<std::int64_t>(previous_stage)}), im.stage_table);
+    const at::Tensor input =
+        rag::retriever_input(enc.cls.narrow(0, 1, 1), enc.cls.narrow(0, 0, 1),
+                             torch::tensor({static_cast<std::int64_t>(previous_stage)}), im.stage_table);
     const at::Tensor q = im.retriever->forward(input);
     const auto top = im.db.search(q, k);
     for (int j = 0; j < k; ++j) {
@@ -209,7 +216,8 @@ Answer Assistant::ask(const at::Tensor& current, const at::Tensor& previous, int
   sample["image"] = nlohmann::ordered_json::array({"previous", "current"});
   sample["frames"] = nlohmann::ordered_json::array({-1, -2});
   sample["conversations"] = nlohmann::ordered_json::array(
-      {{{"from", "human"}, {"value", ph + "\n" + ph + "\n" + dataset::replace_all(im.ask.stage_question, "{previous_stage}", prev_name)}},
+      {{{"from", "human"},
+        {"value", ph + "\n" + ph + "\n" + dataset::replace_all(im.ask.stage_question, "{previous_stage}", prev_name)}},
        {{"from", "gpt"}, {"value", ""}},
        {{"from", "human"}, {"value", dataset::replace_all(im.ask.explanation_question, "{previous_stage}", prev_name)}},
        {{"from", "gpt"}, {"value", ""}},
@@ -232,11 +240,12 @@ Answer Assistant::ask(const at::Tensor& current, const at::Tensor& previous, int
   t = std::chrono::steady_clock::now();
   // Without the cache, the same projections (a capacity-0 cache keeps nothing): the same bits.
   vlm::ProjectedFrameCache uncached(0);
-  const at::Tensor visual =
-      (im.use_frame_cache ? im.frames : uncached).project(im.model, prompt.frames, torch::stack(patches), &a.cached_frames);
+  const at::Tensor visual = (im.use_frame_cache ? im.frames : uncached)
+                                .project(im.model, prompt.frames, torch::stack(patches), &a.cached_frames);
   a.project_ms = ms_since(t);
-  auto gen = vlm::generate_turns_projected(im.model, prompt.conversations, visual, max_new_tokens,
-                                           im.use_prefix_cache ? &im.prefix : nullptr, constrained ? &choices : nullptr);
+  auto gen =
+      vlm::generate_turns_projected(im.model, prompt.conversations, visual, max_new_tokens,
+                                    im.use_prefix_cache ? &im.prefix : nullptr, constrained ? &choices : nullptr);
   a.prompt_tokens = gen.prompt_tokens;
   a.reused_tokens = gen.reused_tokens;
   a.prefill_ms = gen.prefill_ms;

@@ -53,7 +53,8 @@ rag::ContextDatabase read_contexts(const fs::path& path) {
     const auto id = f.read_strings("id"), subject = f.read_strings("subject"), qa = f.read_strings("qa");
     const auto first = f.read<std::int64_t>("frame_first"), last = f.read<std::int64_t>("frame_last");
     const auto prev = f.read<std::int32_t>("previous_stage"), stage = f.read<std::int32_t>("stage");
-    for (std::size_t size : {id.size(), subject.size(), qa.size(), first.size(), last.size(), prev.size(), stage.size()})
+    for (std::size_t size :
+         {id.size(), subject.size(), qa.size(), first.size(), last.size(), prev.size(), stage.size()})
       RAGRUSS_CHECK(size == n, "the per-context datasets differ in length from embeddings' " << n << " rows");
     std::vector<rag::ContextItem> items(n);
     for (std::size_t i = 0; i < n; ++i) {

@@ -20,7 +20,8 @@ inline constexpr const char* kContextsFormat = "ragruss.bundle_contexts";
 inline constexpr int kContextsFormatVersion = 1;
 
 // embeddings: (N, E) float32; items.size() == N, frame ids numeric.
-void write_contexts(const std::filesystem::path& path, const at::Tensor& embeddings, const std::vector<rag::ContextItem>& items);
+void write_contexts(const std::filesystem::path& path, const at::Tensor& embeddings,
+                    const std::vector<rag::ContextItem>& items);
 rag::ContextDatabase read_contexts(const std::filesystem::path& path);
 
 }  // namespace ragruss::bundle

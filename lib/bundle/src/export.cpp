@@ -123,7 +123,8 @@ ExportSummary run_export(const ExportRequest& r) {
     RAGRUSS_CHECK(files >= 2, r.encoder_dir.string() << ": no Hugging Face vision tower (config.json + weights)");
 
     // The retriever and its database: the dataset's own training entries, each with its context.
-    for (const char* f : {rag::kRetrieverWeightsFile, rag::kRetrieverOptionsFile}) copy_file_to(r.retriever_dir / f, tmp / "retriever" / f);
+    for (const char* f : {rag::kRetrieverWeightsFile, rag::kRetrieverOptionsFile})
+      copy_file_to(r.retriever_dir / f, tmp / "retriever" / f);
     if (fs::exists(r.retriever_dir / "features_encoder_id.txt"))
       copy_file_to(r.retriever_dir / "features_encoder_id.txt", tmp / "retriever" / "features_encoder_id.txt");
     const auto c_train = dataset::read_conversations(r.dataset_dir / "c_train.jsonl");
@@ -148,7 +149,8 @@ ExportSummary run_export(const ExportRequest& r) {
     }
     RAGRUSS_CHECK(!items.empty(), r.retriever_dir.string() << "/database: no entries of this dataset");
     fs::create_directories(tmp / "database");
-    write_contexts(tmp / "database" / "contexts.h5", full.embeddings().index_select(0, torch::tensor(rows, torch::kLong)), items);
+    write_contexts(tmp / "database" / "contexts.h5",
+                   full.embeddings().index_select(0, torch::tensor(rows, torch::kLong)), items);
     summary.contexts = static_cast<std::int64_t>(items.size());
     std::sort(frames.begin(), frames.end());
     frames.erase(std::unique(frames.begin(), frames.end()), frames.end());
@@ -171,7 +173,8 @@ ExportSummary run_export(const ExportRequest& r) {
     // LLaVA's names).
     vlm::VlmModel m = vlm::load_vlm(r.model_dir);
     RAGRUSS_CHECK(m.spec.encoder_id == features.encoder_id(),
-                  r.model_dir.string() << ": the model was trained on features of another encoder than " << r.features_file.string());
+                  r.model_dir.string() << ": the model was trained on features of another encoder than "
+                                       << r.features_file.string());
     std::int64_t merged = 0;
     nlohmann::json llm_section{{"packaging", o.llm}};
     if (o.llm == "merged") {
@@ -184,8 +187,9 @@ ExportSummary run_export(const ExportRequest& r) {
       m.spec.llm = "../llm";  // relative: the bundle moves as one folder
       config::write_yaml(tmp / "vlm" / vlm::kVlmSpecFile, config::to_yaml(m.spec));
     } else {
-      RAGRUSS_CHECK(!m.spec.adapter.empty(), "--llm adapter: " << r.model_dir.string()
-                                                               << " holds no adapter (not a finetune output?); export with --llm merged");
+      RAGRUSS_CHECK(!m.spec.adapter.empty(),
+                    "--llm adapter: " << r.model_dir.string()
+                                      << " holds no adapter (not a finetune output?); export with --llm merged");
       const fs::path base = fs::canonical(m.llm_dir);
       m.llm_dir = base;
       vlm::save_vlm(tmp / "vlm", m, nullptr);  // vlm.yaml: llm = the base's absolute path, adapter kept

@@ -18,7 +18,8 @@ struct ModeSpec {
 
 // Removes `suffix` from the end of `name`; true when it was there.
 bool strip_suffix(std::string& name, const std::string& suffix) {
-  if (name.size() <= suffix.size() || name.compare(name.size() - suffix.size(), suffix.size(), suffix) != 0) return false;
+  if (name.size() <= suffix.size() || name.compare(name.size() - suffix.size(), suffix.size(), suffix) != 0)
+    return false;
   name.resize(name.size() - suffix.size());
   return true;
 }
@@ -56,15 +57,16 @@ bool is_bundle_mode(const std::string& mode) { return mode_of(mode).k >= 0; }
 eval::PolicyFactory bundle_policy_factory(std::shared_ptr<const Assistant> assistant, std::int64_t max_new_tokens) {
   return [assistant, max_new_tokens](const std::string& name, const eval::PolicyContext& context) -> eval::Policy {
     const ModeSpec m = mode_of(name);
-    RAGRUSS_CHECK(m.k >= 0, "mode \"" << name
-                                     << "\": not a bundle mode (rag-only, rag-only@K, vlm-only, rag@K; vlm-only and rag@K take "
-                                        "+constrained; any of them +confirm, last)");
+    RAGRUSS_CHECK(m.k >= 0,
+                  "mode \"" << name
+                            << "\": not a bundle mode (rag-only, rag-only@K, vlm-only, rag@K; vlm-only and rag@K take "
+                               "+constrained; any of them +confirm, last)");
     eval::Policy plain = [assistant, m, max_new_tokens](const eval::Observation& o) {
       const auto wrap = [&](const std::uint8_t* p) {
         return torch::from_blob(const_cast<std::uint8_t*>(p), {o.rows, o.cols}, torch::kUInt8).clone();
       };
-      const Answer a =
-          assistant->ask(wrap(o.current), wrap(o.previous), o.previous_stage, m.k, m.mode, max_new_tokens, m.constrained);
+      const Answer a = assistant->ask(wrap(o.current), wrap(o.previous), o.previous_stage, m.k, m.mode, max_new_tokens,
+                                      m.constrained);
       eval::Decision d;
       d.stage = a.stage;
       d.api = a.api;

@@ -62,7 +62,8 @@ at::Tensor decode_grayscale_image(const std::string& bytes, const std::string& w
     m = cv::Mat();
   }
   RAGRUSS_CHECK(!m.empty(), what << ": not a readable image (PNG expected)");
-  RAGRUSS_CHECK(m.depth() == CV_8U, what << ": expected 8-bit pixels, got depth " << m.depth() << " (16-bit or float images are not B-mode frames)");
+  RAGRUSS_CHECK(m.depth() == CV_8U, what << ": expected 8-bit pixels, got depth " << m.depth()
+                                         << " (16-bit or float images are not B-mode frames)");
   if (m.channels() == 3 || m.channels() == 4) {
     std::vector<cv::Mat> ch;
     cv::split(m, ch);
@@ -72,7 +73,8 @@ at::Tensor decode_grayscale_image(const std::string& bytes, const std::string& w
   }
   RAGRUSS_CHECK(m.channels() == 1, what << ": expected one channel, got " << m.channels());
   at::Tensor t = torch::empty({m.rows, m.cols}, torch::kUInt8);
-  for (int r = 0; r < m.rows; ++r) std::memcpy(t.data_ptr<std::uint8_t>() + static_cast<std::size_t>(r) * m.cols, m.ptr(r), m.cols);
+  for (int r = 0; r < m.rows; ++r)
+    std::memcpy(t.data_ptr<std::uint8_t>() + static_cast<std::size_t>(r) * m.cols, m.ptr(r), m.cols);
   return t;
 }
 
@@ -113,7 +115,8 @@ ServeRequest parse_serve_request(std::string_view line, const workflow::Workflow
   }
   RAGRUSS_CHECK(req.is_object(), "request: expected a JSON object");
   if (id && req.contains("id")) *id = req["id"];
-  RAGRUSS_CHECK(req.contains("current") && req.contains("previous"), "request: needs \"current\" and \"previous\" images");
+  RAGRUSS_CHECK(req.contains("current") && req.contains("previous"),
+                "request: needs \"current\" and \"previous\" images");
   ServeRequest r;
   r.k = defaults.k;
   if (req.contains("k")) {
@@ -125,7 +128,8 @@ ServeRequest parse_serve_request(std::string_view line, const workflow::Workflow
     r.k = static_cast<int>(k.get<std::int64_t>());
   }
   RAGRUSS_CHECK(r.k >= 0, "k: expected a non-negative integer");
-  RAGRUSS_CHECK(!req.contains("previous_stage") || req["previous_stage"].is_string(), "previous_stage: expected a string");
+  RAGRUSS_CHECK(!req.contains("previous_stage") || req["previous_stage"].is_string(),
+                "previous_stage: expected a string");
   const std::string stage = req.value("previous_stage", std::string());
   RAGRUSS_CHECK(!req.contains("mode") || req["mode"].is_string(), "mode: expected a string (rag, rag-only, vlm-only)");
   const std::string mode = req.value("mode", defaults.mode);

@@ -575,8 +575,9 @@ void flatten(const Unpickler& u, const Value& dict, const std::string& prefix, s
              const UnpicklerLimits& limits, std::size_t& entries_left, TensorMap& out) {
   RAGRUSS_CHECK(depth <= limits.max_nesting, "state dict nested deeper than " << limits.max_nesting << " levels");
   for (std::size_t k = 0; k + 1 < dict.items.size(); k += 2) {
-    RAGRUSS_CHECK(entries_left > 0, "state dict has more entries than the pickle has values (one dict shared under "
-                                    "many keys: a memo bomb?)");
+    RAGRUSS_CHECK(entries_left > 0,
+                  "state dict has more entries than the pickle has values (one dict shared under "
+                  "many keys: a memo bomb?)");
     --entries_left;
     const Value& key = u.value(dict.items[k]);
     const Value& val = u.value(dict.items[k + 1]);

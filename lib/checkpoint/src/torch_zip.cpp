@@ -48,7 +48,8 @@ std::string read_at(std::ifstream& in, std::uint64_t offset, std::uint64_t n) {
   std::string buf(static_cast<std::size_t>(n), '\0');
   in.seekg(static_cast<std::streamoff>(offset));
   in.read(buf.data(), static_cast<std::streamsize>(n));
-  RAGRUSS_CHECK(static_cast<std::uint64_t>(in.gcount()) == n, "zip: cannot read " << n << " bytes at offset " << offset);
+  RAGRUSS_CHECK(static_cast<std::uint64_t>(in.gcount()) == n,
+                "zip: cannot read " << n << " bytes at offset " << offset);
   return buf;
 }
 
@@ -76,8 +77,8 @@ void check_zip_directory(std::ifstream& in, std::uint64_t file_size) {
     const auto* l = reinterpret_cast<const unsigned char*>(loc.data());
     RAGRUSS_CHECK(le(l, 4) == 0x07064b50ULL, "zip: zip64 sizes without a zip64 end-of-directory locator");
     const std::uint64_t z = le(l + 8, 8);
-    RAGRUSS_CHECK(z <= file_size - 56, "zip: zip64 end-of-directory record at " << z << ", beyond the file's " << file_size
-                                                                                << " bytes");
+    RAGRUSS_CHECK(z <= file_size - 56,
+                  "zip: zip64 end-of-directory record at " << z << ", beyond the file's " << file_size << " bytes");
     const std::string rec = read_at(in, z, 56);
     const auto* r = reinterpret_cast<const unsigned char*>(rec.data());
     RAGRUSS_CHECK(le(r, 4) == 0x06064b50ULL, "zip: no zip64 end-of-directory record where its locator points");
@@ -88,13 +89,14 @@ void check_zip_directory(std::ifstream& in, std::uint64_t file_size) {
   RAGRUSS_CHECK(cd_offset <= file_size && cd_size <= file_size - cd_offset,
                 "zip: central directory of " << cd_size << " bytes at offset " << cd_offset << " exceeds the file's "
                                              << file_size << " bytes");
-  RAGRUSS_CHECK(entries <= cd_size / 46, "zip: " << entries << " entries cannot fit a " << cd_size
-                                                 << "-byte central directory");
+  RAGRUSS_CHECK(entries <= cd_size / 46,
+                "zip: " << entries << " entries cannot fit a " << cd_size << "-byte central directory");
   const std::string cd = read_at(in, cd_offset, cd_size);
   const auto* c = reinterpret_cast<const unsigned char*>(cd.data());
   std::uint64_t pos = 0;
   for (std::uint64_t e = 0; e < entries; ++e) {
-    RAGRUSS_CHECK(pos + 46 <= cd_size && le(c + pos, 4) == 0x02014b50ULL, "zip: central directory entry " << e << " is corrupt");
+    RAGRUSS_CHECK(pos + 46 <= cd_size && le(c + pos, 4) == 0x02014b50ULL,
+                  "zip: central directory entry " << e << " is corrupt");
     const std::uint64_t method = le(c + pos + 10, 2), name_len = le(c + pos + 28, 2), extra_len = le(c + pos + 30, 2),
                         comment_len = le(c + pos + 32, 2);
     std::uint64_t compressed = le(c + pos + 20, 4), size = le(c + pos + 24, 4), offset = le(c + pos + 42, 4);
@@ -121,9 +123,8 @@ void check_zip_directory(std::ifstream& in, std::uint64_t file_size) {
     RAGRUSS_CHECK(offset < file_size && compressed <= file_size - offset,
                   "zip: record '" << name << "' claims " << compressed << " bytes at offset " << offset
                                   << ", beyond the file's " << file_size << " bytes");
-    RAGRUSS_CHECK(method != 0 || size == compressed,
-                  "zip: record '" << name << "' is stored (uncompressed) but claims " << size << " bytes in "
-                                  << compressed);
+    RAGRUSS_CHECK(method != 0 || size == compressed, "zip: record '" << name << "' is stored (uncompressed) but claims "
+                                                                     << size << " bytes in " << compressed);
     RAGRUSS_CHECK(method == 0 || size / 1032 <= compressed,  // deflate expands at most ~1032:1
                   "zip: record '" << name << "' claims " << size << " bytes from " << compressed << " compressed");
     pos += 46 + name_len + extra_len + comment_len;

@@ -24,8 +24,9 @@ std::string read_text_file_bounded(const fs::path& path, std::uint64_t max_bytes
   std::error_code ec;
   const bool regular = fs::is_regular_file(path, ec);
   const std::uint64_t size = regular ? fs::file_size(path, ec) : 0;
-  RAGRUSS_CHECK(!regular || ec || size <= max_bytes, path.string() << ": " << size << " bytes, more than the " << max_bytes
-                                                                   << "-byte limit for a text file (not a config or manifest?)");
+  RAGRUSS_CHECK(!regular || ec || size <= max_bytes, path.string()
+                                                         << ": " << size << " bytes, more than the " << max_bytes
+                                                         << "-byte limit for a text file (not a config or manifest?)");
   // The size check again while reading: pipes, and files that grow while read.
   std::string out;
   if (regular && !ec) out.reserve(static_cast<std::size_t>(size));
@@ -55,7 +56,8 @@ bool read_line_bounded(std::istream& in, std::string& line, const std::string& w
     }
     any = true;
     if (c == '\n') return true;
-    RAGRUSS_CHECK(line.size() < max_bytes, where << ": line longer than " << max_bytes << " bytes (not a JSONL file of ragruss?)");
+    RAGRUSS_CHECK(line.size() < max_bytes,
+                  where << ": line longer than " << max_bytes << " bytes (not a JSONL file of ragruss?)");
     line.push_back(static_cast<char>(c));
   }
 }

@@ -42,7 +42,8 @@ Document load_string(const std::string& yaml_text, const std::string& label) {
     throw Error(os.str());
   }
   if (doc.root.IsNull()) doc.root = YAML::Node(YAML::NodeType::Map);
-  if (!doc.root.IsMap()) throw Error(doc.where("") + ": expected a mapping at the top level, got " + detail::describe(doc.root));
+  if (!doc.root.IsMap())
+    throw Error(doc.where("") + ": expected a mapping at the top level, got " + detail::describe(doc.root));
   return doc;
 }
 

@@ -1,5 +1,4 @@
 #include "ragruss/core/fileio.h"
-#include "ragruss/core/write_error.h"
 
 #include <fcntl.h>
 #include <openssl/evp.h>
@@ -15,6 +14,7 @@
 #include <sstream>
 
 #include "ragruss/core/error.h"
+#include "ragruss/core/write_error.h"
 
 namespace fs = std::filesystem;
 
@@ -163,7 +163,8 @@ OutputLock::OutputLock(fs::path lock_file, std::string what) : path_(fs::absolut
                     ErrorKind::environment);
       throw_file_error(path_, "cannot lock", err);
     }
-    struct stat held {}, named {};
+    struct stat held {
+    }, named{};
     if (::fstat(fd, &held) == 0 && ::stat(path_.c_str(), &named) == 0 && held.st_dev == named.st_dev &&
         held.st_ino == named.st_ino) {
       const std::string pid = std::to_string(::getpid()) + "\n";
@@ -179,7 +180,8 @@ OutputLock::OutputLock(fs::path lock_file, std::string what) : path_(fs::absolut
     }
     ::close(fd);
     if (attempt >= 100)
-      throw Error(what + ": cannot take the lock " + path_.string() + ": it keeps being replaced", ErrorKind::environment);
+      throw Error(what + ": cannot take the lock " + path_.string() + ": it keeps being replaced",
+                  ErrorKind::environment);
   }
 }
 

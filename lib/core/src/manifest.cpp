@@ -70,7 +70,7 @@ RunManifest::RunManifest(std::string step, fs::path out_dir, std::uint64_t seed)
   fs::remove(out_dir_ / "manifest.json", ec);  // a rerun is unfinished until it completes
   // A killed run of this step cannot remove its temporaries; the rerun does, before writing its own.
   const std::size_t stale = remove_stale_temporaries(out_dir_);
-  log::set_file(out_dir_ / "log.txt");         // this step's messages also go to its folder
+  log::set_file(out_dir_ / "log.txt");  // this step's messages also go to its folder
   RAGRUSS_LOG(info, step_ << ": writing to " << out_dir_.string());
   if (stale > 0) RAGRUSS_LOG(info, step_ << ": removed " << stale << " temporaries of a killed run");
 }

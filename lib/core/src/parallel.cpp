@@ -13,7 +13,8 @@ int hardware_threads() { return std::max(1u, std::thread::hardware_concurrency()
 
 void parallel_for(std::size_t count, int threads, const std::function<void(std::size_t, int)>& fn) {
   if (count == 0) return;
-  const int n = static_cast<int>(std::min<std::size_t>(count, static_cast<std::size_t>(threads <= 0 ? hardware_threads() : threads)));
+  const int n = static_cast<int>(
+      std::min<std::size_t>(count, static_cast<std::size_t>(threads <= 0 ? hardware_threads() : threads)));
   if (n <= 1) {
     for (std::size_t i = 0; i < count; ++i) fn(i, 0);
     return;

@@ -18,7 +18,6 @@ constexpr const char* kImageToken = "<image>";
 
 const std::string& pick(const std::vector<std::string>& list, Rng& rng) { return list[rng.uniform_int(list.size())]; }
 
-
 std::string image_prefix(int images) {
   std::string s;
   for (int i = 0; i < images; ++i) s += std::string(kImageToken) + "\n";
@@ -48,23 +47,27 @@ void validate_turns(const nlohmann::ordered_json& obj, const std::string& where)
   RAGRUSS_CHECK(obj.contains("conversations") && obj["conversations"].is_array() && !obj["conversations"].empty(),
                 where << ": conversations: expected a non-empty list");
   const auto& conv = obj["conversations"];
-  RAGRUSS_CHECK(conv.size() % 2 == 0, where << ": conversations: expected human/gpt pairs, got " << conv.size() << " turns");
+  RAGRUSS_CHECK(conv.size() % 2 == 0,
+                where << ": conversations: expected human/gpt pairs, got " << conv.size() << " turns");
   std::size_t tokens = 0;
   for (std::size_t i = 0; i < conv.size(); ++i) {
     const auto& t = conv[i];
     const std::string key = "conversations[" + std::to_string(i) + "]";
-    RAGRUSS_CHECK(t.is_object() && t.contains("from") && t["from"].is_string() && t.contains("value") &&
-                      t["value"].is_string(),
-                  where << ": " << key << ": expected {from, value} strings");
+    RAGRUSS_CHECK(
+        t.is_object() && t.contains("from") && t["from"].is_string() && t.contains("value") && t["value"].is_string(),
+        where << ": " << key << ": expected {from, value} strings");
     const std::string from = t["from"];
     const char* expected = i % 2 == 0 ? "human" : "gpt";
-    RAGRUSS_CHECK(from == expected, where << ": " << key << ".from: expected \"" << expected << "\", got \"" << from << "\"");
+    RAGRUSS_CHECK(from == expected,
+                  where << ": " << key << ".from: expected \"" << expected << "\", got \"" << from << "\"");
     const std::size_t n = count_tokens(t["value"].get<std::string>());
-    RAGRUSS_CHECK(from == "human" || n == 0, where << ": " << key << ".value: <image> placeholders belong in human turns");
+    RAGRUSS_CHECK(from == "human" || n == 0,
+                  where << ": " << key << ".value: <image> placeholders belong in human turns");
     tokens += n;
   }
-  RAGRUSS_CHECK(tokens == obj["image"].size(), where << ": conversations hold " << tokens << " <image> placeholders for "
-                                                     << obj["image"].size() << " images");
+  RAGRUSS_CHECK(tokens == obj["image"].size(), where << ": conversations hold " << tokens
+                                                     << " <image> placeholders for " << obj["image"].size()
+                                                     << " images");
 }
 
 }  // namespace
@@ -116,8 +119,10 @@ nlohmann::ordered_json make_c_sample(const DatasetIndex& index, Split split, std
   s["next_api"] = index.api_names.at(w.next_api);
   s["conversations"] = nlohmann::ordered_json::array(
       {turn("human", image_prefix(2) + replace_all(pick(c.stage_questions, rng), "{previous_stage}", previous)),
-       turn("gpt", stage.name), turn("human", replace_all(pick(c.explanation_questions, rng), "{previous_stage}", previous)),
-       turn("gpt", stage.explanation), turn("human", replace_all(pick(c.api_questions, rng), "{previous_stage}", previous)),
+       turn("gpt", stage.name),
+       turn("human", replace_all(pick(c.explanation_questions, rng), "{previous_stage}", previous)),
+       turn("gpt", stage.explanation),
+       turn("human", replace_all(pick(c.api_questions, rng), "{previous_stage}", previous)),
        turn("gpt", stage.next_api)});
   s["contexts"] = nlohmann::ordered_json::array();
   return s;
@@ -140,7 +145,8 @@ void validate_sample(const nlohmann::ordered_json& s, const std::string& where, 
     RAGRUSS_CHECK(c.contains("frames") && c["frames"].is_array() && c["frames"].size() == 2 &&
                       c["frames"][0].is_number_integer() && c["frames"][1].is_number_integer(),
                   key << ".frames: expected two frame ids");
-    RAGRUSS_CHECK(c.contains("previous_stage") && c["previous_stage"].is_string(), key << ".previous_stage: expected a string");
+    RAGRUSS_CHECK(c.contains("previous_stage") && c["previous_stage"].is_string(),
+                  key << ".previous_stage: expected a string");
     validate_turns(c, key);
     RAGRUSS_CHECK(c["image"].size() == 2, key << ".image: expected the two images of the context's window");
   }

@@ -40,7 +40,8 @@ std::vector<Split> resolve_split(const std::vector<std::string>& subjects, const
   if (!o.test_subjects.empty() || !o.train_subjects.empty()) {
     for (const auto& s : o.test_subjects) assigned[by_name[s]] = 1;
     for (const auto& s : o.train_subjects) {
-      RAGRUSS_CHECK(assigned[by_name[s]] != 1, "split: subject \"" << s << "\" is in both train_subjects and test_subjects");
+      RAGRUSS_CHECK(assigned[by_name[s]] != 1,
+                    "split: subject \"" << s << "\" is in both train_subjects and test_subjects");
       assigned[by_name[s]] = 0;
     }
     if (o.train_subjects.empty())
@@ -99,9 +100,11 @@ std::vector<Triplet> sample_triplets(const std::vector<TripletEntry>& entries, c
     const auto& a = entries[i];
     const auto [sb, se] = stage_block.at(a.stage);
     const auto [vb, ve] = subject_block.at({a.stage, a.subject});
-    RAGRUSS_CHECK(se - sb > ve - vb, "triplets: every training entry of stage " << a.stage
-                                         << " comes from one subject; positives need the same stage from another volume");
-    RAGRUSS_CHECK(n > se - sb, "triplets: every training entry has stage " << a.stage << "; negatives need another stage");
+    RAGRUSS_CHECK(se - sb > ve - vb,
+                  "triplets: every training entry of stage "
+                      << a.stage << " comes from one subject; positives need the same stage from another volume");
+    RAGRUSS_CHECK(n > se - sb,
+                  "triplets: every training entry has stage " << a.stage << "; negatives need another stage");
     // Adjacent stages (harder negatives): the blocks of stage - 1 and stage + 1 that exist.
     std::vector<std::pair<std::size_t, std::size_t>> adjacent;
     for (int s : {a.stage - 1, a.stage + 1}) {
@@ -142,11 +145,13 @@ DatasetIndex build_index(const std::vector<demo::SubjectFrames>& demos_in, const
   for (const auto& a : wf.apis()) idx.api_names.push_back(a.name);
   for (std::size_t i = 0; i < demos.size(); ++i) {
     const auto& d = *demos[i];
-    RAGRUSS_CHECK(i == 0 || d.subject != demos[i - 1]->subject, "dataset: subject \"" << d.subject << "\" appears twice");
+    RAGRUSS_CHECK(i == 0 || d.subject != demos[i - 1]->subject,
+                  "dataset: subject \"" << d.subject << "\" appears twice");
     RAGRUSS_CHECK(d.stage_names == idx.stage_names,
                   "subject " << d.subject << ": its demonstrations were made with other workflow stages ("
                              << join(d.stage_names) << "); rerun `ragruss demos` with this workflow");
-    RAGRUSS_CHECK(d.api_names == idx.api_names, "subject " << d.subject << ": its demonstrations use other workflow APIs ("
+    RAGRUSS_CHECK(d.api_names == idx.api_names, "subject " << d.subject
+                                                           << ": its demonstrations use other workflow APIs ("
                                                            << join(d.api_names) << ")");
     idx.subjects.push_back(d.subject);
   }
@@ -158,9 +163,9 @@ DatasetIndex build_index(const std::vector<demo::SubjectFrames>& demos_in, const
     const Split split = idx.subject_split[si];
     if (split == Split::unused) continue;
     for (const auto& scan : d.scans) {
-      RAGRUSS_CHECK(scan.frame_count >= n, "subject " << d.subject << ": scan " << scan.id << " has " << scan.frame_count
-                                                      << " frames, shorter than the window (window_frames = " << n
-                                                      << ")");
+      RAGRUSS_CHECK(scan.frame_count >= n, "subject "
+                                               << d.subject << ": scan " << scan.id << " has " << scan.frame_count
+                                               << " frames, shorter than the window (window_frames = " << n << ")");
       const std::int64_t base = static_cast<std::int64_t>(idx.frames.size());
       for (int k = 0; k < scan.frame_count; ++k) {
         StoreFrame f;

@@ -47,7 +47,8 @@ void PromptOptions::validate() const {
 
 std::string task_description(const workflow::Workflow& wf, const PromptOptions& o) {
   std::string stages, apis;
-  for (int s = 1; s <= wf.stage_count(); ++s) stages += (s > 1 ? ", " : "") + std::to_string(s) + " " + wf.stage(s).name;
+  for (int s = 1; s <= wf.stage_count(); ++s)
+    stages += (s > 1 ? ", " : "") + std::to_string(s) + " " + wf.stage(s).name;
   for (std::size_t i = 0; i < wf.apis().size(); ++i) apis += (i ? ", " : "") + wf.apis()[i].name;
   return replace_all(replace_all(o.task, "{stages}", stages), "{apis}", apis);
 }

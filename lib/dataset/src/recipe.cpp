@@ -61,8 +61,8 @@ template void Recipe::fields<config::detail::Writer>(config::detail::Writer&);
 
 void Recipe::check_against(const workflow::Workflow& wf, const std::string& where) const {
   for (const auto& [name, qa] : dataset_b) {
-    RAGRUSS_CHECK(wf.find_stage(name) > 0, where << ": dataset_b." << name << ": unknown stage (known stages: "
-                                                 << wf.stage_list() << ")");
+    RAGRUSS_CHECK(wf.find_stage(name) > 0,
+                  where << ": dataset_b." << name << ": unknown stage (known stages: " << wf.stage_list() << ")");
     RAGRUSS_CHECK(!qa.questions.empty(), where << ": dataset_b." << name << ".questions: needs at least one phrasing");
     for (std::size_t i = 0; i < qa.questions.size(); ++i)
       RAGRUSS_CHECK(!qa.questions[i].empty(), where << ": dataset_b." << name << ".questions[" << i << "]: empty");

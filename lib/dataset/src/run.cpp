@@ -59,8 +59,8 @@ void write_frame_store(const fs::path& path, const DatasetIndex& idx, const std:
     DatasetOptions img;
     img.chunk = {1, static_cast<std::uint64_t>(rows), static_cast<std::uint64_t>(columns)};
     img.deflate_level = deflate_level;
-    demo::h5::Dataset images =
-        f.create_dataset("images", DType::u8, {n, static_cast<std::uint64_t>(rows), static_cast<std::uint64_t>(columns)}, img);
+    demo::h5::Dataset images = f.create_dataset(
+        "images", DType::u8, {n, static_cast<std::uint64_t>(rows), static_cast<std::uint64_t>(columns)}, img);
     const std::size_t frame_bytes = static_cast<std::size_t>(rows) * columns;
     // Frames of one subject are contiguous in the store.
     std::size_t i = 0;
@@ -76,7 +76,8 @@ void write_frame_store(const fs::path& path, const DatasetIndex& idx, const std:
                     sources[subject].string() << ": images: expected (N, " << rows << ", " << columns << ")");
       if (src_images.one_row_chunks() && src_images.deflate_only() && images.one_row_chunks()) {
         // Compressed chunks copy as they are: no decompression, no recompression.
-        for (std::size_t k = i; k < end; ++k) images.write_chunk_raw(k, src_images.read_chunk_raw(idx.frames[k].source_row));
+        for (std::size_t k = i; k < end; ++k)
+          images.write_chunk_raw(k, src_images.read_chunk_raw(idx.frames[k].source_row));
       } else {
         std::vector<std::uint8_t> pixels(frame_bytes);
         for (std::size_t k = i; k < end; ++k) {
@@ -96,21 +97,25 @@ void write_frame_store(const fs::path& path, const DatasetIndex& idx, const std:
       return v;
     };
     f.write("subject", {n}, col([](const StoreFrame& s) { return s.subject; }, std::int32_t{}), table(n));
-    f.write("split", {n}, col([&](const StoreFrame& s) { return static_cast<int>(idx.subject_split[s.subject]); }, std::int8_t{}),
+    f.write("split", {n},
+            col([&](const StoreFrame& s) { return static_cast<int>(idx.subject_split[s.subject]); }, std::int8_t{}),
             table(n));
     f.write("source_row", {n}, col([](const StoreFrame& s) { return s.source_row; }, std::int32_t{}), table(n));
     f.write("scan", {n}, col([](const StoreFrame& s) { return s.record.scan; }, std::int32_t{}), table(n));
     f.write("step", {n}, col([](const StoreFrame& s) { return s.record.step; }, std::int32_t{}), table(n));
     f.write("stage", {n}, col([](const StoreFrame& s) { return s.record.stage; }, std::int32_t{}), table(n));
     f.write("next_api", {n}, col([](const StoreFrame& s) { return s.record.next_api; }, std::int32_t{}), table(n));
-    f.write("phase", {n}, col([](const StoreFrame& s) { return static_cast<int>(s.record.phase); }, std::int32_t{}), table(n));
+    f.write("phase", {n}, col([](const StoreFrame& s) { return static_cast<int>(s.record.phase); }, std::int32_t{}),
+            table(n));
     f.write("rotation_deg", {n}, col([](const StoreFrame& s) { return s.record.rotation_deg; }, double{}), table(n));
     // The lumen shape columns, when the demonstrations recorded them for every frame.
-    if (std::all_of(idx.frames.begin(), idx.frames.end(), [](const StoreFrame& s) { return s.record.lumen_components >= 0; }) &&
+    if (std::all_of(idx.frames.begin(), idx.frames.end(),
+                    [](const StoreFrame& s) { return s.record.lumen_components >= 0; }) &&
         n > 0) {
-      f.write("lumen_components", {n}, col([](const StoreFrame& s) { return s.record.lumen_components; }, std::int32_t{}),
+      f.write("lumen_components", {n},
+              col([](const StoreFrame& s) { return s.record.lumen_components; }, std::int32_t{}), table(n));
+      f.write("lumen_elongation", {n}, col([](const StoreFrame& s) { return s.record.lumen_elongation; }, float{}),
               table(n));
-      f.write("lumen_elongation", {n}, col([](const StoreFrame& s) { return s.record.lumen_elongation; }, float{}), table(n));
       f.write("lumen_gap_mm", {n}, col([](const StoreFrame& s) { return s.record.lumen_gap_mm; }, float{}), table(n));
     }
     std::vector<double> pose, pos;
@@ -141,7 +146,8 @@ void write_entries(demo::h5::File& f, const std::string& group, const std::vecto
   };
   f.write(group + "/first_frame", {n}, col([](const Window& x) { return x.first_frame; }, std::int64_t{}), table(n));
   f.write(group + "/last_frame", {n}, col([](const Window& x) { return x.last_frame; }, std::int64_t{}), table(n));
-  f.write(group + "/previous_stage", {n}, col([](const Window& x) { return x.previous_stage; }, std::int32_t{}), table(n));
+  f.write(group + "/previous_stage", {n}, col([](const Window& x) { return x.previous_stage; }, std::int32_t{}),
+          table(n));
   f.write(group + "/stage", {n}, col([](const Window& x) { return x.stage; }, std::int32_t{}), table(n));
   f.write(group + "/next_api", {n}, col([](const Window& x) { return x.next_api; }, std::int32_t{}), table(n));
   f.write(group + "/subject", {n}, col([](const Window& x) { return x.subject; }, std::int32_t{}), table(n));
@@ -188,7 +194,8 @@ std::vector<std::string> demo_subjects(const fs::path& demos_dir) {
   RAGRUSS_CHECK(fs::exists(demos_dir / "manifest.json"),
                 demos_dir.string() << ": no manifest.json (an unfinished `ragruss demos` run, or not a demos folder)");
   const auto m = nlohmann::json::parse(read_text_file(demos_dir / "manifest.json"), nullptr, false);
-  const std::string step = m.is_object() && m.contains("step") && m["step"].is_string() ? m["step"].get<std::string>() : "";
+  const std::string step =
+      m.is_object() && m.contains("step") && m["step"].is_string() ? m["step"].get<std::string>() : "";
   RAGRUSS_CHECK(step == "demos", demos_dir.string() << ": manifest.json is from step \"" << step
                                                     << "\", not `ragruss demos` (pass the demos output folder)");
   // The subjects of that run (not whatever folders lie around from earlier runs).
@@ -197,7 +204,8 @@ std::vector<std::string> demo_subjects(const fs::path& demos_dir) {
   std::vector<std::string> names;
   for (const auto& [name, _] : m["info"]["per_subject"].items()) {
     const fs::path f = demos_dir / name / "frames.h5";
-    RAGRUSS_CHECK_FOUND(fs::exists(f), f.string() << ": file not found (listed in " << (demos_dir / "manifest.json").string() << ")");
+    RAGRUSS_CHECK_FOUND(fs::exists(f),
+                        f.string() << ": file not found (listed in " << (demos_dir / "manifest.json").string() << ")");
     names.push_back(name);
   }
   std::sort(names.begin(), names.end());
@@ -207,7 +215,8 @@ std::vector<std::string> demo_subjects(const fs::path& demos_dir) {
 
 DatasetCounts run_dataset(const RunOptions& o) {
   const fs::path recipe_path = resolve_path(o.recipe_file.string());
-  Recipe recipe = with_context("recipe " + recipe_path.string(), [&] { return load_recipe(recipe_path, o.recipe_sets); });
+  Recipe recipe =
+      with_context("recipe " + recipe_path.string(), [&] { return load_recipe(recipe_path, o.recipe_sets); });
   const workflow::Workflow wf = workflow::Workflow::load(resolve_path(recipe.workflow));
   recipe.check_against(wf, recipe_path.string());
   if (o.seed_given) recipe.seed = o.seed;
@@ -218,7 +227,8 @@ DatasetCounts run_dataset(const RunOptions& o) {
   std::sort(sources.begin(), sources.end());
 
   std::vector<demo::SubjectFrames> meta(sources.size());
-  parallel_for(sources.size(), o.threads, [&](std::size_t i, int) { meta[i] = demo::read_subject_frames(sources[i], false); });
+  parallel_for(sources.size(), o.threads,
+               [&](std::size_t i, int) { meta[i] = demo::read_subject_frames(sources[i], false); });
   // build_index sorts by subject id; the store reads images back by subject index.
   std::vector<std::size_t> order(sources.size());
   for (std::size_t i = 0; i < order.size(); ++i) order[i] = i;
@@ -229,7 +239,8 @@ DatasetCounts run_dataset(const RunOptions& o) {
   const int rows = meta[0].rows, columns = meta[0].columns;
   for (const auto& m : meta)
     RAGRUSS_CHECK(m.rows == rows && m.columns == columns, "subject " << m.subject << ": frames are " << m.rows << "x"
-                                                                     << m.columns << ", others " << rows << "x" << columns);
+                                                                     << m.columns << ", others " << rows << "x"
+                                                                     << columns);
 
   RunManifest manifest("dataset", o.out_dir, seed);
   manifest.write_config(config::to_yaml(recipe));
@@ -237,7 +248,8 @@ DatasetCounts run_dataset(const RunOptions& o) {
   manifest.add_input(o.demos_dir / "manifest.json");
   for (const auto& f : sorted_sources) manifest.add_input(f);
 
-  if (!o.retriever_only) write_frame_store(o.out_dir / "frames.h5", idx, sorted_sources, rows, columns, recipe.deflate_level);
+  if (!o.retriever_only)
+    write_frame_store(o.out_dir / "frames.h5", idx, sorted_sources, rows, columns, recipe.deflate_level);
   write_dataset_a(o.out_dir / "a.h5", idx);
 
   // Datasets B (every frame) and C (every window), per split.
@@ -307,9 +319,10 @@ DatasetCounts run_dataset(const RunOptions& o) {
   }
   info["stage_counts"] = per_stage;
   manifest.finish();
-  RAGRUSS_LOG(info, "dataset: " << counts.frames << " frames, " << counts.windows << " windows (" << counts.train_windows
-                                << " train from " << counts.train_subjects << " subjects, " << counts.test_windows
-                                << " test from " << counts.test_subjects << ") -> " << o.out_dir.string());
+  RAGRUSS_LOG(info, "dataset: " << counts.frames << " frames, " << counts.windows << " windows ("
+                                << counts.train_windows << " train from " << counts.train_subjects << " subjects, "
+                                << counts.test_windows << " test from " << counts.test_subjects << ") -> "
+                                << o.out_dir.string());
   if (!o.export_llava_dir.empty()) export_llava(o.out_dir, o.export_llava_dir, o.threads);
   return counts;
 }
@@ -346,7 +359,7 @@ void export_llava(const fs::path& dataset_dir, const fs::path& out_dir, int thre
   }
   progress.finish();
   const Recipe recipe = load_recipe(dataset_dir / "config.yaml");  // the resolved recipe
-  const PromptOptions prompt;  // the layout ragruss finetune trains with by default
+  const PromptOptions prompt;                                      // the layout ragruss finetune trains with by default
   const std::string task = task_description(workflow::Workflow::load(resolve_path(recipe.workflow)), prompt);
   for (const char* name : {"b_train", "b_test", "c_train", "c_test"}) {
     const auto samples = read_conversations(dataset_dir / (std::string(name) + ".jsonl"));

@@ -26,7 +26,7 @@ namespace {
 
 // Distinct BGR colours for up to 10 stages (tab10), cycled beyond.
 cv::Scalar stage_colour(int stage) {
-  static const int rgb[10][3] = {{31, 119, 180}, {255, 127, 14}, {44, 160, 44},  {214, 39, 40},  {148, 103, 189},
+  static const int rgb[10][3] = {{31, 119, 180}, {255, 127, 14},  {44, 160, 44},   {214, 39, 40},  {148, 103, 189},
                                  {140, 86, 75},  {227, 119, 194}, {127, 127, 127}, {188, 189, 34}, {23, 190, 207}};
   const int* c = rgb[(stage - 1 + 10) % 10];
   return cv::Scalar(c[2], c[1], c[0]);
@@ -69,7 +69,8 @@ void write_trajectory_png(const fs::path& path, const SubjectFrames& sf, const S
   cv::rectangle(img, cv::Point(left, top), cv::Point(left + plot_w, top + plot_h), cv::Scalar(0, 0, 0), 1);
   for (int s = 1; s <= regions.stage_count(); ++s) {
     const cv::Point a = px(0, regions.start_mm[s - 1]), b = px(max_step, regions.start_mm[s - 1]);
-    for (int x = a.x; x < b.x; x += 8) cv::line(img, cv::Point(x, a.y), cv::Point(std::min(x + 4, b.x), a.y), stage_colour(s), 1);
+    for (int x = a.x; x < b.x; x += 8)
+      cv::line(img, cv::Point(x, a.y), cv::Point(std::min(x + 4, b.x), a.y), stage_colour(s), 1);
   }
   const int ticks = 5;
   for (int t = 0; t <= ticks; ++t) {
@@ -82,20 +83,22 @@ void write_trajectory_png(const fs::path& path, const SubjectFrames& sf, const S
     cv::putText(img, std::to_string(st), cv::Point(px(st, lo).x - 8, top + plot_h + 15), cv::FONT_HERSHEY_SIMPLEX, 0.4,
                 cv::Scalar(0, 0, 0), 1);
   }
-  cv::putText(img, "step", cv::Point(left + plot_w / 2, height_px - 8), cv::FONT_HERSHEY_SIMPLEX, 0.45, cv::Scalar(0, 0, 0), 1);
-  cv::putText(img, sf.subject + ": position along the vessel (mm) vs step", cv::Point(left, 20), cv::FONT_HERSHEY_SIMPLEX,
-              0.5, cv::Scalar(0, 0, 0), 1);
+  cv::putText(img, "step", cv::Point(left + plot_w / 2, height_px - 8), cv::FONT_HERSHEY_SIMPLEX, 0.45,
+              cv::Scalar(0, 0, 0), 1);
+  cv::putText(img, sf.subject + ": position along the vessel (mm) vs step", cv::Point(left, 20),
+              cv::FONT_HERSHEY_SIMPLEX, 0.5, cv::Scalar(0, 0, 0), 1);
   // Scans: grey polylines, dots coloured by stage (complete scans large, short scans small).
   for (const auto& s : sf.scans) {
     std::vector<cv::Point> pts;
     for (int k = 0; k < s.frame_count; ++k) {
       const auto& f = sf.frames[s.first_frame + k];
-      pts.push_back(px(s.offset_steps + k, regions.position_mm(Eigen::Vector3d(f.position_mm[0], f.position_mm[1], f.position_mm[2]))));
+      pts.push_back(px(s.offset_steps + k,
+                       regions.position_mm(Eigen::Vector3d(f.position_mm[0], f.position_mm[1], f.position_mm[2]))));
     }
     cv::polylines(img, pts, false, cv::Scalar(200, 200, 200), 1, cv::LINE_AA);
     for (int k = 0; k < s.frame_count; ++k)
-      cv::circle(img, pts[k], s.kind == "complete" ? 3 : 2, stage_colour(sf.frames[s.first_frame + k].stage), cv::FILLED,
-                 cv::LINE_AA);
+      cv::circle(img, pts[k], s.kind == "complete" ? 3 : 2, stage_colour(sf.frames[s.first_frame + k].stage),
+                 cv::FILLED, cv::LINE_AA);
   }
   const auto counts = sf.stage_counts();
   for (int s = 1; s <= static_cast<int>(sf.stage_names.size()); ++s) {

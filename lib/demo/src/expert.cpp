@@ -121,7 +121,8 @@ LumenShape lumen_shape(const std::uint8_t* labels, const sim::ProbeOptions& prob
   shape.components = static_cast<int>(members.size());
   if (n == 0) return shape;
   const double mx = sx / n, my = sy / n;
-  const double cxx = sxx / n - mx * mx + px * px / 12.0, cyy = syy / n - my * my + py * py / 12.0, cxy = sxy / n - mx * my;
+  const double cxx = sxx / n - mx * mx + px * px / 12.0, cyy = syy / n - my * my + py * py / 12.0,
+               cxy = sxy / n - mx * my;
   const double half_trace = 0.5 * (cxx + cyy), root = std::sqrt(0.25 * (cxx - cyy) * (cxx - cyy) + cxy * cxy);
   shape.elongation = static_cast<float>(std::sqrt((half_trace + root) / std::max(half_trace - root, 1e-12)));
   if (members.size() >= 2) {
@@ -132,7 +133,8 @@ LumenShape lumen_shape(const std::uint8_t* labels, const sim::ProbeOptions& prob
       for (int p : m) {
         const int r = p / cols, c = p % cols;
         const bool edge = r == 0 || r == rows - 1 || c == 0 || c == cols - 1 || labels[p - cols] != lumen_label ||
-                          labels[p + cols] != lumen_label || labels[p - 1] != lumen_label || labels[p + 1] != lumen_label;
+                          labels[p + cols] != lumen_label || labels[p - 1] != lumen_label ||
+                          labels[p + 1] != lumen_label;
         if (edge) b.emplace_back((c + 0.5) * px, (r + 0.5) * py);
       }
       return b;
@@ -275,7 +277,8 @@ std::vector<PlannedStep> plan_complete_scan(const LumenTrack& track, const Stage
   const int first_fwd = regions.first_stage(MotionPhase::forward);
   const int last_fwd = last_stage_of(regions, MotionPhase::forward);
   const int last_ret = last_stage_of(regions, MotionPhase::return_);
-  RAGRUSS_CHECK(first_fwd && last_ret, "workflow " << wf.spec().name << ": expert scans need forward and return stages");
+  RAGRUSS_CHECK(first_fwd && last_ret,
+                "workflow " << wf.spec().name << ": expert scans need forward and return stages");
 
   // Forward: from the first waypoint to beyond the waypoint that ends the forward phase.
   const workflow::ApiSpec& fwd = wf.next_api(first_fwd);
@@ -293,9 +296,8 @@ std::vector<PlannedStep> plan_complete_scan(const LumenTrack& track, const Stage
   // Return: the last forward stage's API (tracking backward: 2 mm, then 1.5 mm) until converged.
   const workflow::ApiSpec& back = wf.next_api(last_fwd);
   for (int k = 0;; ++k) {
-    RAGRUSS_CHECK(k < o.max_steps, "return scan exceeds expert.max_steps = " << o.max_steps
-                                                                              << " without reaching the stage-"
-                                                                              << last_ret << " waypoint");
+    RAGRUSS_CHECK(k < o.max_steps, "return scan exceeds expert.max_steps = "
+                                       << o.max_steps << " without reaching the stage-" << last_ret << " waypoint");
     pos += back.direction * (k == 0 ? back.first_step_mm : back.step_mm);
     if (emit(pos, 0.0, MotionPhase::return_) == last_ret) break;
   }
@@ -321,7 +323,8 @@ SubjectFrames make_subject_demos(const volume::Subject& subject, const workflow:
   std::vector<int> targets;
   for (const auto& name : o.short_scans.stages) {
     const int s = wf.find_stage(name);
-    RAGRUSS_CHECK(s > 0, "expert.short_scans.stages: unknown stage \"" << name << "\" (known: " << wf.stage_list() << ")");
+    RAGRUSS_CHECK(s > 0,
+                  "expert.short_scans.stages: unknown stage \"" << name << "\" (known: " << wf.stage_list() << ")");
     targets.push_back(s);
   }
   RAGRUSS_CHECK(o.short_scans.count == 0 || !targets.empty(),

@@ -79,8 +79,8 @@ void write_subject_frames(const fs::path& path, const SubjectFrames& sf, const F
     h5::DatasetOptions img;
     img.chunk = {1, static_cast<std::uint64_t>(sf.rows), static_cast<std::uint64_t>(sf.columns)};
     img.deflate_level = options.deflate_level;
-    h5::Dataset images = f.create_dataset("images", h5::DType::u8,
-                                          {n, static_cast<std::uint64_t>(sf.rows), static_cast<std::uint64_t>(sf.columns)}, img);
+    h5::Dataset images = f.create_dataset(
+        "images", h5::DType::u8, {n, static_cast<std::uint64_t>(sf.rows), static_cast<std::uint64_t>(sf.columns)}, img);
     if (images.one_row_chunks()) {
       for (std::size_t i = 0; i < n; ++i) images.write_chunk_raw(i, chunks[i]);
     } else if (n > 0) {
@@ -90,17 +90,20 @@ void write_subject_frames(const fs::path& path, const SubjectFrames& sf, const F
     f.write("scan", {n}, column<std::int32_t>(fr, [](const FrameRecord& r) { return r.scan; }), table_options(n));
     f.write("step", {n}, column<std::int32_t>(fr, [](const FrameRecord& r) { return r.step; }), table_options(n));
     f.write("stage", {n}, column<std::int32_t>(fr, [](const FrameRecord& r) { return r.stage; }), table_options(n));
-    f.write("next_api", {n}, column<std::int32_t>(fr, [](const FrameRecord& r) { return r.next_api; }), table_options(n));
+    f.write("next_api", {n}, column<std::int32_t>(fr, [](const FrameRecord& r) { return r.next_api; }),
+            table_options(n));
     f.write("phase", {n}, column<std::int32_t>(fr, [](const FrameRecord& r) { return static_cast<int>(r.phase); }),
             table_options(n));
-    f.write("rotation_deg", {n}, column<double>(fr, [](const FrameRecord& r) { return r.rotation_deg; }), table_options(n));
+    f.write("rotation_deg", {n}, column<double>(fr, [](const FrameRecord& r) { return r.rotation_deg; }),
+            table_options(n));
     f.write("coverage", {n}, column<float>(fr, [](const FrameRecord& r) { return r.coverage; }), table_options(n));
     if (sf.has_lumen_shape()) {
-      f.write("lumen_components", {n}, column<std::int32_t>(fr, [](const FrameRecord& r) { return r.lumen_components; }),
-              table_options(n));
+      f.write("lumen_components", {n},
+              column<std::int32_t>(fr, [](const FrameRecord& r) { return r.lumen_components; }), table_options(n));
       f.write("lumen_elongation", {n}, column<float>(fr, [](const FrameRecord& r) { return r.lumen_elongation; }),
               table_options(n));
-      f.write("lumen_gap_mm", {n}, column<float>(fr, [](const FrameRecord& r) { return r.lumen_gap_mm; }), table_options(n));
+      f.write("lumen_gap_mm", {n}, column<float>(fr, [](const FrameRecord& r) { return r.lumen_gap_mm; }),
+              table_options(n));
     }
     std::vector<double> pose, pos;
     for (const auto& r : fr) {
@@ -208,16 +211,17 @@ SubjectFrames read_subject_frames(const fs::path& path, bool with_images) {
   const auto count = f.read<std::int32_t>("scans/frame_count");
   const auto offset = f.read<std::int32_t>("scans/offset_steps");
   const std::size_t ns = sid.size();
-  RAGRUSS_CHECK(kind.size() == ns && target.size() == ns && first.size() == ns && count.size() == ns &&
-                    offset.size() == ns,
-                where << ": scans/*: tables of different lengths");
+  RAGRUSS_CHECK(
+      kind.size() == ns && target.size() == ns && first.size() == ns && count.size() == ns && offset.size() == ns,
+      where << ": scans/*: tables of different lengths");
   std::size_t next = 0;
   for (std::size_t s = 0; s < ns; ++s) {
     RAGRUSS_CHECK(first[s] == static_cast<int>(next) && count[s] > 0 && next + count[s] <= n,
                   where << ": scans: scan " << s << " frame range [" << first[s] << ", +" << count[s]
                         << ") does not tile the frames");
     for (int k = 0; k < count[s]; ++k)
-      RAGRUSS_CHECK(sf.frames[first[s] + k].scan == sid[s], where << ": scan[" << first[s] + k << "] disagrees with scans/id");
+      RAGRUSS_CHECK(sf.frames[first[s] + k].scan == sid[s],
+                    where << ": scan[" << first[s] + k << "] disagrees with scans/id");
     next += count[s];
     sf.scans.push_back({sid[s], kind[s], target[s], first[s], count[s], offset[s]});
   }

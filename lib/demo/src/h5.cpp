@@ -21,7 +21,6 @@ namespace {
 // call must precede every other HDF5 call, hence a static initialiser).
 [[maybe_unused]] const bool hdf5_atexit_off = [] { return H5dont_atexit() >= 0; }();
 
-
 // HDF5 prints its own error stacks by default; ours are ragruss::Error messages instead. Debian's
 // libhdf5 is the thread-safe build, whose printing switch is per thread: each thread that opens or
 // creates a file turns it off for itself (demos and features write from several threads).
@@ -61,13 +60,20 @@ hid_t half_type() {
 
 hid_t native_type(DType t) {
   switch (t) {
-    case DType::f16: return half_type();
-    case DType::u8: return H5T_NATIVE_UINT8;
-    case DType::i8: return H5T_NATIVE_INT8;
-    case DType::i32: return H5T_NATIVE_INT32;
-    case DType::i64: return H5T_NATIVE_INT64;
-    case DType::f32: return H5T_NATIVE_FLOAT;
-    case DType::f64: return H5T_NATIVE_DOUBLE;
+    case DType::f16:
+      return half_type();
+    case DType::u8:
+      return H5T_NATIVE_UINT8;
+    case DType::i8:
+      return H5T_NATIVE_INT8;
+    case DType::i32:
+      return H5T_NATIVE_INT32;
+    case DType::i64:
+      return H5T_NATIVE_INT64;
+    case DType::f32:
+      return H5T_NATIVE_FLOAT;
+    case DType::f64:
+      return H5T_NATIVE_DOUBLE;
   }
   return H5T_NATIVE_UINT8;
 }
@@ -173,13 +179,20 @@ hid_t open_object(hid_t file, const fs::path& path, const std::string& object) {
 
 const char* dtype_name(DType t) {
   switch (t) {
-    case DType::u8: return "uint8";
-    case DType::i8: return "int8";
-    case DType::i32: return "int32";
-    case DType::i64: return "int64";
-    case DType::f16: return "float16";
-    case DType::f32: return "float32";
-    case DType::f64: return "float64";
+    case DType::u8:
+      return "uint8";
+    case DType::i8:
+      return "int8";
+    case DType::i32:
+      return "int32";
+    case DType::i64:
+      return "int64";
+    case DType::f16:
+      return "float16";
+    case DType::f32:
+      return "float32";
+    case DType::f64:
+      return "float64";
   }
   return "?";
 }
@@ -187,12 +200,16 @@ const char* dtype_name(DType t) {
 std::size_t dtype_size(DType t) {
   switch (t) {
     case DType::u8:
-    case DType::i8: return 1;
-    case DType::f16: return 2;
+    case DType::i8:
+      return 1;
+    case DType::f16:
+      return 2;
     case DType::i32:
-    case DType::f32: return 4;
+    case DType::f32:
+      return 4;
     case DType::i64:
-    case DType::f64: return 8;
+    case DType::f64:
+      return 8;
   }
   return 1;
 }
@@ -424,7 +441,8 @@ Dataset File::open_dataset(const std::string& name) const {
     for (int i = 0; i < nfilters; ++i) {
       unsigned flags = 0, values[4] = {0, 0, 0, 0};
       std::size_t nvalues = 4;
-      const H5Z_filter_t f = H5Pget_filter2(dcpl.get(), static_cast<unsigned>(i), &flags, &nvalues, values, 0, nullptr, nullptr);
+      const H5Z_filter_t f =
+          H5Pget_filter2(dcpl.get(), static_cast<unsigned>(i), &flags, &nvalues, values, 0, nullptr, nullptr);
       if (f == H5Z_FILTER_DEFLATE)
         d.deflate_level_ = nvalues > 0 ? static_cast<int>(values[0]) : 6;
       else
@@ -475,7 +493,8 @@ std::vector<std::string> File::read_strings(const std::string& name) const {
   const hssize_t n = H5Sget_simple_extent_npoints(space.get());
   std::vector<char*> ptrs(static_cast<std::size_t>(n), nullptr);
   Id t = string_type();
-  if (n > 0) RAGRUSS_CHECK(H5Dread(d.get(), t.get(), H5S_ALL, H5S_ALL, H5P_DEFAULT, ptrs.data()) >= 0, where << ": read failed");
+  if (n > 0)
+    RAGRUSS_CHECK(H5Dread(d.get(), t.get(), H5S_ALL, H5S_ALL, H5P_DEFAULT, ptrs.data()) >= 0, where << ": read failed");
   std::vector<std::string> out;
   for (char* p : ptrs) out.emplace_back(p ? p : "");
   if (n > 0) H5Dvlen_reclaim(t.get(), space.get(), H5P_DEFAULT, ptrs.data());
@@ -521,7 +540,8 @@ std::int64_t File::attribute_int(const std::string& object, const std::string& n
   Id ftype(H5Aget_type(attr.get()), H5Tclose);
   RAGRUSS_CHECK(H5Tget_class(ftype.get()) == H5T_INTEGER, where << ": attribute " << name << ": expected an integer");
   Id space(H5Aget_space(attr.get()), H5Sclose);
-  RAGRUSS_CHECK(H5Sget_simple_extent_npoints(space.get()) == 1, where << ": attribute " << name << ": expected one value");
+  RAGRUSS_CHECK(H5Sget_simple_extent_npoints(space.get()) == 1,
+                where << ": attribute " << name << ": expected one value");
   std::int64_t v = 0;
   RAGRUSS_CHECK(H5Aread(attr.get(), H5T_NATIVE_INT64, &v) >= 0, where << ": cannot read attribute " << name);
   return v;
@@ -533,8 +553,9 @@ void File::require_format(const std::string& format, std::int64_t version) const
   const std::string f = attribute_string("/", "format");
   RAGRUSS_CHECK(f == format, path_.string() << ": format is \"" << f << "\", expected \"" << format << "\"");
   const std::int64_t v = attribute_int("/", "format_version");
-  RAGRUSS_CHECK(v == version, path_.string() << ": " << format << " version " << v << " is not supported (this ragruss reads version "
-                                             << version << "; regenerate the file)");
+  RAGRUSS_CHECK(v == version, path_.string() << ": " << format << " version " << v
+                                             << " is not supported (this ragruss reads version " << version
+                                             << "; regenerate the file)");
 }
 
 }  // namespace ragruss::demo::h5

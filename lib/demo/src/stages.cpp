@@ -62,9 +62,9 @@ StageRegions StageRegions::from_annotation(const volume::Annotation& annotation,
       for (int s = first + 1; s <= r.stage_count() && r.stage_phase[s - 1] == phase; ++s) {
         const double advance = api.direction * (r.start_mm[s - 1] - r.start_mm[s - 2]);
         RAGRUSS_CHECK(advance >= 0.0, who << ": the waypoint of stage " << s << " \"" << wf.stage(s).name << "\" ("
-                                          << r.start_mm[s - 1] << " mm along the scan) lies before the waypoint of stage "
-                                          << s - 1 << " (" << r.start_mm[s - 2] << " mm) in the " << phase_name(phase)
-                                          << " direction");
+                                          << r.start_mm[s - 1]
+                                          << " mm along the scan) lies before the waypoint of stage " << s - 1 << " ("
+                                          << r.start_mm[s - 2] << " mm) in the " << phase_name(phase) << " direction");
       }
     } else if (phase == MotionPhase::rotation) {
       RAGRUSS_CHECK(api.motion == "rotate", "workflow " << wf.spec().name << ": stage " << first

@@ -317,7 +317,8 @@ EvaluateSummary run_evaluate(const EvaluateRequest& request_in) {
     config::read(config::load_file(file), reference);
   }
 
-  RAGRUSS_CHECK_FOUND(fs::is_directory(request.subjects_dir), request.subjects_dir.string() << ": subjects folder not found");
+  RAGRUSS_CHECK_FOUND(fs::is_directory(request.subjects_dir), request.subjects_dir.string()
+                                                                  << ": subjects folder not found");
   std::vector<fs::path> dirs = volume::list_subjects(request.subjects_dir);
   RAGRUSS_CHECK(!dirs.empty(), request.subjects_dir.string()
                                    << ": no subject folders (folders holding annotation.yaml)");

@@ -31,7 +31,8 @@ std::string encoder_fingerprint(const FeaturesRequest& r, const vision::VisionEn
   }
   id += "layer=" + std::to_string(r.options.encoder.layer) + ";precision=" + enc.precision_description();
   if (r.options.encoder.shift_grid > 1)
-    id += ";shifts=" + std::to_string(r.options.encoder.shift_grid) + "x" + std::to_string(r.options.encoder.shift_step_px);
+    id += ";shifts=" + std::to_string(r.options.encoder.shift_grid) + "x" +
+          std::to_string(r.options.encoder.shift_step_px);
   return sha256_hex(id);
 }
 
@@ -39,11 +40,13 @@ vision::VisionEncoder load_encoder(const FeaturesRequest& r) {
   const fs::path p = r.encoder;
   if (fs::is_directory(p)) return vision::VisionEncoder::load(p, r.options.encoder);
   RAGRUSS_CHECK_FOUND(fs::is_regular_file(p), "--encoder " << r.encoder << ": no such folder or file");
-  RAGRUSS_LOG(warn, "--encoder " << r.encoder << " is an architecture, not weights: encoding with seeded random weights");
+  RAGRUSS_LOG(warn,
+              "--encoder " << r.encoder << " is an architecture, not weights: encoding with seeded random weights");
   return vision::VisionEncoder::random(vision::load_vision_config_yaml(p), r.options.seed, r.options.encoder);
 }
 
-void write_shard(const fs::path& path, const std::string& fingerprint, std::int64_t first, const vision::EncodedImages& e) {
+void write_shard(const fs::path& path, const std::string& fingerprint, std::int64_t first,
+                 const vision::EncodedImages& e) {
   write_atomically(path, [&](const fs::path& tmp) {
     auto f = h5::File::create(tmp);
     f.set_attribute("/", "format", "ragruss.features_shard");
@@ -83,7 +86,8 @@ FeaturesSummary run_features(const FeaturesRequest& r) {
   RAGRUSS_CHECK(images.shape().size() == 3 && images.dtype() == h5::DType::u8,
                 store_path.string() << ": images: expected (F, H, W) uint8");
   const auto frames = static_cast<std::int64_t>(images.shape()[0]);
-  const auto height = static_cast<std::int64_t>(images.shape()[1]), width = static_cast<std::int64_t>(images.shape()[2]);
+  const auto height = static_cast<std::int64_t>(images.shape()[1]),
+             width = static_cast<std::int64_t>(images.shape()[2]);
 
   vision::VisionEncoder encoder = load_encoder(r);
   const std::string fingerprint = encoder_fingerprint(r, encoder);
@@ -136,7 +140,8 @@ FeaturesSummary run_features(const FeaturesRequest& r) {
     popt.chunk = {1, p, d};
     auto patches = out.create_dataset("patches", stored, {static_cast<std::uint64_t>(frames), p, d}, popt);
     // Copies rows of a shard (float32) into the final dataset, rounded to half when asked.
-    auto copy_rows = [&](const h5::Dataset& src, h5::Dataset& dst, std::int64_t first, std::int64_t n, std::int64_t row) {
+    auto copy_rows = [&](const h5::Dataset& src, h5::Dataset& dst, std::int64_t first, std::int64_t n,
+                         std::int64_t row) {
       at::Tensor rows = torch::empty({n, row}, torch::kFloat);
       src.read_rows(0, static_cast<std::uint64_t>(n), rows.data_ptr<float>());
       if (half) rows = rows.to(torch::kHalf).contiguous();
@@ -192,8 +197,9 @@ at::Tensor FeatureFile::patch_tokens(const std::vector<std::int64_t>& frame_ids)
   at::Tensor out =
       torch::empty({static_cast<std::int64_t>(frame_ids.size()), patches_, dim_}, half_ ? torch::kHalf : torch::kFloat);
   for (std::size_t i = 0; i < frame_ids.size(); ++i) {
-    RAGRUSS_CHECK(frame_ids[i] >= 0 && frame_ids[i] < frames_,
-                  path_.string() << ": frame " << frame_ids[i] << " is not in the features file (" << frames_ << " frames)");
+    RAGRUSS_CHECK(frame_ids[i] >= 0 && frame_ids[i] < frames_, path_.string() << ": frame " << frame_ids[i]
+                                                                              << " is not in the features file ("
+                                                                              << frames_ << " frames)");
     d.read_rows(static_cast<std::uint64_t>(frame_ids[i]), 1, out[static_cast<std::int64_t>(i)].data_ptr());
   }
   return out.to(torch::kFloat);

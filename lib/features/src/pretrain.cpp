@@ -5,8 +5,8 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
-#include <nlohmann/json.hpp>
 #include <map>
+#include <nlohmann/json.hpp>
 #include <optional>
 #include <tuple>
 
@@ -78,9 +78,10 @@ void read_position_targets(FrameStore& s, double scale_mm) {
   std::vector<std::uint64_t> shape;
   const auto position = s.file.read<double>("position_mm", &shape);
   const std::size_t n = s.stage.size();
-  RAGRUSS_CHECK(t.phase.size() == n && t.subject.size() == n && t.scan.size() == n && t.step.size() == n &&
-                    shape.size() == 2 && shape[0] == n && shape[1] == 3,
-                s.file.path().string() << ": phase, subject, scan, step and position_mm (frames x 3) must match stage in length");
+  RAGRUSS_CHECK(
+      t.phase.size() == n && t.subject.size() == n && t.scan.size() == n && t.step.size() == n && shape.size() == 2 &&
+          shape[0] == n && shape[1] == 3,
+      s.file.path().string() << ": phase, subject, scan, step and position_mm (frames x 3) must match stage in length");
   for (std::size_t i = 0; i < n; ++i) t.position_mm.push_back(position[3 * i + 2]);
   const BoundaryOffsets b = boundary_offsets(t, s.stages, scale_mm);
   s.position_mm = t.position_mm;
@@ -92,9 +93,10 @@ void read_position_targets(FrameStore& s, double scale_mm) {
 
 void read_shape_targets(FrameStore& s, double scale) {
   const std::string where = s.file.path().string();
-  RAGRUSS_CHECK(s.file.exists("lumen_elongation"),
-                where << ": no lumen_elongation (the frame store predates the lumen-shape columns): rerun ragruss demos "
-                         "and ragruss dataset, or set shape_weight: 0");
+  RAGRUSS_CHECK(
+      s.file.exists("lumen_elongation"),
+      where << ": no lumen_elongation (the frame store predates the lumen-shape columns): rerun ragruss demos "
+               "and ragruss dataset, or set shape_weight: 0");
   const auto components = s.file.read<std::int32_t>("lumen_components");
   const auto elongation = s.file.read<float>("lumen_elongation");
   const auto gap = s.file.read<float>("lumen_gap_mm");
@@ -131,10 +133,12 @@ std::vector<std::int64_t> sample_frames(const FrameStore& s, int which, int limi
 // limit / classes items (all of a rarer label's items, the remainder shared by the others), so rare
 // stages shape the features too. A seeded sample in ascending order; every item when limit <= 0 or
 // there are no more than limit.
-std::vector<std::int64_t> sample_balanced(const std::vector<std::int32_t>& label, int classes, int limit, std::uint64_t seed) {
+std::vector<std::int64_t> sample_balanced(const std::vector<std::int32_t>& label, int classes, int limit,
+                                          std::uint64_t seed) {
   std::vector<std::vector<std::int64_t>> per(static_cast<std::size_t>(classes));
   for (std::size_t i = 0; i < label.size(); ++i)
-    if (label[i] >= 1 && label[i] <= classes) per[static_cast<std::size_t>(label[i] - 1)].push_back(static_cast<std::int64_t>(i));
+    if (label[i] >= 1 && label[i] <= classes)
+      per[static_cast<std::size_t>(label[i] - 1)].push_back(static_cast<std::int64_t>(i));
   std::size_t total = 0;
   for (const auto& p : per) total += p.size();
   std::vector<std::size_t> take(per.size(), 0);
@@ -183,18 +187,21 @@ struct WindowSet {
 
 WindowSet read_windows(const fs::path& dataset_dir, const std::string& split, const FrameStore& store) {
   const fs::path path = dataset_dir / "a.h5";
-  RAGRUSS_CHECK_FOUND(fs::exists(path), path.string() << ": no such file (window_weight > 0 trains on dataset A's windows; "
-                                                   "run ragruss dataset, or set window_weight: 0)");
+  RAGRUSS_CHECK_FOUND(fs::exists(path), path.string()
+                                            << ": no such file (window_weight > 0 trains on dataset A's windows; "
+                                               "run ragruss dataset, or set window_weight: 0)");
   auto a = h5::File::open(path);
   a.require_format(dataset::kDatasetAFormat, dataset::kDatasetAFormatVersion);
   WindowSet w{a.read<std::int64_t>(split + "/first_frame"), a.read<std::int64_t>(split + "/last_frame"),
               a.read<std::int32_t>(split + "/previous_stage"), a.read<std::int32_t>(split + "/stage")};
-  RAGRUSS_CHECK(w.first.size() == w.size() && w.last.size() == w.size() && w.prev.size() == w.size(),
-                path.string() << ": " << split << ": first_frame, last_frame, previous_stage and stage differ in length");
+  RAGRUSS_CHECK(
+      w.first.size() == w.size() && w.last.size() == w.size() && w.prev.size() == w.size(),
+      path.string() << ": " << split << ": first_frame, last_frame, previous_stage and stage differ in length");
   const auto frames = static_cast<std::int64_t>(store.stage.size());
   for (std::size_t i = 0; i < w.size(); ++i) {
     RAGRUSS_CHECK(w.first[i] >= 0 && w.first[i] < frames && w.last[i] >= 0 && w.last[i] < frames,
-                  path.string() << ": " << split << " window " << i << " names a frame outside frames.h5 (0.." << frames - 1 << ")");
+                  path.string() << ": " << split << " window " << i << " names a frame outside frames.h5 (0.."
+                                << frames - 1 << ")");
     RAGRUSS_CHECK(w.stage[i] >= 1 && w.stage[i] <= store.stages && w.prev[i] >= 0 && w.prev[i] <= store.stages,
                   path.string() << ": " << split << " window " << i << ": stage or previous_stage out of range");
   }
@@ -202,12 +209,12 @@ WindowSet read_windows(const fs::path& dataset_dir, const std::string& split, co
 }
 
 // The window head's input: [h(I_t), h(I_t-D), one-hot previous stage (index 0 = none)].
-at::Tensor window_input(const at::Tensor& last, const at::Tensor& first, const std::vector<std::int64_t>& prev, int stages) {
+at::Tensor window_input(const at::Tensor& last, const at::Tensor& first, const std::vector<std::int64_t>& prev,
+                        int stages) {
   const at::Tensor onehot =
       torch::nn::functional::one_hot(torch::tensor(prev, torch::kLong), stages + 1).to(torch::kFloat);
   return torch::cat({last, first, onehot}, 1);
 }
-
 
 // (n, 3, S, S) float32 preprocessed pixels of the given frames; augmented when `options` is given, by
 // the stream rng.child(key) with key = keys[i] when given (frames of one window share a transform),
@@ -278,14 +285,14 @@ ProbeResult linear_probe(const at::Tensor& xtr, const at::Tensor& ytr, const at:
   return r;
 }
 
-
 }  // namespace
 
 void augment_frame(std::uint8_t* d, std::int64_t h, std::int64_t w, const PretrainEncoderOptions& o, Rng rng) {
   const bool flip = o.augment_flip && rng.bernoulli(0.5);
   const auto shift = [&] {
-    return o.augment_shift_px ? static_cast<std::int64_t>(rng.uniform_int(2 * o.augment_shift_px + 1)) - o.augment_shift_px
-                              : std::int64_t{0};
+    return o.augment_shift_px
+               ? static_cast<std::int64_t>(rng.uniform_int(2 * o.augment_shift_px + 1)) - o.augment_shift_px
+               : std::int64_t{0};
   };
   const std::int64_t dy = shift(), dx = shift();
   const double gain = o.augment_gain > 0 ? rng.uniform(1.0 - o.augment_gain, 1.0 + o.augment_gain) : 1.0;
@@ -307,10 +314,12 @@ void augment_frame(std::uint8_t* d, std::int64_t h, std::int64_t w, const Pretra
       const double fy = (static_cast<double>(y - dy) + 0.5) / zoom - 0.5, fx = (sxm + 0.5 - cx) / zoom + cx - 0.5;
       const auto y0 = static_cast<std::int64_t>(std::floor(fy)), x0 = static_cast<std::int64_t>(std::floor(fx));
       const double ay = fy - static_cast<double>(y0), ax = fx - static_cast<double>(x0);
-      const double v = (1 - ay) * ((1 - ax) * at(y0, x0) + ax * at(y0, x0 + 1)) + ay * ((1 - ax) * at(y0 + 1, x0) + ax * at(y0 + 1, x0 + 1));
+      const double v = (1 - ay) * ((1 - ax) * at(y0, x0) + ax * at(y0, x0 + 1)) +
+                       ay * ((1 - ax) * at(y0 + 1, x0) + ax * at(y0 + 1, x0 + 1));
       // The depth ramp brightens or darkens echoes linearly from the skin (-ramp / 2) to the
       // bottom row (+ramp / 2), as another attenuation or TGC slope would; black stays black.
-      const double r = v > 0 ? ramp * (static_cast<double>(y) / static_cast<double>(std::max<std::int64_t>(1, h - 1)) - 0.5) : 0.0;
+      const double r =
+          v > 0 ? ramp * (static_cast<double>(y) / static_cast<double>(std::max<std::int64_t>(1, h - 1)) - 0.5) : 0.0;
       d[y * w + x] = static_cast<std::uint8_t>(std::clamp(v * gain + r + 0.5, 0.0, 255.0));
     }
 }
@@ -333,7 +342,8 @@ BoundaryOffsets boundary_offsets(const FrameTrack& t, int stages, double scale_m
   for (std::size_t j = 1; j < n; ++j) {
     const std::size_t a = order[j - 1], b = order[j];
     if (t.subject[a] != t.subject[b] || t.scan[a] != t.scan[b] || t.step[b] != t.step[a] + 1) continue;
-    if (!moving(a) || t.phase[a] != t.phase[b] || t.stage[b] != t.stage[a] + 1 || t.stage[a] < 1 || t.stage[a] > r.boundaries)
+    if (!moving(a) || t.phase[a] != t.phase[b] || t.stage[b] != t.stage[a] + 1 || t.stage[a] < 1 ||
+        t.stage[a] > r.boundaries)
       continue;
     auto& c = crossing[{t.subject[a], t.stage[a] - 1}];
     c.first += 0.5 * (t.position_mm[a] + t.position_mm[b]);
@@ -375,8 +385,9 @@ PretrainEncoderResult pretrain_encoder(const fs::path& dataset_dir, const fs::pa
   vision::VisionConfig vc = init ? init->config() : vision::load_vision_config_yaml(resolve_path(o.architecture));
   const bool resize = init && o.init_patch_size > 0 && o.init_patch_size != vc.patch_size;
   if (resize) {
-    RAGRUSS_CHECK(o.init_patch_size <= vc.image_size, "init_patch_size: " << o.init_patch_size
-                                                          << " is larger than the init encoder's image_size " << vc.image_size);
+    RAGRUSS_CHECK(
+        o.init_patch_size <= vc.image_size,
+        "init_patch_size: " << o.init_patch_size << " is larger than the init encoder's image_size " << vc.image_size);
     vc.patch_size = o.init_patch_size;
   }
   const auto pre = vision::PreprocessConfig::for_image_size(vc.image_size);
@@ -406,11 +417,13 @@ PretrainEncoderResult pretrain_encoder(const fs::path& dataset_dir, const fs::pa
     }
     RAGRUSS_CHECK(!items.empty(), dataset_dir.string() << "/a.h5: no training windows");
   } else {
-    items = o.balance_stages ? sample_balanced_frames(store, o.max_frames, o.seed) : sample_frames(store, 0, o.max_frames, o.seed);
+    items = o.balance_stages ? sample_balanced_frames(store, o.max_frames, o.seed)
+                             : sample_frames(store, 0, o.max_frames, o.seed);
     RAGRUSS_CHECK(!items.empty(), dataset_dir.string() << "/frames.h5: no training-subject frames");
   }
   const std::int64_t per_step = windows ? std::max(1, o.batch_size / 2) : o.batch_size;
-  RAGRUSS_LOG(info, "pretrain-encoder: " << items.size() << (windows ? " training windows (2 frames each), " : " training frames, ")
+  RAGRUSS_LOG(info, "pretrain-encoder: " << items.size()
+                                         << (windows ? " training windows (2 frames each), " : " training frames, ")
                                          << o.epochs << " epochs" << (o.init.empty() ? "" : ", from " + o.init));
 
   torch::manual_seed(mix64(o.seed ^ 0x68656164ULL));
@@ -451,7 +464,8 @@ PretrainEncoderResult pretrain_encoder(const fs::path& dataset_dir, const fs::pa
     std::vector<std::int64_t> order(items);
     Rng rng(o.seed, {0x65706f63ULL, static_cast<std::uint64_t>(epoch)});
     for (std::size_t i = order.size() - 1; i > 0; --i) std::swap(order[i], order[rng.uniform_int(i + 1)]);
-    double epoch_loss = 0, epoch_window_loss = 0, epoch_position_loss = 0, epoch_displacement_loss = 0, epoch_shape_loss = 0;
+    double epoch_loss = 0, epoch_window_loss = 0, epoch_position_loss = 0, epoch_displacement_loss = 0,
+           epoch_shape_loss = 0;
     for (std::int64_t b = 0; b < steps_per_epoch; ++b, ++step) {
       const std::int64_t lo = b * per_step, hi = std::min(n, lo + per_step);
       std::vector<std::int64_t> ids(order.begin() + lo, order.begin() + hi);
@@ -475,14 +489,17 @@ PretrainEncoderResult pretrain_encoder(const fs::path& dataset_dir, const fs::pa
       const at::Tensor pixels = load_pixels(store, frames, pre, &o, &augment_rng, windows ? &keys : nullptr);
       for (auto& g : opt.param_groups()) g.options().set_lr(schedule.lr(step));
       const at::Tensor h = model->hidden_state(pixels, layer).select(1, 0);
-      const at::Tensor z = torch::nn::functional::normalize(head(h), torch::nn::functional::NormalizeFuncOptions().dim(1));
-      const at::Tensor t = torch::nn::functional::normalize(texts, torch::nn::functional::NormalizeFuncOptions().dim(1));
-      at::Tensor loss =
-          torch::nn::functional::cross_entropy(torch::matmul(z, t.t()) / o.temperature, torch::tensor(labels, torch::kLong));
+      const at::Tensor z =
+          torch::nn::functional::normalize(head(h), torch::nn::functional::NormalizeFuncOptions().dim(1));
+      const at::Tensor t =
+          torch::nn::functional::normalize(texts, torch::nn::functional::NormalizeFuncOptions().dim(1));
+      at::Tensor loss = torch::nn::functional::cross_entropy(torch::matmul(z, t.t()) / o.temperature,
+                                                             torch::tensor(labels, torch::kLong));
       epoch_loss += loss.item<double>();
       if (windows) {
         const std::int64_t m = static_cast<std::int64_t>(ids.size());
-        const at::Tensor logits = window_head->forward(window_input(h.narrow(0, 0, m), h.narrow(0, m, m), prev, store.stages));
+        const at::Tensor logits =
+            window_head->forward(window_input(h.narrow(0, 0, m), h.narrow(0, m, m), prev, store.stages));
         const at::Tensor wl = torch::nn::functional::cross_entropy(logits, torch::tensor(window_labels, torch::kLong));
         epoch_window_loss += wl.item<double>();
         loss = loss + o.window_weight * wl;
@@ -499,7 +516,8 @@ PretrainEncoderResult pretrain_encoder(const fs::path& dataset_dir, const fs::pa
           }
           const at::Tensor pred = displacement_head(h.narrow(0, 0, m) - h.narrow(0, m, m)).squeeze(1);
           const at::Tensor err = torch::nn::functional::smooth_l1_loss(
-              pred, torch::tensor(target), torch::nn::functional::SmoothL1LossFuncOptions().reduction(torch::kNone).beta(0.05));
+              pred, torch::tensor(target),
+              torch::nn::functional::SmoothL1LossFuncOptions().reduction(torch::kNone).beta(0.05));
           const at::Tensor mk = torch::tensor(mask);
           const at::Tensor dl = (err * mk).sum() / mk.sum().clamp_min(1.0);
           epoch_displacement_loss += dl.item<double>();
@@ -508,9 +526,11 @@ PretrainEncoderResult pretrain_encoder(const fs::path& dataset_dir, const fs::pa
       }
       if (positions) {
         const at::Tensor rows = torch::tensor(frames, torch::kLong);
-        const at::Tensor target = store.boundary_offset.index_select(0, rows), mask = store.boundary_mask.index_select(0, rows);
+        const at::Tensor target = store.boundary_offset.index_select(0, rows),
+                         mask = store.boundary_mask.index_select(0, rows);
         const at::Tensor err = torch::nn::functional::smooth_l1_loss(
-            position_head(h), target, torch::nn::functional::SmoothL1LossFuncOptions().reduction(torch::kNone).beta(0.1));
+            position_head(h), target,
+            torch::nn::functional::SmoothL1LossFuncOptions().reduction(torch::kNone).beta(0.1));
         // ... and which side of each boundary the frame is on (the decision the stage rules make).
         const at::Tensor side = torch::nn::functional::binary_cross_entropy_with_logits(
             side_head(h), (target > 0).to(torch::kFloat),
@@ -522,7 +542,8 @@ PretrainEncoderResult pretrain_encoder(const fs::path& dataset_dir, const fs::pa
       if (shapes) {
         // The lumen's shape in the frame (elongation: converging at the bulb; gap: divided lumens).
         const at::Tensor rows = torch::tensor(frames, torch::kLong);
-        const at::Tensor target = store.shape_target.index_select(0, rows), mask = store.shape_mask.index_select(0, rows);
+        const at::Tensor target = store.shape_target.index_select(0, rows),
+                         mask = store.shape_mask.index_select(0, rows);
         const at::Tensor err = torch::nn::functional::smooth_l1_loss(
             shape_head(h), target, torch::nn::functional::SmoothL1LossFuncOptions().reduction(torch::kNone).beta(0.05));
         const at::Tensor sl = (err.sum(1) * mask).sum() / mask.sum().clamp_min(1.0);
@@ -539,11 +560,13 @@ PretrainEncoderResult pretrain_encoder(const fs::path& dataset_dir, const fs::pa
     result.final_position_loss = epoch_position_loss / steps_per_epoch;
     result.final_displacement_loss = epoch_displacement_loss / steps_per_epoch;
     result.final_shape_loss = epoch_shape_loss / steps_per_epoch;
-    RAGRUSS_LOG(info, "pretrain-encoder: epoch " << epoch + 1 << " loss " << result.final_loss
-                                                 << (windows ? " window loss " + std::to_string(result.final_window_loss) : "")
-                                                 << (positions ? " position loss " + std::to_string(result.final_position_loss) : "")
-                                                 << (displacements ? " displacement loss " + std::to_string(result.final_displacement_loss) : "")
-                                                 << (shapes ? " shape loss " + std::to_string(result.final_shape_loss) : ""));
+    RAGRUSS_LOG(info,
+                "pretrain-encoder: epoch "
+                    << epoch + 1 << " loss " << result.final_loss
+                    << (windows ? " window loss " + std::to_string(result.final_window_loss) : "")
+                    << (positions ? " position loss " + std::to_string(result.final_position_loss) : "")
+                    << (displacements ? " displacement loss " + std::to_string(result.final_displacement_loss) : "")
+                    << (shapes ? " shape loss " + std::to_string(result.final_shape_loss) : ""));
   }
   progress.finish();
 
@@ -557,11 +580,12 @@ PretrainEncoderResult pretrain_encoder(const fs::path& dataset_dir, const fs::pa
   const auto probe_train = sample_frames(store, 0, o.probe_frames, o.seed + 1);
   const auto probe_test = sample_frames(store, 1, o.probe_frames, o.seed + 1);
   const at::Tensor xtr = feature_tokens(model, load_pixels(store, probe_train, pre), layer, o.batch_size);
-  const at::Tensor xte = probe_test.empty() ? torch::empty({0, vc.hidden_size})
-                                            : feature_tokens(model, load_pixels(store, probe_test, pre), layer, o.batch_size);
-  const ProbeResult frame_probe =
-      linear_probe(xtr, stages_of(probe_train), xte, probe_test.empty() ? torch::empty({0}, torch::kLong) : stages_of(probe_test),
-                   store.stages, o.probe_steps);
+  const at::Tensor xte = probe_test.empty()
+                             ? torch::empty({0, vc.hidden_size})
+                             : feature_tokens(model, load_pixels(store, probe_test, pre), layer, o.batch_size);
+  const ProbeResult frame_probe = linear_probe(
+      xtr, stages_of(probe_train), xte, probe_test.empty() ? torch::empty({0}, torch::kLong) : stages_of(probe_test),
+      store.stages, o.probe_steps);
   result.probe_train_accuracy = frame_probe.train;
   result.probe_test_accuracy = frame_probe.test;
   if (windows) {
@@ -578,7 +602,9 @@ PretrainEncoderResult pretrain_encoder(const fs::path& dataset_dir, const fs::pa
       const std::int64_t m = static_cast<std::int64_t>(ids.size());
       return window_input(f.narrow(0, 0, m), f.narrow(0, m, m), prev, store.stages);
     };
-    auto all_or_sample = [&](const WindowSet& w) { return sample_balanced(w.stage, store.stages, o.probe_frames, o.seed + 2); };
+    auto all_or_sample = [&](const WindowSet& w) {
+      return sample_balanced(w.stage, store.stages, o.probe_frames, o.seed + 2);
+    };
     std::vector<std::int64_t> ytr, yte;
     const at::Tensor wxtr = window_features(wtrain, all_or_sample(wtrain), ytr);
     const auto test_ids = all_or_sample(wtest);
@@ -588,7 +614,7 @@ PretrainEncoderResult pretrain_encoder(const fs::path& dataset_dir, const fs::pa
     result.window_probe_train_accuracy = wp.train;
     result.window_probe_test_accuracy = wp.test_balanced;
     RAGRUSS_LOG(info, "pretrain-encoder: window probe, test subjects: accuracy " << wp.test << ", averaged over stages "
-                                                                                  << wp.test_balanced);
+                                                                                 << wp.test_balanced);
   }
   result.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   nlohmann::json training{{"objective", windows ? "image-to-stage-text InfoNCE + window stage cross-entropy"

@@ -1,8 +1,7 @@
 // The SentencePiece shim module: the only code that includes SentencePiece (see spm_backend.h).
+#include <dlfcn.h>
 #include <sentencepiece_processor.h>
 #include <sentencepiece_trainer.h>
-
-#include <dlfcn.h>
 
 #include <iostream>
 #include <new>
@@ -25,7 +24,9 @@ class SpProcessor : public Processor {
   std::string encode_pieces(const std::string& text, std::vector<std::string>* pieces) const override {
     return message(sp_.Encode(text, pieces));
   }
-  std::string decode(const std::vector<int>& ids, std::string* text) const override { return message(sp_.Decode(ids, text)); }
+  std::string decode(const std::vector<int>& ids, std::string* text) const override {
+    return message(sp_.Decode(ids, text));
+  }
   int piece_size() const override { return sp_.GetPieceSize(); }
   int piece_to_id(const std::string& piece) const override { return sp_.PieceToId(piece); }
   std::string id_to_piece(int id) const override { return sp_.IdToPiece(id); }
@@ -61,7 +62,8 @@ void repair_streams() {
     std::ostream* deep;
     const char* symbol;
   };
-  for (const Stream& s : {Stream{&std::cerr, "_ZSt4cerr"}, Stream{&std::clog, "_ZSt4clog"}, Stream{&std::cout, "_ZSt4cout"}}) {
+  for (const Stream& s :
+       {Stream{&std::cerr, "_ZSt4cerr"}, Stream{&std::clog, "_ZSt4clog"}, Stream{&std::cout, "_ZSt4cout"}}) {
     auto* global = static_cast<std::ostream*>(::dlsym(RTLD_DEFAULT, s.symbol));
     if (global && global != s.deep) new (s.deep) std::ostream(global->rdbuf());
   }
@@ -71,8 +73,8 @@ class SpBackend : public Backend {
  public:
   SpBackend() { repair_streams(); }
   Processor* new_processor() const override { return new SpProcessor(); }
-  std::string train(const std::unordered_map<std::string, std::string>& kwargs, const std::vector<std::string>& sentences,
-                    unsigned seed, std::string* model) const override {
+  std::string train(const std::unordered_map<std::string, std::string>& kwargs,
+                    const std::vector<std::string>& sentences, unsigned seed, std::string* model) const override {
     try {
       sentencepiece::SetRandomGeneratorSeed(seed);
       VectorSentences it(sentences);

@@ -111,8 +111,8 @@ SplicedSequence splice_image_embeddings(const TokenizedConversation& conv, const
     RAGRUSS_CHECK(image_features.defined() && image_features.dim() == 3,
                   "image features must be (N_img, P, D) for " << n_slots << " image slots");
     RAGRUSS_CHECK(image_features.size(0) == n_slots, "the conversation has " << n_slots << " image slots but "
-                                                                            << image_features.size(0)
-                                                                            << " images were given");
+                                                                             << image_features.size(0)
+                                                                             << " images were given");
   }
   const auto t = static_cast<std::int64_t>(conv.input_ids.size());
   at::Tensor ids = torch::tensor(conv.input_ids, at::kLong);
@@ -129,8 +129,8 @@ SplicedSequence splice_image_embeddings(const TokenizedConversation& conv, const
     parts.push_back(text.narrow(0, prev, pos - prev));
     label_parts.push_back(labels.narrow(0, prev, pos - prev));
     at::Tensor visual = image_features[k].to(text.device(), text.scalar_type());
-    RAGRUSS_CHECK(visual.size(1) == text.size(1), "image features have width " << visual.size(1)
-                                                                            << " but token embeddings " << text.size(1));
+    RAGRUSS_CHECK(visual.size(1) == text.size(1),
+                  "image features have width " << visual.size(1) << " but token embeddings " << text.size(1));
     parts.push_back(visual);
     label_parts.push_back(at::full({visual.size(0)}, kIgnoreIndex, at::kLong));
     prev = pos + 1;
@@ -147,14 +147,14 @@ PaddedBatch pad_batch(const std::vector<SplicedSequence>& sequences, bool left_p
   const auto b = static_cast<std::int64_t>(sequences.size()), d = sequences[0].embeds.size(1);
   PaddedBatch out;
   out.embeds = at::zeros({b, longest, d}, sequences[0].embeds.options());
-  out.attention_mask = at::zeros({b, longest}, at::TensorOptions().dtype(at::kLong).device(sequences[0].embeds.device()));
+  out.attention_mask =
+      at::zeros({b, longest}, at::TensorOptions().dtype(at::kLong).device(sequences[0].embeds.device()));
   out.labels = at::full({b, longest}, kIgnoreIndex, out.attention_mask.options());
   for (std::int64_t i = 0; i < b; ++i) {
     const auto& s = sequences[static_cast<std::size_t>(i)];
     const auto n = s.embeds.size(0);
-    RAGRUSS_CHECK(s.embeds.size(1) == d && s.labels.size(0) == n, "pad_batch: sequence " << i << " has embeds "
-                                                                                       << s.embeds.sizes() << ", labels "
-                                                                                       << s.labels.sizes());
+    RAGRUSS_CHECK(s.embeds.size(1) == d && s.labels.size(0) == n,
+                  "pad_batch: sequence " << i << " has embeds " << s.embeds.sizes() << ", labels " << s.labels.sizes());
     const auto offset = left_padding ? longest - n : 0;
     out.embeds[i].narrow(0, offset, n).copy_(s.embeds);
     out.attention_mask[i].narrow(0, offset, n).fill_(1);

@@ -71,7 +71,8 @@ GenerateResult generate_core(LlamaForCausalLM& model, const at::Tensor& prompt_e
   GenerateResult result;
   result.new_tokens.resize(static_cast<std::size_t>(b));
   std::vector<bool> done(static_cast<std::size_t>(b), false);
-  const std::int64_t capacity = options.cache_capacity > 0 ? std::max(options.cache_capacity, t + options.max_new_tokens) : 0;
+  const std::int64_t capacity =
+      options.cache_capacity > 0 ? std::max(options.cache_capacity, t + options.max_new_tokens) : 0;
   KvCache cache = model->make_cache(capacity);
   KvCache* cache_ptr = options.use_cache ? &cache : nullptr;
 
@@ -113,7 +114,8 @@ GenerateResult generate_core(LlamaForCausalLM& model, const at::Tensor& prompt_e
   std::vector<at::Tensor> parts;
   if (prompt_ids.defined()) parts.push_back(prompt_ids.to(device, at::kLong));
   for (auto& g : generated) parts.push_back(g);
-  result.sequences = parts.empty() ? at::empty({b, 0}, at::TensorOptions().dtype(at::kLong).device(device)) : at::cat(parts, 1);
+  result.sequences =
+      parts.empty() ? at::empty({b, 0}, at::TensorOptions().dtype(at::kLong).device(device)) : at::cat(parts, 1);
   return result;
 }
 

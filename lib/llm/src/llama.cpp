@@ -22,8 +22,9 @@ void LlamaConfig::validate() const {
   RAGRUSS_CHECK(hidden_size % num_attention_heads == 0,
                 "hidden_size " << hidden_size << " is not a multiple of num_attention_heads " << num_attention_heads);
   RAGRUSS_CHECK(head_dim() % 2 == 0, "head dimension " << head_dim() << " must be even for rotary embeddings");
-  RAGRUSS_CHECK(num_attention_heads % kv_heads() == 0, "num_attention_heads " << num_attention_heads
-                                                          << " is not a multiple of num_key_value_heads " << kv_heads());
+  RAGRUSS_CHECK(
+      num_attention_heads % kv_heads() == 0,
+      "num_attention_heads " << num_attention_heads << " is not a multiple of num_key_value_heads " << kv_heads());
   RAGRUSS_CHECK(bos_token_id < vocab_size && eos_token_id < vocab_size && pad_token_id < vocab_size,
                 "bos/eos/pad token ids (" << bos_token_id << ", " << eos_token_id << ", " << pad_token_id
                                           << ") must be below vocab_size " << vocab_size);
@@ -82,7 +83,8 @@ LlamaConfig config_from_hf_json(const nlohmann::json& j, const std::string& sour
   json_token_id(j, "eos_token_id", c.eos_token_id, source);
   json_token_id(j, "pad_token_id", c.pad_token_id, source);
   json_field(j, "hidden_act", c.hidden_act, source);
-  RAGRUSS_CHECK(c.hidden_act == "silu", source << ": hidden_act: \"" << c.hidden_act << "\" is not supported (expected silu)");
+  RAGRUSS_CHECK(c.hidden_act == "silu",
+                source << ": hidden_act: \"" << c.hidden_act << "\" is not supported (expected silu)");
   json_field(j, "tie_word_embeddings", c.tie_word_embeddings, source);
   for (auto [name, value] : {std::pair<const char*, std::int64_t>{"vocab_size", c.vocab_size},
                              {"hidden_size", c.hidden_size},
@@ -140,9 +142,12 @@ Precision resolve_precision(const LlamaLoadOptions& o) {
 
 std::string precision_name(Precision precision) {
   switch (precision) {
-    case Precision::fp32: return "fp32";
-    case Precision::bf16_native: return "bf16 (native)";
-    case Precision::bf16_emulated: return "bf16 (emulated: bf16 operands, fp32 products)";
+    case Precision::fp32:
+      return "fp32";
+    case Precision::bf16_native:
+      return "bf16 (native)";
+    case Precision::bf16_emulated:
+      return "bf16 (emulated: bf16 operands, fp32 products)";
   }
   return "?";
 }
@@ -403,8 +408,9 @@ at::Tensor LlamaModelImpl::forward(const at::Tensor& embeds, const at::Tensor& a
     mask_step = at::ones({b, t}, at::TensorOptions().dtype(at::kLong).device(device));
   }
   const std::int64_t past = cache ? cache->length() : 0;
-  RAGRUSS_CHECK(past + t <= config.max_position_embeddings,
-                "sequence of " << past + t << " positions exceeds max_position_embeddings " << config.max_position_embeddings);
+  RAGRUSS_CHECK(
+      past + t <= config.max_position_embeddings,
+      "sequence of " << past + t << " positions exceeds max_position_embeddings " << config.max_position_embeddings);
   at::Tensor full_mask = (cache && !cache->empty()) ? at::cat({cache->mask(), mask_step}, 1) : mask_step;
   RAGRUSS_CHECK(full_mask.size(0) == b, "KV cache batch " << full_mask.size(0) << " vs input batch " << b);
 
@@ -447,7 +453,8 @@ at::Tensor LlamaForCausalLMImpl::embed(const at::Tensor& input_ids) {
   return model->embed_tokens(input_ids.to(device()));
 }
 
-at::Tensor LlamaForCausalLMImpl::hidden(const at::Tensor& inputs_embeds, const at::Tensor& attention_mask, KvCache* cache) {
+at::Tensor LlamaForCausalLMImpl::hidden(const at::Tensor& inputs_embeds, const at::Tensor& attention_mask,
+                                        KvCache* cache) {
   return model->forward(inputs_embeds, attention_mask, cache);
 }
 
@@ -461,7 +468,8 @@ at::Tensor LlamaForCausalLMImpl::forward_embeds(const at::Tensor& inputs_embeds,
   return logits_from_hidden(hidden(inputs_embeds, attention_mask, cache));
 }
 
-at::Tensor LlamaForCausalLMImpl::forward(const at::Tensor& input_ids, const at::Tensor& attention_mask, KvCache* cache) {
+at::Tensor LlamaForCausalLMImpl::forward(const at::Tensor& input_ids, const at::Tensor& attention_mask,
+                                         KvCache* cache) {
   RAGRUSS_CHECK(input_ids.dim() == 2, "token ids must be (B, T), got " << input_ids.sizes());
   return forward_embeds(embed(input_ids), attention_mask, cache);
 }
@@ -471,8 +479,12 @@ at::ScalarType LlamaForCausalLMImpl::dtype() const { return model->norm->weight.
 void LlamaForCausalLMImpl::set_precision(Precision precision) {
   torch::NoGradGuard no_grad;
   switch (precision) {
-    case Precision::fp32: to(at::kFloat); break;
-    case Precision::bf16_native: to(at::kBFloat16); break;
+    case Precision::fp32:
+      to(at::kFloat);
+      break;
+    case Precision::bf16_native:
+      to(at::kBFloat16);
+      break;
     case Precision::bf16_emulated:
       for (auto& t : parameters()) t.set_data(round_to_bf16(t.detach().to(at::kFloat)));
       break;
@@ -527,9 +539,9 @@ LlamaForCausalLM load_llama(const std::filesystem::path& dir, const LlamaLoadOpt
 }
 
 at::Tensor causal_lm_loss(const at::Tensor& logits, const at::Tensor& labels) {
-  RAGRUSS_CHECK(logits.dim() == 3 && labels.dim() == 2 && logits.size(0) == labels.size(0) &&
-                    logits.size(1) == labels.size(1),
-                "causal LM loss: logits (B, T, V) and labels (B, T) disagree: " << logits.sizes() << " vs " << labels.sizes());
+  RAGRUSS_CHECK(
+      logits.dim() == 3 && labels.dim() == 2 && logits.size(0) == labels.size(0) && logits.size(1) == labels.size(1),
+      "causal LM loss: logits (B, T, V) and labels (B, T) disagree: " << logits.sizes() << " vs " << labels.sizes());
   const auto t = logits.size(1), v = logits.size(2);
   at::Tensor shifted_logits = logits.narrow(1, 0, t - 1).reshape({-1, v});
   at::Tensor shifted_labels = labels.narrow(1, 1, t - 1).reshape({-1}).to(logits.device());

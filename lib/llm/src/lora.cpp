@@ -111,8 +111,10 @@ void save_lora(LlamaForCausalLM& model, const LoraOptions& o, const std::filesys
         {"revision", nullptr},
     };
     // PEFT writes an integer lora_alpha; keep a fractional one exact.
-    if (alpha_int == o.alpha) cfg["lora_alpha"] = static_cast<std::int64_t>(alpha_int);
-    else cfg["lora_alpha"] = o.alpha;
+    if (alpha_int == o.alpha)
+      cfg["lora_alpha"] = static_cast<std::int64_t>(alpha_int);
+    else
+      cfg["lora_alpha"] = o.alpha;
     checkpoint::write_safetensors(dir / "adapter_model.safetensors", tensors, {{"format", "pt"}});
     write_file_atomic(dir / "adapter_config.json", cfg.dump(2) + "\n");
   });
@@ -142,19 +144,22 @@ LoraOptions read_lora_config(const std::filesystem::path& dir) {
     RAGRUSS_CHECK(it->is_boolean() && !it->get<bool>(), where << ": fan_in_fan_out: only false is supported");
   for (const char* key : {"rank_pattern", "alpha_pattern"}) {
     auto it = j.find(key);
-    RAGRUSS_CHECK(it == j.end() || it->is_null() || it->empty(), where << ": " << key << ": per-module ranks are not supported");
+    RAGRUSS_CHECK(it == j.end() || it->is_null() || it->empty(),
+                  where << ": " << key << ": per-module ranks are not supported");
   }
   LoraOptions o;
   RAGRUSS_CHECK(get("r").is_number_integer(), where << ": r: expected an integer, got " << get("r").dump());
   o.r = get("r").get<std::int64_t>();
-  RAGRUSS_CHECK(get("lora_alpha").is_number(), where << ": lora_alpha: expected a number, got " << get("lora_alpha").dump());
+  RAGRUSS_CHECK(get("lora_alpha").is_number(),
+                where << ": lora_alpha: expected a number, got " << get("lora_alpha").dump());
   o.alpha = get("lora_alpha").get<double>();
   if (auto it = j.find("lora_dropout"); it != j.end() && !it->is_null()) {
     RAGRUSS_CHECK(it->is_number(), where << ": lora_dropout: expected a number, got " << it->dump());
     o.dropout = it->get<double>();
   }
   const auto& targets = get("target_modules");
-  RAGRUSS_CHECK(targets.is_array(), where << ": target_modules: expected a list of module names, got " << targets.dump());
+  RAGRUSS_CHECK(targets.is_array(),
+                where << ": target_modules: expected a list of module names, got " << targets.dump());
   o.target_modules.clear();
   for (const auto& t : targets) {
     RAGRUSS_CHECK(t.is_string(), where << ": target_modules: expected names, got " << t.dump());
@@ -167,8 +172,9 @@ LoraOptions read_lora_config(const std::filesystem::path& dir) {
       o.modules_to_save.push_back(m.get<std::string>());
     }
   }
-  RAGRUSS_CHECK(o.r >= 1 && o.alpha > 0 && o.dropout >= 0 && o.dropout < 1,
-                where << ": r " << o.r << ", lora_alpha " << o.alpha << ", lora_dropout " << o.dropout << " out of range");
+  RAGRUSS_CHECK(o.r >= 1 && o.alpha > 0 && o.dropout >= 0 && o.dropout < 1, where << ": r " << o.r << ", lora_alpha "
+                                                                                  << o.alpha << ", lora_dropout "
+                                                                                  << o.dropout << " out of range");
   return o;
 }
 
@@ -184,14 +190,14 @@ LoraOptions load_lora(LlamaForCausalLM& model, const std::filesystem::path& dir)
     std::set<std::string> seen;
     torch::NoGradGuard no_grad;
     for (const auto& [key, tensor] : st.tensors) {
-      RAGRUSS_CHECK(key.rfind(kPeftPrefix, 0) == 0, file.string() << ": key " << key << " lacks the PEFT prefix "
-                                                                  << kPeftPrefix);
+      RAGRUSS_CHECK(key.rfind(kPeftPrefix, 0) == 0, file.string()
+                                                        << ": key " << key << " lacks the PEFT prefix " << kPeftPrefix);
       const std::string name = key.substr(kPeftPrefix.size());
       auto it = params.find(name);
       RAGRUSS_CHECK(it != params.end(), file.string() << ": " << key << " has no adapter in the model (config "
                                                       << "target_modules disagree with the tensors?)");
-      RAGRUSS_CHECK(it->second.sizes() == tensor.sizes(), file.string() << ": " << key << ": file " << tensor.sizes()
-                                                                         << " vs model " << it->second.sizes());
+      RAGRUSS_CHECK(it->second.sizes() == tensor.sizes(),
+                    file.string() << ": " << key << ": file " << tensor.sizes() << " vs model " << it->second.sizes());
       it->second.copy_(tensor);
       seen.insert(name);
     }
@@ -215,7 +221,8 @@ void export_hf_folder(LlamaForCausalLM& model, const std::filesystem::path& dir)
   with_context("exporting Hugging Face folder " + dir.string(), [&] {
     checkpoint::TensorMap tensors;
     for (auto& p : model->named_parameters()) {
-      RAGRUSS_CHECK(!is_adapter_parameter(p.key()), "the model still has LoRA adapters (" << p.key() << "): merge first");
+      RAGRUSS_CHECK(!is_adapter_parameter(p.key()),
+                    "the model still has LoRA adapters (" << p.key() << "): merge first");
       tensors[p.key()] = p.value().detach().to(at::kCPU).contiguous();
     }
     ensure_output_dir(dir);

@@ -60,8 +60,8 @@ const Backend& backend() {
       instance = factory();
       return;
     }
-    failure = std::string("the SentencePiece module ") + kModuleName + " was not found (set RAGRUSS_LLM_SPM_MODULE; looked at" +
-              tried + ")";
+    failure = std::string("the SentencePiece module ") + kModuleName +
+              " was not found (set RAGRUSS_LLM_SPM_MODULE; looked at" + tried + ")";
   });
   RAGRUSS_CHECK(instance, failure);
   return *instance;

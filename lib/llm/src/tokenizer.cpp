@@ -45,11 +45,18 @@ std::string without_dummy_prefix(const std::string& proto, const std::string& la
     const auto field = tag >> 3, wire = tag & 7;
     std::uint64_t len = 0;
     switch (wire) {
-      case 0: RAGRUSS_CHECK(read_varint(proto, i, len), label << ": malformed SentencePiece model"); break;
-      case 1: i += 8; break;
-      case 5: i += 4; break;
+      case 0:
+        RAGRUSS_CHECK(read_varint(proto, i, len), label << ": malformed SentencePiece model");
+        break;
+      case 1:
+        i += 8;
+        break;
+      case 5:
+        i += 4;
+        break;
       case 2:
-        RAGRUSS_CHECK(read_varint(proto, i, len) && i + len <= proto.size(), label << ": malformed SentencePiece model");
+        RAGRUSS_CHECK(read_varint(proto, i, len) && i + len <= proto.size(),
+                      label << ": malformed SentencePiece model");
         if (field == 3) {
           std::string spec = proto.substr(i, len);
           spec.push_back(static_cast<char>(3 << 3 | 0));  // add_dummy_prefix, varint
@@ -63,7 +70,8 @@ std::string without_dummy_prefix(const std::string& proto, const std::string& la
         }
         i += len;
         break;
-      default: RAGRUSS_FAIL(label << ": malformed SentencePiece model (wire type " << wire << ")");
+      default:
+        RAGRUSS_FAIL(label << ": malformed SentencePiece model (wire type " << wire << ")");
     }
     RAGRUSS_CHECK(i <= proto.size(), label << ": malformed SentencePiece model (truncated)");
     out.append(proto, start, i - start);
@@ -150,7 +158,8 @@ std::string Tokenizer::decode(const std::vector<std::int64_t>& ids) const {
   std::vector<int> narrow;
   narrow.reserve(ids.size());
   for (auto id : ids) {
-    RAGRUSS_CHECK(id >= 0 && id < vocab_size(), impl_->label << ": token id " << id << " outside [0, " << vocab_size() << ")");
+    RAGRUSS_CHECK(id >= 0 && id < vocab_size(),
+                  impl_->label << ": token id " << id << " outside [0, " << vocab_size() << ")");
     narrow.push_back(static_cast<int>(id));
   }
   std::string text;
@@ -166,7 +175,8 @@ std::int64_t Tokenizer::unk_id() const { return impl_->plain->unk_id(); }
 std::int64_t Tokenizer::pad_id() const { return impl_->plain->pad_id(); }
 std::int64_t Tokenizer::piece_to_id(const std::string& piece) const { return impl_->plain->piece_to_id(piece); }
 std::string Tokenizer::id_to_piece(std::int64_t id) const {
-  RAGRUSS_CHECK(id >= 0 && id < vocab_size(), impl_->label << ": token id " << id << " outside [0, " << vocab_size() << ")");
+  RAGRUSS_CHECK(id >= 0 && id < vocab_size(),
+                impl_->label << ": token id " << id << " outside [0, " << vocab_size() << ")");
   return impl_->plain->id_to_piece(static_cast<int>(id));
 }
 bool Tokenizer::is_control(std::int64_t id) const {

@@ -56,10 +56,16 @@ double fat_floor_mm(const PhantomOptions& o, const SubjectParameters& p) {
 }  // namespace
 
 const std::vector<std::pair<std::string, int>>& label_table() {
-  static const std::vector<std::pair<std::string, int>> t = {
-      {"background", kBackground}, {"lumen", kLumen},   {"vessel_wall", kVesselWall}, {"ijv", kIjv},
-      {"thyroid", kThyroid},       {"muscle", kMuscle}, {"fat", kFat},                {"skin", kSkin},
-      {"bone", kBone},             {"fascia", kFascia}};
+  static const std::vector<std::pair<std::string, int>> t = {{"background", kBackground},
+                                                             {"lumen", kLumen},
+                                                             {"vessel_wall", kVesselWall},
+                                                             {"ijv", kIjv},
+                                                             {"thyroid", kThyroid},
+                                                             {"muscle", kMuscle},
+                                                             {"fat", kFat},
+                                                             {"skin", kSkin},
+                                                             {"bone", kBone},
+                                                             {"fascia", kFascia}};
   return t;
 }
 
@@ -94,7 +100,8 @@ const std::array<std::uint8_t, kTissueCount>& tissue_labels() {
 }
 
 void solve_branch_point(const PhantomOptions& o, SubjectParameters& p) {
-  const double r_cca = p.cca_diameter_mm / 2, r_ica = r_cca * p.ica_diameter_ratio, r_eca = r_cca * p.eca_diameter_ratio;
+  const double r_cca = p.cca_diameter_mm / 2, r_ica = r_cca * p.ica_diameter_ratio,
+               r_eca = r_cca * p.eca_diameter_ratio;
   const double tan_i = std::tan(deg2rad(p.ica_angle_deg)), tan_e = std::tan(deg2rad(p.eca_angle_deg));
   const double bulb = bulb_factor_of(p, o.vessels.bulb_peak_fraction, p.flow_divider_z_mm);
   // f(d): separation minus the sum of the radii at z_fd when the branch point is d mm below z_fd;
@@ -144,7 +151,8 @@ double Anatomy::bulb_factor(double z) const { return bulb_factor_of(p_, o_.vesse
 SliceGeometry Anatomy::at(double z) const {
   SliceGeometry g;
   g.z_mm = z;
-  g.axis_x = p_.cca_lateral_mm + p_.drift_amplitude_mm * std::sin(2 * kPi * z / p_.drift_wavelength_mm + p_.drift_phase_rad);
+  g.axis_x =
+      p_.cca_lateral_mm + p_.drift_amplitude_mm * std::sin(2 * kPi * z / p_.drift_wavelength_mm + p_.drift_phase_rad);
   g.axis_y = p_.cca_depth_mm + p_.cca_rise_mm_per_mm * std::max(0.0, p_.flow_divider_z_mm - z);
   const double bulb = bulb_factor(z);
   if (z < p_.branch_point_z_mm) {
@@ -203,9 +211,8 @@ void Anatomy::rasterise(double z, int i0, int j0, int width, int height, std::ui
   const double half_septum = L.septum_mm / 2;
   for (int i = 0; i < width; ++i) {
     const double x = ox + (i0 + i) * dx;
-    const double fat = p_.fat_mm *
-                       (1 + L.fat_undulation * g.fat_wave_z *
-                                std::sin(2 * kPi * x / L.fat_wavelength_x_mm + p_.fat_phase_x_rad));
+    const double fat = p_.fat_mm * (1 + L.fat_undulation * g.fat_wave_z *
+                                            std::sin(2 * kPi * x / L.fat_wavelength_x_mm + p_.fat_phase_x_rad));
     fat_b[i] = p_.skin_mm + fat;
     musc_t[i] = fat_b[i] + p_.fascia_mm;
     const double xr = x - g.axis_x;
@@ -229,8 +236,8 @@ void Anatomy::rasterise(double z, int i0, int j0, int width, int height, std::ui
     const double thick = musc_b[i] - musc_t[i];
     for (int s = 0; s < ns; ++s) {
       const Septum& sp = septa_[s];
-      const bool present = std::sin(2 * kPi * x / sp.gap_wavelength_mm + sp.gap_phase) >
-                           std::cos(kPi * L.septum_presence);
+      const bool present =
+          std::sin(2 * kPi * x / sp.gap_wavelength_mm + sp.gap_phase) > std::cos(kPi * L.septum_presence);
       const double u = sp.u + sp.amplitude * std::sin(2 * kPi * x / sp.wavelength_mm + sp.phase);
       septa_y[std::size_t(s) * width + i] = (present && thick > 4 * L.septum_mm) ? musc_t[i] + thick * u : kHuge;
     }
@@ -276,11 +283,13 @@ void Anatomy::rasterise(double z, int i0, int j0, int width, int height, std::ui
     ja = std::max(0, static_cast<int>(std::floor((cy - ay) / dy)) - j0);
     jb = std::min(height, static_cast<int>(std::ceil((cy + ay) / dy)) - j0 + 1);
   };
-  auto paint_ellipse = [&](double cx, double cy, double a, double b, double rim, std::uint8_t inner, std::uint8_t rim_t) {
+  auto paint_ellipse = [&](double cx, double cy, double a, double b, double rim, std::uint8_t inner,
+                           std::uint8_t rim_t) {
     if (a <= 0 || b <= 0) return;
     int ia, ib, ja, jb;
     box(cx, cy, a + rim, b + rim, ia, ib, ja, jb);
-    const double ia2 = 1 / (a * a), ib2 = 1 / (b * b), ra2 = 1 / ((a + rim) * (a + rim)), rb2 = 1 / ((b + rim) * (b + rim));
+    const double ia2 = 1 / (a * a), ib2 = 1 / (b * b), ra2 = 1 / ((a + rim) * (a + rim)),
+                 rb2 = 1 / ((b + rim) * (b + rim));
     for (int j = ja; j < jb; ++j) {
       const double ddy = (j0 + j) * dy - cy;
       std::uint8_t* row = out + std::size_t(j) * width;
@@ -296,7 +305,8 @@ void Anatomy::rasterise(double z, int i0, int j0, int width, int height, std::ui
     }
   };
   paint_ellipse(g.longus_cx, g.longus_cy, L.longus_half_width_mm, L.longus_half_height_mm, 0.0, tMuscle, tMuscle);
-  if (g.thyroid) paint_ellipse(g.thyroid_cx, g.thyroid_cy, g.thyroid_a, g.thyroid_b, o_.thyroid.capsule_mm, tThyroid, tFascia);
+  if (g.thyroid)
+    paint_ellipse(g.thyroid_cx, g.thyroid_cy, g.thyroid_a, g.thyroid_b, o_.thyroid.capsule_mm, tThyroid, tFascia);
   paint_ellipse(g.ijv_cx, g.ijv_cy, g.ijv_a, g.ijv_b, 0.0, tIjv, tIjv);
 
   // Vessels: signed distance to the union of the lumen circles.
@@ -440,8 +450,8 @@ SubjectParameters sample_parameters(const PhantomOptions& o, std::uint64_t seed,
                                          : p.branch_point_z_mm + s_top * (q - samples / 4) / (samples - samples / 4);
         const double s = std::max(0.0, z - p.branch_point_z_mm);
         const double bulb = bulb_factor_of(p, o.vessels.bulb_peak_fraction, z);
-        const Radii r = branch_radii(r0, r0 * p.ica_diameter_ratio, r0 * p.eca_diameter_ratio, bulb, s,
-                                     o.vessels.branch_blend_mm);
+        const Radii r =
+            branch_radii(r0, r0 * p.ica_diameter_ratio, r0 * p.eca_diameter_ratio, bulb, s, o.vessels.branch_blend_mm);
         const double oi = branch_offset(s, tan_i, o.vessels.branch_curve_mm);
         const double oe = branch_offset(s, tan_e, o.vessels.branch_curve_mm);
         const Circle branches[2] = {{ux * oi, uy * oi, r.ica + wall}, {-ux * oe, -uy * oe, r.eca + wall}};
@@ -488,7 +498,8 @@ SubjectParameters sample_parameters(const PhantomOptions& o, std::uint64_t seed,
     p.thyroid_centre_z_mm = p.flow_divider_z_mm - p.thyroid_top_below_fd_mm - p.thyroid_length_mm / 2;
     // Medial to the CCA, its lateral edge overlapping the CCA's medial wall by overlap_mm.
     p.thyroid_centre_x_mm = p.cca_lateral_mm - r_outer + p.thyroid_overlap_mm - p.thyroid_width_mm / 2;
-    const double axis_y = p.cca_depth_mm + p.cca_rise_mm_per_mm * std::max(0.0, p.flow_divider_z_mm - p.thyroid_centre_z_mm);
+    const double axis_y =
+        p.cca_depth_mm + p.cca_rise_mm_per_mm * std::max(0.0, p.flow_divider_z_mm - p.thyroid_centre_z_mm);
     // Below the strap muscles.
     const double min_y = fat_floor_mm(o, p) + p.strap_mm + t.capsule_mm + p.thyroid_depth_mm / 2;
     p.thyroid_centre_y_mm = std::max(axis_y + t.centre_depth_offset_mm, min_y);

@@ -64,8 +64,8 @@ struct SliceGeometry {
 };
 
 struct Septum {
-  double u = 0.5;                    // relative depth in the muscle, (0, 1)
-  double amplitude = 0;              // relative depth wave amplitude
+  double u = 0.5;        // relative depth in the muscle, (0, 1)
+  double amplitude = 0;  // relative depth wave amplitude
   double wavelength_mm = 10, phase = 0;
   double gap_wavelength_mm = 10, gap_phase = 0;  // where the septum is interrupted
 };

@@ -96,7 +96,8 @@ void synthesize(const PhantomOptions& o, const detail::Anatomy& anatomy, std::ui
   const std::vector<float> hx = psf_taps(ac.psf_sigma_lateral_mm, h, ac.psf_truncate_sigma);
   const std::vector<float> hy = psf_taps(ac.psf_sigma_axial_mm, h, ac.psf_truncate_sigma);
   const std::vector<float> hz = psf_taps(ac.psf_sigma_elevation_mm, h, ac.psf_truncate_sigma);
-  const int rx = static_cast<int>(hx.size() / 2), ry = static_cast<int>(hy.size() / 2), rz = static_cast<int>(hz.size() / 2);
+  const int rx = static_cast<int>(hx.size() / 2), ry = static_cast<int>(hy.size() / 2),
+            rz = static_cast<int>(hz.size() / 2);
   const int wx = nx + 2 * rx, wy = ny + 2 * ry, pz = nz + 2 * rz;
   const std::size_t plane = std::size_t(nx) * ny;
   const TissueTables tables = tissue_tables(o, p);
@@ -175,7 +176,8 @@ void synthesize(const PhantomOptions& o, const detail::Anatomy& anatomy, std::ui
   if (keep_envelope) result.envelope = volume::VolumeF32(geo);
   std::vector<float> tgc_db(ny);
   for (int j = 0; j < ny; ++j)
-    tgc_db[j] = static_cast<float>(ac.tgc_compensation * 2.0 * p.attenuation_db_cm_mhz * ac.frequency_mhz * (j * h / 10.0));
+    tgc_db[j] =
+        static_cast<float>(ac.tgc_compensation * 2.0 * p.attenuation_db_cm_mhz * ac.frequency_mhz * (j * h / 10.0));
   const float ref_db = static_cast<float>(20.0 * std::log10(ac.reference_echo * std::sqrt(kPi) / 2.0));
   const float range_db = static_cast<float>(p.dynamic_range_db);
   const float scale = 255.0f / range_db;
@@ -216,11 +218,11 @@ void synthesize(const PhantomOptions& o, const detail::Anatomy& anatomy, std::ui
 // ---- waypoints --------------------------------------------------------------------------------
 
 struct SliceStats {
-  double centroid_x = 0;        // lumen centroid, mm (the CCA axis when the slice has no lumen)
+  double centroid_x = 0;  // lumen centroid, mm (the CCA axis when the slice has no lumen)
   double thyroid_in_view_mm2 = 0;
-  int thyroid_near_view = 0;    // thyroid voxels in the view grown by one voxel
-  int lumen_components = 0;     // components >= min_component_area_mm2 in view
-  double lumen_gap_mm = 0;      // closest distance between the two largest components
+  int thyroid_near_view = 0;  // thyroid voxels in the view grown by one voxel
+  int lumen_components = 0;   // components >= min_component_area_mm2 in view
+  double lumen_gap_mm = 0;    // closest distance between the two largest components
 };
 
 // Column range [ia, ib) of the view centred at x, grown by `grow` voxels.
@@ -326,21 +328,22 @@ void compute_annotation(const PhantomOptions& o, const detail::Anatomy& anatomy,
   for (int k = 0; k < nz && k1 < 0; ++k)
     if (z_of(k) >= w.scan_start_mm - 1e-9 && stats[k].thyroid_in_view_mm2 >= w.thyroid_visible_area_mm2) k1 = k;
   RAGRUSS_CHECK(k1 >= 0, "no slice shows >= " << w.thyroid_visible_area_mm2
-                                               << " mm^2 of thyroid (waypoints.thyroid_visible_area_mm2; thyroid top at "
-                                               << p.flow_divider_z_mm - p.thyroid_top_below_fd_mm << " mm)");
+                                              << " mm^2 of thyroid (waypoints.thyroid_visible_area_mm2; thyroid top at "
+                                              << p.flow_divider_z_mm - p.thyroid_top_below_fd_mm << " mm)");
   int k2 = -1;
   for (int k = k1 + 1; k < nz && k2 < 0; ++k)
     if (stats[k].thyroid_near_view == 0) k2 = k;
   RAGRUSS_CHECK(k2 >= 0, "the thyroid stays in view to the end of the volume");
   const double z_bulb = p.flow_divider_z_mm - p.bulb_start_below_fd_mm;
   int k3 = std::max(0, static_cast<int>(std::ceil((z_bulb - g.origin_mm.z()) / dz - 1e-9)));
-  RAGRUSS_CHECK(k3 > k2, "the bulb starts (z " << z_bulb << " mm) before the thyroid leaves the view (z " << z_of(k2)
-                                               << " mm): check thyroid.top_below_fd_mm and vessels.bulb_start_below_fd_mm");
+  RAGRUSS_CHECK(k3 > k2, "the bulb starts (z "
+                             << z_bulb << " mm) before the thyroid leaves the view (z " << z_of(k2)
+                             << " mm): check thyroid.top_below_fd_mm and vessels.bulb_start_below_fd_mm");
   int k4 = -1;
   for (int k = std::max(k_branch, k3); k < nz && k4 < 0; ++k)
     if (stats[k].lumen_components >= 2 && stats[k].lumen_gap_mm >= w.divided_gap_mm) k4 = k;
-  RAGRUSS_CHECK(k4 >= 0, "the ICA and ECA lumens are not divided by " << w.divided_gap_mm
-                                                                      << " mm before the volume ends (increase grid.above_fd_mm)");
+  RAGRUSS_CHECK(k4 >= 0, "the ICA and ECA lumens are not divided by "
+                             << w.divided_gap_mm << " mm before the volume ends (increase grid.above_fd_mm)");
   // Converged: one lumen component whose branch circles overlap so far (centre distance <=
   // converged_overlap x the sum of their radii) that it reads as one bulb, not a figure of eight.
   int k6 = -1;
@@ -353,8 +356,8 @@ void compute_annotation(const PhantomOptions& o, const detail::Anatomy& anatomy,
   RAGRUSS_CHECK(k6 >= 0, "no single-lumen slice below the divided lumens");
 
   const workflow::Workflow& wf = default_workflow();
-  RAGRUSS_CHECK(wf.stage_count() == 8, "the phantom writes 8 carotid waypoints but the workflow has " << wf.stage_count()
-                                                                                                       << " stages");
+  RAGRUSS_CHECK(wf.stage_count() == 8,
+                "the phantom writes 8 carotid waypoints but the workflow has " << wf.stage_count() << " stages");
   const int ks[8] = {k1, k2, k3, k4, k4, k6, k6, k6};
   a.waypoints.clear();
   for (int s = 0; s < 8; ++s) {

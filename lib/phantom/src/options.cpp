@@ -196,8 +196,8 @@ struct Checker {
     finite(key + ".sd", n.sd);
     RAGRUSS_CHECK(n.sd >= 0, key << ".sd: value " << n.sd << " is out of range: expected >= 0");
     const double a = n.mean - clip_sigma * n.sd, b = n.mean + clip_sigma * n.sd;
-    RAGRUSS_CHECK(a >= lo && b <= hi, key << ": mean " << n.mean << " +- " << clip_sigma << " sd (" << a << " to "
-                                          << b << ") leaves the allowed range [" << lo << ", " << hi << "]");
+    RAGRUSS_CHECK(a >= lo && b <= hi, key << ": mean " << n.mean << " +- " << clip_sigma << " sd (" << a << " to " << b
+                                          << ") leaves the allowed range [" << lo << ", " << hi << "]");
   }
 };
 
@@ -254,12 +254,18 @@ void PhantomOptions::validate() const {
     const char* key;
     const Uniform& r;
     double lo;
-  } echoes[] = {{"echo.lumen", echo.lumen, 0.0},     {"echo.vein", echo.vein, 0.0},
-                {"echo.fat", echo.fat, 0.0},         {"echo.muscle", echo.muscle, 0.0},
-                {"echo.septum", echo.septum, 0.0},   {"echo.thyroid", echo.thyroid, 0.0},
-                {"echo.skin", echo.skin, 0.0},       {"echo.fascia", echo.fascia, 0.0},
-                {"echo.adventitia", echo.adventitia, 0.0}, {"echo.intima_media", echo.intima_media, 0.0},
-                {"echo.background", echo.background, 0.0}, {"echo.bone", echo.bone, 0.0},
+  } echoes[] = {{"echo.lumen", echo.lumen, 0.0},
+                {"echo.vein", echo.vein, 0.0},
+                {"echo.fat", echo.fat, 0.0},
+                {"echo.muscle", echo.muscle, 0.0},
+                {"echo.septum", echo.septum, 0.0},
+                {"echo.thyroid", echo.thyroid, 0.0},
+                {"echo.skin", echo.skin, 0.0},
+                {"echo.fascia", echo.fascia, 0.0},
+                {"echo.adventitia", echo.adventitia, 0.0},
+                {"echo.intima_media", echo.intima_media, 0.0},
+                {"echo.background", echo.background, 0.0},
+                {"echo.bone", echo.bone, 0.0},
                 {"echo.bone_interior", echo.bone_interior, 0.0}};
   for (const auto& e : echoes) k.uniform(e.key, e.r, e.lo, 1000.0);
 

@@ -1,8 +1,7 @@
 // Subject folders, the parameter table and the whole `ragruss phantom` step.
-#include <opencv2/imgcodecs.hpp>
-
 #include <algorithm>
 #include <iomanip>
+#include <opencv2/imgcodecs.hpp>
 #include <sstream>
 
 #include "params_fields.h"

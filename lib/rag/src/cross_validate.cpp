@@ -173,7 +173,8 @@ std::string CrossValidation::to_markdown() const {
   os << "\n";
   auto cells = [&](const nlohmann::ordered_json& mean, const nlohmann::ordered_json& pooled) {
     for (std::size_t k = 0; k < kmax; ++k)
-      os << " " << 100.0 * mean[top_key(k)].get<double>() << " +- " << 100.0 * mean[top_key(k) + "_sd"].get<double>() << " |";
+      os << " " << 100.0 * mean[top_key(k)].get<double>() << " +- " << 100.0 * mean[top_key(k) + "_sd"].get<double>()
+         << " |";
     for (std::size_t k = 0; k < kmax; ++k) os << " " << 100.0 * pooled[top_key(k)].get<double>() << " |";
   };
   for (const auto& name : names) {
@@ -262,7 +263,8 @@ CrossValidation run_cross_validate(const CrossValidateRequest& r) {
     const fs::path dir = r.out_dir / ("fold_" + std::to_string(f));
     std::string list;
     for (const auto& s : cv.fold_subjects[f]) list += (list.empty() ? "" : ",") + s;
-    RAGRUSS_LOG(info, "cross-validate: fold " << f + 1 << " of " << cv.fold_subjects.size() << ": test subjects " << list);
+    RAGRUSS_LOG(info,
+                "cross-validate: fold " << f + 1 << " of " << cv.fold_subjects.size() << ": test subjects " << list);
     dataset::RunOptions d;
     d.demos_dir = r.demos_dir;
     d.recipe_file = r.recipe_file;

@@ -149,7 +149,8 @@ ContextDatabase::ContextDatabase(at::Tensor embeddings, std::vector<ContextItem>
   compact_ = kernel::build_compact(embeddings_.data_ptr<float>(), embeddings_.size(0), embeddings_.size(1));
   subject_id_.reserve(items_.size());
   for (const auto& it : items_)
-    subject_id_.push_back(subject_index_.emplace(it.subject, static_cast<std::int32_t>(subject_index_.size())).first->second);
+    subject_id_.push_back(
+        subject_index_.emplace(it.subject, static_cast<std::int32_t>(subject_index_.size())).first->second);
   choose_projection(options.projection);
 }
 
@@ -179,7 +180,8 @@ void ContextDatabase::choose_projection(int option) {
   auto cost = [&](SearchMethod method, const kernel::ProjectedRows& p, double bytes_per_row) {
     SearchStats stats;
     search_with(queries, 2, exclude, method, &stats, p);
-    return bytes_per_row * static_cast<double>(n) + 100.0 * static_cast<double>(d) * static_cast<double>(stats.rescored) / kSample;
+    return bytes_per_row * static_cast<double>(n) +
+           100.0 * static_cast<double>(d) * static_cast<double>(stats.rescored) / kSample;
   };
   double best = cost(SearchMethod::kCompact, projected_, static_cast<double>(compact_.stride + 12));
   std::vector<std::int64_t> ms;
@@ -217,13 +219,15 @@ TopK ContextDatabase::search(const at::Tensor& queries, int k, const std::vector
 }
 
 TopK ContextDatabase::search_with(const at::Tensor& queries, int k, const std::vector<std::string>& exclude_subject,
-                                  SearchMethod method, SearchStats* stats, const kernel::ProjectedRows& projected) const {
+                                  SearchMethod method, SearchStats* stats,
+                                  const kernel::ProjectedRows& projected) const {
   RAGRUSS_CHECK(size() > 0, "context database is empty");
   RAGRUSS_CHECK(k >= 1 && k <= size(), "k = " << k << " is out of range: the database holds " << size() << " contexts");
   RAGRUSS_CHECK(queries.dim() == 2 && queries.size(1) == dim(),
                 "queries have shape " << queries.sizes() << ", the database holds " << dim() << "-d embeddings");
-  RAGRUSS_CHECK(exclude_subject.empty() || static_cast<std::int64_t>(exclude_subject.size()) == queries.size(0),
-                "exclude_subject: one per query (" << exclude_subject.size() << " for " << queries.size(0) << " queries)");
+  RAGRUSS_CHECK(
+      exclude_subject.empty() || static_cast<std::int64_t>(exclude_subject.size()) == queries.size(0),
+      "exclude_subject: one per query (" << exclude_subject.size() << " for " << queries.size(0) << " queries)");
   torch::NoGradGuard no_grad;
   const at::Tensor qn = normalise(queries).contiguous();  // (Q, E) float32
   {
@@ -270,8 +274,8 @@ TopK ContextDatabase::search_with(const at::Tensor& queries, int k, const std::v
         const float* code = compact_.code_norm.data();
         const float qnorm = cq.norm, qerr = cq.err_norm;  // by value: no aliasing with the scratch
         count = select_topk(
-            approx, n, k, [=](std::int64_t r) { return qnorm * err[r] + qerr * code[r] + slack; },
-            exact, eligible, upper, oi, os);
+            approx, n, k, [=](std::int64_t r) { return qnorm * err[r] + qerr * code[r] + slack; }, exact, eligible,
+            upper, oi, os);
       } else if (method == SearchMethod::kProjected) {
         const auto pq = kernel::project_query(projected, qp);
         kernel::projected_scores(projected, pq, approx, isa);
@@ -291,8 +295,8 @@ TopK ContextDatabase::search_with(const at::Tensor& queries, int k, const std::v
       } else {  // kExhaustive: approx = exact with a zero bound, so every row is scored once.
         for (std::int64_t r = 0; r < n; ++r) approx[r] = exact(r);
         count = select_topk(
-            approx, n, k, [](std::int64_t) { return 0.0f; }, [&](std::int64_t r) { return approx[r]; },
-            eligible, upper, oi, os);
+            approx, n, k, [](std::int64_t) { return 0.0f; }, [&](std::int64_t r) { return approx[r]; }, eligible, upper,
+            oi, os);
         count = n;
       }
     }
@@ -306,21 +310,24 @@ TopK ContextDatabase::search_with(const at::Tensor& queries, int k, const std::v
 
 void ContextDatabase::save(const fs::path& dir) const {
   ensure_output_dir(dir);
-  checkpoint::write_safetensors(dir / "embeddings.safetensors", {{"embeddings", embeddings_}},
-                                {{"format", kDatabaseFormat}, {"format_version", std::to_string(kDatabaseFormatVersion)}});
+  checkpoint::write_safetensors(
+      dir / "embeddings.safetensors", {{"embeddings", embeddings_}},
+      {{"format", kDatabaseFormat}, {"format_version", std::to_string(kDatabaseFormatVersion)}});
   std::string lines;
   for (const auto& it : items_) {
-    nlohmann::json j{{"id", it.id},           {"subject", it.subject},       {"frame_first", it.frame_first},
-                     {"frame_last", it.frame_last}, {"prev_stage", it.prev_stage}, {"stage", it.stage},
+    nlohmann::json j{{"id", it.id},
+                     {"subject", it.subject},
+                     {"frame_first", it.frame_first},
+                     {"frame_last", it.frame_last},
+                     {"prev_stage", it.prev_stage},
+                     {"stage", it.stage},
                      {"qa", it.qa}};
     if (!it.source.empty()) j["source"] = it.source;
     lines += j.dump() + "\n";
   }
   write_file_atomic(dir / "items.jsonl", lines);
-  nlohmann::json meta{{"format", kDatabaseFormat},
-                      {"format_version", kDatabaseFormatVersion},
-                      {"size", size()},
-                      {"dim", dim()}};
+  nlohmann::json meta{
+      {"format", kDatabaseFormat}, {"format_version", kDatabaseFormatVersion}, {"size", size()}, {"dim", dim()}};
   write_file_atomic(dir / "database.json", meta.dump(2) + "\n");
 }
 
@@ -332,8 +339,9 @@ ContextDatabase ContextDatabase::load(const fs::path& dir, DatabaseOptions optio
     } catch (const nlohmann::json::exception& e) {
       throw Error("database.json: malformed JSON: " + std::string(e.what()));
     }
-    RAGRUSS_CHECK(meta.value("format", "") == kDatabaseFormat && meta.value("format_version", 0) == kDatabaseFormatVersion,
-                  "database.json: expected format " << kDatabaseFormat << " v" << kDatabaseFormatVersion);
+    RAGRUSS_CHECK(
+        meta.value("format", "") == kDatabaseFormat && meta.value("format_version", 0) == kDatabaseFormatVersion,
+        "database.json: expected format " << kDatabaseFormat << " v" << kDatabaseFormatVersion);
     auto file = checkpoint::read_safetensors(dir / "embeddings.safetensors");
     RAGRUSS_CHECK(file.tensors.count("embeddings"), "embeddings.safetensors: no tensor \"embeddings\"");
     std::vector<ContextItem> items;
@@ -366,7 +374,8 @@ TopkReport topk_report(const at::Tensor& query_stages, const at::Tensor& retriev
                        const std::vector<std::string>& stage_names, int kmax,
                        const std::vector<std::string>& query_subjects) {
   const int S = static_cast<int>(stage_names.size());
-  RAGRUSS_CHECK(retrieved_stages.dim() == 2 && retrieved_stages.size(1) >= kmax, "topk_report: need (Q, >= kmax) stages");
+  RAGRUSS_CHECK(retrieved_stages.dim() == 2 && retrieved_stages.size(1) >= kmax,
+                "topk_report: need (Q, >= kmax) stages");
   RAGRUSS_CHECK(query_subjects.empty() || static_cast<std::int64_t>(query_subjects.size()) == query_stages.size(0),
                 "topk_report: " << query_subjects.size() << " subjects for " << query_stages.size(0) << " queries");
   TopkReport r;

@@ -35,7 +35,6 @@ workflow::Workflow load_workflow(const fs::path& file) {
   return file.empty() ? workflow::Workflow::load_default() : workflow::Workflow::load(file);
 }
 
-
 at::Tensor as_long(const std::vector<std::int32_t>& v) {
   std::vector<std::int64_t> w(v.begin(), v.end());
   return torch::tensor(w, torch::kLong);
@@ -81,7 +80,8 @@ void read_split(const h5::File& a, const std::string& group, const at::Tensor& c
 
 }  // namespace
 
-RetrieverSplits load_retriever_splits(const fs::path& dataset_dir, const fs::path& features_file, const workflow::Workflow& wf) {
+RetrieverSplits load_retriever_splits(const fs::path& dataset_dir, const fs::path& features_file,
+                                      const workflow::Workflow& wf) {
   return with_context("loading dataset A from " + dataset_dir.string(), [&] {
     const fs::path a_path = dataset_dir / "a.h5";
     RAGRUSS_CHECK_FOUND(fs::exists(a_path), a_path.string() << ": no such file (run ragruss dataset first)");
@@ -112,8 +112,8 @@ RetrieverSplits load_retriever_splits(const fs::path& dataset_dir, const fs::pat
     const auto trip = a.read<std::int64_t>("train/triplets", &shape);
     RAGRUSS_CHECK(shape.size() == 3 && shape[0] == static_cast<std::uint64_t>(s.train.size()) && shape[2] == 2,
                   a_path.string() << ": train/triplets: expected (W_train, K, 2)");
-    s.train.triplets = torch::tensor(trip, torch::kLong).view({static_cast<std::int64_t>(shape[0]),
-                                                               static_cast<std::int64_t>(shape[1]), 2});
+    s.train.triplets = torch::tensor(trip, torch::kLong)
+                           .view({static_cast<std::int64_t>(shape[0]), static_cast<std::int64_t>(shape[1]), 2});
     return s;
   });
 }
@@ -126,10 +126,12 @@ void append_training_split(RetrieverSplits& into, const RetrieverSplits& extra, 
                        << extra.features_encoder_id << " against " << into.features_encoder_id << ")");
   auto& t = into.train;
   const auto& e = extra.train;
-  RAGRUSS_CHECK(e.inputs.size(1) == t.inputs.size(1),
-                source << ": retriever input width " << e.inputs.size(1) << " differs from the main dataset's " << t.inputs.size(1));
-  RAGRUSS_CHECK(e.triplets.size(1) == t.triplets.size(1),
-                source << "/a.h5: " << e.triplets.size(1) << " triplets per entry, the main dataset has " << t.triplets.size(1));
+  RAGRUSS_CHECK(e.inputs.size(1) == t.inputs.size(1), source << ": retriever input width " << e.inputs.size(1)
+                                                             << " differs from the main dataset's "
+                                                             << t.inputs.size(1));
+  RAGRUSS_CHECK(e.triplets.size(1) == t.triplets.size(1), source << "/a.h5: " << e.triplets.size(1)
+                                                                 << " triplets per entry, the main dataset has "
+                                                                 << t.triplets.size(1));
   const std::int64_t row0 = t.size();
   const auto subject0 = static_cast<std::int64_t>(into.subjects.size());
   t.inputs = torch::cat({t.inputs, e.inputs});
@@ -180,13 +182,15 @@ TopkReport run_eval_topk(const EvalTopkRequest& r) {
   }
   ResMlp model = load_retriever(r.retriever_dir);
   const auto db = ContextDatabase::load(r.retriever_dir / "database");
-  RAGRUSS_CHECK(r.k >= 1 && r.k <= db.size(), "k = " << r.k << " is out of range: the database holds " << db.size() << " contexts");
+  RAGRUSS_CHECK(r.k >= 1 && r.k <= db.size(),
+                "k = " << r.k << " is out of range: the database holds " << db.size() << " contexts");
   const at::Tensor q = embed_all(model, splits.test.inputs, 256);
   SearchStats stats;
   const auto top = db.search(q, r.k, {}, SearchMethod::kAuto, &stats);
   RAGRUSS_LOG(info, "eval-topk: " << q.size(0) << " queries against " << db.size() << " contexts, first pass "
-                                  << (db.projected().m > 0 ? "a projection on " + std::to_string(db.projected().m) + " directions"
-                                                           : std::string("int8"))
+                                  << (db.projected().m > 0
+                                          ? "a projection on " + std::to_string(db.projected().m) + " directions"
+                                          : std::string("int8"))
                                   << ", " << stats.rescored / std::max<std::int64_t>(1, stats.queries)
                                   << " rows scored exactly per query");
   std::vector<std::int64_t> db_stages;
@@ -209,7 +213,8 @@ TopkReport run_eval_topk(const EvalTopkRequest& r) {
   write_file_atomic(r.out_dir / "confusion.csv", csv);
   // Every query and what it retrieved, for analyses the table does not make (misses per subject).
   std::string rows = "query,subject,last_frame,stage";
-  for (int j = 1; j <= r.k; ++j) rows += ",stage_" + std::to_string(j) + ",subject_" + std::to_string(j) + ",score_" + std::to_string(j);
+  for (int j = 1; j <= r.k; ++j)
+    rows += ",stage_" + std::to_string(j) + ",subject_" + std::to_string(j) + ",score_" + std::to_string(j);
   rows += "\n";
   const at::Tensor idx = top.indices.contiguous(), sc = top.scores.contiguous();
   const auto* ip = idx.data_ptr<std::int64_t>();
@@ -218,9 +223,11 @@ TopkReport run_eval_topk(const EvalTopkRequest& r) {
     const auto& it = splits.test_items[q];
     rows += std::to_string(q) + "," + it.subject + "," + it.frame_last + "," + std::to_string(it.stage);
     for (int j = 0; j < r.k; ++j) {
-      const auto& hit = db.items()[static_cast<std::size_t>(ip[q * static_cast<std::size_t>(r.k) + static_cast<std::size_t>(j)])];
+      const auto& hit =
+          db.items()[static_cast<std::size_t>(ip[q * static_cast<std::size_t>(r.k) + static_cast<std::size_t>(j)])];
       char score[32];
-      std::snprintf(score, sizeof score, "%.6f", static_cast<double>(sp[q * static_cast<std::size_t>(r.k) + static_cast<std::size_t>(j)]));
+      std::snprintf(score, sizeof score, "%.6f",
+                    static_cast<double>(sp[q * static_cast<std::size_t>(r.k) + static_cast<std::size_t>(j)]));
       rows += "," + std::to_string(hit.stage) + "," + hit.subject + "," + score;
     }
     rows += "\n";

@@ -27,9 +27,7 @@ ResBlockImpl::ResBlockImpl(int width, double dropout) {
   drop = register_module("drop", torch::nn::Dropout(dropout));
 }
 
-at::Tensor ResBlockImpl::forward(const at::Tensor& x) {
-  return x + drop(fc2(torch::gelu(fc1(norm(x)))));
-}
+at::Tensor ResBlockImpl::forward(const at::Tensor& x) { return x + drop(fc2(torch::gelu(fc1(norm(x))))); }
 
 ResMlpImpl::ResMlpImpl(const ResMlpOptions& options) : options_(options) {
   input = register_module("input", torch::nn::Linear(options.input_dim, options.hidden_dim));
@@ -44,8 +42,9 @@ ResMlpImpl::ResMlpImpl(const ResMlpOptions& options) : options_(options) {
 
 void ResMlpImpl::set_input_statistics(const at::Tensor& inputs) {
   if (!options_.standardize_input) return;
-  RAGRUSS_CHECK(inputs.dim() == 2 && inputs.size(1) == options_.input_dim && inputs.size(0) > 0,
-                "retriever input statistics: expected (N > 0, " << options_.input_dim << ") inputs, got " << inputs.sizes());
+  RAGRUSS_CHECK(
+      inputs.dim() == 2 && inputs.size(1) == options_.input_dim && inputs.size(0) > 0,
+      "retriever input statistics: expected (N > 0, " << options_.input_dim << ") inputs, got " << inputs.sizes());
   torch::NoGradGuard no_grad;
   const at::Tensor x = inputs.to(torch::kDouble);
   const at::Tensor sd = x.std(0, /*unbiased=*/false);
@@ -59,8 +58,9 @@ at::Tensor ResMlpImpl::forward(const at::Tensor& x) {
   at::Tensor h = input(options_.standardize_input ? (x - input_mean) / input_std : x);
   for (const auto& b : *blocks) h = b->as<ResBlock>()->forward(h);
   h = output(torch::gelu(h));
-  return options_.normalize_output ? torch::nn::functional::normalize(h, torch::nn::functional::NormalizeFuncOptions().dim(1))
-                                   : h;
+  return options_.normalize_output
+             ? torch::nn::functional::normalize(h, torch::nn::functional::NormalizeFuncOptions().dim(1))
+             : h;
 }
 
 at::Tensor retriever_input(const at::Tensor& cls_last, const at::Tensor& cls_first, const at::Tensor& prev_stage,
@@ -70,15 +70,17 @@ at::Tensor retriever_input(const at::Tensor& cls_last, const at::Tensor& cls_fir
   return torch::cat({cls_last, cls_first, stage_embeddings.index_select(0, prev_stage)}, 1);
 }
 
-at::Tensor triplet_loss(const at::Tensor& anchor, const at::Tensor& positive, const at::Tensor& negative, double margin) {
+at::Tensor triplet_loss(const at::Tensor& anchor, const at::Tensor& positive, const at::Tensor& negative,
+                        double margin) {
   const at::Tensor d_ap = (anchor - positive).pow(2).sum(1).clamp_min(1e-12).sqrt();
   const at::Tensor d_an = (anchor - negative).pow(2).sum(1).clamp_min(1e-12).sqrt();
   return torch::relu(d_ap - d_an + margin).mean();
 }
 
-at::Tensor mined_triplet_loss(const at::Tensor& emb, const at::Tensor& stages, const at::Tensor& subjects, double margin,
-                              const std::string& mode) {
-  RAGRUSS_CHECK(mode == "batch_hard" || mode == "semi_hard", "unknown mining mode \"" << mode << "\" (batch_hard or semi_hard)");
+at::Tensor mined_triplet_loss(const at::Tensor& emb, const at::Tensor& stages, const at::Tensor& subjects,
+                              double margin, const std::string& mode) {
+  RAGRUSS_CHECK(mode == "batch_hard" || mode == "semi_hard",
+                "unknown mining mode \"" << mode << "\" (batch_hard or semi_hard)");
   const at::Tensor dist = torch::cdist(emb, emb);  // (B, B)
   const at::Tensor same_stage = stages.unsqueeze(0) == stages.unsqueeze(1);
   const at::Tensor same_subject = subjects.unsqueeze(0) == subjects.unsqueeze(1);

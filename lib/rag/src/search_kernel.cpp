@@ -1,10 +1,9 @@
 #include "ragruss/rag/search_kernel.h"
 
+#include <Eigen/Dense>
 #include <algorithm>
 #include <cmath>
 #include <limits>
-
-#include <Eigen/Dense>
 
 #include "ragruss/core/error.h"
 
@@ -42,7 +41,7 @@ float quantise(const float* v, std::int64_t dim, float code_max, std::int32_t of
     c = std::min(code_max, std::max(-code_max, c));
     codes[j] = static_cast<Code>(static_cast<std::int32_t>(c) + offset);
     const double recon = static_cast<double>(scale) * static_cast<double>(c);  // exact in double
-    const double d = static_cast<double>(v[j]) - recon;                       // exact in double
+    const double d = static_cast<double>(v[j]) - recon;                        // exact in double
     err2 += d * d;
     code2 += recon * recon;
     norm2 += static_cast<double>(v[j]) * static_cast<double>(v[j]);
@@ -100,10 +99,14 @@ __attribute__((target("avx2,fma"))) float exact_dot_avx2(const float* a, const f
   for (; j + 16 <= dim; j += 16) {
     const __m256 a0 = _mm256_loadu_ps(a + j), a1 = _mm256_loadu_ps(a + j + 8);
     const __m256 b0 = _mm256_loadu_ps(b + j), b1 = _mm256_loadu_ps(b + j + 8);
-    acc0 = _mm256_fmadd_pd(_mm256_cvtps_pd(_mm256_castps256_ps128(a0)), _mm256_cvtps_pd(_mm256_castps256_ps128(b0)), acc0);
-    acc1 = _mm256_fmadd_pd(_mm256_cvtps_pd(_mm256_extractf128_ps(a0, 1)), _mm256_cvtps_pd(_mm256_extractf128_ps(b0, 1)), acc1);
-    acc2 = _mm256_fmadd_pd(_mm256_cvtps_pd(_mm256_castps256_ps128(a1)), _mm256_cvtps_pd(_mm256_castps256_ps128(b1)), acc2);
-    acc3 = _mm256_fmadd_pd(_mm256_cvtps_pd(_mm256_extractf128_ps(a1, 1)), _mm256_cvtps_pd(_mm256_extractf128_ps(b1, 1)), acc3);
+    acc0 =
+        _mm256_fmadd_pd(_mm256_cvtps_pd(_mm256_castps256_ps128(a0)), _mm256_cvtps_pd(_mm256_castps256_ps128(b0)), acc0);
+    acc1 = _mm256_fmadd_pd(_mm256_cvtps_pd(_mm256_extractf128_ps(a0, 1)), _mm256_cvtps_pd(_mm256_extractf128_ps(b0, 1)),
+                           acc1);
+    acc2 =
+        _mm256_fmadd_pd(_mm256_cvtps_pd(_mm256_castps256_ps128(a1)), _mm256_cvtps_pd(_mm256_castps256_ps128(b1)), acc2);
+    acc3 = _mm256_fmadd_pd(_mm256_cvtps_pd(_mm256_extractf128_ps(a1, 1)), _mm256_cvtps_pd(_mm256_extractf128_ps(b1, 1)),
+                           acc3);
   }
   alignas(32) double p[16];
   _mm256_store_pd(p, acc0);
@@ -119,7 +122,7 @@ __attribute__((target("avx2,fma"))) inline __m256i at(const void* p) {
 }
 
 __attribute__((target("avx2,fma"))) inline __m256i dot_step(__m256i acc, const std::uint8_t* row, const std::int8_t* q,
-                                                             __m256i ones) {
+                                                            __m256i ones) {
   // 64 codes: (row code + 128) (uint8) x query code (int8, |.| <= 32) -> pairs summed to int16 by
   // vpmaddubsw, two of those added in int16 without overflow (4 x 255 x 32 = 32640), then -> int32.
   // The +128 is taken off once per row: 128 x sum(q).
@@ -147,7 +150,8 @@ __attribute__((target("avx2,fma"))) void approx_avx2(const CompactRows& rows, co
     }
     // Horizontal sums (exact integers, so any order): [sum a0, sum a1, sum a2, sum a3].
     const __m256i h = _mm256_hadd_epi32(_mm256_hadd_epi32(a0, a1), _mm256_hadd_epi32(a2, a3));
-    const __m128i sums = _mm_sub_epi32(_mm_add_epi32(_mm256_castsi256_si128(h), _mm256_extracti128_si256(h, 1)), offset);
+    const __m128i sums =
+        _mm_sub_epi32(_mm_add_epi32(_mm256_castsi256_si128(h), _mm256_extracti128_si256(h, 1)), offset);
     const __m128 s = _mm_mul_ps(qscale, _mm_loadu_ps(rows.scale.data() + r));  // as the scalar q.scale * scale[r]
     _mm_storeu_ps(out + r, _mm_mul_ps(s, _mm_cvtepi32_ps(sums)));
   }
@@ -239,8 +243,8 @@ CompactQuery quantise_query(const float* query, std::int64_t dim, std::int64_t s
 }
 
 void approx_scores(const CompactRows& rows, const CompactQuery& q, float* out, Isa isa) {
-  RAGRUSS_CHECK(static_cast<std::int64_t>(q.codes.size()) == rows.stride, "approx_scores: query of stride "
-                                                                              << q.codes.size() << " for rows of stride " << rows.stride);
+  RAGRUSS_CHECK(static_cast<std::int64_t>(q.codes.size()) == rows.stride,
+                "approx_scores: query of stride " << q.codes.size() << " for rows of stride " << rows.stride);
 #ifdef RAGRUSS_RAG_X86_KERNELS
   if (isa == Isa::kAvx2) return approx_avx2(rows, q, out);
 #endif
@@ -336,12 +340,14 @@ std::vector<ProjectedRows> build_projected(const float* rows, std::int64_t n, st
     RAGRUSS_CHECK(m >= 8 && m % 8 == 0 && m <= dim && static_cast<std::int64_t>(basis.size()) >= m_max * dim,
                   "build_projected: " << m << " directions (a multiple of 8, at most " << dim << ") from a basis of "
                                       << basis.size() / static_cast<std::size_t>(dim));
-  const Eigen::Map<const Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>> b(basis.data(), m_max, dim);
+  const Eigen::Map<const Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>> b(basis.data(), m_max,
+                                                                                                   dim);
   // g: ||I - B B^T||_F in double (m^2 dim-term dots, error < dim 2^-53 (1 + ...) each), padded. The
   // first m rows of B have a Gram matrix that is a leading block of this one: g bounds theirs too.
   const Eigen::MatrixXd gram = b * b.transpose();
   const double g = ((Eigen::MatrixXd::Identity(m_max, m_max) - gram).norm() +
-                    m_max * gamma_of(static_cast<double>(dim), kU64) * 2.0) * (1.0 + 1e-12);
+                    m_max * gamma_of(static_cast<double>(dim), kU64) * 2.0) *
+                   (1.0 + 1e-12);
   RAGRUSS_CHECK(g < 1e-6, "build_projected: the basis is not orthonormal (||I - B B^T|| = " << g << ")");
   std::vector<ProjectedRows> out(ms.size());
   for (std::size_t i = 0; i < ms.size(); ++i) {
@@ -358,7 +364,8 @@ std::vector<ProjectedRows> build_projected(const float* rows, std::int64_t n, st
   Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor> blk, zd;
   for (std::int64_t r0 = 0; r0 < n; r0 += kBlock) {
     const std::int64_t nb = std::min(kBlock, n - r0);
-    blk = Eigen::Map<const Eigen::Matrix<float, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>>(rows + r0 * dim, nb, dim)
+    blk = Eigen::Map<const Eigen::Matrix<float, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>>(rows + r0 * dim, nb,
+                                                                                                  dim)
               .cast<double>();
     zd.noalias() = blk * b.transpose();  // (nb, m_max); a prefix of each row is the projection on fewer
     for (std::int64_t i = 0; i < nb; ++i) {
@@ -396,8 +403,8 @@ ProjectedQuery project_query(const ProjectedRows& p, const float* query) {
   const auto v = bounds_of(o, p.m, p.dim, p.gram_err);
   q.resid = up(v.resid);
   const double c0 = gamma_of(static_cast<double>(p.m), kU32) * v.zf * p.max_zf  // fp32 dot
-                    + v.z_err * p.max_zf + v.z * p.max_z_err                     // fp32 coordinates
-                    + p.gram_err * v.z * p.max_z;                                // B not exactly orthonormal
+                    + v.z_err * p.max_zf + v.z * p.max_z_err                    // fp32 coordinates
+                    + p.gram_err * v.z * p.max_z;                               // B not exactly orthonormal
   const double s = std::max(v.norm * p.max_row_norm, v.zf * p.max_zf) * 1.001;
   q.bound_const = up((c0 + 8.0 * kU32 * (1.0 + s + c0)) * (1.0 + 1e-9));
   return q;

@@ -2,10 +2,10 @@
 
 #include <torch/torch.h>
 
+#include <algorithm>
 #include <cmath>
 #include <limits>
 #include <map>
-#include <algorithm>
 
 #include "ragruss/checkpoint/checkpoint.h"
 #include "ragruss/core/config.h"
@@ -127,9 +127,8 @@ void swap_previous_stages(at::Tensor& anchors, const std::vector<std::int64_t>& 
   const std::int64_t last_stage = train.stage_table.size(0) - 1, width = train.stage_table.size(1);
   const std::int64_t* prev = train.previous.data_ptr<std::int64_t>();
   for (std::size_t r = 0; r < rows.size(); ++r) {
-    const std::uint64_t h =
-        mix64(mix64(seed ^ 0x9e5f1a7cULL) ^ (static_cast<std::uint64_t>(step) * 0x100000001b3ULL) ^
-              static_cast<std::uint64_t>(first + static_cast<std::int64_t>(r)));
+    const std::uint64_t h = mix64(mix64(seed ^ 0x9e5f1a7cULL) ^ (static_cast<std::uint64_t>(step) * 0x100000001b3ULL) ^
+                                  static_cast<std::uint64_t>(first + static_cast<std::int64_t>(r)));
     if (static_cast<double>(h >> 11) * 0x1.0p-53 >= p) continue;
     const std::int64_t was = prev[rows[r]];
     std::int64_t now = (h & 1) ? was + 1 : was - 1;
@@ -206,8 +205,9 @@ nlohmann::json validate_epoch(ResMlp& model, const RetrieverTrainOptions& o, con
     out["val_loss"] = triplet_loss(q, pos, neg, o.margin).item<double>();
   }
   const int k = static_cast<int>(std::min<std::int64_t>(o.top_k, db.size(0)));
-  const at::Tensor scores = torch::matmul(torch::nn::functional::normalize(q, torch::nn::functional::NormalizeFuncOptions().dim(1)),
-                                          torch::nn::functional::normalize(db, torch::nn::functional::NormalizeFuncOptions().dim(1)).t());
+  const at::Tensor scores =
+      torch::matmul(torch::nn::functional::normalize(q, torch::nn::functional::NormalizeFuncOptions().dim(1)),
+                    torch::nn::functional::normalize(db, torch::nn::functional::NormalizeFuncOptions().dim(1)).t());
   const at::Tensor idx = std::get<1>(torch::topk(scores, k, 1));
   const at::Tensor retrieved = train.stages.index({idx});
   const at::Tensor hit_raw = (retrieved == val.stages.unsqueeze(1)).to(at::kFloat);
@@ -225,7 +225,8 @@ RetrieverTrainResult train_retriever(const RetrieverTrainOptions& o, const Retri
   RAGRUSS_CHECK(train.triplets.defined(), "training split has no triplets");
   if (validation) validation->validate("validation");
   RAGRUSS_CHECK(train.inputs.size(1) == o.model.input_dim,
-                "features give " << train.inputs.size(1) << "-d retriever inputs, model.input_dim is " << o.model.input_dim
+                "features give " << train.inputs.size(1) << "-d retriever inputs, model.input_dim is "
+                                 << o.model.input_dim
                                  << " (set model.input_dim = 2 x vision width + stage embedding width)");
   if (o.previous_stage_noise > 0) {
     RAGRUSS_CHECK(train.previous.defined() && train.previous.dim() == 1 && train.previous.size(0) == train.size() &&
@@ -233,8 +234,8 @@ RetrieverTrainResult train_retriever(const RetrieverTrainOptions& o, const Retri
                   "previous_stage_noise " << o.previous_stage_noise
                                           << ": the training split carries no previous stages and stage table");
     RAGRUSS_CHECK(train.stage_table.size(1) < train.inputs.size(1),
-                  "previous_stage_noise: stage embeddings of width " << train.stage_table.size(1) << " in inputs of width "
-                                                                     << train.inputs.size(1));
+                  "previous_stage_noise: stage embeddings of width " << train.stage_table.size(1)
+                                                                     << " in inputs of width " << train.inputs.size(1));
   }
   const auto& env = group.env();
   RAGRUSS_CHECK(o.batch_size >= env.world_size,
@@ -284,8 +285,8 @@ RetrieverTrainResult train_retriever(const RetrieverTrainOptions& o, const Retri
     result.resumed = true;
     metrics.truncate_after(step);
     if (proxies.defined()) {
-      RAGRUSS_CHECK(fs::exists(proxy_file),
-                    proxy_file.string() << ": missing (the checkpoint was written with proxy_weight: 0)");
+      RAGRUSS_CHECK(fs::exists(proxy_file), proxy_file.string()
+                                                << ": missing (the checkpoint was written with proxy_weight: 0)");
       const auto f = checkpoint::read_safetensors(proxy_file);
       RAGRUSS_CHECK(f.metadata.count("step") && std::stoll(f.metadata.at("step")) == step,
                     proxy_file.string() << ": belongs to another step than the checkpoint (step " << step
@@ -319,12 +320,14 @@ RetrieverTrainResult train_retriever(const RetrieverTrainOptions& o, const Retri
   at::Tensor mined;
   const fs::path mined_file = ckpt_dir / "mined_negatives.safetensors";
   if (o.nearest_negatives > 0 && result.resumed && step % steps_per_epoch != 0) {
-    RAGRUSS_CHECK(fs::exists(mined_file), mined_file.string() << ": missing (the checkpoint was written without mining?)");
+    RAGRUSS_CHECK(fs::exists(mined_file), mined_file.string()
+                                              << ": missing (the checkpoint was written without mining?)");
     const auto f = checkpoint::read_safetensors(mined_file);
     RAGRUSS_CHECK(f.metadata.count("epoch") && std::stoll(f.metadata.at("epoch")) == step / steps_per_epoch,
                   mined_file.string() << ": belongs to another epoch than the checkpoint");
     mined = f.tensors.at("negatives").clone();
-    RAGRUSS_CHECK(mined.size(0) == n, mined_file.string() << ": " << mined.size(0) << " negatives for " << n << " entries");
+    RAGRUSS_CHECK(mined.size(0) == n, mined_file.string()
+                                          << ": " << mined.size(0) << " negatives for " << n << " entries");
   }
   std::int64_t mined_epoch = mined.defined() ? step / steps_per_epoch : -1;
   while (step < stop) {
@@ -357,8 +360,7 @@ RetrieverTrainResult train_retriever(const RetrieverTrainOptions& o, const Retri
     if (!a.empty()) {
       auto idx = [](const std::vector<std::int64_t>& v) { return torch::tensor(v, torch::kLong); };
       at::Tensor anchors = train.inputs.index_select(0, idx(a));
-      if (o.previous_stage_noise > 0)
-        swap_previous_stages(anchors, a, lo, train, o.previous_stage_noise, o.seed, step);
+      if (o.previous_stage_noise > 0) swap_previous_stages(anchors, a, lo, train, o.previous_stage_noise, o.seed, step);
       const at::Tensor ea = model->forward(anchors);
       const at::Tensor ep = model->forward(train.inputs.index_select(0, idx(p)));
       const at::Tensor en = model->forward(train.inputs.index_select(0, idx(ng)));
@@ -399,7 +401,9 @@ RetrieverTrainResult train_retriever(const RetrieverTrainOptions& o, const Retri
     result.final_train_loss = loss_sum.item<double>() * env.world_size;
     const bool epoch_end = step % steps_per_epoch == 0;
     if (epoch_end) {
-      nlohmann::json rec{{"epoch", epoch + 1}, {"step", step}, {"lr", schedule.lr(step - 1)},
+      nlohmann::json rec{{"epoch", epoch + 1},
+                         {"step", step},
+                         {"lr", schedule.lr(step - 1)},
                          {"train_loss", epoch_batches ? epoch_loss / epoch_batches : 0.0}};
       if (validation && writer) {
         const auto v = validate_epoch(model, o, train, *validation);
@@ -418,8 +422,9 @@ RetrieverTrainResult train_retriever(const RetrieverTrainOptions& o, const Retri
       if (proxies.defined())
         checkpoint::write_safetensors(proxy_file, {{"proxies", proxies.detach()}},
                                       {{"format", "ragruss.stage_proxies"}, {"step", std::to_string(step)}});
-      train::save_state(ckpt_dir, *model, optimizer,
-                        {step, step / steps_per_epoch, {{"entries", n}, {"triplets_per_anchor", o.triplets_per_anchor}}});
+      train::save_state(
+          ckpt_dir, *model, optimizer,
+          {step, step / steps_per_epoch, {{"entries", n}, {"triplets_per_anchor", o.triplets_per_anchor}}});
     }
   }
   progress.finish();
@@ -431,8 +436,9 @@ RetrieverTrainResult train_retriever(const RetrieverTrainOptions& o, const Retri
 
 void save_retriever(const fs::path& dir, ResMlp& model) {
   ensure_output_dir(dir);
-  checkpoint::write_safetensors(dir / kRetrieverWeightsFile, checkpoint::state_of(*model),
-                                {{"format", kRetrieverFormat}, {"format_version", std::to_string(kRetrieverFormatVersion)}});
+  checkpoint::write_safetensors(
+      dir / kRetrieverWeightsFile, checkpoint::state_of(*model),
+      {{"format", kRetrieverFormat}, {"format_version", std::to_string(kRetrieverFormatVersion)}});
   config::write_yaml(dir / kRetrieverOptionsFile, config::to_yaml(model->options()));
 }
 
@@ -441,8 +447,8 @@ ResMlp load_retriever(const fs::path& dir) {
     const fs::path weights_file = dir / kRetrieverWeightsFile, options_file = dir / kRetrieverOptionsFile;
     for (const fs::path& f : {weights_file, options_file})
       RAGRUSS_CHECK_FOUND(fs::exists(f), f.string() << ": no such file (a retriever folder holds "
-                                                             << kRetrieverWeightsFile << " and " << kRetrieverOptionsFile
-                                                             << ", as ragruss train-retriever writes them)");
+                                                    << kRetrieverWeightsFile << " and " << kRetrieverOptionsFile
+                                                    << ", as ragruss train-retriever writes them)");
     auto weights = checkpoint::read_safetensors(weights_file);
     const auto meta = [&](const char* key) {
       const auto it = weights.metadata.find(key);
@@ -452,8 +458,9 @@ ResMlp load_retriever(const fs::path& dir) {
                   weights_file.string() << ": format " << meta("format") << ", expected " << kRetrieverFormat
                                         << " (not a retriever written by ragruss train-retriever)");
     RAGRUSS_CHECK(meta("format_version") == std::to_string(kRetrieverFormatVersion),
-                  weights_file.string() << ": format_version " << meta("format_version") << ", this ragruss reads version "
-                                        << kRetrieverFormatVersion << " (train the retriever again)");
+                  weights_file.string() << ": format_version " << meta("format_version")
+                                        << ", this ragruss reads version " << kRetrieverFormatVersion
+                                        << " (train the retriever again)");
     ResMlpOptions options;
     config::read(config::load_file(options_file), options);
     ResMlp model(options);

@@ -70,9 +70,9 @@ Eigen::Isometry3d probe_pose(const Eigen::Vector3d& p_world, double rotation_deg
     s = (q == 1) ? 1.0 : (q == 3) ? -1.0 : 0.0;
   }
   Eigen::Matrix3d r;
-  r.col(0) = Eigen::Vector3d(c, 0.0, s);   // image x (lateral)
+  r.col(0) = Eigen::Vector3d(c, 0.0, s);      // image x (lateral)
   r.col(1) = Eigen::Vector3d(0.0, 1.0, 0.0);  // image y (depth)
-  r.col(2) = Eigen::Vector3d(-s, 0.0, c);  // elevation
+  r.col(2) = Eigen::Vector3d(-s, 0.0, c);     // elevation
   Eigen::Isometry3d pose = Eigen::Isometry3d::Identity();
   pose.linear() = r;
   pose.translation() = p_world;

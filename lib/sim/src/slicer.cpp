@@ -251,7 +251,7 @@ void trilinear_row(const Grid& g, const Row& row, int lo, int hi, std::ptrdiff_t
 // at b = j; row r is Q_j0 + f * (Q_j0+1 - Q_j0), a contiguous, vectorised blend. There are fewer
 // voxel lines than rows (0.3 mm voxels, 0.18 mm pixels), and each line is computed once per frame.
 struct ColumnPlan {
-  int lo = 0, hi = 0;  // in-volume columns [lo, hi)
+  int lo = 0, hi = 0;        // in-volume columns [lo, hi)
   bool on_one_axis = false;  // columns advance along one index axis (transverse / longitudinal)
   // on_one_axis: Q_j[c] = lerp(line[entry[c]], line[entry[c] + 1], weight[c]) where line[t] is the
   // voxel line along the column axis from `line_first`, blended over the constant axis.
@@ -433,7 +433,9 @@ struct U8Sink {
   int columns;
   float scale;  // 1 / planes
   // Samples are convex combinations of uint8 values: in [0, 255] up to rounding; round to nearest.
-  static std::uint8_t to_u8(float v) { return static_cast<std::uint8_t>(static_cast<std::int32_t>(std::min(v + 0.5f, 255.0f))); }
+  static std::uint8_t to_u8(float v) {
+    return static_cast<std::uint8_t>(static_cast<std::int32_t>(std::min(v + 0.5f, 255.0f)));
+  }
   void emit(int r, const float* __restrict acc) const {
     std::uint8_t* __restrict dst = out + std::size_t(r) * columns;
     for (int c = 0; c < columns; ++c) dst[c] = to_u8(acc[c] * scale);
@@ -444,7 +446,9 @@ struct U8Sink {
     for (int c = lo; c < hi; ++c) dst[c] = to_u8(q0[c] + wy * (q1[c] - q0[c]));
     std::fill(dst + hi, dst + columns, std::uint8_t(0));
   }
-  void clear(int r) const { std::fill(out + std::size_t(r) * columns, out + std::size_t(r + 1) * columns, std::uint8_t(0)); }
+  void clear(int r) const {
+    std::fill(out + std::size_t(r) * columns, out + std::size_t(r + 1) * columns, std::uint8_t(0));
+  }
 };
 
 struct F32Sink {

@@ -4,16 +4,17 @@
 #include <signal.h>
 #include <sys/socket.h>
 #include <sys/wait.h>
+#include <torch/torch.h>
 #include <unistd.h>
 
 #include <chrono>
 #include <cstdlib>
 #include <torch/csrc/distributed/c10d/ProcessGroupGloo.hpp>
 #include <torch/csrc/distributed/c10d/TCPStore.hpp>
-#include <torch/torch.h>
 
 #ifdef RAGRUSS_HAVE_NCCL
 #include <c10/cuda/CUDAFunctions.h>
+
 #include <torch/csrc/distributed/c10d/ProcessGroupNCCL.hpp>
 #endif
 
@@ -52,9 +53,12 @@ Backend parse_backend(const std::string& name, const std::string& key) {
 
 const char* backend_name(Backend backend) {
   switch (backend) {
-    case Backend::kAuto: return "auto";
-    case Backend::kGloo: return "gloo";
-    case Backend::kNccl: return "nccl";
+    case Backend::kAuto:
+      return "auto";
+    case Backend::kGloo:
+      return "gloo";
+    case Backend::kNccl:
+      return "nccl";
   }
   return "?";
 }
@@ -69,11 +73,15 @@ bool nccl_available() {
 
 Backend resolve_backend(Backend requested, bool tensors_on_cuda) {
   switch (requested) {
-    case Backend::kAuto: return tensors_on_cuda && nccl_available() ? Backend::kNccl : Backend::kGloo;
-    case Backend::kGloo: return Backend::kGloo;
+    case Backend::kAuto:
+      return tensors_on_cuda && nccl_available() ? Backend::kNccl : Backend::kGloo;
+    case Backend::kGloo:
+      return Backend::kGloo;
     case Backend::kNccl:
-      RAGRUSS_CHECK(nccl_available(), "backend: nccl was requested but this build has no NCCL (libtorch without CUDA); use gloo or auto");
-      RAGRUSS_CHECK(tensors_on_cuda, "backend: nccl needs the training tensors on CUDA, they are on the CPU; use gloo or auto");
+      RAGRUSS_CHECK(nccl_available(),
+                    "backend: nccl was requested but this build has no NCCL (libtorch without CUDA); use gloo or auto");
+      RAGRUSS_CHECK(tensors_on_cuda,
+                    "backend: nccl needs the training tensors on CUDA, they are on the CPU; use gloo or auto");
       return Backend::kNccl;
   }
   return Backend::kGloo;
@@ -115,7 +123,8 @@ ProcessGroup::ProcessGroup(const DistributedEnv& env, const ProcessGroupOptions&
                 std::to_string(env.rank) + " of " + std::to_string(env.world_size) + " at " + env.master_addr + ":" +
                 std::to_string(env.master_port) + "): " + e.what());
   }
-  RAGRUSS_LOG(info, "data-parallel rank " << env.rank << " of " << env.world_size << " (" << backend_name(backend_) << ")");
+  RAGRUSS_LOG(info,
+              "data-parallel rank " << env.rank << " of " << env.world_size << " (" << backend_name(backend_) << ")");
 }
 
 ProcessGroup::~ProcessGroup() = default;

@@ -48,7 +48,8 @@ void save_state(const fs::path& dir, torch::nn::Module& model, torch::optim::Opt
   write_file_atomic(dir / "state.json", j.dump(2) + "\n");
 }
 
-std::optional<TrainProgress> load_state(const fs::path& dir, torch::nn::Module& model, torch::optim::Optimizer& optimizer) {
+std::optional<TrainProgress> load_state(const fs::path& dir, torch::nn::Module& model,
+                                        torch::optim::Optimizer& optimizer) {
   if (!fs::exists(dir / "state.json")) return std::nullopt;
   return with_context("resuming from " + dir.string(), [&]() -> std::optional<TrainProgress> {
     nlohmann::json j;

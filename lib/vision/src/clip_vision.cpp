@@ -33,10 +33,10 @@ torch::nn::LayerNorm make_norm(const VisionConfig& c) {
 ClipVisionEmbeddingsImpl::ClipVisionEmbeddingsImpl(const VisionConfig& config) : config_(config) {
   class_embedding = register_parameter("class_embedding", torch::randn({config.hidden_size}));
   patch_embedding = register_module(
-      "patch_embedding", torch::nn::Conv2d(torch::nn::Conv2dOptions(config.num_channels, config.hidden_size,
-                                                                    config.patch_size)
-                                               .stride(config.patch_size)
-                                               .bias(false)));
+      "patch_embedding",
+      torch::nn::Conv2d(torch::nn::Conv2dOptions(config.num_channels, config.hidden_size, config.patch_size)
+                            .stride(config.patch_size)
+                            .bias(false)));
   position_embedding =
       register_module("position_embedding", torch::nn::Embedding(config.num_tokens(), config.hidden_size));
 }
@@ -44,9 +44,9 @@ ClipVisionEmbeddingsImpl::ClipVisionEmbeddingsImpl(const VisionConfig& config) :
 torch::Tensor ClipVisionEmbeddingsImpl::forward(const torch::Tensor& pixels, const ComputeMode& mode) {
   const int64_t c = config_.num_channels, s = config_.image_size, p = config_.patch_size, g = config_.grid();
   const int64_t d = config_.hidden_size;
-  RAGRUSS_CHECK(pixels.dim() == 4 && pixels.size(1) == c && pixels.size(2) == s && pixels.size(3) == s,
-                "vision encoder: expected pixels of shape (B, " << c << ", " << s << ", " << s << "), got "
-                                                                << pixels.sizes());
+  RAGRUSS_CHECK(
+      pixels.dim() == 4 && pixels.size(1) == c && pixels.size(2) == s && pixels.size(3) == s,
+      "vision encoder: expected pixels of shape (B, " << c << ", " << s << ", " << s << "), got " << pixels.sizes());
   const int64_t b = pixels.size(0);
   // The stride-p convolution as one matmul over flattened patches, (B, P, C*p*p) in (c, y, x) order,
   // which is the conv weight's layout. Pixels beyond g*p are ignored, as by the convolution.
@@ -166,9 +166,15 @@ void ClipVisionTransformerImpl::set_precision(Precision precision) {
   auto convert = [&](torch::Tensor& t) {
     if (!t.defined()) return;
     switch (precision) {
-      case Precision::fp32: t.set_data(t.to(torch::kFloat)); break;
-      case Precision::bf16_native: t.set_data(t.to(torch::kBFloat16)); break;
-      case Precision::bf16_emulated: t.set_data(t.to(torch::kBFloat16).to(torch::kFloat)); break;
+      case Precision::fp32:
+        t.set_data(t.to(torch::kFloat));
+        break;
+      case Precision::bf16_native:
+        t.set_data(t.to(torch::kBFloat16));
+        break;
+      case Precision::bf16_emulated:
+        t.set_data(t.to(torch::kBFloat16).to(torch::kFloat));
+        break;
     }
   };
   convert(embeddings->patch_embedding->weight);
@@ -208,8 +214,8 @@ void load_resized_patch_grid(ClipVisionTransformerImpl& to, const ClipVisionTran
   const VisionConfig &a = from.config(), &b = to.config();
   RAGRUSS_CHECK(a.hidden_size == b.hidden_size && a.intermediate_size == b.intermediate_size &&
                     a.num_hidden_layers == b.num_hidden_layers && a.num_attention_heads == b.num_attention_heads &&
-                    a.image_size == b.image_size && a.num_channels == b.num_channels &&
-                    a.hidden_act == b.hidden_act && a.layer_norm_eps == b.layer_norm_eps,
+                    a.image_size == b.image_size && a.num_channels == b.num_channels && a.hidden_act == b.hidden_act &&
+                    a.layer_norm_eps == b.layer_norm_eps,
                 "resizing the patch grid: the two encoders differ in more than patch_size");
   RAGRUSS_CHECK(from.precision() == Precision::fp32 && to.precision() == Precision::fp32,
                 "resizing the patch grid needs fp32 weights");
@@ -217,29 +223,30 @@ void load_resized_patch_grid(ClipVisionTransformerImpl& to, const ClipVisionTran
   const auto src = from.named_parameters();
   for (auto& item : to.named_parameters()) {
     const torch::Tensor& s = src[item.key()];
-    if (item.key() == "embeddings.patch_embedding.weight" || item.key() == "embeddings.position_embedding.weight") continue;
+    if (item.key() == "embeddings.patch_embedding.weight" || item.key() == "embeddings.position_embedding.weight")
+      continue;
     item.value().copy_(s);
   }
   const int64_t d = b.hidden_size, c = b.num_channels, po = a.patch_size, pn = b.patch_size;
   // B (new patch -> old patch, bilinear) applied to every basis image of the new patch: (pn^2, po^2).
   const torch::Tensor basis = torch::eye(pn * pn).view({pn * pn, 1, pn, pn});
-  const torch::Tensor resized = F::interpolate(basis, F::InterpolateFuncOptions()
-                                                          .size(std::vector<int64_t>{po, po})
-                                                          .mode(torch::kBilinear)
-                                                          .align_corners(false))
-                                    .reshape({pn * pn, po * po});
+  const torch::Tensor resized =
+      F::interpolate(
+          basis,
+          F::InterpolateFuncOptions().size(std::vector<int64_t>{po, po}).mode(torch::kBilinear).align_corners(false))
+          .reshape({pn * pn, po * po});
   const torch::Tensor w_old = from.embeddings->patch_embedding->weight.reshape({d * c, po * po});
   to.embeddings->patch_embedding->weight.copy_(at::matmul(w_old, resized.t()).reshape({d, c, pn, pn}));
   // Position embeddings: CLS as is, the grid (g_old x g_old) interpolated to g_new x g_new.
   const torch::Tensor& pos = from.embeddings->position_embedding->weight;  // (1 + g^2, D)
   const int64_t go = a.grid(), gn = b.grid();
   const torch::Tensor grid = pos.narrow(0, 1, go * go).t().reshape({1, d, go, go});
-  const torch::Tensor grid_new = F::interpolate(grid, F::InterpolateFuncOptions()
-                                                          .size(std::vector<int64_t>{gn, gn})
-                                                          .mode(torch::kBilinear)
-                                                          .align_corners(false))
-                                     .reshape({d, gn * gn})
-                                     .t();
+  const torch::Tensor grid_new =
+      F::interpolate(
+          grid,
+          F::InterpolateFuncOptions().size(std::vector<int64_t>{gn, gn}).mode(torch::kBilinear).align_corners(false))
+          .reshape({d, gn * gn})
+          .t();
   to.embeddings->position_embedding->weight.copy_(torch::cat({pos.narrow(0, 0, 1), grid_new}, 0));
 }
 

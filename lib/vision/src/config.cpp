@@ -14,12 +14,11 @@ std::vector<std::string> VisionConfig::supported_activations() {
 void VisionConfig::validate() const {
   RAGRUSS_CHECK(hidden_size > 0 && intermediate_size > 0 && num_hidden_layers > 0 && num_attention_heads > 0 &&
                     image_size > 0 && patch_size > 0 && num_channels > 0,
-                "hidden_size, intermediate_size, num_hidden_layers, num_attention_heads, image_size, patch_size and num_channels must be positive");
-  RAGRUSS_CHECK(hidden_size % num_attention_heads == 0, "hidden_size " << hidden_size
-                                                            << " is not divisible by num_attention_heads "
-                                                            << num_attention_heads);
-  RAGRUSS_CHECK(patch_size <= image_size,
-                "patch_size " << patch_size << " is larger than image_size " << image_size);
+                "hidden_size, intermediate_size, num_hidden_layers, num_attention_heads, image_size, patch_size and "
+                "num_channels must be positive");
+  RAGRUSS_CHECK(hidden_size % num_attention_heads == 0,
+                "hidden_size " << hidden_size << " is not divisible by num_attention_heads " << num_attention_heads);
+  RAGRUSS_CHECK(patch_size <= image_size, "patch_size " << patch_size << " is larger than image_size " << image_size);
   RAGRUSS_CHECK(layer_norm_eps > 0, "layer_norm_eps must be > 0, got " << layer_norm_eps);
   bool known = false;
   std::string list;

@@ -4,7 +4,6 @@
 
 #include <algorithm>
 #include <cstdlib>
-
 #include <nlohmann/json.hpp>
 
 #include "ragruss/checkpoint/checkpoint.h"
@@ -37,8 +36,9 @@ Precision resolve_precision(const EncoderOptions& o) {
   RAGRUSS_CHECK(o.bf16_matmul == "auto" || o.bf16_matmul == "native" || o.bf16_matmul == "emulated",
                 "vision encoder: bf16_matmul \"" << o.bf16_matmul << "\" is not one of: auto, native, emulated");
   RAGRUSS_CHECK(o.batch_size >= 1, "vision encoder: batch_size must be >= 1, got " << o.batch_size);
-  RAGRUSS_CHECK(o.shift_grid >= 1 && o.shift_step_px >= 1, "vision encoder: shift_grid and shift_step_px must be >= 1, got "
-                                                               << o.shift_grid << " and " << o.shift_step_px);
+  RAGRUSS_CHECK(
+      o.shift_grid >= 1 && o.shift_step_px >= 1,
+      "vision encoder: shift_grid and shift_step_px must be >= 1, got " << o.shift_grid << " and " << o.shift_step_px);
   if (o.precision == "fp32") return Precision::fp32;
   if (o.bf16_matmul == "native") return Precision::bf16_native;
   if (o.bf16_matmul == "emulated") return Precision::bf16_emulated;
@@ -119,19 +119,19 @@ EncodedImages VisionEncoder::encode(const at::Tensor& pixels, int layer) const {
   const VisionConfig& c = impl_->config;
   RAGRUSS_CHECK(pixels.defined() && pixels.dim() == 4 && pixels.scalar_type() == at::kFloat,
                 "vision encoder: expected (N, C, H, W) float32 pixels, got "
-                    << (pixels.defined() ? std::string(c10::toString(pixels.scalar_type())) + " of shape " +
-                                               c10::str(pixels.sizes())
-                                         : std::string("nothing")));
+                    << (pixels.defined()
+                            ? std::string(c10::toString(pixels.scalar_type())) + " of shape " + c10::str(pixels.sizes())
+                            : std::string("nothing")));
   impl_->model->resolve_layer(layer);  // range check before any work
   const int64_t n = pixels.size(0);
   const int64_t batch = impl_->options.batch_size;
   const std::vector<int> offsets = impl_->options.shift_offsets_px();
   const int64_t side = std::min(pixels.size(2), pixels.size(3));
-  RAGRUSS_CHECK(2 * std::abs(offsets.front()) < side,
-                "vision encoder: shift_grid " << impl_->options.shift_grid << " x shift_step_px "
-                                              << impl_->options.shift_step_px << " shifts images by up to "
-                                              << std::abs(offsets.front()) << " px, more than half their " << side
-                                              << " px side");
+  RAGRUSS_CHECK(2 * std::abs(offsets.front()) < side, "vision encoder: shift_grid "
+                                                          << impl_->options.shift_grid << " x shift_step_px "
+                                                          << impl_->options.shift_step_px << " shifts images by up to "
+                                                          << std::abs(offsets.front()) << " px, more than half their "
+                                                          << side << " px side");
   const at::Tensor fill = black_pixel(impl_->preprocess, pixels.size(1));
   std::vector<at::Tensor> cls, patches;
   {
@@ -179,14 +179,18 @@ ClipVisionTransformerImpl& VisionEncoder::model() const { return *impl_->model; 
 
 std::string VisionEncoder::precision_description() const {
   switch (impl_->model->precision()) {
-    case Precision::fp32: return "fp32";
-    case Precision::bf16_native: return "bf16 (native)";
-    case Precision::bf16_emulated: return "bf16 (emulated: bf16 operands, fp32 products)";
+    case Precision::fp32:
+      return "fp32";
+    case Precision::bf16_native:
+      return "bf16 (native)";
+    case Precision::bf16_emulated:
+      return "bf16 (emulated: bf16 operands, fp32 products)";
   }
   return "?";
 }
 
-std::vector<fs::path> write_hf_folder(const fs::path& dir, ClipVisionTransformerImpl& model, const VisionConfig& c, const nlohmann::json& extra) {
+std::vector<fs::path> write_hf_folder(const fs::path& dir, ClipVisionTransformerImpl& model, const VisionConfig& c,
+                                      const nlohmann::json& extra) {
   RAGRUSS_CHECK(extra.is_object(), "write_hf_folder: extra config keys must be a JSON object");
   ensure_output_dir(dir);
   checkpoint::TensorMap named;

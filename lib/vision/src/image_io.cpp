@@ -18,11 +18,11 @@ at::Tensor read_image_u8(const std::filesystem::path& path) {
     RAGRUSS_FAIL(path.string() << ": cannot decode image: " << e.what());
   }
   RAGRUSS_CHECK(!m.empty(), path.string() << ": cannot decode image (not a PNG/JPEG/... file, or corrupt)");
-  RAGRUSS_CHECK(m.depth() == CV_8U, path.string() << ": only 8-bit images are supported (got OpenCV depth " << m.depth()
-                                                  << ")");
+  RAGRUSS_CHECK(m.depth() == CV_8U, path.string()
+                                        << ": only 8-bit images are supported (got OpenCV depth " << m.depth() << ")");
   const int channels = m.channels();
-  RAGRUSS_CHECK(channels == 1 || channels == 3 || channels == 4,
-                path.string() << ": unsupported channel count " << channels);
+  RAGRUSS_CHECK(channels == 1 || channels == 3 || channels == 4, path.string()
+                                                                     << ": unsupported channel count " << channels);
   const int h = m.rows, w = m.cols;
   at::Tensor out = channels == 1 ? at::empty({h, w}, at::kByte) : at::empty({h, w, 3}, at::kByte);
   std::uint8_t* o = out.data_ptr<std::uint8_t>();

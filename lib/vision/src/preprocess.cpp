@@ -31,7 +31,7 @@ constexpr int kPrecisionBits = 32 - 8 - 2;
 
 struct Coefficients {
   int ksize = 0;
-  std::vector<int> bounds;    // per output: first input index, count
+  std::vector<int> bounds;      // per output: first input index, count
   std::vector<std::int32_t> k;  // per output: ksize fixed-point weights
 };
 
@@ -80,12 +80,12 @@ std::uint8_t clip8(std::int64_t in) {
 
 }  // namespace
 
-std::vector<std::uint8_t> resize_plane_u8(const std::uint8_t* src, int height, int width, int out_height,
-                                          int out_width, int pil_filter) {
+std::vector<std::uint8_t> resize_plane_u8(const std::uint8_t* src, int height, int width, int out_height, int out_width,
+                                          int pil_filter) {
   RAGRUSS_CHECK(pil_filter == 2 || pil_filter == 3, "resize: PIL filter " << pil_filter << " is not supported");
-  RAGRUSS_CHECK(height > 0 && width > 0 && out_height > 0 && out_width > 0,
-                "resize: sizes must be positive, got " << height << "x" << width << " -> " << out_height << "x"
-                                                       << out_width);
+  RAGRUSS_CHECK(height > 0 && width > 0 && out_height > 0 && out_width > 0, "resize: sizes must be positive, got "
+                                                                                << height << "x" << width << " -> "
+                                                                                << out_height << "x" << out_width);
   std::vector<std::uint8_t> current(src, src + static_cast<std::size_t>(height) * width);
   int cur_h = height, cur_w = width;
   const Coefficients vert = precompute(height, out_height, pil_filter);
@@ -167,10 +167,11 @@ std::int64_t floor_div(std::int64_t a, std::int64_t b) {
 }  // namespace
 
 at::Tensor preprocess_image(const at::Tensor& image_u8, const PreprocessConfig& config) {
-  RAGRUSS_CHECK(image_u8.defined() && image_u8.scalar_type() == at::kByte && (image_u8.dim() == 2 || image_u8.dim() == 3),
-                "preprocess: expected an (H, W) or (H, W, C) uint8 image, got "
-                    << (image_u8.defined() ? std::string(c10::toString(image_u8.scalar_type())) : "nothing")
-                    << (image_u8.defined() ? " of " + std::to_string(image_u8.dim()) + " dimensions" : ""));
+  RAGRUSS_CHECK(
+      image_u8.defined() && image_u8.scalar_type() == at::kByte && (image_u8.dim() == 2 || image_u8.dim() == 3),
+      "preprocess: expected an (H, W) or (H, W, C) uint8 image, got "
+          << (image_u8.defined() ? std::string(c10::toString(image_u8.scalar_type())) : "nothing")
+          << (image_u8.defined() ? " of " + std::to_string(image_u8.dim()) + " dimensions" : ""));
   const at::Tensor image = image_u8.contiguous();
   const int height = static_cast<int>(image.size(0)), width = static_cast<int>(image.size(1));
   const int in_channels = image.dim() == 2 ? 1 : static_cast<int>(image.size(2));
@@ -179,17 +180,19 @@ at::Tensor preprocess_image(const at::Tensor& image_u8, const PreprocessConfig& 
   RAGRUSS_CHECK(height > 0 && width > 0, "preprocess: empty image");
   RAGRUSS_CHECK(config.image_mean.size() == 3 && config.image_std.size() == 3,
                 "preprocess: image_mean and image_std need 3 values (RGB), got " << config.image_mean.size() << " and "
-                                                                             << config.image_std.size());
+                                                                                 << config.image_std.size());
   // RGB planes (grayscale: one plane used three times; alpha dropped as PIL's convert("RGB") does).
   const int planes = in_channels == 1 ? 1 : 3;
-  std::vector<std::vector<std::uint8_t>> plane(planes, std::vector<std::uint8_t>(static_cast<std::size_t>(height) * width));
+  std::vector<std::vector<std::uint8_t>> plane(planes,
+                                               std::vector<std::uint8_t>(static_cast<std::size_t>(height) * width));
   const std::uint8_t* p = image.data_ptr<std::uint8_t>();
   for (std::size_t i = 0; i < static_cast<std::size_t>(height) * width; ++i)
     for (int c = 0; c < planes; ++c) plane[c][i] = p[i * in_channels + c];
 
   int rh = height, rw = width;
   resized_size(config, height, width, rh, rw);
-  RAGRUSS_CHECK(rh > 0 && rw > 0, "preprocess: resize of a " << height << "x" << width << " image gives an empty image");
+  RAGRUSS_CHECK(rh > 0 && rw > 0,
+                "preprocess: resize of a " << height << "x" << width << " image gives an empty image");
   if (rh != height || rw != width)
     for (auto& pl : plane) pl = resize_plane_u8(pl.data(), height, width, rh, rw, config.resample);
 
@@ -204,7 +207,8 @@ at::Tensor preprocess_image(const at::Tensor& image_u8, const PreprocessConfig& 
   float table[3][256];
   for (int c = 0; c < 3; ++c)
     for (int v = 0; v < 256; ++v) {
-      float x = config.do_rescale ? static_cast<float>(static_cast<double>(v) * config.rescale_factor) : static_cast<float>(v);
+      float x = config.do_rescale ? static_cast<float>(static_cast<double>(v) * config.rescale_factor)
+                                  : static_cast<float>(v);
       if (config.do_normalize)
         x = (x - static_cast<float>(config.image_mean[c])) / static_cast<float>(config.image_std[c]);
       table[c][v] = x;
@@ -216,7 +220,8 @@ at::Tensor preprocess_image(const at::Tensor& image_u8, const PreprocessConfig& 
     for (int y = 0; y < oh; ++y)
       for (int x = 0; x < ow; ++x) {
         const std::int64_t sy = y + top, sx = x + left;
-        const std::uint8_t v = (sy >= 0 && sy < rh && sx >= 0 && sx < rw) ? pl[static_cast<std::size_t>(sy) * rw + sx] : 0;
+        const std::uint8_t v =
+            (sy >= 0 && sy < rh && sx >= 0 && sx < rw) ? pl[static_cast<std::size_t>(sy) * rw + sx] : 0;
         o[(static_cast<std::size_t>(c) * oh + y) * ow + x] = table[c][v];
       }
   }

@@ -10,13 +10,13 @@
 
 #include "data.h"
 #include "ragruss/core/error.h"
-#include "ragruss/llm/llama.h"
 #include "ragruss/core/fileio.h"
 #include "ragruss/core/log.h"
 #include "ragruss/core/manifest.h"
 #include "ragruss/core/progress.h"
 #include "ragruss/dataset/dataset.h"
 #include "ragruss/features/features.h"
+#include "ragruss/llm/llama.h"
 #include "ragruss/vlm/steps.h"
 #include "ragruss/vlm/vlm.h"
 #include "ragruss/workflow/workflow.h"
@@ -51,7 +51,8 @@ std::vector<std::int64_t> decode_greedy(VlmModel& m, at::Tensor logits, llm::KvC
   while (static_cast<std::int64_t>(out.size()) < max && cache.length() < limit) {
     // Only ids the tokenizer has: a model may hold more embedding rows than its vocabulary.
     const std::int64_t pieces = std::min<std::int64_t>(m.tokenizer->vocab_size(), logits.size(-1));
-    const std::int64_t next = logits.select(1, logits.size(1) - 1).narrow(-1, 0, pieces).argmax(-1).item<std::int64_t>();
+    const std::int64_t next =
+        logits.select(1, logits.size(1) - 1).narrow(-1, 0, pieces).argmax(-1).item<std::int64_t>();
     if (next == eos) break;
     out.push_back(next);
     logits = m.llm->forward(torch::tensor({next}, torch::kLong).view({1, 1}).to(m.llm->device()), {}, &cache);
@@ -100,7 +101,8 @@ std::vector<TurnChoices> workflow_choices(const workflow::Workflow& wf, int prev
   if (previous_stage == 0)
     for (int s = 1; s <= wf.stage_count(); ++s) c[0].push_back(wf.stage(s).name);
   else
-    for (int s = previous_stage; s <= std::min(previous_stage + 1, wf.stage_count()); ++s) c[0].push_back(wf.stage(s).name);
+    for (int s = previous_stage; s <= std::min(previous_stage + 1, wf.stage_count()); ++s)
+      c[0].push_back(wf.stage(s).name);
   for (const auto& a : wf.apis()) c[2].push_back(a.name);
   return c;
 }
@@ -167,7 +169,8 @@ at::Tensor ProjectedFrameCache::project(VlmModel& m, const std::vector<std::int6
     if (ids[static_cast<std::size_t>(i)] < 0) query.push_back(i);
   if (!query.empty()) {
     const at::Tensor projected = m.project(patches.index_select(0, torch::tensor(query, torch::kLong)));
-    for (std::size_t j = 0; j < query.size(); ++j) rows[static_cast<std::size_t>(query[j])] = projected[static_cast<std::int64_t>(j)];
+    for (std::size_t j = 0; j < query.size(); ++j)
+      rows[static_cast<std::size_t>(query[j])] = projected[static_cast<std::int64_t>(j)];
   }
   for (auto i : missing) {
     const auto r = static_cast<std::size_t>(i);
@@ -208,7 +211,8 @@ std::uint64_t ProjectedFrameCache::misses() const {
 }
 
 GeneratedTurns generate_turns(VlmModel& m, const nlohmann::ordered_json& conversations, const at::Tensor& patches,
-                              std::int64_t max_new_tokens, PrefixCache* prefix, const std::vector<TurnChoices>* choices) {
+                              std::int64_t max_new_tokens, PrefixCache* prefix,
+                              const std::vector<TurnChoices>* choices) {
   c10::InferenceMode guard;
   // Frames are projected only for a prompt with image slots (all of them sit in the first turn).
   const bool images = !conversations.empty() && conversations[0].at("value").get<std::string>().find(
@@ -221,14 +225,15 @@ GeneratedTurns generate_turns(VlmModel& m, const nlohmann::ordered_json& convers
   return out;
 }
 
-GeneratedTurns generate_turns_projected(VlmModel& m, const nlohmann::ordered_json& conversations, const at::Tensor& visual,
-                                        std::int64_t max_new_tokens, PrefixCache* prefix,
+GeneratedTurns generate_turns_projected(VlmModel& m, const nlohmann::ordered_json& conversations,
+                                        const at::Tensor& visual, std::int64_t max_new_tokens, PrefixCache* prefix,
                                         const std::vector<TurnChoices>* choices) {
   c10::InferenceMode guard;
   GeneratedTurns out;
   const auto& t = m.spec.conversation;
   std::vector<std::string> questions;
-  for (std::size_t i = 0; i < conversations.size(); i += 2) questions.push_back(conversations[i].at("value").get<std::string>());
+  for (std::size_t i = 0; i < conversations.size(); i += 2)
+    questions.push_back(conversations[i].at("value").get<std::string>());
   RAGRUSS_CHECK(!questions.empty(), "generate: no human turn");
   for (std::size_t q = 1; q < questions.size(); ++q)
     RAGRUSS_CHECK(questions[q].find(t.image_placeholder) == std::string::npos,
@@ -236,8 +241,8 @@ GeneratedTurns generate_turns_projected(VlmModel& m, const nlohmann::ordered_jso
   llm::KvCache cache = m.llm->make_cache();
   // First turn: the generation prompt "... USER: q1 ASSISTANT:" with the frames spliced in.
   auto start = std::chrono::steady_clock::now();
-  const nlohmann::ordered_json first = nlohmann::ordered_json::array(
-      {{{"from", "human"}, {"value", questions[0]}}, {{"from", "gpt"}, {"value", ""}}});
+  const nlohmann::ordered_json first =
+      nlohmann::ordered_json::array({{{"from", "human"}, {"value", questions[0]}}, {{"from", "gpt"}, {"value", ""}}});
   const auto conv = m.tokenize(first);
   const auto seq = m.splice_projected(conv, conv.image_positions.empty() ? at::Tensor() : visual);
   out.prompt_tokens = seq.embeds.size(0);
@@ -256,7 +261,8 @@ GeneratedTurns generate_turns_projected(VlmModel& m, const nlohmann::ordered_jso
       reused = text;
     }
   }
-  at::Tensor logits = m.llm->forward_embeds(seq.embeds.narrow(0, reused, out.prompt_tokens - reused).unsqueeze(0), {}, &cache);
+  at::Tensor logits =
+      m.llm->forward_embeds(seq.embeds.narrow(0, reused, out.prompt_tokens - reused).unsqueeze(0), {}, &cache);
   out.prefill_ms += ms_since(start);
   for (std::size_t q = 0; q < questions.size(); ++q) {
     if (q > 0) {
@@ -264,10 +270,12 @@ GeneratedTurns generate_turns_projected(VlmModel& m, const nlohmann::ordered_jso
       // after a special token (no dummy prefix), exactly as tokenize_conversation encodes it.
       start = std::chrono::steady_clock::now();
       std::vector<std::int64_t> ids{m.llm->config().eos_token_id};
-      const auto more = m.tokenizer->encode_continuation(t.user_role + ": " + questions[q] + t.sep + t.assistant_role + ":");
+      const auto more =
+          m.tokenizer->encode_continuation(t.user_role + ": " + questions[q] + t.sep + t.assistant_role + ":");
       ids.insert(ids.end(), more.begin(), more.end());
-      RAGRUSS_CHECK(cache.length() + static_cast<std::int64_t>(ids.size()) < m.llm->config().max_position_embeddings,
-                    "generate: the conversation exceeds the model's " << m.llm->config().max_position_embeddings << " positions");
+      RAGRUSS_CHECK(
+          cache.length() + static_cast<std::int64_t>(ids.size()) < m.llm->config().max_position_embeddings,
+          "generate: the conversation exceeds the model's " << m.llm->config().max_position_embeddings << " positions");
       logits = m.llm->forward(torch::tensor(ids, torch::kLong).view({1, -1}).to(m.llm->device()), {}, &cache);
       out.prefill_ms += ms_since(start);
     }
@@ -276,7 +284,8 @@ GeneratedTurns generate_turns_projected(VlmModel& m, const nlohmann::ordered_jso
     std::vector<std::int64_t> ids;
     if (allowed) {
       std::vector<std::vector<std::int64_t>> options;
-      for (const auto& text : *allowed) options.push_back(m.tokenizer->encode_plain(text));  // as the answers were tuned
+      for (const auto& text : *allowed)
+        options.push_back(m.tokenizer->encode_plain(text));  // as the answers were tuned
       ids = decode_choice(m, logits, cache, options);
     } else {
       ids = decode_greedy(m, logits, cache, max_new_tokens);
@@ -315,15 +324,16 @@ nlohmann::json run_eval_answers(const EvalAnswersRequest& r) {
   RAGRUSS_CHECK(!o.k.empty(), "k: expected at least one context count");
   RAGRUSS_CHECK(!o.decodings.empty(), "decodings: expected at least one of free, constrained");
   for (const auto& d : o.decodings)
-    RAGRUSS_CHECK(d == "free" || d == "constrained", "decodings: \"" << d << "\" is not a decoding (free, constrained)");
+    RAGRUSS_CHECK(d == "free" || d == "constrained",
+                  "decodings: \"" << d << "\" is not a decoding (free, constrained)");
   RunManifest manifest("eval-answers", r.out_dir, 0);
   manifest.write_config(config::to_yaml(o));
   const auto wf = dataset_workflow(r.dataset_dir, r.workflow_file);
   VlmModel m = load_vlm(r.model_dir, o.llm);
   const auto f = features::FeatureFile::open(r.features_file);
   RAGRUSS_CHECK(f.encoder_id() == m.spec.encoder_id, r.features_file.string()
-                                                          << ": features come from another encoder than the model "
-                                                          << r.model_dir.string() << " was trained on");
+                                                         << ": features come from another encoder than the model "
+                                                         << r.model_dir.string() << " was trained on");
   const std::string task = dataset::task_description(wf, m.spec.prompt);
   const fs::path test_file = r.dataset_dir / "c_test.jsonl";
   const auto all = dataset::read_conversations(test_file);
@@ -336,31 +346,39 @@ nlohmann::json run_eval_answers(const EvalAnswersRequest& r) {
   std::string chosen_how = "evenly spaced over " + std::to_string(all.size());
   if (o.sampling == "per_stage" && o.max_samples > 0) {
     std::map<int, std::vector<std::int64_t>> by_stage;
-    for (std::size_t i = 0; i < all.size(); ++i) by_stage[true_stage_of(all[i])].push_back(static_cast<std::int64_t>(i));
+    for (std::size_t i = 0; i < all.size(); ++i)
+      by_stage[true_stage_of(all[i])].push_back(static_cast<std::int64_t>(i));
     const std::int64_t per = std::max<std::int64_t>(1, o.max_samples / static_cast<std::int64_t>(by_stage.size()));
     for (const auto& [stage, rows] : by_stage)
-      for (auto j : even_subset(static_cast<std::int64_t>(rows.size()), per)) chosen.push_back(rows[static_cast<std::size_t>(j)]);
+      for (auto j : even_subset(static_cast<std::int64_t>(rows.size()), per))
+        chosen.push_back(rows[static_cast<std::size_t>(j)]);
     std::sort(chosen.begin(), chosen.end());
-    chosen_how = "up to " + std::to_string(per) + " per stage, evenly spaced within each stage, of " + std::to_string(all.size());
+    chosen_how = "up to " + std::to_string(per) + " per stage, evenly spaced within each stage, of " +
+                 std::to_string(all.size());
   } else {
     chosen = even_subset(static_cast<std::int64_t>(all.size()), o.max_samples);
   }
   for (auto i : chosen) samples.push_back(all[static_cast<std::size_t>(i)]);
   const int present = static_cast<int>(samples[0]["contexts"].size());
   for (int k : o.k)
-    RAGRUSS_CHECK(k >= 0 && k <= present, "k: " << k << " contexts asked for, " << test_file.string() << " holds " << present
-                                                << " per sample" << (present == 0 ? " (run ragruss icl first)" : ""));
+    RAGRUSS_CHECK(k >= 0 && k <= present, "k: " << k << " contexts asked for, " << test_file.string() << " holds "
+                                                << present << " per sample"
+                                                << (present == 0 ? " (run ragruss icl first)" : ""));
   std::vector<std::int64_t> frames;
   for (const auto& s : samples) {
     const auto p = dataset::build_prompt(s, present, "", m.spec.prompt);
     frames.insert(frames.end(), p.frames.begin(), p.frames.end());
   }
   for (auto id : frames)
-    RAGRUSS_CHECK(id >= 0 && id < f.frames(), test_file.string() << ": frame " << id << " is not in " << r.features_file.string());
+    RAGRUSS_CHECK(id >= 0 && id < f.frames(), test_file.string()
+                                                  << ": frame " << id << " is not in " << r.features_file.string());
   const PatchCache patches(f, frames);
 
-  nlohmann::json result{{"format", "ragruss.answers"}, {"format_version", 1}, {"samples", samples.size()},
-                        {"model", fs::absolute(r.model_dir).string()}, {"k", nlohmann::json::object()}};
+  nlohmann::json result{{"format", "ragruss.answers"},
+                        {"format_version", 1},
+                        {"samples", samples.size()},
+                        {"model", fs::absolute(r.model_dir).string()},
+                        {"k", nlohmann::json::object()}};
   std::string log;
   // Rows: (label, k, constrained), free decoding first.
   struct Row {
@@ -370,7 +388,8 @@ nlohmann::json run_eval_answers(const EvalAnswersRequest& r) {
   };
   std::vector<Row> rows;
   for (const auto& d : o.decodings)
-    for (int k : o.k) rows.push_back({std::to_string(k) + (d == "constrained" ? "+constrained" : ""), k, d == "constrained"});
+    for (int k : o.k)
+      rows.push_back({std::to_string(k) + (d == "constrained" ? "+constrained" : ""), k, d == "constrained"});
   Progress progress("eval-answers", samples.size() * rows.size(), "prompts");
   double prefill_ms = 0.0, decode_ms = 0.0;
   for (const auto& row : rows) {
@@ -397,14 +416,22 @@ nlohmann::json run_eval_answers(const EvalAnswersRequest& r) {
         x->api += api >= 0 && wf.apis()[static_cast<std::size_t>(api)].name == normalize_answer(true_api);
         x->invalid += stage == 0 || api < 0;
       }
-      nlohmann::json line{{"id", s["id"]}, {"k", k}, {"decoding", row.constrained ? "constrained" : "free"}, {"subject", s["subject"]}, {"stage", s["stage"]},
-                          {"answers", gen.texts}, {"parsed_stage", stage ? wf.stage(stage).name : ""},
+      nlohmann::json line{{"id", s["id"]},
+                          {"k", k},
+                          {"decoding", row.constrained ? "constrained" : "free"},
+                          {"subject", s["subject"]},
+                          {"stage", s["stage"]},
+                          {"answers", gen.texts},
+                          {"parsed_stage", stage ? wf.stage(stage).name : ""},
                           {"parsed_api", api >= 0 ? wf.apis()[static_cast<std::size_t>(api)].name : ""},
-                          {"prompt_tokens", gen.prompt_tokens}, {"prefill_ms", gen.prefill_ms}, {"decode_ms", gen.decode_ms}};
+                          {"prompt_tokens", gen.prompt_tokens},
+                          {"prefill_ms", gen.prefill_ms},
+                          {"decode_ms", gen.decode_ms}};
       log += line.dump() + "\n";
       progress.tick();
     }
-    nlohmann::json block{{"average", nlohmann::json::object()}, {"per_stage", nlohmann::json::object()}, {"overall", total.to_json()}};
+    nlohmann::json block{
+        {"average", nlohmann::json::object()}, {"per_stage", nlohmann::json::object()}, {"overall", total.to_json()}};
     double sum[4] = {0, 0, 0, 0};
     int stages = 0;
     for (const auto& [s, t] : per_stage) {
@@ -416,7 +443,9 @@ nlohmann::json run_eval_answers(const EvalAnswersRequest& r) {
       sum[3] += j["invalid"].get<double>();
       ++stages;
     }
-    block["average"] = {{"stage", sum[0] / stages}, {"explanation", sum[1] / stages}, {"next_api", sum[2] / stages},
+    block["average"] = {{"stage", sum[0] / stages},
+                        {"explanation", sum[1] / stages},
+                        {"next_api", sum[2] / stages},
                         {"invalid", sum[3] / stages}};
     result["k"][row.label] = block;
   }
@@ -437,7 +466,8 @@ nlohmann::json run_eval_answers(const EvalAnswersRequest& r) {
           " | " + pct(a["invalid"]) + " |\n";
   }
   for (const auto& row : rows) {
-    md += "\n## k = " + row.label + "\n\n| stage | samples | stage | explanation | next API | invalid |\n|---|---|---|---|---|---|\n";
+    md += "\n## k = " + row.label +
+          "\n\n| stage | samples | stage | explanation | next API | invalid |\n|---|---|---|---|---|---|\n";
     for (const auto& [name, j] : result["k"][row.label]["per_stage"].items())
       md += "| " + name + " | " + std::to_string(j["samples"].get<std::int64_t>()) + " | " + pct(j["stage"]) + " | " +
             pct(j["explanation"]) + " | " + pct(j["next_api"]) + " | " + pct(j["invalid"]) + " |\n";

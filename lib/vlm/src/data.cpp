@@ -43,7 +43,8 @@ at::Tensor batch_loss(VlmModel& model, const std::vector<const TokenizedSample*>
   const auto embed = [&](const at::Tensor& ids) { return model.llm->embed(ids.to(model.llm->device())); };
   for (const auto* s : samples) {
     const auto n = static_cast<std::int64_t>(s->frames.size());
-    seqs.push_back(llm::splice_image_embeddings(s->conversation, n ? visual.narrow(0, offset, n) : at::Tensor(), embed));
+    seqs.push_back(
+        llm::splice_image_embeddings(s->conversation, n ? visual.narrow(0, offset, n) : at::Tensor(), embed));
     offset += n;
   }
   const llm::PaddedBatch batch = llm::pad_batch(seqs, /*left_padding=*/false);
@@ -62,7 +63,8 @@ double mean_loss(VlmModel& model, const std::vector<TokenizedSample>& samples, c
   std::int64_t count = 0;
   for (std::size_t i = 0; i < samples.size(); i += static_cast<std::size_t>(micro)) {
     std::vector<const TokenizedSample*> batch;
-    for (std::size_t j = i; j < std::min(samples.size(), i + static_cast<std::size_t>(micro)); ++j) batch.push_back(&samples[j]);
+    for (std::size_t j = i; j < std::min(samples.size(), i + static_cast<std::size_t>(micro)); ++j)
+      batch.push_back(&samples[j]);
     std::int64_t labelled = 0, tokens = 0;
     const double loss = batch_loss(model, batch, patches, labelled, tokens).item<double>();
     sum += loss * static_cast<double>(labelled);
@@ -81,8 +83,9 @@ workflow::Workflow dataset_workflow(const fs::path& dataset_dir, const fs::path&
   // resolved recipe.
   fs::path recipe_file = dataset_dir / "recipe.yaml";
   if (!fs::exists(recipe_file)) recipe_file = dataset_dir / "config.yaml";
-  RAGRUSS_CHECK(fs::exists(recipe_file), dataset_dir.string() << ": holds neither recipe.yaml nor config.yaml (not a folder of "
-                                                              << "ragruss dataset or icl)");
+  RAGRUSS_CHECK(fs::exists(recipe_file), dataset_dir.string()
+                                             << ": holds neither recipe.yaml nor config.yaml (not a folder of "
+                                             << "ragruss dataset or icl)");
   return workflow::Workflow::load(resolve_path(dataset::load_recipe(recipe_file).workflow));
 }
 

@@ -43,10 +43,12 @@ struct TokenizedSample {
 at::Tensor batch_loss(VlmModel& model, const std::vector<const TokenizedSample*>& samples, const PatchCache& patches,
                       std::int64_t& labelled, std::int64_t& tokens);
 // Mean loss over `samples` without autograd, in micro-batches.
-double mean_loss(VlmModel& model, const std::vector<TokenizedSample>& samples, const PatchCache& patches, int micro_batch);
+double mean_loss(VlmModel& model, const std::vector<TokenizedSample>& samples, const PatchCache& patches,
+                 int micro_batch);
 
 // The workflow a dataset folder was built with (its recipe.yaml), or `workflow_file` when given.
-workflow::Workflow dataset_workflow(const std::filesystem::path& dataset_dir, const std::filesystem::path& workflow_file);
+workflow::Workflow dataset_workflow(const std::filesystem::path& dataset_dir,
+                                    const std::filesystem::path& workflow_file);
 
 // Every frame id the samples use.
 std::vector<std::int64_t> frames_of(const std::vector<TokenizedSample>& samples);

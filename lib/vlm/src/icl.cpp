@@ -24,8 +24,7 @@ namespace ragruss::vlm {
 
 void IclOptions::validate() const {
   RAGRUSS_CHECK(!train_k_mix.empty(), "train_k_mix: expected at least one k");
-  for (int v : train_k_mix)
-    RAGRUSS_CHECK(v >= 0 && v <= k, "train_k_mix: " << v << " is outside [0, k = " << k << "]");
+  for (int v : train_k_mix) RAGRUSS_CHECK(v >= 0 && v <= k, "train_k_mix: " << v << " is outside [0, k = " << k << "]");
 }
 
 namespace {
@@ -38,13 +37,13 @@ std::string jsonl(const std::vector<nlohmann::ordered_json>& samples) {
 
 // Row i of a split's dataset-C file is dataset-A entry i: checked, since contexts are looked up by it.
 void check_rows(const std::vector<nlohmann::ordered_json>& samples, std::int64_t entries, const fs::path& file) {
-  RAGRUSS_CHECK(static_cast<std::int64_t>(samples.size()) == entries,
-                file.string() << ": " << samples.size() << " samples, a.h5 has " << entries << " entries (another dataset?)");
+  RAGRUSS_CHECK(static_cast<std::int64_t>(samples.size()) == entries, file.string() << ": " << samples.size()
+                                                                                    << " samples, a.h5 has " << entries
+                                                                                    << " entries (another dataset?)");
   for (std::size_t i = 0; i < samples.size(); ++i)
     RAGRUSS_CHECK(samples[i].value("entry", std::int64_t(-1)) == static_cast<std::int64_t>(i),
                   file.string() << ":" << i + 1 << ": entry: expected " << i);
 }
-
 
 // Moves the previous stage of the training samples drawn for it back by one (IclOptions::
 // train_previous_lag): the sample's previous_stage and its human turns, and the stage-embedding
@@ -62,7 +61,8 @@ at::Tensor lag_previous_stages(std::vector<nlohmann::ordered_json>& samples, con
     if (prev < 2 || stage != prev || !Rng(o.seed, {0x6c6167ULL, i}).bernoulli(o.train_previous_lag)) continue;
     const std::string from = wf.stage(prev).name, to = wf.stage(prev - 1).name;
     for (auto& turn : s["conversations"])
-      if (turn.value("from", std::string()) == "human") turn["value"] = dataset::replace_all(turn["value"].get<std::string>(), from, to);
+      if (turn.value("from", std::string()) == "human")
+        turn["value"] = dataset::replace_all(turn["value"].get<std::string>(), from, to);
     s["previous_stage"] = to;
     s["previous_stage_lagged"] = true;
     const auto emb = wf.embedding(prev - 1);
@@ -86,8 +86,8 @@ IclSummary run_icl(const IclRequest& r) {
     std::string id = read_text_file(id_file);
     while (!id.empty() && (id.back() == '\n' || id.back() == '\r')) id.pop_back();
     RAGRUSS_CHECK(id == splits.features_encoder_id, r.features_file.string()
-                                                         << ": features come from another encoder than the retriever "
-                                                         << r.retriever_dir.string() << " was trained on");
+                                                        << ": features come from another encoder than the retriever "
+                                                        << r.retriever_dir.string() << " was trained on");
   }
   const fs::path c_train_file = r.dataset_dir / "c_train.jsonl", c_test_file = r.dataset_dir / "c_test.jsonl";
   auto c_train = dataset::read_conversations(c_train_file);
@@ -103,10 +103,11 @@ IclSummary run_icl(const IclRequest& r) {
   for (std::int64_t i = 0; i < full.size(); ++i) {
     const auto& it = full.item(i);
     if (!it.source.empty()) continue;
-    RAGRUSS_CHECK(it.id.rfind("train_", 0) == 0, r.retriever_dir.string() << "/database: item " << i << " id " << it.id
-                                                                          << " is not a training entry");
+    RAGRUSS_CHECK(it.id.rfind("train_", 0) == 0,
+                  r.retriever_dir.string() << "/database: item " << i << " id " << it.id << " is not a training entry");
     const std::int64_t e = std::stoll(it.id.substr(6));
-    RAGRUSS_CHECK(e >= 0 && e < static_cast<std::int64_t>(c_train.size()) && c_train[static_cast<std::size_t>(e)]["subject"] == it.subject,
+    RAGRUSS_CHECK(e >= 0 && e < static_cast<std::int64_t>(c_train.size()) &&
+                      c_train[static_cast<std::size_t>(e)]["subject"] == it.subject,
                   r.retriever_dir.string() << "/database: item " << it.id << " does not match " << c_train_file.string()
                                            << " (a retriever of another dataset?)");
     rows.push_back(i);
@@ -138,7 +139,7 @@ IclSummary run_icl(const IclRequest& r) {
         const auto d = idx[static_cast<std::int64_t>(i)][j].item<std::int64_t>();
         const double score = sc[static_cast<std::int64_t>(i)][j].item<float>();
         RAGRUSS_CHECK(std::isfinite(score), "sample " << s["id"] << ": fewer than k = " << o.k
-                                                     << " contexts from other subjects in the database");
+                                                      << " contexts from other subjects in the database");
         const auto& ctx_sample = c_train[static_cast<std::size_t>(entries[static_cast<std::size_t>(d)])];
         RAGRUSS_ASSERT(ctx_sample["subject"] != s["subject"]);
         s["contexts"].push_back(dataset::make_context(ctx_sample, score));
@@ -164,7 +165,8 @@ IclSummary run_icl(const IclRequest& r) {
 
   write_file_atomic(r.out_dir / "c_train.jsonl", jsonl(train_out));
   write_file_atomic(r.out_dir / "c_test.jsonl", jsonl(test_out));
-  const fs::path recipe_file = fs::exists(r.dataset_dir / "recipe.yaml") ? r.dataset_dir / "recipe.yaml" : r.dataset_dir / "config.yaml";
+  const fs::path recipe_file =
+      fs::exists(r.dataset_dir / "recipe.yaml") ? r.dataset_dir / "recipe.yaml" : r.dataset_dir / "config.yaml";
   write_file_atomic(r.out_dir / "recipe.yaml", read_text_file(recipe_file));
   nlohmann::json info{{"format", kIclFormat},
                       {"format_version", kIclFormatVersion},
@@ -188,7 +190,8 @@ IclSummary run_icl(const IclRequest& r) {
   manifest.info() = info;
   manifest.finish();
   RAGRUSS_LOG(info, "icl: " << summary.train_samples << " training and " << summary.test_samples << " test samples, "
-                            << o.k << " contexts each from " << summary.database_size << " entries; top-1 context of the "
+                            << o.k << " contexts each from " << summary.database_size
+                            << " entries; top-1 context of the "
                             << "sample's stage " << summary.top1_stage_match);
   return summary;
 }

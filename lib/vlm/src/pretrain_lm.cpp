@@ -69,7 +69,8 @@ PretrainLmSummary run_pretrain_lm(const PretrainLmRequest& r, train::ProcessGrou
     s["contexts"] = nlohmann::ordered_json::array();
     for (int j = 0; j < k; ++j)
       s["contexts"].push_back(dataset::make_context(c[rng.uniform_int(static_cast<std::uint64_t>(cn))], 0.0));
-    texts.push_back(strip_images(dataset::build_prompt(s, k, task, o.prompt).conversations, o.prompt.image_placeholder));
+    texts.push_back(
+        strip_images(dataset::build_prompt(s, k, task, o.prompt).conversations, o.prompt.image_placeholder));
   }
   // SentencePiece sentences: every distinct rendered text plus the workflow's own strings.
   std::set<std::string> unique;
@@ -112,10 +113,12 @@ PretrainLmSummary run_pretrain_lm(const PretrainLmRequest& r, train::ProcessGrou
     seqs.push_back(std::move(ids));
   }
   std::vector<std::size_t> train_rows, val_rows;
-  const std::size_t val_every = o.train.validation_samples > 0
-                                    ? std::max<std::size_t>(2, seqs.size() / static_cast<std::size_t>(o.train.validation_samples))
-                                    : 0;
-  for (std::size_t i = 0; i < seqs.size(); ++i) (val_every && i % val_every == val_every - 1 ? val_rows : train_rows).push_back(i);
+  const std::size_t val_every =
+      o.train.validation_samples > 0
+          ? std::max<std::size_t>(2, seqs.size() / static_cast<std::size_t>(o.train.validation_samples))
+          : 0;
+  for (std::size_t i = 0; i < seqs.size(); ++i)
+    (val_every && i % val_every == val_every - 1 ? val_rows : train_rows).push_back(i);
   auto batch_of = [&](const std::vector<std::size_t>& rows, std::int64_t& labelled, std::int64_t& tokens) {
     std::size_t longest = 0;
     for (auto i : rows) longest = std::max(longest, seqs[i].size());
@@ -164,8 +167,8 @@ PretrainLmSummary run_pretrain_lm(const PretrainLmRequest& r, train::ProcessGrou
       m.llm->train();
       return count ? sum / static_cast<double>(count) : 0.0;
     };
-  p.fingerprint = fingerprint_of({YAML::Dump(config::to_yaml(o)), sha256_file(b_file), sha256_file(c_file),
-                                  tokenizer.serialized()});
+  p.fingerprint = fingerprint_of(
+      {YAML::Dump(config::to_yaml(o)), sha256_file(b_file), sha256_file(c_file), tokenizer.serialized()});
   m.llm->train();
   PretrainLmSummary summary;
   summary.vocab_size = lc.vocab_size;

@@ -34,11 +34,13 @@ features::FeatureFile open_features(const fs::path& file, const VlmModel& m) {
 }
 
 // Frames must exist in the features file: a context naming a missing frame is bad input.
-void check_frames(const std::vector<TokenizedSample>& samples, const features::FeatureFile& f, const fs::path& data_file) {
+void check_frames(const std::vector<TokenizedSample>& samples, const features::FeatureFile& f,
+                  const fs::path& data_file) {
   for (const auto& s : samples)
     for (auto id : s.frames)
-      RAGRUSS_CHECK(id >= 0 && id < f.frames(), data_file.string() << ": frame " << id << " is not in "
-                                                                    << f.path().string() << " (" << f.frames() << " frames)");
+      RAGRUSS_CHECK(id >= 0 && id < f.frames(), data_file.string()
+                                                    << ": frame " << id << " is not in " << f.path().string() << " ("
+                                                    << f.frames() << " frames)");
 }
 
 // Every sample fits the LLM's positions (text ids plus the visual tokens of its frames).
@@ -47,7 +49,8 @@ void check_lengths(const std::vector<TokenizedSample>& samples, const features::
   const std::int64_t limit = m.llm->config().max_position_embeddings;
   for (const auto& s : samples) {
     const std::int64_t visual = m.spec.projector.pool > 0 ? m.spec.projector.pool * m.spec.projector.pool : f.patches();
-    const auto n = static_cast<std::int64_t>(s.conversation.input_ids.size()) + static_cast<std::int64_t>(s.frames.size()) * (visual - 1);
+    const auto n = static_cast<std::int64_t>(s.conversation.input_ids.size()) +
+                   static_cast<std::int64_t>(s.frames.size()) * (visual - 1);
     RAGRUSS_CHECK(n <= limit, data_file.string() << ": a sample of " << n << " positions exceeds the LLM's "
                                                  << "max_position_embeddings " << limit);
   }
@@ -83,7 +86,8 @@ std::vector<std::string> workflow_strings(const workflow::Workflow& wf) {
 
 std::vector<TokenizedSample> select(const std::vector<TokenizedSample>& all, std::int64_t max) {
   std::vector<TokenizedSample> out;
-  for (auto i : even_subset(static_cast<std::int64_t>(all.size()), max)) out.push_back(all[static_cast<std::size_t>(i)]);
+  for (auto i : even_subset(static_cast<std::int64_t>(all.size()), max))
+    out.push_back(all[static_cast<std::size_t>(i)]);
   return out;
 }
 
@@ -106,13 +110,16 @@ std::int64_t count(const std::vector<at::Tensor>& ps) {
   return n;
 }
 
-void resolve_projector(ProjectorOptions& o, const features::FeatureFile& f, const VlmModel& m, const std::string& where) {
+void resolve_projector(ProjectorOptions& o, const features::FeatureFile& f, const VlmModel& m,
+                       const std::string& where) {
   if (o.input_dim == 0) o.input_dim = f.dim();
   if (o.output_dim == 0) o.output_dim = static_cast<int>(m.llm->config().hidden_size);
-  RAGRUSS_CHECK(o.input_dim == f.dim(), where << ": projector.input_dim " << o.input_dim << " differs from the features' width "
-                                              << f.dim() << " (" << f.path().string() << ")");
-  RAGRUSS_CHECK(o.output_dim == m.llm->config().hidden_size,
-                where << ": projector.output_dim " << o.output_dim << " differs from the LLM width " << m.llm->config().hidden_size);
+  RAGRUSS_CHECK(o.input_dim == f.dim(), where << ": projector.input_dim " << o.input_dim
+                                              << " differs from the features' width " << f.dim() << " ("
+                                              << f.path().string() << ")");
+  RAGRUSS_CHECK(o.output_dim == m.llm->config().hidden_size, where << ": projector.output_dim " << o.output_dim
+                                                                   << " differs from the LLM width "
+                                                                   << m.llm->config().hidden_size);
 }
 
 // A step's checked samples and their frames' patch tokens.
@@ -143,7 +150,8 @@ TrainingProblem make_problem(const std::string& name, VlmModel& m, const StepDat
     for (auto i : idx) batch.push_back(&d.train[static_cast<std::size_t>(i)]);
     return batch_loss(m, batch, *d.patches, labelled, tokens);
   };
-  if (!d.val.empty()) p.validation_loss = [&m, &d, micro_batch] { return mean_loss(m, d.val, *d.patches, micro_batch); };
+  if (!d.val.empty())
+    p.validation_loss = [&m, &d, micro_batch] { return mean_loss(m, d.val, *d.patches, micro_batch); };
   return p;
 }
 
@@ -185,8 +193,8 @@ TrainSummary run_pretrain_projector(const PretrainProjectorRequest& r, train::Pr
   d.val = select(val_all, o.train.validation_samples);
   load_patches(d, f, m, train_file, test_file);
   TrainingProblem p = make_problem("pretrain-projector", m, d, o.train.micro_batch_size);
-  p.fingerprint = fingerprint_of({YAML::Dump(config::to_yaml(o)), sha256_file(train_file), f.encoder_id(),
-                                  fs::absolute(r.llm_dir).string()});
+  p.fingerprint = fingerprint_of(
+      {YAML::Dump(config::to_yaml(o)), sha256_file(train_file), f.encoder_id(), fs::absolute(r.llm_dir).string()});
   m.projector->train();
   TrainSummary summary;
   summary.trainable_parameters = count(p.parameters);
@@ -217,7 +225,8 @@ TrainSummary run_finetune(const FinetuneRequest& r, train::ProcessGroup& group) 
   VlmModel m;
   if (!r.init_dir.empty()) {
     m = load_vlm(r.init_dir, o.llm);
-    RAGRUSS_CHECK(m.spec.adapter.empty(), r.init_dir.string() << ": already holds an adapter (give a pretrain-projector folder)");
+    RAGRUSS_CHECK(m.spec.adapter.empty(), r.init_dir.string()
+                                              << ": already holds an adapter (give a pretrain-projector folder)");
     if (!r.llm_dir.empty()) load_llm_folder(r.llm_dir, o.llm, m);
   } else {
     RAGRUSS_CHECK(!r.llm_dir.empty(), "finetune: give --init (a pretrain-projector folder) or --llm");
@@ -247,8 +256,9 @@ TrainSummary run_finetune(const FinetuneRequest& r, train::ProcessGroup& group) 
   std::vector<TokenizedSample> train_all, val_all;
   const auto train_json = dataset::read_conversations(train_file);
   for (std::size_t i = 0; i < train_json.size(); ++i)
-    train_all.push_back(with_context(train_file.string() + ":" + std::to_string(i + 1),
-                                     [&] { return tokenize_c(m, train_json[i], dataset::sample_k(train_json[i]), task); }));
+    train_all.push_back(with_context(train_file.string() + ":" + std::to_string(i + 1), [&] {
+      return tokenize_c(m, train_json[i], dataset::sample_k(train_json[i]), task);
+    }));
   if (fs::exists(test_file)) {
     const auto test_json = dataset::read_conversations(test_file);
     for (auto i : even_subset(static_cast<std::int64_t>(test_json.size()), o.train.validation_samples)) {
@@ -263,7 +273,8 @@ TrainSummary run_finetune(const FinetuneRequest& r, train::ProcessGroup& group) 
   TrainingProblem p = make_problem("finetune", m, d, o.train.micro_batch_size);
   p.before_step = [&](std::uint64_t seed) { llm::reseed_lora_dropout(m.llm, seed); };
   p.fingerprint = fingerprint_of({YAML::Dump(config::to_yaml(o)), sha256_file(train_file), f.encoder_id(),
-                                  fs::absolute(m.llm_dir).string(), r.init_dir.empty() ? "" : sha256_file(r.init_dir / kProjectorFile)});
+                                  fs::absolute(m.llm_dir).string(),
+                                  r.init_dir.empty() ? "" : sha256_file(r.init_dir / kProjectorFile)});
   m.llm->train();
   m.projector->train();
   TrainSummary summary;
@@ -278,7 +289,8 @@ TrainSummary run_finetune(const FinetuneRequest& r, train::ProcessGroup& group) 
     manifest->add_input(r.features_file);
     manifest->add_input(m.llm_dir);
     if (!r.init_dir.empty()) manifest->add_input(r.init_dir / kProjectorFile);
-    for (const char* f2 : {kVlmSpecFile, kProjectorFile, kAdapterDir, "metrics.jsonl"}) manifest->add_output(r.out_dir / f2);
+    for (const char* f2 : {kVlmSpecFile, kProjectorFile, kAdapterDir, "metrics.jsonl"})
+      manifest->add_output(r.out_dir / f2);
     manifest->info() = summary.train.to_json();
     manifest->info()["trainable_parameters"] = summary.trainable_parameters;
     manifest->info()["train_samples"] = p.train_samples;

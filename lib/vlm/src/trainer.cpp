@@ -133,7 +133,8 @@ TrainResult run_training(const TrainOptions& o, TrainingProblem& p, const fs::pa
     const std::int64_t lo = begin + global * env.rank / env.world_size;
     const std::int64_t hi = begin + global * (env.rank + 1) / env.world_size;
     for (auto& g : optimizer.param_groups()) g.options().set_lr(schedule.lr(step));
-    const std::uint64_t step_seed = mix64(o.seed ^ (0x7374657000ULL + static_cast<std::uint64_t>(step) * 0x9e3779b9ULL));
+    const std::uint64_t step_seed =
+        mix64(o.seed ^ (0x7374657000ULL + static_cast<std::uint64_t>(step) * 0x9e3779b9ULL));
     torch::manual_seed(step_seed);
     if (p.before_step) p.before_step(step_seed);
     optimizer.zero_grad();
@@ -177,8 +178,11 @@ TrainResult run_training(const TrainOptions& o, TrainingProblem& p, const fs::pa
     const bool validate = o.validate_every_steps > 0 ? step % o.validate_every_steps == 0 || step == total : epoch_end;
     if (validate || step % 10 == 0) {
       const double seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
-      nlohmann::json rec{{"step", step}, {"epoch", static_cast<double>(step) / steps_per_epoch}, {"lr", schedule.lr(step - 1)},
-                         {"train_loss", window_loss / window_steps}, {"tokens", window_tokens},
+      nlohmann::json rec{{"step", step},
+                         {"epoch", static_cast<double>(step) / steps_per_epoch},
+                         {"lr", schedule.lr(step - 1)},
+                         {"train_loss", window_loss / window_steps},
+                         {"tokens", window_tokens},
                          {"tokens_per_second", seconds > 0 ? result.tokens / seconds : 0.0}};
       if (validate && writer && p.validation_loss) {
         result.last_validation_loss = p.validation_loss();

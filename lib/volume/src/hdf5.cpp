@@ -97,7 +97,8 @@ void write_string_attr(hid_t obj, const char* name, const std::string& value, co
   Hid attr(H5Acreate2(obj, name, type.get(), space.get(), H5P_DEFAULT, H5P_DEFAULT), H5Aclose);
   RAGRUSS_CHECK(attr.valid(), where << ": cannot create attribute " << name);
   const char* p = value.c_str();
-  checked_write([&] { return H5Awrite(attr.get(), type.get(), &p); }, [&] { return where + ": cannot write attribute " + name; });
+  checked_write([&] { return H5Awrite(attr.get(), type.get(), &p); },
+                [&] { return where + ": cannot write attribute " + name; });
 }
 
 void write_doubles_attr(hid_t obj, const char* name, const double* values, int rank, const hsize_t* dims,
@@ -152,7 +153,8 @@ std::vector<double> read_doubles_attr(hid_t obj, const char* name, std::size_t c
   RAGRUSS_CHECK(cls == H5T_FLOAT || cls == H5T_INTEGER, where << ": " << name << ": expected numbers");
   Hid space(H5Aget_space(attr.get()), H5Sclose);
   const hssize_t n = H5Sget_simple_extent_npoints(space.get());
-  RAGRUSS_CHECK(n == static_cast<hssize_t>(count), where << ": " << name << ": expected " << count << " values, got " << n);
+  RAGRUSS_CHECK(n == static_cast<hssize_t>(count),
+                where << ": " << name << ": expected " << count << " values, got " << n);
   std::vector<double> out(count);
   RAGRUSS_CHECK(H5Aread(attr.get(), H5T_NATIVE_DOUBLE, out.data()) >= 0, where << ": " << name << ": cannot read");
   for (double v : out) RAGRUSS_CHECK(std::isfinite(v), where << ": " << name << ": values must be finite");
@@ -170,8 +172,8 @@ void write_hdf5_volume(const fs::path& path, const AnyVolume& volume, const Writ
   }
   const Geometry& g = volume.geometry;
   const std::size_t expected = g.voxel_count() * pixel_size(volume.type);
-  RAGRUSS_CHECK(volume.bytes.size() == expected,
-                where << ": cannot write: " << volume.bytes.size() << " bytes of voxels, the geometry needs " << expected);
+  RAGRUSS_CHECK(volume.bytes.size() == expected, where << ": cannot write: " << volume.bytes.size()
+                                                       << " bytes of voxels, the geometry needs " << expected);
   RAGRUSS_CHECK(!options.hdf5_dataset.empty(), where << ": hdf5_dataset: must not be empty");
   QuietHdf5 quiet;
   write_atomically(path, [&](const fs::path& tmp) {
@@ -194,8 +196,11 @@ void write_hdf5_volume(const fs::path& path, const AnyVolume& volume, const Writ
                         dcpl.get(), H5P_DEFAULT),
              H5Dclose);
     RAGRUSS_CHECK(dset.valid(), where << ": cannot create dataset \"" << options.hdf5_dataset << "\"");
-    checked_write([&] { return H5Dwrite(dset.get(), native_type(volume.type), H5S_ALL, H5S_ALL, H5P_DEFAULT, volume.bytes.data()); },
-                  [&] { return where + ": cannot write dataset \"" + options.hdf5_dataset + "\""; });
+    checked_write(
+        [&] {
+          return H5Dwrite(dset.get(), native_type(volume.type), H5S_ALL, H5S_ALL, H5P_DEFAULT, volume.bytes.data());
+        },
+        [&] { return where + ": cannot write dataset \"" + options.hdf5_dataset + "\""; });
     write_string_attr(dset.get(), "format", kHdf5VolumeFormat, where);
     write_int_attr(dset.get(), "format_version", kHdf5VolumeFormatVersion, where);
     const hsize_t three[1] = {3};
@@ -219,21 +224,23 @@ AnyVolume read_hdf5_volume(const fs::path& path, const std::string& dataset) {
   RAGRUSS_CHECK(H5Fis_hdf5(path.c_str()) > 0, where << ": not an HDF5 file");
   Hid file(H5Fopen(path.c_str(), H5F_ACC_RDONLY, H5P_DEFAULT), H5Fclose);
   RAGRUSS_CHECK(file.valid(), where << ": cannot open HDF5 file");
-  RAGRUSS_CHECK(H5Lexists(file.get(), dataset.c_str(), H5P_DEFAULT) > 0, where << ": dataset \"" << dataset << "\" not found");
+  RAGRUSS_CHECK(H5Lexists(file.get(), dataset.c_str(), H5P_DEFAULT) > 0,
+                where << ": dataset \"" << dataset << "\" not found");
   Hid dset(H5Dopen2(file.get(), dataset.c_str(), H5P_DEFAULT), H5Dclose);
   RAGRUSS_CHECK(dset.valid(), where << ": " << dataset << ": cannot open dataset");
   const std::string key = where + ": " + dataset;
 
-  RAGRUSS_CHECK(has_attr(dset.get(), "format"),
-                key << ": format: attribute missing (expected \"" << kHdf5VolumeFormat
-                    << "\"; write volumes with ragruss, or add format/format_version/spacing_mm/origin_mm/direction attributes)");
+  RAGRUSS_CHECK(
+      has_attr(dset.get(), "format"),
+      key << ": format: attribute missing (expected \"" << kHdf5VolumeFormat
+          << "\"; write volumes with ragruss, or add format/format_version/spacing_mm/origin_mm/direction attributes)");
   const std::string format = read_string_attr(dset.get(), "format", key);
-  RAGRUSS_CHECK(format == kHdf5VolumeFormat,
-                key << ": format: expected \"" << kHdf5VolumeFormat << "\", got \"" << format << "\" (not a ragruss volume)");
+  RAGRUSS_CHECK(format == kHdf5VolumeFormat, key << ": format: expected \"" << kHdf5VolumeFormat << "\", got \""
+                                                 << format << "\" (not a ragruss volume)");
   const auto version = read_doubles_attr(dset.get(), "format_version", 1, key);
-  RAGRUSS_CHECK(version[0] == kHdf5VolumeFormatVersion, key << ": format_version: version " << version[0]
-                                                            << " is not supported (this ragruss reads version "
-                                                            << kHdf5VolumeFormatVersion << "); rewrite it with this ragruss");
+  RAGRUSS_CHECK(version[0] == kHdf5VolumeFormatVersion,
+                key << ": format_version: version " << version[0] << " is not supported (this ragruss reads version "
+                    << kHdf5VolumeFormatVersion << "); rewrite it with this ragruss");
 
   Hid space(H5Dget_space(dset.get()), H5Sclose);
   const int rank = H5Sget_simple_extent_ndims(space.get());
@@ -245,11 +252,16 @@ AnyVolume read_hdf5_volume(const fs::path& path, const std::string& dataset) {
   const H5T_class_t cls = H5Tget_class(type.get());
   const std::size_t size = H5Tget_size(type.get());
   PixelType pt;
-  if (cls == H5T_INTEGER && size == 1 && H5Tget_sign(type.get()) == H5T_SGN_NONE) pt = PixelType::u8;
-  else if (cls == H5T_INTEGER && size == 2 && H5Tget_sign(type.get()) == H5T_SGN_2) pt = PixelType::i16;
-  else if (cls == H5T_INTEGER && size == 2 && H5Tget_sign(type.get()) == H5T_SGN_NONE) pt = PixelType::u16;
-  else if (cls == H5T_FLOAT && size == 4) pt = PixelType::f32;
-  else RAGRUSS_FAIL(key << ": unsupported element type (supported: uint8, int16, uint16, float32)");
+  if (cls == H5T_INTEGER && size == 1 && H5Tget_sign(type.get()) == H5T_SGN_NONE)
+    pt = PixelType::u8;
+  else if (cls == H5T_INTEGER && size == 2 && H5Tget_sign(type.get()) == H5T_SGN_2)
+    pt = PixelType::i16;
+  else if (cls == H5T_INTEGER && size == 2 && H5Tget_sign(type.get()) == H5T_SGN_NONE)
+    pt = PixelType::u16;
+  else if (cls == H5T_FLOAT && size == 4)
+    pt = PixelType::f32;
+  else
+    RAGRUSS_FAIL(key << ": unsupported element type (supported: uint8, int16, uint16, float32)");
 
   const std::array<long long, 3> ijk = {static_cast<long long>(dims[2]), static_cast<long long>(dims[1]),
                                         static_cast<long long>(dims[0])};
@@ -261,7 +273,8 @@ AnyVolume read_hdf5_volume(const fs::path& path, const std::string& dataset) {
   const auto origin = read_doubles_attr(dset.get(), "origin_mm", 3, key);
   const auto m = read_doubles_attr(dset.get(), "direction", 9, key);
   for (int a = 0; a < 3; ++a) {
-    RAGRUSS_CHECK(spacing[a] > 0, key << ": spacing_mm: must be positive, got " << spacing[0] << " " << spacing[1] << " " << spacing[2]);
+    RAGRUSS_CHECK(spacing[a] > 0, key << ": spacing_mm: must be positive, got " << spacing[0] << " " << spacing[1]
+                                      << " " << spacing[2]);
     g.spacing_mm[a] = spacing[a];
     g.origin_mm[a] = origin[a];
   }

@@ -57,8 +57,9 @@ VolumeU8 AnyVolume::to_u8() && {
 
 VolumeU8 AnyVolume::to_u8() const& {
   if (type == PixelType::u8) return as<std::uint8_t>();
-  RAGRUSS_CHECK(bytes.size() == geometry.voxel_count() * pixel_size(type),
-                "volume holds " << bytes.size() << " bytes, its geometry needs " << geometry.voxel_count() * pixel_size(type));
+  RAGRUSS_CHECK(
+      bytes.size() == geometry.voxel_count() * pixel_size(type),
+      "volume holds " << bytes.size() << " bytes, its geometry needs " << geometry.voxel_count() * pixel_size(type));
   VolumeU8 v;
   v.geometry = geometry;
   v.voxels.resize(geometry.voxel_count());
@@ -86,8 +87,9 @@ VolumeU8 AnyVolume::to_u8() const& {
 
 VolumeF32 AnyVolume::to_f32() const {
   if (type == PixelType::f32) return as<float>();
-  RAGRUSS_CHECK(bytes.size() == geometry.voxel_count() * pixel_size(type),
-                "volume holds " << bytes.size() << " bytes, its geometry needs " << geometry.voxel_count() * pixel_size(type));
+  RAGRUSS_CHECK(
+      bytes.size() == geometry.voxel_count() * pixel_size(type),
+      "volume holds " << bytes.size() << " bytes, its geometry needs " << geometry.voxel_count() * pixel_size(type));
   VolumeF32 v;
   v.geometry = geometry;
   v.voxels.resize(geometry.voxel_count());
@@ -108,8 +110,8 @@ VolumeF32 AnyVolume::to_f32() const {
   return v;
 }
 
-#define RAGRUSS_VOLUME_INSTANTIATE(T)                          \
-  template AnyVolume AnyVolume::from<T>(const Volume<T>&);     \
+#define RAGRUSS_VOLUME_INSTANTIATE(T)                      \
+  template AnyVolume AnyVolume::from<T>(const Volume<T>&); \
   template Volume<T> AnyVolume::as<T>() const;
 RAGRUSS_VOLUME_INSTANTIATE(std::uint8_t)
 RAGRUSS_VOLUME_INSTANTIATE(std::int16_t)

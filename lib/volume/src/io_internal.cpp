@@ -32,14 +32,15 @@ InputFile::~InputFile() {
 }
 
 void InputFile::read_at(std::uint64_t offset, void* dst, std::size_t n, const std::string& what) {
-  RAGRUSS_CHECK(offset <= size_ && n <= size_ - offset,
-                path_.string() << ": truncated data: " << what << " needs " << n << " bytes at offset " << offset
-                               << ", the file has " << size_ << " bytes");
+  RAGRUSS_CHECK(offset <= size_ && n <= size_ - offset, path_.string() << ": truncated data: " << what << " needs " << n
+                                                                       << " bytes at offset " << offset
+                                                                       << ", the file has " << size_ << " bytes");
   if (n == 0) return;
   RAGRUSS_CHECK(::fseeko(f_, static_cast<off_t>(offset), SEEK_SET) == 0,
                 path_.string() << ": cannot seek to " << offset << ": " << std::strerror(errno));
   const std::size_t got = std::fread(dst, 1, n, f_);
-  RAGRUSS_CHECK(got == n, path_.string() << ": truncated data: " << what << ": read " << got << " of " << n << " bytes");
+  RAGRUSS_CHECK(got == n,
+                path_.string() << ": truncated data: " << what << ": read " << got << " of " << n << " bytes");
 }
 
 std::string InputFile::read_prefix(std::size_t n) {
@@ -67,7 +68,8 @@ std::vector<std::uint8_t> inflate_exact(const std::uint8_t* src, std::size_t n, 
   z_stream zs;
   std::memset(&zs, 0, sizeof(zs));
   // 15 + 16: gzip wrapper only; 15: zlib wrapper only.
-  RAGRUSS_CHECK(inflateInit2(&zs, gzip ? 15 + 16 : 15) == Z_OK, where << ": cannot initialise the " << kind << " decoder");
+  RAGRUSS_CHECK(inflateInit2(&zs, gzip ? 15 + 16 : 15) == Z_OK,
+                where << ": cannot initialise the " << kind << " decoder");
   struct End {
     z_stream* z;
     ~End() { inflateEnd(z); }
@@ -90,13 +92,14 @@ std::vector<std::uint8_t> inflate_exact(const std::uint8_t* src, std::size_t n, 
     rc = inflate(&zs, Z_NO_FLUSH);
     const std::size_t produced = room - zs.avail_out;
     if (at_end) {
-      RAGRUSS_CHECK(produced == 0, where << ": the " << kind << " stream holds more than the declared " << expected << " bytes");
+      RAGRUSS_CHECK(produced == 0,
+                    where << ": the " << kind << " stream holds more than the declared " << expected << " bytes");
     } else {
       out_pos += produced;
     }
     if (rc == Z_STREAM_END) break;
-    RAGRUSS_CHECK(rc == Z_OK || rc == Z_BUF_ERROR,
-                  where << ": corrupt " << kind << " stream (" << (zs.msg ? zs.msg : "error " + std::to_string(rc)) << ")");
+    RAGRUSS_CHECK(rc == Z_OK || rc == Z_BUF_ERROR, where << ": corrupt " << kind << " stream ("
+                                                         << (zs.msg ? zs.msg : "error " + std::to_string(rc)) << ")");
     if (rc == Z_BUF_ERROR && zs.avail_in == 0 && in_pos >= n) {
       RAGRUSS_FAIL(where << ": truncated " << kind << " stream: " << out_pos << " of " << expected << " bytes decoded");
     }

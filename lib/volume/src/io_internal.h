@@ -58,7 +58,7 @@ class HeaderLines {
   enum class Next { line, end_of_file, need_more };
   HeaderLines(const std::string& text, bool whole_file) : text_(text), whole_file_(whole_file) {}
   Next next(std::string_view& line);
-  std::size_t offset() const { return pos_; }  // just past the last line's newline
+  std::size_t offset() const { return pos_; }   // just past the last line's newline
   int line_number() const { return line_no_; }  // 1-based number of the last line
 
  private:

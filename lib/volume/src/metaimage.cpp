@@ -31,8 +31,8 @@ constexpr ElementTypeName kElementTypes[] = {
     {"MET_FLOAT", PixelType::f32},
 };
 // Valid MetaImage types that ragruss does not read (named in the error, unlike garbage).
-constexpr const char* kUnsupportedElementTypes[] = {"MET_CHAR", "MET_INT", "MET_UINT", "MET_LONG", "MET_ULONG",
-                                                    "MET_LONG_LONG", "MET_ULONG_LONG", "MET_DOUBLE"};
+constexpr const char* kUnsupportedElementTypes[] = {"MET_CHAR",  "MET_INT",       "MET_UINT",       "MET_LONG",
+                                                    "MET_ULONG", "MET_LONG_LONG", "MET_ULONG_LONG", "MET_DOUBLE"};
 
 const char* met_name(PixelType t) {
   for (const auto& e : kElementTypes)
@@ -70,9 +70,8 @@ Header parse_header(detail::InputFile& file) {
       if (detail::trim(line).empty()) continue;
       const std::size_t eq = line.find('=');
       if (eq == std::string_view::npos) {
-        const bool binary = std::any_of(line.begin(), line.end(), [](char c) {
-          return static_cast<unsigned char>(c) < 32 && c != '\t';
-        });
+        const bool binary = std::any_of(line.begin(), line.end(),
+                                        [](char c) { return static_cast<unsigned char>(c) < 32 && c != '\t'; });
         RAGRUSS_FAIL(where << ": line " << line_no << ": expected \"Key = Value\", got " << quote(line)
                            << (binary ? " (binary data: is the ElementDataFile key missing?)" : ""));
       }
@@ -81,7 +80,8 @@ Header parse_header(detail::InputFile& file) {
       RAGRUSS_CHECK(!key.empty(), where << ": line " << line_no << ": empty key in " << quote(line));
       for (unsigned char c : key)
         RAGRUSS_CHECK(std::isalnum(c) || c == '_', where << ": line " << line_no << ": malformed key " << quote(key));
-      RAGRUSS_CHECK(h.values.emplace(key, value).second, where << ": " << key << ": duplicate key (line " << line_no << ")");
+      RAGRUSS_CHECK(h.values.emplace(key, value).second,
+                    where << ": " << key << ": duplicate key (line " << line_no << ")");
       h.lines[key] = line_no;
       if (key == "ElementDataFile") {
         h.data_offset = lines.offset();
@@ -90,8 +90,8 @@ Header parse_header(detail::InputFile& file) {
     }
     if (need_more) {
       // Headers are small; a file without ElementDataFile in its first megabytes is not MetaImage.
-      RAGRUSS_CHECK(prefix_bytes < (std::size_t(64) << 20),
-                    where << ": ElementDataFile: not found in the first " << (prefix_bytes >> 20) << " MiB of header text");
+      RAGRUSS_CHECK(prefix_bytes < (std::size_t(64) << 20), where << ": ElementDataFile: not found in the first "
+                                                                  << (prefix_bytes >> 20) << " MiB of header text");
       prefix_bytes *= 4;
     }
   }
@@ -115,8 +115,7 @@ class Fields {
   std::vector<double> numbers(const char* key, std::size_t count) const {
     const std::string& text = require(key);
     const auto tokens = detail::split_ws(text);
-    if (tokens.size() != count)
-      fail(key, "expected " + std::to_string(count) + " numbers, got " + quote(text));
+    if (tokens.size() != count) fail(key, "expected " + std::to_string(count) + " numbers, got " + quote(text));
     std::vector<double> out(count);
     for (std::size_t i = 0; i < count; ++i)
       if (!detail::parse_double_token(tokens[i], out[i])) fail(key, "expected finite numbers, got " + quote(text));
@@ -177,8 +176,11 @@ AnyVolume read_metaimage(const fs::path& path) {
     if (et == e.met) type = e.type;
   if (!type) {
     for (const char* u : kUnsupportedElementTypes)
-      if (et == u) f.fail("ElementType", "unsupported element type " + et + " (supported: MET_UCHAR, MET_SHORT, MET_USHORT, MET_FLOAT)");
-    f.fail("ElementType", "unknown element type " + quote(et) + " (supported: MET_UCHAR, MET_SHORT, MET_USHORT, MET_FLOAT)");
+      if (et == u)
+        f.fail("ElementType",
+               "unsupported element type " + et + " (supported: MET_UCHAR, MET_SHORT, MET_USHORT, MET_FLOAT)");
+    f.fail("ElementType",
+           "unknown element type " + quote(et) + " (supported: MET_UCHAR, MET_SHORT, MET_USHORT, MET_FLOAT)");
   }
 
   // Grid.
@@ -272,8 +274,8 @@ AnyVolume read_metaimage(const fs::path& path) {
   out.geometry = g;
   if (!compressed) {
     if (compressed_size) f.fail("CompressedDataSize", "given for uncompressed data (CompressedData is False)");
-    RAGRUSS_CHECK(available >= data_bytes, data_where << ": truncated data: DimSize " << dims[0] << " " << dims[1] << " "
-                                                      << dims[2] << " " << et << " needs " << data_bytes
+    RAGRUSS_CHECK(available >= data_bytes, data_where << ": truncated data: DimSize " << dims[0] << " " << dims[1]
+                                                      << " " << dims[2] << " " << et << " needs " << data_bytes
                                                       << " bytes, the file holds " << available);
     RAGRUSS_CHECK(available == data_bytes || f.find("HeaderSize"),
                   data_where << ": header/data size mismatch: DimSize " << dims[0] << " " << dims[1] << " " << dims[2]
@@ -283,14 +285,14 @@ AnyVolume read_metaimage(const fs::path& path) {
     src.read_at(offset, out.bytes.data(), data_bytes, "voxel data");
   } else {
     const std::uint64_t n = compressed_size ? *compressed_size : available;
-    RAGRUSS_CHECK(n <= available, data_where << ": truncated data: CompressedDataSize " << n << " bytes, the file holds "
-                                             << available << " after the header");
+    RAGRUSS_CHECK(n <= available, data_where << ": truncated data: CompressedDataSize " << n
+                                             << " bytes, the file holds " << available << " after the header");
     if (!f.find("HeaderSize") && n != available)
       RAGRUSS_FAIL(data_where << ": header/data size mismatch: CompressedDataSize " << n << " bytes, " << available
                               << " bytes follow the header");
-    RAGRUSS_CHECK(data_bytes / detail::kMaxInflateRatio <= n,
-                  data_where << ": CompressedDataSize: " << n << " compressed bytes cannot hold the " << data_bytes
-                             << " bytes DimSize declares");
+    RAGRUSS_CHECK(data_bytes / detail::kMaxInflateRatio <= n, data_where << ": CompressedDataSize: " << n
+                                                                         << " compressed bytes cannot hold the "
+                                                                         << data_bytes << " bytes DimSize declares");
     std::vector<std::uint8_t> packed = detail::allocate_bytes(n, data_where);
     src.read_at(offset, packed.data(), n, "compressed voxel data");
     out.bytes = detail::inflate_exact(packed.data(), packed.size(), data_bytes, false, data_where + ": CompressedData");
@@ -307,7 +309,8 @@ std::string number_list(const double* v, int n) {
   return os.str();
 }
 
-std::string header_text(const AnyVolume& v, bool compressed, std::size_t compressed_size, const std::string& data_file) {
+std::string header_text(const AnyVolume& v, bool compressed, std::size_t compressed_size,
+                        const std::string& data_file) {
   const Geometry& g = v.geometry;
   double m[9];
   for (int r = 0; r < 3; ++r)
@@ -353,8 +356,8 @@ void write_metaimage(const fs::path& path, const AnyVolume& volume, const WriteO
     RAGRUSS_FAIL(where << ": cannot write: " << e.what());
   }
   const std::size_t expected = volume.geometry.voxel_count() * pixel_size(volume.type);
-  RAGRUSS_CHECK(volume.bytes.size() == expected,
-                where << ": cannot write: " << volume.bytes.size() << " bytes of voxels, the geometry needs " << expected);
+  RAGRUSS_CHECK(volume.bytes.size() == expected, where << ": cannot write: " << volume.bytes.size()
+                                                       << " bytes of voxels, the geometry needs " << expected);
   RAGRUSS_ASSERT(detail::host_is_little_endian());  // headers declare BinaryDataByteOrderMSB = False
 
   std::string packed;

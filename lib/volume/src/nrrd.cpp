@@ -59,7 +59,8 @@ NrrdHeader parse_nrrd_header(detail::InputFile& file) {
       for (auto& c : key) c = static_cast<char>(std::tolower(static_cast<unsigned char>(c)));
       RAGRUSS_CHECK(!key.empty(), where << ": line " << line_no << ": empty field name");
       const std::string value = detail::trim(line.substr(colon + 2));
-      RAGRUSS_CHECK(h.fields.emplace(key, value).second, where << ": " << key << ": duplicate field (line " << line_no << ")");
+      RAGRUSS_CHECK(h.fields.emplace(key, value).second,
+                    where << ": " << key << ": duplicate field (line " << line_no << ")");
     }
     if (need_more) {
       RAGRUSS_CHECK(prefix_bytes < (std::size_t(64) << 20),
@@ -70,13 +71,22 @@ NrrdHeader parse_nrrd_header(detail::InputFile& file) {
 }
 
 std::optional<PixelType> nrrd_type(const std::string& t) {
-  static const std::map<std::string, PixelType> kTypes = {
-      {"uchar", PixelType::u8},           {"unsigned char", PixelType::u8}, {"uint8", PixelType::u8},
-      {"uint8_t", PixelType::u8},         {"short", PixelType::i16},        {"short int", PixelType::i16},
-      {"signed short", PixelType::i16},   {"signed short int", PixelType::i16}, {"int16", PixelType::i16},
-      {"int16_t", PixelType::i16},        {"ushort", PixelType::u16},       {"unsigned short", PixelType::u16},
-      {"unsigned short int", PixelType::u16}, {"uint16", PixelType::u16},   {"uint16_t", PixelType::u16},
-      {"float", PixelType::f32}};
+  static const std::map<std::string, PixelType> kTypes = {{"uchar", PixelType::u8},
+                                                          {"unsigned char", PixelType::u8},
+                                                          {"uint8", PixelType::u8},
+                                                          {"uint8_t", PixelType::u8},
+                                                          {"short", PixelType::i16},
+                                                          {"short int", PixelType::i16},
+                                                          {"signed short", PixelType::i16},
+                                                          {"signed short int", PixelType::i16},
+                                                          {"int16", PixelType::i16},
+                                                          {"int16_t", PixelType::i16},
+                                                          {"ushort", PixelType::u16},
+                                                          {"unsigned short", PixelType::u16},
+                                                          {"unsigned short int", PixelType::u16},
+                                                          {"uint16", PixelType::u16},
+                                                          {"uint16_t", PixelType::u16},
+                                                          {"float", PixelType::f32}};
   auto it = kTypes.find(t);
   if (it == kTypes.end()) return std::nullopt;
   return it->second;
@@ -137,10 +147,13 @@ AnyVolume read_nrrd(const fs::path& path) {
     RAGRUSS_CHECK(v != nullptr, where << ": " << key << ": required field is missing");
     return *v;
   };
-  auto fail = [&](const std::string& key, const std::string& message) { RAGRUSS_FAIL(where << ": " << key << ": " << message); };
+  auto fail = [&](const std::string& key, const std::string& message) {
+    RAGRUSS_FAIL(where << ": " << key << ": " << message);
+  };
 
   long long dim = 0;
-  if (!detail::parse_int_token(require("dimension"), dim)) fail("dimension", "expected an integer, got " + quote(require("dimension")));
+  if (!detail::parse_int_token(require("dimension"), dim))
+    fail("dimension", "expected an integer, got " + quote(require("dimension")));
   if (dim != 3) fail("dimension", "ragruss reads 3-D volumes only, got dimension " + std::to_string(dim));
 
   const std::string& type_text = require("type");
@@ -176,7 +189,8 @@ AnyVolume read_nrrd(const fs::path& path) {
       g.direction.col(a) = v / len;
     }
     const double err = (g.direction.transpose() * g.direction - Eigen::Matrix3d::Identity()).cwiseAbs().maxCoeff();
-    if (!(err <= 1e-4)) fail("space directions", "axes are not orthogonal (max |D^T D - I| = " + std::to_string(err) + ")");
+    if (!(err <= 1e-4))
+      fail("space directions", "axes are not orthogonal (max |D^T D - I| = " + std::to_string(err) + ")");
   } else if (const std::string* sp = find("spacings")) {
     const auto tokens = detail::split_ws(*sp);
     if (tokens.size() != 3) fail("spacings", "expected 3 numbers, got " + quote(*sp));
@@ -207,16 +221,20 @@ AnyVolume read_nrrd(const fs::path& path) {
   }
   bool big_endian = false;
   if (const std::string* e = find("endian")) {
-    if (*e == "big") big_endian = true;
-    else if (*e != "little") fail("endian", "expected little or big, got " + quote(*e));
+    if (*e == "big")
+      big_endian = true;
+    else if (*e != "little")
+      fail("endian", "expected little or big, got " + quote(*e));
   } else if (pixel_size(*type) > 1) {
     fail("endian", "required field is missing for " + type_text + " data");
   }
   long long line_skip = 0, byte_skip = 0;
   if (const std::string* ls = find("line skip"))
-    if (!detail::parse_int_token(*ls, line_skip) || line_skip < 0) fail("line skip", "expected a non-negative integer, got " + quote(*ls));
+    if (!detail::parse_int_token(*ls, line_skip) || line_skip < 0)
+      fail("line skip", "expected a non-negative integer, got " + quote(*ls));
   if (const std::string* bs = find("byte skip"))
-    if (!detail::parse_int_token(*bs, byte_skip) || byte_skip < -1) fail("byte skip", "expected -1 or a byte count, got " + quote(*bs));
+    if (!detail::parse_int_token(*bs, byte_skip) || byte_skip < -1)
+      fail("byte skip", "expected -1 or a byte count, got " + quote(*bs));
   if (byte_skip == -1 && gzip) fail("byte skip", "-1 (data at the end) cannot be used with gzip encoding");
 
   // Locate the data.
@@ -253,9 +271,9 @@ AnyVolume read_nrrd(const fs::path& path) {
   }
   RAGRUSS_CHECK(offset <= src.size(), data_where << ": truncated data: the data would start at byte " << offset);
   if (byte_skip == -1) {
-    RAGRUSS_CHECK(src.size() - offset >= data_bytes, data_where << ": truncated data: sizes " << dims[0] << " " << dims[1] << " "
-                                                                << dims[2] << " need " << data_bytes << " bytes, the file holds "
-                                                                << src.size() - offset);
+    RAGRUSS_CHECK(src.size() - offset >= data_bytes, data_where << ": truncated data: sizes " << dims[0] << " "
+                                                                << dims[1] << " " << dims[2] << " need " << data_bytes
+                                                                << " bytes, the file holds " << src.size() - offset);
     offset = src.size() - data_bytes;
   } else {
     offset += static_cast<std::uint64_t>(byte_skip);
@@ -271,8 +289,9 @@ AnyVolume read_nrrd(const fs::path& path) {
                                                       << dims[2] << " " << type_text << " need " << data_bytes
                                                       << " bytes, the file holds " << available);
     RAGRUSS_CHECK(available == data_bytes || byte_skip != 0,
-                  data_where << ": header/data size mismatch: sizes " << dims[0] << " " << dims[1] << " " << dims[2] << " "
-                             << type_text << " need " << data_bytes << " bytes, " << available << " bytes of data follow");
+                  data_where << ": header/data size mismatch: sizes " << dims[0] << " " << dims[1] << " " << dims[2]
+                             << " " << type_text << " need " << data_bytes << " bytes, " << available
+                             << " bytes of data follow");
     out.bytes = detail::allocate_bytes(data_bytes, data_where);
     src.read_at(offset, out.bytes.data(), data_bytes, "voxel data");
   } else {
@@ -283,7 +302,8 @@ AnyVolume read_nrrd(const fs::path& path) {
     src.read_at(offset, packed.data(), packed.size(), "gzip voxel data");
     out.bytes = detail::inflate_exact(packed.data(), packed.size(), data_bytes, true, data_where + ": encoding gzip");
   }
-  if (big_endian == detail::host_is_little_endian()) detail::swap_bytes(out.bytes.data(), out.bytes.size(), pixel_size(*type));
+  if (big_endian == detail::host_is_little_endian())
+    detail::swap_bytes(out.bytes.data(), out.bytes.size(), pixel_size(*type));
   return out;
 }
 

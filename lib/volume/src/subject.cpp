@@ -38,8 +38,8 @@ int Subject::label_id(const std::string& structure) const {
   if (it == annotation.labels.end()) {
     std::string known;
     for (const auto& [name, id] : annotation.labels) known += (known.empty() ? "" : ", ") + name;
-    RAGRUSS_FAIL((dir / "annotation.yaml").string() << ": labels: no id for structure \"" << structure
-                                                    << "\" (named: " << known << ")");
+    RAGRUSS_FAIL((dir / "annotation.yaml").string()
+                 << ": labels: no id for structure \"" << structure << "\" (named: " << known << ")");
   }
   return it->second;
 }
@@ -66,15 +66,15 @@ Annotation parse_annotation(const fs::path& file, const workflow::Workflow& wf) 
     RAGRUSS_CHECK(fmt.IsDefined() && fmt.IsScalar(),
                   where << ": format: required value is missing (expected format: " << kAnnotationFormat
                         << "; is this a subject's annotation.yaml?)");
-    RAGRUSS_CHECK(fmt.Scalar() == kAnnotationFormat,
-                  where << ": format: expected \"" << kAnnotationFormat << "\", got \"" << fmt.Scalar()
-                        << "\" (is this a subject's annotation.yaml?)");
+    RAGRUSS_CHECK(fmt.Scalar() == kAnnotationFormat, where << ": format: expected \"" << kAnnotationFormat
+                                                           << "\", got \"" << fmt.Scalar()
+                                                           << "\" (is this a subject's annotation.yaml?)");
     const YAML::Node ver = doc.root["format_version"];
-    RAGRUSS_CHECK(ver.IsDefined() && ver.IsScalar(), where << ": format_version: required value is missing (expected "
-                                                           << kAnnotationFormatVersion << ")");
+    RAGRUSS_CHECK(ver.IsDefined() && ver.IsScalar(),
+                  where << ": format_version: required value is missing (expected " << kAnnotationFormatVersion << ")");
     RAGRUSS_CHECK(ver.Scalar() == std::to_string(kAnnotationFormatVersion),
-                  where << ": format_version: version " << ver.Scalar() << " is not supported (this ragruss reads version "
-                        << kAnnotationFormatVersion
+                  where << ": format_version: version " << ver.Scalar()
+                        << " is not supported (this ragruss reads version " << kAnnotationFormatVersion
                         << "); regenerate the subject with `ragruss phantom` or convert the annotation");
   }
   Annotation a;
@@ -85,7 +85,8 @@ Annotation parse_annotation(const fs::path& file, const workflow::Workflow& wf) 
   for (const auto& [name, id] : a.labels)
     RAGRUSS_CHECK(id >= 0 && id <= 255, where << ": labels." << name << ": id " << id << " is out of range [0, 255]");
   for (const char* name : kRequiredLabels)
-    RAGRUSS_CHECK(a.labels.count(name), where << ": labels: the id of \"" << name << "\" is required (labels must name lumen and thyroid)");
+    RAGRUSS_CHECK(a.labels.count(name),
+                  where << ": labels: the id of \"" << name << "\" is required (labels must name lumen and thyroid)");
   std::vector<int> seen(wf.stage_count() + 1, -1);
   for (std::size_t i = 0; i < a.waypoints.size(); ++i) {
     const Waypoint& w = a.waypoints[i];
@@ -97,7 +98,8 @@ Annotation parse_annotation(const fs::path& file, const workflow::Workflow& wf) 
                                           << "\" already has a waypoint (waypoints[" << seen[number] << "])");
     seen[number] = static_cast<int>(i);
     for (int c = 0; c < 3; ++c)
-      RAGRUSS_CHECK(std::isfinite(w.position_mm[c]), where << ": " << key << ".position_mm[" << c << "]: must be finite");
+      RAGRUSS_CHECK(std::isfinite(w.position_mm[c]),
+                    where << ": " << key << ".position_mm[" << c << "]: must be finite");
   }
   for (int s = 1; s <= wf.stage_count(); ++s)
     RAGRUSS_CHECK(seen[s] >= 0, where << ": waypoints: stage " << s << " \"" << wf.stage(s).name
@@ -145,28 +147,31 @@ Subject load_subject(const fs::path& dir, const workflow::Workflow& wf) {
   const fs::path volume_file = dir / "volume.mha";
   const fs::path labels_file = dir / "labels.mha";
   for (const fs::path& p : {annotation_file, volume_file, labels_file})
-    RAGRUSS_CHECK_FOUND(fs::exists(p, ec), p.string() << ": file not found (a subject folder holds volume.mha, labels.mha and annotation.yaml)");
+    RAGRUSS_CHECK_FOUND(
+        fs::exists(p, ec),
+        p.string() << ": file not found (a subject folder holds volume.mha, labels.mha and annotation.yaml)");
   s.annotation = parse_annotation(annotation_file, wf);
   s.image = read_volume_u8(volume_file);
   s.labels = read_volume_u8(labels_file);
   const Geometry& gi = s.image.geometry;
   const Geometry& gl = s.labels.geometry;
   if (!gl.same_grid(gi, 1e-5)) {
-    RAGRUSS_FAIL(labels_file.string() << ": grid differs from volume.mha (size " << gl.size[0] << "x" << gl.size[1] << "x"
-                                      << gl.size[2] << " vs " << gi.size[0] << "x" << gi.size[1] << "x" << gi.size[2]
-                                      << ", spacing " << gl.spacing_mm.transpose() << " vs " << gi.spacing_mm.transpose()
-                                      << ", origin " << gl.origin_mm.transpose() << " vs " << gi.origin_mm.transpose()
-                                      << ")");
+    RAGRUSS_FAIL(labels_file.string() << ": grid differs from volume.mha (size " << gl.size[0] << "x" << gl.size[1]
+                                      << "x" << gl.size[2] << " vs " << gi.size[0] << "x" << gi.size[1] << "x"
+                                      << gi.size[2] << ", spacing " << gl.spacing_mm.transpose() << " vs "
+                                      << gi.spacing_mm.transpose() << ", origin " << gl.origin_mm.transpose() << " vs "
+                                      << gi.origin_mm.transpose() << ")");
   }
   for (std::size_t i = 0; i < s.annotation.waypoints.size(); ++i) {
     const Waypoint& w = s.annotation.waypoints[i];
     const Eigen::Vector3d p(w.position_mm[0], w.position_mm[1], w.position_mm[2]);
-    RAGRUSS_CHECK(gi.contains_world(p), annotation_file.string()
-                                            << ": waypoints[" << i << "].position_mm: waypoint of stage \"" << w.stage
-                                            << "\" lies outside the volume (" << p.transpose() << " mm; the volume spans "
-                                            << gi.index_to_world(Eigen::Vector3d::Zero()).transpose() << " to "
-                                            << gi.index_to_world(Eigen::Vector3d(gi.size[0] - 1, gi.size[1] - 1, gi.size[2] - 1)).transpose()
-                                            << " mm)");
+    RAGRUSS_CHECK(gi.contains_world(p),
+                  annotation_file.string()
+                      << ": waypoints[" << i << "].position_mm: waypoint of stage \"" << w.stage
+                      << "\" lies outside the volume (" << p.transpose() << " mm; the volume spans "
+                      << gi.index_to_world(Eigen::Vector3d::Zero()).transpose() << " to "
+                      << gi.index_to_world(Eigen::Vector3d(gi.size[0] - 1, gi.size[1] - 1, gi.size[2] - 1)).transpose()
+                      << " mm)");
   }
   reorder_waypoints(s.annotation, wf);
   return s;

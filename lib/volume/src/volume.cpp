@@ -44,7 +44,9 @@ bool Geometry::same_grid(const Geometry& other, double tolerance) const {
 }
 
 void Geometry::validate() const {
-  for (int a = 0; a < 3; ++a) RAGRUSS_CHECK(size[a] > 0, "size: every axis needs at least one voxel, got " << size[0] << " x " << size[1] << " x " << size[2]);
+  for (int a = 0; a < 3; ++a)
+    RAGRUSS_CHECK(size[a] > 0,
+                  "size: every axis needs at least one voxel, got " << size[0] << " x " << size[1] << " x " << size[2]);
   for (int a = 0; a < 3; ++a)
     RAGRUSS_CHECK(std::isfinite(spacing_mm[a]) && spacing_mm[a] > 0,
                   "spacing: must be positive, got " << spacing_mm.transpose());

@@ -50,7 +50,8 @@ void WorkflowSpec::validate() const {
   RAGRUSS_CHECK(!apis.empty(), "apis: the workflow has no APIs");
   std::set<std::string> api_names, stage_names;
   for (std::size_t i = 0; i < apis.size(); ++i)
-    RAGRUSS_CHECK(api_names.insert(apis[i].name).second, "apis[" << i << "].name: duplicate API \"" << apis[i].name << "\"");
+    RAGRUSS_CHECK(api_names.insert(apis[i].name).second,
+                  "apis[" << i << "].name: duplicate API \"" << apis[i].name << "\"");
   for (std::size_t i = 0; i < stages.size(); ++i) {
     const auto& s = stages[i];
     RAGRUSS_CHECK(stage_names.insert(s.name).second, "stages[" << i << "].name: duplicate stage \"" << s.name << "\"");
@@ -73,7 +74,8 @@ Workflow Workflow::load(const std::filesystem::path& file) {
 Workflow Workflow::load_default() { return load(find_resource("configs/workflow/carotid.yaml")); }
 
 const StageSpec& Workflow::stage(int number) const {
-  RAGRUSS_CHECK(number >= 1 && number <= stage_count(), "stage number " << number << " is out of range 1.." << stage_count());
+  RAGRUSS_CHECK(number >= 1 && number <= stage_count(),
+                "stage number " << number << " is out of range 1.." << stage_count());
   return spec_.stages[number - 1];
 }
 
@@ -102,7 +104,8 @@ const ApiSpec& Workflow::api(const std::string& name) const {
 }
 
 std::vector<float> Workflow::embedding(int stage_number) const {
-  if (stage_number == 0) return std::vector<float>(spec_.embedding_dim, static_cast<float>(spec_.no_previous_stage_fill));
+  if (stage_number == 0)
+    return std::vector<float>(spec_.embedding_dim, static_cast<float>(spec_.no_previous_stage_fill));
   const auto& s = stage(stage_number);
   if (!s.embedding.empty()) return std::vector<float>(s.embedding.begin(), s.embedding.end());
   return std::vector<float>(spec_.embedding_dim, static_cast<float>(s.embedding_fill));

@@ -47,12 +47,12 @@ inline constexpr const char* kManifestFile = "bundle.json";
 
 // What `ask` needs besides the models: the dataset-C question phrasings the model was tuned on.
 struct AskSpec {
-  std::string stage_question;        // "{previous_stage}" is replaced by the previous stage's name
+  std::string stage_question;  // "{previous_stage}" is replaced by the previous stage's name
   std::string explanation_question;
   std::string api_question;
   std::string no_previous_stage = "No previous stage";
-  int window_frames = 5;             // I_{t-D} is window_frames - 1 steps back
-  vision::EncoderOptions encoder;    // as the features were encoded
+  int window_frames = 5;           // I_{t-D} is window_frames - 1 steps back
+  vision::EncoderOptions encoder;  // as the features were encoded
   template <class V>
   void fields(V& v) {
     v("stage_question", stage_question);
@@ -76,8 +76,9 @@ struct ExportOptions {
 };
 
 struct ExportRequest {
-  std::filesystem::path encoder_dir;    // the vision tower the features came from
-  std::filesystem::path features_file;  // the dataset's features.h5 (its config.yaml beside it gives the encoder options)
+  std::filesystem::path encoder_dir;  // the vision tower the features came from
+  std::filesystem::path
+      features_file;  // the dataset's features.h5 (its config.yaml beside it gives the encoder options)
   std::filesystem::path retriever_dir;  // train-retriever output
   std::filesystem::path model_dir;      // finetune output
   std::filesystem::path dataset_dir;    // the dataset (or icl) folder: c_train.jsonl and its recipe
@@ -99,8 +100,8 @@ ExportSummary run_export(const ExportRequest& request);
 nlohmann::json verify_bundle(const std::filesystem::path& dir);
 
 struct Answer {
-  int stage = 0;                 // 1-based, 0 = not a workflow stage
-  int api = -1;                  // index into the workflow's APIs, -1 = invalid
+  int stage = 0;                   // 1-based, 0 = not a workflow stage
+  int api = -1;                    // index into the workflow's APIs, -1 = invalid
   std::vector<std::string> texts;  // generated answers (stage, explanation, next API); empty in rag-only
   nlohmann::json contexts = nlohmann::json::array();  // [{id, subject, stage, similarity}]
   double encode_ms = 0, retrieve_ms = 0, project_ms = 0, prefill_ms = 0, decode_ms = 0;
@@ -113,7 +114,7 @@ struct Answer {
 };
 
 struct AskOptions {
-  int k = 2;                    // contexts, [0, 16]
+  int k = 2;  // contexts, [0, 16]
   std::int64_t max_new_tokens = 48;
   llm::LlamaLoadOptions llm;
   template <class V>

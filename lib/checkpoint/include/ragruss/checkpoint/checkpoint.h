@@ -21,8 +21,8 @@ using TensorMap = std::map<std::string, at::Tensor>;
 
 // ---- safetensors ----------------------------------------------------------------------------
 struct SafetensorsFile {
-  TensorMap tensors;                              // views of the mapped file where dtype allows
-  std::map<std::string, std::string> metadata;    // "__metadata__"
+  TensorMap tensors;                            // views of the mapped file where dtype allows
+  std::map<std::string, std::string> metadata;  // "__metadata__"
 };
 // Validates as the reference reader does; every violation throws ragruss::Error naming the file.
 SafetensorsFile read_safetensors(const std::filesystem::path& path);
@@ -39,16 +39,16 @@ TensorMap read_torch_zip(const std::filesystem::path& path);
 
 // ---- Hugging Face folders ----------------------------------------------------------------------
 struct HfLoadOptions {
-  std::string prefix;                       // keep only keys starting with it, prefix removed ("vision_model.")
-  std::vector<std::string> skip_suffixes;   // dropped keys, e.g. "position_ids", "rotary_emb.inv_freq"
-  std::optional<at::ScalarType> dtype;      // convert floating tensors to this dtype
+  std::string prefix;                      // keep only keys starting with it, prefix removed ("vision_model.")
+  std::vector<std::string> skip_suffixes;  // dropped keys, e.g. "position_ids", "rotary_emb.inv_freq"
+  std::optional<at::ScalarType> dtype;     // convert floating tensors to this dtype
 };
 struct HfFolder {
   std::filesystem::path dir;
-  nlohmann::json config;                    // config.json
+  nlohmann::json config;                            // config.json
   std::vector<std::filesystem::path> weight_files;  // resolved: safetensors preferred over .bin
   bool safetensors = false;
-  std::map<std::string, std::string> weight_map;    // tensor -> shard file name, from the index (empty: one file)
+  std::map<std::string, std::string> weight_map;  // tensor -> shard file name, from the index (empty: one file)
 };
 // Finds config.json and the weights (model.safetensors, model.safetensors.index.json,
 // pytorch_model.bin, pytorch_model.bin.index.json, in that order of preference).
@@ -61,9 +61,9 @@ TensorMap read_weights_file(const std::filesystem::path& path);
 
 // ---- loading into modules ----------------------------------------------------------------------
 struct LoadReport {
-  std::vector<std::string> missing;      // module parameters/buffers with no tensor
-  std::vector<std::string> unexpected;   // tensors with no parameter
-  std::vector<std::string> mismatched;   // "name: file (a, b) vs module (c, d)"
+  std::vector<std::string> missing;     // module parameters/buffers with no tensor
+  std::vector<std::string> unexpected;  // tensors with no parameter
+  std::vector<std::string> mismatched;  // "name: file (a, b) vs module (c, d)"
   bool ok() const { return missing.empty() && unexpected.empty() && mismatched.empty(); }
   std::string describe(std::size_t max_names = 8) const;
 };

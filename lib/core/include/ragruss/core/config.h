@@ -40,8 +40,8 @@ namespace ragruss::config {
 // A YAML tree with its origin: the file it came from and which keys --set replaced.
 struct Document {
   YAML::Node root;
-  std::string file;                                  // "" when built from defaults only
-  std::map<std::string, std::string> set_sources;    // key path -> "--set key=value"
+  std::string file;                                // "" when built from defaults only
+  std::map<std::string, std::string> set_sources;  // key path -> "--set key=value"
 
   // Names the origin of the value at key_path: "--set a.b=1" or the file ("<defaults>" if none).
   std::string where(const std::string& key_path) const;
@@ -103,8 +103,8 @@ struct ProbeVisitor {
   void operator()(A&&...) {}
 };
 template <class T>
-struct has_fields<T, std::void_t<decltype(std::declval<T&>().fields(std::declval<ProbeVisitor&>()))>>
-    : std::true_type {};
+struct has_fields<T, std::void_t<decltype(std::declval<T&>().fields(std::declval<ProbeVisitor&>()))>> : std::true_type {
+};
 template <class T, class = void>
 struct has_validate : std::false_type {};
 template <class T>
@@ -161,8 +161,8 @@ class Reader {
   void check(const std::string& path, const T& value, const Range& r) const {
     if constexpr (std::is_arithmetic_v<T>) {
       const double x = static_cast<double>(value);
-      const bool ok = std::isfinite(x) && (r.min_exclusive ? x > r.min : x >= r.min) &&
-                      (r.max_exclusive ? x < r.max : x <= r.max);
+      const bool ok =
+          std::isfinite(x) && (r.min_exclusive ? x > r.min : x >= r.min) && (r.max_exclusive ? x < r.max : x <= r.max);
       if (!ok) {
         std::ostringstream os;
         os << "value " << x << " is out of range: expected " << range_text(r);
@@ -209,7 +209,8 @@ void read_struct(const Document& doc, const YAML::Node& node, const std::string&
 template <class T>
 void read_value(const Document& doc, const YAML::Node& node, const std::string& path, T& out) {
   if constexpr (std::is_same_v<T, bool>) {
-    if (!node.IsScalar() || !parse_bool(node.Scalar(), out)) fail(doc, path, "expected true or false, got " + describe(node));
+    if (!node.IsScalar() || !parse_bool(node.Scalar(), out))
+      fail(doc, path, "expected true or false, got " + describe(node));
   } else if constexpr (std::is_integral_v<T>) {
     long long v = 0;
     if (!node.IsScalar() || !parse_int(node.Scalar(), v)) fail(doc, path, "expected an integer, got " + describe(node));
@@ -219,7 +220,8 @@ void read_value(const Document& doc, const YAML::Node& node, const std::string& 
     out = static_cast<T>(v);
   } else if constexpr (std::is_floating_point_v<T>) {
     double v = 0;
-    if (!node.IsScalar() || !parse_double(node.Scalar(), v)) fail(doc, path, "expected a number, got " + describe(node));
+    if (!node.IsScalar() || !parse_double(node.Scalar(), v))
+      fail(doc, path, "expected a number, got " + describe(node));
     out = static_cast<T>(v);
   } else if constexpr (std::is_same_v<T, std::string>) {
     if (!node.IsScalar()) fail(doc, path, "expected a string, got " + describe(node));

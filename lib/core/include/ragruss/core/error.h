@@ -49,35 +49,35 @@ decltype(auto) with_context(const std::string& context, F&& f) {
 }  // namespace ragruss
 
 // RAGRUSS_CHECK(cond, "message " << value): throws ragruss::Error with the streamed message.
-#define RAGRUSS_CHECK(cond, msg)                                 \
-  do {                                                           \
-    if (!(cond)) {                                               \
-      std::ostringstream ragruss_check_os_;                      \
-      ragruss_check_os_ << msg;                                  \
-      ::ragruss::detail::throw_error(ragruss_check_os_.str());   \
-    }                                                            \
+#define RAGRUSS_CHECK(cond, msg)                               \
+  do {                                                         \
+    if (!(cond)) {                                             \
+      std::ostringstream ragruss_check_os_;                    \
+      ragruss_check_os_ << msg;                                \
+      ::ragruss::detail::throw_error(ragruss_check_os_.str()); \
+    }                                                          \
   } while (0)
 
 // RAGRUSS_CHECK_FOUND(fs::exists(p), p << ": no such file"): an Error of kind missing_file.
-#define RAGRUSS_CHECK_FOUND(cond, msg)                                                      \
-  do {                                                                                      \
-    if (!(cond)) {                                                                          \
-      std::ostringstream ragruss_check_os_;                                                 \
-      ragruss_check_os_ << msg;                                                             \
+#define RAGRUSS_CHECK_FOUND(cond, msg)                                                             \
+  do {                                                                                             \
+    if (!(cond)) {                                                                                 \
+      std::ostringstream ragruss_check_os_;                                                        \
+      ragruss_check_os_ << msg;                                                                    \
       ::ragruss::detail::throw_error(ragruss_check_os_.str(), ::ragruss::ErrorKind::missing_file); \
-    }                                                                                       \
+    }                                                                                              \
   } while (0)
 
 // RAGRUSS_FAIL("message " << value): unconditional ragruss::Error.
-#define RAGRUSS_FAIL(msg)                                      \
-  do {                                                         \
-    std::ostringstream ragruss_check_os_;                      \
-    ragruss_check_os_ << msg;                                  \
-    ::ragruss::detail::throw_error(ragruss_check_os_.str());   \
+#define RAGRUSS_FAIL(msg)                                    \
+  do {                                                       \
+    std::ostringstream ragruss_check_os_;                    \
+    ragruss_check_os_ << msg;                                \
+    ::ragruss::detail::throw_error(ragruss_check_os_.str()); \
   } while (0)
 
 // RAGRUSS_ASSERT(cond): internal invariant; always on (cheap checks only).
-#define RAGRUSS_ASSERT(cond)                                                            \
-  do {                                                                                  \
-    if (!(cond)) ::ragruss::detail::throw_internal(#cond, __FILE__, __LINE__, "");      \
+#define RAGRUSS_ASSERT(cond)                                                       \
+  do {                                                                             \
+    if (!(cond)) ::ragruss::detail::throw_internal(#cond, __FILE__, __LINE__, ""); \
   } while (0)

@@ -52,7 +52,7 @@ struct Window {
   int next_api = 0;              // next API of the last frame (workflow API index)
   int subject = 0;
   int scan = 0;
-  int start_step = 0;            // step of the first frame within its scan
+  int start_step = 0;  // step of the first frame within its scan
 };
 
 struct TripletEntry {
@@ -74,9 +74,9 @@ struct DatasetIndex {
   std::vector<Split> subject_split;
   std::vector<std::string> stage_names, api_names;
   int window_frames = 0;
-  std::vector<StoreFrame> frames;            // the deduplicated frame store, frame id = row
-  std::vector<Window> train, test;           // dataset A entries per split
-  std::vector<Triplet> triplets;             // train.size() * per_entry, indices into `train`
+  std::vector<StoreFrame> frames;   // the deduplicated frame store, frame id = row
+  std::vector<Window> train, test;  // dataset A entries per split
+  std::vector<Triplet> triplets;    // train.size() * per_entry, indices into `train`
   int triplets_per_entry = 0;
 };
 
@@ -128,7 +128,7 @@ struct RunOptions {
   // Only what the retriever reads: a.h5 (and the manifest), no frame store and no datasets B / C.
   // The folds of `ragruss cross-validate` are such folders; their frames are the full dataset's.
   bool retriever_only = false;
-  bool seed_given = false;                 // --seed given: overrides recipe.seed
+  bool seed_given = false;  // --seed given: overrides recipe.seed
   std::uint64_t seed = 0;
   int threads = 0;
 };

@@ -58,8 +58,8 @@ std::string task_description(const workflow::Workflow& wf, const PromptOptions& 
 
 struct Prompt {
   nlohmann::ordered_json conversations = nlohmann::ordered_json::array();  // [{from, value}], human first
-  std::vector<std::string> images;   // image file names, placeholder order
-  std::vector<std::int64_t> frames;  // frame store ids, placeholder order
+  std::vector<std::string> images;                                         // image file names, placeholder order
+  std::vector<std::int64_t> frames;                                        // frame store ids, placeholder order
 };
 
 // The prompt of a dataset-C sample with its first `k` contexts (k <= contexts present, else an Error

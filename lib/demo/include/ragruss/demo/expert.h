@@ -55,12 +55,12 @@ struct ShortScanOptions {
 };
 
 struct ExpertOptions {
-  int complete_scans = 3;            // per subject, [0, 100]
-  double forward_beyond_mm = 4.0;    // the forward scan continues this far past the stage-4 waypoint, mm, >= 0
-  int longitudinal_frames = 4;       // frames held at the longitudinal view after the rotation, [0, 1000]
-  double start_jitter_mm = 0.5;      // each scan starts uniformly within +-start_jitter_mm of the first waypoint, mm, >= 0
-  double track_step_mm = 0.25;       // spacing of the lumen-centroid track the probe follows, mm, > 0
-  int max_steps = 2000;              // safety limit per phase, [1, 100000]
+  int complete_scans = 3;          // per subject, [0, 100]
+  double forward_beyond_mm = 4.0;  // the forward scan continues this far past the stage-4 waypoint, mm, >= 0
+  int longitudinal_frames = 4;     // frames held at the longitudinal view after the rotation, [0, 1000]
+  double start_jitter_mm = 0.5;  // each scan starts uniformly within +-start_jitter_mm of the first waypoint, mm, >= 0
+  double track_step_mm = 0.25;   // spacing of the lumen-centroid track the probe follows, mm, > 0
+  int max_steps = 2000;          // safety limit per phase, [1, 100000]
   PerturbationOptions perturbation;
   ShortScanOptions short_scans;
   template <class V>
@@ -130,7 +130,8 @@ struct DemosOptions {
   std::string workflow = "configs/workflow/carotid.yaml";  // the stage table (shipped resource or path)
   sim::ProbeOptions probe;
   ExpertOptions expert;
-  int deflate_level = 1;     // zlib level of frames.h5 images, [1, 9] (speckle barely compresses harder: 1 is fastest and as small)
+  int deflate_level =
+      1;  // zlib level of frames.h5 images, [1, 9] (speckle barely compresses harder: 1 is fastest and as small)
   int plot_width_px = 900;   // trajectory.png size, [200, 8000]
   int plot_height_px = 420;  // [150, 8000]
   template <class V>

@@ -15,15 +15,15 @@ inline constexpr const char* kFramesFormat = "ragruss.demo_frames";
 inline constexpr int kFramesFormatVersion = 1;
 
 struct FrameRecord {
-  int scan = 0;                              // scan id within the subject, 0-based
-  int step = 0;                              // step within the scan, 0-based
-  std::array<double, 16> probe_to_world{};   // 4x4 pose, row-major, mm
+  int scan = 0;                                // scan id within the subject, 0-based
+  int step = 0;                                // step within the scan, 0-based
+  std::array<double, 16> probe_to_world{};     // 4x4 pose, row-major, mm
   std::array<double, 3> position_mm{0, 0, 0};  // footprint centre, world mm
-  double rotation_deg = 0.0;                 // about the probe's depth axis
-  int stage = 0;                             // workflow stage, 1-based
-  int next_api = 0;                          // index into api_names
+  double rotation_deg = 0.0;                   // about the probe's depth axis
+  int stage = 0;                               // workflow stage, 1-based
+  int next_api = 0;                            // index into api_names
   MotionPhase phase = MotionPhase::forward;
-  float coverage = 1.0f;                     // fraction of pixels inside the volume
+  float coverage = 1.0f;  // fraction of pixels inside the volume
   // The lumen in the frame's label slice (LumenShape, expert.h); lumen_components -1 = not recorded
   // (frames.h5 written before these columns existed).
   int lumen_components = -1;
@@ -33,11 +33,11 @@ struct FrameRecord {
 
 struct ScanInfo {
   int id = 0;
-  std::string kind;        // "complete" or "short"
-  int target_stage = 0;    // short scans: the stage they concentrate on; 0 for complete scans
-  int first_frame = 0;     // index of its first frame in SubjectFrames::frames
+  std::string kind;      // "complete" or "short"
+  int target_stage = 0;  // short scans: the stage they concentrate on; 0 for complete scans
+  int first_frame = 0;   // index of its first frame in SubjectFrames::frames
   int frame_count = 0;
-  int offset_steps = 0;    // short scans: index of their first step in the full trajectory they cut
+  int offset_steps = 0;  // short scans: index of their first step in the full trajectory they cut
 };
 
 struct SubjectFrames {
@@ -46,8 +46,8 @@ struct SubjectFrames {
   std::vector<std::string> stage_names;  // workflow stage names, stage s at index s - 1
   std::vector<std::string> api_names;    // workflow API names, in table order
   std::vector<ScanInfo> scans;
-  std::vector<FrameRecord> frames;       // scans in order, steps in order
-  std::vector<std::uint8_t> images;      // (frames, rows, columns) uint8, row-major; may be empty (metadata only)
+  std::vector<FrameRecord> frames;   // scans in order, steps in order
+  std::vector<std::uint8_t> images;  // (frames, rows, columns) uint8, row-major; may be empty (metadata only)
 
   std::size_t frame_bytes() const { return static_cast<std::size_t>(rows) * columns; }
   // Frames per stage, index s - 1.

@@ -22,17 +22,29 @@ std::size_t dtype_size(DType t);
 template <class T>
 constexpr DType dtype_of();
 template <>
-constexpr DType dtype_of<std::uint8_t>() { return DType::u8; }
+constexpr DType dtype_of<std::uint8_t>() {
+  return DType::u8;
+}
 template <>
-constexpr DType dtype_of<std::int8_t>() { return DType::i8; }
+constexpr DType dtype_of<std::int8_t>() {
+  return DType::i8;
+}
 template <>
-constexpr DType dtype_of<std::int32_t>() { return DType::i32; }
+constexpr DType dtype_of<std::int32_t>() {
+  return DType::i32;
+}
 template <>
-constexpr DType dtype_of<std::int64_t>() { return DType::i64; }
+constexpr DType dtype_of<std::int64_t>() {
+  return DType::i64;
+}
 template <>
-constexpr DType dtype_of<float>() { return DType::f32; }
+constexpr DType dtype_of<float>() {
+  return DType::f32;
+}
 template <>
-constexpr DType dtype_of<double>() { return DType::f64; }
+constexpr DType dtype_of<double>() {
+  return DType::f64;
+}
 
 struct DatasetOptions {
   std::vector<std::uint64_t> chunk;  // chunk shape (same rank as the data); empty = contiguous
@@ -62,7 +74,7 @@ class Dataset {
   std::vector<std::uint8_t> read_chunk_raw(std::uint64_t row) const;
   void write_chunk_raw(std::uint64_t row, const std::vector<std::uint8_t>& bytes);
   bool one_row_chunks() const { return one_row_chunks_; }
-  int deflate_level() const { return deflate_level_; }  // 0 when the dataset is not deflated
+  int deflate_level() const { return deflate_level_; }                         // 0 when the dataset is not deflated
   bool deflate_only() const { return deflate_level_ > 0 && !other_filters_; }  // exactly one filter: deflate
 
   void set_attribute(const std::string& name, const std::string& value);

@@ -39,10 +39,10 @@ struct StageRegions {
   // Position along the scan = dot(scan_axis, p_world), mm. The probe's elevation axis in the
   // transverse view (world z, cranial, in the phantom frame).
   Eigen::Vector3d scan_axis{0.0, 0.0, 1.0};
-  std::vector<MotionPhase> stage_phase;  // per stage (index = stage number - 1)
-  std::vector<double> start_mm;          // per stage: position of its waypoint along the scan, mm
+  std::vector<MotionPhase> stage_phase;                    // per stage (index = stage number - 1)
+  std::vector<double> start_mm;                            // per stage: position of its waypoint along the scan, mm
   int phase_direction[kMotionPhaseCount] = {1, -1, 0, 0};  // +1/-1: positions grow/shrink as the phase advances
-  double longitudinal_deg = 90.0;        // rotation (degrees) at which the view is longitudinal
+  double longitudinal_deg = 90.0;                          // rotation (degrees) at which the view is longitudinal
 
   int stage_count() const { return static_cast<int>(start_mm.size()); }
   // First stage (1-based) of a phase, 0 when the workflow has none.

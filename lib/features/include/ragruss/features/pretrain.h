@@ -23,23 +23,23 @@ namespace ragruss::features {
 
 struct PretrainEncoderOptions {
   std::string architecture = "configs/models/tiny.yaml";  // VisionConfig YAML (shipped path or file)
-  std::string init;               // encoder folder to start from (its architecture wins); "" = random
+  std::string init;  // encoder folder to start from (its architecture wins); "" = random
   // With init: train it at this patch size instead of its own (0 = its own). The patch embedding is
   // resized and the position embeddings interpolated to the new grid (vision::load_resized_patch_grid),
   // so a finer grid starts from the coarse encoder rather than from random weights.
   int init_patch_size = 0;
-  int layer = -2;                 // hidden state whose CLS is trained (the one features use)
-  int epochs = 3;                 // passes over the sampled training frames, >= 1
-  int max_frames = 3000;          // training frames sampled per run (0 = all), >= 0
-  bool balance_stages = true;     // sample max_frames evenly over stages (rare stages fully kept)
-  int batch_size = 64;            // >= 2
-  double lr = 5e-4;               // AdamW peak, > 0
-  double weight_decay = 0.05;     // >= 0
-  double warmup_fraction = 0.1;   // [0, 1)
-  int projection_dim = 128;       // contrastive embedding width, >= 2
-  double window_weight = 0.0;     // weight of the window stage term; 0 = frames only (no a.h5 needed)
-  int max_windows = 4000;         // training windows sampled per run when window_weight > 0 (0 = all)
-  int window_hidden = 256;        // width of the window head's hidden layer, >= 1
+  int layer = -2;                // hidden state whose CLS is trained (the one features use)
+  int epochs = 3;                // passes over the sampled training frames, >= 1
+  int max_frames = 3000;         // training frames sampled per run (0 = all), >= 0
+  bool balance_stages = true;    // sample max_frames evenly over stages (rare stages fully kept)
+  int batch_size = 64;           // >= 2
+  double lr = 5e-4;              // AdamW peak, > 0
+  double weight_decay = 0.05;    // >= 0
+  double warmup_fraction = 0.1;  // [0, 1)
+  int projection_dim = 128;      // contrastive embedding width, >= 2
+  double window_weight = 0.0;    // weight of the window stage term; 0 = frames only (no a.h5 needed)
+  int max_windows = 4000;        // training windows sampled per run when window_weight > 0 (0 = all)
+  int window_hidden = 256;       // width of the window head's hidden layer, >= 1
   // Weight of the boundary-offset term: linear heads on the feature token regress, per stage
   // boundary crossed within a translating phase (forward 1|2, 2|3, 3|4; return 5|6 on the carotid),
   // where the frame lies along the scan relative to its subject's crossing of that boundary, in
@@ -57,25 +57,25 @@ struct PretrainEncoderOptions {
   // translating-phase frames that show lumen. The stage rules of the bifurcation are shape rules
   // (stage 4: divided lumens; stage 6: converged ones), the same for every subject. 0 = off.
   double shape_weight = 0.0;
-  double shape_scale = 1.0;  // > 0; 0.5 spends the target's range on elongations up to 1.41 and gaps up to 1 mm
-  double temperature = 0.07;      // InfoNCE temperature, > 0
+  double shape_scale = 1.0;   // > 0; 0.5 spends the target's range on elongations up to 1.41 and gaps up to 1 mm
+  double temperature = 0.07;  // InfoNCE temperature, > 0
   // Augmentation of training images (uint8, before preprocessing), drawn per (epoch, frame) from the
   // seed: mirror left-right (a left neck seen as a right one; stage cues are symmetric), shift by up
   // to augment_shift_px in each direction (zero fill, as outside the volume), gain x U(1 - g, 1 + g).
-  bool augment_flip = true;       // random left-right mirror
-  int augment_shift_px = 16;      // max |shift| per axis in pixels, [0, 112]
-  double augment_gain = 0.2;      // g in [0, 1)
+  bool augment_flip = true;   // random left-right mirror
+  int augment_shift_px = 16;  // max |shift| per axis in pixels, [0, 112]
+  double augment_gain = 0.2;  // g in [0, 1)
   // Zoom the anatomy by U(1 - z, 1 + z) about the footprint centre (bilinear), so that lumen size and
   // depth stop standing in for position along the vessel (the bulb dilates the lumen near the
   // bifurcation by a subject-specific amount). 0 = off.
-  double augment_scale = 0.0;     // z in [0, 0.5)
+  double augment_scale = 0.0;  // z in [0, 0.5)
   // A brightness ramp with depth, U(-r, r) grey levels from the skin to the bottom row (centred),
   // added to echoes (not to black): the residual attenuation after TGC differs between subjects
   // (about 9 dB, some 40 grey levels at the bottom row, over the phantom's attenuation range). 0 = off.
   double augment_depth_gain = 0.0;  // r in [0, 255]
-  int probe_frames = 3000;        // frames (windows) per split for the linear probes (0 = all), >= 0
-  int probe_steps = 300;          // full-batch optimiser steps of the linear probe, >= 1
-  std::uint64_t seed = 0;         // weights, frame sampling, batch order
+  int probe_frames = 3000;          // frames (windows) per split for the linear probes (0 = all), >= 0
+  int probe_steps = 300;            // full-batch optimiser steps of the linear probe, >= 1
+  std::uint64_t seed = 0;           // weights, frame sampling, batch order
   template <class V>
   void fields(V& v) {
     v("architecture", architecture);
@@ -111,15 +111,15 @@ struct PretrainEncoderOptions {
 };
 
 struct PretrainEncoderResult {
-  std::int64_t train_frames = 0;   // frame objective: frames sampled
-  std::int64_t train_windows = 0;  // window objective: windows sampled (two frames each)
-  double final_loss = 0.0;         // InfoNCE, last epoch's mean
-  double final_window_loss = 0.0;  // window cross-entropy, last epoch's mean
-  double final_position_loss = 0.0;  // boundary-offset smooth L1 + side logistic, last epoch's mean
+  std::int64_t train_frames = 0;         // frame objective: frames sampled
+  std::int64_t train_windows = 0;        // window objective: windows sampled (two frames each)
+  double final_loss = 0.0;               // InfoNCE, last epoch's mean
+  double final_window_loss = 0.0;        // window cross-entropy, last epoch's mean
+  double final_position_loss = 0.0;      // boundary-offset smooth L1 + side logistic, last epoch's mean
   double final_displacement_loss = 0.0;  // window displacement smooth L1, last epoch's mean
-  double final_shape_loss = 0.0;  // lumen-shape smooth L1, last epoch's mean
-  double probe_train_accuracy = 0.0;  // linear probe on the feature token, training subjects
-  double probe_test_accuracy = 0.0;   // the same probe on test subjects
+  double final_shape_loss = 0.0;         // lumen-shape smooth L1, last epoch's mean
+  double probe_train_accuracy = 0.0;     // linear probe on the feature token, training subjects
+  double probe_test_accuracy = 0.0;      // the same probe on test subjects
   // Window objective only: a linear probe on [h(I_t), h(I_t-D), one-hot previous stage] -> stage,
   // fit on training windows; on test windows its accuracy averaged over stages (as Top@1's average).
   double window_probe_train_accuracy = 0.0;
@@ -137,11 +137,11 @@ struct PretrainEncoderResult {
 // Position along the scan is world z (DESIGN section 2: the transverse scans run along it).
 struct FrameTrack {
   std::vector<std::int32_t> stage, phase, subject, scan, step;  // per frame, as frames.h5 stores them
-  std::vector<double> position_mm;                               // per frame, along the scan
+  std::vector<double> position_mm;                              // per frame, along the scan
 };
 struct BoundaryOffsets {
-  int boundaries = 0;                // stages - 1 (at least 1)
-  std::vector<float> offset, mask;   // frames x boundaries, row-major
+  int boundaries = 0;               // stages - 1 (at least 1)
+  std::vector<float> offset, mask;  // frames x boundaries, row-major
 };
 BoundaryOffsets boundary_offsets(const FrameTrack& track, int stages, double scale_mm);
 

@@ -40,8 +40,8 @@ struct ConversationTemplate {
       "detailed, and polite answers to the user's questions.";
   std::string user_role = "USER";
   std::string assistant_role = "ASSISTANT";
-  std::string sep = " ";        // after the system prompt and each user turn
-  std::string sep2 = "</s>";    // after each assistant answer (tokenised as the EOS id)
+  std::string sep = " ";      // after the system prompt and each user turn
+  std::string sep2 = "</s>";  // after each assistant answer (tokenised as the EOS id)
   std::string image_placeholder = "<image>";
   template <class V>
   void fields(V& v) {

@@ -13,15 +13,15 @@
 namespace ragruss::llm {
 
 struct GenerateOptions {
-  std::int64_t max_new_tokens = 64;        // tokens generated per sequence, >= 0
-  double temperature = 0.0;                // 0 = greedy (argmax); > 0 samples from softmax(logits / T)
-  double top_p = 1.0;                      // nucleus: smallest set of tokens with mass >= top_p, (0, 1]
-  std::uint64_t seed = 0;                  // sampling generator seed (same seed, same tokens)
-  bool use_cache = true;                   // false: recompute the full sequence every step
-  std::int64_t cache_capacity = 0;         // > 0: preallocate prompt + max_new_tokens positions
-  bool stop_at_eos = true;                 // the model config's eos_token_id ends a sequence
+  std::int64_t max_new_tokens = 64;          // tokens generated per sequence, >= 0
+  double temperature = 0.0;                  // 0 = greedy (argmax); > 0 samples from softmax(logits / T)
+  double top_p = 1.0;                        // nucleus: smallest set of tokens with mass >= top_p, (0, 1]
+  std::uint64_t seed = 0;                    // sampling generator seed (same seed, same tokens)
+  bool use_cache = true;                     // false: recompute the full sequence every step
+  std::int64_t cache_capacity = 0;           // > 0: preallocate prompt + max_new_tokens positions
+  bool stop_at_eos = true;                   // the model config's eos_token_id ends a sequence
   std::vector<std::int64_t> stop_token_ids;  // further ids that end a sequence (emitted, then stop)
-  bool keep_prompt_logits = false;         // also return the prompt's (B, T, V) logits
+  bool keep_prompt_logits = false;           // also return the prompt's (B, T, V) logits
 
   template <class V>
   void fields(V& v) {

@@ -32,20 +32,20 @@ namespace ragruss::llm {
 
 // The architecture, as config.json describes it (the same keys; YAML for the embedded default).
 struct LlamaConfig {
-  std::int64_t vocab_size = 32000;             // tokens
-  std::int64_t hidden_size = 4096;             // model width D
-  std::int64_t intermediate_size = 11008;      // SwiGLU width
+  std::int64_t vocab_size = 32000;         // tokens
+  std::int64_t hidden_size = 4096;         // model width D
+  std::int64_t intermediate_size = 11008;  // SwiGLU width
   std::int64_t num_hidden_layers = 32;
-  std::int64_t num_attention_heads = 32;       // query heads H; D % H == 0
-  std::int64_t num_key_value_heads = 0;        // key/value heads (GQA); 0 = num_attention_heads
-  double rms_norm_eps = 1e-6;                  // RMSNorm epsilon, > 0
-  double rope_theta = 10000.0;                 // rotary base, > 0
-  std::int64_t max_position_embeddings = 4096; // longest sequence the cache and positions accept
-  std::string hidden_act = "silu";             // only silu (SwiGLU)
-  bool tie_word_embeddings = false;            // lm_head shares model.embed_tokens.weight
+  std::int64_t num_attention_heads = 32;        // query heads H; D % H == 0
+  std::int64_t num_key_value_heads = 0;         // key/value heads (GQA); 0 = num_attention_heads
+  double rms_norm_eps = 1e-6;                   // RMSNorm epsilon, > 0
+  double rope_theta = 10000.0;                  // rotary base, > 0
+  std::int64_t max_position_embeddings = 4096;  // longest sequence the cache and positions accept
+  std::string hidden_act = "silu";              // only silu (SwiGLU)
+  bool tie_word_embeddings = false;             // lm_head shares model.embed_tokens.weight
   std::int64_t bos_token_id = 1;
   std::int64_t eos_token_id = 2;
-  std::int64_t pad_token_id = 0;               // fills finished sequences in batched generation
+  std::int64_t pad_token_id = 0;  // fills finished sequences in batched generation
 
   std::int64_t kv_heads() const { return num_key_value_heads > 0 ? num_key_value_heads : num_attention_heads; }
   std::int64_t head_dim() const { return hidden_size / num_attention_heads; }
@@ -84,7 +84,7 @@ nlohmann::json config_to_hf_json(const LlamaConfig& config, const std::string& t
 class KvCache {
  public:
   explicit KvCache(std::int64_t num_layers, std::int64_t capacity = 0);
-  std::int64_t length() const { return length_; }          // cached positions
+  std::int64_t length() const { return length_; }  // cached positions
   std::int64_t num_layers() const { return static_cast<std::int64_t>(k_.size()); }
   std::int64_t capacity() const { return capacity_; }
   bool empty() const { return length_ == 0; }
@@ -140,14 +140,14 @@ class ProjectionImpl : public torch::nn::Module, public Bf16Emulation {
   void reseed_lora_dropout(std::uint64_t seed);
 
   std::int64_t in_features, out_features;
-  at::Tensor weight;                          // (out, in)
-  torch::nn::Linear lora_A{nullptr};          // (r, in) weight, registered only with an adapter
-  torch::nn::Linear lora_B{nullptr};          // (out, r) weight
+  at::Tensor weight;                  // (out, in)
+  torch::nn::Linear lora_A{nullptr};  // (r, in) weight, registered only with an adapter
+  torch::nn::Linear lora_B{nullptr};  // (out, r) weight
 
  private:
   double lora_scaling_ = 0.0;
   double lora_dropout_ = 0.0;
-  at::Generator dropout_generator_;           // CPU generator: dropout masks reproducible per seed
+  at::Generator dropout_generator_;  // CPU generator: dropout masks reproducible per seed
 };
 TORCH_MODULE(Projection);
 
@@ -164,8 +164,8 @@ class LlamaAttentionImpl : public torch::nn::Module, public Bf16Emulation {
  public:
   explicit LlamaAttentionImpl(const LlamaConfig& config);
   // x (B, T, D); cos/sin (B, T, Dh) in x's dtype; mask additive (B, 1, T, Tk) float32 or undefined.
-  at::Tensor forward(const at::Tensor& x, const at::Tensor& cos, const at::Tensor& sin,
-                     const at::Tensor& mask, KvCache* cache, std::int64_t layer);
+  at::Tensor forward(const at::Tensor& x, const at::Tensor& cos, const at::Tensor& sin, const at::Tensor& mask,
+                     KvCache* cache, std::int64_t layer);
   Projection q_proj{nullptr}, k_proj{nullptr}, v_proj{nullptr}, o_proj{nullptr};
   std::int64_t heads, kv_heads, head_dim;
 };
@@ -182,8 +182,8 @@ TORCH_MODULE(LlamaMlp);
 class LlamaDecoderLayerImpl : public torch::nn::Module, public Bf16Emulation {
  public:
   explicit LlamaDecoderLayerImpl(const LlamaConfig& config);
-  at::Tensor forward(const at::Tensor& x, const at::Tensor& cos, const at::Tensor& sin,
-                     const at::Tensor& mask, KvCache* cache, std::int64_t layer);
+  at::Tensor forward(const at::Tensor& x, const at::Tensor& cos, const at::Tensor& sin, const at::Tensor& mask,
+                     KvCache* cache, std::int64_t layer);
   LlamaAttention self_attn{nullptr};
   LlamaMlp mlp{nullptr};
   RmsNorm input_layernorm{nullptr}, post_attention_layernorm{nullptr};
@@ -251,7 +251,7 @@ struct LlamaLoadOptions {
   // scalar loop), auto (native on non-CPU devices and on CPUs with fast bf16 kernels, see
   // compat::cpu_has_fast_bf16; emulated otherwise). Ignored for fp32.
   std::string bf16_matmul = "auto";
-  std::string device = "cpu";      // torch device string ("cpu", "cuda:0")
+  std::string device = "cpu";  // torch device string ("cpu", "cuda:0")
   template <class V>
   void fields(V& v) {
     v("precision", precision, config::one_of({"fp32", "bf16"}));

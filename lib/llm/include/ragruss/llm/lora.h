@@ -18,15 +18,15 @@
 namespace ragruss::llm {
 
 struct LoraOptions {
-  std::int64_t r = 8;                    // adapter rank, >= 1
-  double alpha = 16.0;                   // lora_alpha; scaling = alpha / r
-  double dropout = 0.05;                 // lora_dropout on the adapter input, [0, 1)
-  std::vector<std::string> target_modules = {"q_proj", "k_proj", "v_proj", "o_proj",
+  std::int64_t r = 8;     // adapter rank, >= 1
+  double alpha = 16.0;    // lora_alpha; scaling = alpha / r
+  double dropout = 0.05;  // lora_dropout on the adapter input, [0, 1)
+  std::vector<std::string> target_modules = {"q_proj",    "k_proj",  "v_proj",   "o_proj",
                                              "gate_proj", "up_proj", "down_proj"};  // projection names
   // Parameters (name prefixes, e.g. "lm_head", "model.embed_tokens") that train in full alongside the
   // adapters (PEFT modules_to_save).
   std::vector<std::string> modules_to_save;
-  std::uint64_t seed = 0;                // A initialisation and dropout masks
+  std::uint64_t seed = 0;  // A initialisation and dropout masks
   template <class V>
   void fields(V& v) {
     v("r", r, config::at_least(1));

@@ -65,14 +65,14 @@ class Tokenizer {
 // EOS 2, no pad. Training is deterministic: a single thread, every sentence used (no sampling or
 // shuffling), a fixed random seed.
 struct TokenizerTrainOptions {
-  std::int64_t vocab_size = 1000;          // pieces including the specials, >= 8
-  std::string model_type = "unigram";      // unigram | bpe
-  double character_coverage = 1.0;         // share of characters covered, (0, 1]
+  std::int64_t vocab_size = 1000;                               // pieces including the specials, >= 8
+  std::string model_type = "unigram";                           // unigram | bpe
+  double character_coverage = 1.0;                              // share of characters covered, (0, 1]
   std::vector<std::string> user_defined_symbols = {"<image>"};  // always single pieces
-  bool byte_fallback = true;               // unknown characters become <0xNN> byte pieces, as LLaMA
-  bool split_digits = true;                // digits are single pieces, as LLaMA
+  bool byte_fallback = true;                 // unknown characters become <0xNN> byte pieces, as LLaMA
+  bool split_digits = true;                  // digits are single pieces, as LLaMA
   std::int64_t max_sentence_length = 16384;  // bytes; longer lines are skipped by SentencePiece
-  std::uint32_t seed = 0;                  // SentencePiece's random generator seed
+  std::uint32_t seed = 0;                    // SentencePiece's random generator seed
   // false: vocab_size is an upper bound (SentencePiece's hard_vocab_limit), for texts too repetitive to
   // fill it; the vocabulary then has as many pieces as the text supports.
   bool hard_vocab_limit = true;

@@ -65,10 +65,10 @@ struct SubjectParameters {
   double bulb_max_ratio = 0, bulb_length_mm = 0, bulb_start_below_fd_mm = 0;
   double ica_diameter_ratio = 0, eca_diameter_ratio = 0;
   double bifurcation_angle_deg = 0, ica_angle_deg = 0;
-  double eca_angle_deg = 0;        // derived: max(bifurcation - ica, eca_min_angle_deg)
+  double eca_angle_deg = 0;  // derived: max(bifurcation - ica, eca_min_angle_deg)
   bool variant_azimuth = false;
-  double ica_azimuth_deg = 0;      // ECA = ICA + 180
-  double branch_point_z_mm = 0;    // derived: where the ICA/ECA axes leave the CCA axis
+  double ica_azimuth_deg = 0;    // ECA = ICA + 180
+  double branch_point_z_mm = 0;  // derived: where the ICA/ECA axes leave the CCA axis
   double intima_media_mm = 0, adventitia_mm = 0;
   // internal jugular vein (centre relative to the CCA axis; height may be reduced to fit under the fat)
   double ijv_width_mm = 0, ijv_aspect = 0, ijv_azimuth_deg = 0, ijv_gap_mm = 0;
@@ -112,11 +112,11 @@ struct GenerateOptions {
 struct GeneratedSubject {
   std::string id;  // "vol_000"
   SubjectParameters parameters;
-  volume::VolumeU8 image;      // B-mode, uint8 after TGC and log compression
-  volume::VolumeU8 labels;     // Label ids, same grid
-  volume::VolumeF32 envelope;  // linear envelope amplitude before TGC and log compression (same grid;
-                               // empty unless GenerateOptions::keep_envelope). Homogeneous tissue of
-                               // echogenicity e at depth y has mean e * sqrt(pi)/2 * attenuation(y).
+  volume::VolumeU8 image;         // B-mode, uint8 after TGC and log compression
+  volume::VolumeU8 labels;        // Label ids, same grid
+  volume::VolumeF32 envelope;     // linear envelope amplitude before TGC and log compression (same grid;
+                                  // empty unless GenerateOptions::keep_envelope). Homogeneous tissue of
+                                  // echogenicity e at depth y has mean e * sqrt(pi)/2 * attenuation(y).
   volume::Annotation annotation;  // labels, 8 waypoints, centreline
 };
 
@@ -146,8 +146,8 @@ struct RunRequest {
   std::filesystem::path out;  // output folder (created)
   std::size_t subjects = 1;   // >= 1
   std::uint64_t seed = 0;
-  int threads = 0;            // <= 0: all cores; over subjects (inside the subject when there is one)
-  std::string preset;         // recorded in the manifest
+  int threads = 0;     // <= 0: all cores; over subjects (inside the subject when there is one)
+  std::string preset;  // recorded in the manifest
 };
 
 // The whole `ragruss phantom` step: config.yaml first, then per subject <out>/vol_NNN/, then

@@ -31,7 +31,8 @@ struct CrossValidation {
 struct CrossValidateRequest {
   std::filesystem::path demos_dir;      // a `ragruss demos` run
   std::filesystem::path features_file;  // features of a dataset built from those demos and this recipe
-  std::vector<ExtraTrainingData> extra;  // training splits every fold's retriever also trains on (and its database holds)
+  std::vector<ExtraTrainingData>
+      extra;  // training splits every fold's retriever also trains on (and its database holds)
   std::filesystem::path out_dir;
   std::filesystem::path recipe_file = "datasets/carotid.yaml";
   std::vector<std::string> recipe_sets;  // --set overrides of the recipe (the split is the fold's)

@@ -33,13 +33,13 @@ inline constexpr const char* kDatabaseFormat = "ragruss.context_db";
 inline constexpr int kDatabaseFormatVersion = 1;
 
 struct ContextItem {
-  std::string id;            // dataset A entry id
-  std::string source;        // dataset folder of an extra training set; empty = the retriever's own dataset
-  std::string subject;       // subject the context comes from
-  std::string frame_first;   // frame id of I_t-D
-  std::string frame_last;    // frame id of I_t
-  int prev_stage = 0;        // 0 = no previous stage
-  int stage = 0;             // stage of the last frame, 1-based
+  std::string id;           // dataset A entry id
+  std::string source;       // dataset folder of an extra training set; empty = the retriever's own dataset
+  std::string subject;      // subject the context comes from
+  std::string frame_first;  // frame id of I_t-D
+  std::string frame_last;   // frame id of I_t
+  int prev_stage = 0;       // 0 = no previous stage
+  int stage = 0;            // stage of the last frame, 1-based
   nlohmann::json qa = nlohmann::json::array();  // the context's question/answer turns (filled by dataset C)
 };
 
@@ -101,10 +101,10 @@ class ContextDatabase {
   static ContextDatabase load(const std::filesystem::path& dir, DatabaseOptions options = {});
 
  private:
-  at::Tensor embeddings_;                 // (N, E) float32, rows L2-normalised, contiguous
+  at::Tensor embeddings_;  // (N, E) float32, rows L2-normalised, contiguous
   std::vector<ContextItem> items_;
-  kernel::CompactRows compact_;           // int8 copy of embeddings_ (built here, not saved)
-  kernel::ProjectedRows projected_;       // projected copy (built here when chosen, not saved)
+  kernel::CompactRows compact_;      // int8 copy of embeddings_ (built here, not saved)
+  kernel::ProjectedRows projected_;  // projected copy (built here when chosen, not saved)
   void choose_projection(int option);
   TopK search_with(const at::Tensor& queries, int k, const std::vector<std::string>& exclude_subject,
                    SearchMethod method, SearchStats* stats, const kernel::ProjectedRows& projected) const;
@@ -115,10 +115,10 @@ class ContextDatabase {
 // Retrieval quality as the paper reports it: relevant = same stage; Top@k = share of queries with a
 // relevant context among the first k; per stage and the average over stages.
 struct TopkReport {
-  std::vector<std::string> stage_names;            // index s - 1
+  std::vector<std::string> stage_names;  // index s - 1
   std::vector<std::int64_t> queries_per_stage;
-  std::vector<std::vector<double>> hit_rate;       // [k - 1][s - 1], fraction in [0, 1]
-  std::vector<double> average;                     // [k - 1], mean over stages with queries
+  std::vector<std::vector<double>> hit_rate;         // [k - 1][s - 1], fraction in [0, 1]
+  std::vector<double> average;                       // [k - 1], mean over stages with queries
   std::vector<std::vector<std::int64_t>> confusion;  // [true s - 1][top-1 retrieved s - 1]
   // Per test subject (when the queries' subjects are given): how much of each stage's number one
   // subject carries. Subjects in order of first appearance.

@@ -28,8 +28,8 @@ at::Tensor stage_embedding_table(const workflow::Workflow& wf);
 
 // Reads <dataset>/a.h5 and the features file; checks every frame of the dataset has features and the
 // widths agree. Row i of each split is a.h5's row i.
-RetrieverSplits load_retriever_splits(const std::filesystem::path& dataset_dir, const std::filesystem::path& features_file,
-                                      const workflow::Workflow& wf);
+RetrieverSplits load_retriever_splits(const std::filesystem::path& dataset_dir,
+                                      const std::filesystem::path& features_file, const workflow::Workflow& wf);
 
 // A further dataset whose training split joins the retriever's training data and its database: more
 // subjects to learn the stage boundaries from (e.g. the encoder's pretraining cohort, whose subjects

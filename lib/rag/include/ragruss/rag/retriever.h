@@ -66,7 +66,8 @@ at::Tensor retriever_input(const at::Tensor& cls_last, const at::Tensor& cls_fir
                            const at::Tensor& stage_embeddings);
 
 // Mean over the batch of max(0, |a - p| - |a - n| + margin), L2 distances. (B, E) each.
-at::Tensor triplet_loss(const at::Tensor& anchor, const at::Tensor& positive, const at::Tensor& negative, double margin);
+at::Tensor triplet_loss(const at::Tensor& anchor, const at::Tensor& positive, const at::Tensor& negative,
+                        double margin);
 
 // Online mining within a batch of embeddings (B, E) with stage labels (B) and subject ids (B):
 // positives = same stage, other subject; negatives = other stage. "batch_hard": hardest positive and

@@ -16,7 +16,7 @@
 namespace ragruss::rag::kernel {
 
 enum class Isa { kScalar, kAvx2 };
-Isa best_isa();              // kAvx2 when the CPU has AVX2 + FMA (x86-64 builds), else kScalar
+Isa best_isa();  // kAvx2 when the CPU has AVX2 + FMA (x86-64 builds), else kScalar
 const char* isa_name(Isa isa);
 
 // Canonical exact score <a, b> of two dim-long fp32 vectors.
@@ -28,12 +28,12 @@ float exact_dot(const float* a, const float* b, std::int64_t dim, Isa isa);
 struct CompactRows {
   std::int64_t rows = 0;
   std::int64_t dim = 0;
-  std::int64_t stride = 0;           // dim rounded up to 64 (bytes per row)
-  std::vector<std::uint8_t> codes;   // (rows, stride), value + 128
-  std::vector<float> scale;          // (rows) >= 0
-  std::vector<float> err_norm;       // (rows) upper bound on ||row - scale * codes||_2
-  std::vector<float> code_norm;      // (rows) upper bound on ||scale * codes||_2
-  float max_row_norm = 0.0f;         // upper bound on every ||row||_2
+  std::int64_t stride = 0;          // dim rounded up to 64 (bytes per row)
+  std::vector<std::uint8_t> codes;  // (rows, stride), value + 128
+  std::vector<float> scale;         // (rows) >= 0
+  std::vector<float> err_norm;      // (rows) upper bound on ||row - scale * codes||_2
+  std::vector<float> code_norm;     // (rows) upper bound on ||scale * codes||_2
+  float max_row_norm = 0.0f;        // upper bound on every ||row||_2
   std::size_t bytes() const { return codes.size() + 3 * sizeof(float) * scale.size(); }
 };
 // rows: (n, dim) fp32, finite. dim in [1, 65536] (int32 sums stay exact).
@@ -41,11 +41,11 @@ CompactRows build_compact(const float* rows, std::int64_t n, std::int64_t dim);
 
 // The query's codes are in [-32, 32]: four products (255 x 32) still fit vpmaddubsw's int16 lanes.
 struct CompactQuery {
-  std::vector<std::int8_t> codes;      // (stride) signed codes in [-32, 32], zero padded
-  std::int32_t code_sum = 0;           // sum of codes (removes the rows' +128 offset)
-  float scale = 0.0f;                  // query ~= scale * codes
-  float norm = 0.0f;                   // upper bound on ||query||_2
-  float err_norm = 0.0f;               // upper bound on ||query - scale * codes||_2
+  std::vector<std::int8_t> codes;  // (stride) signed codes in [-32, 32], zero padded
+  std::int32_t code_sum = 0;       // sum of codes (removes the rows' +128 offset)
+  float scale = 0.0f;              // query ~= scale * codes
+  float norm = 0.0f;               // upper bound on ||query||_2
+  float err_norm = 0.0f;           // upper bound on ||query - scale * codes||_2
 };
 CompactQuery quantise_query(const float* query, std::int64_t dim, std::int64_t stride);
 
@@ -72,15 +72,15 @@ inline float approx_error_bound(const CompactRows& rows, const CompactQuery& q, 
 struct ProjectedRows {
   std::int64_t rows = 0;
   std::int64_t dim = 0;
-  std::int64_t m = 0;          // directions, a multiple of 8; 0 = no projection
-  std::vector<double> basis;   // (m, dim), rows orthonormal to rounding
-  std::vector<float> z;        // (rows, m)
-  std::vector<float> resid;    // (rows)
-  double gram_err = 0.0;       // >= ||I - B B^T||_F
-  double max_z = 0.0;          // >= ||B e|| for every row
-  double max_zf = 0.0;         // >= ||z_e|| for every row
-  double max_z_err = 0.0;      // >= ||z_e - B e|| for every row
-  double max_row_norm = 0.0;   // >= ||e|| for every row
+  std::int64_t m = 0;         // directions, a multiple of 8; 0 = no projection
+  std::vector<double> basis;  // (m, dim), rows orthonormal to rounding
+  std::vector<float> z;       // (rows, m)
+  std::vector<float> resid;   // (rows)
+  double gram_err = 0.0;      // >= ||I - B B^T||_F
+  double max_z = 0.0;         // >= ||B e|| for every row
+  double max_zf = 0.0;        // >= ||z_e|| for every row
+  double max_z_err = 0.0;     // >= ||z_e - B e|| for every row
+  double max_row_norm = 0.0;  // >= ||e|| for every row
   std::size_t bytes() const { return sizeof(float) * (z.size() + resid.size()); }
 };
 // The m_max principal directions of rows (n, dim): eigenvectors of the second moment sum e e^T over

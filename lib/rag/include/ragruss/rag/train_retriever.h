@@ -20,14 +20,14 @@ namespace ragruss::rag {
 
 struct RetrieverTrainOptions {
   ResMlpOptions model;
-  double lr = 3e-6;                  // AdamW peak learning rate, > 0
-  double weight_decay = 1e-5;        // AdamW decoupled weight decay, >= 0
-  int epochs = 100;                  // passes over the anchors, >= 1
-  int batch_size = 32;               // anchors per optimiser step (over all processes), >= 1
-  int val_batch_size = 64;           // validation batch, >= 1
-  double warmup_fraction = 0.1;      // of all steps, [0, 1)
-  double margin = 0.75;              // triplet margin (L2), > 0
-  std::string mining = "none";       // none (dataset triplets) | batch_hard | semi_hard (added to the triplet loss)
+  double lr = 3e-6;              // AdamW peak learning rate, > 0
+  double weight_decay = 1e-5;    // AdamW decoupled weight decay, >= 0
+  int epochs = 100;              // passes over the anchors, >= 1
+  int batch_size = 32;           // anchors per optimiser step (over all processes), >= 1
+  int val_batch_size = 64;       // validation batch, >= 1
+  double warmup_fraction = 0.1;  // of all steps, [0, 1)
+  double margin = 0.75;          // triplet margin (L2), > 0
+  std::string mining = "none";   // none (dataset triplets) | batch_hard | semi_hard (added to the triplet loss)
   // (ours) How many of an anchor's K dataset triplets an epoch trains on; the paper samples "20 per
   // entry" and does not say. one: each epoch visits every anchor once with one triplet drawn at
   // random. all: each epoch visits every (anchor, triplet) pair once in a shuffled order, so an epoch
@@ -41,7 +41,7 @@ struct RetrieverTrainOptions {
   // of each epoch every entry is embedded and each anchor's negative is drawn from its
   // `nearest_negatives` most similar entries of another stage (0 = off: the dataset's negative).
   // Positives stay the dataset's (same stage, another volume).
-  int nearest_negatives = 0;         // pool size, [0, 4096]
+  int nearest_negatives = 0;  // pool size, [0, 4096]
   // (ours) Draw each epoch's anchors with replacement so that every stage is equally likely (the
   // rarest stage, Return completed, is ~2 % of dataset A); false: every entry once, shuffled.
   bool balance_stages = false;
@@ -49,8 +49,8 @@ struct RetrieverTrainOptions {
   // the cross-entropy of proxy_scale x cosine(anchor embedding, proxy) against the anchor's stage,
   // added with this weight (0 = off, the paper's triplet loss alone). The proxies exist only during
   // training; retrieval stays cosine top-k over the database.
-  double proxy_weight = 0.0;         // >= 0
-  double proxy_scale = 16.0;         // inverse temperature of the proxy logits, > 0
+  double proxy_weight = 0.0;  // >= 0
+  double proxy_scale = 16.0;  // inverse temperature of the proxy logits, > 0
   // (ours) With this probability, each training anchor's previous stage is replaced, for that step, by
   // an adjacent one (the stage before or after it, half each): the query a closed loop makes after
   // its own transition came a step early or late. Positives, negatives and the database keep their
@@ -58,10 +58,10 @@ struct RetrieverTrainOptions {
   // previous stage decides, and in the closed loop one premature "Examine bifurcation" retrieves
   // only bifurcation contexts from then on.
   double previous_stage_noise = 0.0;  // [0, 1]
-  int checkpoint_every_steps = 500;  // >= 1
-  int top_k = 2;                     // validation Top@k, >= 1
-  std::string backend = "auto";      // data-parallel c10d backend: auto | gloo | nccl (auto: nccl for CUDA tensors)
-  std::uint64_t seed = 0;            // batch order, triplet choice and dropout
+  int checkpoint_every_steps = 500;   // >= 1
+  int top_k = 2;                      // validation Top@k, >= 1
+  std::string backend = "auto";       // data-parallel c10d backend: auto | gloo | nccl (auto: nccl for CUDA tensors)
+  std::uint64_t seed = 0;             // batch order, triplet choice and dropout
   template <class V>
   void fields(V& v);
 };

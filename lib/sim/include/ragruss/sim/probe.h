@@ -14,12 +14,12 @@
 namespace ragruss::sim {
 
 struct ProbeOptions {
-  double footprint_width_mm = 40.0;    // lateral field of view, mm, > 0
-  double depth_mm = 40.0;              // imaging depth, mm, > 0
-  int columns = 224;                   // image width, px, [8, 4096]
-  int rows = 224;                      // image height, px, [8, 4096]
-  double elevation_thickness_mm = 0.0; // slab thickness averaged over, mm, >= 0 (0 = one plane)
-  int elevation_planes = 1;            // parallel planes averaged when thickness > 0, [1, 15]
+  double footprint_width_mm = 40.0;     // lateral field of view, mm, > 0
+  double depth_mm = 40.0;               // imaging depth, mm, > 0
+  int columns = 224;                    // image width, px, [8, 4096]
+  int rows = 224;                       // image height, px, [8, 4096]
+  double elevation_thickness_mm = 0.0;  // slab thickness averaged over, mm, >= 0 (0 = one plane)
+  int elevation_planes = 1;             // parallel planes averaged when thickness > 0, [1, 15]
   template <class V>
   void fields(V& v);
 };

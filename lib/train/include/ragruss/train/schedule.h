@@ -6,10 +6,10 @@
 namespace ragruss::train {
 
 struct CosineSchedule {
-  double base_lr = 1e-4;        // peak learning rate, > 0
-  double min_lr = 0.0;          // floor at the end, >= 0
-  double warmup_fraction = 0.1; // share of total steps spent warming up, [0, 1)
-  std::int64_t total_steps = 1; // >= 1
+  double base_lr = 1e-4;         // peak learning rate, > 0
+  double min_lr = 0.0;           // floor at the end, >= 0
+  double warmup_fraction = 0.1;  // share of total steps spent warming up, [0, 1)
+  std::int64_t total_steps = 1;  // >= 1
 
   // Learning rate for optimiser step `step` (0-based).
   double lr(std::int64_t step) const;

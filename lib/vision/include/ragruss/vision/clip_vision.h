@@ -28,8 +28,8 @@ class ClipVisionEmbeddingsImpl : public torch::nn::Module {
   // pixels (B, C, image_size, image_size) float32 -> (B, 1 + P, D) float32.
   torch::Tensor forward(const torch::Tensor& pixels, const ComputeMode& mode = {});
 
-  torch::Tensor class_embedding;                  // (D)
-  torch::nn::Conv2d patch_embedding{nullptr};     // (D, C, p, p), no bias; applied as one matmul
+  torch::Tensor class_embedding;                     // (D)
+  torch::nn::Conv2d patch_embedding{nullptr};        // (D, C, p, p), no bias; applied as one matmul
   torch::nn::Embedding position_embedding{nullptr};  // (1 + P, D)
 
  private:

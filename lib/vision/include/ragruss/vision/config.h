@@ -14,15 +14,15 @@ namespace ragruss::vision {
 // Architecture. Defaults are Hugging Face's CLIPVisionConfig defaults (ViT-B/32, as PubMedCLIP), so a
 // config.json that omits a key means what it means to transformers.
 struct VisionConfig {
-  int hidden_size = 768;              // token width D, > 0, divisible by num_attention_heads
-  int intermediate_size = 3072;       // MLP width, > 0
-  int num_hidden_layers = 12;         // encoder layers, >= 1
-  int num_attention_heads = 12;       // heads, >= 1
-  int image_size = 224;               // input side, px, >= patch_size
-  int patch_size = 32;                // patch side, px, >= 1
-  int num_channels = 3;               // input channels (grayscale is replicated to 3)
+  int hidden_size = 768;                  // token width D, > 0, divisible by num_attention_heads
+  int intermediate_size = 3072;           // MLP width, > 0
+  int num_hidden_layers = 12;             // encoder layers, >= 1
+  int num_attention_heads = 12;           // heads, >= 1
+  int image_size = 224;                   // input side, px, >= patch_size
+  int patch_size = 32;                    // patch side, px, >= 1
+  int num_channels = 3;                   // input channels (grayscale is replicated to 3)
   std::string hidden_act = "quick_gelu";  // quick_gelu | gelu | gelu_new | gelu_pytorch_tanh | relu
-  double layer_norm_eps = 1e-5;       // LayerNorm epsilon, > 0
+  double layer_norm_eps = 1e-5;           // LayerNorm epsilon, > 0
 
   int grid() const { return image_size / patch_size; }  // patches per side (floor, as the conv does)
   int num_patches() const { return grid() * grid(); }
@@ -55,13 +55,13 @@ VisionConfig load_vision_config_yaml(const std::filesystem::path& path);
 // CLIPImageProcessor settings for our inputs. Defaults are CLIPImageProcessor's.
 struct PreprocessConfig {
   bool do_resize = true;
-  int shortest_edge = 224;            // resize target of the shorter side, px (when resize_height == 0)
-  int resize_height = 0;              // > 0: resize to exactly resize_height x resize_width instead
+  int shortest_edge = 224;  // resize target of the shorter side, px (when resize_height == 0)
+  int resize_height = 0;    // > 0: resize to exactly resize_height x resize_width instead
   int resize_width = 0;
-  int resample = 3;                   // PIL filter id: 3 = bicubic (CLIP), 2 = bilinear
+  int resample = 3;  // PIL filter id: 3 = bicubic (CLIP), 2 = bilinear
   bool do_center_crop = true;
-  int crop_height = 224;              // px
-  int crop_width = 224;               // px
+  int crop_height = 224;  // px
+  int crop_width = 224;   // px
   bool do_rescale = true;
   double rescale_factor = 1.0 / 255.0;
   bool do_normalize = true;
@@ -78,13 +78,13 @@ PreprocessConfig preprocess_config_from_json(const nlohmann::json& json, const s
 
 // How inference runs.
 struct EncoderOptions {
-  std::string precision = "fp32";     // fp32 | bf16 (weights and activations rounded to bf16)
+  std::string precision = "fp32";  // fp32 | bf16 (weights and activations rounded to bf16)
   // bf16 matrix products: native (oneDNN bf16 kernels, fast only with AVX512/AMX), emulated (bf16
   // operands, fp32 products: the same numbers on CPUs whose libtorch bf16 GEMM is a slow scalar
   // loop), auto (native where the CPU has AVX512-BW/VL/DQ, as libtorch's own dispatch requires).
   std::string bf16_matmul = "auto";
-  int layer = -2;                     // hidden state index (HF hidden_states; negative from the end)
-  int batch_size = 32;                // images per forward pass, >= 1
+  int layer = -2;       // hidden state index (HF hidden_states; negative from the end)
+  int batch_size = 32;  // images per forward pass, >= 1
   // Test-time shift averaging: the hidden state is the mean over shift_grid x shift_grid views of
   // each image, shifted by offsets shift_step_px apart and centred on zero (grid 2, step 16: +-8 px
   // on both axes), uncovered pixels black. It averages out where the patch grid falls on the

@@ -64,7 +64,8 @@ bool cpu_has_fast_bf16();
 // (PreprocessConfig::for_image_size). Creates `dir`; each file is written atomically. Returns the
 // three files' paths (what a manifest lists as the step's outputs: not the folder, which may hold
 // other files, such as a runner's records).
-std::vector<std::filesystem::path> write_hf_folder(const std::filesystem::path& dir, ClipVisionTransformerImpl& model, const VisionConfig& config,
-                     const nlohmann::json& extra = nlohmann::json::object());
+std::vector<std::filesystem::path> write_hf_folder(const std::filesystem::path& dir, ClipVisionTransformerImpl& model,
+                                                   const VisionConfig& config,
+                                                   const nlohmann::json& extra = nlohmann::json::object());
 
 }  // namespace ragruss::vision

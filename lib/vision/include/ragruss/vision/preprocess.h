@@ -20,8 +20,8 @@ at::Tensor preprocess_images(const std::vector<at::Tensor>& images_u8, const Pre
 
 // PIL's Image.resize for one 8-bit plane (row-major `src`, height x width): `pil_filter` 3 = bicubic
 // (a = -0.5, support widened when downscaling, i.e. antialiased), 2 = bilinear.
-std::vector<std::uint8_t> resize_plane_u8(const std::uint8_t* src, int height, int width, int out_height,
-                                          int out_width, int pil_filter);
+std::vector<std::uint8_t> resize_plane_u8(const std::uint8_t* src, int height, int width, int out_height, int out_width,
+                                          int pil_filter);
 
 // Output size of the resize step for an input of height x width (transformers' rule: shorter side
 // to shortest_edge, longer side int(shortest_edge * long / short)).

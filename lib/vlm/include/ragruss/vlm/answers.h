@@ -7,9 +7,9 @@
 #include <cstdint>
 #include <list>
 #include <mutex>
-#include <unordered_map>
 #include <nlohmann/json.hpp>
 #include <string>
+#include <unordered_map>
 #include <vector>
 
 namespace ragruss::workflow {
@@ -103,6 +103,7 @@ GeneratedTurns generate_turns(VlmModel& model, const nlohmann::ordered_json& con
 // The same with the frames already projected: visual (N_img, P', D) as VlmModel::project returns.
 GeneratedTurns generate_turns_projected(VlmModel& model, const nlohmann::ordered_json& conversations,
                                         const at::Tensor& visual, std::int64_t max_new_tokens,
-                                        PrefixCache* prefix = nullptr, const std::vector<TurnChoices>* choices = nullptr);
+                                        PrefixCache* prefix = nullptr,
+                                        const std::vector<TurnChoices>* choices = nullptr);
 
 }  // namespace ragruss::vlm

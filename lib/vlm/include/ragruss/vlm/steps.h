@@ -64,8 +64,8 @@ struct IclRequest {
 };
 struct IclSummary {
   std::int64_t train_samples = 0, test_samples = 0, database_size = 0;
-  double mean_similarity = 0.0;    // of the top-1 contexts
-  double top1_stage_match = 0.0;   // share of samples whose top-1 context has the sample's stage
+  double mean_similarity = 0.0;   // of the top-1 contexts
+  double top1_stage_match = 0.0;  // share of samples whose top-1 context has the sample's stage
 };
 // Every sample's contexts: the retriever's top-k over the database's entries of the dataset's own
 // training split, never from the sample's own subject. Each context keeps its similarity.
@@ -121,10 +121,10 @@ struct ProjectorTrainOptions {
   }
 };
 struct PretrainProjectorRequest {
-  std::filesystem::path dataset_dir;    // b_train.jsonl, b_test.jsonl
+  std::filesystem::path dataset_dir;  // b_train.jsonl, b_test.jsonl
   std::filesystem::path features_file;
-  std::filesystem::path llm_dir;        // Hugging Face LLaMA folder with tokenizer.model
-  std::filesystem::path out_dir;        // a model folder (vlm.h)
+  std::filesystem::path llm_dir;  // Hugging Face LLaMA folder with tokenizer.model
+  std::filesystem::path out_dir;  // a model folder (vlm.h)
   ProjectorTrainOptions options;
   std::int64_t stop_after_steps = -1;
 };
@@ -148,10 +148,10 @@ struct FinetuneOptions {
   }
 };
 struct FinetuneRequest {
-  std::filesystem::path dataset_dir;    // an icl output folder (c_train.jsonl, c_test.jsonl with contexts)
+  std::filesystem::path dataset_dir;  // an icl output folder (c_train.jsonl, c_test.jsonl with contexts)
   std::filesystem::path features_file;
-  std::filesystem::path init_dir;       // a pretrain-projector model folder (its LLM, projector, prompt)
-  std::filesystem::path llm_dir;        // instead of init_dir's LLM (optional)
+  std::filesystem::path init_dir;  // a pretrain-projector model folder (its LLM, projector, prompt)
+  std::filesystem::path llm_dir;   // instead of init_dir's LLM (optional)
   std::filesystem::path out_dir;
   FinetuneOptions options;
   std::int64_t stop_after_steps = -1;
@@ -160,14 +160,14 @@ TrainSummary run_finetune(const FinetuneRequest& request, train::ProcessGroup& g
 
 // ---- eval-answers -------------------------------------------------------------------------------
 struct EvalAnswersOptions {
-  std::vector<int> k = {0, 1, 2};   // context counts to evaluate
-  std::int64_t max_samples = 200;   // (ours) test samples answered; 0 = all
+  std::vector<int> k = {0, 1, 2};  // context counts to evaluate
+  std::int64_t max_samples = 200;  // (ours) test samples answered; 0 = all
   // (ours) how max_samples are chosen: "even" (evenly spaced over the test split, so stages in
   // proportion to their windows) or "per_stage" (max_samples / stages from each stage, evenly spaced
   // within it, all of a stage that has fewer): an estimate of the macro average over stages whose
   // rare stages (Return completed is ~2 % of the windows) rest on more than one or two answers.
   std::string sampling = "even";
-  std::int64_t max_new_tokens = 48; // per answer, >= 1
+  std::int64_t max_new_tokens = 48;  // per answer, >= 1
   // (ours) decodings to evaluate: "free" (greedy over the vocabulary, the paper's) and "constrained"
   // (stage and API restricted to the workflow's allowed answers, vlm::workflow_choices); rows of the
   // constrained one are keyed "<k>+constrained".
@@ -189,7 +189,8 @@ struct EvalAnswersRequest {
   EvalAnswersOptions options;
 };
 // answers.json, answers.md (per stage and average: stage, explanation and next-API accuracy, the
-// share of unparsable answers, per k and decoding: result["k"]["2"], result["k"]["2+constrained"]) and generations.jsonl (every prompt's generated text).
+// share of unparsable answers, per k and decoding: result["k"]["2"], result["k"]["2+constrained"]) and
+// generations.jsonl (every prompt's generated text).
 nlohmann::json run_eval_answers(const EvalAnswersRequest& request);
 
 }  // namespace ragruss::vlm

@@ -22,14 +22,14 @@ class ProcessGroup;
 namespace ragruss::vlm {
 
 struct TrainOptions {
-  double lr = 1e-5;                 // AdamW peak learning rate, > 0
-  double min_lr = 0.0;              // floor of the cosine decay, >= 0
-  double weight_decay = 0.0;        // AdamW decoupled weight decay, >= 0
-  double warmup_fraction = 0.03;    // of all steps, [0, 1)
-  int epochs = 5;                   // passes over the (sub)sampled training set, >= 1
-  int batch_size = 32;              // samples per optimiser step over all processes, >= 1
-  int micro_batch_size = 4;         // samples per forward/backward (gradient accumulation), >= 1
-  double clip_grad_norm = 1.0;      // max global gradient norm, 0 = no clipping
+  double lr = 1e-5;               // AdamW peak learning rate, > 0
+  double min_lr = 0.0;            // floor of the cosine decay, >= 0
+  double weight_decay = 0.0;      // AdamW decoupled weight decay, >= 0
+  double warmup_fraction = 0.03;  // of all steps, [0, 1)
+  int epochs = 5;                 // passes over the (sub)sampled training set, >= 1
+  int batch_size = 32;            // samples per optimiser step over all processes, >= 1
+  int micro_batch_size = 4;       // samples per forward/backward (gradient accumulation), >= 1
+  double clip_grad_norm = 1.0;    // max global gradient norm, 0 = no clipping
   // (ours) Training samples per epoch: 0 = all; n > 0 = n evenly spaced samples (a CPU budget).
   std::int64_t max_samples = 0;
   std::int64_t max_steps = 0;       // (ours) > 0: stop after that many optimiser steps (ends the schedule there)
@@ -60,13 +60,14 @@ struct TrainOptions {
 
 // What a step trains.
 struct TrainingProblem {
-  std::string name;                            // "finetune", ... (progress, logs)
-  std::vector<std::string> parameter_names;    // trainable tensors, in a fixed order
-  std::vector<at::Tensor> parameters;          // requires_grad, same order
-  std::int64_t train_samples = 0;              // indices 0..train_samples-1
+  std::string name;                          // "finetune", ... (progress, logs)
+  std::vector<std::string> parameter_names;  // trainable tensors, in a fixed order
+  std::vector<at::Tensor> parameters;        // requires_grad, same order
+  std::int64_t train_samples = 0;            // indices 0..train_samples-1
   // Mean loss over the labelled tokens of the given training samples (a micro-batch), with autograd,
   // and the number of labelled tokens and of all tokens in it.
-  std::function<at::Tensor(const std::vector<std::int64_t>& samples, std::int64_t& labelled, std::int64_t& tokens)> loss;
+  std::function<at::Tensor(const std::vector<std::int64_t>& samples, std::int64_t& labelled, std::int64_t& tokens)>
+      loss;
   // Mean loss on the held-out samples without autograd; empty = no validation.
   std::function<double()> validation_loss;
   std::function<void(std::uint64_t step_seed)> before_step;  // reseeds dropout streams; may be empty
@@ -80,10 +81,10 @@ struct TrainResult {
   double first_validation_loss = -1.0;  // before training (-1 = none)
   double last_validation_loss = -1.0;
   bool resumed = false;
-  double seconds = 0.0;                 // this process's training time
-  std::int64_t tokens = 0;              // tokens processed by this run (all ranks)
-  std::int64_t samples = 0;             // samples processed by this run (all ranks)
-  bool complete = false;                // false when stopped by stop_after_steps
+  double seconds = 0.0;      // this process's training time
+  std::int64_t tokens = 0;   // tokens processed by this run (all ranks)
+  std::int64_t samples = 0;  // samples processed by this run (all ranks)
+  bool complete = false;     // false when stopped by stop_after_steps
   nlohmann::json to_json() const;
 };
 

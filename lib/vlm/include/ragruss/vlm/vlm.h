@@ -34,9 +34,9 @@ inline constexpr const char* kAdapterDir = "adapter";
 inline constexpr const char* kTokenizerFile = "tokenizer.model";  // inside an LLM folder
 
 struct ProjectorOptions {
-  int input_dim = 0;    // vision width Dv (768 for ViT-B/32); 0 = taken from the features
-  int hidden_dim = 0;   // first layer's width; 0 = output_dim (LLaVA: the LLM width)
-  int output_dim = 0;   // LLM width D (4096 for Vicuna-7B); 0 = taken from the LLM
+  int input_dim = 0;   // vision width Dv (768 for ViT-B/32); 0 = taken from the features
+  int hidden_dim = 0;  // first layer's width; 0 = output_dim (LLaVA: the LLM width)
+  int output_dim = 0;  // LLM width D (4096 for Vicuna-7B); 0 = taken from the LLM
   // paper: z = GELU(W2 GELU(W1 x)) as the paper writes it; mlp2x_gelu: LLaVA's W2 GELU(W1 x).
   std::string type = "paper";
   // (ours) visual tokens per frame: 0 = every patch token (the paper's, 49 for ViT-B/32 at 224);

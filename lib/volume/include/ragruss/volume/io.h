@@ -38,9 +38,12 @@ struct AnyVolume {
 // The PixelType of a C++ voxel type (uint8_t, int16_t, uint16_t, float).
 template <class T>
 constexpr PixelType pixel_type_of() {
-  if constexpr (std::is_same_v<T, std::uint8_t>) return PixelType::u8;
-  else if constexpr (std::is_same_v<T, std::int16_t>) return PixelType::i16;
-  else if constexpr (std::is_same_v<T, std::uint16_t>) return PixelType::u16;
+  if constexpr (std::is_same_v<T, std::uint8_t>)
+    return PixelType::u8;
+  else if constexpr (std::is_same_v<T, std::int16_t>)
+    return PixelType::i16;
+  else if constexpr (std::is_same_v<T, std::uint16_t>)
+    return PixelType::u16;
   else {
     static_assert(std::is_same_v<T, float>, "volume pixel types: uint8_t, int16_t, uint16_t, float");
     return PixelType::f32;
@@ -48,8 +51,8 @@ constexpr PixelType pixel_type_of() {
 }
 
 struct WriteOptions {
-  bool compress = false;       // MetaImage: zlib stream (CompressedData = True); HDF5: deflate filter
-  int compression_level = 6;   // zlib level, [1, 9]
+  bool compress = false;      // MetaImage: zlib stream (CompressedData = True); HDF5: deflate filter
+  int compression_level = 6;  // zlib level, [1, 9]
   // HDF5 only: dataset path inside the file.
   std::string hdf5_dataset = "volume";
 };

@@ -39,11 +39,11 @@ struct Waypoint {
 struct Annotation {
   std::string format = kAnnotationFormat;
   int format_version = kAnnotationFormatVersion;
-  std::string subject;                                // subject id
-  std::string workflow = "carotid";                   // workflow name
-  std::map<std::string, int> labels;                  // structure -> label id, [0, 255]
-  std::vector<Waypoint> waypoints;                    // one per stage
-  std::vector<std::array<double, 3>> centreline;      // optional, world mm
+  std::string subject;                            // subject id
+  std::string workflow = "carotid";               // workflow name
+  std::map<std::string, int> labels;              // structure -> label id, [0, 255]
+  std::vector<Waypoint> waypoints;                // one per stage
+  std::vector<std::array<double, 3>> centreline;  // optional, world mm
   template <class V>
   void fields(V& v);
 };

@@ -15,9 +15,9 @@ const char* pixel_type_name(PixelType t);  // "uint8", "int16", "uint16", "float
 std::size_t pixel_size(PixelType t);
 
 struct Geometry {
-  std::array<int, 3> size{0, 0, 0};                     // voxels along index axes i, j, k (i fastest)
-  Eigen::Vector3d spacing_mm{1.0, 1.0, 1.0};            // > 0
-  Eigen::Vector3d origin_mm{0.0, 0.0, 0.0};             // world position of voxel (0, 0, 0)
+  std::array<int, 3> size{0, 0, 0};                         // voxels along index axes i, j, k (i fastest)
+  Eigen::Vector3d spacing_mm{1.0, 1.0, 1.0};                // > 0
+  Eigen::Vector3d origin_mm{0.0, 0.0, 0.0};                 // world position of voxel (0, 0, 0)
   Eigen::Matrix3d direction = Eigen::Matrix3d::Identity();  // orthonormal
 
   std::size_t voxel_count() const { return std::size_t(size[0]) * size[1] * size[2]; }
@@ -29,8 +29,8 @@ struct Geometry {
   }
   // Inside the sampled region [0, size-1] on every axis (continuous index).
   bool contains_index(const Eigen::Vector3d& index) const {
-    return index.x() >= 0 && index.y() >= 0 && index.z() >= 0 && index.x() <= size[0] - 1 &&
-           index.y() <= size[1] - 1 && index.z() <= size[2] - 1;
+    return index.x() >= 0 && index.y() >= 0 && index.z() >= 0 && index.x() <= size[0] - 1 && index.y() <= size[1] - 1 &&
+           index.z() <= size[2] - 1;
   }
   bool contains_world(const Eigen::Vector3d& p_world) const { return contains_index(world_to_index(p_world)); }
   // Same size, and spacing/origin/direction within `tolerance`.

@@ -11,24 +11,24 @@ inline constexpr const char* kFormat = "ragruss.workflow";
 inline constexpr int kFormatVersion = 1;
 
 struct ApiSpec {
-  std::string name;             // exact answer text, e.g. "tracking forward"
-  std::string motion;           // translate | rotate | stop
-  int direction = 1;            // translate: +1 cranial, -1 caudal
-  double first_step_mm = 1.0;   // translate: first step after a change of motion, mm, > 0
-  double step_mm = 1.0;         // translate: later steps, mm, > 0
-  double step_deg = 10.0;       // rotate: per step, degrees, > 0
-  double max_deg = 90.0;        // rotate: total rotation, degrees, > 0
+  std::string name;            // exact answer text, e.g. "tracking forward"
+  std::string motion;          // translate | rotate | stop
+  int direction = 1;           // translate: +1 cranial, -1 caudal
+  double first_step_mm = 1.0;  // translate: first step after a change of motion, mm, > 0
+  double step_mm = 1.0;        // translate: later steps, mm, > 0
+  double step_deg = 10.0;      // rotate: per step, degrees, > 0
+  double max_deg = 90.0;       // rotate: total rotation, degrees, > 0
   template <class V>
   void fields(V& v);
 };
 
 struct StageSpec {
-  std::string name;              // exact answer text, e.g. "Examine CCA proximal"
-  std::string explanation;       // answer text for "why"
-  std::string next_api;          // name of an ApiSpec
-  std::string phase;             // forward | return | rotation | longitudinal
-  double embedding_fill = 0.0;   // every entry of the stage embedding (unless `embedding` is given)
-  std::vector<double> embedding; // optional explicit embedding (embedding_dim values)
+  std::string name;               // exact answer text, e.g. "Examine CCA proximal"
+  std::string explanation;        // answer text for "why"
+  std::string next_api;           // name of an ApiSpec
+  std::string phase;              // forward | return | rotation | longitudinal
+  double embedding_fill = 0.0;    // every entry of the stage embedding (unless `embedding` is given)
+  std::vector<double> embedding;  // optional explicit embedding (embedding_dim values)
   template <class V>
   void fields(V& v);
 };
