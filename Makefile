@@ -19,7 +19,10 @@ ASAN_BUILD ?= build-asan
 # options (e.g. SOAK_ARGS="--requests 10000 --warmup 2000").
 SOAK_ARGS ?=
 
-.PHONY: all deps configure build demo test test-fast test-slow test-asan fuzz bench soak clean
+# make check-format: fails on tracked C++ files that clang-format (.clang-format, 120 columns) would change;
+# make format rewrites them. Both install clang-format when missing.
+
+.PHONY: all deps configure build demo test test-fast test-slow test-asan fuzz bench soak check-format format clean
 
 all: build
 
@@ -61,6 +64,14 @@ bench: build
 
 soak: build
 	/usr/bin/python3 bench/bundle/soak_serve.py --binary $(BUILD)/apps/ragruss --work $(BUILD)/soak $(SOAK_ARGS)
+
+check-format:
+	@bash scripts/install-deps.sh format
+	bash scripts/check-format.sh
+
+format:
+	@bash scripts/install-deps.sh format
+	bash scripts/check-format.sh --fix
 
 clean:
 	rm -rf $(BUILD)

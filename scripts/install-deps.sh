@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # Installs the Debian 12 packages ragruss needs, only those missing; silent when nothing is.
-# `install-deps.sh fuzz` adds clang and its libFuzzer/sanitizer runtimes (make fuzz).
+# `install-deps.sh fuzz` adds clang and its libFuzzer/sanitizer runtimes (make fuzz); `install-deps.sh format`
+# adds clang-format (make check-format, make format, .ci/run).
 set -euo pipefail
 packages=(
   build-essential cmake ccache pkg-config git
@@ -11,6 +12,9 @@ packages=(
 )
 if [ "${1:-}" = fuzz ]; then
   packages+=(clang libclang-rt-14-dev libomp-dev)
+fi
+if [ "${1:-}" = format ]; then
+  packages+=(clang-format)
 fi
 missing=()
 for p in "${packages[@]}"; do
