@@ -68,13 +68,6 @@ std::vector<std::pair<std::string, std::string>> ExtraTrainingArgs::pairs() cons
   return out;
 }
 
-void ExtraTrainingArgs::add_inputs(RunManifest& manifest) const {
-  for (const auto& [dataset, features_file] : pairs()) {
-    manifest.add_input(std::filesystem::path(dataset) / "a.h5");
-    manifest.add_input(features_file);
-  }
-}
-
 CLI::Validator between(long long min, long long max) {
   const std::string expected = max == LLONG_MAX
                                    ? "an integer >= " + std::to_string(min)

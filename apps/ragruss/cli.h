@@ -26,10 +26,6 @@
 
 #include "ragruss/core/config.h"
 
-namespace ragruss {
-class RunManifest;
-}
-
 namespace ragruss::app {
 
 struct CommonOptions {
@@ -83,8 +79,6 @@ struct ExtraTrainingArgs {
   void add_to(CLI::App* app);
   // (dataset, features) pairs; throws Error when the two lists differ in length.
   std::vector<std::pair<std::string, std::string>> pairs() const;
-  // Each extra dataset's a.h5 and features file as inputs of a run's manifest.
-  void add_inputs(RunManifest& manifest) const;
 };
 
 // Integer range checks for numeric flags, with messages a person can use:

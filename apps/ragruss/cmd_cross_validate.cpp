@@ -3,8 +3,6 @@
 #include <iostream>
 
 #include "cli.h"
-#include "ragruss/core/config.h"
-#include "ragruss/core/manifest.h"
 #include "ragruss/rag/cross_validate.h"
 
 namespace {
@@ -57,24 +55,7 @@ void setup(ragruss::app::Command& cmd) {
     r.threads = cmd.common.threads;
     r.options = cmd.options<ragruss::rag::RetrieverTrainOptions>();
     cmd.override_seed(r.options.seed);
-    ragruss::RunManifest manifest("cross-validate", r.out_dir, r.options.seed);
-    YAML::Node cfg;
-    cfg["retriever"] = ragruss::config::to_yaml(r.options);
-    cfg["folds"] = r.folds;
-    cfg["k"] = r.k;
-    cfg["recipe"] = r.recipe_file.string();
-    for (const auto& s : r.recipe_sets) cfg["recipe_sets"].push_back(s);
-    manifest.write_config(cfg);
     const auto cv = ragruss::rag::run_cross_validate(r);
-    manifest.add_input(args.features);
-    args.extra.add_inputs(manifest);
-    manifest.add_input(std::filesystem::path(args.demos) / "manifest.json");
-    manifest.add_output(r.out_dir / "summary.json");
-    manifest.add_output(r.out_dir / "summary.md");
-    const auto summary = cv.summary();
-    manifest.info() = {
-        {"folds", r.folds}, {"mean", summary["mean"]["average"]}, {"pooled", summary["pooled"]["average"]}};
-    manifest.finish();
     std::cout << cv.to_markdown();
   };
 }

@@ -25,7 +25,7 @@ void setup(ragruss::app::Command& cmd) {
                       "also write PNG frames and LLaVA JSON lists (b_train.json, c_train.json, ...) to this folder");
   cmd.run = [&cmd, seed] {
     // --config/--set address the recipe here (e.g. --set split.test_count=2).
-    ragruss::dataset::RunOptions o;
+    ragruss::dataset::DatasetRequest o;
     o.demos_dir = args.demos;
     o.recipe_file = cmd.common.config_file.empty() ? args.recipe : cmd.common.config_file;
     o.recipe_sets = cmd.common.sets;

@@ -20,7 +20,7 @@ void setup(ragruss::app::Command& cmd) {
   cmd.run = [&cmd] {
     // Options: struct defaults (= configs/demos/default.yaml) <- --config <- --set.
     const auto options = cmd.options<ragruss::demo::DemosOptions>();
-    ragruss::demo::run_demos(args.subjects, cmd.common.out, options, cmd.common.seed, cmd.common.threads);
+    ragruss::demo::run_demos({args.subjects, cmd.common.out, options, cmd.common.seed, cmd.common.threads});
   };
 }
 

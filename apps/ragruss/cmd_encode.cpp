@@ -53,7 +53,7 @@ void setup(ragruss::app::Command& cmd) {
     const fs::path out = cmd.common.out;
     RAGRUSS_CHECK(out.extension() == ".safetensors",
                   "--out " << out.string() << ": the file name must end in .safetensors");
-    const fs::path out_dir = out.has_parent_path() ? out.parent_path() : fs::path(".");
+    const fs::path out_dir = ragruss::folder_of(out);
     ragruss::ensure_output_dir(out_dir);
 
     const ragruss::vision::VisionEncoder encoder = ragruss::vision::VisionEncoder::load(args.encoder, options);

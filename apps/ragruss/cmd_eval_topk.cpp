@@ -2,7 +2,6 @@
 #include <iostream>
 
 #include "cli.h"
-#include "ragruss/core/manifest.h"
 #include "ragruss/rag/pipeline.h"
 
 namespace {
@@ -29,19 +28,7 @@ void setup(ragruss::app::Command& cmd) {
   cmd.reads_options = false;  // every input is a flag
   cmd.run = [&cmd] {
     ragruss::rag::EvalTopkRequest r{args.retriever, args.dataset, args.features, cmd.common.out, args.k, args.workflow};
-    ragruss::RunManifest manifest("eval-topk", r.out_dir, 0);
-    YAML::Node cfg;
-    cfg["k"] = args.k;
-    manifest.write_config(cfg);
     const auto report = ragruss::rag::run_eval_topk(r);
-    manifest.add_input(std::filesystem::path(args.retriever) / ragruss::rag::kRetrieverWeightsFile);
-    manifest.add_input(std::filesystem::path(args.dataset) / "a.h5");
-    manifest.add_output(r.out_dir / "topk.json");
-    manifest.add_output(r.out_dir / "topk.md");
-    manifest.add_output(r.out_dir / "confusion.csv");
-    manifest.add_output(r.out_dir / "queries.csv");
-    manifest.info() = report.to_json();
-    manifest.finish();
     std::cout << report.to_markdown("Retrieval Top@k");
   };
 }

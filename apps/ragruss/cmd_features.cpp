@@ -1,11 +1,7 @@
 // `ragruss features`: frozen CLIP ViT features (CLS + patch tokens) for every frame of a dataset.
-#include <algorithm>
 #include <iostream>
-#include <memory>
 
 #include "cli.h"
-#include "ragruss/core/config.h"
-#include "ragruss/core/manifest.h"
 #include "ragruss/features/features.h"
 
 namespace {
@@ -32,16 +28,7 @@ void setup(ragruss::app::Command& cmd) {
     r.encoder = args.encoder;
     r.out_file = cmd.common.out;
     r.options = cmd.options<ragruss::features::FeaturesOptions>();
-    const std::filesystem::path out_dir = r.out_file.has_parent_path() ? r.out_file.parent_path() : ".";
-    ragruss::RunManifest manifest("features", out_dir, r.options.seed);
-    manifest.write_config(ragruss::config::to_yaml(r.options));
     const auto s = ragruss::features::run_features(r);
-    manifest.add_input(std::filesystem::path(args.dataset) / "frames.h5");
-    manifest.add_output(r.out_file);
-    manifest.info() = {{"frames", s.frames},   {"encoded_now", s.encoded_now},
-                       {"dim", s.dim},         {"patches", s.patches},
-                       {"seconds", s.seconds}, {"frames_per_second", s.encoded_now / std::max(1e-9, s.seconds)}};
-    manifest.finish();
     std::cout << "features: " << s.frames << " frames (" << s.encoded_now << " encoded now), D = " << s.dim
               << ", P = " << s.patches << " -> " << r.out_file.string() << "\n";
   };

@@ -99,7 +99,7 @@ void setup(ragruss::app::Command& cmd) {
     std::cout << "\n";
     if (!args.dump_logits.empty()) {
       const fs::path out(args.dump_logits);
-      ragruss::ensure_output_dir(out.has_parent_path() ? out.parent_path() : fs::path("."));
+      ragruss::ensure_output_dir(ragruss::folder_of(out));
       ragruss::checkpoint::write_safetensors(
           out, {{"logits", result.prompt_logits.to(at::kCPU).contiguous()}},
           {{"format", "ragruss.prompt_logits"}, {"format_version", "1"}, {"model", args.model}});

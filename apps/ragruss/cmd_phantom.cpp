@@ -25,7 +25,7 @@ void setup(ragruss::app::Command& cmd) {
       ->check(CLI::IsMember({"default", "fast"}));
   cmd.run = [&cmd] {
     const ragruss::phantom::PhantomOptions options = ragruss::phantom::load_options(args.preset, cmd.document());
-    ragruss::phantom::RunRequest request;
+    ragruss::phantom::PhantomRequest request;
     request.out = cmd.common.out;
     request.subjects = args.subjects;
     request.seed = cmd.common.seed;

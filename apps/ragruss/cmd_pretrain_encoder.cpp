@@ -2,8 +2,6 @@
 #include <iostream>
 
 #include "cli.h"
-#include "ragruss/core/config.h"
-#include "ragruss/core/manifest.h"
 #include "ragruss/features/pretrain.h"
 
 namespace {
@@ -32,25 +30,7 @@ void setup(ragruss::app::Command& cmd) {
   cmd.run = [&cmd] {
     auto o = cmd.options<ragruss::features::PretrainEncoderOptions>();
     cmd.override_seed(o.seed);
-    ragruss::RunManifest manifest("pretrain-encoder", cmd.common.out, o.seed);
-    manifest.write_config(ragruss::config::to_yaml(o));
-    const auto r = ragruss::features::pretrain_encoder(args.dataset, cmd.common.out, o);
-    manifest.add_input(std::filesystem::path(args.dataset) / "frames.h5");
-    if (o.window_weight > 0) manifest.add_input(std::filesystem::path(args.dataset) / "a.h5");
-    for (const auto& f : r.files) manifest.add_output(f);  // not the folder: it holds the runner's records too
-    manifest.info() = {{"train_frames", r.train_frames},
-                       {"train_windows", r.train_windows},
-                       {"final_loss", r.final_loss},
-                       {"final_window_loss", r.final_window_loss},
-                       {"final_position_loss", r.final_position_loss},
-                       {"final_shape_loss", r.final_shape_loss},
-                       {"final_displacement_loss", r.final_displacement_loss},
-                       {"linear_probe_train_accuracy", r.probe_train_accuracy},
-                       {"linear_probe_test_accuracy", r.probe_test_accuracy},
-                       {"window_probe_train_accuracy", r.window_probe_train_accuracy},
-                       {"window_probe_test_accuracy", r.window_probe_test_accuracy},
-                       {"seconds", r.seconds}};
-    manifest.finish();
+    const auto r = ragruss::features::run_pretrain_encoder({args.dataset, cmd.common.out, o});
     std::cout << "pretrain-encoder: ";
     if (r.train_windows)
       std::cout << r.train_windows << " windows, final loss " << r.final_loss << " + window loss "

@@ -30,7 +30,7 @@ struct SliceArgs {
 };
 
 void write_png(const fs::path& path, const std::vector<std::uint8_t>& pixels, int rows, int columns) {
-  const fs::path dir = path.has_parent_path() ? path.parent_path() : fs::path(".");
+  const fs::path dir = ragruss::folder_of(path);
   ragruss::ensure_output_dir(dir);
   // OpenCV does not write through a const pointer; the Mat only wraps the buffer.
   const cv::Mat image(rows, columns, CV_8UC1, const_cast<std::uint8_t*>(pixels.data()));

@@ -1,11 +1,7 @@
 // `ragruss train-retriever`: ResMLP with triplet loss over dataset A and cached features.
-#include <algorithm>
 #include <iostream>
-#include <memory>
 
 #include "cli.h"
-#include "ragruss/core/config.h"
-#include "ragruss/core/manifest.h"
 #include "ragruss/rag/pipeline.h"
 #include "ragruss/train/distributed.h"
 
@@ -43,26 +39,8 @@ void setup(ragruss::app::Command& cmd) {
     ragruss::train::ProcessGroupOptions pg;
     pg.backend = ragruss::train::parse_backend(r.options.backend, "backend");
     ragruss::train::ProcessGroup group(ragruss::train::DistributedEnv::from_environment(), pg);
-    const bool main_rank = group.env().is_main();
-    std::unique_ptr<ragruss::RunManifest> manifest;
-    if (main_rank) {
-      manifest = std::make_unique<ragruss::RunManifest>("train-retriever", r.out_dir, r.options.seed);
-      manifest->write_config(ragruss::config::to_yaml(r.options));
-    }
     const auto result = ragruss::rag::run_train_retriever(r, group);
-    if (!main_rank) return;
-    manifest->add_input(std::filesystem::path(args.dataset) / "a.h5");
-    manifest->add_input(args.features);
-    args.extra.add_inputs(*manifest);
-    manifest->add_output(r.out_dir / ragruss::rag::kRetrieverWeightsFile);
-    manifest->add_output(r.out_dir / ragruss::rag::kRetrieverOptionsFile);
-    manifest->add_output(r.out_dir / "database");
-    manifest->info() = {{"steps", result.steps},
-                        {"final_train_loss", result.final_train_loss},
-                        {"last_validation", result.last_validation},
-                        {"resumed", result.resumed},
-                        {"world_size", group.env().world_size}};
-    manifest->finish();
+    if (!group.env().is_main()) return;
     std::cout << "train-retriever: " << result.steps << " steps, final loss " << result.final_train_loss;
     if (!result.last_validation.is_null()) std::cout << ", validation " << result.last_validation.dump();
     std::cout << " -> " << r.out_dir.string() << "\n";

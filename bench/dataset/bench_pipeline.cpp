@@ -45,7 +45,7 @@ struct Setup {
   Setup() {
     ragruss::Progress::set_enabled(false);
     if (!fs::exists(root / "phantoms" / "manifest.json")) {
-      ragruss::phantom::RunRequest req;
+      ragruss::phantom::PhantomRequest req;
       req.out = root / "phantoms";
       req.subjects = static_cast<std::size_t>(subjects);
       req.seed = 0;
@@ -67,7 +67,7 @@ void BM_Demos(benchmark::State& state) {
   const double cpu0 = process_cpu_s();
   for (auto _ : state)
     summary =
-        ragruss::demo::run_demos(s.root / "phantoms", s.root / "demos", ragruss::demo::DemosOptions{}, 0, s.threads);
+        ragruss::demo::run_demos({s.root / "phantoms", s.root / "demos", ragruss::demo::DemosOptions{}, 0, s.threads});
   state.counters["process_cpu_s"] = process_cpu_s() - cpu0;
   state.counters["subjects"] = summary.subjects;
   state.counters["frames"] = static_cast<double>(summary.frames);
@@ -78,8 +78,8 @@ void BM_Demos(benchmark::State& state) {
 void BM_Dataset(benchmark::State& state) {
   Setup& s = setup();
   if (!fs::exists(s.root / "demos" / "manifest.json"))
-    ragruss::demo::run_demos(s.root / "phantoms", s.root / "demos", ragruss::demo::DemosOptions{}, 0, s.threads);
-  ragruss::dataset::RunOptions o;
+    ragruss::demo::run_demos({s.root / "phantoms", s.root / "demos", ragruss::demo::DemosOptions{}, 0, s.threads});
+  ragruss::dataset::DatasetRequest o;
   o.demos_dir = s.root / "demos";
   o.recipe_file = "datasets/carotid.yaml";
   const int test = std::max(1, s.subjects / 8);

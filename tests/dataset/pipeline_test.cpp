@@ -33,7 +33,7 @@ class Pipeline : public ::testing::Test {
   static void SetUpTestSuite() {
     Progress::set_enabled(false);
     dir_ = new test::TempDir();
-    phantom::RunRequest req;
+    phantom::PhantomRequest req;
     req.out = path("phantoms");
     req.subjects = kSubjects;
     req.seed = 5;
@@ -42,7 +42,7 @@ class Pipeline : public ::testing::Test {
     phantom::run_phantom(phantom::load_options("fast", config::empty_document()), req);
     demo_options_ = new demo::DemosOptions();
     demo_options_->expert.short_scans.count = 6;
-    demo::run_demos(path("phantoms"), path("demos"), *demo_options_, 9, 2);
+    demo::run_demos({path("phantoms"), path("demos"), *demo_options_, 9, 2});
     run_dataset(make_run("ds1", path("llava")));
   }
   static void TearDownTestSuite() {
@@ -50,8 +50,8 @@ class Pipeline : public ::testing::Test {
     delete dir_;
   }
   static fs::path path(const std::string& name) { return dir_->path() / name; }
-  static RunOptions make_run(const std::string& out, const fs::path& llava = {}) {
-    RunOptions o;
+  static DatasetRequest make_run(const std::string& out, const fs::path& llava = {}) {
+    DatasetRequest o;
     o.demos_dir = path("demos");
     o.recipe_file = test::source_dir() / "datasets/carotid.yaml";
     o.recipe_sets = {"split.train_count=3", "split.test_count=1"};
@@ -93,7 +93,7 @@ TEST_F(Pipeline, OutputsAndManifests) {
 }
 
 TEST_F(Pipeline, DeterministicBytes) {
-  demo::run_demos(path("phantoms"), path("demos2"), *demo_options_, 9, 1);
+  demo::run_demos({path("phantoms"), path("demos2"), *demo_options_, 9, 1});
   for (const auto& s : subjects())
     EXPECT_EQ(sha256_file(path("demos") / s / "frames.h5"), sha256_file(path("demos2") / s / "frames.h5")) << s;
   run_dataset(make_run("ds2"));
@@ -241,7 +241,7 @@ TEST_F(Pipeline, BadInputIsOneClearError) {
     fs::create_directories(root);
     fs::copy(path("phantoms") / "vol_000", subject, fs::copy_options::recursive);
     damage(subject);
-    return error_of([&] { demo::run_demos(root, path(name + "_out"), *demo_options_, 9, 1); });
+    return error_of([&] { demo::run_demos({root, path(name + "_out"), *demo_options_, 9, 1}); });
   };
   // Missing subject files.
   const std::string missing = demos_error("missing", [](const fs::path& s) { fs::remove(s / "labels.mha"); });
@@ -256,7 +256,7 @@ TEST_F(Pipeline, BadInputIsOneClearError) {
   EXPECT_NE(no_stage.find("stage 6 \"Return completed\" has no waypoint"), std::string::npos) << no_stage;
   // Datasets.
   auto dataset_error = [&](std::vector<std::string> sets) {
-    RunOptions o = make_run("bad");
+    DatasetRequest o = make_run("bad");
     o.recipe_sets.insert(o.recipe_sets.end(), sets.begin(), sets.end());
     return error_of([&] { run_dataset(o); });
   };
@@ -268,7 +268,7 @@ TEST_F(Pipeline, BadInputIsOneClearError) {
   EXPECT_NE(unknown.find("split.test_subjects[0]: unknown subject \"vol_999\""), std::string::npos) << unknown;
   EXPECT_NE(dataset_error({"dataset_b.Return completed.answer="}).find("dataset_b.Return completed.answer"),
             std::string::npos);
-  RunOptions no_demos = make_run("bad");
+  DatasetRequest no_demos = make_run("bad");
   no_demos.demos_dir = path("phantoms");
   EXPECT_NE(
       error_of([&] { run_dataset(no_demos); }).find("manifest.json is from step \"phantom\", not `ragruss demos`"),

@@ -43,7 +43,7 @@ TEST(PhantomDeterminism, SubjectOfARunEqualsTheSubjectAlone) {
   ragruss::test::TempDir dir;
   PhantomOptions o = fast_options();
   o.output.previews = false;
-  RunRequest r;
+  PhantomRequest r;
   r.out = dir / "run";
   r.subjects = 4;
   r.seed = kSeed;

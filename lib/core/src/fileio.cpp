@@ -75,7 +75,7 @@ std::vector<std::uint8_t> read_binary_file(const fs::path& path) {
 
 AtomicOutput::AtomicOutput(fs::path final_path) : final_path_(std::move(final_path)) {
   static std::atomic<unsigned> counter{0};
-  const fs::path dir = final_path_.has_parent_path() ? final_path_.parent_path() : fs::path(".");
+  const fs::path dir = folder_of(final_path_);
   std::error_code ec;
   fs::create_directories(dir, ec);
   if (ec) throw_file_error(dir, "cannot create folder", ec.value());
@@ -118,6 +118,8 @@ void write_file_atomic(const fs::path& path, std::string_view bytes) {
     if (::close(fd) != 0) throw_file_error(path, "cannot write", errno);
   });
 }
+
+fs::path folder_of(const fs::path& file) { return file.has_parent_path() ? file.parent_path() : fs::path("."); }
 
 void ensure_output_dir(const fs::path& dir) {
   std::error_code ec;

@@ -213,7 +213,7 @@ std::vector<std::string> demo_subjects(const fs::path& demos_dir) {
   return names;
 }
 
-DatasetCounts run_dataset(const RunOptions& o) {
+DatasetCounts run_dataset(const DatasetRequest& o) {
   const fs::path recipe_path = resolve_path(o.recipe_file.string());
   Recipe recipe =
       with_context("recipe " + recipe_path.string(), [&] { return load_recipe(recipe_path, o.recipe_sets); });

@@ -112,8 +112,12 @@ void write_trajectory_png(const fs::path& path, const SubjectFrames& sf, const S
   write_file_atomic(path, std::string_view(reinterpret_cast<const char*>(png.data()), png.size()));
 }
 
-DemosSummary run_demos(const fs::path& subjects_dir, const fs::path& out_dir, const DemosOptions& options,
-                       std::uint64_t seed, int threads) {
+DemosSummary run_demos(const DemosRequest& request) {
+  const fs::path& subjects_dir = request.subjects_dir;
+  const fs::path& out_dir = request.out_dir;
+  const DemosOptions& options = request.options;
+  const std::uint64_t seed = request.seed;
+  const int threads = request.threads;
   const workflow::Workflow wf = workflow::Workflow::load(resolve_path(options.workflow));
   RAGRUSS_CHECK_FOUND(fs::is_directory(subjects_dir), subjects_dir.string() << ": subjects folder not found");
   const std::vector<fs::path> dirs = volume::list_subjects(subjects_dir);

@@ -4,9 +4,11 @@
 
 #include <chrono>
 
+#include "ragruss/core/config.h"
 #include "ragruss/core/error.h"
 #include "ragruss/core/fileio.h"
 #include "ragruss/core/log.h"
+#include "ragruss/core/manifest.h"
 #include "ragruss/core/progress.h"
 #include "ragruss/dataset/dataset.h"
 #include "ragruss/demo/h5.h"
@@ -74,9 +76,8 @@ bool shard_is_valid(const fs::path& path, const std::string& fingerprint, std::i
   }
 }
 
-}  // namespace
-
-FeaturesSummary run_features(const FeaturesRequest& r) {
+// The step's work: the shards, then their merge into r.out_file.
+FeaturesSummary encode_features(const FeaturesRequest& r) {
   const auto t0 = std::chrono::steady_clock::now();
   const fs::path store_path = r.dataset_dir / "frames.h5";
   RAGRUSS_CHECK(fs::exists(store_path), r.dataset_dir.string() << ": no frames.h5 (not a ragruss dataset folder?)");
@@ -159,6 +160,22 @@ FeaturesSummary run_features(const FeaturesRequest& r) {
   summary.complete = true;
   summary.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   return summary;
+}
+
+}  // namespace
+
+FeaturesSummary run_features(const FeaturesRequest& r) {
+  RunManifest manifest("features", folder_of(r.out_file), r.options.seed);
+  manifest.write_config(config::to_yaml(r.options));
+  const FeaturesSummary s = encode_features(r);
+  if (!s.complete) return s;  // stopped early (stop_after_shards): no manifest, as a kill leaves none
+  manifest.add_input(r.dataset_dir / "frames.h5");
+  manifest.add_output(r.out_file);
+  manifest.info() = {{"frames", s.frames},   {"encoded_now", s.encoded_now},
+                     {"dim", s.dim},         {"patches", s.patches},
+                     {"seconds", s.seconds}, {"frames_per_second", s.encoded_now / std::max(1e-9, s.seconds)}};
+  manifest.finish();
+  return s;
 }
 
 FeatureFile FeatureFile::open(const fs::path& path) {

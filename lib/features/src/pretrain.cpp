@@ -11,9 +11,11 @@
 #include <tuple>
 
 #include "ragruss/checkpoint/checkpoint.h"
+#include "ragruss/core/config.h"
 #include "ragruss/core/error.h"
 #include "ragruss/core/fileio.h"
 #include "ragruss/core/log.h"
+#include "ragruss/core/manifest.h"
 #include "ragruss/core/progress.h"
 #include "ragruss/core/resources.h"
 #include "ragruss/core/rng.h"
@@ -649,6 +651,30 @@ PretrainEncoderResult pretrain_encoder(const fs::path& dataset_dir, const fs::pa
   if (resize) training["init_patch_size"] = o.init_patch_size;
   result.files = vision::write_hf_folder(out_dir, *model, vc, {{"ragruss_training", training}});
   return result;
+}
+
+PretrainEncoderResult run_pretrain_encoder(const PretrainEncoderRequest& request) {
+  const PretrainEncoderOptions& o = request.options;
+  RunManifest manifest("pretrain-encoder", request.out_dir, o.seed);
+  manifest.write_config(config::to_yaml(o));
+  const auto r = pretrain_encoder(request.dataset_dir, request.out_dir, o);
+  manifest.add_input(request.dataset_dir / "frames.h5");
+  if (o.window_weight > 0) manifest.add_input(request.dataset_dir / "a.h5");
+  for (const auto& f : r.files) manifest.add_output(f);
+  manifest.info() = {{"train_frames", r.train_frames},
+                     {"train_windows", r.train_windows},
+                     {"final_loss", r.final_loss},
+                     {"final_window_loss", r.final_window_loss},
+                     {"final_position_loss", r.final_position_loss},
+                     {"final_shape_loss", r.final_shape_loss},
+                     {"final_displacement_loss", r.final_displacement_loss},
+                     {"linear_probe_train_accuracy", r.probe_train_accuracy},
+                     {"linear_probe_test_accuracy", r.probe_test_accuracy},
+                     {"window_probe_train_accuracy", r.window_probe_train_accuracy},
+                     {"window_probe_test_accuracy", r.window_probe_test_accuracy},
+                     {"seconds", r.seconds}};
+  manifest.finish();
+  return r;
 }
 
 }  // namespace ragruss::features

@@ -102,7 +102,7 @@ std::string parameters_csv(const std::vector<SubjectSummary>& subjects) {
   return os.str();
 }
 
-nlohmann::json run_phantom(const PhantomOptions& options, const RunRequest& request) {
+nlohmann::json run_phantom(const PhantomOptions& options, const PhantomRequest& request) {
   RAGRUSS_CHECK(request.subjects >= 1, "--subjects: expected at least 1, got " << request.subjects);
   options.validate();
   RunManifest manifest("phantom", request.out, request.seed);

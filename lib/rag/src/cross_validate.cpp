@@ -8,6 +8,7 @@
 #include "ragruss/core/error.h"
 #include "ragruss/core/fileio.h"
 #include "ragruss/core/log.h"
+#include "ragruss/core/manifest.h"
 #include "ragruss/dataset/dataset.h"
 #include "ragruss/rag/pipeline.h"
 #include "ragruss/train/distributed.h"
@@ -222,6 +223,14 @@ std::string CrossValidation::to_markdown() const {
 }
 
 CrossValidation run_cross_validate(const CrossValidateRequest& r) {
+  RunManifest manifest("cross-validate", r.out_dir, r.options.seed);
+  YAML::Node cfg;
+  cfg["retriever"] = config::to_yaml(r.options);
+  cfg["folds"] = r.folds;
+  cfg["k"] = r.k;
+  cfg["recipe"] = r.recipe_file.string();
+  for (const auto& s : r.recipe_sets) cfg["recipe_sets"].push_back(s);
+  manifest.write_config(cfg);
   const std::vector<std::string> subjects = dataset::demo_subjects(r.demos_dir);
   CrossValidation cv;
   cv.fold_subjects = subject_folds(subjects, r.folds);
@@ -265,7 +274,7 @@ CrossValidation run_cross_validate(const CrossValidateRequest& r) {
     for (const auto& s : cv.fold_subjects[f]) list += (list.empty() ? "" : ",") + s;
     RAGRUSS_LOG(info,
                 "cross-validate: fold " << f + 1 << " of " << cv.fold_subjects.size() << ": test subjects " << list);
-    dataset::RunOptions d;
+    dataset::DatasetRequest d;
     d.demos_dir = r.demos_dir;
     d.recipe_file = r.recipe_file;
     d.recipe_sets = r.recipe_sets;
@@ -295,8 +304,20 @@ CrossValidation run_cross_validate(const CrossValidateRequest& r) {
     cv.reports.push_back(run_eval_topk(e));
     RAGRUSS_LOG(info, "cross-validate: fold " << f + 1 << ": Top@1 " << 100.0 * cv.reports.back().average[0] << " %");
   }
-  write_file_atomic(r.out_dir / "summary.json", cv.summary().dump(2) + "\n");
+  const auto summary = cv.summary();
+  write_file_atomic(r.out_dir / "summary.json", summary.dump(2) + "\n");
   write_file_atomic(r.out_dir / "summary.md", cv.to_markdown());
+  manifest.add_input(r.features_file);
+  for (const auto& x : r.extra) {
+    manifest.add_input(x.dataset_dir / "a.h5");
+    manifest.add_input(x.features_file);
+  }
+  manifest.add_input(r.demos_dir / "manifest.json");
+  manifest.add_output(r.out_dir / "summary.json");
+  manifest.add_output(r.out_dir / "summary.md");
+  manifest.info() = {
+      {"folds", r.folds}, {"mean", summary["mean"]["average"]}, {"pooled", summary["pooled"]["average"]}};
+  manifest.finish();
   return cv;
 }
 

@@ -4,11 +4,14 @@
 
 #include <algorithm>
 #include <cstdio>
+#include <memory>
 #include <system_error>
 
+#include "ragruss/core/config.h"
 #include "ragruss/core/error.h"
 #include "ragruss/core/fileio.h"
 #include "ragruss/core/log.h"
+#include "ragruss/core/manifest.h"
 #include "ragruss/dataset/dataset.h"
 #include "ragruss/demo/h5.h"
 #include "ragruss/features/features.h"
@@ -147,6 +150,12 @@ void append_training_split(RetrieverSplits& into, const RetrieverSplits& extra, 
 }
 
 RetrieverTrainResult run_train_retriever(const TrainRetrieverRequest& r, train::ProcessGroup& group) {
+  const bool writer = group.env().is_main();  // only rank 0 writes the run's records
+  std::unique_ptr<RunManifest> manifest;
+  if (writer) {
+    manifest = std::make_unique<RunManifest>("train-retriever", r.out_dir, r.options.seed);
+    manifest->write_config(config::to_yaml(r.options));
+  }
   const auto wf = load_workflow(r.workflow_file);
   auto splits = load_retriever_splits(r.dataset_dir, r.features_file, wf);
   RAGRUSS_CHECK(splits.train.size() > 0, r.dataset_dir.string() << "/a.h5: the training split is empty");
@@ -158,18 +167,34 @@ RetrieverTrainResult run_train_retriever(const TrainRetrieverRequest& r, train::
   }
   const RetrieverData* val = splits.test.size() > 0 ? &splits.test : nullptr;
   auto result = train_retriever(r.options, splits.train, val, r.out_dir, group);
-  if (group.env().is_main()) {
-    ResMlp model = load_retriever(r.out_dir);
-    const at::Tensor emb = embed_all(model, splits.train.inputs, r.options.val_batch_size);
-    DatabaseOptions save_only;  // the search copies are rebuilt on load
-    save_only.projection = 0;
-    ContextDatabase(emb, splits.train_items, save_only).save(r.out_dir / "database");
-    write_file_atomic(r.out_dir / "features_encoder_id.txt", splits.features_encoder_id + "\n");
+  if (!writer) return result;
+  ResMlp model = load_retriever(r.out_dir);
+  const at::Tensor emb = embed_all(model, splits.train.inputs, r.options.val_batch_size);
+  DatabaseOptions save_only;  // the search copies are rebuilt on load
+  save_only.projection = 0;
+  ContextDatabase(emb, splits.train_items, save_only).save(r.out_dir / "database");
+  write_file_atomic(r.out_dir / "features_encoder_id.txt", splits.features_encoder_id + "\n");
+
+  manifest->add_input(r.dataset_dir / "a.h5");
+  manifest->add_input(r.features_file);
+  for (const auto& x : r.extra) {
+    manifest->add_input(x.dataset_dir / "a.h5");
+    manifest->add_input(x.features_file);
   }
+  for (const char* f : {kRetrieverWeightsFile, kRetrieverOptionsFile, "database"}) manifest->add_output(r.out_dir / f);
+  manifest->info() = {{"steps", result.steps},
+                      {"final_train_loss", result.final_train_loss},
+                      {"last_validation", result.last_validation},
+                      {"resumed", result.resumed},
+                      {"world_size", group.env().world_size}};
+  manifest->finish();
   return result;
 }
 
-TopkReport run_eval_topk(const EvalTopkRequest& r) {
+namespace {
+
+// The step's work: the queries, the table and its files.
+TopkReport evaluate_topk(const EvalTopkRequest& r) {
   const auto wf = load_workflow(r.workflow_file);
   auto splits = load_retriever_splits(r.dataset_dir, r.features_file, wf);
   RAGRUSS_CHECK(splits.test.size() > 0, r.dataset_dir.string() << "/a.h5: the test split is empty: nothing to query");
@@ -233,6 +258,22 @@ TopkReport run_eval_topk(const EvalTopkRequest& r) {
     rows += "\n";
   }
   write_file_atomic(r.out_dir / "queries.csv", rows);
+  return report;
+}
+
+}  // namespace
+
+TopkReport run_eval_topk(const EvalTopkRequest& r) {
+  RunManifest manifest("eval-topk", r.out_dir, 0);
+  YAML::Node cfg;
+  cfg["k"] = r.k;
+  manifest.write_config(cfg);
+  const TopkReport report = evaluate_topk(r);
+  manifest.add_input(r.retriever_dir / kRetrieverWeightsFile);
+  manifest.add_input(r.dataset_dir / "a.h5");
+  for (const char* f : {"topk.json", "topk.md", "confusion.csv", "queries.csv"}) manifest.add_output(r.out_dir / f);
+  manifest.info() = report.to_json();
+  manifest.finish();
   return report;
 }
 

@@ -58,6 +58,9 @@ void write_atomically(const std::filesystem::path& path, F&& writer) {
 // one, which is what counts for root and on read-only mounts); throws Error otherwise.
 void ensure_output_dir(const std::filesystem::path& dir);
 
+// The folder a file is written in: its parent, or "." for a bare name.
+std::filesystem::path folder_of(const std::filesystem::path& file);
+
 // An advisory lock (flock) that one holder at a time has on an output: `lock_file` is created if
 // needed, holds the owner's PID while locked, and is removed on release (the kernel releases the lock
 // of a killed process; a stale file left behind locks nothing). Anyone else asking for it, another

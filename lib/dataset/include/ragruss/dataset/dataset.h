@@ -119,7 +119,7 @@ struct DatasetCounts {
   int train_subjects = 0, test_subjects = 0;
 };
 
-struct RunOptions {
+struct DatasetRequest {
   std::filesystem::path demos_dir;
   std::filesystem::path recipe_file;
   std::vector<std::string> recipe_sets;  // --set overrides of the recipe
@@ -139,7 +139,7 @@ std::vector<std::string> demo_subjects(const std::filesystem::path& demos_dir);
 // Reads <demos>/<subject>/frames.h5 (every subject folder of the demos run), builds the index and
 // writes frames.h5, a.h5, b_{train,test}.jsonl, c_{train,test}.jsonl, recipe.yaml, manifest.json
 // (a.h5 and manifest.json only with retriever_only). a.h5 records the frame store's frame count.
-DatasetCounts run_dataset(const RunOptions& options);
+DatasetCounts run_dataset(const DatasetRequest& request);
 
 // Writes PNG files for every frame of a dataset folder plus LLaVA JSON lists (b_train.json, ...).
 void export_llava(const std::filesystem::path& dataset_dir, const std::filesystem::path& out_dir, int threads);

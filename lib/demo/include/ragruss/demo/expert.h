@@ -147,8 +147,13 @@ struct DemosSummary {
 
 // For every subject folder under subjects_dir: out_dir/<subject>/frames.h5 and trajectory.png,
 // out_dir/summary.csv, config.yaml and manifest.json (counts per stage). Parallel over subjects.
-DemosSummary run_demos(const std::filesystem::path& subjects_dir, const std::filesystem::path& out_dir,
-                       const DemosOptions& options, std::uint64_t seed, int threads);
+struct DemosRequest {
+  std::filesystem::path subjects_dir, out_dir;
+  DemosOptions options;
+  std::uint64_t seed = 0;  // the perturbations' streams (per subject)
+  int threads = 0;         // <= 0: all cores; over subjects
+};
+DemosSummary run_demos(const DemosRequest& request);
 
 // The trajectory plot (position along the vessel vs step, coloured by stage), PNG.
 void write_trajectory_png(const std::filesystem::path& path, const SubjectFrames& frames, const StageRegions& regions,

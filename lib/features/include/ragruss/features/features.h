@@ -50,6 +50,8 @@ struct FeaturesSummary {
   bool complete = false;  // false when stopped by stop_after_shards
 };
 
+// The `features` step: writes config.yaml, then the shards and out_file, then manifest.json, all in
+// out_file's folder (the manifest only when complete).
 FeaturesSummary run_features(const FeaturesRequest& request);
 
 // Reader for features.h5.

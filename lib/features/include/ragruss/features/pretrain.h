@@ -154,4 +154,12 @@ void augment_frame(std::uint8_t* image, std::int64_t h, std::int64_t w, const Pr
 PretrainEncoderResult pretrain_encoder(const std::filesystem::path& dataset_dir, const std::filesystem::path& out_dir,
                                        const PretrainEncoderOptions& options);
 
+struct PretrainEncoderRequest {
+  std::filesystem::path dataset_dir, out_dir;
+  PretrainEncoderOptions options;
+};
+// The `pretrain-encoder` step: pretrain_encoder with out_dir's config.yaml first and manifest.json
+// last (its outputs: the encoder folder's files, not the folder, which holds a runner's records too).
+PretrainEncoderResult run_pretrain_encoder(const PretrainEncoderRequest& request);
+
 }  // namespace ragruss::features

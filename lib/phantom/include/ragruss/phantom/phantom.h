@@ -142,7 +142,7 @@ SubjectSummary summarize(const GeneratedSubject& subject);
 // subjects.csv: a header row (subject, every SubjectParameters field, stage<n>_z_mm) and one row per subject.
 std::string parameters_csv(const std::vector<SubjectSummary>& subjects);
 
-struct RunRequest {
+struct PhantomRequest {
   std::filesystem::path out;  // output folder (created)
   std::size_t subjects = 1;   // >= 1
   std::uint64_t seed = 0;
@@ -152,6 +152,6 @@ struct RunRequest {
 
 // The whole `ragruss phantom` step: config.yaml first, then per subject <out>/vol_NNN/, then
 // subjects.csv, then manifest.json (last). Returns the manifest.
-nlohmann::json run_phantom(const PhantomOptions& options, const RunRequest& request);
+nlohmann::json run_phantom(const PhantomOptions& options, const PhantomRequest& request);
 
 }  // namespace ragruss::phantom

@@ -46,7 +46,8 @@ struct CrossValidateRequest {
 // Runs (or resumes) every fold under out_dir/fold_<f>/ (dataset/, retriever/, topk/) and writes
 // out_dir/summary.json and summary.md. A fold whose retriever finished is not retrained; a killed
 // fold resumes from its checkpoint. out_dir/plan.json records the folds and the options; a rerun
-// with other ones is refused.
+// with other ones is refused. The `cross-validate` step: config.yaml first, manifest.json last (each
+// fold's dataset, retriever and topk folder holds its own step's pair).
 CrossValidation run_cross_validate(const CrossValidateRequest& request);
 
 }  // namespace ragruss::rag

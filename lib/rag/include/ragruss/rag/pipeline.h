@@ -52,7 +52,7 @@ struct TrainRetrieverRequest {
 };
 // Trains (resuming when out_dir/checkpoint holds a run) and writes out_dir/database/ (the training
 // entries' embeddings and context items, those of the extra datasets included) plus retriever
-// weights; returns the result.
+// weights; the `train-retriever` step: config.yaml first and, on rank 0 when done, manifest.json.
 RetrieverTrainResult run_train_retriever(const TrainRetrieverRequest& request, train::ProcessGroup& group);
 
 struct EvalTopkRequest {
@@ -62,7 +62,7 @@ struct EvalTopkRequest {
 };
 // Test-subject queries against the training database: topk.json, topk.md, confusion.csv, and
 // queries.csv (one row per query, a.h5 test row order: subject, last frame, stage, then per rank the
-// retrieved context's stage, subject and cosine score).
+// retrieved context's stage, subject and cosine score); the `eval-topk` step (config.yaml, manifest.json).
 TopkReport run_eval_topk(const EvalTopkRequest& request);
 
 }  // namespace ragruss::rag
