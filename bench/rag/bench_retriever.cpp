@@ -24,6 +24,7 @@ void BM_TrainStep(benchmark::State& state) {
   at::set_num_threads(threads);
   torch::manual_seed(0);
   ResMlpOptions o;  // paper: 1552 -> 512 x 2 blocks -> 256
+  o.input_dim = 1552;
   ResMlp model(o);
   torch::optim::AdamW opt(model->parameters(), torch::optim::AdamWOptions(3e-6).weight_decay(1e-5));
   const int batch = 32;

@@ -1,6 +1,6 @@
 # Retriever training (DESIGN section 7), the paper's schedule. `ragruss train-retriever --config this`.
 model:
-  input_dim: 1552          # 2 x vision width + stage embedding width (PubMedCLIP: 2 x 768 + 16)
+  input_dim: 0             # 0 = from the features and the workflow: 2 x vision width + stage embedding width (PubMedCLIP: 2 x 768 + 16 = 1552)
   hidden_dim: 512
   blocks: 2
   output_dim: 256

@@ -1,7 +1,7 @@
-# Retriever training for the embedded default (tiny encoder, width 128): input 2 x 128 + 16 = 272.
+# Retriever training for the embedded default (tiny encoder, width 128: input 2 x 128 + 16 = 272).
 # A larger learning rate and fewer epochs than the paper's, so the default pipeline trains in minutes.
 model:
-  input_dim: 272
+  input_dim: 0   # 0 = from the features and the workflow: 2 x vision width + stage embedding width (272 here)
   hidden_dim: 512
   blocks: 2
   output_dim: 256

@@ -1,6 +1,7 @@
 // The default pipeline through the CLI, small: fast phantoms -> demos -> dataset -> pretrain-encoder
 // -> features -> train-retriever (data-parallel and resumed) -> eval-topk. Slow (a few minutes).
 #include <gtest/gtest.h>
+#include <yaml-cpp/yaml.h>
 
 #include <algorithm>
 #include <fstream>
@@ -78,10 +79,11 @@ TEST(PipelineEndToEnd, FastPhantomsToTopkTable) {
   // The shipped features config: test-time shift averaging over 2 x 2 views.
   must("features --dataset " + d + "/ds --encoder " + d + "/enc --config configs/features/default.yaml --out " + d +
        "/feat/features.h5");
-  const std::string train_args =
-      "train-retriever --dataset " + d + "/ds --features " + d +
-      "/feat/features.h5 --config configs/train/retriever_tiny.yaml --set epochs=2 --set model.input_dim=144";
+  const std::string train_args = "train-retriever --dataset " + d + "/ds --features " + d +
+                                 "/feat/features.h5 --config configs/train/retriever_tiny.yaml --set epochs=2";
   must(train_args + " --out " + d + "/ret");
+  // model.input_dim is derived from the features and the workflow: 2 x 64 + 16.
+  EXPECT_EQ(YAML::LoadFile((tmp / "ret/retriever.yaml").string())["input_dim"].as<int>(), 144);
   // Two processes reach (within float tolerance) the single-process result; only rank 0 writes.
   must("launch --nproc 2 -- " + train_args + " --out " + d + "/ret2");
   EXPECT_EQ(manifest(d + "/ret2")["info"]["world_size"], 2);

@@ -506,6 +506,18 @@ TEST(Retriever, PreviousStageNoiseMakesTheImageDecideAndResumesExactly) {
       std::string::npos);
 }
 
+TEST(Retriever, UnsetInputWidthIsTakenFromTheInputs) {
+  test::TempDir dir;
+  auto o = small_options();
+  o.model.input_dim = 0;
+  o.epochs = 1;
+  train::ProcessGroup single(train::DistributedEnv{});
+  train_retriever(o, synthetic(2, 2, 1), nullptr, dir.path(), single);
+  EXPECT_EQ(load_retriever(dir.path())->options().input_dim, kDim);
+  // The model itself needs a resolved width.
+  EXPECT_NE(test::error_of([] { ResMlp unresolved(ResMlpOptions{}); }).find("unresolved"), std::string::npos);
+}
+
 TEST(Retriever, InputWidthMismatchIsAClearError) {
   test::TempDir dir;
   auto o = small_options();

@@ -9,7 +9,7 @@ namespace ragruss::rag {
 
 template <class V>
 void ResMlpOptions::fields(V& v) {
-  v("input_dim", input_dim, config::between(1, 1 << 20));
+  v("input_dim", input_dim, config::between(0, 1 << 20));
   v("hidden_dim", hidden_dim, config::between(8, 16384));
   v("blocks", blocks, config::between(0, 64));
   v("output_dim", output_dim, config::between(2, 16384));
@@ -30,6 +30,9 @@ ResBlockImpl::ResBlockImpl(int width, double dropout) {
 at::Tensor ResBlockImpl::forward(const at::Tensor& x) { return x + drop(fc2(torch::gelu(fc1(norm(x))))); }
 
 ResMlpImpl::ResMlpImpl(const ResMlpOptions& options) : options_(options) {
+  RAGRUSS_CHECK(options.input_dim > 0,
+                "retriever model.input_dim is "
+                    << options.input_dim << ": unresolved (0 is resolved from the training inputs by train_retriever)");
   input = register_module("input", torch::nn::Linear(options.input_dim, options.hidden_dim));
   blocks = register_module("blocks", torch::nn::ModuleList());
   for (int i = 0; i < options.blocks; ++i) blocks->push_back(ResBlock(options.hidden_dim, options.dropout));

@@ -218,16 +218,18 @@ nlohmann::json validate_epoch(ResMlp& model, const RetrieverTrainOptions& o, con
 
 }  // namespace
 
-RetrieverTrainResult train_retriever(const RetrieverTrainOptions& o, const RetrieverData& train,
+RetrieverTrainResult train_retriever(const RetrieverTrainOptions& options, const RetrieverData& train,
                                      const RetrieverData* validation, const fs::path& out_dir,
                                      train::ProcessGroup& group, std::int64_t max_steps) {
   train.validate("training");
   RAGRUSS_CHECK(train.triplets.defined(), "training split has no triplets");
   if (validation) validation->validate("validation");
-  RAGRUSS_CHECK(train.inputs.size(1) == o.model.input_dim,
-                "features give " << train.inputs.size(1) << "-d retriever inputs, model.input_dim is "
-                                 << o.model.input_dim
-                                 << " (set model.input_dim = 2 x vision width + stage embedding width)");
+  RetrieverTrainOptions o = options;
+  if (o.model.input_dim == 0) o.model.input_dim = static_cast<int>(train.inputs.size(1));  // derived
+  RAGRUSS_CHECK(
+      train.inputs.size(1) == o.model.input_dim,
+      "features give " << train.inputs.size(1) << "-d retriever inputs, model.input_dim is " << o.model.input_dim
+                       << " (2 x vision width + stage embedding width; 0 or no key takes it from the features)");
   if (o.previous_stage_noise > 0) {
     RAGRUSS_CHECK(train.previous.defined() && train.previous.dim() == 1 && train.previous.size(0) == train.size() &&
                       train.stage_table.defined() && train.stage_table.dim() == 2,

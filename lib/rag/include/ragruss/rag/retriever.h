@@ -13,7 +13,10 @@
 namespace ragruss::rag {
 
 struct ResMlpOptions {
-  int input_dim = 1552;          // 2 x vision width + stage embedding width (paper: 2 x 768 + 16)
+  // 2 x vision width + stage embedding width (paper: 2 x 768 + 16 = 1552). 0 = taken from the training
+  // inputs (train_retriever resolves it and writes the resolved value to retriever.yaml); the model
+  // itself needs it resolved (> 0).
+  int input_dim = 0;
   int hidden_dim = 512;          // residual block width, [8, 16384]
   int blocks = 2;                // residual blocks, [0, 64]
   int output_dim = 256;          // embedding width, [2, 16384]
