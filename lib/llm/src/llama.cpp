@@ -32,12 +32,6 @@ void LlamaConfig::validate() const {
 
 namespace {
 
-// "<source>: <key>: expected ..." as the LLaMA config errors name their fields.
-template <class T>
-void json_field(const nlohmann::json& j, const char* key, T& out, const std::string& source) {
-  json_fields::read(j, key, out, source + ": ");
-}
-
 // Token ids may be an integer or (newer configs) a list; the first one is the id.
 void json_token_id(const nlohmann::json& j, const char* key, std::int64_t& out, const std::string& source) {
   auto it = j.find(key);
@@ -69,23 +63,16 @@ LlamaConfig config_from_hf_json(const nlohmann::json& j, const std::string& sour
   }
   LlamaConfig c;
   c.max_position_embeddings = 2048;  // HF LlamaConfig default when the key is absent
-  json_field(j, "vocab_size", c.vocab_size, source);
-  json_field(j, "hidden_size", c.hidden_size, source);
-  json_field(j, "intermediate_size", c.intermediate_size, source);
-  json_field(j, "num_hidden_layers", c.num_hidden_layers, source);
-  json_field(j, "num_attention_heads", c.num_attention_heads, source);
-  c.num_key_value_heads = c.num_attention_heads;
-  json_field(j, "num_key_value_heads", c.num_key_value_heads, source);
-  json_field(j, "rms_norm_eps", c.rms_norm_eps, source);
-  json_field(j, "rope_theta", c.rope_theta, source);
-  json_field(j, "max_position_embeddings", c.max_position_embeddings, source);
-  json_token_id(j, "bos_token_id", c.bos_token_id, source);
-  json_token_id(j, "eos_token_id", c.eos_token_id, source);
-  json_token_id(j, "pad_token_id", c.pad_token_id, source);
-  json_field(j, "hidden_act", c.hidden_act, source);
+  // "<source>: <key>: expected ..."; token ids may also be lists, read below.
+  const char* token_ids[] = {"bos_token_id", "eos_token_id", "pad_token_id"};
+  json_fields::read_fields(j, c, source + ": ", {token_ids[0], token_ids[1], token_ids[2]});
+  if (!j.contains("num_key_value_heads") || j["num_key_value_heads"].is_null())
+    c.num_key_value_heads = c.num_attention_heads;  // HF: no grouped-query attention
+  json_token_id(j, token_ids[0], c.bos_token_id, source);
+  json_token_id(j, token_ids[1], c.eos_token_id, source);
+  json_token_id(j, token_ids[2], c.pad_token_id, source);
   RAGRUSS_CHECK(c.hidden_act == "silu",
                 source << ": hidden_act: \"" << c.hidden_act << "\" is not supported (expected silu)");
-  json_field(j, "tie_word_embeddings", c.tie_word_embeddings, source);
   for (auto [name, value] : {std::pair<const char*, std::int64_t>{"vocab_size", c.vocab_size},
                              {"hidden_size", c.hidden_size},
                              {"intermediate_size", c.intermediate_size},

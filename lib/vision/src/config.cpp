@@ -74,15 +74,7 @@ VisionConfig vision_config_from_json(const nlohmann::json& config_json, const st
   RAGRUSS_CHECK(model_type.empty() || model_type == "clip" || model_type == "clip_vision_model",
                 where << ".model_type: \"" << model_type << "\" is not a CLIP vision model");
   VisionConfig c;
-  read_field(*section, "hidden_size", c.hidden_size, where);
-  read_field(*section, "intermediate_size", c.intermediate_size, where);
-  read_field(*section, "num_hidden_layers", c.num_hidden_layers, where);
-  read_field(*section, "num_attention_heads", c.num_attention_heads, where);
-  read_field(*section, "image_size", c.image_size, where);
-  read_field(*section, "patch_size", c.patch_size, where);
-  read_field(*section, "num_channels", c.num_channels, where);
-  read_field(*section, "hidden_act", c.hidden_act, where);
-  read_field(*section, "layer_norm_eps", c.layer_norm_eps, where);
+  json_fields::read_fields(*section, c, where + ".");  // "<where>.<key>: expected ..."
   with_context(where, [&] { c.validate(); });
   return c;
 }

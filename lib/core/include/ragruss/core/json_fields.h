@@ -2,6 +2,8 @@
 // Typed reads of optional JSON fields (Hugging Face config.json, preprocessor_config.json): an absent
 // or null key leaves `out` as it is; a value of the wrong type is one ragruss::Error
 // "<prefix><key>: expected ..., got <value>" (prefix names the file and section, e.g. "config.json: ").
+#include <cstring>
+#include <initializer_list>
 #include <nlohmann/json.hpp>
 #include <string>
 #include <type_traits>
@@ -25,6 +27,30 @@ void read(const nlohmann::json& j, const char* key, T& out, const std::string& p
     RAGRUSS_CHECK(it->is_string(), prefix << key << ": expected a string, got " << it->dump());
   }
   out = it->get<T>();
+}
+
+namespace detail {
+struct FieldReader {
+  const nlohmann::json& j;
+  const std::string& prefix;
+  std::initializer_list<const char*> skip;
+  template <class T, class... Checks>
+  void operator()(const char* key, T& member, const Checks&...) {
+    for (const char* s : skip)
+      if (std::strcmp(s, key) == 0) return;
+    read(j, key, member, prefix);
+  }
+};
+}  // namespace detail
+
+// Every field that out.fields() declares (the same declarations the YAML configs read), each with
+// read() above; keys of `j` that fields() does not declare are ignored, as transformers ignores them,
+// and the keys in `skip` are left to the caller. Range checks stay with the struct's validate().
+template <class T>
+void read_fields(const nlohmann::json& j, T& out, const std::string& prefix,
+                 std::initializer_list<const char*> skip = {}) {
+  detail::FieldReader reader{j, prefix, skip};
+  out.fields(reader);
 }
 
 }  // namespace ragruss::json_fields
