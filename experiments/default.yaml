@@ -70,7 +70,7 @@ steps:
     args: {dataset: "${icl}", features: "${features}/features.h5", init: "${pretrain_projector}"}
   eval_answers:
     command: eval-answers
-    set: {max_samples: 0}                # every test window
+    set: {max_samples: 0, decodings: [free, constrained, consistent]}   # every test window
     args: {model: "${finetune}", dataset: "${icl}", features: "${features}/features.h5"}
   export:
     command: export
@@ -81,7 +81,7 @@ steps:
   evaluate:
     command: evaluate
     args: {bundle: "${export}/bundle", subjects: "${phantom}", subject_ids: "${dataset:info.subjects.test}",
-           modes: "rag-only,vlm-only,rag@1,rag@2,vlm-only+constrained,rag@2+constrained,rag@2+confirm,rag-only@8+confirm"}
+           modes: "rag-only,vlm-only,rag@1,rag@2,vlm-only+constrained,rag@2+constrained,rag@2+consistent,rag@2+confirm,rag@2+consistent+confirm,rag-only@8+confirm"}
   cross_validate:                        # the retriever over 4 folds of all 32 volunteers (8 test each)
     command: cross-validate
     config: configs/train/retriever_tiny.yaml

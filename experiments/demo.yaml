@@ -3,7 +3,8 @@
 #   phantom (32 volunteers, seed 0) -> demos -> dataset (28 train / 4 test) -> features -> train-retriever
 #   -> eval-topk -> icl -> pretrain-lm -> pretrain-projector -> finetune -> eval-answers -> export
 #   -> evaluate (closed loop on the 4 test volunteers: rag-only, vlm-only, rag@1, rag@2, and the ablations
-#      (ours) rag@2+constrained, rag@2+confirm and rag-only@8+confirm)
+#      (ours) rag@2+constrained, rag@2+consistent, rag@2+confirm, rag@2+consistent+confirm and
+#      rag-only@8+confirm)
 # The encoder is not trained here: like the paper's PubMedCLIP it is a pretrained model given as a
 # path, the shipped stand-in models/encoder_tiny (its MODEL_CARD.md names the recipe,
 # experiments/encoder_tiny.yaml, on its own cohort of phantom seed 1). The tiny language model is
@@ -65,7 +66,8 @@ steps:
     command: eval-answers
     # 200 test windows, 25 from each stage (ours): the macro average then rests on 25 answers per stage
     # instead of 2 for Return completed when the 200 are spread evenly over the test split.
-    set: {sampling: per_stage}
+    # (ours) free (the paper's), constrained and consistent decoding (README "Stage-consistent answers").
+    set: {sampling: per_stage, decodings: [free, constrained, consistent]}
     args: {model: "${finetune}", dataset: "${icl}", features: "${features}/features.h5"}
   export:
     command: export
@@ -75,7 +77,8 @@ steps:
     manifest: bundle/bundle.json
   evaluate:
     command: evaluate
-    # (ours) +constrained: stage and API decoded over the workflow's allowed answers; +confirm: a new
-    # stage counts at its second consecutive answer; rag-only@8: the stage most of the top 8 contexts name.
+    # (ours) +constrained: stage and API decoded over the workflow's allowed answers; +consistent: the
+    # same, with the explanation and API the answered stage's; +confirm: a new stage counts at its second
+    # consecutive answer; rag-only@8: the stage most of the top 8 contexts name.
     args: {bundle: "${export}/bundle", subjects: "${phantom}", subject_ids: "${dataset:info.subjects.test}",
-           modes: "rag-only,vlm-only,rag@1,rag@2,rag@2+constrained,rag@2+confirm,rag-only@8+confirm"}
+           modes: "rag-only,vlm-only,rag@1,rag@2,rag@2+constrained,rag@2+consistent,rag@2+confirm,rag@2+consistent+confirm,rag-only@8+confirm"}

@@ -14,7 +14,8 @@ struct Args {
   std::vector<std::string> images;
   int k = 2;
   std::int64_t max_new_tokens = 48;
-  bool json = false, serve = false, no_prefix_cache = false, no_frame_cache = false, constrained = false;
+  bool json = false, serve = false, no_prefix_cache = false, no_frame_cache = false, constrained = false,
+       consistent = false;
 };
 
 void serve(const ragruss::bundle::Assistant& a, const Args& defaults) {
@@ -22,6 +23,7 @@ void serve(const ragruss::bundle::Assistant& a, const Args& defaults) {
   serve_defaults.k = defaults.k;
   serve_defaults.mode = defaults.mode;
   serve_defaults.constrained = defaults.constrained;
+  serve_defaults.consistent = defaults.consistent;
   std::string line;
   while (std::getline(std::cin, line)) {
     if (line.empty()) continue;
@@ -33,7 +35,7 @@ void serve(const ragruss::bundle::Assistant& a, const Args& defaults) {
       const at::Tensor previous = ragruss::bundle::load_request_image(r.previous, "previous");
       const at::Tensor current = ragruss::bundle::load_request_image(r.current, "current");
       const auto answer =
-          a.ask(current, previous, r.previous_stage, r.k, r.mode, defaults.max_new_tokens, r.constrained);
+          a.ask(current, previous, r.previous_stage, r.k, r.mode, defaults.max_new_tokens, r.constrained, r.consistent);
       reply.update(answer.to_json(a.workflow()));
       reply["ok"] = true;
     } catch (const ragruss::Error& e) {
@@ -67,6 +69,9 @@ void setup(ragruss::app::Command& cmd) {
       "--constrained", args.constrained,
       "decode the stage and API over the workflow's allowed answers only (the stage after the previous one: "
       "the same or the next)");
+  cmd.app->add_flag("--consistent", args.consistent,
+                    "as --constrained, and the explanation and next API are the ones the workflow gives the answered "
+                    "stage (the three answers cannot contradict each other)");
   cmd.app->add_flag("--json", args.json, "print the answer as one JSON object");
   cmd.app->add_flag("--no-prefix-cache", args.no_prefix_cache,
                     "recompute the prompt's fixed beginning every query (the latency ablation)");
@@ -77,7 +82,8 @@ void setup(ragruss::app::Command& cmd) {
       "--serve", args.serve,
       "keep the bundle loaded and answer one JSON request per stdin line with one JSON line:\n"
       "  {\"id\": 1, \"current\": {\"path\": \"a.png\"} | {\"base64\": \"...\"}, \"previous\": ..., "
-      "\"previous_stage\": \"Examine CCA proximal\", \"k\": 2, \"mode\": \"rag\", \"constrained\": false}\n"
+      "\"previous_stage\": \"Examine CCA proximal\", \"k\": 2, \"mode\": \"rag\", \"constrained\": false, "
+      "\"consistent\": false}\n"
       "a malformed request gets {\"ok\": false, \"error\": ...} and the server goes on");
   cmd.reads_options = false;  // every input is a flag
   cmd.run = [&cmd] {
@@ -93,7 +99,7 @@ void setup(ragruss::app::Command& cmd) {
     const auto answer = assistant.ask(
         ragruss::bundle::read_grayscale_image(args.images[0]), ragruss::bundle::read_grayscale_image(args.images[1]),
         ragruss::bundle::previous_stage_number(assistant.workflow(), args.previous_stage), args.k,
-        ragruss::bundle::parse_mode(args.mode), args.max_new_tokens, args.constrained);
+        ragruss::bundle::parse_mode(args.mode), args.max_new_tokens, args.constrained, args.consistent);
     const auto j = answer.to_json(assistant.workflow());
     if (args.json) {
       std::cout << j.dump(2) << "\n";

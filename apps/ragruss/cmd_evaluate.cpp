@@ -66,11 +66,13 @@ void setup(ragruss::app::Command& cmd) {
       ->required()
       ->check(CLI::ExistingDirectory);
   cmd.app
-      ->add_option("--modes", args.modes,
-                   "comma-separated policy modes (built in: oracle, always-wrong; with --bundle: rag-only, vlm-only, "
-                   "rag@1, rag@2, rag-only@K (ours: the stage most of the top K contexts name), and "
-                   "vlm-only+constrained / rag@K+constrained for the workflow-constrained answers; +confirm after any "
-                   "of them (ours): a new stage counts once two consecutive answers name it)")
+      ->add_option(
+          "--modes", args.modes,
+          "comma-separated policy modes (built in: oracle, always-wrong; with --bundle: rag-only, vlm-only, "
+          "rag@1, rag@2, rag-only@K (ours: the stage most of the top K contexts name), and "
+          "vlm-only+constrained / rag@K+constrained for the workflow-constrained answers, +consistent in its place for "
+          "constrained answers whose explanation and API are the answered stage's; +confirm after any "
+          "of them (ours): a new stage counts once two consecutive answers name it)")
       ->capture_default_str();
   cmd.app
       ->add_option("--bundle", args.bundle,

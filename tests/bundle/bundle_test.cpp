@@ -8,6 +8,8 @@
 
 #include <functional>
 
+#include "ragruss/bundle/policy.h"
+#include "ragruss/bundle/request.h"
 #include "ragruss/checkpoint/checkpoint.h"
 #include "ragruss/core/fileio.h"
 #include "ragruss/dataset/dataset.h"
@@ -291,7 +293,31 @@ TEST(BundleRoundTrip, ConstrainedAnswersAreWorkflowNamesAfterThePreviousStage) {
       EXPECT_LE(got.stage, previous + 1);
     }
     EXPECT_GE(got.api, 0) << got.texts.at(2);
+    // Consistent: the same stage, and the explanation and API the workflow gives it.
+    const Answer same = a.ask(current, prev_image, previous, 2, Mode::rag, kMaxNewTokens, true, /*consistent=*/true);
+    EXPECT_EQ(same.stage, got.stage);
+    EXPECT_EQ(same.texts.at(1), r.w.wf.stage(same.stage).explanation);
+    EXPECT_EQ(r.w.wf.apis()[static_cast<std::size_t>(same.api)].name, r.w.wf.stage(same.stage).next_api);
   }
+}
+
+TEST(BundleModes, OneDecodingSuffixThenConfirm) {
+  for (const char* m : {"rag@2", "rag@2+constrained", "rag@2+consistent", "rag@2+consistent+confirm",
+                        "vlm-only+consistent", "rag-only@8+confirm"})
+    EXPECT_TRUE(is_bundle_mode(m)) << m;
+  // A serve request asks for it with "consistent": true.
+  const auto wf = workflow::Workflow::load_default();
+  EXPECT_TRUE(
+      parse_serve_request(R"({"current": "a.png", "previous": "b.png", "consistent": true})", wf, {}).consistent);
+  EXPECT_FALSE(parse_serve_request(R"({"current": "a.png", "previous": "b.png"})", wf, {}).consistent);
+  EXPECT_NE(error_of([&] {
+              parse_serve_request(R"({"current": "a.png", "previous": "b.png", "consistent": 1})", wf, {});
+            }).find("consistent: expected true or false"),
+            std::string::npos);
+  // rag-only answers no text to decode; one decoding at most; +confirm goes last.
+  for (const char* m : {"rag-only+consistent", "rag@2+constrained+consistent", "rag@2+consistent+constrained",
+                        "rag@2+confirm+consistent", "rag@0+consistent"})
+    EXPECT_FALSE(is_bundle_mode(m)) << m;
 }
 
 TEST(BundleRoundTrip, AdapterBundleReferencesTheBaseAndAnswersAsTheMergedOne) {

@@ -297,6 +297,8 @@ serve = {
     "wrong_stage.json": dict(valid, previous_stage=["Examine CCA proximal"]),
     "unknown_stage.json": dict(valid, previous_stage="Examine the left ear"),
     "wrong_constrained.json": dict(valid, constrained="yes"),
+    "wrong_consistent.json": dict(valid, consistent=1),
+    "consistent.json": dict(valid, previous_stage="Examine bifurcation", k=2, mode="rag", consistent=True),
     "wrong_image.json": dict(valid, current=5),
     "image_without_path.json": dict(valid, previous={"file": "frames/prev.png"}),
     "bad_base64.json": dict(valid, current={"base64": "!!not base64!!"}),

@@ -228,11 +228,11 @@ TEST(VlmEndToEnd, MiniatureChainTrainsAndAnswers) {
       << "100 requests: " << rss_100 << " kB, 1000: " << rss_1000 << " kB";
 
   must("evaluate --bundle " + d + "/bundle --subjects " + d +
-       "/ph --subject-ids vol_000 --modes rag-only,vlm-only,rag@2,rag@2+confirm,rag-only@3"
+       "/ph --subject-ids vol_000 --modes rag-only,vlm-only,rag@2,rag@2+confirm,rag-only@3,rag@2+consistent"
        " --set loop.max_steps=8 --max-new-tokens 24 --out " +
        d + "/closed");
   const auto cl = nlohmann::json::parse(read_text_file(fs::path(d) / "closed" / "closed_loop.json"));
-  for (const char* m : {"rag-only", "vlm-only", "rag@2", "rag@2+confirm", "rag-only@3"})
+  for (const char* m : {"rag-only", "vlm-only", "rag@2", "rag@2+confirm", "rag-only@3", "rag@2+consistent"})
     EXPECT_TRUE(cl["modes"].contains(m)) << m;
   // The suffixes go in one order: +constrained, then +confirm.
   const auto bad_mode = test::run_ragruss("evaluate --bundle " + d + "/bundle --subjects " + d +

@@ -293,6 +293,24 @@ TEST(VlmAnswers, EvalAnswersCountsUnparsableAnswersWithoutFailing) {
     EXPECT_NE(error_of([] { config::load<EvalAnswersOptions>("", {"sampling=by_subject"}); }).find("sampling"),
               std::string::npos);
   }
+  // Consistent decoding: the constrained stage answers, the explanation right exactly where the stage
+  // is, and the API at least there (dataset C's answers are the workflow's for each stage; stages
+  // share APIs, not explanations).
+  {
+    EvalAnswersRequest c = r;
+    c.out_dir = out / "answers_consistent";
+    c.options.decodings = {"consistent"};
+    const auto res = run_eval_answers(c);
+    for (const char* k : {"0+consistent", "2+consistent"}) {
+      const auto& a = res["k"][k]["overall"];
+      EXPECT_EQ(a["invalid"].get<double>(), 0.0) << k;
+      EXPECT_DOUBLE_EQ(a["explanation"].get<double>(), a["stage"].get<double>()) << k;
+      EXPECT_GE(a["next_api"].get<double>(), a["stage"].get<double>()) << k;
+    }
+    EXPECT_DOUBLE_EQ(res["k"]["2+consistent"]["overall"]["stage"].get<double>(),
+                     result["k"]["2+constrained"]["overall"]["stage"].get<double>());
+    EXPECT_NE(read_text_file(c.out_dir / "generations.jsonl").find("\"decoding\":\"consistent\""), std::string::npos);
+  }
   // k above the contexts present is one clear error.
   r.options.k = {3};
   r.out_dir = out / "answers3";
@@ -412,6 +430,42 @@ TEST(VlmAnswers, ConstrainedDecodingEndsOnAnAllowedAnswer) {
     EXPECT_GT(parse_stage(gen.texts[0], w.wf), 0);
     EXPECT_GE(parse_api(gen.texts[2], w.wf), 0);
   }
+}
+
+TEST(VlmAnswers, ConsistentDecodingGivesTheAnsweredStagesExplanationAndApi) {
+  // The same barely tuned model: consistent, the stage is one the order allows and the explanation and
+  // API are exactly the ones the workflow gives that stage, so the three answers never contradict.
+  const auto& w = world();
+  VlmModel m = model_of(w);
+  m.llm->eval();
+  const auto f = features::FeatureFile::open(w.features);
+  const auto samples = dataset::read_conversations(w.dataset / "c_test.jsonl");
+  int free_disagreements = 0;
+  for (std::size_t i = 0; i < std::min<std::size_t>(4, samples.size()); ++i) {
+    const auto prompt = dataset::build_prompt(samples[i], 1, "", m.spec.prompt);
+    const int previous = w.wf.find_stage(samples[i].value("previous_stage", std::string()));
+    const at::Tensor visual = m.project(f.patch_tokens(prompt.frames));
+    const auto gen =
+        generate_answers(m, w.wf, prompt.conversations, visual, 2, nullptr, Decoding::consistent, previous);
+    ASSERT_EQ(gen.texts.size(), 3u);
+    const int stage = parse_stage(gen.texts[0], w.wf);
+    ASSERT_GT(stage, 0) << gen.texts[0];
+    const auto allowed = workflow_choices(w.wf, previous)[0];
+    EXPECT_NE(std::find(allowed.begin(), allowed.end(), gen.texts[0]), allowed.end()) << gen.texts[0];
+    EXPECT_EQ(gen.texts[1], w.wf.stage(stage).explanation);
+    EXPECT_EQ(gen.texts[2], w.wf.stage(stage).next_api);
+    EXPECT_EQ(gen.tokens[2], m.tokenizer->encode_plain(w.wf.stage(stage).next_api));
+    // Constrained alone leaves the explanation free (2 new tokens at most here): it is not the stage's.
+    const auto constrained =
+        generate_answers(m, w.wf, prompt.conversations, visual, 2, nullptr, Decoding::constrained, previous);
+    EXPECT_EQ(constrained.texts[0], gen.texts[0]);  // turn 0 is decoded the same way
+    free_disagreements += constrained.texts[1] != w.wf.stage(stage).explanation;
+  }
+  EXPECT_GT(free_disagreements, 0);
+  EXPECT_EQ(parse_decoding("consistent"), Decoding::consistent);
+  EXPECT_STREQ(decoding_name(parse_decoding("constrained")), "constrained");
+  EXPECT_NE(error_of([] { parse_decoding("greedy"); }).find("not a decoding (free, constrained, consistent)"),
+            std::string::npos);
 }
 
 TEST(VlmBadInput, OneClearErrorEach) {

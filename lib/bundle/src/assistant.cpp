@@ -160,7 +160,7 @@ std::size_t majority_rank(const std::vector<int>& stages) {
 }  // namespace
 
 Answer Assistant::ask(const at::Tensor& current, const at::Tensor& previous, int previous_stage, int k, Mode mode,
-                      std::int64_t max_new_tokens, bool constrained) const {
+                      std::int64_t max_new_tokens, bool constrained, bool consistent) const {
   Impl& im = *impl_;  // read-only here; the modules hold no per-call state
   const auto& wf = *im.wf;
   for (const auto* img : {&current, &previous})
@@ -235,7 +235,6 @@ Answer Assistant::ask(const at::Tensor& current, const at::Tensor& previous, int
     RAGRUSS_CHECK(it != im.patch_row.end(), "database/context_patches.h5: no patch tokens for context frame " << id);
     patches.push_back(im.context_patches[it->second]);
   }
-  const auto choices = vlm::workflow_choices(wf, previous_stage);
   // The contexts' frames come projected from the frame cache; the query's (ids -1, -2) never do.
   t = std::chrono::steady_clock::now();
   // Without the cache, the same projections (a capacity-0 cache keeps nothing): the same bits.
@@ -243,9 +242,10 @@ Answer Assistant::ask(const at::Tensor& current, const at::Tensor& previous, int
   const at::Tensor visual = (im.use_frame_cache ? im.frames : uncached)
                                 .project(im.model, prompt.frames, torch::stack(patches), &a.cached_frames);
   a.project_ms = ms_since(t);
-  auto gen =
-      vlm::generate_turns_projected(im.model, prompt.conversations, visual, max_new_tokens,
-                                    im.use_prefix_cache ? &im.prefix : nullptr, constrained ? &choices : nullptr);
+  const vlm::Decoding decoding =
+      consistent ? vlm::Decoding::consistent : (constrained ? vlm::Decoding::constrained : vlm::Decoding::free);
+  auto gen = vlm::generate_answers(im.model, wf, prompt.conversations, visual, max_new_tokens,
+                                   im.use_prefix_cache ? &im.prefix : nullptr, decoding, previous_stage);
   a.prompt_tokens = gen.prompt_tokens;
   a.reused_tokens = gen.reused_tokens;
   a.prefill_ms = gen.prefill_ms;

@@ -13,6 +13,7 @@ struct ModeSpec {
   Mode mode = Mode::rag;
   int k = -1;  // -1 = not a bundle mode
   bool constrained = false;
+  bool consistent = false;  // implies constrained
   bool confirm = false;
 };
 
@@ -24,10 +25,11 @@ bool strip_suffix(std::string& name, const std::string& suffix) {
   return true;
 }
 
-// The mode, k and decoding of a mode name: <base>[+constrained][+confirm].
+// The mode, k and decoding of a mode name: <base>[+constrained|+consistent][+confirm].
 ModeSpec mode_of(std::string name) {
   const bool confirm = strip_suffix(name, "+confirm");
-  const bool constrained = strip_suffix(name, "+constrained");
+  const bool consistent = strip_suffix(name, "+consistent");
+  const bool constrained = consistent || strip_suffix(name, "+constrained");
   // K of "<prefix>K" in 1..16, or -1.
   const auto k_after = [&name](const std::string& prefix) {
     if (name.rfind(prefix, 0) != 0) return -1;
@@ -41,10 +43,10 @@ ModeSpec mode_of(std::string name) {
     return used == name.size() - prefix.size() && k >= 1 && k <= 16 ? k : -1;
   };
   // rag-only answers no model text, so there is nothing to constrain.
-  if (name == "rag-only") return {Mode::rag_only, constrained ? -1 : 1, false, confirm};
-  if (const int k = k_after("rag-only@"); k > 0) return {Mode::rag_only, constrained ? -1 : k, false, confirm};
-  if (name == "vlm-only") return {Mode::vlm_only, 0, constrained, confirm};
-  if (const int k = k_after("rag@"); k > 0) return {Mode::rag, k, constrained, confirm};
+  if (name == "rag-only") return {Mode::rag_only, constrained ? -1 : 1, false, false, confirm};
+  if (const int k = k_after("rag-only@"); k > 0) return {Mode::rag_only, constrained ? -1 : k, false, false, confirm};
+  if (name == "vlm-only") return {Mode::vlm_only, 0, constrained, consistent, confirm};
+  if (const int k = k_after("rag@"); k > 0) return {Mode::rag, k, constrained, consistent, confirm};
   return {};
 }
 
@@ -60,13 +62,13 @@ eval::PolicyFactory bundle_policy_factory(std::shared_ptr<const Assistant> assis
     RAGRUSS_CHECK(m.k >= 0,
                   "mode \"" << name
                             << "\": not a bundle mode (rag-only, rag-only@K, vlm-only, rag@K; vlm-only and rag@K take "
-                               "+constrained; any of them +confirm, last)");
+                               "+constrained or +consistent; any of them +confirm, last)");
     eval::Policy plain = [assistant, m, max_new_tokens](const eval::Observation& o) {
       const auto wrap = [&](const std::uint8_t* p) {
         return torch::from_blob(const_cast<std::uint8_t*>(p), {o.rows, o.cols}, torch::kUInt8).clone();
       };
       const Answer a = assistant->ask(wrap(o.current), wrap(o.previous), o.previous_stage, m.k, m.mode, max_new_tokens,
-                                      m.constrained);
+                                      m.constrained, m.consistent);
       eval::Decision d;
       d.stage = a.stage;
       d.api = a.api;

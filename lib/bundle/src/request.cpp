@@ -135,6 +135,8 @@ ServeRequest parse_serve_request(std::string_view line, const workflow::Workflow
   const std::string mode = req.value("mode", defaults.mode);
   RAGRUSS_CHECK(!req.contains("constrained") || req["constrained"].is_boolean(), "constrained: expected true or false");
   r.constrained = req.value("constrained", defaults.constrained);
+  RAGRUSS_CHECK(!req.contains("consistent") || req["consistent"].is_boolean(), "consistent: expected true or false");
+  r.consistent = req.value("consistent", defaults.consistent);
   r.mode = parse_mode(mode);
   r.previous_stage = previous_stage_number(wf, stage);
   r.previous = request_image(req["previous"], "previous");

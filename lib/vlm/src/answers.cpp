@@ -210,9 +210,36 @@ std::uint64_t ProjectedFrameCache::misses() const {
   return misses_;
 }
 
+Decoding parse_decoding(const std::string& name) {
+  for (Decoding d : {Decoding::free, Decoding::constrained, Decoding::consistent})
+    if (name == decoding_name(d)) return d;
+  RAGRUSS_FAIL("\"" << name << "\" is not a decoding (free, constrained, consistent)");
+}
+
+const char* decoding_name(Decoding decoding) {
+  switch (decoding) {
+    case Decoding::free:
+      return "free";
+    case Decoding::constrained:
+      return "constrained";
+    case Decoding::consistent:
+      return "consistent";
+  }
+  return "?";
+}
+
+GeneratedTurns generate_answers(VlmModel& m, const workflow::Workflow& wf, const nlohmann::ordered_json& conversations,
+                                const at::Tensor& visual, std::int64_t max_new_tokens, PrefixCache* prefix,
+                                Decoding decoding, int previous_stage) {
+  if (decoding == Decoding::free) return generate_turns_projected(m, conversations, visual, max_new_tokens, prefix);
+  const auto choices = workflow_choices(wf, previous_stage);
+  return generate_turns_projected(m, conversations, visual, max_new_tokens, prefix, &choices,
+                                  decoding == Decoding::consistent ? &wf : nullptr);
+}
+
 GeneratedTurns generate_turns(VlmModel& m, const nlohmann::ordered_json& conversations, const at::Tensor& patches,
-                              std::int64_t max_new_tokens, PrefixCache* prefix,
-                              const std::vector<TurnChoices>* choices) {
+                              std::int64_t max_new_tokens, PrefixCache* prefix, const std::vector<TurnChoices>* choices,
+                              const workflow::Workflow* consistent_with) {
   c10::InferenceMode guard;
   // Frames are projected only for a prompt with image slots (all of them sit in the first turn).
   const bool images = !conversations.empty() && conversations[0].at("value").get<std::string>().find(
@@ -220,14 +247,15 @@ GeneratedTurns generate_turns(VlmModel& m, const nlohmann::ordered_json& convers
   const auto start = std::chrono::steady_clock::now();
   const at::Tensor visual = images && patches.defined() ? m.project(patches) : at::Tensor();
   const double project_ms = ms_since(start);
-  auto out = generate_turns_projected(m, conversations, visual, max_new_tokens, prefix, choices);
+  auto out = generate_turns_projected(m, conversations, visual, max_new_tokens, prefix, choices, consistent_with);
   out.prefill_ms += project_ms;  // as before the frames could come projected: prefill includes the projection
   return out;
 }
 
 GeneratedTurns generate_turns_projected(VlmModel& m, const nlohmann::ordered_json& conversations,
                                         const at::Tensor& visual, std::int64_t max_new_tokens, PrefixCache* prefix,
-                                        const std::vector<TurnChoices>* choices) {
+                                        const std::vector<TurnChoices>* choices,
+                                        const workflow::Workflow* consistent_with) {
   c10::InferenceMode guard;
   GeneratedTurns out;
   const auto& t = m.spec.conversation;
@@ -281,6 +309,14 @@ GeneratedTurns generate_turns_projected(VlmModel& m, const nlohmann::ordered_jso
     }
     start = std::chrono::steady_clock::now();
     const TurnChoices* allowed = choices && q < choices->size() && !(*choices)[q].empty() ? &(*choices)[q] : nullptr;
+    TurnChoices of_stage;  // consistent_with: the answered stage's explanation (turn 1) or next API (turn 2)
+    if (consistent_with && (q == 1 || q == 2)) {
+      if (const int s = parse_stage(out.texts.at(0), *consistent_with); s > 0) {
+        const auto& st = consistent_with->stage(s);
+        of_stage = {q == 1 ? st.explanation : st.next_api};
+        allowed = &of_stage;
+      }
+    }
     std::vector<std::int64_t> ids;
     if (allowed) {
       std::vector<std::vector<std::int64_t>> options;
@@ -322,10 +358,8 @@ std::string pct(double x) {
 nlohmann::json run_eval_answers(const EvalAnswersRequest& r) {
   const EvalAnswersOptions& o = r.options;
   RAGRUSS_CHECK(!o.k.empty(), "k: expected at least one context count");
-  RAGRUSS_CHECK(!o.decodings.empty(), "decodings: expected at least one of free, constrained");
-  for (const auto& d : o.decodings)
-    RAGRUSS_CHECK(d == "free" || d == "constrained",
-                  "decodings: \"" << d << "\" is not a decoding (free, constrained)");
+  RAGRUSS_CHECK(!o.decodings.empty(), "decodings: expected at least one of free, constrained, consistent");
+  for (const auto& d : o.decodings) with_context("decodings", [&] { parse_decoding(d); });
   RunManifest manifest("eval-answers", r.out_dir, 0);
   manifest.write_config(config::to_yaml(o));
   const auto wf = dataset_workflow(r.dataset_dir, r.workflow_file);
@@ -380,16 +414,18 @@ nlohmann::json run_eval_answers(const EvalAnswersRequest& r) {
                         {"model", fs::absolute(r.model_dir).string()},
                         {"k", nlohmann::json::object()}};
   std::string log;
-  // Rows: (label, k, constrained), free decoding first.
+  // Rows: (label, k, decoding) in the order of `decodings`; "<k>" for free, "<k>+<decoding>" otherwise.
   struct Row {
     std::string label;
     int k;
-    bool constrained;
+    Decoding decoding;
   };
   std::vector<Row> rows;
-  for (const auto& d : o.decodings)
-    for (int k : o.k)
-      rows.push_back({std::to_string(k) + (d == "constrained" ? "+constrained" : ""), k, d == "constrained"});
+  for (const auto& name : o.decodings)
+    for (int k : o.k) {
+      const Decoding d = parse_decoding(name);
+      rows.push_back({std::to_string(k) + (d == Decoding::free ? "" : "+" + name), k, d});
+    }
   Progress progress("eval-answers", samples.size() * rows.size(), "prompts");
   double prefill_ms = 0.0, decode_ms = 0.0;
   for (const auto& row : rows) {
@@ -399,9 +435,11 @@ nlohmann::json run_eval_answers(const EvalAnswersRequest& r) {
     for (const auto& s : samples) {
       const auto p = dataset::build_prompt(s, k, task, m.spec.prompt);
       std::vector<TurnChoices> choices;
-      if (row.constrained) choices = workflow_choices(wf, wf.find_stage(s.value("previous_stage", std::string())));
+      if (row.decoding != Decoding::free)
+        choices = workflow_choices(wf, wf.find_stage(s.value("previous_stage", std::string())));
       const auto gen = generate_turns(m, p.conversations, patches.get(p.frames), o.max_new_tokens, nullptr,
-                                      row.constrained ? &choices : nullptr);
+                                      row.decoding == Decoding::free ? nullptr : &choices,
+                                      row.decoding == Decoding::consistent ? &wf : nullptr);
       prefill_ms += gen.prefill_ms;
       decode_ms += gen.decode_ms;
       const int true_stage = true_stage_of(s);
@@ -418,7 +456,7 @@ nlohmann::json run_eval_answers(const EvalAnswersRequest& r) {
       }
       nlohmann::json line{{"id", s["id"]},
                           {"k", k},
-                          {"decoding", row.constrained ? "constrained" : "free"},
+                          {"decoding", decoding_name(row.decoding)},
                           {"subject", s["subject"]},
                           {"stage", s["stage"]},
                           {"answers", gen.texts},
@@ -458,7 +496,8 @@ nlohmann::json run_eval_answers(const EvalAnswersRequest& r) {
   md += std::to_string(samples.size()) + " samples (" + chosen_how +
         "); accuracy in %, macro average over stages; invalid = stage or API not a workflow name. "
         "\"+constrained\": stage and API decoded over the workflow's allowed answers only (the stage after the "
-        "previous one: the same or the next).\n\n";
+        "previous one: the same or the next); \"+consistent\": constrained, and the explanation and next API are "
+        "the ones the workflow gives the answered stage.\n\n";
   md += "| k | stage | explanation | next API | invalid |\n|---|---|---|---|---|\n";
   for (const auto& row : rows) {
     const auto& a = result["k"][row.label]["average"];

@@ -135,9 +135,11 @@ class Assistant {
   ~Assistant();
   // current / previous: (rows, cols) uint8 B-mode images; previous_stage 0 = none. Throws Error for
   // images of another size or depth and stages outside the workflow. `constrained`: the stage and
-  // API answers are decoded over the workflow's allowed answers only (vlm::workflow_choices).
+  // API answers are decoded over the workflow's allowed answers only (vlm::workflow_choices);
+  // `consistent` (implies constrained): the explanation and API are then the answered stage's
+  // (vlm::Decoding::consistent).
   Answer ask(const at::Tensor& current, const at::Tensor& previous, int previous_stage, int k, Mode mode,
-             std::int64_t max_new_tokens = 48, bool constrained = false) const;
+             std::int64_t max_new_tokens = 48, bool constrained = false, bool consistent = false) const;
   // The KV cache of the prompt's fixed beginning (system prompt, task, context header), computed by
   // the first query and reused by the later ones (on by default; off for the latency ablation).
   void set_prefix_cache(bool enabled);

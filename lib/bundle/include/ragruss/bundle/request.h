@@ -47,11 +47,12 @@ struct ServeDefaults {
   int k = 2;                 // contexts when the request has no "k"
   std::string mode = "rag";  // when it has no "mode"
   bool constrained = false;  // when it has no "constrained"
+  bool consistent = false;   // when it has no "consistent"
 };
 
 // One `ask --serve` request line:
 //   {"id": any, "current": IMAGE, "previous": IMAGE, "previous_stage": "Examine CCA proximal",
-//    "k": 2, "mode": "rag", "constrained": false}
+//    "k": 2, "mode": "rag", "constrained": false, "consistent": false}
 // IMAGE is a file path string, {"path": FILE} or {"base64": "<PNG bytes>"}. Keys other than these
 // are ignored.
 struct ServeRequest {
@@ -60,6 +61,7 @@ struct ServeRequest {
   int k = 2;                       // >= 0; the assistant checks the upper bound against its database
   Mode mode = Mode::rag;
   bool constrained = false;
+  bool consistent = false;  // implies constrained (Assistant::ask)
 };
 // Parses and checks one line against the workflow; every fault throws Error("<key>: ..."). The
 // images are not read here (load_request_image). `id`, when given, is set to the request's "id" as

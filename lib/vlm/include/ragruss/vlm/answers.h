@@ -93,17 +93,37 @@ using TurnChoices = std::vector<std::string>;
 // (explanation) free; turn 2 (next API) the workflow's APIs.
 std::vector<TurnChoices> workflow_choices(const workflow::Workflow& wf, int previous_stage);
 
+// The decodings answers are evaluated and served with:
+//   free        greedy over the vocabulary (the paper's);
+//   constrained (ours) the stage and the API restricted to workflow_choices;
+//   consistent  (ours) constrained, and once the stage is answered, the explanation and the next API
+//               are the ones the workflow gives that stage (turns 1 and 2 restricted to that one
+//               answer each), so the three answers cannot contradict each other.
+enum class Decoding { free, constrained, consistent };
+// "free" | "constrained" | "consistent"; Error naming the accepted ones otherwise.
+Decoding parse_decoding(const std::string& name);
+const char* decoding_name(Decoding decoding);
+
 // Answers every human turn of `conversations` ([{from, value}], gpt values ignored) in order.
 // Images (placeholders) may appear in the first turn only; patches (N_img, P, Dv) float32.
 // With `prefix`, the text before the first image is taken from (or put into) the prefix cache.
-// With `choices`, turn q is restricted to (*choices)[q] where that is present and not empty.
+// With `choices`, turn q is restricted to (*choices)[q] where that is present and not empty. With
+// `consistent_with`, a first answer naming one of its stages restricts turns 1 and 2 (dataset C's
+// explanation and next-API questions) to that stage's explanation and next API.
 GeneratedTurns generate_turns(VlmModel& model, const nlohmann::ordered_json& conversations, const at::Tensor& patches,
                               std::int64_t max_new_tokens, PrefixCache* prefix = nullptr,
-                              const std::vector<TurnChoices>* choices = nullptr);
+                              const std::vector<TurnChoices>* choices = nullptr,
+                              const workflow::Workflow* consistent_with = nullptr);
 // The same with the frames already projected: visual (N_img, P', D) as VlmModel::project returns.
 GeneratedTurns generate_turns_projected(VlmModel& model, const nlohmann::ordered_json& conversations,
                                         const at::Tensor& visual, std::int64_t max_new_tokens,
                                         PrefixCache* prefix = nullptr,
-                                        const std::vector<TurnChoices>* choices = nullptr);
+                                        const std::vector<TurnChoices>* choices = nullptr,
+                                        const workflow::Workflow* consistent_with = nullptr);
+// generate_turns_projected with the choices `decoding` asks for after `previous_stage` (0 = none).
+GeneratedTurns generate_answers(VlmModel& model, const workflow::Workflow& wf,
+                                const nlohmann::ordered_json& conversations, const at::Tensor& visual,
+                                std::int64_t max_new_tokens, PrefixCache* prefix, Decoding decoding,
+                                int previous_stage);
 
 }  // namespace ragruss::vlm

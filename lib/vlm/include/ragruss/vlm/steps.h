@@ -168,9 +168,10 @@ struct EvalAnswersOptions {
   // rare stages (Return completed is ~2 % of the windows) rest on more than one or two answers.
   std::string sampling = "even";
   std::int64_t max_new_tokens = 48;  // per answer, >= 1
-  // (ours) decodings to evaluate: "free" (greedy over the vocabulary, the paper's) and "constrained"
-  // (stage and API restricted to the workflow's allowed answers, vlm::workflow_choices); rows of the
-  // constrained one are keyed "<k>+constrained".
+  // (ours) decodings to evaluate (vlm::Decoding): "free" (greedy over the vocabulary, the paper's),
+  // "constrained" (stage and API restricted to the workflow's allowed answers, vlm::workflow_choices)
+  // and "consistent" (constrained, explanation and API those of the answered stage); rows other than
+  // free are keyed "<k>+<decoding>".
   std::vector<std::string> decodings = {"free", "constrained"};
   llm::LlamaLoadOptions llm;
   template <class V>
