@@ -315,5 +315,77 @@ TEST(ContextDatabaseSearch, BadInputIsAClearErrorAndLoadRebuildsTheCompactCopy) 
   EXPECT_TRUE(torch::equal(back.search(q, 4).indices, db.search(q, 4).indices));
 }
 
+TEST(ContextDatabase, TopKMatchesBruteForceAndRoundTrips) {
+  torch::manual_seed(1);
+  const auto emb = torch::randn({200, 16});
+  std::vector<ContextItem> items(200);
+  for (int i = 0; i < 200; ++i) {
+    items[i].id = "e" + std::to_string(i);
+    items[i].subject = "s" + std::to_string(i % 7);
+    items[i].stage = 1 + i % 8;
+  }
+  ContextDatabase db(emb, items);
+  const auto q = torch::randn({10, 16});
+  const auto top = db.search(q, 3);
+  const auto en = emb / emb.norm(2, 1, true);
+  const auto qn = q / q.norm(2, 1, true);
+  for (int i = 0; i < 10; ++i) {
+    std::vector<std::pair<float, int>> all;
+    for (int j = 0; j < 200; ++j) all.push_back({(qn[i] * en[j]).sum().item<float>(), j});
+    std::sort(all.begin(), all.end(), [](auto a, auto b) { return a.first > b.first; });
+    for (int k = 0; k < 3; ++k) {
+      EXPECT_EQ(top.indices[i][k].item<std::int64_t>(), all[k].second);
+      EXPECT_NEAR(top.scores[i][k].item<float>(), all[k].first, 1e-5);
+    }
+  }
+  // A single query (its own code path) ranks as in the batch.
+  EXPECT_TRUE(torch::equal(db.search(q.narrow(0, 3, 1), 3).indices[0], top.indices[3]));
+  // Excluding a subject never returns it.
+  const auto ex = db.search(q, 5, std::vector<std::string>(10, "s3"));
+  for (int i = 0; i < 10; ++i)
+    for (int k = 0; k < 5; ++k) EXPECT_NE(db.item(ex.indices[i][k].item<std::int64_t>()).subject, "s3");
+  EXPECT_THROW(db.search(q, 201), Error);
+  EXPECT_THROW(db.search(torch::randn({2, 15}), 1), Error);
+  test::TempDir dir;
+  db.save(dir.path());
+  const auto back = ContextDatabase::load(dir.path());
+  EXPECT_EQ(back.size(), 200);
+  EXPECT_EQ(back.item(17).subject, "s3");
+  EXPECT_TRUE(torch::equal(back.search(q, 3).indices, top.indices));
+}
+
+TEST(TopkReport, PerStageAndAverage) {
+  // Stage 1: 2 queries, one top-1 hit, both top-2 hits. Stage 2: 1 query, top-2 hit only.
+  const auto qs = torch::tensor({1, 1, 2}, torch::kLong);
+  const auto rs = torch::tensor({1, 2, 2, 1, 1, 2}, torch::kLong).view({3, 2});
+  const auto r = topk_report(qs, rs, {"a", "b"}, 2);
+  EXPECT_DOUBLE_EQ(r.hit_rate[0][0], 0.5);
+  EXPECT_DOUBLE_EQ(r.hit_rate[1][0], 1.0);
+  EXPECT_DOUBLE_EQ(r.hit_rate[0][1], 0.0);
+  EXPECT_DOUBLE_EQ(r.hit_rate[1][1], 1.0);
+  EXPECT_DOUBLE_EQ(r.average[0], 0.25);
+  EXPECT_DOUBLE_EQ(r.average[1], 1.0);
+  EXPECT_EQ(r.confusion[0][1], 1);
+  const auto j = r.to_json();
+  EXPECT_DOUBLE_EQ(j["per_stage"]["a"]["top1"].get<double>(), 0.5);
+  EXPECT_DOUBLE_EQ(j["average"]["top2"].get<double>(), 1.0);
+  EXPECT_FALSE(j.contains("per_subject"));
+  // With the queries' subjects: each subject's share of every stage.
+  const auto ru = topk_report(qs, rs, {"a", "b"}, 2, {"s2", "s1", "s2"});
+  ASSERT_EQ(ru.subjects, (std::vector<std::string>{"s2", "s1"}));
+  EXPECT_DOUBLE_EQ(ru.hit_rate[0][0], 0.5);  // pooled numbers unchanged
+  const auto ju = ru.to_json();
+  EXPECT_DOUBLE_EQ(ju["per_subject"]["s2"]["a"]["top1"].get<double>(), 1.0);
+  EXPECT_DOUBLE_EQ(ju["per_subject"]["s1"]["a"]["top1"].get<double>(), 0.0);
+  EXPECT_DOUBLE_EQ(ju["per_subject"]["s1"]["a"]["top2"].get<double>(), 1.0);
+  EXPECT_EQ(ju["per_subject"]["s2"]["b"]["queries"].get<int>(), 1);
+  EXPECT_DOUBLE_EQ(ju["per_subject"]["s2"]["b"]["top2"].get<double>(), 1.0);
+  EXPECT_FALSE(ju["per_subject"]["s1"].contains("b"));  // no queries of that stage
+  const std::string md = ru.to_markdown("t");
+  EXPECT_NE(md.find("| a | 1 / 1 | 0 / 1 |"), std::string::npos) << md;
+  EXPECT_NE(md.find("| b | 0 / 1 | - |"), std::string::npos) << md;
+  EXPECT_THROW(topk_report(qs, rs, {"a", "b"}, 2, {"s1"}), Error);
+}
+
 }  // namespace
 }  // namespace ragruss::rag

@@ -9,14 +9,14 @@
 #include <iostream>
 #include <sstream>
 
+#include "rag/synthetic.h"
 #include "ragruss/checkpoint/checkpoint.h"
 #include "ragruss/core/config.h"
 #include "ragruss/core/error.h"
 #include "ragruss/core/fileio.h"
 #include "ragruss/core/rng.h"
-#include "ragruss/rag/cross_validate.h"
 #include "ragruss/rag/database.h"
-#include "ragruss/rag/pipeline.h"
+#include "ragruss/rag/steps.h"
 #include "ragruss/rag/train_retriever.h"
 #include "ragruss/train/distributed.h"
 #include "support/test_support.h"
@@ -24,48 +24,9 @@
 namespace ragruss::rag {
 namespace {
 
-constexpr int kStages = 8, kDim = 12;
-
-// Entries whose inputs cluster by stage, with a per-subject offset the retriever must learn to ignore.
-RetrieverData synthetic(int subjects, int per_stage, std::uint64_t seed, int subject_base = 0) {
-  Rng rng(seed);
-  std::vector<float> x;
-  std::vector<std::int64_t> stage, subject;
-  std::vector<std::vector<float>> centre(kStages, std::vector<float>(kDim));
-  Rng crng(99);
-  for (auto& c : centre)
-    for (auto& v : c) v = static_cast<float>(crng.normal());
-  for (int s = 0; s < subjects; ++s) {
-    std::vector<float> offset(kDim);
-    for (auto& v : offset) v = static_cast<float>(0.4 * rng.normal());
-    for (int st = 0; st < kStages; ++st)
-      for (int i = 0; i < per_stage; ++i) {
-        for (int d = 0; d < kDim; ++d) x.push_back(centre[st][d] + offset[d] + static_cast<float>(0.3 * rng.normal()));
-        stage.push_back(st + 1);
-        subject.push_back(subject_base + s);
-      }
-  }
-  RetrieverData data;
-  const auto n = static_cast<std::int64_t>(stage.size());
-  data.inputs = torch::from_blob(x.data(), {n, kDim}, torch::kFloat).clone();
-  data.stages = torch::tensor(stage, torch::kLong);
-  data.subjects = torch::tensor(subject, torch::kLong);
-  // 4 triplets per anchor: positive same stage other subject, negative other stage.
-  const int K = 4;
-  std::vector<std::int64_t> trip;
-  for (std::int64_t a = 0; a < n; ++a)
-    for (int k = 0; k < K; ++k) {
-      std::int64_t p, ng;
-      do p = static_cast<std::int64_t>(rng.uniform_int(n));
-      while (stage[p] != stage[a] || subject[p] == subject[a]);
-      do ng = static_cast<std::int64_t>(rng.uniform_int(n));
-      while (stage[ng] == stage[a]);
-      trip.push_back(p);
-      trip.push_back(ng);
-    }
-  data.triplets = torch::tensor(trip, torch::kLong).view({n, K, 2});
-  return data;
-}
+using fixtures::kDim;
+using fixtures::kStages;
+using fixtures::synthetic;
 
 RetrieverTrainOptions small_options() {
   RetrieverTrainOptions o;
@@ -591,186 +552,6 @@ TEST(Retriever, LoaderRefusesAWrongFormatVersionOrMissingFile) {
       EXPECT_NE(std::string(e.what()).find((dir / file).string() + ": no such file"), std::string::npos) << e.what();
     }
   }
-}
-
-TEST(ContextDatabase, TopKMatchesBruteForceAndRoundTrips) {
-  torch::manual_seed(1);
-  const auto emb = torch::randn({200, 16});
-  std::vector<ContextItem> items(200);
-  for (int i = 0; i < 200; ++i) {
-    items[i].id = "e" + std::to_string(i);
-    items[i].subject = "s" + std::to_string(i % 7);
-    items[i].stage = 1 + i % 8;
-  }
-  ContextDatabase db(emb, items);
-  const auto q = torch::randn({10, 16});
-  const auto top = db.search(q, 3);
-  const auto en = emb / emb.norm(2, 1, true);
-  const auto qn = q / q.norm(2, 1, true);
-  for (int i = 0; i < 10; ++i) {
-    std::vector<std::pair<float, int>> all;
-    for (int j = 0; j < 200; ++j) all.push_back({(qn[i] * en[j]).sum().item<float>(), j});
-    std::sort(all.begin(), all.end(), [](auto a, auto b) { return a.first > b.first; });
-    for (int k = 0; k < 3; ++k) {
-      EXPECT_EQ(top.indices[i][k].item<std::int64_t>(), all[k].second);
-      EXPECT_NEAR(top.scores[i][k].item<float>(), all[k].first, 1e-5);
-    }
-  }
-  // A single query (its own code path) ranks as in the batch.
-  EXPECT_TRUE(torch::equal(db.search(q.narrow(0, 3, 1), 3).indices[0], top.indices[3]));
-  // Excluding a subject never returns it.
-  const auto ex = db.search(q, 5, std::vector<std::string>(10, "s3"));
-  for (int i = 0; i < 10; ++i)
-    for (int k = 0; k < 5; ++k) EXPECT_NE(db.item(ex.indices[i][k].item<std::int64_t>()).subject, "s3");
-  EXPECT_THROW(db.search(q, 201), Error);
-  EXPECT_THROW(db.search(torch::randn({2, 15}), 1), Error);
-  test::TempDir dir;
-  db.save(dir.path());
-  const auto back = ContextDatabase::load(dir.path());
-  EXPECT_EQ(back.size(), 200);
-  EXPECT_EQ(back.item(17).subject, "s3");
-  EXPECT_TRUE(torch::equal(back.search(q, 3).indices, top.indices));
-}
-
-TEST(TopkReport, PerStageAndAverage) {
-  // Stage 1: 2 queries, one top-1 hit, both top-2 hits. Stage 2: 1 query, top-2 hit only.
-  const auto qs = torch::tensor({1, 1, 2}, torch::kLong);
-  const auto rs = torch::tensor({1, 2, 2, 1, 1, 2}, torch::kLong).view({3, 2});
-  const auto r = topk_report(qs, rs, {"a", "b"}, 2);
-  EXPECT_DOUBLE_EQ(r.hit_rate[0][0], 0.5);
-  EXPECT_DOUBLE_EQ(r.hit_rate[1][0], 1.0);
-  EXPECT_DOUBLE_EQ(r.hit_rate[0][1], 0.0);
-  EXPECT_DOUBLE_EQ(r.hit_rate[1][1], 1.0);
-  EXPECT_DOUBLE_EQ(r.average[0], 0.25);
-  EXPECT_DOUBLE_EQ(r.average[1], 1.0);
-  EXPECT_EQ(r.confusion[0][1], 1);
-  const auto j = r.to_json();
-  EXPECT_DOUBLE_EQ(j["per_stage"]["a"]["top1"].get<double>(), 0.5);
-  EXPECT_DOUBLE_EQ(j["average"]["top2"].get<double>(), 1.0);
-  EXPECT_FALSE(j.contains("per_subject"));
-  // With the queries' subjects: each subject's share of every stage.
-  const auto ru = topk_report(qs, rs, {"a", "b"}, 2, {"s2", "s1", "s2"});
-  ASSERT_EQ(ru.subjects, (std::vector<std::string>{"s2", "s1"}));
-  EXPECT_DOUBLE_EQ(ru.hit_rate[0][0], 0.5);  // pooled numbers unchanged
-  const auto ju = ru.to_json();
-  EXPECT_DOUBLE_EQ(ju["per_subject"]["s2"]["a"]["top1"].get<double>(), 1.0);
-  EXPECT_DOUBLE_EQ(ju["per_subject"]["s1"]["a"]["top1"].get<double>(), 0.0);
-  EXPECT_DOUBLE_EQ(ju["per_subject"]["s1"]["a"]["top2"].get<double>(), 1.0);
-  EXPECT_EQ(ju["per_subject"]["s2"]["b"]["queries"].get<int>(), 1);
-  EXPECT_DOUBLE_EQ(ju["per_subject"]["s2"]["b"]["top2"].get<double>(), 1.0);
-  EXPECT_FALSE(ju["per_subject"]["s1"].contains("b"));  // no queries of that stage
-  const std::string md = ru.to_markdown("t");
-  EXPECT_NE(md.find("| a | 1 / 1 | 0 / 1 |"), std::string::npos) << md;
-  EXPECT_NE(md.find("| b | 0 / 1 | - |"), std::string::npos) << md;
-  EXPECT_THROW(topk_report(qs, rs, {"a", "b"}, 2, {"s1"}), Error);
-}
-
-TEST(CrossValidation, FoldsAreRoundRobinAndTheSummaryPoolsAndAverages) {
-  const auto folds = subject_folds({"a", "b", "c", "d", "e"}, 2);
-  EXPECT_EQ(folds, (std::vector<std::vector<std::string>>{{"a", "c", "e"}, {"b", "d"}}));
-  EXPECT_THROW(subject_folds({"a", "b"}, 3), Error);
-  EXPECT_THROW(subject_folds({"a", "b"}, 1), Error);
-  // Fold 0: stage 1 2/2 top-1 hits (subject a), stage 2 0/1 (c). Fold 1: stage 1 0/1, stage 2 1/1.
-  CrossValidation cv;
-  cv.fold_subjects = {{"a", "c"}, {"b"}};
-  cv.reports.push_back(topk_report(torch::tensor({1, 1, 2}, torch::kLong),
-                                   torch::tensor({1, 2, 1, 1, 1, 2}, torch::kLong).view({3, 2}), {"x", "y"}, 2,
-                                   {"a", "a", "c"}));
-  cv.reports.push_back(topk_report(torch::tensor({1, 2}, torch::kLong),
-                                   torch::tensor({2, 2, 2, 1}, torch::kLong).view({2, 2}), {"x", "y"}, 2, {"b", "b"}));
-  const auto j = cv.summary();
-  EXPECT_DOUBLE_EQ(j["folds"][0]["average"]["top1"].get<double>(), 0.5);     // (1 + 0) / 2
-  EXPECT_DOUBLE_EQ(j["folds"][1]["average"]["top1"].get<double>(), 0.5);     // (0 + 1) / 2
-  EXPECT_DOUBLE_EQ(j["mean"]["per_stage"]["x"]["top1"].get<double>(), 0.5);  // mean of 1 and 0
-  EXPECT_NEAR(j["mean"]["per_stage"]["x"]["top1_sd"].get<double>(), std::sqrt(0.5), 1e-12);
-  EXPECT_EQ(j["pooled"]["per_stage"]["x"]["queries"].get<int>(), 3);
-  EXPECT_DOUBLE_EQ(j["pooled"]["per_stage"]["x"]["top1"].get<double>(), 2.0 / 3.0);
-  EXPECT_DOUBLE_EQ(j["pooled"]["per_stage"]["y"]["top1"].get<double>(), 0.5);
-  EXPECT_DOUBLE_EQ(j["pooled"]["per_stage"]["x"]["top2"].get<double>(), 2.0 / 3.0);
-  EXPECT_DOUBLE_EQ(j["pooled"]["average"]["top1"].get<double>(), (2.0 / 3.0 + 0.5) / 2);
-  EXPECT_EQ(j["per_subject"]["a"]["fold"].get<int>(), 0);
-  EXPECT_EQ(j["per_subject"]["b"]["fold"].get<int>(), 1);
-  EXPECT_EQ(j["per_subject"]["c"]["y"]["top2"].get<int>(), 1);
-  EXPECT_FALSE(j["per_subject"]["c"].contains("x"));
-  const std::string md = cv.to_markdown();
-  EXPECT_NE(md.find("| x | 3 | 50.0 +- 70.7 | 50.0 +- 70.7 | 66.7 | 66.7 |"), std::string::npos) << md;
-  EXPECT_NE(md.find("| 1 | b | 50.0 | 50.0 | x (0.0) |"), std::string::npos) << md;
-  EXPECT_NE(md.find("| a | 0 | 2/2 | |"), std::string::npos) << md;
-}
-
-RetrieverSplits splits_of(RetrieverData train, int subjects, const std::string& encoder_id) {
-  RetrieverSplits s;
-  s.stage_names = {"a", "b", "c", "d", "e", "f", "g", "h"};
-  for (int i = 0; i < subjects; ++i) s.subjects.push_back("vol_" + std::to_string(i));
-  s.features_encoder_id = encoder_id;
-  for (std::int64_t i = 0; i < train.size(); ++i) {
-    ContextItem it;
-    it.id = "train_" + std::to_string(i);
-    it.subject = s.subjects[static_cast<std::size_t>(train.subjects[i].item<std::int64_t>())];
-    it.stage = static_cast<int>(train.stages[i].item<std::int64_t>());
-    s.train_items.push_back(it);
-  }
-  s.train = std::move(train);
-  return s;
-}
-
-TEST(ExtraTrainingData, AppendedSplitKeepsTripletsInsideEachDatasetAndSubjectsApart) {
-  auto main = splits_of(synthetic(3, 2, 1), 3, "enc");
-  const auto extra = splits_of(synthetic(2, 2, 2), 2, "enc");
-  const std::int64_t n0 = main.train.size(), n1 = extra.train.size();
-  const at::Tensor main_triplets = main.train.triplets.clone();
-  append_training_split(main, extra, "runs/cohort/dataset");
-  ASSERT_EQ(main.train.size(), n0 + n1);
-  EXPECT_NO_THROW(main.train.validate("appended"));
-  EXPECT_TRUE(torch::equal(main.train.inputs.slice(0, n0), extra.train.inputs));
-  EXPECT_TRUE(torch::equal(main.train.stages.slice(0, n0), extra.train.stages));
-  EXPECT_TRUE(torch::equal(main.train.subjects.slice(0, n0), extra.train.subjects + 3));
-  // The main rows' triplets are unchanged; the extra rows' point at extra rows, shifted by n0.
-  EXPECT_TRUE(torch::equal(main.train.triplets.slice(0, 0, n0), main_triplets));
-  EXPECT_TRUE(torch::equal(main.train.triplets.slice(0, n0), extra.train.triplets + n0));
-  EXPECT_GE(main.train.triplets.slice(0, n0).min().item<std::int64_t>(), n0);
-  EXPECT_EQ(main.subjects, (std::vector<std::string>{"vol_0", "vol_1", "vol_2", "runs/cohort/dataset/vol_0",
-                                                     "runs/cohort/dataset/vol_1"}));
-  ASSERT_EQ(main.train_items.size(), static_cast<std::size_t>(n0 + n1));
-  EXPECT_EQ(main.train_items[0].source, "");
-  const auto& last = main.train_items.back();
-  EXPECT_EQ(last.source, "runs/cohort/dataset");
-  EXPECT_EQ(last.subject, "runs/cohort/dataset/vol_1");
-  EXPECT_EQ(last.id, "train_" + std::to_string(n1 - 1));
-  // The item's source survives a database round trip; the main dataset's items carry none.
-  test::TempDir tmp;
-  ContextDatabase(torch::randn({n0 + n1, 4}), main.train_items).save(tmp / "db");
-  const auto db = ContextDatabase::load(tmp / "db");
-  EXPECT_EQ(db.items().back().source, "runs/cohort/dataset");
-  EXPECT_EQ(db.items().front().source, "");
-  std::istringstream lines(read_text_file(tmp / "db/items.jsonl"));
-  std::int64_t with_source = 0;
-  for (std::string line; std::getline(lines, line);) with_source += line.find("\"source\"") != std::string::npos;
-  EXPECT_EQ(with_source, n1);
-
-  // Another encoder, another width, other triplet counts, an empty split: one clear error each.
-  auto expect_error = [&](RetrieverSplits bad, const std::string& what) {
-    auto into = splits_of(synthetic(3, 2, 1), 3, "enc");
-    try {
-      append_training_split(into, bad, "x");
-      ADD_FAILURE() << "no error for " << what;
-    } catch (const Error& e) {
-      EXPECT_NE(std::string(e.what()).find(what), std::string::npos) << e.what();
-    }
-  };
-  expect_error(splits_of(synthetic(2, 2, 2), 2, "other"), "another encoder");
-  auto wide = splits_of(synthetic(2, 2, 2), 2, "enc");
-  wide.train.inputs = torch::cat({wide.train.inputs, wide.train.inputs}, 1);
-  expect_error(wide, "input width");
-  auto fewer = splits_of(synthetic(2, 2, 2), 2, "enc");
-  fewer.train.triplets = fewer.train.triplets.slice(1, 0, 2).contiguous();
-  expect_error(fewer, "triplets per entry");
-  auto names = splits_of(synthetic(2, 2, 2), 2, "enc");
-  names.stage_names[0] = "z";
-  expect_error(names, "stage_names");
-  RetrieverSplits empty = splits_of(synthetic(2, 2, 2), 2, "enc");
-  empty.train = RetrieverData{};
-  expect_error(empty, "training split is empty");
 }
 
 TEST(MinedTripletLoss, ZeroWhenSeparatedPositiveOtherwise) {

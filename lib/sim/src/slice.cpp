@@ -5,6 +5,7 @@
 #include <limits>
 
 #include "ragruss/core/error.h"
+#include "ragruss/sim/slicer.h"
 
 namespace ragruss::sim {
 

@@ -24,7 +24,7 @@
 
 #include "ragruss/core/error.h"
 #include "ragruss/core/parallel.h"
-#include "ragruss/sim/probe.h"
+#include "ragruss/sim/slicer.h"
 
 namespace ragruss::sim {
 
