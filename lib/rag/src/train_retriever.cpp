@@ -216,11 +216,49 @@ nlohmann::json validate_epoch(ResMlp& model, const RetrieverTrainOptions& o, con
   return out;
 }
 
-}  // namespace
+// One rank's share of a global batch: the rows of its (anchor, positive, negative) triplets.
+struct ShardTriplets {
+  std::vector<std::int64_t> anchors, positives, negatives;
+  std::int64_t first = 0;   // the shard's first position in the epoch (previous_stage_noise draws by it)
+  std::int64_t global = 0;  // the global batch's size
+};
 
-RetrieverTrainResult train_retriever(const RetrieverTrainOptions& options, const RetrieverData& train,
-                                     const RetrieverData* validation, const fs::path& out_dir,
-                                     train::ProcessGroup& group, std::int64_t max_steps) {
+// The shard's loss, scaled by its share of the global batch (summed over ranks, then averaged, the
+// gradients are the full batch's): the triplet loss, plus the mined and stage-proxy terms when on.
+at::Tensor shard_loss(ResMlp& model, const RetrieverTrainOptions& o, const RetrieverData& train,
+                      const at::Tensor& proxies, const ShardTriplets& t, std::int64_t step) {
+  const auto idx = [](const std::vector<std::int64_t>& v) { return torch::tensor(v, torch::kLong); };
+  // x * rows / global, in that order (the bits of the training before this function existed).
+  const auto share = [&](const at::Tensor& x) {
+    return x * static_cast<double>(t.anchors.size()) / static_cast<double>(t.global);
+  };
+  at::Tensor anchors = train.inputs.index_select(0, idx(t.anchors));
+  if (o.previous_stage_noise > 0)
+    swap_previous_stages(anchors, t.anchors, t.first, train, o.previous_stage_noise, o.seed, step);
+  const at::Tensor ea = model->forward(anchors);
+  const at::Tensor ep = model->forward(train.inputs.index_select(0, idx(t.positives)));
+  const at::Tensor en = model->forward(train.inputs.index_select(0, idx(t.negatives)));
+  at::Tensor loss = share(triplet_loss(ea, ep, en, o.margin));
+  if (o.mining != "none") {
+    const at::Tensor all = torch::cat({ea, ep, en});
+    const at::Tensor all_idx = torch::cat({idx(t.anchors), idx(t.positives), idx(t.negatives)});
+    loss = loss + share(mined_triplet_loss(all, train.stages.index_select(0, all_idx),
+                                           train.subjects.index_select(0, all_idx), o.margin, o.mining));
+  }
+  if (proxies.defined()) {
+    namespace F = torch::nn::functional;
+    const auto unit = F::NormalizeFuncOptions().dim(1);
+    const at::Tensor logits = o.proxy_scale * torch::matmul(F::normalize(ea, unit), F::normalize(proxies, unit).t());
+    const at::Tensor target = train.stages.index_select(0, idx(t.anchors)) - 1;
+    loss = loss + share(o.proxy_weight * F::cross_entropy(logits, target));
+  }
+  return loss;
+}
+
+// `options` with model.input_dim resolved from the training inputs (0 = derived), after checking that
+// the data is what they train on.
+RetrieverTrainOptions resolved_options(const RetrieverTrainOptions& options, const RetrieverData& train,
+                                       const RetrieverData* validation) {
   train.validate("training");
   RAGRUSS_CHECK(train.triplets.defined(), "training split has no triplets");
   if (validation) validation->validate("validation");
@@ -239,12 +277,67 @@ RetrieverTrainResult train_retriever(const RetrieverTrainOptions& options, const
                   "previous_stage_noise: stage embeddings of width " << train.stage_table.size(1)
                                                                      << " in inputs of width " << train.inputs.size(1));
   }
+  return o;
+}
+
+// The mined negatives a checkpoint in the middle of epoch `epoch` was written with: (N) int64.
+at::Tensor read_mined_negatives(const fs::path& file, std::int64_t epoch, std::int64_t entries) {
+  RAGRUSS_CHECK(fs::exists(file), file.string() << ": missing (the checkpoint was written without mining?)");
+  const auto f = checkpoint::read_safetensors(file);
+  RAGRUSS_CHECK(f.metadata.count("epoch") && std::stoll(f.metadata.at("epoch")) == epoch,
+                file.string() << ": belongs to another epoch than the checkpoint");
+  at::Tensor mined = f.tensors.at("negatives").clone();
+  RAGRUSS_CHECK(mined.size(0) == entries, file.string()
+                                              << ": " << mined.size(0) << " negatives for " << entries << " entries");
+  return mined;
+}
+
+// The stage proxies a checkpoint at `step` was written with, into `proxies` (their shape).
+void read_proxies(const fs::path& ckpt_dir, std::int64_t step, at::Tensor& proxies) {
+  const fs::path file = ckpt_dir / "proxies.safetensors";
+  RAGRUSS_CHECK(fs::exists(file), file.string() << ": missing (the checkpoint was written with proxy_weight: 0)");
+  const auto f = checkpoint::read_safetensors(file);
+  RAGRUSS_CHECK(f.metadata.count("step") && std::stoll(f.metadata.at("step")) == step,
+                file.string() << ": belongs to another step than the checkpoint (step " << step << "); remove "
+                              << ckpt_dir.string() << " to start over");
+  const at::Tensor saved = f.tensors.at("proxies");
+  RAGRUSS_CHECK(saved.sizes() == proxies.sizes(),
+                file.string() << ": proxies " << saved.sizes() << ", expected " << proxies.sizes());
+  torch::NoGradGuard no_grad;
+  proxies.copy_(saved);
+}
+
+// What a checkpoint holds besides the model and optimizer: the epoch's mined negatives and the stage
+// proxies, each in its own file beside the state, written first (a kill between them leaves the
+// previous state, which the step metadata of the proxies and the epoch of the negatives then refuse).
+struct CheckpointExtras {
+  at::Tensor mined;  // undefined without nearest_negatives
+  std::int64_t mined_epoch = -1;
+  at::Tensor proxies;  // undefined without proxy_weight
+};
+
+void write_checkpoint(const fs::path& ckpt_dir, ResMlp& model, torch::optim::Optimizer& optimizer, std::int64_t step,
+                      std::int64_t steps_per_epoch, const nlohmann::json& extra, const CheckpointExtras& x) {
+  if (x.mined.defined())
+    checkpoint::write_safetensors(ckpt_dir / "mined_negatives.safetensors", {{"negatives", x.mined}},
+                                  {{"format", "ragruss.mined_negatives"}, {"epoch", std::to_string(x.mined_epoch)}});
+  if (x.proxies.defined())
+    checkpoint::write_safetensors(ckpt_dir / "proxies.safetensors", {{"proxies", x.proxies.detach()}},
+                                  {{"format", "ragruss.stage_proxies"}, {"step", std::to_string(step)}});
+  train::save_state(ckpt_dir, *model, optimizer, {step, step / steps_per_epoch, extra});
+}
+
+}  // namespace
+
+RetrieverTrainResult train_retriever(const RetrieverTrainOptions& options, const RetrieverData& train,
+                                     const RetrieverData* validation, const fs::path& out_dir,
+                                     train::ProcessGroup& group, std::int64_t max_steps) {
+  const RetrieverTrainOptions o = resolved_options(options, train, validation);
   const auto& env = group.env();
   RAGRUSS_CHECK(o.batch_size >= env.world_size,
                 "batch_size " << o.batch_size << " is smaller than the " << env.world_size << " processes");
   const bool writer = env.is_main();
   const fs::path ckpt_dir = out_dir / "checkpoint";
-  const fs::path proxy_file = ckpt_dir / "proxies.safetensors";  // the stage proxies (proxy_weight > 0)
   if (writer) ensure_output_dir(out_dir);
 
   torch::manual_seed(static_cast<std::uint64_t>(mix64(o.seed)));
@@ -286,19 +379,7 @@ RetrieverTrainResult train_retriever(const RetrieverTrainOptions& options, const
     step = p->step;
     result.resumed = true;
     metrics.truncate_after(step);
-    if (proxies.defined()) {
-      RAGRUSS_CHECK(fs::exists(proxy_file), proxy_file.string()
-                                                << ": missing (the checkpoint was written with proxy_weight: 0)");
-      const auto f = checkpoint::read_safetensors(proxy_file);
-      RAGRUSS_CHECK(f.metadata.count("step") && std::stoll(f.metadata.at("step")) == step,
-                    proxy_file.string() << ": belongs to another step than the checkpoint (step " << step
-                                        << "); remove " << ckpt_dir.string() << " to start over");
-      const at::Tensor saved = f.tensors.at("proxies");
-      RAGRUSS_CHECK(saved.sizes() == proxies.sizes(),
-                    proxy_file.string() << ": proxies " << saved.sizes() << ", expected " << proxies.sizes());
-      torch::NoGradGuard no_grad;
-      proxies.copy_(saved);
-    }
+    if (proxies.defined()) read_proxies(ckpt_dir, step, proxies);
     RAGRUSS_LOG(info, "resuming retriever training at step " << step << " from " << ckpt_dir.string());
   } else {
     // No checkpoint yet: records a killed run wrote before its first checkpoint are redone.
@@ -321,16 +402,8 @@ RetrieverTrainResult train_retriever(const RetrieverTrainOptions& options, const
   // middle of an epoch must use the ones mined from the epoch's starting weights.
   at::Tensor mined;
   const fs::path mined_file = ckpt_dir / "mined_negatives.safetensors";
-  if (o.nearest_negatives > 0 && result.resumed && step % steps_per_epoch != 0) {
-    RAGRUSS_CHECK(fs::exists(mined_file), mined_file.string()
-                                              << ": missing (the checkpoint was written without mining?)");
-    const auto f = checkpoint::read_safetensors(mined_file);
-    RAGRUSS_CHECK(f.metadata.count("epoch") && std::stoll(f.metadata.at("epoch")) == step / steps_per_epoch,
-                  mined_file.string() << ": belongs to another epoch than the checkpoint");
-    mined = f.tensors.at("negatives").clone();
-    RAGRUSS_CHECK(mined.size(0) == n, mined_file.string()
-                                          << ": " << mined.size(0) << " negatives for " << n << " entries");
-  }
+  if (o.nearest_negatives > 0 && result.resumed && step % steps_per_epoch != 0)
+    mined = read_mined_negatives(mined_file, step / steps_per_epoch, n);
   std::int64_t mined_epoch = mined.defined() ? step / steps_per_epoch : -1;
   while (step < stop) {
     const std::int64_t epoch = step / steps_per_epoch, batch = step % steps_per_epoch;
@@ -347,43 +420,22 @@ RetrieverTrainResult train_retriever(const RetrieverTrainOptions& options, const
     // This rank's shard of the global batch.
     const std::int64_t lo = begin + global * env.rank / env.world_size;
     const std::int64_t hi = begin + global * (env.rank + 1) / env.world_size;
-    std::vector<std::int64_t> a, p, ng;
+    ShardTriplets shard;
+    shard.first = lo;
+    shard.global = global;
     const std::int64_t* mined_row = mined.defined() ? mined.data_ptr<std::int64_t>() : nullptr;  // (N) int64
     for (std::int64_t i = lo; i < hi; ++i) {
       const std::int64_t anchor = plan.order[i], c = plan.choice[i];
-      a.push_back(anchor);
-      p.push_back(trip_a[anchor][c][0]);
-      ng.push_back(mined_row ? mined_row[anchor] : trip_a[anchor][c][1]);
+      shard.anchors.push_back(anchor);
+      shard.positives.push_back(trip_a[anchor][c][0]);
+      shard.negatives.push_back(mined_row ? mined_row[anchor] : trip_a[anchor][c][1]);
     }
     for (auto& g : optimizer.param_groups()) g.options().set_lr(schedule.lr(step));
     torch::manual_seed(mix64(o.seed ^ (0x5eedULL + static_cast<std::uint64_t>(step) * 0x9e37ULL)));
     optimizer.zero_grad();
     at::Tensor loss_sum = torch::zeros({});
-    if (!a.empty()) {
-      auto idx = [](const std::vector<std::int64_t>& v) { return torch::tensor(v, torch::kLong); };
-      at::Tensor anchors = train.inputs.index_select(0, idx(a));
-      if (o.previous_stage_noise > 0) swap_previous_stages(anchors, a, lo, train, o.previous_stage_noise, o.seed, step);
-      const at::Tensor ea = model->forward(anchors);
-      const at::Tensor ep = model->forward(train.inputs.index_select(0, idx(p)));
-      const at::Tensor en = model->forward(train.inputs.index_select(0, idx(ng)));
-      // Sum over the shard / global batch: averaged gradients x world size = the full-batch gradient.
-      loss_sum = triplet_loss(ea, ep, en, o.margin) * static_cast<double>(a.size()) / static_cast<double>(global);
-      if (o.mining != "none") {
-        const at::Tensor all = torch::cat({ea, ep, en});
-        const at::Tensor all_idx = torch::cat({idx(a), idx(p), idx(ng)});
-        loss_sum = loss_sum + mined_triplet_loss(all, train.stages.index_select(0, all_idx),
-                                                 train.subjects.index_select(0, all_idx), o.margin, o.mining) *
-                                  static_cast<double>(a.size()) / static_cast<double>(global);
-      }
-      if (proxies.defined()) {
-        namespace F = torch::nn::functional;
-        const auto unit = F::NormalizeFuncOptions().dim(1);
-        const at::Tensor logits =
-            o.proxy_scale * torch::matmul(F::normalize(ea, unit), F::normalize(proxies, unit).t());
-        const at::Tensor target = train.stages.index_select(0, idx(a)) - 1;
-        loss_sum = loss_sum + o.proxy_weight * F::cross_entropy(logits, target) * static_cast<double>(a.size()) /
-                                  static_cast<double>(global);
-      }
+    if (!shard.anchors.empty()) {
+      loss_sum = shard_loss(model, o, train, proxies, shard, step);
       loss_sum.backward();
     }
     if (env.enabled()) {
@@ -417,17 +469,9 @@ RetrieverTrainResult train_retriever(const RetrieverTrainOptions& options, const
       epoch_loss = 0.0;
       epoch_batches = 0;
     }
-    if (writer && (step % o.checkpoint_every_steps == 0 || step == stop)) {
-      if (mined.defined())
-        checkpoint::write_safetensors(mined_file, {{"negatives", mined}},
-                                      {{"format", "ragruss.mined_negatives"}, {"epoch", std::to_string(mined_epoch)}});
-      if (proxies.defined())
-        checkpoint::write_safetensors(proxy_file, {{"proxies", proxies.detach()}},
-                                      {{"format", "ragruss.stage_proxies"}, {"step", std::to_string(step)}});
-      train::save_state(
-          ckpt_dir, *model, optimizer,
-          {step, step / steps_per_epoch, {{"entries", n}, {"triplets_per_anchor", o.triplets_per_anchor}}});
-    }
+    if (writer && (step % o.checkpoint_every_steps == 0 || step == stop))
+      write_checkpoint(ckpt_dir, model, optimizer, step, steps_per_epoch,
+                       {{"entries", n}, {"triplets_per_anchor", o.triplets_per_anchor}}, {mined, mined_epoch, proxies});
   }
   progress.finish();
   result.steps = step;
