@@ -2,7 +2,7 @@
 #include <iostream>
 
 #include "cli.h"
-#include "ragruss/rag/pipeline.h"
+#include "ragruss/rag/steps.h"
 
 namespace {
 

@@ -2,7 +2,7 @@
 #include <iostream>
 
 #include "cli.h"
-#include "ragruss/features/pretrain.h"
+#include "ragruss/features/encoder_training.h"
 
 namespace {
 

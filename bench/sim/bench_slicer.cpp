@@ -17,7 +17,7 @@
 
 #include "ragruss/core/fileio.h"
 #include "ragruss/core/rng.h"
-#include "ragruss/sim/probe.h"
+#include "ragruss/sim/slicer.h"
 
 namespace {
 

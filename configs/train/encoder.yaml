@@ -2,7 +2,7 @@
 # experiments/encoder_tiny.yaml runs it in three stages on the encoder's own synthetic cohort (96
 # phantoms of seed 1, never the experiment's subjects): this file from random weights, then
 # configs/train/encoder_finetune.yaml from its result, then configs/train/encoder_polish.yaml. Both train on dataset A's windows with four
-# terms (lib/features pretrain.h): the frames' stage texts (InfoNCE), the window's stage from
+# terms (lib/features encoder_training.h): the frames' stage texts (InfoNCE), the window's stage from
 # [h(I_t), h(I_t-D), previous stage], each frame's offset from (and side of) its subject's stage
 # boundaries along the scan, and the probe's displacement between the two frames. Measured against
 # the frames-only objective (window_weight: 0, 18 epochs) in experiments/README.md.

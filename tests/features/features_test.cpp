@@ -13,7 +13,7 @@
 #include "ragruss/core/rng.h"
 #include "ragruss/dataset/dataset.h"
 #include "ragruss/demo/h5.h"
-#include "ragruss/features/pretrain.h"
+#include "ragruss/features/encoder_training.h"
 #include "ragruss/vision/clip_vision.h"
 #include "ragruss/vision/encoder.h"
 #include "support/test_support.h"

@@ -9,8 +9,8 @@ add_library(ragruss_fuzz_support STATIC fuzz_support.cpp)
 target_link_libraries(ragruss_fuzz_support PUBLIC ragruss::core)
 target_include_directories(ragruss_fuzz_support PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
 
-# lib/vision/src/config.cpp needs only core and nlohmann_json; linking ragruss::vision would pull torch.
-add_library(ragruss_fuzz_vision_config STATIC ${PROJECT_SOURCE_DIR}/lib/vision/src/config.cpp)
+# lib/vision/src/vision_config.cpp needs only core and nlohmann_json; linking ragruss::vision would pull torch.
+add_library(ragruss_fuzz_vision_config STATIC ${PROJECT_SOURCE_DIR}/lib/vision/src/vision_config.cpp)
 target_include_directories(ragruss_fuzz_vision_config PUBLIC ${PROJECT_SOURCE_DIR}/lib/vision/include)
 target_link_libraries(ragruss_fuzz_vision_config PUBLIC ragruss::core nlohmann_json::nlohmann_json)
 

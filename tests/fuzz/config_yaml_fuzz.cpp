@@ -9,7 +9,7 @@
 #include "ragruss/core/config.h"
 #include "ragruss/phantom/options.h"
 #include "ragruss/sim/probe.h"
-#include "ragruss/vision/config.h"
+#include "ragruss/vision/vision_config.h"
 
 extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size) {
   const std::string text(reinterpret_cast<const char*>(data), size);

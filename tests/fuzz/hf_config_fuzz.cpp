@@ -1,10 +1,10 @@
 // Hugging Face config.json / preprocessor_config.json of a CLIP vision tower: the typed readers of
-// lib/vision/src/config.cpp on any JSON document (bytes that are not JSON are rejected before them,
+// lib/vision/src/vision_config.cpp on any JSON document (bytes that are not JSON are rejected before them,
 // as hf_folder.cpp does).
 #include <nlohmann/json.hpp>
 
 #include "fuzz_support.h"
-#include "ragruss/vision/config.h"
+#include "ragruss/vision/vision_config.h"
 
 extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size) {
   const nlohmann::json j = nlohmann::json::parse(data, data + size, nullptr, /*allow_exceptions=*/false);

@@ -9,6 +9,7 @@
 
 #include "fixture.h"
 #include "ragruss/sim/probe.h"
+#include "ragruss/sim/slicer.h"
 
 namespace ragruss::phantom {
 namespace {

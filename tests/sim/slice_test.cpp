@@ -7,6 +7,7 @@
 
 #include "ragruss/core/error.h"
 #include "ragruss/core/rng.h"
+#include "ragruss/sim/slicer.h"
 #include "ragruss/volume/io.h"
 #include "ragruss/workflow/workflow.h"
 #include "support/test_support.h"

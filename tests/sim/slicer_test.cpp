@@ -1,5 +1,7 @@
 // Slicer geometry and sampling against a straightforward reference: pixel centre -> world (probe.h
 // formula) -> continuous index -> naive trilinear / nearest neighbour, all in double.
+#include "ragruss/sim/slicer.h"
+
 #include <gtest/gtest.h>
 
 #include <cmath>
@@ -7,7 +9,6 @@
 
 #include "ragruss/core/error.h"
 #include "ragruss/core/rng.h"
-#include "ragruss/sim/probe.h"
 
 namespace ragruss::sim {
 namespace {

@@ -21,7 +21,7 @@
 #include "ragruss/llm/conversation.h"
 #include "ragruss/llm/lora.h"
 #include "ragruss/train/distributed.h"
-#include "ragruss/vision/config.h"
+#include "ragruss/vision/vision_config.h"
 #include "ragruss/vlm/answers.h"
 #include "ragruss/vlm/steps.h"
 #include "support/test_support.h"

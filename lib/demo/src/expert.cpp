@@ -7,6 +7,7 @@
 #include "ragruss/core/config.h"
 #include "ragruss/core/error.h"
 #include "ragruss/core/rng.h"
+#include "ragruss/sim/slicer.h"
 #include "ragruss/volume/subject.h"
 #include "ragruss/workflow/workflow.h"
 

@@ -10,6 +10,7 @@
 #include "ragruss/core/error.h"
 #include "ragruss/demo/expert.h"
 #include "ragruss/sim/probe.h"
+#include "ragruss/sim/slicer.h"
 #include "ragruss/volume/subject.h"
 #include "ragruss/workflow/workflow.h"
 

@@ -1,4 +1,4 @@
-#include "ragruss/features/pretrain.h"
+#include "ragruss/features/encoder_training.h"
 
 #include <torch/torch.h>
 

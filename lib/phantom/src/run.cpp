@@ -13,6 +13,7 @@
 #include "ragruss/core/progress.h"
 #include "ragruss/phantom/phantom.h"
 #include "ragruss/sim/probe.h"
+#include "ragruss/sim/slicer.h"
 #include "ragruss/volume/io.h"
 
 namespace fs = std::filesystem;

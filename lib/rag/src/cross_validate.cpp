@@ -10,7 +10,7 @@
 #include "ragruss/core/log.h"
 #include "ragruss/core/manifest.h"
 #include "ragruss/dataset/dataset.h"
-#include "ragruss/rag/pipeline.h"
+#include "ragruss/rag/steps.h"
 #include "ragruss/train/distributed.h"
 
 namespace ragruss::rag {

@@ -1,4 +1,4 @@
-#include "ragruss/rag/pipeline.h"
+#include "ragruss/rag/steps.h"
 
 #include <torch/torch.h>
 

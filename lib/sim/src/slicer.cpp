@@ -15,6 +15,8 @@
 //    the row, then a scalar pass gathers the 8 corners.
 // The vectorised loops are plain C++ that GCC vectorises at -O3 (Release) with baseline SSE2
 // (checked with -fopt-info-vec); the gathers are scalar.
+#include "ragruss/sim/slicer.h"
+
 #include <algorithm>
 #include <cmath>
 #include <cstdint>
@@ -24,7 +26,6 @@
 
 #include "ragruss/core/error.h"
 #include "ragruss/core/parallel.h"
-#include "ragruss/sim/slicer.h"
 
 namespace ragruss::sim {
 

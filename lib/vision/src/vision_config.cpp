@@ -1,4 +1,4 @@
-#include "ragruss/vision/config.h"
+#include "ragruss/vision/vision_config.h"
 
 #include <nlohmann/json.hpp>
 

@@ -13,7 +13,7 @@
 #include "ragruss/dataset/prompt.h"
 #include "ragruss/features/features.h"
 #include "ragruss/rag/database.h"
-#include "ragruss/rag/pipeline.h"
+#include "ragruss/rag/steps.h"
 #include "ragruss/rag/train_retriever.h"
 #include "ragruss/vlm/steps.h"
 #include "ragruss/workflow/workflow.h"

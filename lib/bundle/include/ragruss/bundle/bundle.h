@@ -33,7 +33,7 @@
 #include "ragruss/bundle/request.h"
 #include "ragruss/core/config.h"
 #include "ragruss/llm/llama.h"
-#include "ragruss/vision/config.h"
+#include "ragruss/vision/vision_config.h"
 
 namespace ragruss::workflow {
 class Workflow;

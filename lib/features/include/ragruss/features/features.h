@@ -13,7 +13,7 @@
 #include <string>
 #include <vector>
 
-#include "ragruss/vision/config.h"
+#include "ragruss/vision/vision_config.h"
 
 namespace ragruss::features {
 

@@ -10,7 +10,7 @@
 #include <vector>
 
 #include "ragruss/rag/database.h"
-#include "ragruss/rag/pipeline.h"
+#include "ragruss/rag/steps.h"
 #include "ragruss/rag/train_retriever.h"
 
 namespace ragruss::rag {

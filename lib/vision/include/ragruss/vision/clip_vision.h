@@ -7,7 +7,7 @@
 // (HF's `embeddings.position_ids` buffer is not a module buffer here: positions are always 0..P.)
 #include <torch/torch.h>
 
-#include "ragruss/vision/config.h"
+#include "ragruss/vision/vision_config.h"
 
 namespace ragruss::vision {
 

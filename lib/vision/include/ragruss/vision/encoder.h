@@ -11,7 +11,7 @@
 #include <nlohmann/json.hpp>
 #include <vector>
 
-#include "ragruss/vision/config.h"
+#include "ragruss/vision/vision_config.h"
 
 namespace ragruss::vision {
 

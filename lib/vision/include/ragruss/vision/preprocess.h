@@ -8,7 +8,7 @@
 #include <filesystem>
 #include <vector>
 
-#include "ragruss/vision/config.h"
+#include "ragruss/vision/vision_config.h"
 
 namespace ragruss::vision {
 
