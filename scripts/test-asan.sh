@@ -10,13 +10,14 @@ jobs=${2:-$(nproc)}
 cd "$(dirname "$0")/.."
 
 # The default: the tests verified clean under the sanitizers (core: configs/YAML, --set, atomic files,
-# manifests, output locks, bounded reads, hostile environments; volume: MetaImage, NRRD, HDF5,
+# manifests, output locks, bounded reads, hostile environments; h5: the HDF5 layer under every HDF5 file;
+# volume: MetaImage, NRRD, HDF5,
 # annotation.yaml; workflow; dataset: recipes and JSONL records; experiment files), and the replay of
 # every torch-free fuzz corpus (tests/data/fuzz/<target>/, each crash ever found included), and the
 # checkpoint readers (safetensors, the restricted unpickler, the PyTorch zip reader: checkpoint_test
 # and their corpora), the one torch module built here, and the bundle's parsers (bundle manifests,
 # `ask --serve` requests: their corpora, over verify.cpp and request.cpp alone; README, `make test-asan`).
-default_tests=(core_test volume_test workflow_test dataset_test experiment_test
+default_tests=(core_test h5_test volume_test workflow_test dataset_test experiment_test
   fuzz_replay_metaimage fuzz_replay_nrrd fuzz_replay_hdf5_volume fuzz_replay_annotation fuzz_replay_workflow
   fuzz_replay_hf_config fuzz_replay_config_yaml fuzz_replay_recipe fuzz_replay_conversations fuzz_replay_experiment
   checkpoint_test fuzz_replay_safetensors fuzz_replay_torch_zip fuzz_replay_pickle

@@ -14,7 +14,7 @@
 #include "ragruss/core/progress.h"
 #include "ragruss/dataset/dataset.h"
 #include "ragruss/demo/expert.h"
-#include "ragruss/demo/h5.h"
+#include "ragruss/h5/h5.h"
 #include "ragruss/phantom/options.h"
 #include "ragruss/phantom/phantom.h"
 #include "ragruss/volume/subject.h"
@@ -147,7 +147,7 @@ TEST_F(Pipeline, LumenShapeAgreesWithTheStageRulesAndReachesTheFrameStore) {
   ASSERT_GT(n6, 0);
   EXPECT_LT(elongation6 / n6, elongation5 / n5);  // converged: rounder than while still converging
   // The frame store carries the columns of the frames it holds.
-  demo::h5::File store = demo::h5::File::open(path("ds1") / "frames.h5");
+  h5::File store = h5::File::open(path("ds1") / "frames.h5");
   const auto names = store.attribute_strings("/", "subjects");
   const auto subject = store.read<std::int32_t>("subject");
   const auto row = store.read<std::int32_t>("source_row");
@@ -170,11 +170,11 @@ TEST_F(Pipeline, NoTestSubjectInTraining) {
   const auto manifest = nlohmann::json::parse(read_text_file(path("ds1") / "manifest.json"));
   const std::set<std::string> test_subjects = manifest["info"]["subjects"]["test"].get<std::set<std::string>>();
   ASSERT_EQ(test_subjects.size(), 1u);
-  demo::h5::File a = demo::h5::File::open(path("ds1") / "a.h5");
+  h5::File a = h5::File::open(path("ds1") / "a.h5");
   const auto names = a.attribute_strings("/", "subjects");
   for (int s : a.read<std::int32_t>("train/subject")) EXPECT_EQ(test_subjects.count(names[s]), 0u);
   for (int s : a.read<std::int32_t>("test/subject")) EXPECT_EQ(test_subjects.count(names[s]), 1u);
-  demo::h5::File store = demo::h5::File::open(path("ds1") / "frames.h5");
+  h5::File store = h5::File::open(path("ds1") / "frames.h5");
   const auto frame_subject = store.read<std::int32_t>("subject");
   const auto frame_split = store.read<std::int8_t>("split");
   for (std::size_t i = 0; i < frame_subject.size(); ++i)

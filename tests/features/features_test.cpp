@@ -12,14 +12,14 @@
 #include "ragruss/core/fileio.h"
 #include "ragruss/core/rng.h"
 #include "ragruss/dataset/dataset.h"
-#include "ragruss/demo/h5.h"
 #include "ragruss/features/encoder_training.h"
+#include "ragruss/h5/h5.h"
 #include "ragruss/vision/clip_vision.h"
 #include "ragruss/vision/encoder.h"
 #include "support/test_support.h"
 
 namespace fs = std::filesystem;
-namespace h5 = ragruss::demo::h5;
+namespace h5 = ragruss::h5;
 
 namespace ragruss::features {
 namespace {

@@ -8,8 +8,8 @@
 #include "ragruss/core/fileio.h"
 #include "ragruss/core/resources.h"
 #include "ragruss/dataset/dataset.h"
-#include "ragruss/demo/h5.h"
 #include "ragruss/features/features.h"
+#include "ragruss/h5/h5.h"
 #include "ragruss/llm/conversation.h"
 #include "ragruss/llm/lora.h"
 #include "ragruss/llm/tokenizer.h"
@@ -24,15 +24,15 @@ void write_features(const fs::path& path, std::int64_t frames, int patches, int 
   torch::manual_seed(7);
   const at::Tensor patch = torch::randn({frames, patches, dim});
   const at::Tensor cls = torch::randn({frames, dim});
-  auto f = demo::h5::File::create(path);
+  auto f = h5::File::create(path);
   f.set_attribute("/", "format", features::kFeaturesFormat);
   f.set_attribute("/", "format_version", static_cast<std::int64_t>(features::kFeaturesFormatVersion));
   f.set_attribute("/", "encoder_id", encoder_id);
   f.set_attribute("/", "layer", static_cast<std::int64_t>(-2));
   const auto F = static_cast<std::uint64_t>(frames), P = static_cast<std::uint64_t>(patches),
              D = static_cast<std::uint64_t>(dim);
-  f.create_dataset("cls", demo::h5::DType::f32, {F, D}).write_rows(0, F, cls.data_ptr<float>());
-  f.create_dataset("patches", demo::h5::DType::f32, {F, P, D}).write_rows(0, F, patch.data_ptr<float>());
+  f.create_dataset("cls", h5::DType::f32, {F, D}).write_rows(0, F, cls.data_ptr<float>());
+  f.create_dataset("patches", h5::DType::f32, {F, P, D}).write_rows(0, F, patch.data_ptr<float>());
   f.close();
 }
 

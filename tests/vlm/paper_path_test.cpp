@@ -16,8 +16,8 @@
 #include "ragruss/core/error.h"
 #include "ragruss/core/resources.h"
 #include "ragruss/dataset/dataset.h"
-#include "ragruss/demo/h5.h"
 #include "ragruss/features/features.h"
+#include "ragruss/h5/h5.h"
 #include "ragruss/llm/conversation.h"
 #include "ragruss/llm/lora.h"
 #include "ragruss/train/distributed.h"
@@ -100,10 +100,10 @@ void write_frame_store(const fs::path& dataset_dir, std::int64_t frames) {
   const std::uint64_t side = 64;
   torch::manual_seed(5);
   const at::Tensor images = torch::randint(0, 256, {frames, 64, 64}, torch::kLong).to(torch::kUInt8).contiguous();
-  auto f = demo::h5::File::create(dataset_dir / "frames.h5");
+  auto f = h5::File::create(dataset_dir / "frames.h5");
   f.set_attribute("/", "format", dataset::kFrameStoreFormat);
   f.set_attribute("/", "format_version", static_cast<std::int64_t>(dataset::kFrameStoreFormatVersion));
-  f.create_dataset("images", demo::h5::DType::u8, {static_cast<std::uint64_t>(frames), side, side})
+  f.create_dataset("images", h5::DType::u8, {static_cast<std::uint64_t>(frames), side, side})
       .write_rows(0, static_cast<std::uint64_t>(frames), images.data_ptr());
   f.close();
 }

@@ -10,7 +10,7 @@
 #include "ragruss/core/error.h"
 #include "ragruss/core/fileio.h"
 #include "ragruss/dataset/prompt.h"
-#include "ragruss/demo/h5.h"
+#include "ragruss/h5/h5.h"
 #include "ragruss/llm/lora.h"
 #include "ragruss/rag/database.h"
 #include "ragruss/rag/retriever.h"
@@ -99,7 +99,7 @@ Assistant Assistant::load(const fs::path& dir, const llm::LlamaLoadOptions& opti
     impl->retriever = rag::load_retriever(dir / "retriever");
     impl->db = read_contexts(dir / "database" / "contexts.h5");
     impl->stage_table = rag::stage_embedding_table(*impl->wf);
-    auto f = demo::h5::File::open(dir / "database" / "context_patches.h5");
+    auto f = h5::File::open(dir / "database" / "context_patches.h5");
     f.require_format("ragruss.context_patches", 1);
     std::vector<std::uint64_t> shape;
     const auto ids = f.read<std::int64_t>("frame_id", &shape);

@@ -3,7 +3,7 @@
 #include <torch/torch.h>
 
 #include "ragruss/core/error.h"
-#include "ragruss/demo/h5.h"
+#include "ragruss/h5/h5.h"
 
 namespace fs = std::filesystem;
 
@@ -26,10 +26,10 @@ void write_contexts(const fs::path& path, const at::Tensor& embeddings, const st
     stage.push_back(it.stage);
     qa.push_back(it.qa.dump());
   }
-  auto f = demo::h5::File::create(path);
+  auto f = h5::File::create(path);
   f.set_attribute("/", "format", kContextsFormat);
   f.set_attribute("/", "format_version", static_cast<std::int64_t>(kContextsFormatVersion));
-  f.create_dataset("embeddings", demo::h5::DType::f32, {n, static_cast<std::uint64_t>(e.size(1))})
+  f.create_dataset("embeddings", h5::DType::f32, {n, static_cast<std::uint64_t>(e.size(1))})
       .write_rows(0, n, e.data_ptr<float>());
   f.write_strings("id", id);
   f.write_strings("subject", subject);
@@ -43,7 +43,7 @@ void write_contexts(const fs::path& path, const at::Tensor& embeddings, const st
 
 rag::ContextDatabase read_contexts(const fs::path& path) {
   return with_context("reading " + path.string(), [&] {
-    auto f = demo::h5::File::open(path);
+    auto f = h5::File::open(path);
     f.require_format(kContextsFormat, kContextsFormatVersion);
     auto d = f.open_dataset("embeddings");
     RAGRUSS_CHECK(d.shape().size() == 2, "embeddings: expected (N, E)");

@@ -15,8 +15,8 @@
 #include "ragruss/core/version.h"
 #include "ragruss/dataset/dataset.h"
 #include "ragruss/dataset/prompt.h"
-#include "ragruss/demo/h5.h"
 #include "ragruss/features/features.h"
+#include "ragruss/h5/h5.h"
 #include "ragruss/llm/lora.h"
 #include "ragruss/rag/database.h"
 #include "ragruss/rag/train_retriever.h"
@@ -157,13 +157,13 @@ ExportSummary run_export(const ExportRequest& r) {
     const auto features = features::FeatureFile::open(r.features_file);
     const at::Tensor patches = features.patch_tokens(frames).contiguous();
     {
-      auto f = demo::h5::File::create(tmp / "database" / "context_patches.h5");
+      auto f = h5::File::create(tmp / "database" / "context_patches.h5");
       f.set_attribute("/", "format", "ragruss.context_patches");
       f.set_attribute("/", "format_version", static_cast<std::int64_t>(1));
       f.set_attribute("/", "encoder_id", features.encoder_id());
       const auto n = static_cast<std::uint64_t>(frames.size());
-      f.create_dataset("frame_id", demo::h5::DType::i64, {n}).write_rows(0, n, frames.data());
-      f.create_dataset("patches", demo::h5::DType::f32,
+      f.create_dataset("frame_id", h5::DType::i64, {n}).write_rows(0, n, frames.data());
+      f.create_dataset("patches", h5::DType::f32,
                        {n, static_cast<std::uint64_t>(features.patches()), static_cast<std::uint64_t>(features.dim())})
           .write_rows(0, n, patches.data_ptr<float>());
       f.close();

@@ -13,7 +13,7 @@
 #include "ragruss/core/progress.h"
 #include "ragruss/core/resources.h"
 #include "ragruss/dataset/dataset.h"
-#include "ragruss/demo/h5.h"
+#include "ragruss/h5/h5.h"
 #include "ragruss/workflow/workflow.h"
 
 namespace fs = std::filesystem;
@@ -22,8 +22,8 @@ namespace ragruss::dataset {
 
 namespace {
 
-using demo::h5::DatasetOptions;
-using demo::h5::DType;
+using h5::DatasetOptions;
+using h5::DType;
 
 DatasetOptions table(std::size_t rows, std::vector<std::uint64_t> rest = {}) {
   DatasetOptions o;
@@ -39,7 +39,7 @@ std::vector<std::string> phase_names() {
   return v;
 }
 
-void write_root_attributes(demo::h5::File& f, const char* format, int version, const DatasetIndex& idx) {
+void write_root_attributes(h5::File& f, const char* format, int version, const DatasetIndex& idx) {
   f.set_attribute("/", "format", std::string(format));
   f.set_attribute("/", "format_version", std::int64_t{version});
   f.set_attribute("/", "subjects", idx.subjects);
@@ -53,13 +53,13 @@ void write_root_attributes(demo::h5::File& f, const char* format, int version, c
 void write_frame_store(const fs::path& path, const DatasetIndex& idx, const std::vector<fs::path>& sources, int rows,
                        int columns, int deflate_level) {
   write_atomically(path, [&](const fs::path& tmp) {
-    demo::h5::File f = demo::h5::File::create(tmp);
+    h5::File f = h5::File::create(tmp);
     write_root_attributes(f, kFrameStoreFormat, kFrameStoreFormatVersion, idx);
     const std::size_t n = idx.frames.size();
     DatasetOptions img;
     img.chunk = {1, static_cast<std::uint64_t>(rows), static_cast<std::uint64_t>(columns)};
     img.deflate_level = deflate_level;
-    demo::h5::Dataset images = f.create_dataset(
+    h5::Dataset images = f.create_dataset(
         "images", DType::u8, {n, static_cast<std::uint64_t>(rows), static_cast<std::uint64_t>(columns)}, img);
     const std::size_t frame_bytes = static_cast<std::size_t>(rows) * columns;
     // Frames of one subject are contiguous in the store.
@@ -69,8 +69,8 @@ void write_frame_store(const fs::path& path, const DatasetIndex& idx, const std:
       const int subject = idx.frames[i].subject;
       std::size_t end = i;
       while (end < n && idx.frames[end].subject == subject) ++end;
-      demo::h5::File src = demo::h5::File::open(sources[subject]);
-      demo::h5::Dataset src_images = src.open_dataset("images");
+      h5::File src = h5::File::open(sources[subject]);
+      h5::Dataset src_images = src.open_dataset("images");
       RAGRUSS_CHECK(src_images.shape().size() == 3 && src_images.shape()[1] == static_cast<std::uint64_t>(rows) &&
                         src_images.shape()[2] == static_cast<std::uint64_t>(columns),
                     sources[subject].string() << ": images: expected (N, " << rows << ", " << columns << ")");
@@ -134,7 +134,7 @@ void write_frame_store(const fs::path& path, const DatasetIndex& idx, const std:
   });
 }
 
-void write_entries(demo::h5::File& f, const std::string& group, const std::vector<Window>& w) {
+void write_entries(h5::File& f, const std::string& group, const std::vector<Window>& w) {
   const std::size_t n = w.size();
   f.create_group(group);
   auto col = [&](auto get, auto tag) {
@@ -157,7 +157,7 @@ void write_entries(demo::h5::File& f, const std::string& group, const std::vecto
 
 void write_dataset_a(const fs::path& path, const DatasetIndex& idx) {
   write_atomically(path, [&](const fs::path& tmp) {
-    demo::h5::File f = demo::h5::File::create(tmp);
+    h5::File f = h5::File::create(tmp);
     write_root_attributes(f, kDatasetAFormat, kDatasetAFormatVersion, idx);
     f.set_attribute("/", "triplets_per_entry", std::int64_t{idx.triplets_per_entry});
     f.set_attribute("/", "frames", static_cast<std::int64_t>(idx.frames.size()));  // rows of frames.h5 (and features)
@@ -329,13 +329,13 @@ DatasetCounts run_dataset(const DatasetRequest& o) {
 
 void export_llava(const fs::path& dataset_dir, const fs::path& out_dir, int threads) {
   const fs::path store_path = dataset_dir / "frames.h5";
-  demo::h5::File store = demo::h5::File::open(store_path);
+  h5::File store = h5::File::open(store_path);
   store.require_format(kFrameStoreFormat, kFrameStoreFormatVersion);
   RunManifest manifest("export-llava", out_dir, 0);
   manifest.write_config(YAML::Node(YAML::NodeType::Map));
   manifest.add_input(dataset_dir);
   fs::create_directories(out_dir / "frames");
-  demo::h5::Dataset images = store.open_dataset("images");
+  h5::Dataset images = store.open_dataset("images");
   RAGRUSS_CHECK(images.shape().size() == 3 && images.dtype() == DType::u8,
                 store_path.string() << ": images: expected (N, rows, columns) uint8");
   const std::size_t n = images.shape()[0];

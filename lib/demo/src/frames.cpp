@@ -3,7 +3,7 @@
 #include "ragruss/core/error.h"
 #include "ragruss/core/fileio.h"
 #include "ragruss/core/parallel.h"
-#include "ragruss/demo/h5.h"
+#include "ragruss/h5/h5.h"
 
 namespace fs = std::filesystem;
 

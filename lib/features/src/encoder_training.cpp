@@ -20,15 +20,15 @@
 #include "ragruss/core/resources.h"
 #include "ragruss/core/rng.h"
 #include "ragruss/dataset/dataset.h"
-#include "ragruss/demo/h5.h"
 #include "ragruss/demo/stages.h"
+#include "ragruss/h5/h5.h"
 #include "ragruss/train/schedule.h"
 #include "ragruss/vision/clip_vision.h"
 #include "ragruss/vision/encoder.h"
 #include "ragruss/vision/preprocess.h"
 
 namespace fs = std::filesystem;
-namespace h5 = ragruss::demo::h5;
+namespace h5 = ragruss::h5;
 
 namespace ragruss::features {
 

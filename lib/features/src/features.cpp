@@ -11,11 +11,11 @@
 #include "ragruss/core/manifest.h"
 #include "ragruss/core/progress.h"
 #include "ragruss/dataset/dataset.h"
-#include "ragruss/demo/h5.h"
+#include "ragruss/h5/h5.h"
 #include "ragruss/vision/encoder.h"
 
 namespace fs = std::filesystem;
-namespace h5 = ragruss::demo::h5;
+namespace h5 = ragruss::h5;
 
 namespace ragruss::features {
 

@@ -13,13 +13,13 @@
 #include "ragruss/core/log.h"
 #include "ragruss/core/manifest.h"
 #include "ragruss/dataset/dataset.h"
-#include "ragruss/demo/h5.h"
 #include "ragruss/features/features.h"
+#include "ragruss/h5/h5.h"
 #include "ragruss/train/distributed.h"
 #include "ragruss/workflow/workflow.h"
 
 namespace fs = std::filesystem;
-namespace h5 = ragruss::demo::h5;
+namespace h5 = ragruss::h5;
 
 namespace ragruss::rag {
 

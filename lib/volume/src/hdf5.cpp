@@ -1,4 +1,4 @@
-// HDF5 volumes through the C API, every id owned by an RAII handle.
+// HDF5 volumes through the C API, every id owned by an RAII handle (ragruss/h5/handle.h).
 #include <hdf5.h>
 
 #include <Eigen/Dense>
@@ -9,6 +9,7 @@
 #include "ragruss/core/error.h"
 #include "ragruss/core/fileio.h"
 #include "ragruss/core/write_error.h"
+#include "ragruss/h5/handle.h"
 #include "ragruss/volume/io.h"
 
 namespace fs = std::filesystem;
@@ -16,50 +17,7 @@ namespace fs = std::filesystem;
 namespace ragruss::volume {
 namespace {
 
-// Owns one HDF5 id and closes it with the matching H5*close.
-class Hid {
- public:
-  using Closer = herr_t (*)(hid_t);
-  Hid() = default;
-  Hid(hid_t id, Closer closer) : id_(id), closer_(closer) {}
-  ~Hid() { reset(); }
-  Hid(Hid&& o) noexcept : id_(o.id_), closer_(o.closer_) { o.id_ = H5I_INVALID_HID; }
-  Hid& operator=(Hid&& o) noexcept {
-    if (this != &o) {
-      reset();
-      id_ = o.id_;
-      closer_ = o.closer_;
-      o.id_ = H5I_INVALID_HID;
-    }
-    return *this;
-  }
-  Hid(const Hid&) = delete;
-  Hid& operator=(const Hid&) = delete;
-  hid_t get() const { return id_; }
-  bool valid() const { return id_ >= 0; }
-  void reset() {
-    if (id_ >= 0 && closer_) closer_(id_);
-    id_ = H5I_INVALID_HID;
-  }
-
- private:
-  hid_t id_ = H5I_INVALID_HID;
-  Closer closer_ = nullptr;
-};
-
-// Turns HDF5's own stderr error printing off while in scope (ragruss reports its own errors).
-class QuietHdf5 {
- public:
-  QuietHdf5() {
-    H5Eget_auto2(H5E_DEFAULT, &func_, &data_);
-    H5Eset_auto2(H5E_DEFAULT, nullptr, nullptr);
-  }
-  ~QuietHdf5() { H5Eset_auto2(H5E_DEFAULT, func_, data_); }
-
- private:
-  H5E_auto2_t func_ = nullptr;
-  void* data_ = nullptr;
-};
+using h5::Handle;
 
 hid_t native_type(PixelType t) {
   switch (t) {
@@ -90,12 +48,12 @@ hid_t file_type(PixelType t) {
 }
 
 void write_string_attr(hid_t obj, const char* name, const std::string& value, const std::string& where) {
-  Hid type(H5Tcopy(H5T_C_S1), H5Tclose);
+  Handle type(H5Tcopy(H5T_C_S1), H5Tclose);
   H5Tset_size(type.get(), H5T_VARIABLE);
   H5Tset_cset(type.get(), H5T_CSET_UTF8);
-  Hid space(H5Screate(H5S_SCALAR), H5Sclose);
-  Hid attr(H5Acreate2(obj, name, type.get(), space.get(), H5P_DEFAULT, H5P_DEFAULT), H5Aclose);
-  RAGRUSS_CHECK(attr.valid(), where << ": cannot create attribute " << name);
+  Handle space(H5Screate(H5S_SCALAR), H5Sclose);
+  Handle attr(H5Acreate2(obj, name, type.get(), space.get(), H5P_DEFAULT, H5P_DEFAULT), H5Aclose);
+  RAGRUSS_CHECK(attr.ok(), where << ": cannot create attribute " << name);
   const char* p = value.c_str();
   checked_write([&] { return H5Awrite(attr.get(), type.get(), &p); },
                 [&] { return where + ": cannot write attribute " + name; });
@@ -103,17 +61,17 @@ void write_string_attr(hid_t obj, const char* name, const std::string& value, co
 
 void write_doubles_attr(hid_t obj, const char* name, const double* values, int rank, const hsize_t* dims,
                         const std::string& where) {
-  Hid space(H5Screate_simple(rank, dims, nullptr), H5Sclose);
-  Hid attr(H5Acreate2(obj, name, H5T_IEEE_F64LE, space.get(), H5P_DEFAULT, H5P_DEFAULT), H5Aclose);
-  RAGRUSS_CHECK(attr.valid(), where << ": cannot create attribute " << name);
+  Handle space(H5Screate_simple(rank, dims, nullptr), H5Sclose);
+  Handle attr(H5Acreate2(obj, name, H5T_IEEE_F64LE, space.get(), H5P_DEFAULT, H5P_DEFAULT), H5Aclose);
+  RAGRUSS_CHECK(attr.ok(), where << ": cannot create attribute " << name);
   checked_write([&] { return H5Awrite(attr.get(), H5T_NATIVE_DOUBLE, values); },
                 [&] { return where + ": cannot write attribute " + name; });
 }
 
 void write_int_attr(hid_t obj, const char* name, int value, const std::string& where) {
-  Hid space(H5Screate(H5S_SCALAR), H5Sclose);
-  Hid attr(H5Acreate2(obj, name, H5T_STD_I32LE, space.get(), H5P_DEFAULT, H5P_DEFAULT), H5Aclose);
-  RAGRUSS_CHECK(attr.valid(), where << ": cannot create attribute " << name);
+  Handle space(H5Screate(H5S_SCALAR), H5Sclose);
+  Handle attr(H5Acreate2(obj, name, H5T_STD_I32LE, space.get(), H5P_DEFAULT, H5P_DEFAULT), H5Aclose);
+  RAGRUSS_CHECK(attr.ok(), where << ": cannot create attribute " << name);
   checked_write([&] { return H5Awrite(attr.get(), H5T_NATIVE_INT, &value); },
                 [&] { return where + ": cannot write attribute " + name; });
 }
@@ -121,14 +79,14 @@ void write_int_attr(hid_t obj, const char* name, int value, const std::string& w
 bool has_attr(hid_t obj, const char* name) { return H5Aexists(obj, name) > 0; }
 
 std::string read_string_attr(hid_t obj, const char* name, const std::string& where) {
-  Hid attr(H5Aopen(obj, name, H5P_DEFAULT), H5Aclose);
-  RAGRUSS_CHECK(attr.valid(), where << ": " << name << ": attribute missing");
-  Hid type(H5Aget_type(attr.get()), H5Tclose);
+  Handle attr(H5Aopen(obj, name, H5P_DEFAULT), H5Aclose);
+  RAGRUSS_CHECK(attr.ok(), where << ": " << name << ": attribute missing");
+  Handle type(H5Aget_type(attr.get()), H5Tclose);
   RAGRUSS_CHECK(H5Tget_class(type.get()) == H5T_STRING, where << ": " << name << ": expected a string attribute");
-  Hid space(H5Aget_space(attr.get()), H5Sclose);
+  Handle space(H5Aget_space(attr.get()), H5Sclose);
   RAGRUSS_CHECK(H5Sget_simple_extent_npoints(space.get()) == 1, where << ": " << name << ": expected one string");
   if (H5Tis_variable_str(type.get()) > 0) {
-    Hid mem(H5Tcopy(H5T_C_S1), H5Tclose);
+    Handle mem(H5Tcopy(H5T_C_S1), H5Tclose);
     H5Tset_size(mem.get(), H5T_VARIABLE);
     H5Tset_cset(mem.get(), H5Tget_cset(type.get()));
     char* p = nullptr;
@@ -146,12 +104,12 @@ std::string read_string_attr(hid_t obj, const char* name, const std::string& whe
 }
 
 std::vector<double> read_doubles_attr(hid_t obj, const char* name, std::size_t count, const std::string& where) {
-  Hid attr(H5Aopen(obj, name, H5P_DEFAULT), H5Aclose);
-  RAGRUSS_CHECK(attr.valid(), where << ": " << name << ": attribute missing");
-  Hid type(H5Aget_type(attr.get()), H5Tclose);
+  Handle attr(H5Aopen(obj, name, H5P_DEFAULT), H5Aclose);
+  RAGRUSS_CHECK(attr.ok(), where << ": " << name << ": attribute missing");
+  Handle type(H5Aget_type(attr.get()), H5Tclose);
   const H5T_class_t cls = H5Tget_class(type.get());
   RAGRUSS_CHECK(cls == H5T_FLOAT || cls == H5T_INTEGER, where << ": " << name << ": expected numbers");
-  Hid space(H5Aget_space(attr.get()), H5Sclose);
+  Handle space(H5Aget_space(attr.get()), H5Sclose);
   const hssize_t n = H5Sget_simple_extent_npoints(space.get());
   RAGRUSS_CHECK(n == static_cast<hssize_t>(count),
                 where << ": " << name << ": expected " << count << " values, got " << n);
@@ -175,13 +133,13 @@ void write_hdf5_volume(const fs::path& path, const AnyVolume& volume, const Writ
   RAGRUSS_CHECK(volume.bytes.size() == expected, where << ": cannot write: " << volume.bytes.size()
                                                        << " bytes of voxels, the geometry needs " << expected);
   RAGRUSS_CHECK(!options.hdf5_dataset.empty(), where << ": hdf5_dataset: must not be empty");
-  QuietHdf5 quiet;
+  h5::silence_errors();
   write_atomically(path, [&](const fs::path& tmp) {
-    Hid file(H5Fcreate(tmp.c_str(), H5F_ACC_TRUNC, H5P_DEFAULT, H5P_DEFAULT), H5Fclose);
-    RAGRUSS_CHECK(file.valid(), where << ": cannot create HDF5 file");
+    Handle file(H5Fcreate(tmp.c_str(), H5F_ACC_TRUNC, H5P_DEFAULT, H5P_DEFAULT), H5Fclose);
+    RAGRUSS_CHECK(file.ok(), where << ": cannot create HDF5 file");
     const hsize_t dims[3] = {hsize_t(g.size[2]), hsize_t(g.size[1]), hsize_t(g.size[0])};
-    Hid space(H5Screate_simple(3, dims, nullptr), H5Sclose);
-    Hid dcpl(H5Pcreate(H5P_DATASET_CREATE), H5Pclose);
+    Handle space(H5Screate_simple(3, dims, nullptr), H5Sclose);
+    Handle dcpl(H5Pcreate(H5P_DATASET_CREATE), H5Pclose);
     if (options.compress) {
       RAGRUSS_CHECK(options.compression_level >= 1 && options.compression_level <= 9,
                     where << ": compression_level: expected [1, 9], got " << options.compression_level);
@@ -190,12 +148,12 @@ void write_hdf5_volume(const fs::path& path, const AnyVolume& volume, const Writ
       H5Pset_chunk(dcpl.get(), 3, chunk);
       H5Pset_deflate(dcpl.get(), static_cast<unsigned>(options.compression_level));
     }
-    Hid lcpl(H5Pcreate(H5P_LINK_CREATE), H5Pclose);
+    Handle lcpl(H5Pcreate(H5P_LINK_CREATE), H5Pclose);
     H5Pset_create_intermediate_group(lcpl.get(), 1);
-    Hid dset(H5Dcreate2(file.get(), options.hdf5_dataset.c_str(), file_type(volume.type), space.get(), lcpl.get(),
-                        dcpl.get(), H5P_DEFAULT),
-             H5Dclose);
-    RAGRUSS_CHECK(dset.valid(), where << ": cannot create dataset \"" << options.hdf5_dataset << "\"");
+    Handle dset(H5Dcreate2(file.get(), options.hdf5_dataset.c_str(), file_type(volume.type), space.get(), lcpl.get(),
+                           dcpl.get(), H5P_DEFAULT),
+                H5Dclose);
+    RAGRUSS_CHECK(dset.ok(), where << ": cannot create dataset \"" << options.hdf5_dataset << "\"");
     checked_write(
         [&] {
           return H5Dwrite(dset.get(), native_type(volume.type), H5S_ALL, H5S_ALL, H5P_DEFAULT, volume.bytes.data());
@@ -220,14 +178,14 @@ AnyVolume read_hdf5_volume(const fs::path& path, const std::string& dataset) {
   const std::string where = path.string();
   std::error_code ec;
   RAGRUSS_CHECK_FOUND(fs::exists(path, ec), where << ": file not found");
-  QuietHdf5 quiet;
+  h5::silence_errors();
   RAGRUSS_CHECK(H5Fis_hdf5(path.c_str()) > 0, where << ": not an HDF5 file");
-  Hid file(H5Fopen(path.c_str(), H5F_ACC_RDONLY, H5P_DEFAULT), H5Fclose);
-  RAGRUSS_CHECK(file.valid(), where << ": cannot open HDF5 file");
+  Handle file(H5Fopen(path.c_str(), H5F_ACC_RDONLY, H5P_DEFAULT), H5Fclose);
+  RAGRUSS_CHECK(file.ok(), where << ": cannot open HDF5 file");
   RAGRUSS_CHECK(H5Lexists(file.get(), dataset.c_str(), H5P_DEFAULT) > 0,
                 where << ": dataset \"" << dataset << "\" not found");
-  Hid dset(H5Dopen2(file.get(), dataset.c_str(), H5P_DEFAULT), H5Dclose);
-  RAGRUSS_CHECK(dset.valid(), where << ": " << dataset << ": cannot open dataset");
+  Handle dset(H5Dopen2(file.get(), dataset.c_str(), H5P_DEFAULT), H5Dclose);
+  RAGRUSS_CHECK(dset.ok(), where << ": " << dataset << ": cannot open dataset");
   const std::string key = where + ": " + dataset;
 
   RAGRUSS_CHECK(
@@ -242,13 +200,13 @@ AnyVolume read_hdf5_volume(const fs::path& path, const std::string& dataset) {
                 key << ": format_version: version " << version[0] << " is not supported (this ragruss reads version "
                     << kHdf5VolumeFormatVersion << "); rewrite it with this ragruss");
 
-  Hid space(H5Dget_space(dset.get()), H5Sclose);
+  Handle space(H5Dget_space(dset.get()), H5Sclose);
   const int rank = H5Sget_simple_extent_ndims(space.get());
   RAGRUSS_CHECK(rank == 3, key << ": expected a 3-D dataset, got rank " << rank);
   hsize_t dims[3];
   H5Sget_simple_extent_dims(space.get(), dims, nullptr);
 
-  Hid type(H5Dget_type(dset.get()), H5Tclose);
+  Handle type(H5Dget_type(dset.get()), H5Tclose);
   const H5T_class_t cls = H5Tget_class(type.get());
   const std::size_t size = H5Tget_size(type.get());
   PixelType pt;

@@ -1,4 +1,4 @@
-#include "ragruss/demo/h5.h"
+#include "ragruss/h5/h5.h"
 
 #include <hdf5.h>
 #include <zlib.h>
@@ -7,44 +7,13 @@
 
 #include "ragruss/core/error.h"
 #include "ragruss/core/write_error.h"
+#include "ragruss/h5/handle.h"
 
 namespace fs = std::filesystem;
 
-namespace ragruss::demo::h5 {
+namespace ragruss::h5 {
 
 namespace {
-
-// HDF5 installs an atexit handler that closes every file still open. A file whose close failed (its
-// last flush refused by a full disk) stays in HDF5's table, and closing it again at exit crashes
-// libhdf5 1.10 (SIGSEGV in H5F__close_cb) after ragruss has printed its error. Every file here is
-// closed by its owner, so the handler has nothing to do: switch it off before HDF5 starts (the
-// call must precede every other HDF5 call, hence a static initialiser).
-[[maybe_unused]] const bool hdf5_atexit_off = [] { return H5dont_atexit() >= 0; }();
-
-// HDF5 prints its own error stacks by default; ours are ragruss::Error messages instead. Debian's
-// libhdf5 is the thread-safe build, whose printing switch is per thread: each thread that opens or
-// creates a file turns it off for itself (demos and features write from several threads).
-void silence_hdf5() {
-  thread_local bool silenced = false;
-  if (!silenced) silenced = H5Eset_auto2(H5E_DEFAULT, nullptr, nullptr) >= 0;
-}
-
-// Owns one HDF5 id and closes it with the matching function.
-class Id {
- public:
-  Id(hid_t id, herr_t (*close)(hid_t)) : id_(id), close_(close) {}
-  ~Id() {
-    if (id_ >= 0) close_(id_);
-  }
-  Id(const Id&) = delete;
-  Id& operator=(const Id&) = delete;
-  hid_t get() const { return id_; }
-  bool ok() const { return id_ >= 0; }
-
- private:
-  hid_t id_;
-  herr_t (*close_)(hid_t);
-};
 
 // IEEE binary16, little endian: built once, as HDF5 has no predefined half type before 1.14.4.
 hid_t half_type() {
@@ -113,18 +82,18 @@ bool stored_dtype(hid_t type, DType& out) {
   return false;
 }
 
-Id string_type() {
+Handle string_type() {
   hid_t t = H5Tcopy(H5T_C_S1);
   H5Tset_size(t, H5T_VARIABLE);
   H5Tset_cset(t, H5T_CSET_UTF8);
-  return Id(t, H5Tclose);
+  return Handle(t, H5Tclose);
 }
 
 // Object creation properties without timestamps: files are byte-identical across runs.
-Id untimed(hid_t cls) {
+Handle untimed(hid_t cls) {
   hid_t p = H5Pcreate(cls);
   H5Pset_obj_track_times(p, false);
-  return Id(p, H5Pclose);
+  return Handle(p, H5Pclose);
 }
 
 std::string where_of(const fs::path& file, const std::string& name) { return file.string() + ": " + name; }
@@ -132,9 +101,10 @@ std::string where_of(const fs::path& file, const std::string& name) { return fil
 void write_attr(hid_t obj, const std::string& where, const std::string& name, hid_t file_type, hid_t mem_type,
                 const std::vector<hsize_t>& dims, const void* data) {
   if (H5Aexists(obj, name.c_str()) > 0) H5Adelete(obj, name.c_str());
-  Id space(dims.empty() ? H5Screate(H5S_SCALAR) : H5Screate_simple(static_cast<int>(dims.size()), dims.data(), nullptr),
-           H5Sclose);
-  Id attr(H5Acreate2(obj, name.c_str(), file_type, space.get(), H5P_DEFAULT, H5P_DEFAULT), H5Aclose);
+  Handle space(
+      dims.empty() ? H5Screate(H5S_SCALAR) : H5Screate_simple(static_cast<int>(dims.size()), dims.data(), nullptr),
+      H5Sclose);
+  Handle attr(H5Acreate2(obj, name.c_str(), file_type, space.get(), H5P_DEFAULT, H5P_DEFAULT), H5Aclose);
   RAGRUSS_CHECK(attr.ok(), where << ": cannot create attribute " << name);
   checked_write([&] { return H5Awrite(attr.get(), mem_type, data); },
                 [&] { return where + ": cannot write attribute " + name; });
@@ -144,7 +114,7 @@ void write_attr_strings(hid_t obj, const std::string& where, const std::string& 
                         const std::vector<std::string>& values, bool scalar) {
   std::vector<const char*> ptrs;
   for (const auto& v : values) ptrs.push_back(v.c_str());
-  Id t = string_type();
+  Handle t = string_type();
   std::vector<hsize_t> dims;
   if (!scalar) dims.push_back(values.size());
   write_attr(obj, where, name, t.get(), t.get(), dims, ptrs.data());
@@ -152,14 +122,14 @@ void write_attr_strings(hid_t obj, const std::string& where, const std::string& 
 
 std::vector<std::string> read_attr_strings(hid_t obj, const std::string& where, const std::string& name) {
   RAGRUSS_CHECK(H5Aexists(obj, name.c_str()) > 0, where << ": attribute " << name << " is missing");
-  Id attr(H5Aopen(obj, name.c_str(), H5P_DEFAULT), H5Aclose);
-  Id ftype(H5Aget_type(attr.get()), H5Tclose);
+  Handle attr(H5Aopen(obj, name.c_str(), H5P_DEFAULT), H5Aclose);
+  Handle ftype(H5Aget_type(attr.get()), H5Tclose);
   RAGRUSS_CHECK(H5Tget_class(ftype.get()) == H5T_STRING && H5Tis_variable_str(ftype.get()) > 0,
                 where << ": attribute " << name << ": expected variable-length strings");
-  Id space(H5Aget_space(attr.get()), H5Sclose);
+  Handle space(H5Aget_space(attr.get()), H5Sclose);
   const hssize_t n = H5Sget_simple_extent_npoints(space.get());
   std::vector<char*> ptrs(static_cast<std::size_t>(n), nullptr);
-  Id t = string_type();
+  Handle t = string_type();
   RAGRUSS_CHECK(H5Aread(attr.get(), t.get(), ptrs.data()) >= 0, where << ": cannot read attribute " << name);
   std::vector<std::string> out;
   for (char* p : ptrs) {
@@ -251,12 +221,12 @@ std::uint64_t Dataset::row_elements() const {
 }
 
 namespace {
-Id row_space(const std::vector<std::uint64_t>& shape, std::uint64_t row, std::uint64_t n, hid_t file_space) {
+Handle row_space(const std::vector<std::uint64_t>& shape, std::uint64_t row, std::uint64_t n, hid_t file_space) {
   std::vector<hsize_t> start(shape.size(), 0), count(shape.begin(), shape.end());
   start[0] = row;
   count[0] = n;
   H5Sselect_hyperslab(file_space, H5S_SELECT_SET, start.data(), nullptr, count.data(), nullptr);
-  return Id(H5Screate_simple(static_cast<int>(count.size()), count.data(), nullptr), H5Sclose);
+  return Handle(H5Screate_simple(static_cast<int>(count.size()), count.data(), nullptr), H5Sclose);
 }
 }  // namespace
 
@@ -264,8 +234,8 @@ void Dataset::write_rows(std::uint64_t row, std::uint64_t n, const void* data) {
   RAGRUSS_CHECK(!shape_.empty() && row + n <= shape_[0],
                 where_ << ": rows [" << row << ", " << row + n << ") exceed " << (shape_.empty() ? 0 : shape_[0]));
   if (n == 0) return;
-  Id fspace(H5Dget_space(id_), H5Sclose);
-  Id mspace = row_space(shape_, row, n, fspace.get());
+  Handle fspace(H5Dget_space(id_), H5Sclose);
+  Handle mspace = row_space(shape_, row, n, fspace.get());
   checked_write([&] { return H5Dwrite(id_, native_type(dtype_), mspace.get(), fspace.get(), H5P_DEFAULT, data); },
                 [&] { return where_ + ": write failed"; });
 }
@@ -274,8 +244,8 @@ void Dataset::read_rows(std::uint64_t row, std::uint64_t n, void* out) const {
   RAGRUSS_CHECK(!shape_.empty() && row + n <= shape_[0],
                 where_ << ": rows [" << row << ", " << row + n << ") exceed " << (shape_.empty() ? 0 : shape_[0]));
   if (n == 0) return;
-  Id fspace(H5Dget_space(id_), H5Sclose);
-  Id mspace = row_space(shape_, row, n, fspace.get());
+  Handle fspace(H5Dget_space(id_), H5Sclose);
+  Handle mspace = row_space(shape_, row, n, fspace.get());
   RAGRUSS_CHECK(H5Dread(id_, native_type(dtype_), mspace.get(), fspace.get(), H5P_DEFAULT, out) >= 0,
                 where_ << ": read failed (corrupt file?)");
 }
@@ -318,8 +288,8 @@ void Dataset::set_attribute(const std::string& name, const std::vector<std::stri
 // ---- File ----------------------------------------------------------------------------------------
 
 File File::create(const fs::path& path) {
-  silence_hdf5();
-  Id fcpl = untimed(H5P_FILE_CREATE);
+  silence_errors();
+  Handle fcpl = untimed(H5P_FILE_CREATE);
   File f;
   f.path_ = path;
   f.id_ = H5Fcreate(path.c_str(), H5F_ACC_TRUNC, fcpl.get(), H5P_DEFAULT);
@@ -328,7 +298,7 @@ File File::create(const fs::path& path) {
 }
 
 File File::open(const fs::path& path) {
-  silence_hdf5();
+  silence_errors();
   RAGRUSS_CHECK_FOUND(fs::exists(path), path.string() << ": file not found");
   RAGRUSS_CHECK(H5Fis_hdf5(path.c_str()) > 0, path.string() << ": not an HDF5 file");
   File f;
@@ -361,8 +331,8 @@ void File::close() {
 }
 
 void File::create_group(const std::string& name) {
-  Id gcpl = untimed(H5P_GROUP_CREATE);
-  Id g(H5Gcreate2(id_, name.c_str(), H5P_DEFAULT, gcpl.get(), H5P_DEFAULT), H5Gclose);
+  Handle gcpl = untimed(H5P_GROUP_CREATE);
+  Handle g(H5Gcreate2(id_, name.c_str(), H5P_DEFAULT, gcpl.get(), H5P_DEFAULT), H5Gclose);
   RAGRUSS_CHECK(g.ok(), where_of(path_, name) << ": cannot create group");
 }
 
@@ -385,8 +355,8 @@ Dataset File::create_dataset(const std::string& name, DType dtype, const std::ve
   RAGRUSS_CHECK(options.deflate_level >= 0 && options.deflate_level <= 9,
                 where << ": deflate level " << options.deflate_level << " is out of range [0, 9]");
   std::vector<hsize_t> dims(shape.begin(), shape.end());
-  Id space(H5Screate_simple(static_cast<int>(dims.size()), dims.data(), nullptr), H5Sclose);
-  Id dcpl = untimed(H5P_DATASET_CREATE);
+  Handle space(H5Screate_simple(static_cast<int>(dims.size()), dims.data(), nullptr), H5Sclose);
+  Handle dcpl = untimed(H5P_DATASET_CREATE);
   bool one_row = false;
   // HDF5 refuses chunked layouts for zero-sized dimensions without an unlimited maximum; an empty
   // table is stored contiguous.
@@ -422,15 +392,15 @@ Dataset File::open_dataset(const std::string& name) const {
   d.id_ = H5Dopen2(id_, name.c_str(), H5P_DEFAULT);
   RAGRUSS_CHECK(d.id_ >= 0, where << ": cannot open dataset");
   d.where_ = where;
-  Id type(H5Dget_type(d.id_), H5Tclose);
+  Handle type(H5Dget_type(d.id_), H5Tclose);
   RAGRUSS_CHECK(stored_dtype(type.get(), d.dtype_), where << ": unsupported element type");
-  Id space(H5Dget_space(d.id_), H5Sclose);
+  Handle space(H5Dget_space(d.id_), H5Sclose);
   const int rank = H5Sget_simple_extent_ndims(space.get());
   RAGRUSS_CHECK(rank >= 1, where << ": expected an array, got a scalar");
   std::vector<hsize_t> dims(static_cast<std::size_t>(rank));
   H5Sget_simple_extent_dims(space.get(), dims.data(), nullptr);
   d.shape_.assign(dims.begin(), dims.end());
-  Id dcpl(H5Dget_create_plist(d.id_), H5Pclose);
+  Handle dcpl(H5Dget_create_plist(d.id_), H5Pclose);
   if (H5Pget_layout(dcpl.get()) == H5D_CHUNKED) {
     std::vector<hsize_t> chunk(static_cast<std::size_t>(rank));
     H5Pget_chunk(dcpl.get(), rank, chunk.data());
@@ -471,10 +441,10 @@ void File::write_strings(const std::string& name, const std::vector<std::string>
   std::vector<const char*> ptrs;
   for (const auto& v : values) ptrs.push_back(v.c_str());
   hsize_t dims[1] = {values.size()};
-  Id space(H5Screate_simple(1, dims, nullptr), H5Sclose);
-  Id t = string_type();
-  Id dcpl = untimed(H5P_DATASET_CREATE);
-  Id d(H5Dcreate2(id_, name.c_str(), t.get(), space.get(), H5P_DEFAULT, dcpl.get(), H5P_DEFAULT), H5Dclose);
+  Handle space(H5Screate_simple(1, dims, nullptr), H5Sclose);
+  Handle t = string_type();
+  Handle dcpl = untimed(H5P_DATASET_CREATE);
+  Handle d(H5Dcreate2(id_, name.c_str(), t.get(), space.get(), H5P_DEFAULT, dcpl.get(), H5P_DEFAULT), H5Dclose);
   RAGRUSS_CHECK(d.ok(), where << ": cannot create dataset");
   if (!values.empty())
     checked_write([&] { return H5Dwrite(d.get(), t.get(), H5S_ALL, H5S_ALL, H5P_DEFAULT, ptrs.data()); },
@@ -484,15 +454,15 @@ void File::write_strings(const std::string& name, const std::vector<std::string>
 std::vector<std::string> File::read_strings(const std::string& name) const {
   const std::string where = where_of(path_, name);
   RAGRUSS_CHECK(exists(name), where << ": dataset is missing");
-  Id d(H5Dopen2(id_, name.c_str(), H5P_DEFAULT), H5Dclose);
+  Handle d(H5Dopen2(id_, name.c_str(), H5P_DEFAULT), H5Dclose);
   RAGRUSS_CHECK(d.ok(), where << ": cannot open dataset");
-  Id ftype(H5Dget_type(d.get()), H5Tclose);
+  Handle ftype(H5Dget_type(d.get()), H5Tclose);
   RAGRUSS_CHECK(H5Tget_class(ftype.get()) == H5T_STRING && H5Tis_variable_str(ftype.get()) > 0,
                 where << ": expected variable-length strings");
-  Id space(H5Dget_space(d.get()), H5Sclose);
+  Handle space(H5Dget_space(d.get()), H5Sclose);
   const hssize_t n = H5Sget_simple_extent_npoints(space.get());
   std::vector<char*> ptrs(static_cast<std::size_t>(n), nullptr);
-  Id t = string_type();
+  Handle t = string_type();
   if (n > 0)
     RAGRUSS_CHECK(H5Dread(d.get(), t.get(), H5S_ALL, H5S_ALL, H5P_DEFAULT, ptrs.data()) >= 0, where << ": read failed");
   std::vector<std::string> out;
@@ -502,44 +472,44 @@ std::vector<std::string> File::read_strings(const std::string& name) const {
 }
 
 void File::set_attribute(const std::string& object, const std::string& name, const std::string& value) {
-  Id o(open_object(id_, path_, object), H5Oclose);
+  Handle o(open_object(id_, path_, object), H5Oclose);
   write_attr_strings(o.get(), where_of(path_, object), name, {value}, true);
 }
 void File::set_attribute(const std::string& object, const std::string& name, std::int64_t value) {
-  Id o(open_object(id_, path_, object), H5Oclose);
+  Handle o(open_object(id_, path_, object), H5Oclose);
   write_attr(o.get(), where_of(path_, object), name, H5T_STD_I64LE, H5T_NATIVE_INT64, {}, &value);
 }
 void File::set_attribute(const std::string& object, const std::string& name, const std::vector<std::string>& values) {
-  Id o(open_object(id_, path_, object), H5Oclose);
+  Handle o(open_object(id_, path_, object), H5Oclose);
   write_attr_strings(o.get(), where_of(path_, object), name, values, false);
 }
 
 bool File::has_attribute(const std::string& object, const std::string& name) const {
   if (object != "/" && !exists(object)) return false;
-  Id o(open_object(id_, path_, object), H5Oclose);
+  Handle o(open_object(id_, path_, object), H5Oclose);
   return H5Aexists(o.get(), name.c_str()) > 0;
 }
 
 std::string File::attribute_string(const std::string& object, const std::string& name) const {
-  Id o(open_object(id_, path_, object), H5Oclose);
+  Handle o(open_object(id_, path_, object), H5Oclose);
   auto v = read_attr_strings(o.get(), where_of(path_, object), name);
   RAGRUSS_CHECK(v.size() == 1, where_of(path_, object) << ": attribute " << name << ": expected one string");
   return v[0];
 }
 
 std::vector<std::string> File::attribute_strings(const std::string& object, const std::string& name) const {
-  Id o(open_object(id_, path_, object), H5Oclose);
+  Handle o(open_object(id_, path_, object), H5Oclose);
   return read_attr_strings(o.get(), where_of(path_, object), name);
 }
 
 std::int64_t File::attribute_int(const std::string& object, const std::string& name) const {
   const std::string where = where_of(path_, object);
-  Id o(open_object(id_, path_, object), H5Oclose);
+  Handle o(open_object(id_, path_, object), H5Oclose);
   RAGRUSS_CHECK(H5Aexists(o.get(), name.c_str()) > 0, where << ": attribute " << name << " is missing");
-  Id attr(H5Aopen(o.get(), name.c_str(), H5P_DEFAULT), H5Aclose);
-  Id ftype(H5Aget_type(attr.get()), H5Tclose);
+  Handle attr(H5Aopen(o.get(), name.c_str(), H5P_DEFAULT), H5Aclose);
+  Handle ftype(H5Aget_type(attr.get()), H5Tclose);
   RAGRUSS_CHECK(H5Tget_class(ftype.get()) == H5T_INTEGER, where << ": attribute " << name << ": expected an integer");
-  Id space(H5Aget_space(attr.get()), H5Sclose);
+  Handle space(H5Aget_space(attr.get()), H5Sclose);
   RAGRUSS_CHECK(H5Sget_simple_extent_npoints(space.get()) == 1,
                 where << ": attribute " << name << ": expected one value");
   std::int64_t v = 0;
@@ -558,4 +528,4 @@ void File::require_format(const std::string& format, std::int64_t version) const
                                              << "; regenerate the file)");
 }
 
-}  // namespace ragruss::demo::h5
+}  // namespace ragruss::h5

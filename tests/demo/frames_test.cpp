@@ -1,10 +1,10 @@
-#include "ragruss/demo/h5.h"
+#include "ragruss/demo/frames.h"
 
 #include <gtest/gtest.h>
 
 #include "ragruss/core/error.h"
 #include "ragruss/core/fileio.h"
-#include "ragruss/demo/frames.h"
+#include "ragruss/h5/h5.h"
 #include "support/test_support.h"
 
 namespace ragruss::demo {
@@ -104,57 +104,14 @@ TEST(Frames, H5pyReadsTheFile) {
       << r.output;
 }
 
-TEST(H5, ErrorsNameFileAndDataset) {
+TEST(Frames, AnotherHdf5FileIsRefused) {
   test::TempDir dir;
   {
     h5::File f = h5::File::create(dir / "x.h5");
     f.write<std::int32_t>("v", {3}, {1, 2, 3});
     f.close();
   }
-  h5::File f = h5::File::open(dir / "x.h5");
-  try {
-    f.read<double>("v");
-    FAIL();
-  } catch (const Error& e) {
-    EXPECT_NE(std::string(e.what()).find("x.h5: v: expected float64, stored as int32"), std::string::npos) << e.what();
-  }
-  EXPECT_THROW(f.read<std::int32_t>("missing/thing"), Error);
-  EXPECT_THROW(f.require_format("ragruss.demo_frames", 1), Error);
-  EXPECT_THROW(h5::File::open(dir / "none.h5"), Error);
-  test::write_text(dir / "text.h5", "not hdf5");
-  EXPECT_THROW(h5::File::open(dir / "text.h5"), Error);
   EXPECT_THROW(read_subject_frames(dir / "x.h5"), Error);
-}
-
-TEST(H5, RawChunkCopy) {
-  test::TempDir dir;
-  std::vector<std::uint8_t> data(4 * 6 * 5);
-  for (std::size_t i = 0; i < data.size(); ++i) data[i] = static_cast<std::uint8_t>(i);
-  {
-    h5::File f = h5::File::create(dir / "src.h5");
-    h5::DatasetOptions o;
-    o.chunk = {1, 6, 5};
-    o.deflate_level = 3;
-    f.write("images", {4, 6, 5}, data, o);
-  }
-  h5::File src = h5::File::open(dir / "src.h5");
-  h5::Dataset s = src.open_dataset("images");
-  EXPECT_TRUE(s.one_row_chunks());
-  EXPECT_TRUE(s.deflate_only());
-  {
-    h5::File dst = h5::File::create(dir / "dst.h5");
-    h5::DatasetOptions o;
-    o.chunk = {1, 6, 5};
-    o.deflate_level = 3;
-    h5::Dataset d = dst.create_dataset("images", h5::DType::u8, {2, 6, 5}, o);
-    d.write_chunk_raw(0, s.read_chunk_raw(3));
-    d.write_chunk_raw(1, s.read_chunk_raw(1));
-  }
-  std::vector<std::uint64_t> shape;
-  const auto back = h5::File::open(dir / "dst.h5").read<std::uint8_t>("images", &shape);
-  ASSERT_EQ(shape, (std::vector<std::uint64_t>{2, 6, 5}));
-  EXPECT_TRUE(std::equal(back.begin(), back.begin() + 30, data.begin() + 90));
-  EXPECT_TRUE(std::equal(back.begin() + 30, back.end(), data.begin() + 30));
 }
 
 }  // namespace

@@ -1,6 +1,7 @@
 #pragma once
-// A small RAII layer over the HDF5 C library for the demonstration and dataset files (frames.h5,
-// a.h5). HDF5 headers stay out of this header. Every file written here is reproducible byte for
+// The HDF5 module: a small RAII layer over the HDF5 C library for every HDF5 file ragruss writes
+// or reads (frames.h5, a.h5, features.h5, the bundle's database; volume's HDF5 reader uses its
+// handles, ragruss/h5/handle.h). HDF5 headers stay out of this header. Every file written here is reproducible byte for
 // byte: object timestamps are not stored, and nothing else time-dependent is written.
 //
 // Errors are ragruss::Error naming the file and the dataset or attribute ("x/frames.h5: stage:
@@ -12,7 +13,7 @@
 #include <string>
 #include <vector>
 
-namespace ragruss::demo::h5 {
+namespace ragruss::h5 {
 
 // f16: IEEE half (h5py reads it as numpy float16); data buffers hold its 16-bit patterns.
 enum class DType { u8, i8, i32, i64, f16, f32, f64 };
@@ -159,4 +160,4 @@ class File {
 // zlib-compresses one chunk exactly as HDF5's deflate filter stores it (for write_chunk_raw).
 std::vector<std::uint8_t> deflate_chunk(const void* data, std::size_t bytes, int level);
 
-}  // namespace ragruss::demo::h5
+}  // namespace ragruss::h5
