@@ -210,23 +210,17 @@ std::uint64_t ProjectedFrameCache::misses() const {
   return misses_;
 }
 
+namespace {
+constexpr const char* kDecodingNames[] = {"free", "constrained", "consistent"};  // Decoding's order
+}  // namespace
+
 Decoding parse_decoding(const std::string& name) {
   for (Decoding d : {Decoding::free, Decoding::constrained, Decoding::consistent})
     if (name == decoding_name(d)) return d;
   RAGRUSS_FAIL("\"" << name << "\" is not a decoding (free, constrained, consistent)");
 }
 
-const char* decoding_name(Decoding decoding) {
-  switch (decoding) {
-    case Decoding::free:
-      return "free";
-    case Decoding::constrained:
-      return "constrained";
-    case Decoding::consistent:
-      return "consistent";
-  }
-  return "?";
-}
+const char* decoding_name(Decoding decoding) { return kDecodingNames[static_cast<int>(decoding)]; }
 
 GeneratedTurns generate_answers(VlmModel& m, const workflow::Workflow& wf, const nlohmann::ordered_json& conversations,
                                 const at::Tensor& visual, std::int64_t max_new_tokens, PrefixCache* prefix,
