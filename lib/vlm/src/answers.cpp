@@ -222,13 +222,19 @@ Decoding parse_decoding(const std::string& name) {
 
 const char* decoding_name(Decoding decoding) { return kDecodingNames[static_cast<int>(decoding)]; }
 
+DecodingChoices decoding_choices(const workflow::Workflow& wf, Decoding decoding, int previous_stage) {
+  DecodingChoices c;
+  if (decoding == Decoding::free) return c;
+  c.turns = workflow_choices(wf, previous_stage);
+  if (decoding == Decoding::consistent) c.consistent_with = &wf;
+  return c;
+}
+
 GeneratedTurns generate_answers(VlmModel& m, const workflow::Workflow& wf, const nlohmann::ordered_json& conversations,
                                 const at::Tensor& visual, std::int64_t max_new_tokens, PrefixCache* prefix,
                                 Decoding decoding, int previous_stage) {
-  if (decoding == Decoding::free) return generate_turns_projected(m, conversations, visual, max_new_tokens, prefix);
-  const auto choices = workflow_choices(wf, previous_stage);
-  return generate_turns_projected(m, conversations, visual, max_new_tokens, prefix, &choices,
-                                  decoding == Decoding::consistent ? &wf : nullptr);
+  const DecodingChoices c = decoding_choices(wf, decoding, previous_stage);
+  return generate_turns_projected(m, conversations, visual, max_new_tokens, prefix, c.choices(), c.consistent_with);
 }
 
 GeneratedTurns generate_turns(VlmModel& m, const nlohmann::ordered_json& conversations, const at::Tensor& patches,
@@ -428,12 +434,10 @@ nlohmann::json run_eval_answers(const EvalAnswersRequest& r) {
     Tally total;
     for (const auto& s : samples) {
       const auto p = dataset::build_prompt(s, k, task, m.spec.prompt);
-      std::vector<TurnChoices> choices;
-      if (row.decoding != Decoding::free)
-        choices = workflow_choices(wf, wf.find_stage(s.value("previous_stage", std::string())));
-      const auto gen = generate_turns(m, p.conversations, patches.get(p.frames), o.max_new_tokens, nullptr,
-                                      row.decoding == Decoding::free ? nullptr : &choices,
-                                      row.decoding == Decoding::consistent ? &wf : nullptr);
+      const DecodingChoices c =
+          decoding_choices(wf, row.decoding, wf.find_stage(s.value("previous_stage", std::string())));
+      const auto gen = generate_turns(m, p.conversations, patches.get(p.frames), o.max_new_tokens, nullptr, c.choices(),
+                                      c.consistent_with);
       prefill_ms += gen.prefill_ms;
       decode_ms += gen.decode_ms;
       const int true_stage = true_stage_of(s);

@@ -120,6 +120,14 @@ GeneratedTurns generate_turns_projected(VlmModel& model, const nlohmann::ordered
                                         PrefixCache* prefix = nullptr,
                                         const std::vector<TurnChoices>* choices = nullptr,
                                         const workflow::Workflow* consistent_with = nullptr);
+// What `decoding` restricts after `previous_stage` (0 = none), as generate_turns takes it: the
+// turns' choices (none for free decoding) and the workflow the later answers follow (consistent).
+struct DecodingChoices {
+  std::vector<TurnChoices> turns;
+  const workflow::Workflow* consistent_with = nullptr;
+  const std::vector<TurnChoices>* choices() const { return turns.empty() ? nullptr : &turns; }
+};
+DecodingChoices decoding_choices(const workflow::Workflow& wf, Decoding decoding, int previous_stage);
 // generate_turns_projected with the choices `decoding` asks for after `previous_stage` (0 = none).
 GeneratedTurns generate_answers(VlmModel& model, const workflow::Workflow& wf,
                                 const nlohmann::ordered_json& conversations, const at::Tensor& visual,
