@@ -5,8 +5,8 @@
 //  - after every kill nothing looks finished before it is: a step folder holding its manifest holds
 //    exactly the reference's files; one without holds no final-named file that differs from the
 //    reference's (allowed: temporaries ".name.tmp<pid>_<n>", export's "<out>.partial/" and
-//    "<out>.lock", checkpoint/, logs, and *.jsonl files whose complete lines are the reference's
-//    first lines);
+//    "<out>.lock", features' shards in "<out>.parts/", checkpoint/, logs, and *.jsonl files whose
+//    complete lines are the reference's first lines);
 //  - the finished run's files equal the reference's byte for byte (weights bit for bit), except the
 //    values that record when or how fast something ran, or how the process got there (cache hits,
 //    resumes: see kVolatileKeys and normalized()) and the
@@ -86,9 +86,11 @@ const VolatileKey kVolatileKeys[] = {
     {"reused_tokens", "steps.jsonl"},
     {"cached_frames", "steps.jsonl"},
     // manifest.json info: how this process got there (steps resumed from a checkpoint, subjects
-    // already evaluated by a killed run), not what it wrote.
+    // already evaluated by a killed run, frames encoded now rather than kept in finished shards),
+    // not what it wrote.
     {"resumed", "manifest.json"},
     {"evaluated", "manifest.json"},
+    {"encoded_now", "manifest.json"},
 };
 
 bool volatile_key(const std::string& key, const std::string& file) {
@@ -199,11 +201,12 @@ bool runner_record(const std::string& name) {
 }
 bool temporary(const std::string& name) { return !name.empty() && name[0] == '.'; }
 // A path inside a staging folder or a lock that no finished step keeps: export assembles the bundle
-// in "<out>.partial/" beside its lock "<out>.lock" and renames it into place last.
+// in "<out>.partial/" beside its lock "<out>.lock" and renames it into place last; features writes
+// its shards in "<out>.parts/", merges them into <out> and removes the folder.
 bool staging(const std::string& relative) {
   for (const auto& part : fs::path(relative)) {
     const std::string p = part.string();
-    if (temporary(p) || ends_with(p, ".partial") || ends_with(p, ".lock")) return true;
+    if (temporary(p) || ends_with(p, ".partial") || ends_with(p, ".lock") || ends_with(p, ".parts")) return true;
   }
   return false;
 }
