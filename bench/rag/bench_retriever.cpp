@@ -194,7 +194,7 @@ void BM_Top2Real(benchmark::State& state) {
     ++next;
   }
   state.counters["entries"] = static_cast<double>(real->db.size());
-  state.counters["projection"] = static_cast<double>(real->db.projected().m);
+  state.counters["projection"] = static_cast<double>(real->db.projection_directions());
   state.counters["s_per_query"] = benchmark::Counter(static_cast<double>(state.iterations() * batch),
                                                      benchmark::Counter::kIsRate | benchmark::Counter::kInvert);
   if (stats.queries) state.counters["rescored"] = static_cast<double>(stats.rescored) / stats.queries;

@@ -1,3 +1,3 @@
 ragruss_add_module(rag TORCH PCH
   DEPS ragruss::core ragruss::workflow ragruss::train ragruss::checkpoint ragruss::h5 ragruss::dataset
-       ragruss::features nlohmann_json::nlohmann_json Eigen3::Eigen)
+       ragruss::features ragruss::eval nlohmann_json::nlohmann_json Eigen3::Eigen)

@@ -13,7 +13,7 @@
 #include <limits>
 
 #include "ragruss/core/error.h"
-#include "ragruss/rag/search_kernel.h"
+#include "search_kernel.h"  // lib/rag/src: the kernels are internal
 #include "support/test_support.h"
 
 namespace ragruss::rag {
@@ -176,7 +176,7 @@ TEST(ContextDatabaseSearch, LowRankDataChoosesTheProjectionAndEqualsBruteForce) 
   const std::int64_t n = 3001, d = 64;  // above kCalibrateRows: the database chooses its first pass
   const auto rows = low_rank_rows(n, d, 6, 8, 1e-3);
   ContextDatabase db(rows, items_with_subjects(n, 9));
-  EXPECT_GT(db.projected().m, 0) << "near-ties in a low-rank database: the projection beats int8";
+  EXPECT_GT(db.projection_directions(), 0) << "near-ties in a low-rank database: the projection beats int8";
   std::vector<at::Tensor> qs = {rows[17] + 1e-5 * torch::randn({d}), rows[2000].clone(), -rows[5], torch::randn({d})};
   const auto q = torch::stack(qs);
   const std::vector<std::string> ex = {"s8", "s2", "", "s0"};
@@ -189,11 +189,11 @@ TEST(ContextDatabaseSearch, LowRankDataChoosesTheProjectionAndEqualsBruteForce) 
   }
   // Random rows: the int8 pass stays (no projection is tight there); forced, the projection is still exact.
   ContextDatabase random(torch::randn({kCalibrateRows, d}), items_with_subjects(kCalibrateRows, 3));
-  EXPECT_EQ(random.projected().m, 0);
+  EXPECT_EQ(random.projection_directions(), 0);
   DatabaseOptions forced;
   forced.projection = 16;
   ContextDatabase small(rows.narrow(0, 0, 300), items_with_subjects(300, 4), forced);
-  EXPECT_EQ(small.projected().m, 16);
+  EXPECT_EQ(small.projection_directions(), 16);
   expect_exact(small, q, 5, ex, "forced projection");
   ContextDatabase forced_random(torch::randn({300, d}), items_with_subjects(300, 4), forced);
   expect_exact(forced_random, q, 5, ex, "forced projection, random rows");
@@ -274,8 +274,8 @@ TEST(ContextDatabaseSearch, DefaultSizeMatchesTheBlasGemvAndDoesNotDependOnThrea
   ContextDatabase db(torch::randn({n, d}), items_with_subjects(n, 11));
   const auto q = torch::randn({8, d});
   const double rescored = expect_exact(db, q, 2, {}, "default size");
-  EXPECT_LT(rescored, 200.0);      // the int8 bound leaves few rows to rescore on random data
-  EXPECT_EQ(db.projected().m, 0);  // random rows: no projection is chosen
+  EXPECT_LT(rescored, 200.0);                // the int8 bound leaves few rows to rescore on random data
+  EXPECT_EQ(db.projection_directions(), 0);  // random rows: no projection is chosen
   const auto qn = torch::nn::functional::normalize(q, torch::nn::functional::NormalizeFuncOptions().dim(1));
   const auto top = db.search(q, 2);
   for (int i = 0; i < 8; ++i) {
@@ -308,7 +308,7 @@ TEST(ContextDatabaseSearch, BadInputIsAClearErrorAndLoadRebuildsTheCompactCopy) 
   test::TempDir dir;
   db.save(dir.path());
   const auto back = ContextDatabase::load(dir.path());
-  EXPECT_EQ(back.compact().rows, 50);
+  EXPECT_EQ(back.size(), 50);  // its int8 copy is rebuilt: expect_exact below searches with it
   const auto q = torch::randn({3, 16});
   // load normalises again (a last-bit change of some rows), so: exact against its own rows, same ranking.
   expect_exact(back, q, 4, {}, "loaded");
@@ -352,39 +352,6 @@ TEST(ContextDatabase, TopKMatchesBruteForceAndRoundTrips) {
   EXPECT_EQ(back.size(), 200);
   EXPECT_EQ(back.item(17).subject, "s3");
   EXPECT_TRUE(torch::equal(back.search(q, 3).indices, top.indices));
-}
-
-TEST(TopkReport, PerStageAndAverage) {
-  // Stage 1: 2 queries, one top-1 hit, both top-2 hits. Stage 2: 1 query, top-2 hit only.
-  const auto qs = torch::tensor({1, 1, 2}, torch::kLong);
-  const auto rs = torch::tensor({1, 2, 2, 1, 1, 2}, torch::kLong).view({3, 2});
-  const auto r = topk_report(qs, rs, {"a", "b"}, 2);
-  EXPECT_DOUBLE_EQ(r.hit_rate[0][0], 0.5);
-  EXPECT_DOUBLE_EQ(r.hit_rate[1][0], 1.0);
-  EXPECT_DOUBLE_EQ(r.hit_rate[0][1], 0.0);
-  EXPECT_DOUBLE_EQ(r.hit_rate[1][1], 1.0);
-  EXPECT_DOUBLE_EQ(r.average[0], 0.25);
-  EXPECT_DOUBLE_EQ(r.average[1], 1.0);
-  EXPECT_EQ(r.confusion[0][1], 1);
-  const auto j = r.to_json();
-  EXPECT_DOUBLE_EQ(j["per_stage"]["a"]["top1"].get<double>(), 0.5);
-  EXPECT_DOUBLE_EQ(j["average"]["top2"].get<double>(), 1.0);
-  EXPECT_FALSE(j.contains("per_subject"));
-  // With the queries' subjects: each subject's share of every stage.
-  const auto ru = topk_report(qs, rs, {"a", "b"}, 2, {"s2", "s1", "s2"});
-  ASSERT_EQ(ru.subjects, (std::vector<std::string>{"s2", "s1"}));
-  EXPECT_DOUBLE_EQ(ru.hit_rate[0][0], 0.5);  // pooled numbers unchanged
-  const auto ju = ru.to_json();
-  EXPECT_DOUBLE_EQ(ju["per_subject"]["s2"]["a"]["top1"].get<double>(), 1.0);
-  EXPECT_DOUBLE_EQ(ju["per_subject"]["s1"]["a"]["top1"].get<double>(), 0.0);
-  EXPECT_DOUBLE_EQ(ju["per_subject"]["s1"]["a"]["top2"].get<double>(), 1.0);
-  EXPECT_EQ(ju["per_subject"]["s2"]["b"]["queries"].get<int>(), 1);
-  EXPECT_DOUBLE_EQ(ju["per_subject"]["s2"]["b"]["top2"].get<double>(), 1.0);
-  EXPECT_FALSE(ju["per_subject"]["s1"].contains("b"));  // no queries of that stage
-  const std::string md = ru.to_markdown("t");
-  EXPECT_NE(md.find("| a | 1 / 1 | 0 / 1 |"), std::string::npos) << md;
-  EXPECT_NE(md.find("| b | 0 / 1 | - |"), std::string::npos) << md;
-  EXPECT_THROW(topk_report(qs, rs, {"a", "b"}, 2, {"s1"}), Error);
 }
 
 }  // namespace

@@ -15,6 +15,7 @@
 #include "ragruss/checkpoint/checkpoint.h"
 #include "ragruss/core/error.h"
 #include "ragruss/core/fileio.h"
+#include "search_kernel.h"
 
 namespace fs = std::filesystem;
 
@@ -136,8 +137,15 @@ constexpr double kUnitRoundoff = 1.0 / (1 << 24);
 double gamma(std::int64_t dim) { return dim * kUnitRoundoff / (1.0 - dim * kUnitRoundoff); }
 }  // namespace
 
+struct ContextDatabase::Index {
+  kernel::CompactRows compact;      // int8 copy of the embeddings
+  kernel::ProjectedRows projected;  // projected copy; m = 0: none
+};
+
+ContextDatabase::ContextDatabase() : index_(std::make_shared<Index>()) {}
+
 ContextDatabase::ContextDatabase(at::Tensor embeddings, std::vector<ContextItem> items, DatabaseOptions options)
-    : items_(std::move(items)) {
+    : items_(std::move(items)), index_(std::make_shared<Index>()) {
   RAGRUSS_CHECK(embeddings.dim() == 2 && embeddings.size(0) == static_cast<std::int64_t>(items_.size()),
                 "context database: " << embeddings.sizes() << " embeddings for " << items_.size() << " items");
   RAGRUSS_CHECK(embeddings.size(1) >= 1 && embeddings.size(1) <= 65536,
@@ -146,7 +154,7 @@ ContextDatabase::ContextDatabase(at::Tensor embeddings, std::vector<ContextItem>
   embeddings_ = normalise(embeddings).contiguous();
   RAGRUSS_CHECK(embeddings_.numel() == 0 || torch::isfinite(embeddings_).all().item<bool>(),
                 "context database: embeddings contain NaN or infinity");
-  compact_ = kernel::build_compact(embeddings_.data_ptr<float>(), embeddings_.size(0), embeddings_.size(1));
+  index_->compact = kernel::build_compact(embeddings_.data_ptr<float>(), embeddings_.size(0), embeddings_.size(1));
   subject_id_.reserve(items_.size());
   for (const auto& it : items_)
     subject_id_.push_back(
@@ -161,8 +169,9 @@ void ContextDatabase::choose_projection(int option) {
                                                   << ", for widths up to 2048)");
   if (option == 0 || n == 0) return;
   if (option > 0) {
-    projected_ = kernel::build_projected(embeddings_.data_ptr<float>(), n, d,
-                                         kernel::principal_basis(embeddings_.data_ptr<float>(), n, d, option), option);
+    index_->projected =
+        kernel::build_projected(embeddings_.data_ptr<float>(), n, d,
+                                kernel::principal_basis(embeddings_.data_ptr<float>(), n, d, option), option);
     return;
   }
   if (n < kCalibrateRows || d < 16 || d > 2048) return;
@@ -183,17 +192,19 @@ void ContextDatabase::choose_projection(int option) {
     return bytes_per_row * static_cast<double>(n) +
            100.0 * static_cast<double>(d) * static_cast<double>(stats.rescored) / kSample;
   };
-  double best = cost(SearchMethod::kCompact, projected_, static_cast<double>(compact_.stride + 12));
+  double best = cost(SearchMethod::kCompact, index_->projected, static_cast<double>(index_->compact.stride + 12));
   std::vector<std::int64_t> ms;
   for (std::int64_t m = 8; m <= m_max; m += 8) ms.push_back(m);
   for (auto& p : kernel::build_projected(e, n, d, basis, ms)) {
     const double c = cost(SearchMethod::kProjected, p, static_cast<double>(4 * p.m + 4));
     if (c < best) {
       best = c;
-      projected_ = std::move(p);
+      index_->projected = std::move(p);
     }
   }
 }
+
+int ContextDatabase::projection_directions() const { return static_cast<int>(index_->projected.m); }
 
 std::int64_t ContextDatabase::dim() const { return embeddings_.defined() ? embeddings_.size(1) : 0; }
 
@@ -215,7 +226,7 @@ at::Tensor ContextDatabase::exact_scores(const at::Tensor& queries) const {
 
 TopK ContextDatabase::search(const at::Tensor& queries, int k, const std::vector<std::string>& exclude_subject,
                              SearchMethod method, SearchStats* stats) const {
-  return search_with(queries, k, exclude_subject, method, stats, projected_);
+  return search_with(queries, k, exclude_subject, method, stats, index_->projected);
 }
 
 TopK ContextDatabase::search_with(const at::Tensor& queries, int k, const std::vector<std::string>& exclude_subject,
@@ -267,11 +278,11 @@ TopK ContextDatabase::search_with(const at::Tensor& queries, int k, const std::v
       float* os = scores.data_ptr<float>() + q * k;
       auto& count = rescored[static_cast<std::size_t>(q)];
       if (method == SearchMethod::kCompact) {
-        const auto cq = kernel::quantise_query(qp, d, compact_.stride);
-        kernel::approx_scores(compact_, cq, approx, isa);
-        const float slack = kernel::rounding_slack(compact_, cq);
-        const float* err = compact_.err_norm.data();
-        const float* code = compact_.code_norm.data();
+        const auto cq = kernel::quantise_query(qp, d, index_->compact.stride);
+        kernel::approx_scores(index_->compact, cq, approx, isa);
+        const float slack = kernel::rounding_slack(index_->compact, cq);
+        const float* err = index_->compact.err_norm.data();
+        const float* code = index_->compact.code_norm.data();
         const float qnorm = cq.norm, qerr = cq.err_norm;  // by value: no aliasing with the scratch
         count = select_topk(
             approx, n, k, [=](std::int64_t r) { return qnorm * err[r] + qerr * code[r] + slack; }, exact, eligible,
@@ -288,8 +299,8 @@ TopK ContextDatabase::search_with(const at::Tensor& queries, int k, const std::v
         double qnorm2 = 0.0;
         for (std::int64_t j = 0; j < d; ++j) qnorm2 += static_cast<double>(qp[j]) * qp[j];
         const double qnorm = std::sqrt(qnorm2) * (1.0 + 1e-12);
-        const auto b = static_cast<float>(gamma_d * qnorm * compact_.max_row_norm * 1.0001 +
-                                          1e-6 * (1.0 + 4.0 * qnorm * compact_.max_row_norm));
+        const auto b = static_cast<float>(gamma_d * qnorm * index_->compact.max_row_norm * 1.0001 +
+                                          1e-6 * (1.0 + 4.0 * qnorm * index_->compact.max_row_norm));
         count = select_topk(
             dense.data_ptr<float>() + q * n, n, k, [&](std::int64_t) { return b; }, exact, eligible, upper, oi, os);
       } else {  // kExhaustive: approx = exact with a zero bound, so every row is scored once.
@@ -368,140 +379,6 @@ ContextDatabase ContextDatabase::load(const fs::path& dir, DatabaseOptions optio
     }
     return ContextDatabase(file.tensors.at("embeddings").clone(), std::move(items), options);
   });
-}
-
-TopkReport topk_report(const at::Tensor& query_stages, const at::Tensor& retrieved_stages,
-                       const std::vector<std::string>& stage_names, int kmax,
-                       const std::vector<std::string>& query_subjects) {
-  const int S = static_cast<int>(stage_names.size());
-  RAGRUSS_CHECK(retrieved_stages.dim() == 2 && retrieved_stages.size(1) >= kmax,
-                "topk_report: need (Q, >= kmax) stages");
-  RAGRUSS_CHECK(query_subjects.empty() || static_cast<std::int64_t>(query_subjects.size()) == query_stages.size(0),
-                "topk_report: " << query_subjects.size() << " subjects for " << query_stages.size(0) << " queries");
-  TopkReport r;
-  r.stage_names = stage_names;
-  r.queries_per_stage.assign(S, 0);
-  r.hit_rate.assign(kmax, std::vector<double>(S, 0.0));
-  r.confusion.assign(S, std::vector<std::int64_t>(S, 0));
-  const auto q = query_stages.to(at::kLong).contiguous();
-  const auto ret = retrieved_stages.to(at::kLong).contiguous();
-  auto qa = q.accessor<std::int64_t, 1>();
-  auto ra = ret.accessor<std::int64_t, 2>();
-  std::vector<std::vector<std::int64_t>> hits(kmax, std::vector<std::int64_t>(S, 0));
-  r.subject_hits.assign(kmax, {});
-  std::map<std::string, std::size_t> subject_index;
-  for (std::int64_t i = 0; i < q.size(0); ++i) {
-    const auto s = qa[i];
-    RAGRUSS_CHECK(s >= 1 && s <= S, "topk_report: query stage " << s << " out of range");
-    r.queries_per_stage[s - 1]++;
-    std::size_t u = 0;
-    if (!query_subjects.empty()) {
-      const auto [it, added] = subject_index.emplace(query_subjects[i], r.subjects.size());
-      if (added) {
-        r.subjects.push_back(query_subjects[i]);
-        r.subject_queries.emplace_back(S, 0);
-        for (auto& h : r.subject_hits) h.emplace_back(S, 0);
-      }
-      u = it->second;
-      r.subject_queries[u][s - 1]++;
-    }
-    const auto top1 = ra[i][0];
-    if (top1 >= 1 && top1 <= S) r.confusion[s - 1][top1 - 1]++;
-    bool hit = false;
-    for (int k = 0; k < kmax; ++k) {
-      hit = hit || ra[i][k] == s;
-      if (!hit) continue;
-      hits[k][s - 1]++;
-      if (!query_subjects.empty()) r.subject_hits[k][u][s - 1]++;
-    }
-  }
-  r.average.assign(kmax, 0.0);
-  for (int k = 0; k < kmax; ++k) {
-    int with_queries = 0;
-    for (int s = 0; s < S; ++s) {
-      if (!r.queries_per_stage[s]) continue;
-      r.hit_rate[k][s] = static_cast<double>(hits[k][s]) / r.queries_per_stage[s];
-      r.average[k] += r.hit_rate[k][s];
-      ++with_queries;
-    }
-    if (with_queries) r.average[k] /= with_queries;
-  }
-  return r;
-}
-
-nlohmann::json TopkReport::to_json() const {
-  nlohmann::json per_stage = nlohmann::json::object(), avg = nlohmann::json::object();
-  for (std::size_t s = 0; s < stage_names.size(); ++s) {
-    nlohmann::json e;
-    for (std::size_t k = 0; k < hit_rate.size(); ++k) e["top" + std::to_string(k + 1)] = hit_rate[k][s];
-    e["queries"] = queries_per_stage[s];
-    per_stage[stage_names[s]] = e;
-  }
-  for (std::size_t k = 0; k < average.size(); ++k) avg["top" + std::to_string(k + 1)] = average[k];
-  nlohmann::json out{{"per_stage", per_stage}, {"average", avg}, {"confusion", confusion}, {"stages", stage_names}};
-  if (!subjects.empty()) {
-    nlohmann::json per_subject = nlohmann::json::object();
-    for (std::size_t u = 0; u < subjects.size(); ++u) {
-      nlohmann::json su = nlohmann::json::object();
-      for (std::size_t s = 0; s < stage_names.size(); ++s) {
-        const auto n = subject_queries[u][s];
-        if (!n) continue;
-        nlohmann::json e{{"queries", n}};
-        for (std::size_t k = 0; k < subject_hits.size(); ++k)
-          e["top" + std::to_string(k + 1)] = static_cast<double>(subject_hits[k][u][s]) / static_cast<double>(n);
-        su[stage_names[s]] = e;
-      }
-      per_subject[subjects[u]] = su;
-    }
-    out["per_subject"] = per_subject;
-  }
-  return out;
-}
-
-std::string TopkReport::to_markdown(const std::string& title) const {
-  std::ostringstream os;
-  os << std::fixed << std::setprecision(1);
-  os << "# " << title << "\n\n| stage | queries |";
-  for (std::size_t k = 0; k < hit_rate.size(); ++k) os << " Top@" << k + 1 << " (%) |";
-  os << "\n|---|---:|";
-  for (std::size_t k = 0; k < hit_rate.size(); ++k) os << "---:|";
-  os << "\n";
-  for (std::size_t s = 0; s < stage_names.size(); ++s) {
-    os << "| " << stage_names[s] << " | " << queries_per_stage[s] << " |";
-    for (std::size_t k = 0; k < hit_rate.size(); ++k) os << " " << 100.0 * hit_rate[k][s] << " |";
-    os << "\n";
-  }
-  os << "| **average** | |";
-  for (double a : average) os << " **" << 100.0 * a << "** |";
-  os << "\n\n## Top-1 confusion (rows: query stage, columns: retrieved stage)\n\n|  |";
-  for (std::size_t s = 0; s < stage_names.size(); ++s) os << " " << s + 1 << " |";
-  os << "\n|---|";
-  for (std::size_t s = 0; s < stage_names.size(); ++s) os << "---:|";
-  os << "\n";
-  for (std::size_t s = 0; s < stage_names.size(); ++s) {
-    os << "| " << s + 1 << " " << stage_names[s] << " |";
-    for (auto c : confusion[s]) os << " " << c << " |";
-    os << "\n";
-  }
-  if (!subjects.empty()) {
-    // A stage's number is the pooled hits of a few subjects: show each one's share.
-    os << "\n## Top-1 per test subject (hits / queries)\n\n| stage |";
-    for (const auto& u : subjects) os << " " << u << " |";
-    os << "\n|---|";
-    for (std::size_t u = 0; u < subjects.size(); ++u) os << "---:|";
-    os << "\n";
-    for (std::size_t s = 0; s < stage_names.size(); ++s) {
-      os << "| " << stage_names[s] << " |";
-      for (std::size_t u = 0; u < subjects.size(); ++u) {
-        if (subject_queries[u][s])
-          os << " " << subject_hits[0][u][s] << " / " << subject_queries[u][s] << " |";
-        else
-          os << " - |";
-      }
-      os << "\n";
-    }
-  }
-  return os.str();
 }
 
 }  // namespace ragruss::rag

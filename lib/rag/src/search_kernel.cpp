@@ -1,4 +1,4 @@
-#include "ragruss/rag/search_kernel.h"
+#include "search_kernel.h"
 
 #include <Eigen/Dense>
 #include <algorithm>

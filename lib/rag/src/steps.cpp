@@ -194,7 +194,7 @@ RetrieverTrainResult run_train_retriever(const TrainRetrieverRequest& r, train::
 namespace {
 
 // The step's work: the queries, the table and its files.
-TopkReport evaluate_topk(const EvalTopkRequest& r) {
+eval::TopkReport evaluate_topk(const EvalTopkRequest& r) {
   const auto wf = load_workflow(r.workflow_file);
   auto splits = load_retriever_splits(r.dataset_dir, r.features_file, wf);
   RAGRUSS_CHECK(splits.test.size() > 0, r.dataset_dir.string() << "/a.h5: the test split is empty: nothing to query");
@@ -212,44 +212,43 @@ TopkReport evaluate_topk(const EvalTopkRequest& r) {
   const at::Tensor q = embed_all(model, splits.test.inputs, 256);
   SearchStats stats;
   const auto top = db.search(q, r.k, {}, SearchMethod::kAuto, &stats);
-  RAGRUSS_LOG(info, "eval-topk: " << q.size(0) << " queries against " << db.size() << " contexts, first pass "
-                                  << (db.projected().m > 0
-                                          ? "a projection on " + std::to_string(db.projected().m) + " directions"
-                                          : std::string("int8"))
-                                  << ", " << stats.rescored / std::max<std::int64_t>(1, stats.queries)
-                                  << " rows scored exactly per query");
-  std::vector<std::int64_t> db_stages;
-  for (const auto& it : db.items()) db_stages.push_back(it.stage);
-  const at::Tensor retrieved = torch::tensor(db_stages, torch::kLong).index({top.indices});
+  RAGRUSS_LOG(info,
+              "eval-topk: " << q.size(0) << " queries against " << db.size() << " contexts, first pass "
+                            << (db.projection_directions() > 0
+                                    ? "a projection on " + std::to_string(db.projection_directions()) + " directions"
+                                    : std::string("int8"))
+                            << ", " << stats.rescored / std::max<std::int64_t>(1, stats.queries)
+                            << " rows scored exactly per query");
+  const at::Tensor idx = top.indices.contiguous(), sc = top.scores.contiguous();
+  const auto* ip = idx.data_ptr<std::int64_t>();
+  const auto* sp = sc.data_ptr<float>();
+  const auto hit_of = [&](std::size_t q, int j) -> const ContextItem& {
+    return db.items()[static_cast<std::size_t>(ip[q * static_cast<std::size_t>(r.k) + static_cast<std::size_t>(j)])];
+  };
+  const at::Tensor query_stages = splits.test.stages.to(torch::kLong).contiguous();
+  std::vector<int> stages(splits.test_items.size());
+  std::vector<std::vector<int>> retrieved(splits.test_items.size());
   std::vector<std::string> query_subjects;
-  for (const auto& it : splits.test_items) query_subjects.push_back(it.subject);
-  auto report = topk_report(splits.test.stages, retrieved, splits.stage_names, r.k, query_subjects);
+  for (std::size_t q = 0; q < splits.test_items.size(); ++q) {
+    stages[q] = static_cast<int>(query_stages.data_ptr<std::int64_t>()[q]);
+    for (int j = 0; j < r.k; ++j) retrieved[q].push_back(hit_of(q, j).stage);
+    query_subjects.push_back(splits.test_items[q].subject);
+  }
+  auto report = eval::topk_report(stages, retrieved, splits.stage_names, r.k, query_subjects);
   ensure_output_dir(r.out_dir);
   write_file_atomic(r.out_dir / "topk.json", report.to_json().dump(2) + "\n");
   write_file_atomic(r.out_dir / "topk.md", report.to_markdown("Retrieval Top@k (test subjects vs training database)"));
-  std::string csv = "query_stage";
-  for (const auto& n : splits.stage_names) csv += ",\"" + n + "\"";
-  csv += "\n";
-  for (std::size_t s = 0; s < report.confusion.size(); ++s) {
-    csv += "\"" + splits.stage_names[s] + "\"";
-    for (auto c : report.confusion[s]) csv += "," + std::to_string(c);
-    csv += "\n";
-  }
-  write_file_atomic(r.out_dir / "confusion.csv", csv);
+  write_file_atomic(r.out_dir / "confusion.csv", report.confusion_csv());
   // Every query and what it retrieved, for analyses the table does not make (misses per subject).
   std::string rows = "query,subject,last_frame,stage";
   for (int j = 1; j <= r.k; ++j)
     rows += ",stage_" + std::to_string(j) + ",subject_" + std::to_string(j) + ",score_" + std::to_string(j);
   rows += "\n";
-  const at::Tensor idx = top.indices.contiguous(), sc = top.scores.contiguous();
-  const auto* ip = idx.data_ptr<std::int64_t>();
-  const auto* sp = sc.data_ptr<float>();
   for (std::size_t q = 0; q < splits.test_items.size(); ++q) {
     const auto& it = splits.test_items[q];
     rows += std::to_string(q) + "," + it.subject + "," + it.frame_last + "," + std::to_string(it.stage);
     for (int j = 0; j < r.k; ++j) {
-      const auto& hit =
-          db.items()[static_cast<std::size_t>(ip[q * static_cast<std::size_t>(r.k) + static_cast<std::size_t>(j)])];
+      const auto& hit = hit_of(q, j);
       char score[32];
       std::snprintf(score, sizeof score, "%.6f",
                     static_cast<double>(sp[q * static_cast<std::size_t>(r.k) + static_cast<std::size_t>(j)]));
@@ -263,12 +262,12 @@ TopkReport evaluate_topk(const EvalTopkRequest& r) {
 
 }  // namespace
 
-TopkReport run_eval_topk(const EvalTopkRequest& r) {
+eval::TopkReport run_eval_topk(const EvalTopkRequest& r) {
   RunManifest manifest("eval-topk", r.out_dir, 0);
   YAML::Node cfg;
   cfg["k"] = r.k;
   manifest.write_config(cfg);
-  const TopkReport report = evaluate_topk(r);
+  const eval::TopkReport report = evaluate_topk(r);
   manifest.add_input(r.retriever_dir / kRetrieverWeightsFile);
   manifest.add_input(r.dataset_dir / "a.h5");
   for (const char* f : {"topk.json", "topk.md", "confusion.csv", "queries.csv"}) manifest.add_output(r.out_dir / f);

@@ -9,24 +9,11 @@
 #include <string>
 #include <vector>
 
-#include "ragruss/rag/database.h"
+#include "ragruss/eval/topk.h"
 #include "ragruss/rag/steps.h"
 #include "ragruss/rag/train_retriever.h"
 
 namespace ragruss::rag {
-
-// Subjects (sorted) dealt round-robin into `folds` test sets: fold f holds subjects f, f + K, ...
-// Throws Error unless 2 <= folds <= subjects.size().
-std::vector<std::vector<std::string>> subject_folds(const std::vector<std::string>& subjects, int folds);
-
-struct CrossValidation {
-  std::vector<std::vector<std::string>> fold_subjects;  // test subjects per fold
-  std::vector<TopkReport> reports;                      // one per fold (with per-subject counts)
-  // {"folds": [...], "mean": {"per_stage", "average"} (mean and sample sd over folds),
-  //  "pooled": {"per_stage", "average"} (hits / queries over every fold), "per_subject": {...}}.
-  nlohmann::ordered_json summary() const;
-  std::string to_markdown() const;
-};
 
 struct CrossValidateRequest {
   std::filesystem::path demos_dir;      // a `ragruss demos` run
@@ -48,6 +35,6 @@ struct CrossValidateRequest {
 // fold resumes from its checkpoint. out_dir/plan.json records the folds and the options; a rerun
 // with other ones is refused. The `cross-validate` step: config.yaml first, manifest.json last (each
 // fold's dataset, retriever and topk folder holds its own step's pair).
-CrossValidation run_cross_validate(const CrossValidateRequest& request);
+eval::CrossValidation run_cross_validate(const CrossValidateRequest& request);
 
 }  // namespace ragruss::rag

@@ -20,14 +20,17 @@
 
 #include <cstdint>
 #include <filesystem>
+#include <memory>
 #include <nlohmann/json.hpp>
 #include <string>
 #include <unordered_map>
 #include <vector>
 
-#include "ragruss/rag/search_kernel.h"
-
 namespace ragruss::rag {
+
+namespace kernel {
+struct ProjectedRows;
+}
 
 inline constexpr const char* kDatabaseFormat = "ragruss.context_db";
 inline constexpr int kDatabaseFormatVersion = 1;
@@ -75,7 +78,7 @@ struct SearchStats {
 
 class ContextDatabase {
  public:
-  ContextDatabase() = default;
+  ContextDatabase();  // empty
   // embeddings: (N, E) float32 (normalised here); items.size() == N.
   ContextDatabase(at::Tensor embeddings, std::vector<ContextItem> items, DatabaseOptions options = {});
 
@@ -93,8 +96,8 @@ class ContextDatabase {
               SearchMethod method = SearchMethod::kAuto, SearchStats* stats = nullptr) const;
   // The canonical exact scores of every row for each query: (Q, N) float32.
   at::Tensor exact_scores(const at::Tensor& queries) const;
-  const kernel::CompactRows& compact() const { return compact_; }
-  const kernel::ProjectedRows& projected() const { return projected_; }  // m = 0: none
+  // Directions of the projected first pass the database chose or was given (0: the int8 scan).
+  int projection_directions() const;
 
   // <dir>/embeddings.safetensors + <dir>/items.jsonl + <dir>/database.json
   void save(const std::filesystem::path& dir) const;
@@ -103,36 +106,15 @@ class ContextDatabase {
  private:
   at::Tensor embeddings_;  // (N, E) float32, rows L2-normalised, contiguous
   std::vector<ContextItem> items_;
-  kernel::CompactRows compact_;      // int8 copy of embeddings_ (built here, not saved)
-  kernel::ProjectedRows projected_;  // projected copy (built here when chosen, not saved)
+  // The first-pass copies of embeddings_ (src/search_kernel.h): int8 rows, and projected rows when
+  // chosen. Built at construction, never saved, never changed after: copies share them.
+  struct Index;
+  std::shared_ptr<Index> index_;
   void choose_projection(int option);
   TopK search_with(const at::Tensor& queries, int k, const std::vector<std::string>& exclude_subject,
                    SearchMethod method, SearchStats* stats, const kernel::ProjectedRows& projected) const;
   std::vector<std::int32_t> subject_id_;  // (N) index into subject_index_
   std::unordered_map<std::string, std::int32_t> subject_index_;
 };
-
-// Retrieval quality as the paper reports it: relevant = same stage; Top@k = share of queries with a
-// relevant context among the first k; per stage and the average over stages.
-struct TopkReport {
-  std::vector<std::string> stage_names;  // index s - 1
-  std::vector<std::int64_t> queries_per_stage;
-  std::vector<std::vector<double>> hit_rate;         // [k - 1][s - 1], fraction in [0, 1]
-  std::vector<double> average;                       // [k - 1], mean over stages with queries
-  std::vector<std::vector<std::int64_t>> confusion;  // [true s - 1][top-1 retrieved s - 1]
-  // Per test subject (when the queries' subjects are given): how much of each stage's number one
-  // subject carries. Subjects in order of first appearance.
-  std::vector<std::string> subjects;
-  std::vector<std::vector<std::int64_t>> subject_queries;            // [u][s - 1]
-  std::vector<std::vector<std::vector<std::int64_t>>> subject_hits;  // [k - 1][u][s - 1]
-  nlohmann::json to_json() const;  // {"per_stage", "average", "confusion", "stages"[, "per_subject"]}
-  std::string to_markdown(const std::string& title) const;
-};
-
-// query_stages: (Q) int64; retrieved_stages: (Q, kmax) int64 (1-based stages); query_subjects:
-// empty, or Q subject names for the per-subject breakdown.
-TopkReport topk_report(const at::Tensor& query_stages, const at::Tensor& retrieved_stages,
-                       const std::vector<std::string>& stage_names, int kmax,
-                       const std::vector<std::string>& query_subjects = {});
 
 }  // namespace ragruss::rag

@@ -5,6 +5,7 @@
 #include <string>
 #include <vector>
 
+#include "ragruss/eval/topk.h"
 #include "ragruss/rag/database.h"
 #include "ragruss/rag/train_retriever.h"
 
@@ -63,6 +64,6 @@ struct EvalTopkRequest {
 // Test-subject queries against the training database: topk.json, topk.md, confusion.csv, and
 // queries.csv (one row per query, a.h5 test row order: subject, last frame, stage, then per rank the
 // retrieved context's stage, subject and cosine score); the `eval-topk` step (config.yaml, manifest.json).
-TopkReport run_eval_topk(const EvalTopkRequest& request);
+eval::TopkReport run_eval_topk(const EvalTopkRequest& request);
 
 }  // namespace ragruss::rag
