@@ -22,8 +22,7 @@ void serve(const ragruss::bundle::Assistant& a, const Args& defaults) {
   ragruss::bundle::ServeDefaults serve_defaults;
   serve_defaults.k = defaults.k;
   serve_defaults.mode = defaults.mode;
-  serve_defaults.constrained = defaults.constrained;
-  serve_defaults.consistent = defaults.consistent;
+  serve_defaults.decoding = ragruss::vlm::decoding_of(defaults.constrained, defaults.consistent);
   std::string line;
   while (std::getline(std::cin, line)) {
     if (line.empty()) continue;
@@ -34,8 +33,7 @@ void serve(const ragruss::bundle::Assistant& a, const Args& defaults) {
       const auto r = ragruss::bundle::parse_serve_request(line, a.workflow(), serve_defaults, &id);
       const at::Tensor previous = ragruss::bundle::load_request_image(r.previous, "previous");
       const at::Tensor current = ragruss::bundle::load_request_image(r.current, "current");
-      const auto answer =
-          a.ask(current, previous, r.previous_stage, r.k, r.mode, defaults.max_new_tokens, r.constrained, r.consistent);
+      const auto answer = a.ask(current, previous, r.previous_stage, r.k, r.mode, defaults.max_new_tokens, r.decoding);
       reply.update(answer.to_json(a.workflow()));
       reply["ok"] = true;
     } catch (const ragruss::Error& e) {
@@ -96,10 +94,11 @@ void setup(ragruss::app::Command& cmd) {
     }
     RAGRUSS_CHECK(args.images.size() == 2,
                   "--image: give CURRENT.png and PREVIOUS.png (got " << args.images.size() << ")");
-    const auto answer = assistant.ask(
-        ragruss::bundle::read_grayscale_image(args.images[0]), ragruss::bundle::read_grayscale_image(args.images[1]),
-        ragruss::bundle::previous_stage_number(assistant.workflow(), args.previous_stage), args.k,
-        ragruss::bundle::parse_mode(args.mode), args.max_new_tokens, args.constrained, args.consistent);
+    const auto answer = assistant.ask(ragruss::bundle::read_grayscale_image(args.images[0]),
+                                      ragruss::bundle::read_grayscale_image(args.images[1]),
+                                      ragruss::bundle::previous_stage_number(assistant.workflow(), args.previous_stage),
+                                      args.k, ragruss::bundle::parse_mode(args.mode), args.max_new_tokens,
+                                      ragruss::vlm::decoding_of(args.constrained, args.consistent));
     const auto j = answer.to_json(assistant.workflow());
     if (args.json) {
       std::cout << j.dump(2) << "\n";

@@ -66,14 +66,14 @@ int main() {
   for (const auto& c : cases) {
     assistant.set_prefix_cache(c.cache);
     assistant.set_frame_cache(c.frame_cache);
-    assistant.ask(inputs[0].first, inputs[0].second, 1, c.k, c.mode, 48,
-                  c.constrained);  // warm-up (fills the prefix cache)
+    const auto decoding = c.constrained ? ragruss::vlm::Decoding::constrained : ragruss::vlm::Decoding::free;
+    assistant.ask(inputs[0].first, inputs[0].second, 1, c.k, c.mode, 48, decoding);  // warm-up (fills the prefix cache)
     std::vector<double> total, encode, retrieve, project, prefill, decode;
     std::int64_t cached = 0, context_frames = 0;
     for (std::size_t i = 0; i < inputs.size(); ++i) {
       const auto t0 = std::chrono::steady_clock::now();
       const auto a =
-          assistant.ask(inputs[i].first, inputs[i].second, 1 + static_cast<int>(i % 3), c.k, c.mode, 48, c.constrained);
+          assistant.ask(inputs[i].first, inputs[i].second, 1 + static_cast<int>(i % 3), c.k, c.mode, 48, decoding);
       total.push_back(std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count());
       encode.push_back(a.encode_ms);
       retrieve.push_back(a.retrieve_ms);

@@ -286,7 +286,7 @@ TEST(BundleRoundTrip, ConstrainedAnswersAreWorkflowNamesAfterThePreviousStage) {
   const auto a = Assistant::load(r.merged);
   for (int previous = 0; previous <= r.w.wf.stage_count(); previous += 3) {
     const auto [current, prev_image] = images(previous);
-    const Answer got = a.ask(current, prev_image, previous, 2, Mode::rag, kMaxNewTokens, /*constrained=*/true);
+    const Answer got = a.ask(current, prev_image, previous, 2, Mode::rag, kMaxNewTokens, vlm::Decoding::constrained);
     ASSERT_GT(got.stage, 0) << got.texts.at(0);
     if (previous > 0) {
       EXPECT_GE(got.stage, previous);
@@ -294,7 +294,7 @@ TEST(BundleRoundTrip, ConstrainedAnswersAreWorkflowNamesAfterThePreviousStage) {
     }
     EXPECT_GE(got.api, 0) << got.texts.at(2);
     // Consistent: the same stage, and the explanation and API the workflow gives it.
-    const Answer same = a.ask(current, prev_image, previous, 2, Mode::rag, kMaxNewTokens, true, /*consistent=*/true);
+    const Answer same = a.ask(current, prev_image, previous, 2, Mode::rag, kMaxNewTokens, vlm::Decoding::consistent);
     EXPECT_EQ(same.stage, got.stage);
     EXPECT_EQ(same.texts.at(1), r.w.wf.stage(same.stage).explanation);
     EXPECT_EQ(r.w.wf.apis()[static_cast<std::size_t>(same.api)].name, r.w.wf.stage(same.stage).next_api);
@@ -307,9 +307,22 @@ TEST(BundleModes, OneDecodingSuffixThenConfirm) {
     EXPECT_TRUE(is_bundle_mode(m)) << m;
   // A serve request asks for it with "consistent": true.
   const auto wf = workflow::Workflow::load_default();
-  EXPECT_TRUE(
-      parse_serve_request(R"({"current": "a.png", "previous": "b.png", "consistent": true})", wf, {}).consistent);
-  EXPECT_FALSE(parse_serve_request(R"({"current": "a.png", "previous": "b.png"})", wf, {}).consistent);
+  const auto decoding = [&](const char* line, ServeDefaults defaults) {
+    return parse_serve_request(line, wf, defaults).decoding;
+  };
+  EXPECT_EQ(decoding(R"({"current": "a.png", "previous": "b.png", "consistent": true})", {}),
+            vlm::Decoding::consistent);
+  EXPECT_EQ(decoding(R"({"current": "a.png", "previous": "b.png", "constrained": true})", {}),
+            vlm::Decoding::constrained);
+  EXPECT_EQ(decoding(R"({"current": "a.png", "previous": "b.png"})", {}), vlm::Decoding::free);
+  // A key left out takes the default's: "consistent": false under a consistent default leaves it
+  // constrained; "constrained": false leaves a consistent default consistent.
+  ServeDefaults consistent_default;
+  consistent_default.decoding = vlm::Decoding::consistent;
+  EXPECT_EQ(decoding(R"({"current": "a.png", "previous": "b.png", "consistent": false})", consistent_default),
+            vlm::Decoding::constrained);
+  EXPECT_EQ(decoding(R"({"current": "a.png", "previous": "b.png", "constrained": false})", consistent_default),
+            vlm::Decoding::consistent);
   EXPECT_NE(error_of([&] {
               parse_serve_request(R"({"current": "a.png", "previous": "b.png", "consistent": 1})", wf, {});
             }).find("consistent: expected true or false"),

@@ -160,7 +160,7 @@ std::size_t majority_rank(const std::vector<int>& stages) {
 }  // namespace
 
 Answer Assistant::ask(const at::Tensor& current, const at::Tensor& previous, int previous_stage, int k, Mode mode,
-                      std::int64_t max_new_tokens, bool constrained, bool consistent) const {
+                      std::int64_t max_new_tokens, vlm::Decoding decoding) const {
   Impl& im = *impl_;  // read-only here; the modules hold no per-call state
   const auto& wf = *im.wf;
   for (const auto* img : {&current, &previous})
@@ -242,8 +242,6 @@ Answer Assistant::ask(const at::Tensor& current, const at::Tensor& previous, int
   const at::Tensor visual = (im.use_frame_cache ? im.frames : uncached)
                                 .project(im.model, prompt.frames, torch::stack(patches), &a.cached_frames);
   a.project_ms = ms_since(t);
-  const vlm::Decoding decoding =
-      consistent ? vlm::Decoding::consistent : (constrained ? vlm::Decoding::constrained : vlm::Decoding::free);
   auto gen = vlm::generate_answers(im.model, wf, prompt.conversations, visual, max_new_tokens,
                                    im.use_prefix_cache ? &im.prefix : nullptr, decoding, previous_stage);
   a.prompt_tokens = gen.prompt_tokens;

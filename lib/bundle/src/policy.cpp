@@ -12,8 +12,7 @@ namespace {
 struct ModeSpec {
   Mode mode = Mode::rag;
   int k = -1;  // -1 = not a bundle mode
-  bool constrained = false;
-  bool consistent = false;  // implies constrained
+  vlm::Decoding decoding = vlm::Decoding::free;
   bool confirm = false;
 };
 
@@ -30,6 +29,7 @@ ModeSpec mode_of(std::string name) {
   const bool confirm = strip_suffix(name, "+confirm");
   const bool consistent = strip_suffix(name, "+consistent");
   const bool constrained = consistent || strip_suffix(name, "+constrained");
+  const vlm::Decoding decoding = vlm::decoding_of(constrained, consistent);
   // K of "<prefix>K" in 1..16, or -1.
   const auto k_after = [&name](const std::string& prefix) {
     if (name.rfind(prefix, 0) != 0) return -1;
@@ -43,10 +43,11 @@ ModeSpec mode_of(std::string name) {
     return used == name.size() - prefix.size() && k >= 1 && k <= 16 ? k : -1;
   };
   // rag-only answers no model text, so there is nothing to constrain.
-  if (name == "rag-only") return {Mode::rag_only, constrained ? -1 : 1, false, false, confirm};
-  if (const int k = k_after("rag-only@"); k > 0) return {Mode::rag_only, constrained ? -1 : k, false, false, confirm};
-  if (name == "vlm-only") return {Mode::vlm_only, 0, constrained, consistent, confirm};
-  if (const int k = k_after("rag@"); k > 0) return {Mode::rag, k, constrained, consistent, confirm};
+  if (name == "rag-only") return {Mode::rag_only, constrained ? -1 : 1, vlm::Decoding::free, confirm};
+  if (const int k = k_after("rag-only@"); k > 0)
+    return {Mode::rag_only, constrained ? -1 : k, vlm::Decoding::free, confirm};
+  if (name == "vlm-only") return {Mode::vlm_only, 0, decoding, confirm};
+  if (const int k = k_after("rag@"); k > 0) return {Mode::rag, k, decoding, confirm};
   return {};
 }
 
@@ -67,8 +68,8 @@ eval::PolicyFactory bundle_policy_factory(std::shared_ptr<const Assistant> assis
       const auto wrap = [&](const std::uint8_t* p) {
         return torch::from_blob(const_cast<std::uint8_t*>(p), {o.rows, o.cols}, torch::kUInt8).clone();
       };
-      const Answer a = assistant->ask(wrap(o.current), wrap(o.previous), o.previous_stage, m.k, m.mode, max_new_tokens,
-                                      m.constrained, m.consistent);
+      const Answer a =
+          assistant->ask(wrap(o.current), wrap(o.previous), o.previous_stage, m.k, m.mode, max_new_tokens, m.decoding);
       eval::Decision d;
       d.stage = a.stage;
       d.api = a.api;

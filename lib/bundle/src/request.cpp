@@ -134,9 +134,10 @@ ServeRequest parse_serve_request(std::string_view line, const workflow::Workflow
   RAGRUSS_CHECK(!req.contains("mode") || req["mode"].is_string(), "mode: expected a string (rag, rag-only, vlm-only)");
   const std::string mode = req.value("mode", defaults.mode);
   RAGRUSS_CHECK(!req.contains("constrained") || req["constrained"].is_boolean(), "constrained: expected true or false");
-  r.constrained = req.value("constrained", defaults.constrained);
+  const bool constrained = req.value("constrained", defaults.decoding != vlm::Decoding::free);
   RAGRUSS_CHECK(!req.contains("consistent") || req["consistent"].is_boolean(), "consistent: expected true or false");
-  r.consistent = req.value("consistent", defaults.consistent);
+  const bool consistent = req.value("consistent", defaults.decoding == vlm::Decoding::consistent);
+  r.decoding = vlm::decoding_of(constrained, consistent);
   r.mode = parse_mode(mode);
   r.previous_stage = previous_stage_number(wf, stage);
   r.previous = request_image(req["previous"], "previous");

@@ -210,18 +210,6 @@ std::uint64_t ProjectedFrameCache::misses() const {
   return misses_;
 }
 
-namespace {
-constexpr const char* kDecodingNames[] = {"free", "constrained", "consistent"};  // Decoding's order
-}  // namespace
-
-Decoding parse_decoding(const std::string& name) {
-  for (Decoding d : {Decoding::free, Decoding::constrained, Decoding::consistent})
-    if (name == decoding_name(d)) return d;
-  RAGRUSS_FAIL("\"" << name << "\" is not a decoding (free, constrained, consistent)");
-}
-
-const char* decoding_name(Decoding decoding) { return kDecodingNames[static_cast<int>(decoding)]; }
-
 DecodingChoices decoding_choices(const workflow::Workflow& wf, Decoding decoding, int previous_stage) {
   DecodingChoices c;
   if (decoding == Decoding::free) return c;

@@ -134,12 +134,11 @@ class Assistant {
   Assistant(Assistant&&) noexcept;
   ~Assistant();
   // current / previous: (rows, cols) uint8 B-mode images; previous_stage 0 = none. Throws Error for
-  // images of another size or depth and stages outside the workflow. `constrained`: the stage and
-  // API answers are decoded over the workflow's allowed answers only (vlm::workflow_choices);
-  // `consistent` (implies constrained): the explanation and API are then the answered stage's
-  // (vlm::Decoding::consistent).
+  // images of another size or depth and stages outside the workflow. `decoding`: free, or the stage
+  // and API answers over the workflow's allowed answers only (constrained), and then the answered
+  // stage's explanation and API (consistent); see vlm/decoding.h.
   Answer ask(const at::Tensor& current, const at::Tensor& previous, int previous_stage, int k, Mode mode,
-             std::int64_t max_new_tokens = 48, bool constrained = false, bool consistent = false) const;
+             std::int64_t max_new_tokens = 48, vlm::Decoding decoding = vlm::Decoding::free) const;
   // The KV cache of the prompt's fixed beginning (system prompt, task, context header), computed by
   // the first query and reused by the later ones (on by default; off for the latency ablation).
   void set_prefix_cache(bool enabled);

@@ -9,6 +9,8 @@
 #include <string>
 #include <string_view>
 
+#include "ragruss/vlm/decoding.h"
+
 namespace ragruss::workflow {
 class Workflow;
 }
@@ -44,10 +46,9 @@ std::string base64_decode(std::string_view text);
 
 // What a request may leave out.
 struct ServeDefaults {
-  int k = 2;                 // contexts when the request has no "k"
-  std::string mode = "rag";  // when it has no "mode"
-  bool constrained = false;  // when it has no "constrained"
-  bool consistent = false;   // when it has no "consistent"
+  int k = 2;                                     // contexts when the request has no "k"
+  std::string mode = "rag";                      // when it has no "mode"
+  vlm::Decoding decoding = vlm::Decoding::free;  // when it has neither "constrained" nor "consistent"
 };
 
 // One `ask --serve` request line:
@@ -60,8 +61,9 @@ struct ServeRequest {
   int previous_stage = 0;          // 1-based stage of the workflow; 0 = none ("", "none", "No previous stage")
   int k = 2;                       // >= 0; the assistant checks the upper bound against its database
   Mode mode = Mode::rag;
-  bool constrained = false;
-  bool consistent = false;  // implies constrained (Assistant::ask)
+  // "constrained": true -> constrained; "consistent": true -> consistent (either way); a key left
+  // out takes the default's.
+  vlm::Decoding decoding = vlm::Decoding::free;
 };
 // Parses and checks one line against the workflow; every fault throws Error("<key>: ..."). The
 // images are not read here (load_request_image). `id`, when given, is set to the request's "id" as

@@ -12,6 +12,8 @@
 #include <unordered_map>
 #include <vector>
 
+#include "ragruss/vlm/decoding.h"
+
 namespace ragruss::workflow {
 class Workflow;
 }
@@ -92,17 +94,6 @@ using TurnChoices = std::vector<std::string>;
 // `previous_stage` (the same stage or the next one; every stage when there is none, 0); turn 1
 // (explanation) free; turn 2 (next API) the workflow's APIs.
 std::vector<TurnChoices> workflow_choices(const workflow::Workflow& wf, int previous_stage);
-
-// The decodings answers are evaluated and served with:
-//   free        greedy over the vocabulary (the paper's);
-//   constrained (ours) the stage and the API restricted to workflow_choices;
-//   consistent  (ours) constrained, and once the stage is answered, the explanation and the next API
-//               are the ones the workflow gives that stage (turns 1 and 2 restricted to that one
-//               answer each), so the three answers cannot contradict each other.
-enum class Decoding { free, constrained, consistent };
-// "free" | "constrained" | "consistent"; Error naming the accepted ones otherwise.
-Decoding parse_decoding(const std::string& name);
-const char* decoding_name(Decoding decoding);
 
 // Answers every human turn of `conversations` ([{from, value}], gpt values ignored) in order.
 // Images (placeholders) may appear in the first turn only; patches (N_img, P, Dv) float32.
