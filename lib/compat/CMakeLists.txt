@@ -2,4 +2,4 @@
 add_library(ragruss_compat INTERFACE)
 add_library(ragruss::compat ALIAS ragruss_compat)
 target_include_directories(ragruss_compat INTERFACE ${CMAKE_CURRENT_SOURCE_DIR}/include)
-target_link_libraries(ragruss_compat INTERFACE ${TORCH_LIBRARIES})
+target_link_libraries(ragruss_compat INTERFACE ragruss::core ${TORCH_LIBRARIES})

@@ -115,28 +115,9 @@ at::ScalarType precision_dtype(const std::string& precision) {
 }
 
 Precision resolve_precision(const LlamaLoadOptions& o) {
-  RAGRUSS_CHECK(o.precision == "fp32" || o.precision == "bf16",
-                "LLaMA options: precision \"" << o.precision << "\" is not one of: fp32, bf16");
-  RAGRUSS_CHECK(o.bf16_matmul == "auto" || o.bf16_matmul == "native" || o.bf16_matmul == "emulated",
-                "LLaMA options: bf16_matmul \"" << o.bf16_matmul << "\" is not one of: auto, native, emulated");
-  if (o.precision == "fp32") return Precision::fp32;
-  if (o.bf16_matmul == "native") return Precision::bf16_native;
-  if (o.bf16_matmul == "emulated") return Precision::bf16_emulated;
   // Accelerators (CUDA, MPS) have bf16 kernels; on the CPU it depends on the instruction set.
   const bool fast = !torch::Device(o.device).is_cpu() || compat::cpu_has_fast_bf16();
-  return fast ? Precision::bf16_native : Precision::bf16_emulated;
-}
-
-std::string precision_name(Precision precision) {
-  switch (precision) {
-    case Precision::fp32:
-      return "fp32";
-    case Precision::bf16_native:
-      return "bf16 (native)";
-    case Precision::bf16_emulated:
-      return "bf16 (emulated: bf16 operands, fp32 products)";
-  }
-  return "?";
+  return compat::resolve_precision(o.precision, o.bf16_matmul, fast, "LLaMA options");
 }
 
 at::Tensor round_to_bf16(const at::Tensor& x) {

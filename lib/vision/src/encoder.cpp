@@ -31,18 +31,11 @@ VisionEncoder::VisionEncoder(std::shared_ptr<Impl> impl) : impl_(std::move(impl)
 namespace {
 
 Precision resolve_precision(const EncoderOptions& o) {
-  RAGRUSS_CHECK(o.precision == "fp32" || o.precision == "bf16",
-                "vision encoder: precision \"" << o.precision << "\" is not one of: fp32, bf16");
-  RAGRUSS_CHECK(o.bf16_matmul == "auto" || o.bf16_matmul == "native" || o.bf16_matmul == "emulated",
-                "vision encoder: bf16_matmul \"" << o.bf16_matmul << "\" is not one of: auto, native, emulated");
   RAGRUSS_CHECK(o.batch_size >= 1, "vision encoder: batch_size must be >= 1, got " << o.batch_size);
   RAGRUSS_CHECK(
       o.shift_grid >= 1 && o.shift_step_px >= 1,
       "vision encoder: shift_grid and shift_step_px must be >= 1, got " << o.shift_grid << " and " << o.shift_step_px);
-  if (o.precision == "fp32") return Precision::fp32;
-  if (o.bf16_matmul == "native") return Precision::bf16_native;
-  if (o.bf16_matmul == "emulated") return Precision::bf16_emulated;
-  return cpu_has_fast_bf16() ? Precision::bf16_native : Precision::bf16_emulated;
+  return compat::resolve_precision(o.precision, o.bf16_matmul, cpu_has_fast_bf16(), "vision encoder");
 }
 
 // x (n, C, H, W) moved by (dy, dx) px: out[.., y, x] = x[.., y - dy, x - dx], `fill` (1, C, 1, 1) where
@@ -177,17 +170,7 @@ const PreprocessConfig& VisionEncoder::preprocess_config() const { return impl_-
 const EncoderOptions& VisionEncoder::options() const { return impl_->options; }
 ClipVisionTransformerImpl& VisionEncoder::model() const { return *impl_->model; }
 
-std::string VisionEncoder::precision_description() const {
-  switch (impl_->model->precision()) {
-    case Precision::fp32:
-      return "fp32";
-    case Precision::bf16_native:
-      return "bf16 (native)";
-    case Precision::bf16_emulated:
-      return "bf16 (emulated: bf16 operands, fp32 products)";
-  }
-  return "?";
-}
+std::string VisionEncoder::precision_description() const { return compat::precision_name(impl_->model->precision()); }
 
 std::vector<fs::path> write_hf_folder(const fs::path& dir, ClipVisionTransformerImpl& model, const VisionConfig& c,
                                       const nlohmann::json& extra) {

@@ -26,6 +26,7 @@
 #include <string>
 #include <vector>
 
+#include "ragruss/compat/precision.h"
 #include "ragruss/core/config.h"
 
 namespace ragruss::llm {
@@ -106,7 +107,7 @@ class KvCache {
   std::int64_t capacity_ = 0;
 };
 
-enum class Precision { fp32, bf16_native, bf16_emulated };
+using compat::Precision;  // compat/precision.h
 
 // x rounded to the nearest bf16 values, returned as float32, bit for bit as
 // x.to(kBFloat16).to(kFloat) (round-to-nearest-even; NaN stays NaN). x float32 (other dtypes are
@@ -263,8 +264,7 @@ struct LlamaLoadOptions {
 at::ScalarType precision_dtype(const std::string& precision);
 // What `options` mean on its device and this CPU (auto resolved); bad strings throw naming the key.
 Precision resolve_precision(const LlamaLoadOptions& options);
-// "fp32", "bf16 (native)", "bf16 (emulated: bf16 operands, fp32 products)".
-std::string precision_name(Precision precision);
+using compat::precision_name;  // "fp32", "bf16 (native)", "bf16 (emulated: bf16 operands, fp32 products)"
 
 // Builds the model from <dir>/config.json and loads its weights (model.safetensors, sharded
 // safetensors, pytorch_model.bin or sharded .bin; rotary_emb.inv_freq buffers skipped). Missing

@@ -7,16 +7,15 @@
 // (HF's `embeddings.position_ids` buffer is not a module buffer here: positions are always 0..P.)
 #include <torch/torch.h>
 
+#include "ragruss/compat/precision.h"
 #include "ragruss/vision/vision_config.h"
 
 namespace ragruss::vision {
 
-// Matrix-product precision. fp32: everything fp32. bf16_native: matmul weights stored bf16, operands
-// cast to bf16, libtorch's bf16 kernels (oneDNN; fast with AVX512/AMX). bf16_emulated: the same
-// rounding of weights and matmul inputs to bf16, products accumulated in fp32 by the fp32 GEMM, for
-// CPUs where libtorch's bf16 GEMM is a slow scalar loop. LayerNorm, softmax and the residual stream
-// are fp32 in every mode.
-enum class Precision { fp32, bf16_native, bf16_emulated };
+// Matrix-product precision (compat/precision.h). Here: in bf16_native the matmul weights are stored
+// bf16 and operands cast to bf16; in bf16_emulated they are rounded to bf16 values and multiplied by
+// the fp32 GEMM. LayerNorm, softmax and the residual stream are fp32 in every mode.
+using compat::Precision;
 struct ComputeMode {
   Precision precision = Precision::fp32;
   bool round_bf16() const { return precision == Precision::bf16_emulated; }
