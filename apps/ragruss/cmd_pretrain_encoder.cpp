@@ -34,7 +34,7 @@ void setup(ragruss::app::Command& cmd) {
     std::cout << "pretrain-encoder: ";
     if (r.train_windows)
       std::cout << r.train_windows << " windows, final loss " << r.final_loss << " + window loss "
-                << r.final_window_loss;
+                << r.final_loss_of("window");
     else
       std::cout << r.train_frames << " frames, final loss " << r.final_loss;
     std::cout << "; linear-probe stage accuracy train " << r.probe_train_accuracy << ", test subjects "

@@ -350,8 +350,8 @@ TEST(PretrainEncoder, WindowObjectiveLearnsTheDirectionOfMotion) {
   const auto r = pretrain_encoder(dir / "ds", dir / "enc", o);
   EXPECT_EQ(r.train_windows, 160);
   EXPECT_EQ(r.train_frames, 0);
-  EXPECT_LT(r.final_window_loss, 0.5 * std::log(2.0));  // well below chance
-  EXPECT_GT(r.window_probe_test_accuracy, 0.9);         // the direction is in the frozen feature token
+  EXPECT_LT(r.final_loss_of("window"), 0.5 * std::log(2.0));  // well below chance
+  EXPECT_GT(r.window_probe_test_accuracy, 0.9);               // the direction is in the frozen feature token
   const auto enc = vision::VisionEncoder::load(dir / "enc");
   EXPECT_EQ(enc.config().hidden_size, 32);
 }
@@ -474,9 +474,9 @@ TEST(PretrainEncoder, ShapeTermLearnsTheRecordedLumenShape) {
   const auto trained = pretrain_encoder(dir / "ds", dir / "enc", o);
   o.lr = 1e-12;  // the same run without learning: the loss of the untrained head
   const auto untrained = pretrain_encoder(dir / "ds", dir / "still", o);
-  EXPECT_GT(untrained.final_shape_loss, 0.0);
-  EXPECT_LT(trained.final_shape_loss, 0.3 * untrained.final_shape_loss)
-      << "trained " << trained.final_shape_loss << ", untrained " << untrained.final_shape_loss;
+  EXPECT_GT(untrained.final_loss_of("shape"), 0.0);
+  EXPECT_LT(trained.final_loss_of("shape"), 0.3 * untrained.final_loss_of("shape"))
+      << "trained " << trained.final_loss_of("shape") << ", untrained " << untrained.final_loss_of("shape");
   const auto config = nlohmann::json::parse(read_text_file(dir / "enc" / "config.json"));
   EXPECT_EQ(config["ragruss_training"]["shape_weight"], 4.0);
 }

@@ -6,6 +6,7 @@
 #include <chrono>
 #include <cmath>
 #include <map>
+#include <memory>
 #include <nlohmann/json.hpp>
 #include <optional>
 #include <tuple>
@@ -287,6 +288,188 @@ ProbeResult linear_probe(const at::Tensor& xtr, const at::Tensor& ytr, const at:
   return r;
 }
 
+// What a training step gives each objective: the batch's feature tokens and what they are of.
+struct Batch {
+  at::Tensor h;                             // (frames, width) feature tokens, one row per frame id
+  std::vector<std::int64_t> frames;         // frame ids; on windows every I_t, then every I_t-D
+  std::int64_t windows = 0;                 // windows in the batch (0: a batch of frames)
+  std::vector<std::int64_t> prev;           // per window: the previous stage (0 = none)
+  std::vector<std::int64_t> window_labels;  // per window: its stage - 1
+};
+
+// One term of the pretraining loss besides InfoNCE: its heads, its weight, its loss on a batch and
+// what it records in the encoder's training summary. The loss adds weight() x loss(); the heads are
+// dropped with the objective after training.
+class Objective {
+ public:
+  virtual ~Objective() = default;
+  virtual const char* name() const = 0;  // "window", "displacement", ...: log lines, the summary
+  virtual double weight() const = 0;     // 0: off (its heads are still built: see make_objectives)
+  virtual std::vector<at::Tensor> parameters() const = 0;
+  virtual at::Tensor loss(const FrameStore& store, const Batch& batch) = 0;
+  // Its keys of the encoder's ragruss_training summary (final_<name>_loss is added by the caller).
+  virtual void describe(const PretrainEncoderOptions& o, nlohmann::json& training) const = 0;
+};
+
+std::vector<at::Tensor> parameters_of(std::initializer_list<const torch::nn::Module*> modules) {
+  std::vector<at::Tensor> out;
+  for (const auto* m : modules)
+    for (auto& p : m->parameters()) out.push_back(p);
+  return out;
+}
+
+// Window stage: a small MLP on [h(I_t), h(I_t-D), one-hot previous stage] -> stage (cross-entropy).
+class WindowObjective : public Objective {
+ public:
+  WindowObjective(const PretrainEncoderOptions& o, std::int64_t width, int stages)
+      : weight_(o.window_weight),
+        stages_(stages),
+        head_(torch::nn::LayerNorm(torch::nn::LayerNormOptions({2 * width + stages + 1})),
+              torch::nn::Linear(2 * width + stages + 1, o.window_hidden), torch::nn::GELU(),
+              torch::nn::Linear(o.window_hidden, stages)) {}
+  const char* name() const override { return "window"; }
+  double weight() const override { return weight_; }
+  std::vector<at::Tensor> parameters() const override { return parameters_of({head_.ptr().get()}); }
+  at::Tensor loss(const FrameStore&, const Batch& b) override {
+    const std::int64_t m = b.windows;
+    const at::Tensor logits = head_->forward(window_input(b.h.narrow(0, 0, m), b.h.narrow(0, m, m), b.prev, stages_));
+    return torch::nn::functional::cross_entropy(logits, torch::tensor(b.window_labels, torch::kLong));
+  }
+  void describe(const PretrainEncoderOptions& o, nlohmann::json& t) const override {
+    t["window_weight"] = o.window_weight;
+  }
+
+ private:
+  double weight_;
+  int stages_;
+  torch::nn::Sequential head_;
+};
+
+// Boundary offsets: per stage boundary crossed in a translating phase, where the frame lies along the
+// scan relative to its subject's crossing (smooth L1 on the clipped offset) and on which side of it
+// (logistic), from the feature token.
+class PositionObjective : public Objective {
+ public:
+  static constexpr double kSmoothL1Beta = 0.1;  // in units of position_scale_mm
+  PositionObjective(const PretrainEncoderOptions& o, std::int64_t width, int stages)
+      : weight_(o.position_weight),
+        offset_head_(width, std::max(stages - 1, 1)),
+        side_head_(width, std::max(stages - 1, 1)) {}
+  const char* name() const override { return "position"; }
+  double weight() const override { return weight_; }
+  std::vector<at::Tensor> parameters() const override {
+    return parameters_of({offset_head_.ptr().get(), side_head_.ptr().get()});
+  }
+  at::Tensor loss(const FrameStore& s, const Batch& b) override {
+    const at::Tensor rows = torch::tensor(b.frames, torch::kLong);
+    const at::Tensor target = s.boundary_offset.index_select(0, rows), mask = s.boundary_mask.index_select(0, rows);
+    const at::Tensor err = torch::nn::functional::smooth_l1_loss(
+        offset_head_(b.h), target,
+        torch::nn::functional::SmoothL1LossFuncOptions().reduction(torch::kNone).beta(kSmoothL1Beta));
+    const at::Tensor side = torch::nn::functional::binary_cross_entropy_with_logits(
+        side_head_(b.h), (target > 0).to(torch::kFloat),
+        torch::nn::functional::BinaryCrossEntropyWithLogitsFuncOptions().reduction(torch::kNone));
+    return ((err + side) * mask).sum() / mask.sum().clamp_min(1.0);
+  }
+  void describe(const PretrainEncoderOptions& o, nlohmann::json& t) const override {
+    t["position_weight"] = o.position_weight;
+    t["position_scale_mm"] = o.position_scale_mm;
+  }
+
+ private:
+  double weight_;
+  torch::nn::Linear offset_head_, side_head_;
+};
+
+// Lumen shape: [log2 elongation, gap] of the frame's lumen from the feature token (smooth L1).
+class ShapeObjective : public Objective {
+ public:
+  static constexpr double kSmoothL1Beta = 0.05;  // in units of shape_scale
+  ShapeObjective(const PretrainEncoderOptions& o, std::int64_t width) : weight_(o.shape_weight), head_(width, 2) {}
+  const char* name() const override { return "shape"; }
+  double weight() const override { return weight_; }
+  std::vector<at::Tensor> parameters() const override { return parameters_of({head_.ptr().get()}); }
+  at::Tensor loss(const FrameStore& s, const Batch& b) override {
+    const at::Tensor rows = torch::tensor(b.frames, torch::kLong);
+    const at::Tensor target = s.shape_target.index_select(0, rows), mask = s.shape_mask.index_select(0, rows);
+    const at::Tensor err = torch::nn::functional::smooth_l1_loss(
+        head_(b.h), target,
+        torch::nn::functional::SmoothL1LossFuncOptions().reduction(torch::kNone).beta(kSmoothL1Beta));
+    return (err.sum(1) * mask).sum() / mask.sum().clamp_min(1.0);
+  }
+  void describe(const PretrainEncoderOptions& o, nlohmann::json& t) const override {
+    t["shape_weight"] = o.shape_weight;
+    t["shape_scale"] = o.shape_scale;
+  }
+
+ private:
+  double weight_;
+  torch::nn::Linear head_;
+};
+
+// Window displacement: the probe's move along the scan from I_t-D to I_t (recorded positions, both
+// frames in translating phases), a linear map of h(I_t) - h(I_t-D) (smooth L1 on the clipped move).
+class DisplacementObjective : public Objective {
+ public:
+  static constexpr double kSmoothL1Beta = 0.05;  // in units of position_scale_mm
+  DisplacementObjective(const PretrainEncoderOptions& o, std::int64_t width)
+      : weight_(o.window_weight > 0 ? o.displacement_weight : 0.0),
+        scale_mm_(o.position_scale_mm),
+        head_(torch::nn::LinearOptions(width, 1).bias(false)) {}
+  const char* name() const override { return "displacement"; }
+  double weight() const override { return weight_; }
+  std::vector<at::Tensor> parameters() const override { return parameters_of({head_.ptr().get()}); }
+  at::Tensor loss(const FrameStore& s, const Batch& b) override {
+    const std::int64_t m = b.windows;
+    std::vector<float> target, mask;
+    for (std::int64_t i = 0; i < m; ++i) {
+      const auto last = static_cast<std::size_t>(b.frames[static_cast<std::size_t>(i)]);
+      const auto first = static_cast<std::size_t>(b.frames[static_cast<std::size_t>(m + i)]);
+      const bool moving = translating(s.phase[last]) && translating(s.phase[first]);
+      target.push_back(
+          static_cast<float>(std::clamp((s.position_mm[last] - s.position_mm[first]) / scale_mm_, -1.0, 1.0)));
+      mask.push_back(moving ? 1.0f : 0.0f);
+    }
+    const at::Tensor pred = head_(b.h.narrow(0, 0, m) - b.h.narrow(0, m, m)).squeeze(1);
+    const at::Tensor err = torch::nn::functional::smooth_l1_loss(
+        pred, torch::tensor(target),
+        torch::nn::functional::SmoothL1LossFuncOptions().reduction(torch::kNone).beta(kSmoothL1Beta));
+    const at::Tensor mk = torch::tensor(mask);
+    return (err * mk).sum() / mk.sum().clamp_min(1.0);
+  }
+  void describe(const PretrainEncoderOptions& o, nlohmann::json& t) const override {
+    t["displacement_weight"] = o.displacement_weight;
+  }
+
+ private:
+  double weight_, scale_mm_;
+  torch::nn::Linear head_;
+};
+
+struct Objectives {
+  std::vector<std::unique_ptr<Objective>> on;  // in the order the loss adds them
+  std::vector<at::Tensor> parameters;          // their heads' parameters
+};
+
+// The objectives whose weight is on. Every head is built, on or off, in one fixed order (window,
+// position, shape, displacement), so that turning one objective on leaves the others' initial
+// weights as they were. The loss adds the terms in the order window, displacement (which extends
+// the window term), position, shape.
+Objectives make_objectives(const PretrainEncoderOptions& o, std::int64_t width, int stages) {
+  std::vector<std::unique_ptr<Objective>> built;  // in the order their heads are built
+  built.push_back(std::make_unique<WindowObjective>(o, width, stages));
+  built.push_back(std::make_unique<PositionObjective>(o, width, stages));
+  built.push_back(std::make_unique<ShapeObjective>(o, width));
+  built.push_back(std::make_unique<DisplacementObjective>(o, width));
+  Objectives out;
+  for (const auto& ob : built)
+    if (ob->weight() > 0)
+      for (auto& p : ob->parameters()) out.parameters.push_back(p);
+  for (const std::size_t i : {0, 3, 1, 2})
+    if (built[i]->weight() > 0) out.on.push_back(std::move(built[i]));
+  return out;
+}
+
 }  // namespace
 
 void augment_frame(std::uint8_t* d, std::int64_t h, std::int64_t w, const PretrainEncoderOptions& o, Rng rng) {
@@ -432,26 +615,11 @@ PretrainEncoderResult pretrain_encoder(const fs::path& dataset_dir, const fs::pa
   torch::nn::Linear head(vc.hidden_size, o.projection_dim);
   at::Tensor texts = torch::randn({store.stages, o.projection_dim}) * 0.02;
   texts.set_requires_grad(true);
-  const std::int64_t window_in = 2 * vc.hidden_size + store.stages + 1;
-  torch::nn::Sequential window_head(torch::nn::LayerNorm(torch::nn::LayerNormOptions({window_in})),
-                                    torch::nn::Linear(window_in, o.window_hidden), torch::nn::GELU(),
-                                    torch::nn::Linear(o.window_hidden, store.stages));
+  Objectives objectives = make_objectives(o, vc.hidden_size, store.stages);
   std::vector<at::Tensor> params = model->parameters();
   for (auto& p : head->parameters()) params.push_back(p);
   params.push_back(texts);
-  if (windows)
-    for (auto& p : window_head->parameters()) params.push_back(p);
-  torch::nn::Linear position_head(vc.hidden_size, std::max(store.stages - 1, 1));
-  torch::nn::Linear side_head(vc.hidden_size, std::max(store.stages - 1, 1));
-  if (positions)
-    for (auto* m : {&position_head, &side_head})
-      for (auto& p : (*m)->parameters()) params.push_back(p);
-  torch::nn::Linear shape_head(vc.hidden_size, 2);
-  if (shapes)
-    for (auto& p : shape_head->parameters()) params.push_back(p);
-  torch::nn::Linear displacement_head(torch::nn::LinearOptions(vc.hidden_size, 1).bias(false));
-  if (displacements)
-    for (auto& p : displacement_head->parameters()) params.push_back(p);
+  params.insert(params.end(), objectives.parameters.begin(), objectives.parameters.end());
   torch::optim::AdamW opt(params, torch::optim::AdamWOptions(o.lr).weight_decay(o.weight_decay));
 
   const std::int64_t n = static_cast<std::int64_t>(items.size());
@@ -466,91 +634,44 @@ PretrainEncoderResult pretrain_encoder(const fs::path& dataset_dir, const fs::pa
     std::vector<std::int64_t> order(items);
     Rng rng(o.seed, {0x65706f63ULL, static_cast<std::uint64_t>(epoch)});
     for (std::size_t i = order.size() - 1; i > 0; --i) std::swap(order[i], order[rng.uniform_int(i + 1)]);
-    double epoch_loss = 0, epoch_window_loss = 0, epoch_position_loss = 0, epoch_displacement_loss = 0,
-           epoch_shape_loss = 0;
+    double epoch_loss = 0;
+    std::vector<double> epoch_objective_loss(objectives.on.size(), 0.0);
     for (std::int64_t b = 0; b < steps_per_epoch; ++b, ++step) {
       const std::int64_t lo = b * per_step, hi = std::min(n, lo + per_step);
       std::vector<std::int64_t> ids(order.begin() + lo, order.begin() + hi);
       std::sort(ids.begin(), ids.end());  // sequential reads
       // Frames of the batch: the items themselves, or every window's I_t then every window's I_t-D.
-      std::vector<std::int64_t> frames, keys, prev, window_labels;
+      Batch batch;
+      std::vector<std::int64_t> keys;
       if (windows) {
-        for (auto id : ids) frames.push_back(wtrain.last[static_cast<std::size_t>(id)]);
-        for (auto id : ids) frames.push_back(wtrain.first[static_cast<std::size_t>(id)]);
+        for (auto id : ids) batch.frames.push_back(wtrain.last[static_cast<std::size_t>(id)]);
+        for (auto id : ids) batch.frames.push_back(wtrain.first[static_cast<std::size_t>(id)]);
         for (int r = 0; r < 2; ++r) keys.insert(keys.end(), ids.begin(), ids.end());
         for (auto id : ids) {
-          prev.push_back(wtrain.prev[static_cast<std::size_t>(id)]);
-          window_labels.push_back(wtrain.stage[static_cast<std::size_t>(id)] - 1);
+          batch.prev.push_back(wtrain.prev[static_cast<std::size_t>(id)]);
+          batch.window_labels.push_back(wtrain.stage[static_cast<std::size_t>(id)] - 1);
         }
+        batch.windows = static_cast<std::int64_t>(ids.size());
       } else {
-        frames = ids;
+        batch.frames = ids;
       }
       std::vector<std::int64_t> labels;
-      for (auto f : frames) labels.push_back(store.stage[static_cast<std::size_t>(f)] - 1);
+      for (auto f : batch.frames) labels.push_back(store.stage[static_cast<std::size_t>(f)] - 1);
       const Rng augment_rng(o.seed, {0x61756721ULL, static_cast<std::uint64_t>(epoch)});
-      const at::Tensor pixels = load_pixels(store, frames, pre, &o, &augment_rng, windows ? &keys : nullptr);
+      const at::Tensor pixels = load_pixels(store, batch.frames, pre, &o, &augment_rng, windows ? &keys : nullptr);
       for (auto& g : opt.param_groups()) g.options().set_lr(schedule.lr(step));
-      const at::Tensor h = model->hidden_state(pixels, layer).select(1, 0);
+      batch.h = model->hidden_state(pixels, layer).select(1, 0);
       const at::Tensor z =
-          torch::nn::functional::normalize(head(h), torch::nn::functional::NormalizeFuncOptions().dim(1));
+          torch::nn::functional::normalize(head(batch.h), torch::nn::functional::NormalizeFuncOptions().dim(1));
       const at::Tensor t =
           torch::nn::functional::normalize(texts, torch::nn::functional::NormalizeFuncOptions().dim(1));
       at::Tensor loss = torch::nn::functional::cross_entropy(torch::matmul(z, t.t()) / o.temperature,
                                                              torch::tensor(labels, torch::kLong));
       epoch_loss += loss.item<double>();
-      if (windows) {
-        const std::int64_t m = static_cast<std::int64_t>(ids.size());
-        const at::Tensor logits =
-            window_head->forward(window_input(h.narrow(0, 0, m), h.narrow(0, m, m), prev, store.stages));
-        const at::Tensor wl = torch::nn::functional::cross_entropy(logits, torch::tensor(window_labels, torch::kLong));
-        epoch_window_loss += wl.item<double>();
-        loss = loss + o.window_weight * wl;
-        if (displacements) {
-          // Probe displacement along the scan from I_t-D to I_t, read off the feature difference.
-          std::vector<float> target, mask;
-          for (std::int64_t i = 0; i < m; ++i) {
-            const auto last = static_cast<std::size_t>(frames[static_cast<std::size_t>(i)]);
-            const auto first = static_cast<std::size_t>(frames[static_cast<std::size_t>(m + i)]);
-            const bool moving = translating(store.phase[last]) && translating(store.phase[first]);
-            target.push_back(static_cast<float>(
-                std::clamp((store.position_mm[last] - store.position_mm[first]) / o.position_scale_mm, -1.0, 1.0)));
-            mask.push_back(moving ? 1.0f : 0.0f);
-          }
-          const at::Tensor pred = displacement_head(h.narrow(0, 0, m) - h.narrow(0, m, m)).squeeze(1);
-          const at::Tensor err = torch::nn::functional::smooth_l1_loss(
-              pred, torch::tensor(target),
-              torch::nn::functional::SmoothL1LossFuncOptions().reduction(torch::kNone).beta(0.05));
-          const at::Tensor mk = torch::tensor(mask);
-          const at::Tensor dl = (err * mk).sum() / mk.sum().clamp_min(1.0);
-          epoch_displacement_loss += dl.item<double>();
-          loss = loss + o.displacement_weight * dl;
-        }
-      }
-      if (positions) {
-        const at::Tensor rows = torch::tensor(frames, torch::kLong);
-        const at::Tensor target = store.boundary_offset.index_select(0, rows),
-                         mask = store.boundary_mask.index_select(0, rows);
-        const at::Tensor err = torch::nn::functional::smooth_l1_loss(
-            position_head(h), target,
-            torch::nn::functional::SmoothL1LossFuncOptions().reduction(torch::kNone).beta(0.1));
-        // ... and which side of each boundary the frame is on (the decision the stage rules make).
-        const at::Tensor side = torch::nn::functional::binary_cross_entropy_with_logits(
-            side_head(h), (target > 0).to(torch::kFloat),
-            torch::nn::functional::BinaryCrossEntropyWithLogitsFuncOptions().reduction(torch::kNone));
-        const at::Tensor pl = ((err + side) * mask).sum() / mask.sum().clamp_min(1.0);
-        epoch_position_loss += pl.item<double>();
-        loss = loss + o.position_weight * pl;
-      }
-      if (shapes) {
-        // The lumen's shape in the frame (elongation: converging at the bulb; gap: divided lumens).
-        const at::Tensor rows = torch::tensor(frames, torch::kLong);
-        const at::Tensor target = store.shape_target.index_select(0, rows),
-                         mask = store.shape_mask.index_select(0, rows);
-        const at::Tensor err = torch::nn::functional::smooth_l1_loss(
-            shape_head(h), target, torch::nn::functional::SmoothL1LossFuncOptions().reduction(torch::kNone).beta(0.05));
-        const at::Tensor sl = (err.sum(1) * mask).sum() / mask.sum().clamp_min(1.0);
-        epoch_shape_loss += sl.item<double>();
-        loss = loss + o.shape_weight * sl;
+      for (std::size_t i = 0; i < objectives.on.size(); ++i) {
+        const at::Tensor term = objectives.on[i]->loss(store, batch);
+        epoch_objective_loss[i] += term.item<double>();
+        loss = loss + objectives.on[i]->weight() * term;
       }
       opt.zero_grad();
       loss.backward();
@@ -558,17 +679,13 @@ PretrainEncoderResult pretrain_encoder(const fs::path& dataset_dir, const fs::pa
       progress.tick();
     }
     result.final_loss = epoch_loss / steps_per_epoch;
-    result.final_window_loss = epoch_window_loss / steps_per_epoch;
-    result.final_position_loss = epoch_position_loss / steps_per_epoch;
-    result.final_displacement_loss = epoch_displacement_loss / steps_per_epoch;
-    result.final_shape_loss = epoch_shape_loss / steps_per_epoch;
-    RAGRUSS_LOG(info,
-                "pretrain-encoder: epoch "
-                    << epoch + 1 << " loss " << result.final_loss
-                    << (windows ? " window loss " + std::to_string(result.final_window_loss) : "")
-                    << (positions ? " position loss " + std::to_string(result.final_position_loss) : "")
-                    << (displacements ? " displacement loss " + std::to_string(result.final_displacement_loss) : "")
-                    << (shapes ? " shape loss " + std::to_string(result.final_shape_loss) : ""));
+    std::string terms;
+    for (std::size_t i = 0; i < objectives.on.size(); ++i) {
+      const double mean = epoch_objective_loss[i] / steps_per_epoch;
+      result.final_objective_loss[objectives.on[i]->name()] = mean;
+      terms += std::string(" ") + objectives.on[i]->name() + " loss " + std::to_string(mean);
+    }
+    RAGRUSS_LOG(info, "pretrain-encoder: epoch " << epoch + 1 << " loss " << result.final_loss << terms);
   }
   progress.finish();
 
@@ -627,25 +744,13 @@ PretrainEncoderResult pretrain_encoder(const fs::path& dataset_dir, const fs::pa
                           {"probe_test_accuracy", result.probe_test_accuracy}};
   if (windows) {
     training["train_windows"] = n;
-    training["window_weight"] = o.window_weight;
-    training["final_window_loss"] = result.final_window_loss;
     training["window_probe_test_accuracy"] = result.window_probe_test_accuracy;
   } else {
     training["train_frames"] = n;
   }
-  if (positions) {
-    training["position_weight"] = o.position_weight;
-    training["position_scale_mm"] = o.position_scale_mm;
-    training["final_position_loss"] = result.final_position_loss;
-  }
-  if (displacements) {
-    training["displacement_weight"] = o.displacement_weight;
-    training["final_displacement_loss"] = result.final_displacement_loss;
-  }
-  if (shapes) {
-    training["shape_weight"] = o.shape_weight;
-    training["shape_scale"] = o.shape_scale;
-    training["final_shape_loss"] = result.final_shape_loss;
+  for (const auto& ob : objectives.on) {
+    ob->describe(o, training);
+    training[std::string("final_") + ob->name() + "_loss"] = result.final_objective_loss.at(ob->name());
   }
   if (!o.init.empty()) training["init"] = o.init;
   if (resize) training["init_patch_size"] = o.init_patch_size;
@@ -664,10 +769,10 @@ PretrainEncoderResult run_pretrain_encoder(const PretrainEncoderRequest& request
   manifest.info() = {{"train_frames", r.train_frames},
                      {"train_windows", r.train_windows},
                      {"final_loss", r.final_loss},
-                     {"final_window_loss", r.final_window_loss},
-                     {"final_position_loss", r.final_position_loss},
-                     {"final_shape_loss", r.final_shape_loss},
-                     {"final_displacement_loss", r.final_displacement_loss},
+                     {"final_window_loss", r.final_loss_of("window")},
+                     {"final_position_loss", r.final_loss_of("position")},
+                     {"final_shape_loss", r.final_loss_of("shape")},
+                     {"final_displacement_loss", r.final_loss_of("displacement")},
                      {"linear_probe_train_accuracy", r.probe_train_accuracy},
                      {"linear_probe_test_accuracy", r.probe_test_accuracy},
                      {"window_probe_train_accuracy", r.window_probe_train_accuracy},

@@ -13,6 +13,7 @@
 // every --encoder option accepts; downstream it is frozen like PubMedCLIP.
 #include <cstdint>
 #include <filesystem>
+#include <map>
 #include <string>
 #include <vector>
 
@@ -111,15 +112,19 @@ struct PretrainEncoderOptions {
 };
 
 struct PretrainEncoderResult {
-  std::int64_t train_frames = 0;         // frame objective: frames sampled
-  std::int64_t train_windows = 0;        // window objective: windows sampled (two frames each)
-  double final_loss = 0.0;               // InfoNCE, last epoch's mean
-  double final_window_loss = 0.0;        // window cross-entropy, last epoch's mean
-  double final_position_loss = 0.0;      // boundary-offset smooth L1 + side logistic, last epoch's mean
-  double final_displacement_loss = 0.0;  // window displacement smooth L1, last epoch's mean
-  double final_shape_loss = 0.0;         // lumen-shape smooth L1, last epoch's mean
-  double probe_train_accuracy = 0.0;     // linear probe on the feature token, training subjects
-  double probe_test_accuracy = 0.0;      // the same probe on test subjects
+  std::int64_t train_frames = 0;   // frame objective: frames sampled
+  std::int64_t train_windows = 0;  // window objective: windows sampled (two frames each)
+  double final_loss = 0.0;         // InfoNCE, last epoch's mean
+  // Last epoch's mean of each objective that was on, by name: "window" (window cross-entropy),
+  // "position" (boundary-offset smooth L1 + side logistic), "displacement" (window displacement
+  // smooth L1), "shape" (lumen-shape smooth L1).
+  std::map<std::string, double> final_objective_loss;
+  double final_loss_of(const std::string& objective) const {  // 0 when it was off
+    const auto it = final_objective_loss.find(objective);
+    return it == final_objective_loss.end() ? 0.0 : it->second;
+  }
+  double probe_train_accuracy = 0.0;  // linear probe on the feature token, training subjects
+  double probe_test_accuracy = 0.0;   // the same probe on test subjects
   // Window objective only: a linear probe on [h(I_t), h(I_t-D), one-hot previous stage] -> stage,
   // fit on training windows; on test windows its accuracy averaged over stages (as Top@1's average).
   double window_probe_train_accuracy = 0.0;
