@@ -25,6 +25,7 @@ if(RAGRUSS_FUZZ OR RAGRUSS_SANITIZE)
                                          ${PROJECT_SOURCE_DIR}/lib/bundle/src/request.cpp)
   target_include_directories(ragruss_fuzz_bundle PUBLIC ${PROJECT_SOURCE_DIR}/lib/bundle/include
                              ${PROJECT_SOURCE_DIR}/lib/llm/include ${PROJECT_SOURCE_DIR}/lib/vision/include
+                             ${PROJECT_SOURCE_DIR}/lib/vlm/include ${PROJECT_SOURCE_DIR}/lib/compat/include
                              PRIVATE ${OpenCV_INCLUDE_DIRS})
   target_link_libraries(ragruss_fuzz_bundle PUBLIC ragruss::core ragruss::workflow nlohmann_json::nlohmann_json
                         ${TORCH_LIBRARIES} ${OpenCV_LIBS})

@@ -318,6 +318,21 @@ std::vector<at::Tensor> parameters_of(std::initializer_list<const torch::nn::Mod
   return out;
 }
 
+// A head's smooth L1 error against the batch frames' rows of per-frame `targets` (frames, T), and
+// those rows of the targets and of their 0/1 `masks`, elementwise (no reduction).
+struct FrameError {
+  at::Tensor error, target, mask;
+};
+FrameError frame_error(torch::nn::Linear head, const Batch& b, const at::Tensor& targets, const at::Tensor& masks,
+                       double beta) {
+  const at::Tensor rows = torch::tensor(b.frames, torch::kLong);
+  FrameError e{{}, targets.index_select(0, rows), masks.index_select(0, rows)};
+  e.error = torch::nn::functional::smooth_l1_loss(
+      head->forward(b.h), e.target,
+      torch::nn::functional::SmoothL1LossFuncOptions().reduction(torch::kNone).beta(beta));
+  return e;
+}
+
 // Window stage: a small MLP on [h(I_t), h(I_t-D), one-hot previous stage] -> stage (cross-entropy).
 class WindowObjective : public Objective {
  public:
@@ -361,15 +376,11 @@ class PositionObjective : public Objective {
     return parameters_of({offset_head_.ptr().get(), side_head_.ptr().get()});
   }
   at::Tensor loss(const FrameStore& s, const Batch& b) override {
-    const at::Tensor rows = torch::tensor(b.frames, torch::kLong);
-    const at::Tensor target = s.boundary_offset.index_select(0, rows), mask = s.boundary_mask.index_select(0, rows);
-    const at::Tensor err = torch::nn::functional::smooth_l1_loss(
-        offset_head_(b.h), target,
-        torch::nn::functional::SmoothL1LossFuncOptions().reduction(torch::kNone).beta(kSmoothL1Beta));
+    const FrameError e = frame_error(offset_head_, b, s.boundary_offset, s.boundary_mask, kSmoothL1Beta);
     const at::Tensor side = torch::nn::functional::binary_cross_entropy_with_logits(
-        side_head_(b.h), (target > 0).to(torch::kFloat),
+        side_head_(b.h), (e.target > 0).to(torch::kFloat),
         torch::nn::functional::BinaryCrossEntropyWithLogitsFuncOptions().reduction(torch::kNone));
-    return ((err + side) * mask).sum() / mask.sum().clamp_min(1.0);
+    return ((e.error + side) * e.mask).sum() / e.mask.sum().clamp_min(1.0);
   }
   void describe(const PretrainEncoderOptions& o, nlohmann::json& t) const override {
     t["position_weight"] = o.position_weight;
@@ -390,12 +401,8 @@ class ShapeObjective : public Objective {
   double weight() const override { return weight_; }
   std::vector<at::Tensor> parameters() const override { return parameters_of({head_.ptr().get()}); }
   at::Tensor loss(const FrameStore& s, const Batch& b) override {
-    const at::Tensor rows = torch::tensor(b.frames, torch::kLong);
-    const at::Tensor target = s.shape_target.index_select(0, rows), mask = s.shape_mask.index_select(0, rows);
-    const at::Tensor err = torch::nn::functional::smooth_l1_loss(
-        head_(b.h), target,
-        torch::nn::functional::SmoothL1LossFuncOptions().reduction(torch::kNone).beta(kSmoothL1Beta));
-    return (err.sum(1) * mask).sum() / mask.sum().clamp_min(1.0);
+    const FrameError e = frame_error(head_, b, s.shape_target, s.shape_mask, kSmoothL1Beta);
+    return (e.error.sum(1) * e.mask).sum() / e.mask.sum().clamp_min(1.0);
   }
   void describe(const PretrainEncoderOptions& o, nlohmann::json& t) const override {
     t["shape_weight"] = o.shape_weight;
@@ -548,6 +555,94 @@ BoundaryOffsets boundary_offsets(const FrameTrack& t, int stages, double scale_m
   return r;
 }
 
+// The model training starts from: a fresh one of `architecture`, or a copy of the `init` encoder
+// (its own architecture, or its own at init_patch_size).
+struct StartingModel {
+  vision::VisionConfig config;
+  vision::ClipVisionTransformer model{nullptr};
+  bool resized = false;  // init's patch grid resized to init_patch_size
+};
+
+StartingModel starting_model(const PretrainEncoderOptions& o) {
+  RAGRUSS_CHECK(o.init_patch_size == 0 || !o.init.empty(),
+                "init_patch_size: " << o.init_patch_size << " needs an init encoder (init is empty)");
+  std::optional<vision::VisionEncoder> init;
+  if (!o.init.empty()) init = vision::VisionEncoder::load(o.init);
+  StartingModel start;
+  vision::VisionConfig& vc = start.config;
+  vc = init ? init->config() : vision::load_vision_config_yaml(resolve_path(o.architecture));
+  start.resized = init && o.init_patch_size > 0 && o.init_patch_size != vc.patch_size;
+  if (start.resized) {
+    RAGRUSS_CHECK(
+        o.init_patch_size <= vc.image_size,
+        "init_patch_size: " << o.init_patch_size << " is larger than the init encoder's image_size " << vc.image_size);
+    vc.patch_size = o.init_patch_size;
+  }
+  start.model = vision::ClipVisionTransformer(vc);
+  start.model->init_random(o.seed);
+  if (start.resized) {
+    vision::load_resized_patch_grid(*start.model, init->model());
+    RAGRUSS_LOG(info, "pretrain-encoder: " << o.init << " resized from patch " << init->config().patch_size << " ("
+                                           << init->config().grid() << " x " << init->config().grid() << ") to patch "
+                                           << vc.patch_size << " (" << vc.grid() << " x " << vc.grid() << ")");
+  } else if (init) {
+    checkpoint::load_into(*start.model, checkpoint::state_of(init->model()));
+  }
+  return start;
+}
+
+// Linear probes of the frozen feature token, fit on training subjects, scored on test subjects:
+// per frame (stage of the image) and, with the training windows (the window objective), per window
+// of dataset A (the retriever's decision). Sets result's probe accuracies.
+void probe_encoder(vision::ClipVisionTransformer& model, int layer, const vision::PreprocessConfig& pre,
+                   FrameStore& store, const WindowSet* wtrain, const fs::path& dataset_dir,
+                   const PretrainEncoderOptions& o, PretrainEncoderResult& result) {
+  auto stages_of = [&](const std::vector<std::int64_t>& frames) {
+    std::vector<std::int64_t> y;
+    for (auto f : frames) y.push_back(store.stage[static_cast<std::size_t>(f)] - 1);
+    return torch::tensor(y, torch::kLong);
+  };
+  const auto probe_train = sample_frames(store, 0, o.probe_frames, o.seed + 1);
+  const auto probe_test = sample_frames(store, 1, o.probe_frames, o.seed + 1);
+  const at::Tensor xtr = feature_tokens(model, load_pixels(store, probe_train, pre), layer, o.batch_size);
+  const at::Tensor xte = probe_test.empty()
+                             ? torch::empty({0, xtr.size(1)})
+                             : feature_tokens(model, load_pixels(store, probe_test, pre), layer, o.batch_size);
+  const ProbeResult frame_probe = linear_probe(
+      xtr, stages_of(probe_train), xte, probe_test.empty() ? torch::empty({0}, torch::kLong) : stages_of(probe_test),
+      store.stages, o.probe_steps);
+  result.probe_train_accuracy = frame_probe.train;
+  result.probe_test_accuracy = frame_probe.test;
+  if (wtrain) {
+    const WindowSet wtest = read_windows(dataset_dir, "test", store);
+    auto window_features = [&](const WindowSet& w, const std::vector<std::int64_t>& ids, std::vector<std::int64_t>& y) {
+      std::vector<std::int64_t> frames, prev;
+      for (auto id : ids) frames.push_back(w.last[static_cast<std::size_t>(id)]);
+      for (auto id : ids) frames.push_back(w.first[static_cast<std::size_t>(id)]);
+      for (auto id : ids) {
+        prev.push_back(w.prev[static_cast<std::size_t>(id)]);
+        y.push_back(w.stage[static_cast<std::size_t>(id)] - 1);
+      }
+      const at::Tensor f = feature_tokens(model, load_pixels(store, frames, pre), layer, o.batch_size);
+      const std::int64_t m = static_cast<std::int64_t>(ids.size());
+      return window_input(f.narrow(0, 0, m), f.narrow(0, m, m), prev, store.stages);
+    };
+    auto all_or_sample = [&](const WindowSet& w) {
+      return sample_balanced(w.stage, store.stages, o.probe_frames, o.seed + 2);
+    };
+    std::vector<std::int64_t> ytr, yte;
+    const at::Tensor wxtr = window_features(*wtrain, all_or_sample(*wtrain), ytr);
+    const auto test_ids = all_or_sample(wtest);
+    const at::Tensor wxte = test_ids.empty() ? torch::empty({0, wxtr.size(1)}) : window_features(wtest, test_ids, yte);
+    const ProbeResult wp = linear_probe(wxtr, torch::tensor(ytr, torch::kLong), wxte, torch::tensor(yte, torch::kLong),
+                                        store.stages, o.probe_steps);
+    result.window_probe_train_accuracy = wp.train;
+    result.window_probe_test_accuracy = wp.test_balanced;
+    RAGRUSS_LOG(info, "pretrain-encoder: window probe, test subjects: accuracy " << wp.test << ", averaged over stages "
+                                                                                 << wp.test_balanced);
+  }
+}
+
 PretrainEncoderResult pretrain_encoder(const fs::path& dataset_dir, const fs::path& out_dir,
                                        const PretrainEncoderOptions& o) {
   const auto t0 = std::chrono::steady_clock::now();
@@ -561,32 +656,11 @@ PretrainEncoderResult pretrain_encoder(const fs::path& dataset_dir, const fs::pa
   const bool shapes = o.shape_weight > 0;
   if (shapes) read_shape_targets(store, o.shape_scale);
 
-  // The model: a fresh one of `architecture`, or a copy of the `init` encoder (its own architecture,
-  // or its own at init_patch_size).
-  RAGRUSS_CHECK(o.init_patch_size == 0 || !o.init.empty(),
-                "init_patch_size: " << o.init_patch_size << " needs an init encoder (init is empty)");
-  std::optional<vision::VisionEncoder> init;
-  if (!o.init.empty()) init = vision::VisionEncoder::load(o.init);
-  vision::VisionConfig vc = init ? init->config() : vision::load_vision_config_yaml(resolve_path(o.architecture));
-  const bool resize = init && o.init_patch_size > 0 && o.init_patch_size != vc.patch_size;
-  if (resize) {
-    RAGRUSS_CHECK(
-        o.init_patch_size <= vc.image_size,
-        "init_patch_size: " << o.init_patch_size << " is larger than the init encoder's image_size " << vc.image_size);
-    vc.patch_size = o.init_patch_size;
-  }
+  StartingModel start = starting_model(o);
+  const vision::VisionConfig vc = start.config;
+  const bool resize = start.resized;
+  vision::ClipVisionTransformer model = start.model;
   const auto pre = vision::PreprocessConfig::for_image_size(vc.image_size);
-  vision::ClipVisionTransformer model(vc);
-  model->init_random(o.seed);
-  if (resize) {
-    vision::load_resized_patch_grid(*model, init->model());
-    RAGRUSS_LOG(info, "pretrain-encoder: " << o.init << " resized from patch " << init->config().patch_size << " ("
-                                           << init->config().grid() << " x " << init->config().grid() << ") to patch "
-                                           << vc.patch_size << " (" << vc.grid() << " x " << vc.grid() << ")");
-  } else if (init) {
-    checkpoint::load_into(*model, checkpoint::state_of(init->model()));
-  }
-  init.reset();
   const int layer = model->resolve_layer(o.layer);
 
   // Training items: frames, or dataset A windows (two frames each: I_t and I_t-D).
@@ -689,52 +763,7 @@ PretrainEncoderResult pretrain_encoder(const fs::path& dataset_dir, const fs::pa
   }
   progress.finish();
 
-  // Linear probes of the frozen feature token, fit on training subjects, scored on test subjects:
-  // per frame (stage of the image) and, on dataset A, per window (the retriever's decision).
-  auto stages_of = [&](const std::vector<std::int64_t>& frames) {
-    std::vector<std::int64_t> y;
-    for (auto f : frames) y.push_back(store.stage[static_cast<std::size_t>(f)] - 1);
-    return torch::tensor(y, torch::kLong);
-  };
-  const auto probe_train = sample_frames(store, 0, o.probe_frames, o.seed + 1);
-  const auto probe_test = sample_frames(store, 1, o.probe_frames, o.seed + 1);
-  const at::Tensor xtr = feature_tokens(model, load_pixels(store, probe_train, pre), layer, o.batch_size);
-  const at::Tensor xte = probe_test.empty()
-                             ? torch::empty({0, vc.hidden_size})
-                             : feature_tokens(model, load_pixels(store, probe_test, pre), layer, o.batch_size);
-  const ProbeResult frame_probe = linear_probe(
-      xtr, stages_of(probe_train), xte, probe_test.empty() ? torch::empty({0}, torch::kLong) : stages_of(probe_test),
-      store.stages, o.probe_steps);
-  result.probe_train_accuracy = frame_probe.train;
-  result.probe_test_accuracy = frame_probe.test;
-  if (windows) {
-    const WindowSet wtest = read_windows(dataset_dir, "test", store);
-    auto window_features = [&](const WindowSet& w, const std::vector<std::int64_t>& ids, std::vector<std::int64_t>& y) {
-      std::vector<std::int64_t> frames, prev;
-      for (auto id : ids) frames.push_back(w.last[static_cast<std::size_t>(id)]);
-      for (auto id : ids) frames.push_back(w.first[static_cast<std::size_t>(id)]);
-      for (auto id : ids) {
-        prev.push_back(w.prev[static_cast<std::size_t>(id)]);
-        y.push_back(w.stage[static_cast<std::size_t>(id)] - 1);
-      }
-      const at::Tensor f = feature_tokens(model, load_pixels(store, frames, pre), layer, o.batch_size);
-      const std::int64_t m = static_cast<std::int64_t>(ids.size());
-      return window_input(f.narrow(0, 0, m), f.narrow(0, m, m), prev, store.stages);
-    };
-    auto all_or_sample = [&](const WindowSet& w) {
-      return sample_balanced(w.stage, store.stages, o.probe_frames, o.seed + 2);
-    };
-    std::vector<std::int64_t> ytr, yte;
-    const at::Tensor wxtr = window_features(wtrain, all_or_sample(wtrain), ytr);
-    const auto test_ids = all_or_sample(wtest);
-    const at::Tensor wxte = test_ids.empty() ? torch::empty({0, wxtr.size(1)}) : window_features(wtest, test_ids, yte);
-    const ProbeResult wp = linear_probe(wxtr, torch::tensor(ytr, torch::kLong), wxte, torch::tensor(yte, torch::kLong),
-                                        store.stages, o.probe_steps);
-    result.window_probe_train_accuracy = wp.train;
-    result.window_probe_test_accuracy = wp.test_balanced;
-    RAGRUSS_LOG(info, "pretrain-encoder: window probe, test subjects: accuracy " << wp.test << ", averaged over stages "
-                                                                                 << wp.test_balanced);
-  }
+  probe_encoder(model, layer, pre, store, windows ? &wtrain : nullptr, dataset_dir, o, result);
   result.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   nlohmann::json training{{"objective", windows ? "image-to-stage-text InfoNCE + window stage cross-entropy"
                                                 : "image-to-stage-text InfoNCE"},

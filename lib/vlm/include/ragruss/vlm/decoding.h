@@ -17,17 +17,8 @@ namespace ragruss::vlm {
 //               answer each), so the three answers cannot contradict each other.
 enum class Decoding { free, constrained, consistent };
 
-inline const char* decoding_name(Decoding decoding) {
-  switch (decoding) {
-    case Decoding::constrained:
-      return "constrained";
-    case Decoding::consistent:
-      return "consistent";
-    case Decoding::free:
-      break;
-  }
-  return "free";
-}
+inline constexpr const char* kDecodingNames[] = {"free", "constrained", "consistent"};  // Decoding's order
+inline const char* decoding_name(Decoding decoding) { return kDecodingNames[static_cast<int>(decoding)]; }
 
 // "free" | "constrained" | "consistent"; Error naming the accepted ones otherwise.
 inline Decoding parse_decoding(const std::string& name) {
