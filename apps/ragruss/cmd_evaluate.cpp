@@ -49,6 +49,7 @@ void add_policies(ragruss::eval::EvaluateRequest& request, const EvaluateArgs& a
       if (ragruss::bundle::is_bundle_mode(m) &&
           std::find(request.known_modes.begin(), request.known_modes.end(), m) == request.known_modes.end())
         request.known_modes.push_back(m);  // rag@K for any K in 1..16
+    request.policy_window_frames = assistant->window_frames();
     request.policy_fingerprint =
         ragruss::sha256_file(std::filesystem::path(args.bundle) / ragruss::bundle::kManifestFile);
     request.inputs.push_back(args.bundle);

@@ -10,7 +10,7 @@ probe:                                    # the virtual probe: must match the de
   elevation_thickness_mm: 0.0
   elevation_planes: 1
 loop:
-  window_frames: 5        # the policy sees I_t and I_{t-D}, D = window_frames - 1 (the dataset's window)
+  window_frames: 0        # the policy sees I_t and I_{t-D}, D = window_frames - 1; 0 = the bundle's (its dataset's window), 5 without one
   max_steps: 400          # policy calls per examination; reaching it ends the run (Longitudinal completed fails)
   min_coverage: 0.5       # a frame with less of its pixels inside the volume ends the run: the probe left the volume (ours)
   track_step_mm: 0.25     # the lumen-centroid track translations follow, sampled every 0.25 mm

@@ -214,7 +214,8 @@ TEST(ClosedLoop, PreviousFrameIsDStepsBack) {
     return oracle(obs);
   });
   ASSERT_EQ(current.size(), 12u);
-  const int gap = run.options.loop.window_frames - 1;
+  const int gap = resolved_window_frames(run.options.loop, 0) - 1;
+  EXPECT_EQ(gap, kBuiltinWindowFrames - 1);  // the built-in policies' window (loop.window_frames 0)
   for (int t = 0; t < 12; ++t) {
     EXPECT_EQ(previous[t], current[std::max(0, t - gap)]) << t;
     EXPECT_EQ(current[t], r.frames[t]) << t;

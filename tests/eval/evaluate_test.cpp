@@ -132,6 +132,48 @@ TEST(Evaluate, ResumesFinishedSubjectsAndRecomputesOthers) {
   EXPECT_EQ(other.table["modes"]["oracle"]["failures"], test::kSubjects);  // 20 steps end before the stop
 }
 
+TEST(Evaluate, TheWindowIsThePoliciesUnlessTheOptionsNameOne) {
+  TempDir dir;
+  // Which previous frame the policy gets: D = window_frames - 1 steps back, in steps of the loop.
+  auto run = [&](const std::string& name, int option, int policy_window) {
+    EvaluateRequest r = request(dir / name, {"probe"}, 1);
+    r.subject_ids = {"vol_000"};
+    r.options.loop.max_steps = 12;
+    r.options.loop.window_frames = option;
+    r.policy_window_frames = policy_window;
+    std::shared_ptr<std::vector<int>> same = std::make_shared<std::vector<int>>();
+    const PolicyFactory builtin = builtin_policy_factory();
+    r.factory = [builtin, same](const std::string&, const PolicyContext& ctx) -> Policy {
+      auto oracle = std::make_shared<Policy>(builtin("oracle", ctx));
+      auto frames = std::make_shared<std::vector<std::vector<std::uint8_t>>>();
+      return [oracle, frames, same](const Observation& o) {
+        const std::size_t n = static_cast<std::size_t>(o.rows) * o.cols;
+        frames->emplace_back(o.current, o.current + n);
+        // The first earlier step whose frame is the previous one: t - D.
+        const std::vector<std::uint8_t> previous(o.previous, o.previous + n);
+        int back = -1;
+        for (int t = static_cast<int>(frames->size()) - 1; t >= 0; --t)
+          if ((*frames)[static_cast<std::size_t>(t)] == previous) back = static_cast<int>(frames->size()) - 1 - t;
+        same->push_back(back);
+        return (*oracle)(o);
+      };
+    };
+    r.known_modes = {"probe"};
+    run_evaluate(r);
+    return std::make_pair(same->back(), read_text_file(dir / name / "config.yaml"));
+  };
+  const auto [own, own_config] = run("own", 0, 0);  // built-in policies: 5 frames, D = 4
+  EXPECT_EQ(own, 4);
+  EXPECT_NE(own_config.find("window_frames: 5"), std::string::npos) << own_config;
+  const auto [bundle, bundle_config] = run("bundle", 0, 8);  // a bundle trained on 8-frame windows
+  EXPECT_EQ(bundle, 7);
+  EXPECT_NE(bundle_config.find("window_frames: 8"), std::string::npos) << bundle_config;
+  const auto [given, given_config] = run("given", 3, 8);  // the options name one: used as given
+  EXPECT_EQ(given, 2);
+  EXPECT_NE(given_config.find("window_frames: 3"), std::string::npos) << given_config;
+  EXPECT_NE(ragruss::test::error_of([&] { run("one", 1, 0); }).find("loop.window_frames"), std::string::npos);
+}
+
 TEST(Evaluate, SubsetOfSubjects) {
   TempDir dir;
   EvaluateRequest r = request(dir / "o", {"oracle"}, 1);

@@ -84,6 +84,7 @@ void Assistant::set_frame_cache(bool enabled) {
 }
 const nlohmann::json& Assistant::manifest() const { return impl_->manifest; }
 int Assistant::image_rows() const { return impl_->rows; }
+int Assistant::window_frames() const { return impl_->ask.window_frames; }
 int Assistant::image_cols() const { return impl_->cols; }
 
 Assistant Assistant::load(const fs::path& dir, const llm::LlamaLoadOptions& options) {

@@ -21,7 +21,7 @@ using config::positive;
 
 template <class V>
 void LoopOptions::fields(V& v) {
-  v("window_frames", window_frames, between(2, 1000));
+  v("window_frames", window_frames, between(0, 1000));
   v("max_steps", max_steps, between(1, 100000));
   v("min_coverage", min_coverage, config::Range{0.0, 1.0, true, false});
   v("track_step_mm", track_step_mm, positive());
@@ -92,7 +92,8 @@ LoopResult run_closed_loop(const volume::Subject& subject, const workflow::Workf
   const sim::Slicer slicer(subject.image, probe);
   const int lumen = subject.label_id("lumen");
   const int n_apis = static_cast<int>(wf.apis().size());
-  const int gap = lo.window_frames - 1;
+  RAGRUSS_CHECK(lo.window_frames != 1, "loop.window_frames: 1 is not a window (0 = the policies', or 2 to 1000)");
+  const int gap = resolved_window_frames(lo, 0) - 1;
   const std::size_t frame_bytes = static_cast<std::size_t>(probe.rows) * probe.columns;
 
   LoopResult result;

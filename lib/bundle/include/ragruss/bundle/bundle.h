@@ -150,6 +150,7 @@ class Assistant {
   const nlohmann::json& manifest() const;
   int image_rows() const;
   int image_cols() const;
+  int window_frames() const;  // the dataset window the model was trained on (ask.yaml)
 
  private:
   struct Impl;

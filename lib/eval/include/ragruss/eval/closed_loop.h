@@ -52,14 +52,26 @@ namespace ragruss::eval {
 inline constexpr const char* kResultFormat = "ragruss.closed_loop";
 inline constexpr int kResultFormatVersion = 1;
 
+// The window of the built-in policies (the carotid recipe's window_frames).
+inline constexpr int kBuiltinWindowFrames = 5;
+
 struct LoopOptions {
-  int window_frames = 5;        // I_{t-D} with D = window_frames - 1 (the dataset's window), [2, 1000]
+  // I_{t-D} with D = window_frames - 1, [2, 1000]; 0 = the window the policies were trained on
+  // (EvaluateRequest::policy_window_frames: a bundle's dataset window), 5 for the built-in policies.
+  int window_frames = 0;
   int max_steps = 400;          // policy calls per examination, [1, 100000]
   double min_coverage = 0.5;    // a frame with less of its pixels inside the volume ends the run, (0, 1] (ours)
   double track_step_mm = 0.25;  // spacing of the lumen-centroid track the probe follows, mm, > 0
   template <class V>
   void fields(V& v);
 };
+
+// loop.window_frames resolved: its value, or for 0 the policies' window (policy_window_frames > 0),
+// else kBuiltinWindowFrames.
+inline int resolved_window_frames(const LoopOptions& loop, int policy_window_frames) {
+  if (loop.window_frames > 0) return loop.window_frames;
+  return policy_window_frames > 0 ? policy_window_frames : kBuiltinWindowFrames;
+}
 
 struct MetricOptions {
   // Scored by duration (recognised steps / annotated steps), in table order.
@@ -134,6 +146,9 @@ struct EvaluateRequest {
   int threads = 0;                            // over subjects; <= 0 all cores
   std::vector<std::filesystem::path> inputs;  // further inputs for the manifest (e.g. a bundle); their paths are
                                               // part of the resume fingerprint
+  // The dataset window the policies were trained on (a bundle's ask.yaml window_frames); 0 = none.
+  // options.loop.window_frames 0 takes it; another value is used as given, with a warning.
+  int policy_window_frames = 0;
   std::string policy_fingerprint;  // identifies the policies' weights (e.g. the bundle manifest's SHA-256): a
                                    // different value recomputes finished (mode, subject) runs
 };
