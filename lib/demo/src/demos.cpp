@@ -15,6 +15,7 @@
 #include "ragruss/core/progress.h"
 #include "ragruss/core/resources.h"
 #include "ragruss/demo/expert.h"
+#include "ragruss/demo/palette.h"
 #include "ragruss/volume/subject.h"
 #include "ragruss/workflow/workflow.h"
 
@@ -25,10 +26,8 @@ namespace ragruss::demo {
 namespace {
 
 // Distinct BGR colours for up to 10 stages (tab10), cycled beyond.
-cv::Scalar stage_colour(int stage) {
-  static const int rgb[10][3] = {{31, 119, 180}, {255, 127, 14},  {44, 160, 44},   {214, 39, 40},  {148, 103, 189},
-                                 {140, 86, 75},  {227, 119, 194}, {127, 127, 127}, {188, 189, 34}, {23, 190, 207}};
-  const int* c = rgb[(stage - 1 + 10) % 10];
+cv::Scalar stage_color(int stage) {  // BGR
+  const auto c = stage_rgb(stage);
   return cv::Scalar(c[2], c[1], c[0]);
 }
 
@@ -70,7 +69,7 @@ void write_trajectory_png(const fs::path& path, const SubjectFrames& sf, const S
   for (int s = 1; s <= regions.stage_count(); ++s) {
     const cv::Point a = px(0, regions.start_mm[s - 1]), b = px(max_step, regions.start_mm[s - 1]);
     for (int x = a.x; x < b.x; x += 8)
-      cv::line(img, cv::Point(x, a.y), cv::Point(std::min(x + 4, b.x), a.y), stage_colour(s), 1);
+      cv::line(img, cv::Point(x, a.y), cv::Point(std::min(x + 4, b.x), a.y), stage_color(s), 1);
   }
   const int ticks = 5;
   for (int t = 0; t <= ticks; ++t) {
@@ -97,13 +96,13 @@ void write_trajectory_png(const fs::path& path, const SubjectFrames& sf, const S
     }
     cv::polylines(img, pts, false, cv::Scalar(200, 200, 200), 1, cv::LINE_AA);
     for (int k = 0; k < s.frame_count; ++k)
-      cv::circle(img, pts[k], s.kind == "complete" ? 3 : 2, stage_colour(sf.frames[s.first_frame + k].stage),
-                 cv::FILLED, cv::LINE_AA);
+      cv::circle(img, pts[k], s.kind == "complete" ? 3 : 2, stage_color(sf.frames[s.first_frame + k].stage), cv::FILLED,
+                 cv::LINE_AA);
   }
   const auto counts = sf.stage_counts();
   for (int s = 1; s <= static_cast<int>(sf.stage_names.size()); ++s) {
     const cv::Point p(width_px + 5, top + 8 + (s - 1) * 22);
-    cv::circle(img, p, 5, stage_colour(s), cv::FILLED, cv::LINE_AA);
+    cv::circle(img, p, 5, stage_color(s), cv::FILLED, cv::LINE_AA);
     cv::putText(img, std::to_string(s) + " " + sf.stage_names[s - 1] + " (" + std::to_string(counts[s - 1]) + ")",
                 p + cv::Point(10, 4), cv::FONT_HERSHEY_SIMPLEX, 0.35, cv::Scalar(0, 0, 0), 1, cv::LINE_AA);
   }

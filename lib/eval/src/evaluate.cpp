@@ -17,6 +17,7 @@
 #include "ragruss/core/parallel.h"
 #include "ragruss/core/progress.h"
 #include "ragruss/core/resources.h"
+#include "ragruss/demo/palette.h"
 #include "ragruss/eval/closed_loop.h"
 #include "ragruss/volume/subject.h"
 #include "ragruss/workflow/workflow.h"
@@ -66,11 +67,8 @@ struct ReferenceTable {
 };
 
 // Distinct BGR colours per stage (tab10, as the demonstrations' plots), grey for "invalid" (0).
-cv::Scalar stage_colour(int stage) {
-  static const int rgb[10][3] = {{31, 119, 180}, {255, 127, 14},  {44, 160, 44},   {214, 39, 40},  {148, 103, 189},
-                                 {140, 86, 75},  {227, 119, 194}, {127, 127, 127}, {188, 189, 34}, {23, 190, 207}};
-  if (stage <= 0) return cv::Scalar(60, 60, 60);
-  const int* c = rgb[(stage - 1) % 10];
+cv::Scalar stage_color(int stage) {  // BGR
+  const auto c = demo::stage_rgb(stage);
   return cv::Scalar(c[2], c[1], c[0]);
 }
 cv::Scalar light(const cv::Scalar& c) {
@@ -101,13 +99,13 @@ void write_png(const fs::path& path, const LoopResult& r, const demo::StageRegio
     const int x0 = left + static_cast<int>(std::lround(i * step_w)),
               x1 = left + static_cast<int>(std::lround((i + 1) * step_w));
     cv::rectangle(img, cv::Point(x0, top), cv::Point(std::max(x0, x1 - 1), top + plot_h),
-                  light(stage_colour(r.steps[i].truth)), cv::FILLED);
+                  light(stage_color(r.steps[i].truth)), cv::FILLED);
   }
   cv::rectangle(img, cv::Point(left, top), cv::Point(left + plot_w, top + plot_h), cv::Scalar(0, 0, 0), 1);
   for (int s = 1; s <= regions.stage_count(); ++s) {
     const int y = px(0, regions.start_mm[s - 1]).y;
     for (int x = left; x < left + plot_w; x += 8)
-      cv::line(img, cv::Point(x, y), cv::Point(std::min(x + 4, left + plot_w), y), stage_colour(s), 1);
+      cv::line(img, cv::Point(x, y), cv::Point(std::min(x + 4, left + plot_w), y), stage_color(s), 1);
   }
   for (int t = 0; t <= 5; ++t) {
     const double z = lo + (hi - lo) * t / 5;
@@ -128,7 +126,7 @@ void write_png(const fs::path& path, const LoopResult& r, const demo::StageRegio
   for (const auto& s : r.steps) pts.push_back(px(s.step, s.along_mm));
   if (pts.size() > 1) cv::polylines(img, pts, false, cv::Scalar(120, 120, 120), 1, cv::LINE_AA);
   for (std::size_t i = 0; i < r.steps.size(); ++i) {
-    const cv::Scalar c = stage_colour(r.steps[i].stage);
+    const cv::Scalar c = stage_color(r.steps[i].stage);
     if (r.steps[i].rotation_deg > 0.0)
       cv::rectangle(img, pts[i] - cv::Point(3, 3), pts[i] + cv::Point(3, 3), c, cv::FILLED);
     else
@@ -136,7 +134,7 @@ void write_png(const fs::path& path, const LoopResult& r, const demo::StageRegio
   }
   for (int s = 0; s <= wf.stage_count(); ++s) {
     const cv::Point p(width + 5, top + 8 + s * 22);
-    cv::circle(img, p, 5, stage_colour(s), cv::FILLED, cv::LINE_AA);
+    cv::circle(img, p, 5, stage_color(s), cv::FILLED, cv::LINE_AA);
     const std::string name = s == 0 ? std::string("invalid answer") : std::to_string(s) + " " + wf.stage(s).name;
     cv::putText(img, name, p + cv::Point(10, 4), cv::FONT_HERSHEY_SIMPLEX, 0.35, cv::Scalar(0, 0, 0), 1, cv::LINE_AA);
   }
@@ -154,7 +152,7 @@ void write_png(const fs::path& path, const LoopResult& r, const demo::StageRegio
       cv::resize(grey, small, cv::Size(thumb, thumb), 0, 0, cv::INTER_AREA);
       cv::cvtColor(small, bgr, cv::COLOR_GRAY2BGR);
       bgr.copyTo(img(cv::Rect(x, height + 20, thumb, thumb)));
-      cv::rectangle(img, cv::Rect(x, height + 20, thumb, thumb), stage_colour(s), 2);
+      cv::rectangle(img, cv::Rect(x, height + 20, thumb, thumb), stage_color(s), 2);
       cv::putText(img, std::to_string(s) + " @ " + std::to_string(it->step), cv::Point(x, height + 14),
                   cv::FONT_HERSHEY_SIMPLEX, 0.4, cv::Scalar(0, 0, 0), 1, cv::LINE_AA);
       x += thumb + 8;
