@@ -365,9 +365,9 @@ class WindowObjective : public Objective {
 // (logistic), from the feature token.
 class PositionObjective : public Objective {
  public:
-  static constexpr double kSmoothL1Beta = 0.1;  // in units of position_scale_mm
   PositionObjective(const PretrainEncoderOptions& o, std::int64_t width, int stages)
       : weight_(o.position_weight),
+        beta_(o.position_beta),
         offset_head_(width, std::max(stages - 1, 1)),
         side_head_(width, std::max(stages - 1, 1)) {}
   const char* name() const override { return "position"; }
@@ -376,7 +376,7 @@ class PositionObjective : public Objective {
     return parameters_of({offset_head_.ptr().get(), side_head_.ptr().get()});
   }
   at::Tensor loss(const FrameStore& s, const Batch& b) override {
-    const FrameError e = frame_error(offset_head_, b, s.boundary_offset, s.boundary_mask, kSmoothL1Beta);
+    const FrameError e = frame_error(offset_head_, b, s.boundary_offset, s.boundary_mask, beta_);
     const at::Tensor side = torch::nn::functional::binary_cross_entropy_with_logits(
         side_head_(b.h), (e.target > 0).to(torch::kFloat),
         torch::nn::functional::BinaryCrossEntropyWithLogitsFuncOptions().reduction(torch::kNone));
@@ -388,20 +388,20 @@ class PositionObjective : public Objective {
   }
 
  private:
-  double weight_;
+  double weight_, beta_;
   torch::nn::Linear offset_head_, side_head_;
 };
 
 // Lumen shape: [log2 elongation, gap] of the frame's lumen from the feature token (smooth L1).
 class ShapeObjective : public Objective {
  public:
-  static constexpr double kSmoothL1Beta = 0.05;  // in units of shape_scale
-  ShapeObjective(const PretrainEncoderOptions& o, std::int64_t width) : weight_(o.shape_weight), head_(width, 2) {}
+  ShapeObjective(const PretrainEncoderOptions& o, std::int64_t width)
+      : weight_(o.shape_weight), beta_(o.shape_beta), head_(width, 2) {}
   const char* name() const override { return "shape"; }
   double weight() const override { return weight_; }
   std::vector<at::Tensor> parameters() const override { return parameters_of({head_.ptr().get()}); }
   at::Tensor loss(const FrameStore& s, const Batch& b) override {
-    const FrameError e = frame_error(head_, b, s.shape_target, s.shape_mask, kSmoothL1Beta);
+    const FrameError e = frame_error(head_, b, s.shape_target, s.shape_mask, beta_);
     return (e.error.sum(1) * e.mask).sum() / e.mask.sum().clamp_min(1.0);
   }
   void describe(const PretrainEncoderOptions& o, nlohmann::json& t) const override {
@@ -410,7 +410,7 @@ class ShapeObjective : public Objective {
   }
 
  private:
-  double weight_;
+  double weight_, beta_;
   torch::nn::Linear head_;
 };
 
@@ -418,9 +418,9 @@ class ShapeObjective : public Objective {
 // frames in translating phases), a linear map of h(I_t) - h(I_t-D) (smooth L1 on the clipped move).
 class DisplacementObjective : public Objective {
  public:
-  static constexpr double kSmoothL1Beta = 0.05;  // in units of position_scale_mm
   DisplacementObjective(const PretrainEncoderOptions& o, std::int64_t width)
       : weight_(o.window_weight > 0 ? o.displacement_weight : 0.0),
+        beta_(o.displacement_beta),
         scale_mm_(o.position_scale_mm),
         head_(torch::nn::LinearOptions(width, 1).bias(false)) {}
   const char* name() const override { return "displacement"; }
@@ -440,7 +440,7 @@ class DisplacementObjective : public Objective {
     const at::Tensor pred = head_(b.h.narrow(0, 0, m) - b.h.narrow(0, m, m)).squeeze(1);
     const at::Tensor err = torch::nn::functional::smooth_l1_loss(
         pred, torch::tensor(target),
-        torch::nn::functional::SmoothL1LossFuncOptions().reduction(torch::kNone).beta(kSmoothL1Beta));
+        torch::nn::functional::SmoothL1LossFuncOptions().reduction(torch::kNone).beta(beta_));
     const at::Tensor mk = torch::tensor(mask);
     return (err * mk).sum() / mk.sum().clamp_min(1.0);
   }
@@ -449,7 +449,7 @@ class DisplacementObjective : public Objective {
   }
 
  private:
-  double weight_, scale_mm_;
+  double weight_, beta_, scale_mm_;
   torch::nn::Linear head_;
 };
 
@@ -687,7 +687,7 @@ PretrainEncoderResult pretrain_encoder(const fs::path& dataset_dir, const fs::pa
 
   torch::manual_seed(mix64(o.seed ^ 0x68656164ULL));
   torch::nn::Linear head(vc.hidden_size, o.projection_dim);
-  at::Tensor texts = torch::randn({store.stages, o.projection_dim}) * 0.02;
+  at::Tensor texts = torch::randn({store.stages, o.projection_dim}) * o.text_init_std;
   texts.set_requires_grad(true);
   Objectives objectives = make_objectives(o, vc.hidden_size, store.stages);
   std::vector<at::Tensor> params = model->parameters();

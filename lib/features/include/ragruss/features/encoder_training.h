@@ -48,18 +48,22 @@ struct PretrainEncoderOptions {
   // frame is on (logistic). 0 = off.
   double position_weight = 0.0;
   double position_scale_mm = 8.0;  // > 0
+  double position_beta = 0.1;      // the offset's smooth-L1 beta, in units of position_scale_mm, > 0
   // Window objective only: weight of the displacement term, a linear map of h(I_t) - h(I_t-D)
   // regressing the probe's move along the scan between the two frames (recorded positions, in
   // units of position_scale_mm, clipped to [-1, 1]; translating phases only). 0 = off.
   double displacement_weight = 0.0;
+  double displacement_beta = 0.05;  // its smooth-L1 beta, in units of position_scale_mm, > 0
   // Weight of the lumen-shape term: a linear head on the feature token regresses the lumen's shape
   // in the frame's label slice as the demonstrations recorded it (frames.h5 lumen_elongation and
   // lumen_gap_mm): [log2 elongation, gap / 2 mm] / shape_scale, each clipped to [0, 1] (smooth L1), on
   // translating-phase frames that show lumen. The stage rules of the bifurcation are shape rules
   // (stage 4: divided lumens; stage 6: converged ones), the same for every subject. 0 = off.
   double shape_weight = 0.0;
-  double shape_scale = 1.0;   // > 0; 0.5 spends the target's range on elongations up to 1.41 and gaps up to 1 mm
-  double temperature = 0.07;  // InfoNCE temperature, > 0
+  double shape_scale = 1.0;     // > 0; 0.5 spends the target's range on elongations up to 1.41 and gaps up to 1 mm
+  double shape_beta = 0.05;     // its smooth-L1 beta, in units of shape_scale, > 0
+  double temperature = 0.07;    // InfoNCE temperature, > 0
+  double text_init_std = 0.02;  // standard deviation of the stage-text embeddings' random start, > 0
   // Augmentation of training images (uint8, before preprocessing), drawn per (epoch, frame) from the
   // seed: mirror left-right (a left neck seen as a right one; stage cues are symmetric), shift by up
   // to augment_shift_px in each direction (zero fill, as outside the volume), gain x U(1 - g, 1 + g).
@@ -92,14 +96,18 @@ struct PretrainEncoderOptions {
     v("warmup_fraction", warmup_fraction, config::Range{0.0, 1.0, false, true});
     v("projection_dim", projection_dim, config::between(2, 1 << 16));
     v("temperature", temperature, config::positive());
+    v("text_init_std", text_init_std, config::positive());
     v("window_weight", window_weight, config::non_negative());
     v("max_windows", max_windows, config::non_negative());
     v("window_hidden", window_hidden, config::between(1, 1 << 16));
     v("position_weight", position_weight, config::non_negative());
     v("position_scale_mm", position_scale_mm, config::positive());
+    v("position_beta", position_beta, config::positive());
     v("displacement_weight", displacement_weight, config::non_negative());
+    v("displacement_beta", displacement_beta, config::positive());
     v("shape_weight", shape_weight, config::non_negative());
     v("shape_scale", shape_scale, config::positive());
+    v("shape_beta", shape_beta, config::positive());
     v("augment_flip", augment_flip);
     v("augment_shift_px", augment_shift_px, config::between(0, 112));
     v("augment_gain", augment_gain, config::Range{0.0, 1.0, false, true});
