@@ -73,11 +73,11 @@ TEST(Expert, WaypointsAreRefinedToTheLumenCentroid) {
     const double z = fx.regions.start_mm[s - 1];
     EXPECT_NEAR(p.x(), 2.0 + 0.05 * z, 0.5 + pixel_mm) << "stage " << s;  // centroid of one or both lumens
     EXPECT_DOUBLE_EQ(p.z(), z);
-    EXPECT_NEAR(track.centre_at(z).x(), 2.0 + 0.05 * z, 0.5 + pixel_mm);
+    EXPECT_NEAR(track.center_at(z).x(), 2.0 + 0.05 * z, 0.5 + pixel_mm);
   }
   // The track re-centres between waypoints (the drift is linear, so interpolation would too; check
   // far from any waypoint).
-  EXPECT_NEAR(track.centre_at(15.0).x(), 2.75, 0.5 + pixel_mm);
+  EXPECT_NEAR(track.center_at(15.0).x(), 2.75, 0.5 + pixel_mm);
 }
 
 TEST(Expert, CompleteScanFollowsTheWorkflow) {
@@ -123,7 +123,7 @@ TEST(Expert, CompleteScanFollowsTheWorkflow) {
   // stays within the lateral perturbation of the lumen centre.
   for (const auto& s : steps) {
     EXPECT_EQ(s.stage, stage_at(fx.regions, {s.position_mm.z(), s.rotation_deg, s.phase}));
-    EXPECT_LE(std::abs(s.position_mm.x() - track.centre_at(s.position_mm.z()).x()), 0.2 + 1e-9);
+    EXPECT_LE(std::abs(s.position_mm.x() - track.center_at(s.position_mm.z()).x()), 0.2 + 1e-9);
   }
 }
 
@@ -145,7 +145,7 @@ TEST(Expert, PerturbationsAreSeededPerSubjectAndScan) {
 
 // The probe's lateral error: its footprint centre against the lumen-centred track, mm.
 double lateral_error_mm(const LumenTrack& track, const PlannedStep& s) {
-  return s.position_mm.x() - track.centre_at(s.position_mm.z()).x();
+  return s.position_mm.x() - track.center_at(s.position_mm.z()).x();
 }
 
 // What every expert trajectory must show, whatever the perturbation mode: forward through stages

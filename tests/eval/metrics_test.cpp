@@ -35,7 +35,7 @@ LoopResult make(const std::vector<std::pair<int, int>>& steps, const std::string
 
 double col(const nlohmann::json& j, const char* name) { return j["per_stage"][name].get<double>(); }
 
-TEST(Metrics, DurationIsRecognisedOverAnnotatedSteps) {
+TEST(Metrics, DurationIsRecognizedOverAnnotatedSteps) {
   // Stage 1: 4 annotated, 3 recognised; stage 2: 2 annotated, 1 recognised; stage 3 never reached.
   const auto r = make({{1, 1}, {1, 1}, {1, 2}, {1, 1}, {2, 2}, {2, 3}});
   const auto j = score(r, wf(), MetricOptions{});

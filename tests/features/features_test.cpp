@@ -265,7 +265,7 @@ TEST(PretrainEncoder, DepthGainAugmentationAddsALinearRampToEchoesOnly) {
   EXPECT_GT(steepest, 10.0);  // the ramp is drawn, not zero
 }
 
-TEST(PretrainEncoder, ScaleAugmentationZoomsAboutTheFootprintCentre) {
+TEST(PretrainEncoder, ScaleAugmentationZoomsAboutTheFootprintCenter) {
   // A bright disc of radius 20 px centred at row 100, column 112: zoomed by z about (row 0, column
   // 112), its area grows by z^2 and its centroid row by z, so (row + 0.5) / radius stays 100.5 / 20.
   PretrainEncoderOptions o = no_default_augmentation();

@@ -108,7 +108,7 @@ TEST(SearchKernel, ApproxScoresAreTheSameOnAvx2AndScalarAndTheBoundHolds) {
       for (int t = 0; t < 4; ++t) {
         auto q = t == 0 ? rows[0].clone() : torch::randn({d});
         q = (q / q.norm()).contiguous();
-        const auto cq = kernel::quantise_query(q.data_ptr<float>(), d, c.stride);
+        const auto cq = kernel::quantize_query(q.data_ptr<float>(), d, c.stride);
         std::vector<float> a(static_cast<std::size_t>(n)), b(static_cast<std::size_t>(n));
         kernel::approx_scores(c, cq, a.data(), Isa::kScalar);
         kernel::approx_scores(c, cq, b.data(), kernel::best_isa());
@@ -127,8 +127,8 @@ TEST(SearchKernel, ApproxScoresAreTheSameOnAvx2AndScalarAndTheBoundHolds) {
 // subspace of R^d, each row a centre plus in-subspace spread plus full-width noise of `noise`.
 at::Tensor low_rank_rows(std::int64_t n, std::int64_t d, std::int64_t rank, int clusters, double noise) {
   const auto basis = torch::randn({rank, d});
-  const auto centres = torch::randn({clusters, rank});
-  auto coords = centres.index_select(0, torch::arange(n) % clusters) + 0.05 * torch::randn({n, rank});
+  const auto centers = torch::randn({clusters, rank});
+  auto coords = centers.index_select(0, torch::arange(n) % clusters) + 0.05 * torch::randn({n, rank});
   auto rows = coords.matmul(basis) + noise * torch::randn({n, d});
   return torch::nn::functional::normalize(rows, torch::nn::functional::NormalizeFuncOptions().dim(1)).contiguous();
 }
@@ -223,18 +223,18 @@ TEST(ContextDatabaseSearch, NearTiesAndDuplicatesEqualBruteForce) {
   const std::int64_t d = 256;
   // 4 centres; every row a centre plus noise of 1e-7 .. 1e-3 (near-ties far below the int8 error),
   // and exact duplicates of some rows scattered through the database (ties: lower index first).
-  const auto centres = torch::randn({4, d});
+  const auto centers = torch::randn({4, d});
   std::vector<at::Tensor> rows;
   for (int i = 0; i < 997; ++i) {
     const double noise = std::pow(10.0, -7.0 + 4.0 * (i % 5) / 4.0);
-    rows.push_back(centres[i % 4] + noise * torch::randn({d}));
+    rows.push_back(centers[i % 4] + noise * torch::randn({d}));
   }
   for (int i = 0; i < 60; ++i) rows.push_back(rows[static_cast<std::size_t>(i * 7 % 997)].clone());
   const auto emb = torch::stack(rows);
   const std::int64_t n = emb.size(0);
   ContextDatabase db(emb, items_with_subjects(n, 5));
   std::vector<at::Tensor> qs = {
-      centres[0].clone(), centres[1] + 1e-6 * torch::randn({d}), -centres[2], emb[13].clone(), emb[7 * 5 % 997].clone(),
+      centers[0].clone(), centers[1] + 1e-6 * torch::randn({d}), -centers[2], emb[13].clone(), emb[7 * 5 % 997].clone(),
       torch::randn({d})};
   const auto q = torch::stack(qs);
   for (int k : {1, 2, 3, 16, 64}) {

@@ -198,8 +198,8 @@ TEST(Retriever, StageProxyTermLearnsAndResumesExactly) {
     namespace F = torch::nn::functional;
     const at::Tensor p = F::normalize(proxies, F::NormalizeFuncOptions().dim(1));
     for (int s = 1; s <= kStages; ++s) {
-      const at::Tensor centre = e.index({val.stages == s}).mean(0);
-      EXPECT_EQ(torch::matmul(p, centre).argmax().item<std::int64_t>(), s - 1) << "stage " << s;
+      const at::Tensor center = e.index({val.stages == s}).mean(0);
+      EXPECT_EQ(torch::matmul(p, center).argmax().item<std::int64_t>(), s - 1) << "stage " << s;
     }
   }
   // Killed mid-epoch and resumed: the same final weights as the uninterrupted run.

@@ -18,16 +18,16 @@ inline RetrieverData synthetic(int subjects, int per_stage, std::uint64_t seed, 
   Rng rng(seed);
   std::vector<float> x;
   std::vector<std::int64_t> stage, subject;
-  std::vector<std::vector<float>> centre(kStages, std::vector<float>(kDim));
+  std::vector<std::vector<float>> center(kStages, std::vector<float>(kDim));
   Rng crng(99);
-  for (auto& c : centre)
+  for (auto& c : center)
     for (auto& v : c) v = static_cast<float>(crng.normal());
   for (int s = 0; s < subjects; ++s) {
     std::vector<float> offset(kDim);
     for (auto& v : offset) v = static_cast<float>(0.4 * rng.normal());
     for (int st = 0; st < kStages; ++st)
       for (int i = 0; i < per_stage; ++i) {
-        for (int d = 0; d < kDim; ++d) x.push_back(centre[st][d] + offset[d] + static_cast<float>(0.3 * rng.normal()));
+        for (int d = 0; d < kDim; ++d) x.push_back(center[st][d] + offset[d] + static_cast<float>(0.3 * rng.normal()));
         stage.push_back(st + 1);
         subject.push_back(subject_base + s);
       }

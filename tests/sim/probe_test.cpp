@@ -104,7 +104,7 @@ TEST(ProbePose, ClockwiseTurnsImageXTowardsPlusZ) {
   EXPECT_THROW(probe_pose(Eigen::Vector3d(0, 0, NAN), 0.0), Error);
 }
 
-TEST(ProbePose, ElevationOffsetsAreSubSlabCentres) {
+TEST(ProbePose, ElevationOffsetsAreSubSlabCenters) {
   ProbeOptions o;
   EXPECT_EQ(elevation_offsets_mm(o), std::vector<double>{0.0});
   o.elevation_thickness_mm = 2.0;

@@ -125,7 +125,7 @@ std::vector<Eigen::Isometry3d> test_poses() {
   return poses;
 }
 
-TEST(Slicer, PixelCentresOnARampAreExact) {
+TEST(Slicer, PixelCentersOnARampAreExact) {
   const VolumeU8 v = ramp_volume();
   const ProbeOptions o = small_probe();
   const Slicer slicer(v, o);
@@ -255,9 +255,9 @@ TEST(Slicer, ElevationThicknessAveragesParallelPlanes) {
     for (float x : f) s += (x - m) * (x - m) / f.size();
     return s;
   };
-  const auto centre = probe_pose(Eigen::Vector3d(0, 0, 14.1), 0.0);
-  slab.render(centre, frame.data());
-  plane.render(centre, single.data());
+  const auto center = probe_pose(Eigen::Vector3d(0, 0, 14.1), 0.0);
+  slab.render(center, frame.data());
+  plane.render(center, single.data());
   EXPECT_LT(variance(frame), 0.8 * variance(single));
 }
 

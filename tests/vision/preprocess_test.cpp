@@ -60,7 +60,7 @@ TEST(Preprocess, ReadsBothSizeSpellings) {
   EXPECT_NE(err(R"({"do_resize": "yes"})").find("p.json.do_resize: expected true or false"), std::string::npos);
 }
 
-TEST(Preprocess, ResizeShorterSideAndCentreCrop) {
+TEST(Preprocess, ResizeShorterSideAndCenterCrop) {
   PreprocessConfig c = PreprocessConfig::for_image_size(224);
   int h = 0, w = 0;
   resized_size(c, 300, 450, h, w);

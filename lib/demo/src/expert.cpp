@@ -155,13 +155,13 @@ Eigen::Vector3d to_vec(const std::array<double, 3>& a) { return Eigen::Vector3d(
 
 // Offset of the lumen centroid along the probe's lateral axis at footprint centre p (rotation 0).
 bool centroid_at(const volume::Subject& subject, const sim::ProbeOptions& probe, int lumen, const Eigen::Vector3d& p,
-                 std::vector<std::uint8_t>& buffer, Eigen::Vector3d& centred) {
+                 std::vector<std::uint8_t>& buffer, Eigen::Vector3d& centered) {
   const Eigen::Isometry3d pose = sim::probe_pose(p, 0.0);
   buffer.resize(static_cast<std::size_t>(probe.rows) * probe.columns);
   sim::Slicer::render_labels(subject.labels, probe, pose, buffer.data());
   double offset = 0.0;
   if (!lumen_centroid_offset_mm(buffer.data(), probe, lumen, offset)) return false;
-  centred = p + pose.linear().col(0) * offset;
+  centered = p + pose.linear().col(0) * offset;
   return true;
 }
 
@@ -210,12 +210,12 @@ LumenTrack::LumenTrack(const volume::Subject& subject, const StageRegions& regio
   const int n = static_cast<int>(std::floor((end_mm - start_mm) / track_step_mm)) + 2;
   for (int i = 0; i < n; ++i) {
     const Eigen::Vector3d base = interpolate(start_mm + i * track_step_mm);
-    Eigen::Vector3d centred;
-    track_.push_back(centroid_at(subject, probe, lumen, base, buffer, centred) ? centred : base);
+    Eigen::Vector3d centered;
+    track_.push_back(centroid_at(subject, probe, lumen, base, buffer, centered) ? centered : base);
   }
 }
 
-Eigen::Vector3d LumenTrack::centre_at(double position_mm) const {
+Eigen::Vector3d LumenTrack::center_at(double position_mm) const {
   const double u = (position_mm - start_mm_) / step_mm_;
   Eigen::Vector3d p;
   if (u <= 0) {
@@ -267,7 +267,7 @@ std::vector<PlannedStep> plan_complete_scan(const LumenTrack& track, const Stage
       side = side_error_mm;
     }
     PlannedStep s;
-    s.position_mm = track.centre_at(along) + lateral * side;
+    s.position_mm = track.center_at(along) + lateral * side;
     s.rotation_deg = rotation_deg;
     s.phase = phase;
     s.stage = stage_at(regions, {regions.position_mm(s.position_mm), rotation_deg, phase});
@@ -379,19 +379,19 @@ SubjectFrames make_subject_demos(const volume::Subject& subject, const workflow:
   for (int j = 0; j < o.short_scans.count; ++j, ++scan_index) {
     const int target = targets[j % targets.size()];
     const auto steps = plan_complete_scan(track, regions, wf, o, seed, subject_index, scan_index);
-    std::size_t centre = steps.size();
+    std::size_t center = steps.size();
     for (std::size_t i = 0; i < steps.size(); ++i)
       if (steps[i].stage == target) {
-        centre = i;
+        center = i;
         break;
       }
-    RAGRUSS_CHECK(centre < steps.size(), who << ": short scan " << j << ": the expert trajectory never reaches stage "
+    RAGRUSS_CHECK(center < steps.size(), who << ": short scan " << j << ": the expert trajectory never reaches stage "
                                              << target << " \"" << wf.stage(target).name << "\"");
     Rng cut(Rng(seed, {subject_index, scan_index}).child(3));
     const std::size_t before = o.short_scans.steps_before + cut.uniform_int(o.short_scans.jitter_steps + 1);
     const std::size_t after = o.short_scans.steps_after + cut.uniform_int(o.short_scans.jitter_steps + 1);
-    const std::size_t lo = centre >= before ? centre - before : 0;
-    const std::size_t hi = std::min(steps.size(), centre + after + 1);
+    const std::size_t lo = center >= before ? center - before : 0;
+    const std::size_t hi = std::min(steps.size(), center + after + 1);
     add_scan(steps, lo, hi, "short", target);
   }
 

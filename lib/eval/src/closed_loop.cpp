@@ -162,7 +162,7 @@ LoopResult run_closed_loop(const volume::Subject& subject, const workflow::Workf
     }
     if (api.motion == "translate") {
       along += api.direction * (rec.executed_api == last_api ? api.step_mm : api.first_step_mm);
-      footprint = track.centre_at(along);
+      footprint = track.center_at(along);
     } else if (api.motion == "rotate") {
       rotation = std::min(api.max_deg, rotation + api.step_deg);
     }
@@ -194,15 +194,15 @@ nlohmann::json score(const LoopResult& r, const workflow::Workflow& wf, const Me
   };
   for (const auto& name : m.duration_stages) {
     const int s = stage_of(name, "duration_stages");
-    int annotated = 0, recognised = 0;
+    int annotated = 0, recognized = 0;
     for (const auto& st : r.steps)
       if (st.truth == s) {
         ++annotated;
-        recognised += st.stage == s;
+        recognized += st.stage == s;
       }
-    const double x = annotated ? static_cast<double>(recognised) / annotated : 0.0;
+    const double x = annotated ? static_cast<double>(recognized) / annotated : 0.0;
     per_stage[name] = x;
-    details[name] = {{"annotated_steps", annotated}, {"recognised_steps", recognised}};
+    details[name] = {{"annotated_steps", annotated}, {"recognised_steps", recognized}};
     sum += x;
     ++columns;
   }

@@ -22,7 +22,7 @@ namespace fs = std::filesystem;
 namespace ragruss::rag {
 
 namespace {
-at::Tensor normalise(const at::Tensor& x) {
+at::Tensor normalize(const at::Tensor& x) {
   return torch::nn::functional::normalize(x.to(at::kFloat), torch::nn::functional::NormalizeFuncOptions().dim(1));
 }
 
@@ -151,7 +151,7 @@ ContextDatabase::ContextDatabase(at::Tensor embeddings, std::vector<ContextItem>
   RAGRUSS_CHECK(embeddings.size(1) >= 1 && embeddings.size(1) <= 65536,
                 "context database: embedding width " << embeddings.size(1) << " is out of range [1, 65536]");
   torch::NoGradGuard no_grad;
-  embeddings_ = normalise(embeddings).contiguous();
+  embeddings_ = normalize(embeddings).contiguous();
   RAGRUSS_CHECK(embeddings_.numel() == 0 || torch::isfinite(embeddings_).all().item<bool>(),
                 "context database: embeddings contain NaN or infinity");
   index_->compact = kernel::build_compact(embeddings_.data_ptr<float>(), embeddings_.size(0), embeddings_.size(1));
@@ -212,7 +212,7 @@ at::Tensor ContextDatabase::exact_scores(const at::Tensor& queries) const {
   RAGRUSS_CHECK(queries.dim() == 2 && queries.size(1) == dim(),
                 "queries have shape " << queries.sizes() << ", the database holds " << dim() << "-d embeddings");
   torch::NoGradGuard no_grad;
-  const at::Tensor qn = normalise(queries).contiguous();
+  const at::Tensor qn = normalize(queries).contiguous();
   auto out = torch::empty({qn.size(0), size()}, torch::kFloat);
   const auto isa = kernel::best_isa();
   const float* e = embeddings_.data_ptr<float>();
@@ -240,7 +240,7 @@ TopK ContextDatabase::search_with(const at::Tensor& queries, int k, const std::v
       exclude_subject.empty() || static_cast<std::int64_t>(exclude_subject.size()) == queries.size(0),
       "exclude_subject: one per query (" << exclude_subject.size() << " for " << queries.size(0) << " queries)");
   torch::NoGradGuard no_grad;
-  const at::Tensor qn = normalise(queries).contiguous();  // (Q, E) float32
+  const at::Tensor qn = normalize(queries).contiguous();  // (Q, E) float32
   {
     const float* p = qn.data_ptr<float>();
     bool finite = true;
@@ -278,7 +278,7 @@ TopK ContextDatabase::search_with(const at::Tensor& queries, int k, const std::v
       float* os = scores.data_ptr<float>() + q * k;
       auto& count = rescored[static_cast<std::size_t>(q)];
       if (method == SearchMethod::kCompact) {
-        const auto cq = kernel::quantise_query(qp, d, index_->compact.stride);
+        const auto cq = kernel::quantize_query(qp, d, index_->compact.stride);
         kernel::approx_scores(index_->compact, cq, approx, isa);
         const float slack = kernel::rounding_slack(index_->compact, cq);
         const float* err = index_->compact.err_norm.data();

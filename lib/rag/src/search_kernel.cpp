@@ -30,7 +30,7 @@ float up(double x) {
 // Quantises v (dim) into codes (stride, zero padded); returns the scale (0 for a zero vector) and
 // upper bounds on ||v - scale * codes|| and ||scale * codes|| (and ||v|| in *norm when asked).
 template <class Code>
-float quantise(const float* v, std::int64_t dim, float code_max, std::int32_t offset, Code* codes, float* err_norm,
+float quantize(const float* v, std::int64_t dim, float code_max, std::int32_t offset, Code* codes, float* err_norm,
                float* code_norm, float* norm) {
   float m = 0.0f;
   for (std::int64_t j = 0; j < dim; ++j) m = std::max(m, std::fabs(v[j]));
@@ -226,18 +226,18 @@ CompactRows build_compact(const float* rows, std::int64_t n, std::int64_t dim) {
   for (std::int64_t r = 0; r < n; ++r) {
     const auto i = static_cast<std::size_t>(r);
     float norm = 0.0f;
-    c.scale[i] = quantise(rows + r * dim, dim, kRowCodeMax, kRowOffset, c.codes.data() + r * c.stride, &c.err_norm[i],
+    c.scale[i] = quantize(rows + r * dim, dim, kRowCodeMax, kRowOffset, c.codes.data() + r * c.stride, &c.err_norm[i],
                           &c.code_norm[i], &norm);
     c.max_row_norm = std::max(c.max_row_norm, norm);
   }
   return c;
 }
 
-CompactQuery quantise_query(const float* query, std::int64_t dim, std::int64_t stride) {
+CompactQuery quantize_query(const float* query, std::int64_t dim, std::int64_t stride) {
   CompactQuery q;
   q.codes.assign(static_cast<std::size_t>(stride), 0);
   float code_norm = 0.0f;
-  q.scale = quantise(query, dim, kQueryCodeMax, 0, q.codes.data(), &q.err_norm, &code_norm, &q.norm);
+  q.scale = quantize(query, dim, kQueryCodeMax, 0, q.codes.data(), &q.err_norm, &code_norm, &q.norm);
   for (auto c : q.codes) q.code_sum += c;
   return q;
 }

@@ -47,7 +47,7 @@ struct CompactQuery {
   float norm = 0.0f;               // upper bound on ||query||_2
   float err_norm = 0.0f;           // upper bound on ||query - scale * codes||_2
 };
-CompactQuery quantise_query(const float* query, std::int64_t dim, std::int64_t stride);
+CompactQuery quantize_query(const float* query, std::int64_t dim, std::int64_t stride);
 
 // out[r] = q.scale * rows.scale[r] * <q.codes, codes_r> for r in [0, rows.rows); out: (rows) float.
 void approx_scores(const CompactRows& rows, const CompactQuery& q, float* out, Isa isa);

@@ -79,7 +79,7 @@ class LumenTrack {
   // Refined footprint centre of waypoint `stage` (1-based), world mm.
   const Eigen::Vector3d& refined_waypoint(int stage) const { return refined_[stage - 1]; }
   // Footprint centre (world mm) that centres the lumen at `position_mm` along the scan.
-  Eigen::Vector3d centre_at(double position_mm) const;
+  Eigen::Vector3d center_at(double position_mm) const;
 
  private:
   Eigen::Vector3d axis_;
