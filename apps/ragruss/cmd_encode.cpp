@@ -3,12 +3,10 @@
 #include <ATen/ATen.h>
 
 #include <filesystem>
-#include <nlohmann/json.hpp>
 #include <string>
 #include <vector>
 
 #include "cli.h"
-#include "ragruss/checkpoint/checkpoint.h"
 #include "ragruss/core/error.h"
 #include "ragruss/core/fileio.h"
 #include "ragruss/core/log.h"
@@ -18,10 +16,6 @@
 namespace {
 
 namespace fs = std::filesystem;
-
-// Format of the output file: one table, here.
-constexpr const char* kFormat = "ragruss.encoded_images";
-constexpr const char* kFormatVersion = "1";
 
 struct EncodeArgs {
   std::string encoder;
@@ -53,24 +47,13 @@ void setup(ragruss::app::Command& cmd) {
     const fs::path out = cmd.common.out;
     RAGRUSS_CHECK(out.extension() == ".safetensors",
                   "--out " << out.string() << ": the file name must end in .safetensors");
-    const fs::path out_dir = ragruss::folder_of(out);
-    ragruss::ensure_output_dir(out_dir);
 
     const ragruss::vision::VisionEncoder encoder = ragruss::vision::VisionEncoder::load(args.encoder, options);
     std::vector<at::Tensor> images;
     for (const auto& path : args.images) images.push_back(ragruss::vision::read_image_u8(path));
     const ragruss::vision::EncodedImages encoded = encoder.encode_images(images, options.layer);
 
-    nlohmann::json image_list = args.images;
-    const std::map<std::string, std::string> metadata = {
-        {"format", kFormat},
-        {"format_version", kFormatVersion},
-        {"encoder", fs::absolute(args.encoder).lexically_normal().string()},
-        {"layer", std::to_string(options.layer)},
-        {"precision", encoder.precision_description()},
-        {"images", image_list.dump()},
-    };
-    ragruss::checkpoint::write_safetensors(out, {{"cls", encoded.cls}, {"patches", encoded.patches}}, metadata);
+    ragruss::vision::write_encoded_images(out, encoded, encoder, args.encoder, options.layer, args.images);
     RAGRUSS_LOG(info, "encode: " << images.size() << " image(s), layer " << options.layer << ", "
                                  << encoder.precision_description() << ", D = " << encoder.config().hidden_size << ", "
                                  << encoder.config().num_patches() << " patches -> " << out.string());

@@ -4,12 +4,10 @@
 
 #include <filesystem>
 #include <iostream>
-#include <sstream>
 #include <string>
 #include <vector>
 
 #include "cli.h"
-#include "ragruss/checkpoint/checkpoint.h"
 #include "ragruss/core/error.h"
 #include "ragruss/core/fileio.h"
 #include "ragruss/core/log.h"
@@ -31,25 +29,6 @@ struct GenerateArgs {
   double temperature = 0.0;
   double top_p = 1.0;
 };
-
-std::vector<std::int64_t> parse_ids(const std::string& text) {
-  std::vector<std::int64_t> ids;
-  std::stringstream ss(text);
-  std::string item;
-  while (std::getline(ss, item, ',')) {
-    std::size_t used = 0;
-    long long v = 0;
-    try {
-      v = std::stoll(item, &used);
-    } catch (const std::exception&) {
-      used = 0;
-    }
-    RAGRUSS_CHECK(used == item.size() && !item.empty(), "--ids: \"" << item << "\" is not an integer (expected 1,2,3)");
-    ids.push_back(v);
-  }
-  RAGRUSS_CHECK(!ids.empty(), "--ids: no token ids given");
-  return ids;
-}
 
 void setup(ragruss::app::Command& cmd) {
   static GenerateArgs args;
@@ -84,7 +63,7 @@ void setup(ragruss::app::Command& cmd) {
     if (matmul_opt->count() > 0) load.bf16_matmul = args.bf16_matmul;
     ragruss::llm::LlamaForCausalLM model = ragruss::llm::load_llama(args.model, load);
     RAGRUSS_LOG(info, "generate: " << args.model << ", " << model->precision_description());
-    const auto ids = parse_ids(args.ids);
+    const auto ids = ragruss::with_context("--ids", [&] { return ragruss::llm::parse_token_ids(args.ids); });
     at::Tensor prompt = at::tensor(ids, at::kLong).view({1, -1});
     ragruss::llm::GenerateOptions options;
     options.max_new_tokens = args.max_new_tokens;
@@ -99,10 +78,7 @@ void setup(ragruss::app::Command& cmd) {
     std::cout << "\n";
     if (!args.dump_logits.empty()) {
       const fs::path out(args.dump_logits);
-      ragruss::ensure_output_dir(ragruss::folder_of(out));
-      ragruss::checkpoint::write_safetensors(
-          out, {{"logits", result.prompt_logits.to(at::kCPU).contiguous()}},
-          {{"format", "ragruss.prompt_logits"}, {"format_version", "1"}, {"model", args.model}});
+      ragruss::llm::write_prompt_logits(out, result.prompt_logits, args.model);
       std::cout << "logits: " << out.string() << "\n";
     }
   };

@@ -1,8 +1,6 @@
 // `ragruss slice`: one B-mode frame (and optionally its label frame) of a subject folder as PNG.
 #include <cmath>
 #include <filesystem>
-#include <opencv2/core.hpp>
-#include <opencv2/imgcodecs.hpp>
 #include <optional>
 #include <string>
 
@@ -11,6 +9,7 @@
 #include "ragruss/core/fileio.h"
 #include "ragruss/core/log.h"
 #include "ragruss/core/resources.h"
+#include "ragruss/sim/frame_png.h"
 #include "ragruss/sim/probe.h"
 #include "ragruss/sim/slice.h"
 #include "ragruss/volume/subject.h"
@@ -28,19 +27,6 @@ struct SliceArgs {
   std::string probe = "configs/probe/linear.yaml";
   std::string labels_out;
 };
-
-void write_png(const fs::path& path, const std::vector<std::uint8_t>& pixels, int rows, int columns) {
-  const fs::path dir = ragruss::folder_of(path);
-  ragruss::ensure_output_dir(dir);
-  // OpenCV does not write through a const pointer; the Mat only wraps the buffer.
-  const cv::Mat image(rows, columns, CV_8UC1, const_cast<std::uint8_t*>(pixels.data()));
-  ragruss::write_atomically(path, [&](const fs::path& tmp) {
-    // OpenCV only says false; with a valid 8-bit image that is the file system refusing the write.
-    if (!cv::imwrite(tmp.string(), image))
-      throw ragruss::Error(path.string() + ": cannot write the PNG (a full disk or a file size limit?)",
-                           ragruss::ErrorKind::environment);
-  });
-}
 
 void check_png_name(const std::string& flag, const std::string& path) {
   RAGRUSS_CHECK(fs::path(path).extension() == ".png", flag << " " << path << ": the file name must end in .png");
@@ -80,8 +66,9 @@ void setup(ragruss::app::Command& cmd) {
     request.rotation_deg = args.rotation_deg;
     request.lateral_mm = args.lateral_mm;
     const ragruss::sim::SliceFrame frame = ragruss::sim::slice_subject(subject, probe, request);
-    write_png(cmd.common.out, frame.image, probe.rows, probe.columns);
-    if (!args.labels_out.empty()) write_png(args.labels_out, frame.labels, probe.rows, probe.columns);
+    ragruss::sim::write_frame_png(cmd.common.out, frame.image.data(), probe.rows, probe.columns);
+    if (!args.labels_out.empty())
+      ragruss::sim::write_frame_png(args.labels_out, frame.labels.data(), probe.rows, probe.columns);
     const Eigen::Vector3d p = frame.probe_to_world.translation();
     RAGRUSS_LOG(info, "slice: " << subject.annotation.subject << " at (" << p.x() << ", " << p.y() << ", " << p.z()
                                 << ") mm, rotation " << args.rotation_deg << " deg, coverage " << frame.coverage

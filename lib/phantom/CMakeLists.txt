@@ -1,3 +1,2 @@
 ragruss_add_module(phantom
-  DEPS ragruss::core ragruss::volume ragruss::sim ragruss::workflow Eigen3::Eigen nlohmann_json::nlohmann_json
-  PRIVATE_DEPS opencv_core opencv_imgcodecs)
+  DEPS ragruss::core ragruss::volume ragruss::sim ragruss::workflow Eigen3::Eigen nlohmann_json::nlohmann_json)

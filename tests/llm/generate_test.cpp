@@ -35,6 +35,14 @@ TEST(GenerateFixture, GreedyMatchesExpectedWithAndWithoutCache) {
   }
 }
 
+TEST(Generate, TokenIdsParseFromACommaList) {
+  EXPECT_EQ(parse_token_ids("1,22,-3"), (std::vector<std::int64_t>{1, 22, -3}));
+  EXPECT_NE(ragruss::test::error_of([] { parse_token_ids("1,x,3"); }).find("\"x\" is not an integer"),
+            std::string::npos);
+  EXPECT_NE(ragruss::test::error_of([] { parse_token_ids("1,,3"); }).find("\"\" is not an integer"), std::string::npos);
+  EXPECT_NE(ragruss::test::error_of([] { parse_token_ids(""); }).find("no token ids"), std::string::npos);
+}
+
 TEST(Generate, BatchedLeftPaddedEqualsSingle) {
   LlamaForCausalLM model = make_llama(tiny_config(), 11);
   std::vector<std::vector<std::int64_t>> prompts = {{5, 9, 13, 40, 41, 42}, {7, 8}, {60, 61, 62, 63}};

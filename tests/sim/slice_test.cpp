@@ -6,7 +6,9 @@
 #include <opencv2/imgcodecs.hpp>
 
 #include "ragruss/core/error.h"
+#include "ragruss/core/fileio.h"
 #include "ragruss/core/rng.h"
+#include "ragruss/sim/frame_png.h"
 #include "ragruss/sim/slicer.h"
 #include "ragruss/volume/io.h"
 #include "ragruss/workflow/workflow.h"
@@ -106,6 +108,21 @@ TEST(Slice, OutsideTheVolumeIsAClearError) {
 }
 
 // Each `ragruss` start loads libtorch (seconds on a busy machine): few invocations.
+TEST(FramePng, EncodesTheFrameLosslesslyAndWritesItAtomically) {
+  std::vector<std::uint8_t> ramp(3 * 4);
+  for (std::size_t i = 0; i < ramp.size(); ++i) ramp[i] = static_cast<std::uint8_t>(20 * i);
+  const std::string png = encode_frame_png(ramp.data(), 3, 4);
+  const cv::Mat back = cv::imdecode(std::vector<std::uint8_t>(png.begin(), png.end()), cv::IMREAD_UNCHANGED);
+  ASSERT_EQ(back.type(), CV_8UC1);
+  ASSERT_EQ(back.rows, 3);
+  ASSERT_EQ(back.cols, 4);
+  EXPECT_TRUE(std::equal(ramp.begin(), ramp.end(), back.data));
+  test::TempDir dir;
+  write_frame_png(dir / "a" / "b.png", ramp.data(), 3, 4);  // the folder is created
+  EXPECT_EQ(read_text_file(dir / "a" / "b.png"), png);
+  EXPECT_THROW(encode_frame_png(ramp.data(), 0, 4), Error);
+}
+
 TEST(Slice, CommandWritesTheFrameAndLabelPngs) {
   test::TempDir dir;
   const fs::path s = make_subject(dir / "s");

@@ -1,8 +1,6 @@
 // The `ragruss dataset` step (files and manifest) and the LLaVA export.
 #include <algorithm>
 #include <map>
-#include <opencv2/core.hpp>
-#include <opencv2/imgcodecs.hpp>
 
 #include "ragruss/core/config.h"
 #include "ragruss/core/error.h"
@@ -14,6 +12,7 @@
 #include "ragruss/core/resources.h"
 #include "ragruss/dataset/dataset.h"
 #include "ragruss/h5/h5.h"
+#include "ragruss/sim/frame_png.h"
 #include "ragruss/workflow/workflow.h"
 
 namespace fs = std::filesystem;
@@ -349,11 +348,8 @@ void export_llava(const fs::path& dataset_dir, const fs::path& out_dir, int thre
     pixels.resize(count * frame_bytes);
     images.read_rows(start, count, pixels.data());
     parallel_for(count, threads, [&](std::size_t k, int) {
-      const cv::Mat frame(rows, columns, CV_8UC1, pixels.data() + k * frame_bytes);
-      std::vector<std::uint8_t> png;
-      RAGRUSS_CHECK(cv::imencode(".png", frame, png), "PNG encoding failed");
       write_file_atomic(out_dir / frame_image_name(static_cast<std::int64_t>(start + k)),
-                        std::string_view(reinterpret_cast<const char*>(png.data()), png.size()));
+                        sim::encode_frame_png(pixels.data() + k * frame_bytes, rows, columns));
       progress.tick();
     });
   }

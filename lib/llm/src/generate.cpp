@@ -4,8 +4,11 @@
 #include <torch/torch.h>
 
 #include <algorithm>
+#include <sstream>
 
+#include "ragruss/checkpoint/checkpoint.h"
 #include "ragruss/core/error.h"
+#include "ragruss/core/fileio.h"
 
 namespace ragruss::llm {
 
@@ -134,6 +137,35 @@ GenerateResult generate_from_embeds(LlamaForCausalLM& model, const at::Tensor& p
   RAGRUSS_CHECK(prompt_embeds.dim() == 3, "prompt embeddings must be (B, T, D), got " << prompt_embeds.sizes());
   c10::InferenceMode inference;
   return generate_core(model, prompt_embeds.to(model->device(), model->dtype()), at::Tensor(), attention_mask, options);
+}
+
+std::vector<std::int64_t> parse_token_ids(const std::string& text) {
+  std::vector<std::int64_t> ids;
+  std::stringstream ss(text);
+  std::string item;
+  while (std::getline(ss, item, ',')) {
+    std::size_t used = 0;
+    long long v = 0;
+    try {
+      v = std::stoll(item, &used);
+    } catch (const std::exception&) {
+      used = 0;
+    }
+    RAGRUSS_CHECK(used == item.size() && !item.empty(), "\"" << item << "\" is not an integer (expected 1,2,3)");
+    ids.push_back(v);
+  }
+  RAGRUSS_CHECK(!ids.empty(), "no token ids given");
+  return ids;
+}
+
+void write_prompt_logits(const std::filesystem::path& out, const at::Tensor& logits,
+                         const std::filesystem::path& model_dir) {
+  RAGRUSS_CHECK(out.extension() == ".safetensors", out.string() << ": the file name must end in .safetensors");
+  ensure_output_dir(folder_of(out));
+  checkpoint::write_safetensors(out, {{"logits", logits.to(at::kCPU).contiguous()}},
+                                {{"format", kPromptLogitsFormat},
+                                 {"format_version", std::to_string(kPromptLogitsFormatVersion)},
+                                 {"model", model_dir.string()}});
 }
 
 }  // namespace ragruss::llm

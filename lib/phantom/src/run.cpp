@@ -1,7 +1,6 @@
 // Subject folders, the parameter table and the whole `ragruss phantom` step.
 #include <algorithm>
 #include <iomanip>
-#include <opencv2/imgcodecs.hpp>
 #include <sstream>
 
 #include "params_fields.h"
@@ -12,6 +11,7 @@
 #include "ragruss/core/parallel.h"
 #include "ragruss/core/progress.h"
 #include "ragruss/phantom/phantom.h"
+#include "ragruss/sim/frame_png.h"
 #include "ragruss/sim/probe.h"
 #include "ragruss/sim/slicer.h"
 #include "ragruss/volume/io.h"
@@ -44,15 +44,6 @@ struct CsvValues {
   }
 };
 
-void write_png(const fs::path& path, int rows, int cols, const std::uint8_t* pixels) {
-  const cv::Mat image(rows, cols, CV_8UC1, const_cast<std::uint8_t*>(pixels));
-  write_atomically(path, [&](const fs::path& tmp) {
-    // OpenCV only says false; with a valid 8-bit image that is the file system refusing the write.
-    if (!cv::imwrite(tmp.string(), image))
-      throw Error(path.string() + ": cannot write the PNG (a full disk or a file size limit?)", ErrorKind::environment);
-  });
-}
-
 }  // namespace
 
 void write_subject(const fs::path& dir, const GeneratedSubject& subject, const PhantomOptions& options) {
@@ -73,7 +64,8 @@ void write_subject(const fs::path& dir, const GeneratedSubject& subject, const P
       const volume::Waypoint& wp = subject.annotation.waypoints[s];
       const Eigen::Vector3d p(wp.position_mm[0], wp.position_mm[1], wp.position_mm[2]);
       slicer.render(sim::probe_pose(p, wp.rotation_deg), frame.data());
-      write_png(dir / "preview" / ("stage_" + std::to_string(s + 1) + ".png"), probe.rows, probe.columns, frame.data());
+      sim::write_frame_png(dir / "preview" / ("stage_" + std::to_string(s + 1) + ".png"), frame.data(), probe.rows,
+                           probe.columns);
     }
   });
 }

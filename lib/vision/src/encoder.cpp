@@ -4,6 +4,7 @@
 
 #include <algorithm>
 #include <cstdlib>
+#include <map>
 #include <nlohmann/json.hpp>
 
 #include "ragruss/checkpoint/checkpoint.h"
@@ -207,6 +208,23 @@ std::vector<fs::path> write_hf_folder(const fs::path& dir, ClipVisionTransformer
                     {"image_processor_type", "CLIPImageProcessor"}};
   write_file_atomic(dir / "preprocessor_config.json", pj.dump(2) + "\n");
   return {dir / "model.safetensors", dir / "config.json", dir / "preprocessor_config.json"};
+}
+
+void write_encoded_images(const fs::path& out, const EncodedImages& encoded, const VisionEncoder& encoder,
+                          const fs::path& encoder_dir, int layer, const std::vector<std::string>& images) {
+  RAGRUSS_CHECK(out.extension() == ".safetensors", out.string() << ": the file name must end in .safetensors");
+  RAGRUSS_CHECK(encoded.cls.size(0) == static_cast<std::int64_t>(images.size()),
+                out.string() << ": " << encoded.cls.size(0) << " encoded rows for " << images.size() << " images");
+  ensure_output_dir(folder_of(out));
+  const std::map<std::string, std::string> metadata = {
+      {"format", kEncodedImagesFormat},
+      {"format_version", std::to_string(kEncodedImagesFormatVersion)},
+      {"encoder", fs::absolute(encoder_dir).lexically_normal().string()},
+      {"layer", std::to_string(layer)},
+      {"precision", encoder.precision_description()},
+      {"images", nlohmann::json(images).dump()},
+  };
+  checkpoint::write_safetensors(out, {{"cls", encoded.cls}, {"patches", encoded.patches}}, metadata);
 }
 
 }  // namespace ragruss::vision

@@ -5,6 +5,8 @@
 #include <ATen/core/Tensor.h>
 
 #include <cstdint>
+#include <filesystem>
+#include <string>
 #include <vector>
 
 #include "ragruss/core/config.h"
@@ -63,5 +65,17 @@ std::pair<at::Tensor, at::Tensor> left_pad(const std::vector<std::vector<std::in
 // One next-token choice from (B, V) float32 logits: greedy when temperature == 0, else sampled
 // from the top-p nucleus of softmax(logits / temperature) with `generator` (a CPU generator).
 at::Tensor choose_next_tokens(const at::Tensor& logits, double temperature, double top_p, at::Generator& generator);
+
+// Token ids written "1,2,3" (`ragruss generate --ids`); throws Error naming the item that is not an
+// integer, or for none.
+std::vector<std::int64_t> parse_token_ids(const std::string& text);
+
+// A prompt's logits (1, T, V) as `ragruss generate --dump-logits` writes them: safetensors, tensor
+// "logits" (the model's dtype: float32 unless native bf16), metadata format = kPromptLogitsFormat, format_version
+// (decimal), model (its folder). `out` must end in .safetensors; its folder is created; written atomically.
+inline constexpr const char* kPromptLogitsFormat = "ragruss.prompt_logits";
+inline constexpr int kPromptLogitsFormatVersion = 1;
+void write_prompt_logits(const std::filesystem::path& out, const at::Tensor& logits,
+                         const std::filesystem::path& model_dir);
 
 }  // namespace ragruss::llm

@@ -68,4 +68,14 @@ std::vector<std::filesystem::path> write_hf_folder(const std::filesystem::path& 
                                                    const VisionConfig& config,
                                                    const nlohmann::json& extra = nlohmann::json::object());
 
+// `ragruss encode`'s file: safetensors with cls (N, D) and patches (N, P, D) float32, and metadata
+// format = kEncodedImagesFormat, format_version (decimal), encoder (its folder, absolute), layer,
+// precision (precision_description) and images (a JSON list of the input names, in row order).
+inline constexpr const char* kEncodedImagesFormat = "ragruss.encoded_images";
+inline constexpr int kEncodedImagesFormatVersion = 1;
+// Writes `encoded` (what `encoder` gave for `images` at `layer`) to `out` (a .safetensors name;
+// its folder is created), atomically.
+void write_encoded_images(const std::filesystem::path& out, const EncodedImages& encoded, const VisionEncoder& encoder,
+                          const std::filesystem::path& encoder_dir, int layer, const std::vector<std::string>& images);
+
 }  // namespace ragruss::vision
