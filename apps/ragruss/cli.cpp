@@ -49,6 +49,14 @@ CLI::Option* Command::add_top_k(int& k) {
   return app->add_option("-k,--top-k", k, "report Top@1 .. Top@k")->capture_default_str()->check(at_least(1));
 }
 
+CLI::Option* Command::add_input_dir(const std::string& flag, std::string& dir, const std::string& help) {
+  return app->add_option(flag, dir, help)->required()->check(CLI::ExistingDirectory);
+}
+
+CLI::Option* Command::add_input_file(const std::string& flag, std::string& file, const std::string& help) {
+  return app->add_option(flag, file, help)->required()->check(CLI::ExistingFile);
+}
+
 void ExtraTrainingArgs::add_to(CLI::App* app) {
   app->add_option("--extra-dataset", datasets,
                   "another dataset folder whose training split the retriever also trains on and its database holds "

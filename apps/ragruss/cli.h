@@ -55,6 +55,9 @@ struct Command {
   CLI::Option* add_workflow(std::string& file, const std::string& when_absent = "configs/workflow/carotid.yaml");
   // -k,--top-k K (>= 1): the retrieval report's Top@1 .. Top@K.
   CLI::Option* add_top_k(int& k);
+  // A required input flag naming a folder (add_input_dir) or a file (add_input_file) that must exist.
+  CLI::Option* add_input_dir(const std::string& flag, std::string& dir, const std::string& help);
+  CLI::Option* add_input_file(const std::string& flag, std::string& file, const std::string& help);
 
   // defaults <- --config file <- --set overrides, as a Document (origins kept for errors).
   config::Document document() const;

@@ -50,9 +50,7 @@ void serve(const ragruss::bundle::Assistant& a, const Args& defaults) {
 
 void setup(ragruss::app::Command& cmd) {
   static Args args;
-  cmd.app->add_option("--bundle", args.bundle, "bundle folder (ragruss export)")
-      ->required()
-      ->check(CLI::ExistingDirectory);
+  cmd.add_input_dir("--bundle", args.bundle, "bundle folder (ragruss export)");
   cmd.app->add_option("--image", args.images, "CURRENT.png then PREVIOUS.png (I_t, I_t-D), 8-bit grayscale");
   cmd.app->add_option("--previous-stage", args.previous_stage, "the previously predicted stage (default: none)");
   cmd.app->add_option("--k", args.k, "retrieved contexts")->capture_default_str();

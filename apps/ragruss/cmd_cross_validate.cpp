@@ -18,12 +18,8 @@ struct Args {
 
 void setup(ragruss::app::Command& cmd) {
   static Args args;
-  cmd.app->add_option("--demos", args.demos, "the `ragruss demos` folder the dataset was built from")
-      ->required()
-      ->check(CLI::ExistingDirectory);
-  cmd.app->add_option("--features", args.features, "features.h5 of a dataset built from those demos with this recipe")
-      ->required()
-      ->check(CLI::ExistingFile);
+  cmd.add_input_dir("--demos", args.demos, "the `ragruss demos` folder the dataset was built from");
+  cmd.add_input_file("--features", args.features, "features.h5 of a dataset built from those demos with this recipe");
   cmd.app->add_option("--recipe", args.recipe, "dataset recipe (its split is replaced by each fold's)")
       ->capture_default_str();
   cmd.app->add_option("--recipe-set", args.recipe_sets,

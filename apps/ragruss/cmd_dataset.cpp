@@ -16,9 +16,7 @@ void setup(ragruss::app::Command& cmd) {
   static DatasetArgs args;
   cmd.add_out("output folder: frames.h5, a.h5, b_{train,test}.jsonl, c_{train,test}.jsonl, config.yaml, manifest.json");
   auto* seed = cmd.add_seed(0, "overrides the recipe's seed (split, triplets, question choice)");
-  cmd.app->add_option("--demos", args.demos, "a `ragruss demos` output folder")
-      ->required()
-      ->check(CLI::ExistingDirectory);
+  cmd.add_input_dir("--demos", args.demos, "a `ragruss demos` output folder");
   cmd.app->add_option("--recipe", args.recipe, "dataset recipe (a path, or a shipped datasets/*.yaml)")
       ->capture_default_str();
   cmd.app->add_option("--export-llava", args.export_llava,

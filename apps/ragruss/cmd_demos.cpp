@@ -14,9 +14,7 @@ void setup(ragruss::app::Command& cmd) {
   static DemosArgs args;
   cmd.add_out("output folder: <out>/<subject>/{frames.h5, trajectory.png}, summary.csv, config.yaml, manifest.json");
   cmd.add_seed(0, "seed of the per-(subject, scan) perturbations (same seed, same frames)");
-  cmd.app->add_option("--subjects", args.subjects, "folder of subject folders (e.g. `ragruss phantom` output)")
-      ->required()
-      ->check(CLI::ExistingDirectory);
+  cmd.add_input_dir("--subjects", args.subjects, "folder of subject folders (e.g. `ragruss phantom` output)");
   cmd.run = [&cmd] {
     // Options: struct defaults (= configs/demos/default.yaml) <- --config <- --set.
     const auto options = cmd.options<ragruss::demo::DemosOptions>();

@@ -14,15 +14,9 @@ struct Args {
 
 void setup(ragruss::app::Command& cmd) {
   static Args args;
-  cmd.app->add_option("--model", args.model, "finetune (or pretrain-projector) model folder")
-      ->required()
-      ->check(CLI::ExistingDirectory);
-  cmd.app->add_option("--dataset", args.dataset, "icl output folder (c_test.jsonl with contexts)")
-      ->required()
-      ->check(CLI::ExistingDirectory);
-  cmd.app->add_option("--features", args.features, "features.h5 of the dataset's frames")
-      ->required()
-      ->check(CLI::ExistingFile);
+  cmd.add_input_dir("--model", args.model, "finetune (or pretrain-projector) model folder");
+  cmd.add_input_dir("--dataset", args.dataset, "icl output folder (c_test.jsonl with contexts)");
+  cmd.add_input_file("--features", args.features, "features.h5 of the dataset's frames");
   cmd.add_workflow(args.workflow, "the dataset recipe's");
   cmd.app->add_option("--k", args.k, "context counts to evaluate, comma-separated (default 0,1,2)");
   cmd.add_out("output folder: answers.json, answers.md, generations.jsonl");

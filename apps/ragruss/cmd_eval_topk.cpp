@@ -13,13 +13,9 @@ struct Args {
 
 void setup(ragruss::app::Command& cmd) {
   static Args args;
-  cmd.app->add_option("--retriever", args.retriever, "train-retriever output folder")
-      ->required()
-      ->check(CLI::ExistingDirectory);
-  cmd.app->add_option("--dataset", args.dataset, "dataset folder (a.h5: its test split gives the queries)")
-      ->required()
-      ->check(CLI::ExistingDirectory);
-  cmd.app->add_option("--features", args.features, "features.h5 of that dataset")->required()->check(CLI::ExistingFile);
+  cmd.add_input_dir("--retriever", args.retriever, "train-retriever output folder");
+  cmd.add_input_dir("--dataset", args.dataset, "dataset folder (a.h5: its test split gives the queries)");
+  cmd.add_input_file("--features", args.features, "features.h5 of that dataset");
   cmd.add_top_k(args.k);
   cmd.add_workflow(args.workflow);
   cmd.add_out(

@@ -63,9 +63,7 @@ void setup(ragruss::app::Command& cmd) {
       "output folder: closed_loop.{json,md}, <mode>/<subject>/{steps.jsonl, trajectory.png, result.json}, config.yaml, "
       "manifest.json (a killed run resumes: finished subjects are skipped)");
   cmd.add_seed(0, "seed passed to the policies (the built-in ones are deterministic)");
-  cmd.app->add_option("--subjects", args.subjects, "folder of subject folders (e.g. `ragruss phantom` output)")
-      ->required()
-      ->check(CLI::ExistingDirectory);
+  cmd.add_input_dir("--subjects", args.subjects, "folder of subject folders (e.g. `ragruss phantom` output)");
   cmd.app
       ->add_option(
           "--modes", args.modes,

@@ -12,9 +12,7 @@ struct Args {
 
 void setup(ragruss::app::Command& cmd) {
   static Args args;
-  cmd.app->add_option("--dataset", args.dataset, "dataset folder (holds frames.h5)")
-      ->required()
-      ->check(CLI::ExistingDirectory);
+  cmd.add_input_dir("--dataset", args.dataset, "dataset folder (holds frames.h5)");
   cmd.app
       ->add_option("--encoder", args.encoder,
                    "Hugging Face CLIP folder (CLIPVisionModel or a full CLIPModel such as PubMedCLIP), or a YAML "

@@ -14,12 +14,8 @@ struct Args {
 
 void setup(ragruss::app::Command& cmd) {
   static Args args;
-  cmd.app->add_option("--dataset", args.dataset, "icl output folder (c_train.jsonl, c_test.jsonl with contexts)")
-      ->required()
-      ->check(CLI::ExistingDirectory);
-  cmd.app->add_option("--features", args.features, "features.h5 of the dataset's frames")
-      ->required()
-      ->check(CLI::ExistingFile);
+  cmd.add_input_dir("--dataset", args.dataset, "icl output folder (c_train.jsonl, c_test.jsonl with contexts)");
+  cmd.add_input_file("--features", args.features, "features.h5 of the dataset's frames");
   cmd.app->add_option("--init", args.init, "pretrain-projector model folder (its LLM, projector and prompt layout)")
       ->check(CLI::ExistingDirectory);
   cmd.app->add_option("--llm", args.llm, "LLaMA folder (without --init, or to replace its LLM)")

@@ -13,15 +13,9 @@ struct Args {
 
 void setup(ragruss::app::Command& cmd) {
   static Args args;
-  cmd.app->add_option("--dataset", args.dataset, "dataset folder (a.h5, c_train.jsonl, c_test.jsonl, recipe.yaml)")
-      ->required()
-      ->check(CLI::ExistingDirectory);
-  cmd.app->add_option("--retriever", args.retriever, "train-retriever output folder (weights and database/)")
-      ->required()
-      ->check(CLI::ExistingDirectory);
-  cmd.app->add_option("--features", args.features, "features.h5 the retriever was trained on")
-      ->required()
-      ->check(CLI::ExistingFile);
+  cmd.add_input_dir("--dataset", args.dataset, "dataset folder (a.h5, c_train.jsonl, c_test.jsonl, recipe.yaml)");
+  cmd.add_input_dir("--retriever", args.retriever, "train-retriever output folder (weights and database/)");
+  cmd.add_input_file("--features", args.features, "features.h5 the retriever was trained on");
   cmd.add_workflow(args.workflow, "the dataset recipe's");
   cmd.app->add_option("--k", args.k, "contexts per sample (overrides the config's k; default 2)");
   cmd.add_out("output folder: c_train.jsonl, c_test.jsonl with contexts, recipe.yaml, icl.json");

@@ -12,11 +12,8 @@ struct Args {
 
 void setup(ragruss::app::Command& cmd) {
   static Args args;
-  cmd.app
-      ->add_option("--dataset", args.dataset,
-                   "dataset folder (frames.h5: training-subject frames; a.h5 too when window_weight > 0)")
-      ->required()
-      ->check(CLI::ExistingDirectory);
+  cmd.add_input_dir("--dataset", args.dataset,
+                    "dataset folder (frames.h5: training-subject frames; a.h5 too when window_weight > 0)");
   cmd.add_out("encoder folder to write (Hugging Face layout: config.json, model.safetensors)");
   cmd.add_seed(0, "weights, frame sampling and batch order (overrides the config's seed)");
   cmd.app->footer(

@@ -14,9 +14,7 @@ struct Args {
 
 void setup(ragruss::app::Command& cmd) {
   static Args args;
-  cmd.app->add_option("--dataset", args.dataset, "dataset folder (b_train.jsonl, c_train.jsonl, recipe.yaml)")
-      ->required()
-      ->check(CLI::ExistingDirectory);
+  cmd.add_input_dir("--dataset", args.dataset, "dataset folder (b_train.jsonl, c_train.jsonl, recipe.yaml)");
   cmd.app->add_option("--stop-after-steps", args.stop_after, "stop (with a checkpoint) after N steps, as a kill would")
       ->group("");
   cmd.add_out("output folder: a Hugging Face LLaMA folder (config.json, model.safetensors, tokenizer.model)");

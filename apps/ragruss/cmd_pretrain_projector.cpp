@@ -14,17 +14,10 @@ struct Args {
 
 void setup(ragruss::app::Command& cmd) {
   static Args args;
-  cmd.app->add_option("--dataset", args.dataset, "dataset folder (b_train.jsonl, b_test.jsonl)")
-      ->required()
-      ->check(CLI::ExistingDirectory);
-  cmd.app->add_option("--features", args.features, "features.h5 of the dataset's frames")
-      ->required()
-      ->check(CLI::ExistingFile);
-  cmd.app
-      ->add_option("--llm", args.llm,
-                   "Hugging Face LLaMA folder with tokenizer.model (pretrain-lm's output, or Vicuna)")
-      ->required()
-      ->check(CLI::ExistingDirectory);
+  cmd.add_input_dir("--dataset", args.dataset, "dataset folder (b_train.jsonl, b_test.jsonl)");
+  cmd.add_input_file("--features", args.features, "features.h5 of the dataset's frames");
+  cmd.add_input_dir("--llm", args.llm,
+                    "Hugging Face LLaMA folder with tokenizer.model (pretrain-lm's output, or Vicuna)");
   cmd.app->add_option("--stop-after-steps", args.stop_after, "stop (with a checkpoint) after N steps")->group("");
   cmd.add_out("model folder: vlm.yaml, projector.safetensors, metrics.jsonl, checkpoint/");
   cmd.add_seed(0, "projector initialisation and data order (overrides train.seed)");

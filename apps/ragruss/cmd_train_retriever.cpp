@@ -14,12 +14,8 @@ struct Args {
 
 void setup(ragruss::app::Command& cmd) {
   static Args args;
-  cmd.app->add_option("--dataset", args.dataset, "dataset folder (a.h5, frames.h5)")
-      ->required()
-      ->check(CLI::ExistingDirectory);
-  cmd.app->add_option("--features", args.features, "features.h5 from ragruss features")
-      ->required()
-      ->check(CLI::ExistingFile);
+  cmd.add_input_dir("--dataset", args.dataset, "dataset folder (a.h5, frames.h5)");
+  cmd.add_input_file("--features", args.features, "features.h5 from ragruss features");
   cmd.add_workflow(args.workflow);
   args.extra.add_to(cmd.app);
   cmd.add_out("output folder: retriever.safetensors, retriever.yaml, database/, metrics.jsonl, checkpoint/");
