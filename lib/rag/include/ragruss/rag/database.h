@@ -6,16 +6,16 @@
 // double in one fixed order, rounded once) and the ranking is by score descending, then index
 // ascending. Every method returns the same indices and the same score bits as scoring every row that
 // way and sorting (SearchMethod::kExhaustive, the brute-force reference). The fast methods only prune:
-//  - kCompact scans an int8 copy of the rows (3.5 MB at 13,608 x 256, built at construction, never
-//    saved), bounds |approx - exact| per row, and re-scores exactly every row whose upper bound reaches
-//    the k-th best lower bound, so no row that can be in the top-k (ties at the k-th score included)
-//    is skipped;
+//  - kCompact scans an int8 copy of the rows (about one byte per entry and width, built at
+//    construction, never saved), bounds |approx - exact| per row, and re-scores exactly every row
+//    whose upper bound reaches the k-th best lower bound, so no row that can be in the top-k (ties at
+//    the k-th score included) is skipped;
 //  - kProjected does the same from fp32 coordinates in m principal directions of the rows plus a bound
-//    on each row's part outside them (kernel::ProjectedRows; 6.7 MB at 104,378 rows, m = 16). Trained
-//    embeddings are nearly low-rank and their nearest neighbours nearly tie (top-2 cosines ~0.9999),
-//    which the int8 error (~1e-2) cannot separate: there kCompact rescores ~15% of the rows;
+//    on each row's part outside them (4 (m + 1) bytes per row). For nearly low-rank embeddings whose
+//    nearest neighbours nearly tie, which the int8 error cannot separate, it rescores far fewer rows;
 //  - kDense does the same from an fp32 GEMM (q x E^T through BLAS) with the worst-case rounding bound
 //    gamma_E ||q|| ||e|| as the error (for CPUs where the GEMM beats the int8 scan).
+// Measured sizes, rescored shares and times: bench/rag (bench_retriever) and experiments/history.md.
 #include <ATen/core/Tensor.h>
 
 #include <cstdint>
@@ -63,9 +63,8 @@ struct DatabaseOptions {
   // Directions of the projected first pass. -1: chosen at construction for databases of at least
   // kCalibrateRows rows: none (int8), 8, 16, 24 or 32 directions, whichever costs least on 16 sample
   // queries (rows spread through the database, each with its own subject excluded), cost = bytes
-  // scanned + 100 x width bytes per row scored exactly (fitted on make demo's database: a scattered
-  // exact re-score costs about what a sequential scan of 25 KB does). Deterministic (counts, not
-  // timings); about 0.5 s at 104,378 x 256. 0: none. m: m directions (a multiple of 8 below the
+  // scanned + 100 x width bytes per row scored exactly (the weight fitted on make demo's database,
+  // experiments/history.md). Deterministic (counts, not timings). 0: none. m: m directions (a multiple of 8 below the
   // width, at most 2048). Results never depend on it, only speed.
   int projection = -1;
 };
