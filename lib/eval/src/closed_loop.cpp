@@ -27,6 +27,12 @@ void LoopOptions::fields(V& v) {
   v("track_step_mm", track_step_mm, positive());
 }
 
+int resolved_window_frames(const LoopOptions& loop, int policy_window_frames) {
+  RAGRUSS_CHECK(loop.window_frames != 1, "loop.window_frames: 1 is not a window (0 = the policies', or 2 to 1000)");
+  if (loop.window_frames > 0) return loop.window_frames;
+  return policy_window_frames > 0 ? policy_window_frames : kBuiltinWindowFrames;
+}
+
 template <class V>
 void MetricOptions::fields(V& v) {
   v("duration_stages", duration_stages);
@@ -92,7 +98,6 @@ LoopResult run_closed_loop(const volume::Subject& subject, const workflow::Workf
   const sim::Slicer slicer(subject.image, probe);
   const int lumen = subject.label_id("lumen");
   const int n_apis = static_cast<int>(wf.apis().size());
-  RAGRUSS_CHECK(lo.window_frames != 1, "loop.window_frames: 1 is not a window (0 = the policies', or 2 to 1000)");
   const int gap = resolved_window_frames(lo, 0) - 1;
   const std::size_t frame_bytes = static_cast<std::size_t>(probe.rows) * probe.columns;
 

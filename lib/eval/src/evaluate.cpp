@@ -288,10 +288,8 @@ EvaluateSummary run_evaluate(const EvaluateRequest& request_in) {
   }
   // The window: the policies' own unless the options name one (config.yaml records the resolved one).
   int& window = request.options.loop.window_frames;
-  RAGRUSS_CHECK(window != 1, "loop.window_frames: 1 is not a window (0 = the policies', or 2 to 1000)");
-  if (window == 0) {
-    window = resolved_window_frames(request.options.loop, request.policy_window_frames);
-  } else if (request.policy_window_frames > 0 && window != request.policy_window_frames) {
+  window = resolved_window_frames(request.options.loop, request.policy_window_frames);
+  if (request.policy_window_frames > 0 && window != request.policy_window_frames) {  // named in the options
     RAGRUSS_LOG(warn, "evaluate: loop.window_frames " << window << " differs from the " << request.policy_window_frames
                                                       << " frames the policies were trained on (their dataset's "
                                                          "window); using "

@@ -67,11 +67,8 @@ struct LoopOptions {
 };
 
 // loop.window_frames resolved: its value, or for 0 the policies' window (policy_window_frames > 0),
-// else kBuiltinWindowFrames.
-inline int resolved_window_frames(const LoopOptions& loop, int policy_window_frames) {
-  if (loop.window_frames > 0) return loop.window_frames;
-  return policy_window_frames > 0 ? policy_window_frames : kBuiltinWindowFrames;
-}
+// else kBuiltinWindowFrames. 1 (no frame before I_t) throws Error naming the key.
+int resolved_window_frames(const LoopOptions& loop, int policy_window_frames);
 
 struct MetricOptions {
   // Scored by duration (recognised steps / annotated steps), in table order.
