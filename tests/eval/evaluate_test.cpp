@@ -83,6 +83,9 @@ TEST(Evaluate, WritesTheTableLogsAndFiguresAndIsTheSameOnAnyThreadCount) {
   EXPECT_NE(md.find("| oracle | 100.0 | 100.0 | 100.0 | 100.0 | 100.0 | 100.0 | 100.0 |"), std::string::npos) << md;
   EXPECT_NE(md.find("| always-wrong | 0.0 | 0.0 | 0.0 | 0.0 | 0.0 | 100.0 | 16.7 |"), std::string::npos) << md;
   EXPECT_NE(md.find("RAG-RUSS@2 (paper) | 97.8 | 95.0 | 81.7 | 100.0 | 25.0 | 75.0 | 79.1 |"), std::string::npos) << md;
+  // The oracle enters every stage when it is annotated: offset 0 for CCA distal and bifurcation.
+  EXPECT_NE(md.find("Stage entries (first predicted minus first annotated step"), std::string::npos) << md;
+  EXPECT_NE(md.find("| oracle | 0 / 0 | 0 / 0 |"), std::string::npos) << md;
 }
 
 TEST(Evaluate, ResumesFinishedSubjectsAndRecomputesOthers) {

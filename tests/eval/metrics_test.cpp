@@ -46,6 +46,22 @@ TEST(Metrics, DurationIsRecognizedOverAnnotatedSteps) {
   EXPECT_DOUBLE_EQ(j["average"].get<double>(), (0.75 + 0.5) / 6.0);
 }
 
+TEST(Metrics, EntryOffsetsCompareTheFirstAnswerWithTheFirstAnnotatedStep) {
+  // Distal entered at step 2, answered at step 1 (one early); bifurcation entered at step 4, answered
+  // at step 6 (two late); proximal answered from the start; a stage never answered has no offset.
+  const auto r = make({{1, 1}, {1, 2}, {2, 2}, {2, 2}, {3, 2}, {3, 2}, {3, 3}});
+  const auto d = score(r, wf(), MetricOptions{})["details"];
+  EXPECT_EQ(d["Examine CCA proximal"]["entry_offset_steps"], 0);
+  EXPECT_EQ(d["Examine CCA distal"]["first_annotated_step"], 2);
+  EXPECT_EQ(d["Examine CCA distal"]["first_predicted_step"], 1);
+  EXPECT_EQ(d["Examine CCA distal"]["entry_offset_steps"], -1);
+  EXPECT_EQ(d["Examine bifurcation"]["entry_offset_steps"], 2);
+  const auto never = score(make({{1, 1}, {2, 1}}), wf(), MetricOptions{})["details"];
+  EXPECT_TRUE(never["Examine CCA distal"]["first_predicted_step"].is_null());
+  EXPECT_TRUE(never["Examine CCA distal"]["entry_offset_steps"].is_null());
+  EXPECT_TRUE(never["Examine bifurcation"]["first_annotated_step"].is_null());
+}
+
 TEST(Metrics, RecognitionStagesPassOnlyWhenTheFirstPredictionIsInsideTheRegion) {
   // Transverse completed predicted first at truth 4: pass; Return completed predicted first while
   // still in stage 5 (too early), later inside 6: fail.

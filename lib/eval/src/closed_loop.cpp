@@ -199,15 +199,25 @@ nlohmann::json score(const LoopResult& r, const workflow::Workflow& wf, const Me
   };
   for (const auto& name : m.duration_stages) {
     const int s = stage_of(name, "duration_stages");
-    int annotated = 0, recognized = 0;
-    for (const auto& st : r.steps)
+    int annotated = 0, recognized = 0, first_annotated = -1, first_predicted = -1;
+    for (const auto& st : r.steps) {
       if (st.truth == s) {
         ++annotated;
         recognized += st.stage == s;
+        if (first_annotated < 0) first_annotated = st.step;
       }
+      if (st.stage == s && first_predicted < 0) first_predicted = st.step;
+    }
     const double x = annotated ? static_cast<double>(recognized) / annotated : 0.0;
     per_stage[name] = x;
     details[name] = {{"annotated_steps", annotated}, {"recognised_steps", recognized}};
+    // When the stage was entered against when it was first answered (negative: answered early).
+    auto step_or_null = [](int step) { return step < 0 ? nlohmann::json(nullptr) : nlohmann::json(step); };
+    details[name]["first_annotated_step"] = step_or_null(first_annotated);
+    details[name]["first_predicted_step"] = step_or_null(first_predicted);
+    details[name]["entry_offset_steps"] = first_annotated < 0 || first_predicted < 0
+                                              ? nlohmann::json(nullptr)
+                                              : nlohmann::json(first_predicted - first_annotated);
     sum += x;
     ++columns;
   }

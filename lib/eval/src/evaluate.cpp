@@ -199,6 +199,7 @@ std::string number(double x, const char* fmt = "%.1f") {
   std::snprintf(buf, sizeof buf, fmt, x);
   return buf;
 }
+std::string signed_number(int x) { return (x > 0 ? "+" : "") + std::to_string(x); }
 
 double percentile_of(std::vector<double> v, double p) {
   if (v.empty()) return 0.0;
@@ -208,7 +209,7 @@ double percentile_of(std::vector<double> v, double p) {
 }
 
 std::string markdown(const nlohmann::json& table, const std::vector<std::string>& columns, const ReferenceTable* ref,
-                     const std::vector<std::string>& modes) {
+                     const std::vector<std::string>& modes, const MetricOptions& metrics) {
   std::ostringstream md;
   md << "# Closed-loop evaluation\n\n";
   md << "Subjects: " << table["subjects"].size() << " (";
@@ -260,6 +261,30 @@ std::string markdown(const nlohmann::json& table, const std::vector<std::string>
     for (const auto& s : table["subjects"]) {
       const auto& r = table["modes"][mode]["subjects"][s.get<std::string>()];
       md << " " << percent(r["average"].get<double>()) << " (" << r["outcome"].get<std::string>() << ") |";
+    }
+    md << "\n";
+  }
+  // When each later duration stage was first answered against when the probe entered it.
+  std::vector<std::string> entries;
+  for (std::size_t i = 1; i < metrics.duration_stages.size(); ++i) entries.push_back(metrics.duration_stages[i]);
+  if (entries.empty()) return md.str();
+  md << "\nStage entries (first predicted minus first annotated step, per subject; negative: early; - : never):";
+  for (std::size_t i = 0; i < entries.size(); ++i) md << (i ? " / " : " ") << entries[i];
+  md << "\n\n| mode |";
+  for (const auto& s : table["subjects"]) md << " " << s.get<std::string>() << " |";
+  md << "\n|---|";
+  for (std::size_t i = 0; i < table["subjects"].size(); ++i) md << "---|";
+  md << "\n";
+  for (const auto& mode : modes) {
+    md << "| " << mode << " |";
+    for (const auto& s : table["subjects"]) {
+      const auto& details = table["modes"][mode]["subjects"][s.get<std::string>()]["details"];
+      md << " ";
+      for (std::size_t i = 0; i < entries.size(); ++i) {
+        const auto& off = details[entries[i]]["entry_offset_steps"];
+        md << (i ? " / " : "") << (off.is_null() ? std::string("-") : signed_number(off.get<int>()));
+      }
+      md << " |";
     }
     md << "\n";
   }
@@ -448,7 +473,7 @@ EvaluateSummary run_evaluate(const EvaluateRequest& request_in) {
   }
   write_file_atomic(request.out_dir / "closed_loop.json", table.dump(2) + "\n");
   write_file_atomic(request.out_dir / "closed_loop.md",
-                    markdown(table, columns, have_reference ? &reference : nullptr, request.modes));
+                    markdown(table, columns, have_reference ? &reference : nullptr, request.modes, o.metrics));
   manifest.add_output(request.out_dir / "closed_loop.json");
   manifest.add_output(request.out_dir / "closed_loop.md");
   auto& info = manifest.info();

@@ -125,7 +125,10 @@ LoopResult run_closed_loop(const volume::Subject& subject, const workflow::Workf
                            const Policy& policy);
 
 // The metrics of one examination: {"per_stage": {stage: x}, "average", "steps", "invalid_answers",
-// "outcome", "latency_ms": {"median", "p95"}, ...}; fractions in [0, 1].
+// "outcome", "latency_ms": {"median", "p95"}, "details", ...}; fractions in [0, 1]. "details" per
+// duration stage: annotated_steps, recognised_steps, first_annotated_step, first_predicted_step and
+// entry_offset_steps (first predicted minus first annotated; negative: answered early; null when
+// either is missing).
 nlohmann::json score(const LoopResult& result, const workflow::Workflow& wf, const MetricOptions& metrics);
 // The table's columns: duration stages, recognition stages, the final-view stage.
 std::vector<std::string> metric_columns(const MetricOptions& metrics);
