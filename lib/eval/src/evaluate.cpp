@@ -3,6 +3,7 @@
 #include <atomic>
 #include <cmath>
 #include <cstdio>
+#include <functional>
 #include <opencv2/core.hpp>
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
@@ -251,43 +252,38 @@ std::string markdown(const nlohmann::json& table, const std::vector<std::string>
   if (ref)
     for (const auto& row : ref->rows)
       if (!shown.count(row.mode)) paper_row(row);
-  md << "\nPer subject (average of the six columns, %; outcome):\n\n| mode |";
-  for (const auto& s : table["subjects"]) md << " " << s.get<std::string>() << " |";
-  md << "\n|---|";
-  for (std::size_t i = 0; i < table["subjects"].size(); ++i) md << "---|";
-  md << "\n";
-  for (const auto& mode : modes) {
-    md << "| " << mode << " |";
-    for (const auto& s : table["subjects"]) {
-      const auto& r = table["modes"][mode]["subjects"][s.get<std::string>()];
-      md << " " << percent(r["average"].get<double>()) << " (" << r["outcome"].get<std::string>() << ") |";
-    }
+  // A table of one cell per mode and subject, from the subject's result.
+  auto per_subject = [&](const std::function<std::string(const nlohmann::json&)>& cell) {
+    md << "\n\n| mode |";
+    for (const auto& s : table["subjects"]) md << " " << s.get<std::string>() << " |";
+    md << "\n|---|";
+    for (std::size_t i = 0; i < table["subjects"].size(); ++i) md << "---|";
     md << "\n";
-  }
+    for (const auto& mode : modes) {
+      md << "| " << mode << " |";
+      for (const auto& s : table["subjects"])
+        md << " " << cell(table["modes"][mode]["subjects"][s.get<std::string>()]) << " |";
+      md << "\n";
+    }
+  };
+  md << "\nPer subject (average of the six columns, %; outcome):";
+  per_subject([](const nlohmann::json& r) {
+    return percent(r["average"].get<double>()) + " (" + r["outcome"].get<std::string>() + ")";
+  });
   // When each later duration stage was first answered against when the probe entered it.
   std::vector<std::string> entries;
   for (std::size_t i = 1; i < metrics.duration_stages.size(); ++i) entries.push_back(metrics.duration_stages[i]);
   if (entries.empty()) return md.str();
   md << "\nStage entries (first predicted minus first annotated step, per subject; negative: early; - : never):";
   for (std::size_t i = 0; i < entries.size(); ++i) md << (i ? " / " : " ") << entries[i];
-  md << "\n\n| mode |";
-  for (const auto& s : table["subjects"]) md << " " << s.get<std::string>() << " |";
-  md << "\n|---|";
-  for (std::size_t i = 0; i < table["subjects"].size(); ++i) md << "---|";
-  md << "\n";
-  for (const auto& mode : modes) {
-    md << "| " << mode << " |";
-    for (const auto& s : table["subjects"]) {
-      const auto& details = table["modes"][mode]["subjects"][s.get<std::string>()]["details"];
-      md << " ";
-      for (std::size_t i = 0; i < entries.size(); ++i) {
-        const auto& off = details[entries[i]]["entry_offset_steps"];
-        md << (i ? " / " : "") << (off.is_null() ? std::string("-") : signed_number(off.get<int>()));
-      }
-      md << " |";
+  per_subject([&](const nlohmann::json& r) {
+    std::string cell;
+    for (std::size_t i = 0; i < entries.size(); ++i) {
+      const auto& off = r["details"][entries[i]]["entry_offset_steps"];
+      cell += (i ? " / " : "") + (off.is_null() ? std::string("-") : signed_number(off.get<int>()));
     }
-    md << "\n";
-  }
+    return cell;
+  });
   return md.str();
 }
 
