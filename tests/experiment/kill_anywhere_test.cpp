@@ -231,8 +231,15 @@ std::vector<std::string> compare_finished(const fs::path& got, const fs::path& w
           f + (temporary(fs::path(f).filename().string()) ? ": temporary left behind" : ": not in the reference"));
     } else if (fs::path(f).filename() == kOptimizerArchive) {
       continue;  // see kOptimizerArchive
-    } else if (normalized(got / f) != normalized(want / f)) {
-      problems.push_back(f + ": differs from the reference");
+    } else if (const std::string a = normalized(got / f), b = normalized(want / f); a != b) {
+      // For JSON, where (the first JSON Patch path from the reference to this run's file).
+      std::string where;
+      if (ends_with(f, ".json")) try {
+          const json patch = json::diff(json::parse(b), json::parse(a));
+          if (!patch.empty()) where = " (first at " + patch[0].value("path", std::string("?")) + ")";
+        } catch (const json::exception&) {
+        }
+      problems.push_back(f + ": differs from the reference" + where);
     }
   }
   for (const auto& f : w)
