@@ -75,20 +75,35 @@ TEST(Retriever, LossDecreasesAndRetrievalBecomesAccurate) {
   EXPECT_EQ(loaded->forward(val.inputs).size(1), 8);
 }
 
-TEST(Retriever, ResumeAfterKillReproducesUninterruptedWeights) {
+TEST(Retriever, ResumeAfterKillReproducesUninterruptedWeightsAndRecords) {
   torch::set_num_threads(1);
   test::TempDir a, b;
-  const auto train = synthetic(4, 4, 5);
+  const auto train = synthetic(4, 4, 5), val = synthetic(2, 4, 2, 100);
   train::ProcessGroup single(train::DistributedEnv{});
-  train_retriever(small_options(), train, nullptr, a.path(), single);
-  const auto partial = train_retriever(small_options(), train, nullptr, b.path(), single, 7);
+  const auto whole = train_retriever(small_options(), train, &val, a.path(), single);
+  const auto partial = train_retriever(small_options(), train, &val, b.path(), single, 7);
   EXPECT_EQ(partial.steps, 7);
-  const auto resumed = train_retriever(small_options(), train, nullptr, b.path(), single);
+  ASSERT_NE(7 % ((train.size() + 15) / 16), 0) << "the kill must land inside an epoch";
+  const auto resumed = train_retriever(small_options(), train, &val, b.path(), single);
   EXPECT_TRUE(resumed.resumed);
   ResMlp ma = load_retriever(a.path()), mb = load_retriever(b.path());
   auto pa = ma->parameters(), pb = mb->parameters();
   ASSERT_EQ(pa.size(), pb.size());
   for (std::size_t i = 0; i < pa.size(); ++i) EXPECT_TRUE(torch::equal(pa[i], pb[i])) << i;
+  // What the run reports is the uninterrupted run's: the result (the manifest's info) and every
+  // epoch's record, the one the kill split included.
+  const auto same_report = [&](const RetrieverTrainResult& r) {
+    EXPECT_EQ(r.steps, whole.steps);
+    EXPECT_EQ(r.final_train_loss, whole.final_train_loss);
+    EXPECT_FALSE(whole.last_validation.is_null());
+    EXPECT_EQ(r.last_validation, whole.last_validation);
+  };
+  same_report(resumed);
+  EXPECT_EQ(read_text_file(b / "metrics.jsonl"), read_text_file(a / "metrics.jsonl"));
+  // Killed after the last checkpoint, before the step's outputs: the rerun trains nothing.
+  const auto again = train_retriever(small_options(), train, &val, b.path(), single);
+  EXPECT_TRUE(again.resumed);
+  same_report(again);
 }
 
 TEST(Retriever, ResumeWithOtherTrainingDataIsRefused) {

@@ -2,6 +2,7 @@
 #include <torch/torch.h>
 
 #include <map>
+#include <sstream>
 
 #include "ragruss/checkpoint/checkpoint.h"
 #include "ragruss/core/config.h"
@@ -207,6 +208,29 @@ TEST(VlmTraining, FinetuneKeepsTheBaseAndResumesToTheSameWeights) {
   EXPECT_EQ(read_text_file(out / "whole" / kProjectorFile), read_text_file(out / "resumed" / kProjectorFile));
   EXPECT_EQ(read_text_file(out / "whole" / "adapter" / "adapter_model.safetensors"),
             read_text_file(out / "resumed" / "adapter" / "adapter_model.safetensors"));
+  // The resumed run reports what the uninterrupted one does (the manifest's info, every metrics
+  // record), apart from how long it took and that it resumed.
+  const auto report = [](nlohmann::json j) {
+    for (const char* k : {"seconds", "tokens_per_second", "samples_per_second", "resumed"}) j.erase(k);
+    return j;
+  };
+  const auto records = [](const fs::path& file) {
+    std::string out;
+    std::istringstream in(read_text_file(file));
+    for (std::string line; std::getline(in, line);) {
+      auto j = nlohmann::json::parse(line);
+      j.erase("tokens_per_second");
+      out += j.dump() + "\n";
+    }
+    return out;
+  };
+  EXPECT_EQ(report(rest.train.to_json()), report(whole.train.to_json()));
+  EXPECT_EQ(records(out / "resumed" / "metrics.jsonl"), records(out / "whole" / "metrics.jsonl"));
+  {  // killed after the last checkpoint, before the outputs: the rerun trains nothing, reports the same
+    fs::remove(out / "resumed" / "manifest.json");
+    const auto again = run_finetune(finetune_request(w, out / "resumed", 4), single_process());
+    EXPECT_EQ(report(again.train.to_json()), report(whole.train.to_json()));
+  }
 
   // The base weights are bit-identical; the adapter round-trips through the PEFT files.
   VlmModel tuned = load_vlm(out / "whole");

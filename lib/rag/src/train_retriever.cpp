@@ -362,6 +362,8 @@ RetrieverTrainResult train_retriever(const RetrieverTrainOptions& options, const
 
   RetrieverTrainResult result;
   std::int64_t step = 0;
+  double resumed_epoch_loss = 0.0;
+  std::int64_t resumed_epoch_batches = 0;
   if (auto p = train::load_state(ckpt_dir, *model, optimizer)) {
     // A checkpoint of other training data (another --dataset, --extra-dataset added or dropped)
     // would silently continue on the wrong rows.
@@ -380,6 +382,15 @@ RetrieverTrainResult train_retriever(const RetrieverTrainOptions& options, const
     result.resumed = true;
     metrics.truncate_after(step);
     if (proxies.defined()) read_proxies(ckpt_dir, step, proxies);
+    // What the steps before the checkpoint leave to the result and to the epoch's metrics record, so
+    // that a resumed run reports what the uninterrupted one does (also when resumed at the last step).
+    if (p->extra.contains("progress")) {
+      const auto& g = p->extra.at("progress");
+      result.final_train_loss = g.value("final_train_loss", 0.0);
+      result.last_validation = g.value("last_validation", nlohmann::json());
+      resumed_epoch_loss = g.value("epoch_loss", 0.0);
+      resumed_epoch_batches = g.value("epoch_batches", std::int64_t{0});
+    }
     RAGRUSS_LOG(info, "resuming retriever training at step " << step << " from " << ckpt_dir.string());
   } else {
     // No checkpoint yet: records a killed run wrote before its first checkpoint are redone.
@@ -394,8 +405,8 @@ RetrieverTrainResult train_retriever(const RetrieverTrainOptions& options, const
   auto trip_a = trip.accessor<std::int64_t, 3>();
 
   model->train();
-  double epoch_loss = 0.0;
-  std::int64_t epoch_batches = 0;
+  double epoch_loss = resumed_epoch_loss;
+  std::int64_t epoch_batches = resumed_epoch_batches;
   EpochPlan plan;
   std::int64_t plan_epoch_index = -1;
   // Mined negatives of the current epoch; saved beside each checkpoint, because a run resumed in the
@@ -471,7 +482,14 @@ RetrieverTrainResult train_retriever(const RetrieverTrainOptions& options, const
     }
     if (writer && (step % o.checkpoint_every_steps == 0 || step == stop))
       write_checkpoint(ckpt_dir, model, optimizer, step, steps_per_epoch,
-                       {{"entries", n}, {"triplets_per_anchor", o.triplets_per_anchor}}, {mined, mined_epoch, proxies});
+                       {{"entries", n},
+                        {"triplets_per_anchor", o.triplets_per_anchor},
+                        {"progress",
+                         {{"final_train_loss", result.final_train_loss},
+                          {"last_validation", result.last_validation},
+                          {"epoch_loss", epoch_loss},
+                          {"epoch_batches", epoch_batches}}}},
+                       {mined, mined_epoch, proxies});
   }
   progress.finish();
   result.steps = step;

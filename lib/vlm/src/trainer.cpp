@@ -54,8 +54,8 @@ nlohmann::json TrainResult::to_json() const {
           {"seconds", seconds},
           {"tokens", tokens},
           {"samples", samples},
-          {"tokens_per_second", seconds > 0 ? static_cast<double>(tokens) / seconds : 0.0},
-          {"samples_per_second", seconds > 0 ? static_cast<double>(samples) / seconds : 0.0},
+          {"tokens_per_second", seconds > 0 ? static_cast<double>(tokens_now) / seconds : 0.0},
+          {"samples_per_second", seconds > 0 ? static_cast<double>(samples_now) / seconds : 0.0},
           {"complete", complete}};
 }
 
@@ -96,6 +96,10 @@ TrainResult run_training(const TrainOptions& o, TrainingProblem& p, const fs::pa
 
   TrainResult result;
   std::int64_t step = 0;
+  struct Window {
+    double loss = 0.0;
+    std::int64_t steps = 0, tokens = 0;
+  } resumed_window;
   if (auto saved = train::load_state(ckpt_dir, state, optimizer)) {
     const std::string was = saved->extra.value("fingerprint", std::string());
     RAGRUSS_CHECK(was == p.fingerprint, ckpt_dir.string() << ": the checkpoint was written with other options or data ("
@@ -105,6 +109,18 @@ TrainResult run_training(const TrainOptions& o, TrainingProblem& p, const fs::pa
     step = saved->step;
     result.resumed = true;
     metrics.truncate_after(step);
+    // What the steps before the checkpoint leave to the result and to the next metrics record, so that
+    // a resumed run reports what the uninterrupted one does (also when resumed at the last step).
+    if (saved->extra.contains("progress")) {
+      const auto& g = saved->extra.at("progress");
+      result.final_train_loss = g.value("final_train_loss", 0.0);
+      result.first_validation_loss = g.value("first_validation_loss", -1.0);
+      result.last_validation_loss = g.value("last_validation_loss", -1.0);
+      result.tokens = g.value("tokens", std::int64_t{0});
+      result.samples = g.value("samples", std::int64_t{0});
+      resumed_window = {g.value("window_loss", 0.0), g.value("window_steps", std::int64_t{0}),
+                        g.value("window_tokens", std::int64_t{0})};
+    }
     RAGRUSS_LOG(info, p.name << ": resuming at step " << step << " of " << total << " from " << ckpt_dir.string());
   } else {
     // A fresh start: records of a run killed before its first checkpoint go, or they would repeat.
@@ -120,8 +136,8 @@ TrainResult run_training(const TrainOptions& o, TrainingProblem& p, const fs::pa
   const auto start = std::chrono::steady_clock::now();
   std::vector<std::int64_t> order;
   std::int64_t order_epoch = -1;
-  double window_loss = 0.0;
-  std::int64_t window_steps = 0, window_tokens = 0;
+  double window_loss = resumed_window.loss;
+  std::int64_t window_steps = resumed_window.steps, window_tokens = resumed_window.tokens;
   while (step < stop) {
     const std::int64_t epoch = step / steps_per_epoch, batch = step % steps_per_epoch;
     if (order_epoch != epoch) {
@@ -171,6 +187,8 @@ TrainResult run_training(const TrainOptions& o, TrainingProblem& p, const fs::pa
     result.final_train_loss = step_loss;
     result.tokens += step_tokens;
     result.samples += global;
+    result.tokens_now += step_tokens;
+    result.samples_now += global;
     window_loss += step_loss;
     window_tokens += step_tokens;
     ++window_steps;
@@ -183,7 +201,7 @@ TrainResult run_training(const TrainOptions& o, TrainingProblem& p, const fs::pa
                          {"lr", schedule.lr(step - 1)},
                          {"train_loss", window_loss / window_steps},
                          {"tokens", window_tokens},
-                         {"tokens_per_second", seconds > 0 ? result.tokens / seconds : 0.0}};
+                         {"tokens_per_second", seconds > 0 ? result.tokens_now / seconds : 0.0}};
       if (validate && writer && p.validation_loss) {
         result.last_validation_loss = p.validation_loss();
         rec["val_loss"] = result.last_validation_loss;
@@ -196,7 +214,19 @@ TrainResult run_training(const TrainOptions& o, TrainingProblem& p, const fs::pa
       window_tokens = 0;
     }
     if (writer && (step % o.checkpoint_every_steps == 0 || step == stop))
-      train::save_state(ckpt_dir, state, optimizer, {step, step / steps_per_epoch, {{"fingerprint", p.fingerprint}}});
+      train::save_state(ckpt_dir, state, optimizer,
+                        {step,
+                         step / steps_per_epoch,
+                         {{"fingerprint", p.fingerprint},
+                          {"progress",
+                           {{"final_train_loss", result.final_train_loss},
+                            {"first_validation_loss", result.first_validation_loss},
+                            {"last_validation_loss", result.last_validation_loss},
+                            {"tokens", result.tokens},
+                            {"samples", result.samples},
+                            {"window_loss", window_loss},
+                            {"window_steps", window_steps},
+                            {"window_tokens", window_tokens}}}}});
   }
   progress.finish();
   result.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();

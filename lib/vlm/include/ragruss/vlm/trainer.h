@@ -81,10 +81,11 @@ struct TrainResult {
   double first_validation_loss = -1.0;  // before training (-1 = none)
   double last_validation_loss = -1.0;
   bool resumed = false;
-  double seconds = 0.0;      // this process's training time
-  std::int64_t tokens = 0;   // tokens processed by this run (all ranks)
-  std::int64_t samples = 0;  // samples processed by this run (all ranks)
-  bool complete = false;     // false when stopped by stop_after_steps
+  double seconds = 0.0;                          // this process's training time
+  std::int64_t tokens = 0;                       // tokens trained on (all ranks), the steps before a resume included
+  std::int64_t samples = 0;                      // samples trained on (all ranks), the steps before a resume included
+  std::int64_t tokens_now = 0, samples_now = 0;  // of those, this process's (for the rates)
+  bool complete = false;                         // false when stopped by stop_after_steps
   nlohmann::json to_json() const;
 };
 
