@@ -71,7 +71,8 @@ void setup(ragruss::app::Command& cmd) {
           "rag@1, rag@2, rag-only@K (ours: the stage most of the top K contexts name), and "
           "vlm-only+constrained / rag@K+constrained for the workflow-constrained answers, +consistent in its place for "
           "constrained answers whose explanation and API are the answered stage's; +confirm after any "
-          "of them (ours): a new stage counts once two consecutive answers name it)")
+          "of them (ours): a new stage counts once two consecutive answers name it; +confirmN (N in 2..8): once two "
+          "of the last N answers do)")
       ->capture_default_str();
   cmd.app
       ->add_option("--bundle", args.bundle,

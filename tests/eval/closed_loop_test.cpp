@@ -8,6 +8,7 @@
 #include "fixture.h"
 #include "ragruss/demo/expert.h"
 #include "ragruss/demo/stages.h"
+#include "support/test_support.h"
 
 namespace ragruss::eval {
 namespace {
@@ -103,6 +104,41 @@ TEST(ClosedLoop, ConfirmHoldsAStageUntilTwoAnswersAgree) {
       EXPECT_EQ(r.steps[t].stage, r.steps[t - 1].truth) << "step " << t;
     }
   EXPECT_EQ(changes, wf.stage_count() - 1);
+}
+
+// "+confirm3": a change of stage counts once two of the last three valid answers name it; answers
+// before the held stage was taken do not count, nor do invalid ones.
+TEST(ClosedLoop, ConfirmWithAWindowTakesTwoOfTheLastAnswers) {
+  const workflow::Workflow& wf = carotid();
+  const auto reported_by = [&](const std::vector<int>& answered, int window) {
+    std::size_t call = 0;
+    const Policy scripted = [&](const Observation&) {
+      Decision d;
+      d.stage = answered.at(call++);
+      d.api = d.stage ? demo::next_api_index(wf, d.stage) : -1;
+      return d;
+    };
+    const Policy policy = confirm_stage_changes(scripted, wf, window);
+    std::vector<int> out;
+    for (std::size_t t = 0; t < answered.size(); ++t) {
+      const Decision d = policy(Observation{});
+      EXPECT_EQ(d.api, d.stage ? demo::next_api_index(wf, d.stage) : -1) << "step " << t;
+      out.push_back(d.stage);
+    }
+    return out;
+  };
+  const std::vector<int> answered{1, 2, 1, 2, 1, 1, 1, 2, 0, 1, 2, 3, 2, 3, 3};
+  EXPECT_EQ(reported_by(answered, 3), (std::vector<int>{1, 1, 1, 2, 2, 1, 1, 1, 0, 1, 2, 2, 2, 3, 3}));
+  // Window 2 is "+confirm": two answers in a row, as the filter's default.
+  EXPECT_EQ(reported_by(answered, 2), (std::vector<int>{1, 1, 1, 1, 1, 1, 1, 1, 0, 1, 1, 1, 1, 1, 3}));
+  // Window 4: the 2 three answers back still counts.
+  EXPECT_EQ(reported_by({1, 2, 1, 1, 2, 1}, 4), (std::vector<int>{1, 1, 1, 1, 2, 2}));
+  EXPECT_EQ(reported_by({1, 2, 1, 1, 2, 1}, 3), (std::vector<int>{1, 1, 1, 1, 1, 1}));
+  for (int bad : {1, kMaxConfirmWindow + 1})
+    EXPECT_NE(ragruss::test::error_of([&] {
+                confirm_stage_changes([](const Observation&) { return Decision{}; }, wf, bad);
+              }).find("+confirm: a window of " + std::to_string(bad)),
+              std::string::npos);
 }
 
 TEST(ClosedLoop, AlwaysWrongScoresWhatTheDefinitionsSay) {

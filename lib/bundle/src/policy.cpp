@@ -13,7 +13,7 @@ struct ModeSpec {
   Mode mode = Mode::rag;
   int k = -1;  // -1 = not a bundle mode
   vlm::Decoding decoding = vlm::Decoding::free;
-  bool confirm = false;
+  int confirm = 0;  // the +confirm window (0: none)
 };
 
 // Removes `suffix` from the end of `name`; true when it was there.
@@ -24,9 +24,25 @@ bool strip_suffix(std::string& name, const std::string& suffix) {
   return true;
 }
 
-// The mode, k and decoding of a mode name: <base>[+constrained|+consistent][+confirm].
+// The window of a last "+confirm" (2) or "+confirmN" (N in 2..eval::kMaxConfirmWindow), removed from
+// `name`; 0 without one, -1 for another N.
+int strip_confirm(std::string& name) {
+  const std::size_t at = name.rfind("+confirm");
+  if (at == std::string::npos || at == 0) return 0;
+  const std::string digits = name.substr(at + 8);
+  int window = 2;
+  if (!digits.empty()) {
+    if (digits.size() > 1 || digits[0] < '2' || digits[0] > '0' + eval::kMaxConfirmWindow) return -1;
+    window = digits[0] - '0';
+  }
+  name.resize(at);
+  return window;
+}
+
+// The mode, k and decoding of a mode name: <base>[+constrained|+consistent][+confirm[N]].
 ModeSpec mode_of(std::string name) {
-  const bool confirm = strip_suffix(name, "+confirm");
+  const int confirm = strip_confirm(name);
+  if (confirm < 0) return {};
   const bool consistent = strip_suffix(name, "+consistent");
   const bool constrained = consistent || strip_suffix(name, "+constrained");
   const vlm::Decoding decoding = vlm::decoding_of(constrained, consistent);
@@ -63,7 +79,8 @@ eval::PolicyFactory bundle_policy_factory(std::shared_ptr<const Assistant> assis
     RAGRUSS_CHECK(m.k >= 0,
                   "mode \"" << name
                             << "\": not a bundle mode (rag-only, rag-only@K, vlm-only, rag@K; vlm-only and rag@K take "
-                               "+constrained or +consistent; any of them +confirm, last)");
+                               "+constrained or +consistent; any of them +confirm or +confirmN, N in 2.."
+                            << eval::kMaxConfirmWindow << ", last)");
     eval::Policy plain = [assistant, m, max_new_tokens](const eval::Observation& o) {
       const auto wrap = [&](const std::uint8_t* p) {
         return torch::from_blob(const_cast<std::uint8_t*>(p), {o.rows, o.cols}, torch::kUInt8).clone();
@@ -77,9 +94,9 @@ eval::PolicyFactory bundle_policy_factory(std::shared_ptr<const Assistant> assis
       d.extra = a.work_json();
       return d;
     };
-    if (!m.confirm) return plain;
+    if (m.confirm == 0) return plain;
     RAGRUSS_CHECK(context.workflow, "mode \"" << name << "\": +confirm needs the workflow");
-    return eval::confirm_stage_changes(std::move(plain), *context.workflow);
+    return eval::confirm_stage_changes(std::move(plain), *context.workflow, m.confirm);
   };
 }
 

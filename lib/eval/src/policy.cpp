@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <memory>
+#include <vector>
 
 #include "ragruss/core/error.h"
 #include "ragruss/demo/stages.h"
@@ -22,22 +23,28 @@ int phase_after_motion(int phase_index, const workflow::Workflow& wf, int api_in
   return std::max(phase_index, implied);
 }
 
-Policy confirm_stage_changes(Policy inner, const workflow::Workflow& wf) {
+Policy confirm_stage_changes(Policy inner, const workflow::Workflow& wf, int window) {
+  RAGRUSS_CHECK(window >= 2 && window <= kMaxConfirmWindow,
+                "+confirm: a window of " << window << " answers (2.." << kMaxConfirmWindow << ")");
   struct State {
-    int held = 0;     // the stage the policy stands by (0: none yet)
-    int pending = 0;  // another stage answered once, waiting for its second answer
+    int held = 0;              // the stage the policy stands by (0: none yet)
+    std::vector<int> earlier;  // the valid answers since the held stage was taken, the last window - 1
   };
   auto st = std::make_shared<State>();
   const workflow::Workflow* w = &wf;
-  return [inner = std::move(inner), st, w](const Observation& o) {
+  const std::size_t keep = static_cast<std::size_t>(window - 1);
+  return [inner = std::move(inner), st, w, keep](const Observation& o) {
     Decision d = inner(o);
     if (d.stage < 1 || d.stage > w->stage_count()) return d;
-    if (st->held == 0 || d.stage == st->held || d.stage == st->pending) {
+    const bool named_before = std::find(st->earlier.begin(), st->earlier.end(), d.stage) != st->earlier.end();
+    if (st->held == 0 || (d.stage != st->held && named_before)) {  // a new stage, taken
       st->held = d.stage;
-      st->pending = 0;
+      st->earlier.clear();
       return d;
     }
-    st->pending = d.stage;
+    st->earlier.push_back(d.stage);
+    if (st->earlier.size() > keep) st->earlier.erase(st->earlier.begin());
+    if (d.stage == st->held) return d;
     d.extra["confirm"] = {{"answered_stage", w->stage(d.stage).name}, {"held_stage", w->stage(st->held).name}};
     d.stage = st->held;
     d.api = demo::next_api_index(*w, st->held);

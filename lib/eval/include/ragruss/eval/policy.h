@@ -91,13 +91,17 @@ bool is_builtin_mode(const std::string& mode);
 PolicyFactory builtin_policy_factory();
 
 // The "+confirm" filter (ours) around any policy of one (mode, subject): it keeps the stage it holds
-// until two consecutive answers name the same other stage. An answer that differs once is logged in
-// extra.confirm ({answered_stage, held_stage}), but the step reports the held stage and executes that
-// stage's next API, so the next observation's previous stage is still the held one. Invalid answers
-// pass through unchanged (counted as invalid) and leave the held stage as it is. Against a single
-// early answer, which the plain loop feeds back as the previous stage and rarely takes back.
-// `wf` must outlive the returned policy.
-Policy confirm_stage_changes(Policy inner, const workflow::Workflow& wf);
+// until another stage is named by two of the last `window` valid answers (the current one and one of
+// the window - 1 before it; window 2: two consecutive answers, the mode suffix "+confirm"; window N:
+// "+confirmN"). Answers before the held stage was taken do not count. An answer that is not taken is
+// logged in extra.confirm ({answered_stage, held_stage}), but the step reports the held stage and
+// executes that stage's next API, so the next observation's previous stage is still the held one.
+// Invalid answers pass through unchanged (counted as invalid), leave the held stage as it is and do
+// not count in the window. Against a single early answer, which the plain loop feeds back as the
+// previous stage and rarely takes back. `wf` must outlive the returned policy; window in
+// 2..kMaxConfirmWindow.
+constexpr int kMaxConfirmWindow = 8;
+Policy confirm_stage_changes(Policy inner, const workflow::Workflow& wf, int window = 2);
 
 // The text a reference policy answers for (stage, api): "<stage>; <explanation>; <api>".
 std::string answer_text(const workflow::Workflow& wf, int stage, int api);
