@@ -131,9 +131,13 @@ TEST_F(Pipeline, LumenShapeAgreesWithTheStageRulesAndReachesTheFrameStore) {
   for (const auto& s : subjects()) {
     const auto sf = demo::read_subject_frames(path("demos") / s / "frames.h5", false);
     ASSERT_TRUE(sf.has_lumen_shape()) << s;
+    ASSERT_TRUE(sf.has_lumen_area()) << s;
     for (const auto& f : sf.frames) {
       if (f.rotation_deg != 0.0) continue;
       EXPECT_GE(f.lumen_components, 1) << s;  // every transverse frame is centred on the artery
+      // The CCA's lumen (6.3 +- 0.5 mm across) before the bulb: about 31 mm^2.
+      if (f.stage <= 2)
+        EXPECT_TRUE(f.lumen_area_mm2 > 15.0f && f.lumen_area_mm2 < 60.0f) << s << " " << f.lumen_area_mm2;
       if (f.stage == 4) {
         EXPECT_GE(f.lumen_components, 2) << s;
         EXPECT_GE(f.lumen_gap_mm, 0.8f) << s;
@@ -154,7 +158,9 @@ TEST_F(Pipeline, LumenShapeAgreesWithTheStageRulesAndReachesTheFrameStore) {
   const auto components = store.read<std::int32_t>("lumen_components");
   const auto elongation = store.read<float>("lumen_elongation");
   const auto gap = store.read<float>("lumen_gap_mm");
+  const auto area = store.read<float>("lumen_area_mm2");
   ASSERT_EQ(components.size(), subject.size());
+  ASSERT_EQ(area.size(), subject.size());
   std::map<int, demo::SubjectFrames> frames;
   for (std::size_t i = 0; i < subject.size(); i += 7) {
     if (!frames.count(subject[i]))
@@ -163,6 +169,7 @@ TEST_F(Pipeline, LumenShapeAgreesWithTheStageRulesAndReachesTheFrameStore) {
     EXPECT_EQ(components[i], f.lumen_components);
     EXPECT_EQ(elongation[i], f.lumen_elongation);
     EXPECT_EQ(gap[i], f.lumen_gap_mm);
+    EXPECT_EQ(area[i], f.lumen_area_mm2);
   }
 }
 

@@ -310,11 +310,13 @@ TEST(Expert, SubjectDemosRenderEveryFrame) {
   // Every frame records the lumen of its label slice: one round lumen below z 50, two lumens with a
   // 3 mm wall gap (centres 8 mm apart, radius 2.5) above z 53 (the 0.5 mm voxels: a voxel's slack).
   ASSERT_TRUE(sf.has_lumen_shape());
+  ASSERT_TRUE(sf.has_lumen_area());
   for (std::size_t i = 0; i < sf.frames.size(); ++i) {
     const FrameRecord& r = sf.frames[i];
     if (r.rotation_deg != 0.0) continue;
     if (r.position_mm[2] < 50.0) {
       EXPECT_EQ(r.lumen_components, 1) << "frame " << i;
+      EXPECT_NEAR(r.lumen_area_mm2, M_PI * 9.0, 0.25 * M_PI * 9.0) << "frame " << i;  // radius 3 mm
       EXPECT_NEAR(r.lumen_elongation, 1.0, 0.15) << "frame " << i;  // a 3 mm disc of 0.5 mm voxels: up to 1.13
     } else if (r.position_mm[2] > 53.0) {
       EXPECT_EQ(r.lumen_components, 2) << "frame " << i;
@@ -341,12 +343,14 @@ TEST(LumenShape, ComponentsElongationAndGapOfTheLumen) {
   EXPECT_EQ(none.components, 0);
   EXPECT_EQ(none.elongation, 0.0f);
   EXPECT_EQ(none.gap_mm, 0.0f);
-  // One disc: one component, round.
+  EXPECT_EQ(none.area_mm2, 0.0f);
+  // One disc: one component, round, of area pi r^2.
   const auto disc =
       lumen_shape(label_slice([](double x, double y) { return std::hypot(x - 20, y - 15) < 4; }).data(), probe, 1);
   EXPECT_EQ(disc.components, 1);
   EXPECT_NEAR(disc.elongation, 1.0, 0.02);
   EXPECT_EQ(disc.gap_mm, 0.0f);
+  EXPECT_NEAR(disc.area_mm2, M_PI * 16.0, 0.02 * M_PI * 16.0);
   // An ellipse of semi-axes 6 (lateral) and 3 mm: elongation 2, the ratio of its axes.
   const auto ellipse = lumen_shape(
       label_slice([](double x, double y) { return std::pow((x - 20) / 6, 2) + std::pow((y - 15) / 3, 2) < 1; }).data(),

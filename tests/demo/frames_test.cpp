@@ -35,6 +35,7 @@ SubjectFrames synthetic_frames(int n, int scans) {
       r.lumen_components = k % 3;
       r.lumen_elongation = 1.0f + 0.25f * k;
       r.lumen_gap_mm = k % 3 == 2 ? 0.5f * k : 0.0f;
+      r.lumen_area_mm2 = k % 3 == 0 ? 0.0f : 20.0f + 0.5f * k;
       sf.frames.push_back(r);
     }
   }
@@ -63,6 +64,7 @@ TEST(Frames, RoundTripAndByteIdentical) {
     EXPECT_EQ(back.frames[i].lumen_components, sf.frames[i].lumen_components);
     EXPECT_EQ(back.frames[i].lumen_elongation, sf.frames[i].lumen_elongation);
     EXPECT_EQ(back.frames[i].lumen_gap_mm, sf.frames[i].lumen_gap_mm);
+    EXPECT_EQ(back.frames[i].lumen_area_mm2, sf.frames[i].lumen_area_mm2);
   }
   ASSERT_EQ(back.scans.size(), 3u);
   EXPECT_EQ(back.scans[1].kind, "short");
@@ -84,6 +86,18 @@ TEST(Frames, FilesWithoutLumenShapeColumnsReadAsNotRecorded) {
   EXPECT_FALSE(back.has_lumen_shape());
   EXPECT_EQ(back.frames[0].lumen_components, -1);
   EXPECT_TRUE(synthetic_frames(6, 1).has_lumen_shape());
+  // The area column came later: a file with the shape columns and without it reads area -1.
+  SubjectFrames shape_only = synthetic_frames(6, 1);
+  for (auto& r : shape_only.frames) r.lumen_area_mm2 = -1.0f;
+  ASSERT_FALSE(shape_only.has_lumen_area());
+  write_subject_frames(dir / "shape_only.h5", shape_only);
+  const auto file = h5::File::open(dir / "shape_only.h5");
+  EXPECT_TRUE(file.exists("lumen_components"));
+  EXPECT_FALSE(file.exists("lumen_area_mm2"));
+  const SubjectFrames back_shape = read_subject_frames(dir / "shape_only.h5");
+  EXPECT_TRUE(back_shape.has_lumen_shape());
+  EXPECT_FALSE(back_shape.has_lumen_area());
+  EXPECT_EQ(back_shape.frames[1].lumen_area_mm2, -1.0f);
 }
 
 TEST(Frames, H5pyReadsTheFile) {

@@ -303,10 +303,10 @@ TEST(PretrainEncoder, ScaleAugmentationZoomsAboutTheFootprintCenter) {
 // A frame store whose images show a bright band at one of 4 depths (frame i: depth i % 4; stage 1 for
 // the upper two, 2 for the lower two), and a.h5 windows over pairs of them whose stage is the
 // direction of the band's move (1 = down, 2 = up): a decision no single frame's stage shows.
-void write_motion_dataset(const fs::path& dir) {
+void write_motion_dataset(const fs::path& dir, const std::function<void(h5::File&)>& more_columns = {}) {
   write_band_store(
       dir, {"down", "up"}, 60, [](int i) { return i % 4 < 2 ? 1 : 2; }, [](int i) { return i >= 48 ? 1 : 0; },
-      [](int i) { return 20 + 50 * (i % 4); }, 20.0, 2);
+      [](int i) { return 20 + 50 * (i % 4); }, 20.0, 2, more_columns);
   auto a = h5::File::create(dir / "a.h5");
   a.set_attribute("/", "format", std::string(dataset::kDatasetAFormat));
   a.set_attribute("/", "format_version", std::int64_t{dataset::kDatasetAFormatVersion});
@@ -354,6 +354,59 @@ TEST(PretrainEncoder, WindowObjectiveLearnsTheDirectionOfMotion) {
   EXPECT_GT(r.window_probe_test_accuracy, 0.9);               // the direction is in the frozen feature token
   const auto enc = vision::VisionEncoder::load(dir / "enc");
   EXPECT_EQ(enc.config().hidden_size, 32);
+}
+
+// The dilation term: frame i's lumen area is 20 x 2^(depth / 4) mm^2 (depth i % 4 of the band), so a
+// window's target log2(area(I_t) / area(I_t-D)) / 0.5 is half the band's move in depth steps; the term
+// learns it from h(I_t) - h(I_t-D). Without the column, or without windows, it is a clear error.
+TEST(PretrainEncoder, DilationTermLearnsTheLumenAreaRatioOfAWindow) {
+  torch::set_num_threads(2);
+  test::TempDir dir;
+  const auto areas = [](bool with_area) {
+    return [with_area](h5::File& f) {
+      f.write("phase", {60}, std::vector<std::int32_t>(60, 0));
+      if (!with_area) return;
+      std::vector<float> area;
+      for (int i = 0; i < 60; ++i) area.push_back(static_cast<float>(20.0 * std::pow(2.0, 0.25 * (i % 4))));
+      f.write("lumen_area_mm2", {60}, area);
+    };
+  };
+  write_motion_dataset(dir / "ds", areas(true));
+  write_tiny_architecture(dir / "arch.yaml");
+  PretrainEncoderOptions o;
+  o.architecture = (dir / "arch.yaml").string();
+  o.window_weight = 1.0;
+  o.dilation_weight = 4.0;
+  o.max_windows = 160;
+  o.epochs = 8;
+  o.batch_size = 32;
+  o.lr = 1e-3;
+  o.augment_shift_px = 0;
+  o.probe_frames = 16;
+  o.probe_steps = 2;
+  const auto trained = pretrain_encoder(dir / "ds", dir / "enc", o);
+  o.lr = 1e-12;  // the same run without learning: the loss of the untrained head
+  const auto untrained = pretrain_encoder(dir / "ds", dir / "still", o);
+  EXPECT_GT(untrained.final_loss_of("dilation"), 0.0);
+  EXPECT_LT(trained.final_loss_of("dilation"), 0.3 * untrained.final_loss_of("dilation"))
+      << "trained " << trained.final_loss_of("dilation") << ", untrained " << untrained.final_loss_of("dilation");
+  const auto config = nlohmann::json::parse(read_text_file(dir / "enc" / "config.json"));
+  EXPECT_EQ(config["ragruss_training"]["dilation_weight"], 4.0);
+  EXPECT_EQ(config["ragruss_training"]["dilation_scale"], 0.5);
+
+  write_motion_dataset(dir / "old", areas(false));
+  try {
+    pretrain_encoder(dir / "old", dir / "enc_old", o);
+    ADD_FAILURE() << "no error";
+  } catch (const Error& e) {
+    const std::string m = e.what();
+    for (const char* part : {"frames.h5", "lumen_area_mm2", "dilation_weight: 0"})
+      EXPECT_NE(m.find(part), std::string::npos) << m;
+  }
+  EXPECT_FALSE(fs::exists(dir / "enc_old"));
+  o.window_weight = 0.0;  // the term reads windows
+  EXPECT_NE(test::error_of([&] { pretrain_encoder(dir / "ds", dir / "enc_frames", o); }).find("dilation_weight"),
+            std::string::npos);
 }
 
 TEST(PretrainEncoder, InitStartsFromAnEncoderFolder) {

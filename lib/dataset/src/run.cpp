@@ -117,6 +117,10 @@ void write_frame_store(const fs::path& path, const DatasetIndex& idx, const std:
               table(n));
       f.write("lumen_gap_mm", {n}, col([](const StoreFrame& s) { return s.record.lumen_gap_mm; }, float{}), table(n));
     }
+    if (n > 0 && std::all_of(idx.frames.begin(), idx.frames.end(),
+                             [](const StoreFrame& s) { return s.record.lumen_area_mm2 >= 0; }))
+      f.write("lumen_area_mm2", {n}, col([](const StoreFrame& s) { return s.record.lumen_area_mm2; }, float{}),
+              table(n));
     std::vector<double> pose, pos;
     for (const auto& fr : idx.frames) {
       pose.insert(pose.end(), fr.record.probe_to_world.begin(), fr.record.probe_to_world.end());

@@ -120,6 +120,7 @@ LumenShape lumen_shape(const std::uint8_t* labels, const sim::ProbeOptions& prob
     }
   }
   shape.components = static_cast<int>(members.size());
+  shape.area_mm2 = static_cast<float>(n * px * py);
   if (n == 0) return shape;
   const double mx = sx / n, my = sy / n;
   const double cxx = sxx / n - mx * mx + px * px / 12.0, cyy = syy / n - my * my + py * py / 12.0,
@@ -413,6 +414,7 @@ SubjectFrames make_subject_demos(const volume::Subject& subject, const workflow:
     r.lumen_components = shape.components;
     r.lumen_elongation = shape.elongation;
     r.lumen_gap_mm = shape.gap_mm;
+    r.lumen_area_mm2 = shape.area_mm2;
   }
   out.check_consistent();
   return out;

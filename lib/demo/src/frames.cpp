@@ -1,5 +1,7 @@
 #include "ragruss/demo/frames.h"
 
+#include <cmath>
+
 #include "ragruss/core/error.h"
 #include "ragruss/core/fileio.h"
 #include "ragruss/core/parallel.h"
@@ -14,6 +16,13 @@ std::vector<int> SubjectFrames::stage_counts() const {
   for (const auto& f : frames)
     if (f.stage >= 1 && f.stage <= static_cast<int>(counts.size())) ++counts[f.stage - 1];
   return counts;
+}
+
+bool SubjectFrames::has_lumen_area() const {
+  if (frames.empty()) return false;
+  for (const auto& f : frames)
+    if (f.lumen_area_mm2 < 0) return false;
+  return true;
 }
 
 bool SubjectFrames::has_lumen_shape() const {
@@ -105,6 +114,9 @@ void write_subject_frames(const fs::path& path, const SubjectFrames& sf, const F
       f.write("lumen_gap_mm", {n}, column<float>(fr, [](const FrameRecord& r) { return r.lumen_gap_mm; }),
               table_options(n));
     }
+    if (sf.has_lumen_area())
+      f.write("lumen_area_mm2", {n}, column<float>(fr, [](const FrameRecord& r) { return r.lumen_area_mm2; }),
+              table_options(n));
     std::vector<double> pose, pos;
     for (const auto& r : fr) {
       pose.insert(pose.end(), r.probe_to_world.begin(), r.probe_to_world.end());
@@ -178,6 +190,9 @@ SubjectFrames read_subject_frames(const fs::path& path, bool with_images) {
     elongation = col("lumen_elongation", float{});
     gap = col("lumen_gap_mm", float{});
   }
+  // So is the lumen area (added after them).
+  const bool area = f.exists("lumen_area_mm2");
+  const std::vector<float> area_mm2 = area ? col("lumen_area_mm2", float{}) : std::vector<float>{};
   RAGRUSS_CHECK(pose.size() == n * 16 && pos.size() == n * 3, where << ": pose/position_mm: wrong shape");
   sf.frames.resize(n);
   for (std::size_t i = 0; i < n; ++i) {
@@ -202,6 +217,11 @@ SubjectFrames read_subject_frames(const fs::path& path, bool with_images) {
       r.lumen_components = components[i];
       r.lumen_elongation = elongation[i];
       r.lumen_gap_mm = gap[i];
+    }
+    if (area) {
+      RAGRUSS_CHECK(area_mm2[i] >= 0 && std::isfinite(area_mm2[i]),
+                    where << ": lumen_area_mm2[" << i << "] must be a finite value >= 0");
+      r.lumen_area_mm2 = area_mm2[i];
     }
   }
   const auto sid = f.read<std::int32_t>("scans/id");

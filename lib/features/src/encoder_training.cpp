@@ -55,12 +55,13 @@ struct FrameStore {
   // (frames, 2) float32 lumen-shape targets [log2 elongation, gap / 2 mm] / shape_scale, each clipped to [0, 1],
   // and a (frames) 0/1 mask (translating-phase frames that show lumen); undefined until read.
   at::Tensor shape_target, shape_mask;
+  std::vector<float> lumen_area_mm2;  // per frame (dilation objective); empty until read
 };
 
 FrameStore open_store(const fs::path& dataset_dir) {
   const fs::path path = dataset_dir / "frames.h5";
   RAGRUSS_CHECK(fs::exists(path), dataset_dir.string() << ": no frames.h5 (not a ragruss dataset folder?)");
-  FrameStore s{h5::File::open(path), {}, {}, 0, 0, 0, {}, {}, {}, {}, {}, {}};
+  FrameStore s{h5::File::open(path), {}, {}, 0, 0, 0, {}, {}, {}, {}, {}, {}, {}};
   s.file.require_format(dataset::kFrameStoreFormat, dataset::kFrameStoreFormatVersion);
   s.split = s.file.read<std::int8_t>("split");
   s.stage = s.file.read<std::int32_t>("stage");
@@ -116,6 +117,20 @@ void read_shape_targets(FrameStore& s, double scale) {
   }
   s.shape_target = torch::tensor(target, torch::kFloat).view({static_cast<std::int64_t>(n), 2});
   s.shape_mask = torch::tensor(mask, torch::kFloat);
+}
+
+void read_lumen_areas(FrameStore& s) {
+  const std::string where = s.file.path().string();
+  RAGRUSS_CHECK(s.file.exists("lumen_area_mm2"),
+                where << ": no lumen_area_mm2 (the frame store predates the column): rerun ragruss demos and "
+                         "ragruss dataset, or set dilation_weight: 0");
+  s.lumen_area_mm2 = s.file.read<float>("lumen_area_mm2");
+  if (s.phase.empty()) s.phase = s.file.read<std::int32_t>("phase");
+  RAGRUSS_CHECK(s.lumen_area_mm2.size() == s.stage.size() && s.phase.size() == s.stage.size(),
+                where << ": lumen_area_mm2 and phase must match stage in length");
+  for (std::size_t i = 0; i < s.lumen_area_mm2.size(); ++i)
+    RAGRUSS_CHECK(std::isfinite(s.lumen_area_mm2[i]) && s.lumen_area_mm2[i] >= 0,
+                  where << ": lumen_area_mm2[" << i << "] must be a finite value >= 0");
 }
 
 // Up to `limit` frame ids of split `which` (0 train, 1 test), a seeded sample in ascending order.
@@ -453,6 +468,47 @@ class DisplacementObjective : public Objective {
   torch::nn::Linear head_;
 };
 
+// Window dilation (ours): how the lumen's area changed from I_t-D to I_t (log2 of the ratio, frames.h5
+// lumen_area_mm2; both frames translating and showing lumen), a linear map of h(I_t) - h(I_t-D)
+// (smooth L1 on the clipped, scaled ratio).
+class DilationObjective : public Objective {
+ public:
+  DilationObjective(const PretrainEncoderOptions& o, std::int64_t width)
+      : weight_(o.window_weight > 0 ? o.dilation_weight : 0.0),
+        beta_(o.dilation_beta),
+        scale_(o.dilation_scale),
+        head_(torch::nn::LinearOptions(width, 1).bias(false)) {}
+  const char* name() const override { return "dilation"; }
+  double weight() const override { return weight_; }
+  std::vector<at::Tensor> parameters() const override { return parameters_of({head_.ptr().get()}); }
+  at::Tensor loss(const FrameStore& s, const Batch& b) override {
+    const std::int64_t m = b.windows;
+    std::vector<float> target, mask;
+    for (std::int64_t i = 0; i < m; ++i) {
+      const auto last = static_cast<std::size_t>(b.frames[static_cast<std::size_t>(i)]);
+      const auto first = static_cast<std::size_t>(b.frames[static_cast<std::size_t>(m + i)]);
+      const double a = s.lumen_area_mm2[last], a0 = s.lumen_area_mm2[first];
+      const bool usable = translating(s.phase[last]) && translating(s.phase[first]) && a > 0 && a0 > 0;
+      target.push_back(usable ? static_cast<float>(std::clamp(std::log2(a / a0) / scale_, -1.0, 1.0)) : 0.0f);
+      mask.push_back(usable ? 1.0f : 0.0f);
+    }
+    const at::Tensor pred = head_(b.h.narrow(0, 0, m) - b.h.narrow(0, m, m)).squeeze(1);
+    const at::Tensor err = torch::nn::functional::smooth_l1_loss(
+        pred, torch::tensor(target),
+        torch::nn::functional::SmoothL1LossFuncOptions().reduction(torch::kNone).beta(beta_));
+    const at::Tensor mk = torch::tensor(mask);
+    return (err * mk).sum() / mk.sum().clamp_min(1.0);
+  }
+  void describe(const PretrainEncoderOptions& o, nlohmann::json& t) const override {
+    t["dilation_weight"] = o.dilation_weight;
+    t["dilation_scale"] = o.dilation_scale;
+  }
+
+ private:
+  double weight_, beta_, scale_;
+  torch::nn::Linear head_;
+};
+
 struct Objectives {
   std::vector<std::unique_ptr<Objective>> on;  // in the order the loss adds them
   std::vector<at::Tensor> parameters;          // their heads' parameters
@@ -460,20 +516,22 @@ struct Objectives {
 
 // The objectives whose weight is on. Every head is built, on or off, in one fixed order (window,
 // position, shape, displacement), so that turning one objective on leaves the others' initial
-// weights as they were. The loss adds the terms in the order window, displacement (which extends
-// the window term), position, shape.
+// weights as they were; the dilation head (added later) is built after them and only when on, so
+// that runs without it keep every random stream they had. The loss adds the terms in the order
+// window, displacement (which extends the window term), position, shape, dilation.
 Objectives make_objectives(const PretrainEncoderOptions& o, std::int64_t width, int stages) {
   std::vector<std::unique_ptr<Objective>> built;  // in the order their heads are built
   built.push_back(std::make_unique<WindowObjective>(o, width, stages));
   built.push_back(std::make_unique<PositionObjective>(o, width, stages));
   built.push_back(std::make_unique<ShapeObjective>(o, width));
   built.push_back(std::make_unique<DisplacementObjective>(o, width));
+  if (o.window_weight > 0 && o.dilation_weight > 0) built.push_back(std::make_unique<DilationObjective>(o, width));
   Objectives out;
   for (const auto& ob : built)
     if (ob->weight() > 0)
       for (auto& p : ob->parameters()) out.parameters.push_back(p);
-  for (const std::size_t i : {0, 3, 1, 2})
-    if (built[i]->weight() > 0) out.on.push_back(std::move(built[i]));
+  for (const std::size_t i : {0, 3, 1, 2, 4})
+    if (i < built.size() && built[i]->weight() > 0) out.on.push_back(std::move(built[i]));
   return out;
 }
 
@@ -655,6 +713,9 @@ PretrainEncoderResult pretrain_encoder(const fs::path& dataset_dir, const fs::pa
   if (positions || displacements) read_position_targets(store, o.position_scale_mm);
   const bool shapes = o.shape_weight > 0;
   if (shapes) read_shape_targets(store, o.shape_scale);
+  RAGRUSS_CHECK(windows || o.dilation_weight == 0,
+                "dilation_weight: " << o.dilation_weight << " needs the window objective (window_weight > 0)");
+  if (windows && o.dilation_weight > 0) read_lumen_areas(store);
 
   StartingModel start = starting_model(o);
   const vision::VisionConfig vc = start.config;
@@ -801,6 +862,7 @@ PretrainEncoderResult run_pretrain_encoder(const PretrainEncoderRequest& request
                      {"final_window_loss", r.final_loss_of("window")},
                      {"final_position_loss", r.final_loss_of("position")},
                      {"final_shape_loss", r.final_loss_of("shape")},
+                     {"final_dilation_loss", r.final_loss_of("dilation")},
                      {"final_displacement_loss", r.final_loss_of("displacement")},
                      {"linear_probe_train_accuracy", r.probe_train_accuracy},
                      {"linear_probe_test_accuracy", r.probe_test_accuracy},

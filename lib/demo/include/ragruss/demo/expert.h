@@ -100,6 +100,7 @@ struct LumenShape {
   int components = 0;       // 4-connected components of `lumen_label`
   float elongation = 0.0f;  // sqrt of the ratio of the principal second moments of all lumen pixels (mm); 0 when none
   float gap_mm = 0.0f;      // nearest distance between the two largest components (pixel centres); 0 when fewer than 2
+  float area_mm2 = 0.0f;    // all lumen pixels x the pixel's area
 };
 // labels: (rows, columns) uint8, row-major, as Slicer::render_labels writes them.
 LumenShape lumen_shape(const std::uint8_t* labels, const sim::ProbeOptions& probe, int lumen_label);

@@ -29,6 +29,7 @@ struct FrameRecord {
   int lumen_components = -1;
   float lumen_elongation = 0.0f;
   float lumen_gap_mm = 0.0f;
+  float lumen_area_mm2 = -1.0f;  // -1 = not recorded (frames.h5 written before the column existed)
 };
 
 struct ScanInfo {
@@ -54,6 +55,7 @@ struct SubjectFrames {
   std::vector<int> stage_counts() const;
   // Every frame records its lumen shape (lumen_components >= 0).
   bool has_lumen_shape() const;
+  bool has_lumen_area() const;  // every frame's lumen_area_mm2 recorded
   // Throws InternalError when the tables disagree (scan ranges, image size).
   void check_consistent() const;
 };

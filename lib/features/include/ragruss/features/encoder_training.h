@@ -60,8 +60,17 @@ struct PretrainEncoderOptions {
   // translating-phase frames that show lumen. The stage rules of the bifurcation are shape rules
   // (stage 4: divided lumens; stage 6: converged ones), the same for every subject. 0 = off.
   double shape_weight = 0.0;
-  double shape_scale = 1.0;     // > 0; 0.5 spends the target's range on elongations up to 1.41 and gaps up to 1 mm
-  double shape_beta = 0.05;     // its smooth-L1 beta, in units of shape_scale, > 0
+  double shape_scale = 1.0;  // > 0; 0.5 spends the target's range on elongations up to 1.41 and gaps up to 1 mm
+  double shape_beta = 0.05;  // its smooth-L1 beta, in units of shape_scale, > 0
+  // Window objective only (ours): weight of the dilation term, a linear map of h(I_t) - h(I_t-D)
+  // regressing how the lumen's area changed between the two frames (frames.h5 lumen_area_mm2):
+  // log2(area(I_t) / area(I_t-D)) / dilation_scale, clipped to [-1, 1] (smooth L1), on windows whose
+  // two frames are in a translating phase and show lumen. The bulb's onset is a dilation of a few
+  // percent relative to the examination's own CCA, which neither a frame alone nor the other terms
+  // ask the features to see. 0 = off.
+  double dilation_weight = 0.0;
+  double dilation_scale = 0.5;  // > 0; 0.5: area ratios up to 1.41 span the target's range
+  double dilation_beta = 0.05;  // its smooth-L1 beta, in units of dilation_scale, > 0
   double temperature = 0.07;    // InfoNCE temperature, > 0
   double text_init_std = 0.02;  // standard deviation of the stage-text embeddings' random start, > 0
   // Augmentation of training images (uint8, before preprocessing), drawn per (epoch, frame) from the
@@ -108,6 +117,9 @@ struct PretrainEncoderOptions {
     v("shape_weight", shape_weight, config::non_negative());
     v("shape_scale", shape_scale, config::positive());
     v("shape_beta", shape_beta, config::positive());
+    v("dilation_weight", dilation_weight, config::non_negative());
+    v("dilation_scale", dilation_scale, config::positive());
+    v("dilation_beta", dilation_beta, config::positive());
     v("augment_flip", augment_flip);
     v("augment_shift_px", augment_shift_px, config::between(0, 112));
     v("augment_gain", augment_gain, config::Range{0.0, 1.0, false, true});
@@ -125,7 +137,7 @@ struct PretrainEncoderResult {
   double final_loss = 0.0;         // InfoNCE, last epoch's mean
   // Last epoch's mean of each objective that was on, by name: "window" (window cross-entropy),
   // "position" (boundary-offset smooth L1 + side logistic), "displacement" (window displacement
-  // smooth L1), "shape" (lumen-shape smooth L1).
+  // smooth L1), "shape" (lumen-shape smooth L1), "dilation" (window dilation smooth L1).
   std::map<std::string, double> final_objective_loss;
   double final_loss_of(const std::string& objective) const {  // 0 when it was off
     const auto it = final_objective_loss.find(objective);
