@@ -4,6 +4,7 @@
 #include <gtest/gtest.h>
 
 #include <cstring>
+#include <memory>
 
 #include "fixture.h"
 #include "ragruss/demo/expert.h"
@@ -70,20 +71,24 @@ TEST(ClosedLoop, OracleScoresOneOnEveryMetric) {
   }
 }
 
+// A policy that answers the given stages in turn, each with its stage's next API (stage 0: invalid).
+Policy scripted_answers(const workflow::Workflow& wf, std::vector<int> answered) {
+  auto call = std::make_shared<std::size_t>(0);
+  return [&wf, answered = std::move(answered), call](const Observation&) {
+    Decision d;
+    d.stage = answered.at((*call)++);
+    d.api = d.stage ? demo::next_api_index(wf, d.stage) : -1;
+    return d;
+  };
+}
+
 // "+confirm": a change of stage counts at its second consecutive answer; a single different answer
 // reports the held stage and its next API; invalid answers pass through.
 TEST(ClosedLoop, ConfirmHoldsAStageUntilTwoAnswersAgree) {
   const workflow::Workflow& wf = carotid();
   const std::vector<int> answered{1, 1, 2, 1, 2, 2, 3, 0, 3, 4};
   const std::vector<int> reported{1, 1, 1, 1, 1, 2, 2, 0, 3, 3};
-  std::size_t call = 0;
-  const Policy scripted = [&](const Observation&) {
-    Decision d;
-    d.stage = answered.at(call++);
-    d.api = d.stage ? demo::next_api_index(wf, d.stage) : -1;
-    return d;
-  };
-  const Policy policy = confirm_stage_changes(scripted, wf);
+  const Policy policy = confirm_stage_changes(scripted_answers(wf, answered), wf);
   for (std::size_t t = 0; t < answered.size(); ++t) {
     const Decision d = policy(Observation{});
     EXPECT_EQ(d.stage, reported[t]) << "step " << t;
@@ -111,14 +116,7 @@ TEST(ClosedLoop, ConfirmHoldsAStageUntilTwoAnswersAgree) {
 TEST(ClosedLoop, ConfirmWithAWindowTakesTwoOfTheLastAnswers) {
   const workflow::Workflow& wf = carotid();
   const auto reported_by = [&](const std::vector<int>& answered, int window) {
-    std::size_t call = 0;
-    const Policy scripted = [&](const Observation&) {
-      Decision d;
-      d.stage = answered.at(call++);
-      d.api = d.stage ? demo::next_api_index(wf, d.stage) : -1;
-      return d;
-    };
-    const Policy policy = confirm_stage_changes(scripted, wf, window);
+    const Policy policy = confirm_stage_changes(scripted_answers(wf, answered), wf, window);
     std::vector<int> out;
     for (std::size_t t = 0; t < answered.size(); ++t) {
       const Decision d = policy(Observation{});

@@ -356,6 +356,19 @@ TEST(PretrainEncoder, WindowObjectiveLearnsTheDirectionOfMotion) {
   EXPECT_EQ(enc.config().hidden_size, 32);
 }
 
+// Trains `o` on `dataset` into out/enc, and again without learning (lr 1e-12) into out/still: the term
+// `objective` ends well below the untrained head's loss.
+void expect_term_learns(const fs::path& dataset, const fs::path& out, PretrainEncoderOptions o,
+                        const std::string& objective) {
+  const auto trained = pretrain_encoder(dataset, out / "enc", o);
+  o.lr = 1e-12;
+  const auto untrained = pretrain_encoder(dataset, out / "still", o);
+  EXPECT_GT(untrained.final_loss_of(objective), 0.0) << objective;
+  EXPECT_LT(trained.final_loss_of(objective), 0.3 * untrained.final_loss_of(objective))
+      << objective << ": trained " << trained.final_loss_of(objective) << ", untrained "
+      << untrained.final_loss_of(objective);
+}
+
 // The dilation term: frame i's lumen area is 20 x 2^(depth / 4) mm^2 (depth i % 4 of the band), so a
 // window's target log2(area(I_t) / area(I_t-D)) / 0.5 is half the band's move in depth steps; the term
 // learns it from h(I_t) - h(I_t-D). Without the column, or without windows, it is a clear error.
@@ -384,12 +397,7 @@ TEST(PretrainEncoder, DilationTermLearnsTheLumenAreaRatioOfAWindow) {
   o.augment_shift_px = 0;
   o.probe_frames = 16;
   o.probe_steps = 2;
-  const auto trained = pretrain_encoder(dir / "ds", dir / "enc", o);
-  o.lr = 1e-12;  // the same run without learning: the loss of the untrained head
-  const auto untrained = pretrain_encoder(dir / "ds", dir / "still", o);
-  EXPECT_GT(untrained.final_loss_of("dilation"), 0.0);
-  EXPECT_LT(trained.final_loss_of("dilation"), 0.3 * untrained.final_loss_of("dilation"))
-      << "trained " << trained.final_loss_of("dilation") << ", untrained " << untrained.final_loss_of("dilation");
+  expect_term_learns(dir / "ds", dir.path(), o, "dilation");
   const auto config = nlohmann::json::parse(read_text_file(dir / "enc" / "config.json"));
   EXPECT_EQ(config["ragruss_training"]["dilation_weight"], 4.0);
   EXPECT_EQ(config["ragruss_training"]["dilation_scale"], 0.5);
@@ -524,12 +532,7 @@ TEST(PretrainEncoder, ShapeTermLearnsTheRecordedLumenShape) {
   o.augment_shift_px = 0;
   o.probe_frames = 8;
   o.probe_steps = 2;
-  const auto trained = pretrain_encoder(dir / "ds", dir / "enc", o);
-  o.lr = 1e-12;  // the same run without learning: the loss of the untrained head
-  const auto untrained = pretrain_encoder(dir / "ds", dir / "still", o);
-  EXPECT_GT(untrained.final_loss_of("shape"), 0.0);
-  EXPECT_LT(trained.final_loss_of("shape"), 0.3 * untrained.final_loss_of("shape"))
-      << "trained " << trained.final_loss_of("shape") << ", untrained " << untrained.final_loss_of("shape");
+  expect_term_learns(dir / "ds", dir.path(), o, "shape");
   const auto config = nlohmann::json::parse(read_text_file(dir / "enc" / "config.json"));
   EXPECT_EQ(config["ragruss_training"]["shape_weight"], 4.0);
 }

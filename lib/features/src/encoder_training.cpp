@@ -10,6 +10,7 @@
 #include <nlohmann/json.hpp>
 #include <optional>
 #include <tuple>
+#include <utility>
 
 #include "ragruss/checkpoint/checkpoint.h"
 #include "ragruss/core/config.h"
@@ -429,6 +430,26 @@ class ShapeObjective : public Objective {
   torch::nn::Linear head_;
 };
 
+// A bias-free linear head on h(I_t) - h(I_t-D) against one target per window of the batch: smooth L1,
+// averaged over the windows whose mask is 1. target_of(last, first) gives a window's {target, mask}
+// from the frame ids of its I_t and I_t-D.
+template <class TargetOf>
+at::Tensor window_difference_loss(torch::nn::Linear& head, const Batch& b, double beta, TargetOf target_of) {
+  const std::int64_t m = b.windows;
+  std::vector<float> target, mask;
+  for (std::int64_t i = 0; i < m; ++i) {
+    const auto [t, k] = target_of(static_cast<std::size_t>(b.frames[static_cast<std::size_t>(i)]),
+                                  static_cast<std::size_t>(b.frames[static_cast<std::size_t>(m + i)]));
+    target.push_back(t);
+    mask.push_back(k);
+  }
+  const at::Tensor pred = head(b.h.narrow(0, 0, m) - b.h.narrow(0, m, m)).squeeze(1);
+  const at::Tensor err = torch::nn::functional::smooth_l1_loss(
+      pred, torch::tensor(target), torch::nn::functional::SmoothL1LossFuncOptions().reduction(torch::kNone).beta(beta));
+  const at::Tensor mk = torch::tensor(mask);
+  return (err * mk).sum() / mk.sum().clamp_min(1.0);
+}
+
 // Window displacement: the probe's move along the scan from I_t-D to I_t (recorded positions, both
 // frames in translating phases), a linear map of h(I_t) - h(I_t-D) (smooth L1 on the clipped move).
 class DisplacementObjective : public Objective {
@@ -442,22 +463,12 @@ class DisplacementObjective : public Objective {
   double weight() const override { return weight_; }
   std::vector<at::Tensor> parameters() const override { return parameters_of({head_.ptr().get()}); }
   at::Tensor loss(const FrameStore& s, const Batch& b) override {
-    const std::int64_t m = b.windows;
-    std::vector<float> target, mask;
-    for (std::int64_t i = 0; i < m; ++i) {
-      const auto last = static_cast<std::size_t>(b.frames[static_cast<std::size_t>(i)]);
-      const auto first = static_cast<std::size_t>(b.frames[static_cast<std::size_t>(m + i)]);
+    return window_difference_loss(head_, b, beta_, [&](std::size_t last, std::size_t first) {
       const bool moving = translating(s.phase[last]) && translating(s.phase[first]);
-      target.push_back(
-          static_cast<float>(std::clamp((s.position_mm[last] - s.position_mm[first]) / scale_mm_, -1.0, 1.0)));
-      mask.push_back(moving ? 1.0f : 0.0f);
-    }
-    const at::Tensor pred = head_(b.h.narrow(0, 0, m) - b.h.narrow(0, m, m)).squeeze(1);
-    const at::Tensor err = torch::nn::functional::smooth_l1_loss(
-        pred, torch::tensor(target),
-        torch::nn::functional::SmoothL1LossFuncOptions().reduction(torch::kNone).beta(beta_));
-    const at::Tensor mk = torch::tensor(mask);
-    return (err * mk).sum() / mk.sum().clamp_min(1.0);
+      return std::pair<float, float>{
+          static_cast<float>(std::clamp((s.position_mm[last] - s.position_mm[first]) / scale_mm_, -1.0, 1.0)),
+          moving ? 1.0f : 0.0f};
+    });
   }
   void describe(const PretrainEncoderOptions& o, nlohmann::json& t) const override {
     t["displacement_weight"] = o.displacement_weight;
@@ -482,22 +493,12 @@ class DilationObjective : public Objective {
   double weight() const override { return weight_; }
   std::vector<at::Tensor> parameters() const override { return parameters_of({head_.ptr().get()}); }
   at::Tensor loss(const FrameStore& s, const Batch& b) override {
-    const std::int64_t m = b.windows;
-    std::vector<float> target, mask;
-    for (std::int64_t i = 0; i < m; ++i) {
-      const auto last = static_cast<std::size_t>(b.frames[static_cast<std::size_t>(i)]);
-      const auto first = static_cast<std::size_t>(b.frames[static_cast<std::size_t>(m + i)]);
+    return window_difference_loss(head_, b, beta_, [&](std::size_t last, std::size_t first) {
       const double a = s.lumen_area_mm2[last], a0 = s.lumen_area_mm2[first];
       const bool usable = translating(s.phase[last]) && translating(s.phase[first]) && a > 0 && a0 > 0;
-      target.push_back(usable ? static_cast<float>(std::clamp(std::log2(a / a0) / scale_, -1.0, 1.0)) : 0.0f);
-      mask.push_back(usable ? 1.0f : 0.0f);
-    }
-    const at::Tensor pred = head_(b.h.narrow(0, 0, m) - b.h.narrow(0, m, m)).squeeze(1);
-    const at::Tensor err = torch::nn::functional::smooth_l1_loss(
-        pred, torch::tensor(target),
-        torch::nn::functional::SmoothL1LossFuncOptions().reduction(torch::kNone).beta(beta_));
-    const at::Tensor mk = torch::tensor(mask);
-    return (err * mk).sum() / mk.sum().clamp_min(1.0);
+      return std::pair<float, float>{
+          usable ? static_cast<float>(std::clamp(std::log2(a / a0) / scale_, -1.0, 1.0)) : 0.0f, usable ? 1.0f : 0.0f};
+    });
   }
   void describe(const PretrainEncoderOptions& o, nlohmann::json& t) const override {
     t["dilation_weight"] = o.dilation_weight;
