@@ -8,6 +8,7 @@
 #include <nlohmann/json.hpp>
 
 #include "ragruss/checkpoint/checkpoint.h"
+#include "ragruss/core/config.h"
 #include "ragruss/core/error.h"
 #include "ragruss/core/fileio.h"
 #include "ragruss/core/rng.h"
@@ -415,6 +416,17 @@ TEST(PretrainEncoder, DilationTermLearnsTheLumenAreaRatioOfAWindow) {
   o.window_weight = 0.0;  // the term reads windows
   EXPECT_NE(test::error_of([&] { pretrain_encoder(dir / "ds", dir / "enc_frames", o); }).find("dilation_weight"),
             std::string::npos);
+}
+
+// Every shipped pretrain-encoder config reads as PretrainEncoderOptions (unknown keys are errors); the
+// dilation term is on in the ablation's file only.
+TEST(PretrainEncoder, ShippedConfigsReadAndOnlyTheAblationHasTheDilationTerm) {
+  for (const char* file : {"encoder.yaml", "encoder_finetune.yaml", "encoder_polish.yaml", "encoder_dilation.yaml"}) {
+    PretrainEncoderOptions o;
+    config::read(config::load_file(test::source_dir() / "configs" / "train" / file), o);
+    EXPECT_EQ(o.dilation_weight > 0, std::string(file) == "encoder_dilation.yaml") << file;
+    EXPECT_GT(o.window_weight, 0.0) << file;
+  }
 }
 
 TEST(PretrainEncoder, InitStartsFromAnEncoderFolder) {
