@@ -21,7 +21,11 @@ void setup(ragruss::app::Command& cmd) {
   cmd.app->add_option("--k", args.k, "context counts to evaluate, comma-separated (default 0,1,2)");
   cmd.add_out("output folder: answers.json, answers.md, generations.jsonl");
   cmd.app->footer(
-      "Options (--config/--set): k, max_samples (evenly spaced test samples, 0 = all), max_new_tokens, llm.");
+      "Options (--config/--set): k, max_samples (test samples answered, 0 = all), sampling (even | per_stage:\n"
+      "max_samples / stages from each stage), decodings (free, constrained, consistent), max_new_tokens, llm.\n"
+      "answers.md has per k and decoding the stage, explanation and next-API accuracy (macro over stages, and\n"
+      "per stage), and for k >= 1 the answers against the top-1 retrieved context: how often the stage answer\n"
+      "is that context's, and how often it is right when the context is right and when it is wrong.");
   cmd.run = [&cmd] {
     ragruss::vlm::EvalAnswersRequest r;
     r.model_dir = args.model;

@@ -19,9 +19,24 @@ Inputs (--variant); every one ends with the previous stage's 16-d workflow embed
   patchmean  base + the mean of the 49 second-last-layer patch tokens of I_t and of I_t-D
   patchgrid  base + 9 region means of I_t's and I_t-D's patch tokens (7 x 7 grid, 3 x 3 windows,
              stride 2, averaged over channels)
+  oracle_win base + 10 log(area(I_t) / area(I_t-D)) and the lumen's component count of both frames, from
+             the true lumen masks (frames.h5 lumen_area_mm2): an upper bound, not an input a deployed
+             system has
+  oracle_ref oracle_win + 10 log(area(I_t) / area(I_ref)): the dilation against the examination's own
+             CCA (I_ref as for `ref`)
+
+--boundary-triplets P: for an anchor whose current frame is at most 2 steps from a stage boundary of its
+scan (experiments/prototypes/answer_errors.py's distance), with probability P per epoch the positive is a
+window of its stage and the negative one of an adjacent stage, both from other subjects and both at most
+2 steps from a boundary: hard pairs at the transitions, where the open-loop errors are.
+
+The oracle variants need frames.h5 with lumen_area_mm2 (`ragruss demos` since commit 6bf5180);
+--areas RUN takes it from another run of the same volunteers and demonstrations.
 
   /usr/bin/python3 experiments/prototypes/retriever_inputs.py runs/demo --variant patchmean --seed 1
-prints one line: Top@1 / Top@2 average and per stage (Top@1 / Top@2). One thread; about 3 minutes.
+prints one line: Top@1 / Top@2 average and per stage (Top@1 / Top@2), and Top@1 over the test windows whose
+current frame is 1, 2 or 3+ steps from a stage boundary. One thread; about 3 minutes. Run it from this folder
+(it imports answer_errors.py).
 """
 import argparse
 import math
@@ -32,7 +47,7 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
-VARIANTS = ["base", "ref", "diff", "gated", "hist4", "hist8", "patchmean", "patchgrid"]
+VARIANTS = ["base", "ref", "diff", "gated", "hist4", "hist8", "patchmean", "patchgrid", "oracle_win", "oracle_ref"]
 STAGE_EMBEDDING = [0.1, 0.2, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9]  # configs/workflow/carotid.yaml, all 16 entries
 SHORT = ["prox", "dist", "bif", "TC", "RtB", "RC", "Rot", "LC"]
 
@@ -61,6 +76,8 @@ def main():
     ap.add_argument("--variant", choices=VARIANTS, default="base")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--epochs", type=int, default=20)
+    ap.add_argument("--boundary-triplets", type=float, default=0.0, metavar="P")
+    ap.add_argument("--areas", help="a run of the same frames whose dataset/frames.h5 has lumen_area_mm2")
     args = ap.parse_args()
     variant = args.variant
     torch.set_num_threads(1)
@@ -81,6 +98,11 @@ def main():
             extra = F.avg_pool2d(grid, 3, 2).mean(1).flatten(1)
         del patches
     subj, scan, step = fr["subject"][:], fr["scan"][:], fr["step"][:]
+    if variant.startswith("oracle"):
+        af = h5py.File(f"{args.areas or args.run}/dataset/frames.h5", "r")
+        assert af["lumen_area_mm2"].shape[0] == len(subj), "the areas are of other frames"
+        log_area = torch.from_numpy(np.log(np.maximum(af["lumen_area_mm2"][:].astype(np.float32), 1e-3)))
+        components = torch.from_numpy(af["lumen_components"][:].astype(np.float32))
     ref_of_subject = {s: np.where((subj == s) & (scan == 0) & (step == 0))[0][0] for s in np.unique(subj)}
     frame_at = {(subj[i], scan[i], step[i]): i for i in range(len(subj))}
     emb = torch.zeros(9, 16)  # row 0: no previous stage
@@ -103,6 +125,10 @@ def main():
             parts += [extra[last], extra[first]]
         if variant == "diff":
             parts.append(cls[last] - cls[ref])
+        if variant.startswith("oracle"):
+            parts.append(torch.stack([10 * (log_area[last] - log_area[first]), components[last], components[first]], 1))
+        if variant == "oracle_ref":
+            parts.append(10 * (log_area[last] - log_area[ref]).unsqueeze(1))
         if variant == "gated":
             parts.append((cls[last] - cls[ref]) * (prev <= 3).float().unsqueeze(1))
         parts.append(emb[prev])
@@ -111,6 +137,12 @@ def main():
     xtr, ytr = inputs("train")
     xte, yte = inputs("test")
     trip = torch.from_numpy(a["train/triplets"][:])
+    if args.boundary_triplets > 0:
+        from answer_errors import boundary_distance
+        dist = boundary_distance(f"{args.run}/dataset/frames.h5")[a["train/last_frame"][:]]
+        tsub = a["train/subject"][:]
+        near = np.where(dist <= 2)[0]
+        pools = {k: near[ytr.numpy()[near] == k] for k in range(1, 9)}
     model = ResMlp(xtr.shape[1])
     proxies = nn.Parameter(torch.randn(8, 256) * 0.1)
     opt = torch.optim.AdamW(list(model.parameters()) + [proxies], lr=3e-4, weight_decay=1e-5)
@@ -129,7 +161,18 @@ def main():
         pick = torch.from_numpy(rng.integers(0, trip.shape[1], n))
         for b in range(n // bs):
             idx = perm[b * bs:(b + 1) * bs]
-            tp = trip[idx, pick[idx]]
+            tp = trip[idx, pick[idx]].clone()
+            if args.boundary_triplets > 0:
+                for j, i in enumerate(idx.tolist()):
+                    if dist[i] > 2 or rng.random() >= args.boundary_triplets:
+                        continue
+                    st_i = int(ytr[i])
+                    pos = pools[st_i][tsub[pools[st_i]] != tsub[i]]
+                    neg = np.concatenate([pools.get(st_i - 1, near[:0]), pools.get(st_i + 1, near[:0])])
+                    neg = neg[tsub[neg] != tsub[i]]
+                    if len(pos) and len(neg):
+                        tp[j, 0] = int(rng.choice(pos))
+                        tp[j, 1] = int(rng.choice(neg))
             ea, ep, en = model(xtr[idx]), model(xtr[tp[:, 0]]), model(xtr[tp[:, 1]])
             loss = F.relu((ea - ep).norm(dim=1) - (ea - en).norm(dim=1) + 0.75).mean()
             loss = loss + 0.25 * F.cross_entropy(16 * ea @ F.normalize(proxies, dim=1).t(), ytr[idx] - 1)
@@ -144,9 +187,14 @@ def main():
     top1 = st[:, 0] == yte
     top2 = top1 | (st[:, 1] == yte)
     per = [(top1[yte == k].float().mean().item() * 100, top2[yte == k].float().mean().item() * 100) for k in range(1, 9)]
-    print(f"{variant} seed {args.seed} epochs {args.epochs}: Top@1 {np.mean([p[0] for p in per]):.1f} "
-          f"Top@2 {np.mean([p[1] for p in per]):.1f} | " +
-          " ".join(f"{name} {p[0]:.0f}/{p[1]:.0f}" for name, p in zip(SHORT, per)), flush=True)
+    from answer_errors import boundary_distance
+    test_dist = np.minimum(boundary_distance(f"{args.run}/dataset/frames.h5")[a["test/last_frame"][:]], 3)
+    near = " ".join(f"d{d}{'+' if d == 3 else ''} {top1[torch.from_numpy(test_dist == d)].float().mean().item() * 100:.1f}"
+                    for d in (1, 2, 3))
+    print(f"{variant} seed {args.seed} epochs {args.epochs} boundary triplets {args.boundary_triplets}: "
+          f"Top@1 {np.mean([p[0] for p in per]):.1f} Top@2 {np.mean([p[1] for p in per]):.1f} | " +
+          " ".join(f"{name} {p[0]:.0f}/{p[1]:.0f}" for name, p in zip(SHORT, per)) +
+          f" | Top@1 over windows by steps to a boundary: {near}", flush=True)
 
 
 if __name__ == "__main__":

@@ -1,6 +1,7 @@
 #include <gtest/gtest.h>
 #include <torch/torch.h>
 
+#include <array>
 #include <map>
 #include <sstream>
 
@@ -293,6 +294,45 @@ TEST(VlmAnswers, EvalAnswersCountsUnparsableAnswersWithoutFailing) {
   const std::string generations = read_text_file(out / "answers" / "generations.jsonl");
   EXPECT_EQ(std::count(generations.begin(), generations.end(), '\n'), 12);  // 3 samples x (2 k) x (2 decodings)
   EXPECT_NE(read_text_file(out / "answers" / "answers.md").find("| k | stage |"), std::string::npos);
+  // The answers against the top-1 context: each line names the prompt's first context's stage, and
+  // the k >= 1 rows count what the lines say (k = 0 has no context and no such block).
+  {
+    std::map<std::string, std::string> first_context;
+    for (const auto& s : dataset::read_conversations(w.dataset / "c_test.jsonl"))
+      first_context[s["id"].get<std::string>()] = s["contexts"][0]["stage"].get<std::string>();
+    std::map<std::string, std::array<std::int64_t, 5>> count;  // n, follows, right, right|right, right|wrong
+    std::istringstream lines(generations);
+    for (std::string line; std::getline(lines, line);) {
+      const auto g = nlohmann::json::parse(line);
+      const std::string label =
+          std::to_string(g["k"].get<int>()) + (g["decoding"] == "free" ? "" : "+" + g["decoding"].get<std::string>());
+      if (g["k"] == 0) {
+        EXPECT_EQ(g["top1_context_stage"], "");
+        continue;
+      }
+      const std::string ctx = g["top1_context_stage"], truth = g["stage"], answer = g["parsed_stage"];
+      EXPECT_EQ(ctx, first_context.at(g["id"].get<std::string>()));
+      auto& c = count[label];
+      ++c[0];
+      c[1] += answer == ctx;
+      c[2] += ctx == truth;
+      c[3] += ctx == truth && answer == truth;
+      c[4] += ctx != truth && answer == truth;
+    }
+    ASSERT_EQ(count.size(), 2u);
+    for (const auto& [label, c] : count) {
+      const auto& j = result["k"][label]["top1_context"];
+      EXPECT_EQ(j["samples"].get<std::int64_t>(), c[0]) << label;
+      EXPECT_DOUBLE_EQ(j["follows"].get<double>(), static_cast<double>(c[1]) / c[0]) << label;
+      EXPECT_EQ(j["context_right"]["samples"].get<std::int64_t>(), c[2]) << label;
+      EXPECT_EQ(j["context_wrong"]["samples"].get<std::int64_t>(), c[0] - c[2]) << label;
+      if (c[2]) EXPECT_DOUBLE_EQ(j["context_right"]["stage"].get<double>(), static_cast<double>(c[3]) / c[2]);
+      if (c[0] > c[2])
+        EXPECT_DOUBLE_EQ(j["context_wrong"]["stage"].get<double>(), static_cast<double>(c[4]) / (c[0] - c[2]));
+    }
+    EXPECT_FALSE(result["k"]["0"].contains("top1_context"));
+    EXPECT_NE(read_text_file(out / "answers" / "answers.md").find("| k | follows top-1 |"), std::string::npos);
+  }
   // per_stage sampling: the same number of windows from every stage the test split holds (all of a
   // stage with fewer), chosen before any answer.
   {

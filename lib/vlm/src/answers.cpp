@@ -335,6 +335,31 @@ struct Tally {
   }
 };
 
+// The answers against the prompt's top-1 retrieved context (rows with k >= 1), over samples: how often
+// the stage answer is the context's stage, and how often it is right when the context is right and
+// when it is wrong. The question this answers is whether the model adds to retrieval or copies it.
+struct ContextTally {
+  std::int64_t n = 0, follows = 0, context_right = 0, right_when_context_right = 0, right_when_context_wrong = 0;
+  void add(int answer, int context, int truth) {
+    ++n;
+    follows += answer == context;
+    if (context == truth) {
+      ++context_right;
+      right_when_context_right += answer == truth;
+    } else {
+      right_when_context_wrong += answer == truth;
+    }
+  }
+  nlohmann::json to_json() const {
+    const auto share = [](std::int64_t a, std::int64_t b) { return b ? static_cast<double>(a) / b : 0.0; };
+    const std::int64_t context_wrong = n - context_right;
+    return {{"samples", n},
+            {"follows", share(follows, n)},
+            {"context_right", {{"samples", context_right}, {"stage", share(right_when_context_right, context_right)}}},
+            {"context_wrong", {{"samples", context_wrong}, {"stage", share(right_when_context_wrong, context_wrong)}}}};
+  }
+};
+
 std::string pct(double x) {
   char buf[32];
   std::snprintf(buf, sizeof buf, "%.1f", 100.0 * x);
@@ -420,6 +445,7 @@ nlohmann::json run_eval_answers(const EvalAnswersRequest& r) {
     const int k = row.k;
     std::map<int, Tally> per_stage;
     Tally total;
+    ContextTally against_context;
     for (const auto& s : samples) {
       const auto p = dataset::build_prompt(s, k, task, m.spec.prompt);
       const DecodingChoices c =
@@ -432,6 +458,8 @@ nlohmann::json run_eval_answers(const EvalAnswersRequest& r) {
       const std::string true_expl = s["conversations"][3]["value"], true_api = s["conversations"][5]["value"];
       const int stage = parse_stage(gen.texts.at(0), wf);
       const int api = gen.texts.size() > 2 ? parse_api(gen.texts[2], wf) : -1;
+      const int context_stage = k > 0 ? wf.stage_number(s["contexts"][0]["stage"].get<std::string>()) : 0;
+      if (k > 0) against_context.add(stage, context_stage, true_stage);
       Tally& t = per_stage[true_stage];
       for (Tally* x : {&t, &total}) {
         ++x->n;
@@ -448,6 +476,7 @@ nlohmann::json run_eval_answers(const EvalAnswersRequest& r) {
                           {"answers", gen.texts},
                           {"parsed_stage", stage ? wf.stage(stage).name : ""},
                           {"parsed_api", api >= 0 ? wf.apis()[static_cast<std::size_t>(api)].name : ""},
+                          {"top1_context_stage", k > 0 ? wf.stage(context_stage).name : ""},
                           {"prompt_tokens", gen.prompt_tokens},
                           {"prefill_ms", gen.prefill_ms},
                           {"decode_ms", gen.decode_ms}};
@@ -471,6 +500,7 @@ nlohmann::json run_eval_answers(const EvalAnswersRequest& r) {
                         {"explanation", sum[1] / stages},
                         {"next_api", sum[2] / stages},
                         {"invalid", sum[3] / stages}};
+    if (k > 0) block["top1_context"] = against_context.to_json();
     result["k"][row.label] = block;
   }
   progress.finish();
@@ -489,6 +519,25 @@ nlohmann::json run_eval_answers(const EvalAnswersRequest& r) {
     const auto& a = result["k"][row.label]["average"];
     md += "| " + row.label + " | " + pct(a["stage"]) + " | " + pct(a["explanation"]) + " | " + pct(a["next_api"]) +
           " | " + pct(a["invalid"]) + " |\n";
+  }
+  bool any_context = false;
+  for (const auto& row : rows) any_context = any_context || row.k > 0;
+  if (any_context) {
+    md +=
+        "\nAgainst the top-1 retrieved context (over samples, not stages): how often the stage answer is the "
+        "context's stage, and the stage accuracy when that context's stage is right and when it is wrong. A model "
+        "that only copies its first context follows it 100 % of the time and is never right when it is wrong.\n\n"
+        "| k | follows top-1 | top-1 right: samples | stage | top-1 wrong: samples | stage |\n"
+        "|---|---|---|---|---|---|\n";
+    for (const auto& row : rows) {
+      if (row.k == 0) continue;
+      const auto& c = result["k"][row.label]["top1_context"];
+      md += "| " + row.label + " | " + pct(c["follows"]) + " | " +
+            std::to_string(c["context_right"]["samples"].get<std::int64_t>()) + " | " +
+            pct(c["context_right"]["stage"]) + " | " +
+            std::to_string(c["context_wrong"]["samples"].get<std::int64_t>()) + " | " +
+            pct(c["context_wrong"]["stage"]) + " |\n";
+    }
   }
   for (const auto& row : rows) {
     md += "\n## k = " + row.label +
