@@ -17,6 +17,9 @@ split:                        # by subject; test subjects never reach training o
 triplets:
   per_entry: 20               # the paper: 20 triplets per dataset-A entry
   adjacent_negative_fraction: 0.0   # > 0: that share of negatives comes from the adjacent stages (harder)
+  boundary_fraction: 0.0      # (ours) > 0: for windows within boundary_steps of a stage boundary, that share of
+                              # triplets pairs a same-stage positive with an adjacent-stage negative, both near a boundary
+  boundary_steps: 2
 
 # Dataset B (projector alignment): one frame, a question, the stage's anatomical features.
 # b_questions (ours): the paper's "a stage-specific question (several phrasings)" read two ways:

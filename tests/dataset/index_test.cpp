@@ -145,6 +145,69 @@ TEST(Triplets, PositivesFromOtherVolumesNegativesFromOtherStages) {
     EXPECT_EQ(std::abs(entries[hard[i].negative].stage - entries[i / 20].stage), 1);
 }
 
+TEST(Triplets, BoundaryDistancesCountStepsToTheNearestStageChange) {
+  const int none = TripletEntry::kNoBoundary;
+  EXPECT_EQ(boundary_distances({1, 1, 1, 2, 2, 3}), (std::vector<int>{3, 2, 1, 1, 1, 1}));
+  EXPECT_EQ(boundary_distances({4, 4, 4}), (std::vector<int>{none, none, none}));
+  EXPECT_EQ(boundary_distances({}), std::vector<int>{});
+}
+
+TEST(Triplets, TransitionTripletsPairWindowsNearTheBoundaries) {
+  // 5 subjects, each a run of 8 stages of 6 windows: distances 1, 2, 3, 3, 2, 1 within stages 2-7;
+  // stages 1 and 8 have a boundary on one side only (6 ... 1 and 1 ... 6).
+  std::vector<TripletEntry> entries;
+  for (int subject = 0; subject < 5; ++subject) {
+    std::vector<int> stages;
+    for (int stage = 1; stage <= 8; ++stage)
+      for (int k = 0; k < 6; ++k) stages.push_back(stage);
+    const auto d = boundary_distances(stages);
+    for (std::size_t k = 0; k < stages.size(); ++k) entries.push_back({stages[k], subject, d[k]});
+  }
+  TripletOptions off;
+  const auto plain = sample_triplets(entries, off, 3);
+  // Off, the distances change nothing; on, the entries away from a boundary keep their draws.
+  auto flat = entries;
+  for (auto& e : flat) e.boundary_distance = TripletEntry::kNoBoundary;
+  const auto plain_flat = sample_triplets(flat, off, 3);
+  TripletOptions on;
+  on.boundary_fraction = 1.0;
+  on.boundary_steps = 2;
+  const auto hard = sample_triplets(entries, on, 3);
+  ASSERT_EQ(hard.size(), plain.size());
+  std::size_t near_anchors = 0;
+  for (std::size_t i = 0; i < hard.size(); ++i) {
+    EXPECT_EQ(plain[i].positive, plain_flat[i].positive);
+    EXPECT_EQ(plain[i].negative, plain_flat[i].negative);
+    const auto& a = entries[i / 20];
+    const auto& p = entries[static_cast<std::size_t>(hard[i].positive)];
+    const auto& n = entries[static_cast<std::size_t>(hard[i].negative)];
+    if (a.boundary_distance > 2) {
+      EXPECT_EQ(hard[i].positive, plain[i].positive);
+      EXPECT_EQ(hard[i].negative, plain[i].negative);
+      continue;
+    }
+    ++near_anchors;
+    EXPECT_EQ(p.stage, a.stage);
+    EXPECT_NE(p.subject, a.subject);
+    EXPECT_LE(p.boundary_distance, 2);
+    EXPECT_EQ(std::abs(n.stage - a.stage), 1);
+    EXPECT_NE(n.subject, a.subject);
+    EXPECT_LE(n.boundary_distance, 2);
+  }
+  EXPECT_EQ(near_anchors, 5u * (6 * 4 + 2 * 2) * 20);  // per subject 4 near windows a stage, 2 in stages 1 and 8
+  // Half on: some of a near anchor's triplets are transition triplets, some are the plain draws.
+  on.boundary_fraction = 0.5;
+  const auto half = sample_triplets(entries, on, 3);
+  std::size_t same = 0, near_rows = 0;
+  for (std::size_t i = 0; i < half.size(); ++i) {
+    if (entries[i / 20].boundary_distance > 2) continue;
+    ++near_rows;
+    same += half[i].positive == plain[i].positive && half[i].negative == plain[i].negative;
+  }
+  EXPECT_GT(same, near_rows / 4);
+  EXPECT_LT(same, 3 * near_rows / 4);
+}
+
 TEST(Triplets, StageFromOneVolumeOnlyIsAClearError) {
   std::vector<TripletEntry> entries = {{1, 0}, {1, 1}, {2, 0}, {2, 0}};
   const auto msg = error_of([&] { sample_triplets(entries, TripletOptions{}, 0); });
@@ -158,6 +221,10 @@ TEST(Recipe, BadRecipesNameTheKey) {
   EXPECT_NE(error_of([&] { load_recipe(base, {"window_frames=1"}); }).find("window_frames: value 1 is out of range"),
             std::string::npos);
   EXPECT_NE(error_of([&] { load_recipe(base, {"triplets.bogus=1"}); }).find("triplets.bogus"), std::string::npos);
+  EXPECT_NE(error_of([&] { load_recipe(base, {"triplets.boundary_fraction=1.5"}); }).find("triplets.boundary_fraction"),
+            std::string::npos);
+  EXPECT_NE(error_of([&] { load_recipe(base, {"triplets.boundary_steps=0"}); }).find("triplets.boundary_steps"),
+            std::string::npos);
   Recipe r = load_recipe(base);
   r.dataset_b.erase("Return completed");
   EXPECT_NE(

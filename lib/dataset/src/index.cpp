@@ -14,6 +14,7 @@ namespace {
 // Stream keys: each random choice of the dataset step draws from its own stream.
 constexpr std::uint64_t kSplitKey = 0x5350'4c49'54ULL;    // "SPLIT"
 constexpr std::uint64_t kTripletKey = 0x5452'4950'4cULL;  // "TRIPL"
+constexpr std::uint64_t kBoundaryKey = 0x4244'5259ULL;    // "BDRY"
 
 std::string join(const std::vector<std::string>& v) {
   std::string s;
@@ -70,6 +71,23 @@ std::vector<Split> resolve_split(const std::vector<std::string>& subjects, const
   return out;
 }
 
+std::vector<int> boundary_distances(const std::vector<int>& stages) {
+  const int n = static_cast<int>(stages.size());
+  std::vector<int> out(stages.size(), TripletEntry::kNoBoundary);
+  // Two sweeps: the steps to the last change before a frame and to the first change after it.
+  int last_change = -1;  // index of the first frame of the current run
+  for (int i = 1; i < n; ++i) {
+    if (stages[i] != stages[i - 1]) last_change = i;
+    if (last_change >= 0) out[i] = i - last_change + 1;
+  }
+  int next_change = -1;  // index of the last frame before a change
+  for (int i = n - 2; i >= 0; --i) {
+    if (stages[i] != stages[i + 1]) next_change = i;
+    if (next_change >= 0) out[i] = std::min(out[i], next_change - i + 1);
+  }
+  return out;
+}
+
 std::vector<Triplet> sample_triplets(const std::vector<TripletEntry>& entries, const TripletOptions& o,
                                      std::uint64_t seed) {
   const std::size_t n = entries.size();
@@ -95,6 +113,35 @@ std::vector<Triplet> sample_triplets(const std::vector<TripletEntry>& entries, c
     const std::size_t k = rng.uniform_int(outside);
     return sorted[k < b - lo ? lo + k : e + (k - (b - lo))];
   };
+  // Transition triplets: per stage, the entries within boundary_steps of a boundary.
+  std::map<int, std::vector<std::int64_t>> near;
+  if (o.boundary_fraction > 0)
+    for (std::size_t i = 0; i < n; ++i)
+      if (entries[i].boundary_distance <= o.boundary_steps)
+        near[entries[i].stage].push_back(static_cast<std::int64_t>(i));
+  // A uniform draw from `pools` (concatenated) of an entry of another subject than `subject`, or -1
+  // when 64 draws find none.
+  auto pick_near = [&](Rng& rng, const std::vector<const std::vector<std::int64_t>*>& pools, int subject) {
+    std::size_t total = 0;
+    for (const auto* p : pools) total += p->size();
+    for (int attempt = 0; total > 0 && attempt < 64; ++attempt) {
+      std::size_t k = rng.uniform_int(total);
+      for (const auto* p : pools) {
+        if (k < p->size()) {
+          const std::int64_t e = (*p)[k];
+          if (entries[static_cast<std::size_t>(e)].subject != subject) return e;
+          break;
+        }
+        k -= p->size();
+      }
+    }
+    return std::int64_t(-1);
+  };
+  const std::vector<std::int64_t> none;
+  auto near_of = [&](int stage) -> const std::vector<std::int64_t>* {
+    auto it = near.find(stage);
+    return it == near.end() ? &none : &it->second;
+  };
   std::vector<Triplet> out(n * o.per_entry);
   for (std::size_t i = 0; i < n; ++i) {
     const auto& a = entries[i];
@@ -112,6 +159,9 @@ std::vector<Triplet> sample_triplets(const std::vector<TripletEntry>& entries, c
       if (it != stage_block.end()) adjacent.push_back(it->second);
     }
     Rng rng(seed, {kTripletKey, static_cast<std::uint64_t>(i)});
+    // Its own stream, so that the other draws are the same with the option on or off.
+    Rng boundary_rng(seed, {kBoundaryKey, static_cast<std::uint64_t>(i)});
+    const bool at_boundary = o.boundary_fraction > 0 && a.boundary_distance <= o.boundary_steps;
     for (int t = 0; t < o.per_entry; ++t) {
       Triplet& tr = out[i * o.per_entry + t];
       tr.positive = pick_outside(rng, vb, ve, sb, se);
@@ -128,6 +178,15 @@ std::vector<Triplet> sample_triplets(const std::vector<TripletEntry>& entries, c
         }
       } else {
         tr.negative = pick_outside(rng, sb, se, 0, n);
+      }
+      // The plain draw above always happens, so the other rows stay the draws without the option.
+      if (at_boundary && boundary_rng.bernoulli(o.boundary_fraction)) {
+        const std::int64_t p = pick_near(boundary_rng, {near_of(a.stage)}, a.subject);
+        const std::int64_t q = pick_near(boundary_rng, {near_of(a.stage - 1), near_of(a.stage + 1)}, a.subject);
+        if (p >= 0 && q >= 0) {
+          tr.positive = p;
+          tr.negative = q;
+        }
       }
     }
   }
@@ -188,8 +247,22 @@ DatasetIndex build_index(const std::vector<demo::SubjectFrames>& demos_in, const
       }
     }
   }
+  // Each frame's steps to a stage boundary of its scan (the store holds a scan's frames in order).
+  std::vector<int> boundary(idx.frames.size(), TripletEntry::kNoBoundary);
+  for (std::size_t b = 0; b < idx.frames.size();) {
+    std::size_t e = b;
+    std::vector<int> stages;
+    while (e < idx.frames.size() && idx.frames[e].subject == idx.frames[b].subject &&
+           idx.frames[e].record.scan == idx.frames[b].record.scan &&
+           (e == b || idx.frames[e].source_row == idx.frames[e - 1].source_row + 1))
+      stages.push_back(idx.frames[e++].record.stage);
+    const auto d = boundary_distances(stages);
+    std::copy(d.begin(), d.end(), boundary.begin() + static_cast<std::ptrdiff_t>(b));
+    b = e;
+  }
   std::vector<TripletEntry> entries;
-  for (const auto& w : idx.train) entries.push_back({w.stage, w.subject});
+  for (const auto& w : idx.train)
+    entries.push_back({w.stage, w.subject, boundary[static_cast<std::size_t>(w.last_frame)]});
   idx.triplets = sample_triplets(entries, recipe.triplets, seed);
   idx.triplets_per_entry = recipe.triplets.per_entry;
   return idx;

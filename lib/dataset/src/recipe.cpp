@@ -22,6 +22,8 @@ template <class V>
 void TripletOptions::fields(V& v) {
   v("per_entry", per_entry, between(1, 10000));
   v("adjacent_negative_fraction", adjacent_negative_fraction, config::unit_interval());
+  v("boundary_fraction", boundary_fraction, config::unit_interval());
+  v("boundary_steps", boundary_steps, between(1, 1000));
 }
 
 template <class V>

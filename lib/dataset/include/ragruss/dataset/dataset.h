@@ -58,11 +58,19 @@ struct Window {
 struct TripletEntry {
   int stage = 0;
   int subject = 0;
+  // Steps from the entry's current frame to the nearest frame of its scan with another stage (1: the
+  // frame is the first or last of its stage in the scan; kNoBoundary: the scan has one stage).
+  int boundary_distance = kNoBoundary;
+  static constexpr int kNoBoundary = 1 << 30;
 };
 struct Triplet {
   std::int64_t positive = 0;  // entry index: same stage, another subject
   std::int64_t negative = 0;  // entry index: another stage, any subject
 };
+
+// Per frame of one scan (in step order), the steps to the nearest frame of another stage
+// (TripletEntry::boundary_distance).
+std::vector<int> boundary_distances(const std::vector<int>& stages);
 
 // per_entry triplets for every entry (entry i owns rows [i * per_entry, (i + 1) * per_entry)).
 // Throws Error when a stage has entries from only one subject, or every entry has one stage.

@@ -31,6 +31,13 @@ struct SplitOptions {
 struct TripletOptions {
   int per_entry = 20;                     // triplets per dataset-A training entry, [1, 10000]
   double adjacent_negative_fraction = 0;  // share of negatives drawn from the adjacent stages (harder), [0, 1]
+  // (ours) Transition triplets: for an entry whose current frame is at most boundary_steps steps from
+  // a stage boundary of its scan, this share of its triplets takes the positive from the same stage
+  // and the negative from an adjacent stage, both from other subjects and both within boundary_steps
+  // of a boundary: hard pairs where the open-loop errors are (experiments/history.md, "Where the
+  // open-loop errors are"). 0 = off; off, the triplets are the same draws as without the option.
+  double boundary_fraction = 0;  // [0, 1]
+  int boundary_steps = 2;        // [1, 1000]
   template <class V>
   void fields(V& v);
 };
