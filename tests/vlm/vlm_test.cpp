@@ -375,6 +375,26 @@ TEST(VlmAnswers, EvalAnswersCountsUnparsableAnswersWithoutFailing) {
                      result["k"]["2+constrained"]["overall"]["stage"].get<double>());
     EXPECT_NE(read_text_file(c.out_dir / "generations.jsonl").find("\"decoding\":\"consistent\""), std::string::npos);
   }
+  // A first context whose stage the workflow lacks is one clear error naming the file and sample,
+  // before anything is written.
+  {
+    const fs::path bad = out / "bad_dataset";
+    fs::copy(w.dataset, bad, fs::copy_options::recursive);
+    auto test = dataset::read_conversations(bad / "c_test.jsonl");
+    std::string text;
+    for (auto& s : test) {
+      s["contexts"][0]["stage"] = "Examine the moon";
+      text += s.dump() + "\n";
+    }
+    write_file_atomic(bad / "c_test.jsonl", text);
+    EvalAnswersRequest b = r;
+    b.dataset_dir = bad;
+    b.out_dir = out / "answers_bad";
+    const std::string msg = error_of([&] { run_eval_answers(b); });
+    EXPECT_NE(msg.find("c_test.jsonl: sample "), std::string::npos) << msg;
+    EXPECT_NE(msg.find("contexts[0].stage: expected one of the workflow's stages"), std::string::npos) << msg;
+    EXPECT_FALSE(fs::exists(b.out_dir / "answers.json"));
+  }
   // k above the contexts present is one clear error.
   r.options.k = {3};
   r.out_dir = out / "answers3";

@@ -407,6 +407,16 @@ nlohmann::json run_eval_answers(const EvalAnswersRequest& r) {
   }
   for (auto i : chosen) samples.push_back(all[static_cast<std::size_t>(i)]);
   const int present = static_cast<int>(samples[0]["contexts"].size());
+  // The first context's stage is compared with the answer (the "top1_context" block): a workflow stage.
+  for (const auto& s : samples) {
+    if (!s.contains("contexts") || !s["contexts"].is_array() || s["contexts"].empty()) continue;
+    const auto& c = s["contexts"][0];
+    RAGRUSS_CHECK(c.is_object() && c.contains("stage") && c["stage"].is_string() &&
+                      wf.find_stage(c["stage"].get<std::string>()) > 0,
+                  test_file.string() << ": sample " << s.value("id", std::string("?"))
+                                     << ": contexts[0].stage: expected one of the workflow's stages ("
+                                     << wf.stage_list() << ")");
+  }
   for (int k : o.k)
     RAGRUSS_CHECK(k >= 0 && k <= present, "k: " << k << " contexts asked for, " << test_file.string() << " holds "
                                                 << present << " per sample"
