@@ -8,6 +8,8 @@ name: carotid
 workflow: configs/workflow/carotid.yaml
 seed: 0                       # split, triplets and question choice; `--seed` overrides
 window_frames: 5              # sliding window of N steps (ours: N = 5)
+start_windows: false          # (ours) true: also the examination's first N - 1 steps as the closed loop queries
+                              # them (earlier frame clamped to the scan's first; no previous stage at step 0)
 deflate_level: 1              # zlib level of the frame store images when not copied compressed from the demos
 split:                        # by subject; test subjects never reach training or the retrieval database
   train_count: 28

@@ -110,6 +110,48 @@ TEST(Index, WindowLongerThanAScanIsAClearError) {
   EXPECT_NE(msg.find("scan 2 has 6 frames, shorter than the window (window_frames = 7)"), std::string::npos) << msg;
 }
 
+TEST(Index, StartWindowsAreTheClosedLoopsFirstQueries) {
+  const auto wf = workflow::Workflow::load_default();
+  const auto demos = synthetic_demos(wf, 6);
+  Recipe recipe = test_recipe(4, 2);
+  const DatasetIndex plain = build_index(demos, recipe, wf, 3);
+  recipe.start_windows = true;
+  const DatasetIndex idx = build_index(demos, recipe, wf, 3);
+  const int n = recipe.window_frames;
+  long starts = 0;
+  for (const auto& d : demos)
+    for (const auto& sc : d.scans)
+      if (sc.offset_steps == 0) starts += std::min(n - 1, sc.frame_count);
+  ASSERT_GT(starts, 0);
+  EXPECT_EQ(static_cast<long>(idx.train.size() + idx.test.size()),
+            static_cast<long>(plain.train.size() + plain.test.size()) + starts);
+  EXPECT_EQ(idx.frames.size(), plain.frames.size());  // the same frames, more windows over them
+  long first_steps = 0, clamped = 0;
+  for (const auto* split : {&idx.train, &idx.test})
+    for (const auto& w : *split) {
+      EXPECT_EQ(idx.frames[w.last_frame].record.stage, w.stage);
+      if (w.last_frame - w.first_frame == n - 1) continue;
+      // A start window: the earlier frame is the scan's first, the current one of its first n - 1
+      // steps, and only the very first has no previous stage.
+      ++clamped;
+      const auto& first = idx.frames[w.first_frame];
+      EXPECT_EQ(first.record.step, 0);
+      EXPECT_EQ(idx.frames[w.last_frame].record.scan, first.record.scan);
+      if (w.first_frame == w.last_frame) {
+        ++first_steps;
+        EXPECT_EQ(w.previous_stage, 0);
+      } else {
+        EXPECT_EQ(w.previous_stage, idx.frames[w.last_frame - 1].record.stage);
+      }
+    }
+  EXPECT_EQ(clamped, starts);
+  long scans_from_start = 0;
+  for (const auto& d : demos)
+    for (const auto& sc : d.scans) scans_from_start += sc.offset_steps == 0;
+  EXPECT_EQ(first_steps, scans_from_start);
+  EXPECT_EQ(idx.triplets.size(), idx.train.size() * static_cast<std::size_t>(recipe.triplets.per_entry));
+}
+
 TEST(Index, WorkflowMismatchIsAClearError) {
   const auto wf = workflow::Workflow::load_default();
   auto demos = synthetic_demos(wf, 6);

@@ -233,6 +233,21 @@ DatasetIndex build_index(const std::vector<demo::SubjectFrames>& demos_in, const
         f.record = d.frames[scan.first_frame + k];
         idx.frames.push_back(f);
       }
+      // The examination's first steps (Recipe::start_windows): the earlier frame clamped to the scan's
+      // first, as the closed loop pairs them, and no previous stage at the very first.
+      if (recipe.start_windows && scan.offset_steps == 0)
+        for (int t = 0; t + 1 < n && t < scan.frame_count; ++t) {
+          Window w;
+          w.first_frame = base;
+          w.last_frame = base + t;
+          w.previous_stage = t > 0 ? idx.frames[w.last_frame - 1].record.stage : 0;
+          w.stage = idx.frames[w.last_frame].record.stage;
+          w.next_api = idx.frames[w.last_frame].record.next_api;
+          w.subject = static_cast<int>(si);
+          w.scan = scan.id;
+          w.start_step = 0;
+          (split == Split::train ? idx.train : idx.test).push_back(w);
+        }
       for (int start = 0; start + n <= scan.frame_count; ++start) {
         Window w;
         w.first_frame = base + start;

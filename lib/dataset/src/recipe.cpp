@@ -50,6 +50,7 @@ void Recipe::fields(V& v) {
   v("workflow", workflow);
   v("seed", seed);
   v("window_frames", window_frames, between(2, 1000));
+  v("start_windows", start_windows);
   v("deflate_level", deflate_level, between(1, 9));
   v("split", split);
   v("triplets", triplets);

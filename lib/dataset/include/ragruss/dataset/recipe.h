@@ -72,7 +72,13 @@ struct Recipe {
   std::string workflow = "configs/workflow/carotid.yaml";
   std::uint64_t seed = 0;  // split, triplets and question choice (--seed overrides)
   int window_frames = 5;   // frames per sliding window, [2, 1000]
-  int deflate_level = 1;   // zlib level of the frame store's images when they cannot be copied compressed, [1, 9]
+  // (ours) Also the windows of an examination's first steps, as the closed loop queries them: for each
+  // scan that starts at the first waypoint (offset 0), the steps t = 0 .. window_frames - 2 with the
+  // earlier frame clamped to the scan's first (the same frame at t = 0) and, at t = 0, no previous
+  // stage. Without them the closed loop's first query ("No previous stage") is one no training sample
+  // has (experiments/history.md, "The first step of the closed loop").
+  bool start_windows = false;
+  int deflate_level = 1;  // zlib level of the frame store's images when they cannot be copied compressed, [1, 9]
   SplitOptions split;
   TripletOptions triplets;
   // (ours) The paper's dataset B: "a stage-specific question (several phrasings)". generic: each
