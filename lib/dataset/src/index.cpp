@@ -217,6 +217,8 @@ DatasetIndex build_index(const std::vector<demo::SubjectFrames>& demos_in, const
   idx.subject_split = resolve_split(idx.subjects, recipe.split, seed);
   idx.window_frames = recipe.window_frames;
   const int n = recipe.window_frames;
+  // Each stored frame's steps to a stage boundary of its scan (TripletEntry::boundary_distance).
+  std::vector<int> boundary;
   for (std::size_t si = 0; si < demos.size(); ++si) {
     const auto& d = *demos[si];
     const Split split = idx.subject_split[si];
@@ -226,54 +228,37 @@ DatasetIndex build_index(const std::vector<demo::SubjectFrames>& demos_in, const
                                                << d.subject << ": scan " << scan.id << " has " << scan.frame_count
                                                << " frames, shorter than the window (window_frames = " << n << ")");
       const std::int64_t base = static_cast<std::int64_t>(idx.frames.size());
+      std::vector<int> stages;
       for (int k = 0; k < scan.frame_count; ++k) {
         StoreFrame f;
         f.subject = static_cast<int>(si);
         f.source_row = scan.first_frame + k;
         f.record = d.frames[scan.first_frame + k];
+        stages.push_back(f.record.stage);
         idx.frames.push_back(f);
       }
+      const auto distances = boundary_distances(stages);
+      boundary.insert(boundary.end(), distances.begin(), distances.end());
+      // The window [first, last] of this scan; previous_stage < 0: that of the frame before `last`.
+      auto add_window = [&](std::int64_t first, std::int64_t last, int start_step, int previous_stage) {
+        Window w;
+        w.first_frame = first;
+        w.last_frame = last;
+        w.previous_stage = previous_stage >= 0 ? previous_stage : idx.frames[last - 1].record.stage;
+        w.stage = idx.frames[last].record.stage;
+        w.next_api = idx.frames[last].record.next_api;
+        w.subject = static_cast<int>(si);
+        w.scan = scan.id;
+        w.start_step = start_step;
+        (split == Split::train ? idx.train : idx.test).push_back(w);
+      };
       // The examination's first steps (Recipe::start_windows): the earlier frame clamped to the scan's
       // first, as the closed loop pairs them, and no previous stage at the very first.
       if (recipe.start_windows && scan.offset_steps == 0)
-        for (int t = 0; t + 1 < n && t < scan.frame_count; ++t) {
-          Window w;
-          w.first_frame = base;
-          w.last_frame = base + t;
-          w.previous_stage = t > 0 ? idx.frames[w.last_frame - 1].record.stage : 0;
-          w.stage = idx.frames[w.last_frame].record.stage;
-          w.next_api = idx.frames[w.last_frame].record.next_api;
-          w.subject = static_cast<int>(si);
-          w.scan = scan.id;
-          w.start_step = 0;
-          (split == Split::train ? idx.train : idx.test).push_back(w);
-        }
-      for (int start = 0; start + n <= scan.frame_count; ++start) {
-        Window w;
-        w.first_frame = base + start;
-        w.last_frame = base + start + n - 1;
-        w.previous_stage = idx.frames[w.last_frame - 1].record.stage;
-        w.stage = idx.frames[w.last_frame].record.stage;
-        w.next_api = idx.frames[w.last_frame].record.next_api;
-        w.subject = static_cast<int>(si);
-        w.scan = scan.id;
-        w.start_step = start;
-        (split == Split::train ? idx.train : idx.test).push_back(w);
-      }
+        for (int t = 0; t + 1 < n; ++t) add_window(base, base + t, 0, t > 0 ? -1 : 0);
+      for (int start = 0; start + n <= scan.frame_count; ++start)
+        add_window(base + start, base + start + n - 1, start, -1);
     }
-  }
-  // Each frame's steps to a stage boundary of its scan (the store holds a scan's frames in order).
-  std::vector<int> boundary(idx.frames.size(), TripletEntry::kNoBoundary);
-  for (std::size_t b = 0; b < idx.frames.size();) {
-    std::size_t e = b;
-    std::vector<int> stages;
-    while (e < idx.frames.size() && idx.frames[e].subject == idx.frames[b].subject &&
-           idx.frames[e].record.scan == idx.frames[b].record.scan &&
-           (e == b || idx.frames[e].source_row == idx.frames[e - 1].source_row + 1))
-      stages.push_back(idx.frames[e++].record.stage);
-    const auto d = boundary_distances(stages);
-    std::copy(d.begin(), d.end(), boundary.begin() + static_cast<std::ptrdiff_t>(b));
-    b = e;
   }
   std::vector<TripletEntry> entries;
   for (const auto& w : idx.train)

@@ -407,15 +407,19 @@ nlohmann::json run_eval_answers(const EvalAnswersRequest& r) {
   }
   for (auto i : chosen) samples.push_back(all[static_cast<std::size_t>(i)]);
   const int present = static_cast<int>(samples[0]["contexts"].size());
-  // The first context's stage is compared with the answer (the "top1_context" block): a workflow stage.
+  // Each sample's first context's stage (0: no context), compared with the answer in the
+  // "top1_context" block: a workflow stage.
+  std::vector<int> first_context_stage;
   for (const auto& s : samples) {
+    first_context_stage.push_back(0);
     if (!s.contains("contexts") || !s["contexts"].is_array() || s["contexts"].empty()) continue;
     const auto& c = s["contexts"][0];
-    RAGRUSS_CHECK(c.is_object() && c.contains("stage") && c["stage"].is_string() &&
-                      wf.find_stage(c["stage"].get<std::string>()) > 0,
-                  test_file.string() << ": sample " << s.value("id", std::string("?"))
-                                     << ": contexts[0].stage: expected one of the workflow's stages ("
-                                     << wf.stage_list() << ")");
+    if (c.is_object() && c.contains("stage") && c["stage"].is_string())
+      first_context_stage.back() = wf.find_stage(c["stage"].get<std::string>());
+    RAGRUSS_CHECK(first_context_stage.back() > 0, test_file.string()
+                                                      << ": sample " << s.value("id", std::string("?"))
+                                                      << ": contexts[0].stage: expected one of the workflow's stages ("
+                                                      << wf.stage_list() << ")");
   }
   for (int k : o.k)
     RAGRUSS_CHECK(k >= 0 && k <= present, "k: " << k << " contexts asked for, " << test_file.string() << " holds "
@@ -456,7 +460,8 @@ nlohmann::json run_eval_answers(const EvalAnswersRequest& r) {
     std::map<int, Tally> per_stage;
     Tally total;
     ContextTally against_context;
-    for (const auto& s : samples) {
+    for (std::size_t si = 0; si < samples.size(); ++si) {
+      const auto& s = samples[si];
       const auto p = dataset::build_prompt(s, k, task, m.spec.prompt);
       const DecodingChoices c =
           decoding_choices(wf, row.decoding, wf.find_stage(s.value("previous_stage", std::string())));
@@ -468,7 +473,7 @@ nlohmann::json run_eval_answers(const EvalAnswersRequest& r) {
       const std::string true_expl = s["conversations"][3]["value"], true_api = s["conversations"][5]["value"];
       const int stage = parse_stage(gen.texts.at(0), wf);
       const int api = gen.texts.size() > 2 ? parse_api(gen.texts[2], wf) : -1;
-      const int context_stage = k > 0 ? wf.stage_number(s["contexts"][0]["stage"].get<std::string>()) : 0;
+      const int context_stage = k > 0 ? first_context_stage[si] : 0;
       if (k > 0) against_context.add(stage, context_stage, true_stage);
       Tally& t = per_stage[true_stage];
       for (Tally* x : {&t, &total}) {
