@@ -1,8 +1,10 @@
 #include <gtest/gtest.h>
 #include <torch/torch.h>
 
+#include <algorithm>
 #include <array>
 #include <map>
+#include <set>
 #include <sstream>
 
 #include "ragruss/checkpoint/checkpoint.h"
@@ -265,6 +267,64 @@ TEST(VlmTraining, FinetuneKeepsTheBaseAndResumesToTheSameWeights) {
   fs::remove(out / "resumed" / "manifest.json");
   EXPECT_NE(error_of([&] { run_finetune(changed, single_process()); }).find("written with other options"),
             std::string::npos);
+}
+
+TEST(VlmTraining, StratifiedSubsetKeepsEveryStagesShareWhateverItsRunsLookLike) {
+  // 100 windows: stage 6 in five runs of 2, which a stride of 4 steps over entirely.
+  std::vector<int> labels;
+  for (int i = 0; i < 100; ++i) labels.push_back(i % 20 == 1 || i % 20 == 2 ? 6 : 1 + (i / 25));
+  const auto count = [&](const std::vector<std::int64_t>& idx) {
+    std::map<int, int> c;
+    for (auto i : idx) ++c[labels[static_cast<std::size_t>(i)]];
+    return c;
+  };
+  EXPECT_EQ(count(even_subset(100, 25))[6], 0);  // every 4th window: 0, 4, 8, ... misses 1, 2, 26, 27, ...
+  const auto s = stratified_subset(labels, 25);
+  ASSERT_EQ(s.size(), 25u);
+  EXPECT_TRUE(std::is_sorted(s.begin(), s.end()));
+  EXPECT_EQ(std::set<std::int64_t>(s.begin(), s.end()).size(), 25u);
+  auto c = count(s);
+  EXPECT_EQ(c[6], 2);                                                        // 10 of 100 windows: 2.5 of 25
+  EXPECT_EQ(c[1], 5);                                                        // 21: 5.25
+  for (int stage = 2; stage <= 4; ++stage) EXPECT_EQ(c[stage], 6) << stage;  // 23: 5.75, the largest remainders
+  // A floor per stage, the rest in proportion.
+  c = count(stratified_subset(labels, 25, 4));  // floors 20, the other 5 by the 17, 19, 19, 19, 6 left
+  EXPECT_EQ(c[6], 5);
+  EXPECT_EQ(c[1] + c[2] + c[3] + c[4], 20);
+  c = count(stratified_subset(labels, 60, 12));  // a stage with fewer than the floor gives all it has
+  EXPECT_EQ(c[6], 10);
+  // All windows when the budget covers them; one error when the floors exceed it.
+  EXPECT_EQ(stratified_subset(labels, 0).size(), 100u);
+  EXPECT_EQ(stratified_subset(labels, 100, 3).size(), 100u);
+  EXPECT_NE(error_of([&] { stratified_subset(labels, 20, 5); }).find("min_per_stage 5 over 5 stages"),
+            std::string::npos);
+}
+
+TEST(VlmTraining, FinetuneStratifiedSamplingTrainsOnTheStratifiedWindows) {
+  const auto& w = world();
+  test::TempDir out;
+  auto r = finetune_request(w, out / "strat", 1);
+  r.options.train.max_samples = 8;
+  r.options.sampling = "stratified";
+  r.options.min_per_stage = 1;
+  const auto summary = run_finetune(r, single_process());
+  EXPECT_TRUE(summary.train.complete);
+  const auto manifest = nlohmann::json::parse(read_text_file(out / "strat" / "manifest.json"));
+  EXPECT_EQ(manifest["info"]["train_samples"], 8);
+  EXPECT_NE(read_text_file(out / "strat" / "config.yaml").find("sampling: stratified"), std::string::npos);
+  // min_per_stage without stratified sampling, and floors above the budget: one error each, nothing written.
+  auto even = finetune_request(w, out / "even_floor", 1);
+  even.options.min_per_stage = 2;
+  EXPECT_NE(error_of([&] { run_finetune(even, single_process()); }).find("min_per_stage 2 needs sampling: stratified"),
+            std::string::npos);
+  EXPECT_FALSE(fs::exists(out / "even_floor" / "manifest.json"));
+  auto floors = finetune_request(w, out / "floors", 1);
+  floors.options.train.max_samples = 4;
+  floors.options.sampling = "stratified";
+  floors.options.min_per_stage = 4;
+  EXPECT_NE(error_of([&] { run_finetune(floors, single_process()); }).find("asks for more than max_samples 4"),
+            std::string::npos);
+  EXPECT_FALSE(fs::exists(out / "floors" / "manifest.json"));
 }
 
 TEST(VlmAnswers, EvalAnswersCountsUnparsableAnswersWithoutFailing) {

@@ -267,7 +267,24 @@ TrainSummary run_finetune(const FinetuneRequest& r, train::ProcessGroup& group) 
     }
   }
   StepData d;
-  d.train = select(train_all, o.train.max_samples);
+  if (o.sampling == "stratified") {
+    std::vector<int> stages;
+    for (std::size_t i = 0; i < train_json.size(); ++i) {
+      const auto& c = train_json[i]["conversations"];
+      const int s = c.is_array() && c.size() > 1 && c[1].contains("value") && c[1]["value"].is_string()
+                        ? wf.find_stage(c[1]["value"].get<std::string>())
+                        : 0;
+      RAGRUSS_CHECK(s > 0, train_file.string()
+                               << ":" << i + 1 << ": the first answer is not a workflow stage (sampling: stratified)");
+      stages.push_back(s);
+    }
+    const auto chosen =
+        with_context("finetune", [&] { return stratified_subset(stages, o.train.max_samples, o.min_per_stage); });
+    for (auto i : chosen) d.train.push_back(train_all[static_cast<std::size_t>(i)]);
+  } else {
+    RAGRUSS_CHECK(o.min_per_stage == 0, "finetune: min_per_stage " << o.min_per_stage << " needs sampling: stratified");
+    d.train = select(train_all, o.train.max_samples);
+  }
   d.val = std::move(val_all);
   load_patches(d, f, m, train_file, test_file);
   TrainingProblem p = make_problem("finetune", m, d, o.train.micro_batch_size);

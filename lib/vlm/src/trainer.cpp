@@ -4,6 +4,7 @@
 
 #include <algorithm>
 #include <chrono>
+#include <map>
 #include <numeric>
 
 #include "ragruss/core/error.h"
@@ -63,6 +64,43 @@ std::vector<std::int64_t> even_subset(std::int64_t n, std::int64_t max) {
   std::vector<std::int64_t> out;
   const std::int64_t m = max > 0 ? std::min(n, max) : n;
   for (std::int64_t i = 0; i < m; ++i) out.push_back(m == n ? i : (i * n) / m);
+  return out;
+}
+
+std::vector<std::int64_t> stratified_subset(const std::vector<int>& labels, std::int64_t max,
+                                            std::int64_t min_per_label) {
+  const auto n = static_cast<std::int64_t>(labels.size());
+  if (max <= 0 || max >= n) return even_subset(n, 0);
+  std::map<int, std::vector<std::int64_t>> rows;
+  for (std::int64_t i = 0; i < n; ++i) rows[labels[static_cast<std::size_t>(i)]].push_back(i);
+  std::map<int, std::int64_t> quota;
+  std::int64_t left = max, spare = 0;
+  for (const auto& [label, r] : rows) {
+    quota[label] = std::min<std::int64_t>(static_cast<std::int64_t>(r.size()), min_per_label);
+    left -= quota[label];
+    spare += static_cast<std::int64_t>(r.size()) - quota[label];
+  }
+  RAGRUSS_CHECK(left >= 0, "min_per_stage " << min_per_label << " over " << rows.size()
+                                            << " stages asks for more than max_samples " << max);
+  // Shares of `left` in proportion to each label's remaining rows: floors, then largest remainders.
+  std::vector<std::pair<std::int64_t, int>> remainders;  // (remainder numerator, label)
+  std::int64_t given = 0;
+  for (const auto& [label, r] : rows) {
+    const std::int64_t cap = static_cast<std::int64_t>(r.size()) - quota[label];
+    const std::int64_t share = spare > 0 ? (left * cap) / spare : 0;
+    quota[label] += share;
+    given += share;
+    remainders.push_back({spare > 0 ? (left * cap) % spare : 0, label});
+  }
+  std::stable_sort(remainders.begin(), remainders.end(),
+                   [](const auto& a, const auto& b) { return a.first > b.first; });
+  for (std::size_t j = 0; given < left && j < remainders.size(); ++j, ++given) ++quota[remainders[j].second];
+  std::vector<std::int64_t> out;
+  for (const auto& [label, r] : rows)
+    if (quota[label] > 0)
+      for (auto j : even_subset(static_cast<std::int64_t>(r.size()), quota[label]))
+        out.push_back(r[static_cast<std::size_t>(j)]);
+  std::sort(out.begin(), out.end());
   return out;
 }
 

@@ -139,12 +139,20 @@ struct FinetuneOptions {
   TrainOptions train;
   llm::LlamaLoadOptions llm;
   ProjectorOptions projector;  // used when no --init projector is given
+  // (ours) which train.max_samples windows of c_train.jsonl fine-tuning sees: "even" (evenly spaced
+  // over the file) or "stratified" (each stage in proportion to its windows, evenly spaced within
+  // it, so a rare stage's count does not depend on how its short runs fall between the picks).
+  std::string sampling = "even";
+  // (ours) with "stratified": at least this many windows of every stage (all of a smaller stage).
+  std::int64_t min_per_stage = 0;
   template <class V>
   void fields(V& v) {
     v("lora", lora);
     v("train", train);
     v("llm", llm);
     v("projector", projector);
+    v("sampling", sampling, config::one_of({"even", "stratified"}));
+    v("min_per_stage", min_per_stage, config::at_least(0));
   }
 };
 struct FinetuneRequest {

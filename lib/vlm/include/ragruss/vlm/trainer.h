@@ -100,4 +100,11 @@ std::int64_t planned_steps(const TrainOptions& options, std::int64_t samples);
 // Evenly spaced subset of 0..n-1 of size min(n, max) (max 0 = all), in order.
 std::vector<std::int64_t> even_subset(std::int64_t n, std::int64_t max);
 
+// A subset of 0..labels.size()-1 of size min(n, max) (max 0 = all), in order, stratified by label:
+// every label first gets min(its count, min_per_label) rows, the rest of the budget is shared in
+// proportion to the rows each label has left (largest remainders, ties to the smaller label), and
+// each label's rows are evenly spaced within it. Throws when min_per_label over all labels exceeds max.
+std::vector<std::int64_t> stratified_subset(const std::vector<int>& labels, std::int64_t max,
+                                            std::int64_t min_per_label = 0);
+
 }  // namespace ragruss::vlm
