@@ -1,6 +1,8 @@
 // `ragruss pretrain-projector` and `ragruss finetune`.
 #include <torch/torch.h>
 
+#include <map>
+
 #include "data.h"
 #include "ragruss/core/error.h"
 #include "ragruss/core/fileio.h"
@@ -280,7 +282,15 @@ TrainSummary run_finetune(const FinetuneRequest& r, train::ProcessGroup& group) 
     }
     const auto chosen =
         with_context("finetune", [&] { return stratified_subset(stages, o.train.max_samples, o.min_per_stage); });
-    for (auto i : chosen) d.train.push_back(train_all[static_cast<std::size_t>(i)]);
+    std::map<int, int> per_stage;
+    for (auto i : chosen) {
+      d.train.push_back(train_all[static_cast<std::size_t>(i)]);
+      ++per_stage[stages[static_cast<std::size_t>(i)]];
+    }
+    std::string counts;
+    for (const auto& [s, n] : per_stage)
+      counts += (counts.empty() ? "" : ", ") + wf.stage(s).name + " " + std::to_string(n);
+    RAGRUSS_LOG(info, "finetune: stratified samples per stage: " << counts);
   } else {
     RAGRUSS_CHECK(o.min_per_stage == 0, "finetune: min_per_stage " << o.min_per_stage << " needs sampling: stratified");
     d.train = select(train_all, o.train.max_samples);
