@@ -61,6 +61,10 @@ steps:
   finetune:
     command: finetune
     config: configs/train/finetune_tiny.yaml
+    # (ours) each stage's share of the 2,400 samples, and at least 150 of every stage: the small model
+    # learns Return completed (2 % of the windows) from ~50 samples on some draws and not on others
+    # (experiments/history.md "How many Return-completed windows fine-tuning sees").
+    set: {sampling: stratified, min_per_stage: 150}
     args: {dataset: "${icl}", features: "${features}/features.h5", init: "${pretrain_projector}"}
   eval_answers:
     command: eval-answers
