@@ -197,3 +197,30 @@ TEST(ExperimentE2E, BadFilesFailBeforeAnythingRuns) {
     EXPECT_FALSE(fs::exists(dir / "runs")) << c.body;
   }
 }
+
+// Every shipped experiment file plans (--dry-run from the checkout, where their `path:` steps such as
+// models/encoder_tiny resolve); the paper-scale ones stop naming the weights they need.
+TEST(ExperimentE2E, ShippedExperimentsPlan) {
+  ASSERT_FALSE(binary().empty()) << "RAGRUSS_BINARY not set (run through ctest)";
+  test::TempDir dir;
+  fs::create_directories(dir / "bundle_run" / "bundle");
+  const auto plan = [&](const std::string& file, const std::string& extra) {
+    return test::run_shell("cd '" + test::source_dir().string() + "' && '" + binary() + "' run experiments/" + file +
+                           " -n --runs-dir '" + (dir / "runs").string() + "' " + extra);
+  };
+  for (const char* file : {"demo.yaml", "default.yaml", "mini.yaml", "encoder_tiny.yaml", "encoder_dilation.yaml"}) {
+    const auto r = plan(file, "");
+    EXPECT_EQ(r.exit_code, 0) << file << "\n" << r.output;
+    EXPECT_NE(r.output.find("dry run: nothing was run or written"), std::string::npos) << file << "\n" << r.output;
+  }
+  // unseen.yaml evaluates the bundle of the run its steps.bundle.path names.
+  auto r = plan("unseen.yaml", "--set steps.bundle.path='" + (dir / "bundle_run").string() + "'");
+  EXPECT_EQ(r.exit_code, 0) << r.output;
+  EXPECT_NE(r.output.find("evaluate"), std::string::npos) << r.output;
+  for (const char* file : {"paper/topk.yaml", "paper/closed_loop.yaml"}) {
+    r = plan(file, "");
+    EXPECT_NE(r.exit_code, 0) << file << "\n" << r.output;
+    EXPECT_NE(r.output.find("steps.encoder.path"), std::string::npos) << file << "\n" << r.output;
+  }
+  EXPECT_FALSE(fs::exists(dir / "runs"));
+}
