@@ -93,6 +93,43 @@ std::vector<TokenizedSample> select(const std::vector<TokenizedSample>& all, std
   return out;
 }
 
+// finetune's `sampling: stratified`: train.max_samples windows, each stage's share (at least
+// min_per_stage of each), by the stage of each sample's first answer.
+std::vector<TokenizedSample> select_stratified(const std::vector<TokenizedSample>& all,
+                                               const std::vector<nlohmann::ordered_json>& json,
+                                               const workflow::Workflow& wf, const FinetuneOptions& o,
+                                               const fs::path& file) {
+  std::vector<int> stages;
+  for (std::size_t i = 0; i < json.size(); ++i) {
+    const auto& c = json[i]["conversations"];
+    const int s = c.is_array() && c.size() > 1 && c[1].contains("value") && c[1]["value"].is_string()
+                      ? wf.find_stage(c[1]["value"].get<std::string>())
+                      : 0;
+    RAGRUSS_CHECK(s > 0,
+                  file.string() << ":" << i + 1 << ": the first answer is not a workflow stage (sampling: stratified)");
+    stages.push_back(s);
+  }
+  const auto chosen =
+      with_context("finetune", [&] { return stratified_subset(stages, o.train.max_samples, o.min_per_stage); });
+  std::vector<TokenizedSample> out;
+  std::map<int, int> per_stage;
+  for (auto i : chosen) {
+    out.push_back(all[static_cast<std::size_t>(i)]);
+    ++per_stage[stages[static_cast<std::size_t>(i)]];
+  }
+  std::string counts;
+  for (const auto& [s, n] : per_stage)
+    counts += (counts.empty() ? "" : ", ") + wf.stage(s).name + " " + std::to_string(n);
+  RAGRUSS_LOG(info, "finetune: stratified samples per stage: " << counts);
+  return out;
+}
+
+// finetune's `sampling: even`: every n-th window (min_per_stage belongs to stratified sampling).
+std::vector<TokenizedSample> select_even(const std::vector<TokenizedSample>& all, const FinetuneOptions& o) {
+  RAGRUSS_CHECK(o.min_per_stage == 0, "finetune: min_per_stage " << o.min_per_stage << " needs sampling: stratified");
+  return select(all, o.train.max_samples);
+}
+
 // The trainable parameters of the model, named, in a fixed order.
 void collect_trainable(VlmModel& m, TrainingProblem& p) {
   for (auto& prm : m.projector->named_parameters()) {
@@ -269,32 +306,8 @@ TrainSummary run_finetune(const FinetuneRequest& r, train::ProcessGroup& group) 
     }
   }
   StepData d;
-  if (o.sampling == "stratified") {
-    std::vector<int> stages;
-    for (std::size_t i = 0; i < train_json.size(); ++i) {
-      const auto& c = train_json[i]["conversations"];
-      const int s = c.is_array() && c.size() > 1 && c[1].contains("value") && c[1]["value"].is_string()
-                        ? wf.find_stage(c[1]["value"].get<std::string>())
-                        : 0;
-      RAGRUSS_CHECK(s > 0, train_file.string()
-                               << ":" << i + 1 << ": the first answer is not a workflow stage (sampling: stratified)");
-      stages.push_back(s);
-    }
-    const auto chosen =
-        with_context("finetune", [&] { return stratified_subset(stages, o.train.max_samples, o.min_per_stage); });
-    std::map<int, int> per_stage;
-    for (auto i : chosen) {
-      d.train.push_back(train_all[static_cast<std::size_t>(i)]);
-      ++per_stage[stages[static_cast<std::size_t>(i)]];
-    }
-    std::string counts;
-    for (const auto& [s, n] : per_stage)
-      counts += (counts.empty() ? "" : ", ") + wf.stage(s).name + " " + std::to_string(n);
-    RAGRUSS_LOG(info, "finetune: stratified samples per stage: " << counts);
-  } else {
-    RAGRUSS_CHECK(o.min_per_stage == 0, "finetune: min_per_stage " << o.min_per_stage << " needs sampling: stratified");
-    d.train = select(train_all, o.train.max_samples);
-  }
+  d.train = o.sampling == "stratified" ? select_stratified(train_all, train_json, wf, o, train_file)
+                                       : select_even(train_all, o);
   d.val = std::move(val_all);
   load_patches(d, f, m, train_file, test_file);
   TrainingProblem p = make_problem("finetune", m, d, o.train.micro_batch_size);
