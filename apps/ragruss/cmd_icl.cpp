@@ -19,11 +19,14 @@ void setup(ragruss::app::Command& cmd) {
   cmd.add_workflow(args.workflow, "the dataset recipe's");
   cmd.app->add_option("--k", args.k, "contexts per sample (overrides the config's k; default 2)");
   cmd.add_out("output folder: c_train.jsonl, c_test.jsonl with contexts, recipe.yaml, icl.json");
-  cmd.add_seed(0, "the per-sample k drawn from train_k_mix (overrides the config's seed)");
+  cmd.add_seed(0, "the per-sample k, lag and lead draws (overrides the config's seed)");
   cmd.app->footer(
       "Options (--config/--set): k (contexts stored per sample), train_k_mix (the k each training sample trains\n"
-      "with, e.g. [0, 1, 2], so one fine-tuned model serves every ablation), seed. Contexts come from the\n"
-      "retriever's database entries of this dataset's training split, never from the sample's own subject.");
+      "with, e.g. [0, 1, 2], so one fine-tuned model serves every ablation), train_previous_lag and\n"
+      "train_previous_lead (ours: the share of training samples staying in a stage whose previous stage is\n"
+      "moved one stage back, or forward, as a closed loop's own lagging or premature answer names it; their\n"
+      "answers stay the truth), seed. Contexts come from the retriever's database entries of this dataset's\n"
+      "training split, never from the sample's own subject.");
   cmd.run = [&cmd] {
     ragruss::vlm::IclRequest r;
     r.dataset_dir = args.dataset;

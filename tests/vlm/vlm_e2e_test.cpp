@@ -54,13 +54,14 @@ TEST(VlmEndToEnd, MiniatureChainTrainsAndAnswers) {
        "/feat/feat.h5 --config configs/train/retriever_tiny.yaml --set epochs=1 --set model.input_dim=80 --out " + d +
        "/ret");
   must("icl --dataset " + d + "/ds --retriever " + d + "/ret --features " + d + "/feat/feat.h5 --out " + d +
-       "/icl --set train_previous_lag=0.5");
-  // The previous-stage lag: a share of the training samples that stay in a stage >= 2 name the stage
-  // before as previous, in the field and the question; their answer stays the truth; the test split
-  // keeps its previous stages.
+       "/icl --set train_previous_lag=0.5 --set train_previous_lead=0.3");
+  // The previous-stage lag and lead: a share of the training samples that stay in a stage >= 2 name
+  // the stage before as previous, a share of the others whose next stage moves the probe as theirs does
+  // (the same phase and next API: stages 1 and 2) the stage after, in the field and the question; their
+  // answer stays the truth; the test split keeps its previous stages.
   {
     const auto wf = workflow::Workflow::load_default();
-    std::int64_t lagged = 0, stays = 0;
+    std::int64_t lagged = 0, led = 0, stays = 0;
     for (const auto& s : lines(fs::path(d) / "icl" / "c_train.jsonl")) {
       const int prev = wf.find_stage(s.value("previous_stage", std::string()));
       const int stage = wf.find_stage(s["stage"].get<std::string>());
@@ -69,16 +70,27 @@ TEST(VlmEndToEnd, MiniatureChainTrainsAndAnswers) {
         EXPECT_EQ(prev, stage - 1) << s.dump();
         EXPECT_NE(s["conversations"][0]["value"].get<std::string>().find(wf.stage(prev).name), std::string::npos);
         EXPECT_EQ(s["conversations"][1]["value"], s["stage"]);
+      } else if (s.value("previous_stage_led", false)) {
+        ++led;
+        EXPECT_EQ(prev, stage + 1) << s.dump();
+        EXPECT_EQ(wf.stage(stage).phase, wf.stage(prev).phase) << s.dump();
+        EXPECT_EQ(wf.stage(stage).next_api, wf.stage(prev).next_api) << s.dump();
+        EXPECT_NE(s["conversations"][0]["value"].get<std::string>().find(wf.stage(prev).name), std::string::npos);
+        EXPECT_EQ(s["conversations"][1]["value"], s["stage"]);
       } else if (prev == stage && prev >= 2) {
         ++stays;
       }
     }
     EXPECT_GT(lagged, 0);
+    EXPECT_GT(led, 0);
     EXPECT_GT(stays, 0);
-    EXPECT_EQ(nlohmann::json::parse(read_text_file(fs::path(d) / "icl" / "icl.json"))["train_previous_lagged"]
-                  .get<std::int64_t>(),
-              lagged);
-    for (const auto& s : lines(fs::path(d) / "icl" / "c_test.jsonl")) EXPECT_FALSE(s.contains("previous_stage_lagged"));
+    const auto info = nlohmann::json::parse(read_text_file(fs::path(d) / "icl" / "icl.json"));
+    EXPECT_EQ(info["train_previous_lagged"].get<std::int64_t>(), lagged);
+    EXPECT_EQ(info["train_previous_led"].get<std::int64_t>(), led);
+    for (const auto& s : lines(fs::path(d) / "icl" / "c_test.jsonl")) {
+      EXPECT_FALSE(s.contains("previous_stage_lagged"));
+      EXPECT_FALSE(s.contains("previous_stage_led"));
+    }
   }
   // Contexts never come from the query's subject; the test split keeps k = 2, training samples a mix.
   std::set<int> ks;

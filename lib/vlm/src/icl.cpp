@@ -45,29 +45,48 @@ void check_rows(const std::vector<nlohmann::ordered_json>& samples, std::int64_t
                   file.string() << ":" << i + 1 << ": entry: expected " << i);
 }
 
+// True when a premature answer s + 1 in stage s moved the probe as s does (the same motion phase and
+// next API: stages 1 and 2 of the carotid workflow), so that the closed loop can go on in stage s
+// with s + 1 as its previous stage. Elsewhere the premature answer has already turned, returned or
+// rotated the probe: the stage after it is s + 1's, and a sample that answers s there would teach a
+// retraction the probe cannot make.
+bool retractable(const workflow::Workflow& wf, int s) {
+  const auto &here = wf.stage(s), &next = wf.stage(s + 1);
+  return here.phase == next.phase && here.next_api == next.next_api;
+}
+
 // Moves the previous stage of the training samples drawn for it back by one (IclOptions::
-// train_previous_lag): the sample's previous_stage and its human turns, and the stage-embedding
-// columns of its retriever input (the last embedding_dim columns, retriever_input's layout).
-// Returns the modified inputs and counts the samples lagged.
-at::Tensor lag_previous_stages(std::vector<nlohmann::ordered_json>& samples, const at::Tensor& inputs,
-                               const workflow::Workflow& wf, const IclOptions& o, std::int64_t& lagged) {
-  if (o.train_previous_lag <= 0.0) return inputs;
+// train_previous_lag) or, of the others in a retractable stage, forward by one (train_previous_lead):
+// the sample's previous_stage and its human turns, and the stage-embedding columns of its retriever
+// input (the last embedding_dim columns, retriever_input's layout). Only samples whose previous stage
+// is their own stage move. Returns the modified inputs and counts the samples moved each way.
+at::Tensor shift_previous_stages(std::vector<nlohmann::ordered_json>& samples, const at::Tensor& inputs,
+                                 const workflow::Workflow& wf, const IclOptions& o, std::int64_t& lagged,
+                                 std::int64_t& led) {
+  if (o.train_previous_lag <= 0.0 && o.train_previous_lead <= 0.0) return inputs;
   at::Tensor out = inputs.clone();
   const std::int64_t e = wf.embedding_dim();
   for (std::size_t i = 0; i < samples.size(); ++i) {
     auto& s = samples[i];
     const int prev = wf.find_stage(s.value("previous_stage", std::string()));
     const int stage = wf.find_stage(s.value("stage", std::string()));
-    if (prev < 2 || stage != prev || !Rng(o.seed, {0x6c6167ULL, i}).bernoulli(o.train_previous_lag)) continue;
-    const std::string from = wf.stage(prev).name, to = wf.stage(prev - 1).name;
+    if (stage != prev || prev < 1) continue;
+    int to_stage = 0;
+    if (prev >= 2 && o.train_previous_lag > 0.0 && Rng(o.seed, {0x6c6167ULL, i}).bernoulli(o.train_previous_lag))
+      to_stage = prev - 1;
+    else if (prev < wf.stage_count() && retractable(wf, prev) && o.train_previous_lead > 0.0 &&
+             Rng(o.seed, {0x6c656164ULL, i}).bernoulli(o.train_previous_lead))
+      to_stage = prev + 1;
+    if (to_stage == 0) continue;
+    const std::string from = wf.stage(prev).name, to = wf.stage(to_stage).name;
     for (auto& turn : s["conversations"])
       if (turn.value("from", std::string()) == "human")
         turn["value"] = dataset::replace_all(turn["value"].get<std::string>(), from, to);
     s["previous_stage"] = to;
-    s["previous_stage_lagged"] = true;
-    const auto emb = wf.embedding(prev - 1);
+    s[to_stage < prev ? "previous_stage_lagged" : "previous_stage_led"] = true;
+    const auto emb = wf.embedding(to_stage);
     out[static_cast<std::int64_t>(i)].narrow(0, out.size(1) - e, e).copy_(torch::tensor(emb));
-    ++lagged;
+    ++(to_stage < prev ? lagged : led);
   }
   return out;
 }
@@ -123,10 +142,10 @@ IclSummary run_icl(const IclRequest& r) {
   summary.database_size = db.size();
   double similarity_sum = 0.0;
   std::int64_t stage_match = 0, queries = 0;
-  std::int64_t lagged = 0;
+  std::int64_t lagged = 0, led = 0;
   auto fill = [&](std::vector<nlohmann::ordered_json>& samples, const rag::RetrieverData& data, bool train) {
     if (samples.empty()) return;
-    const at::Tensor inputs = train ? lag_previous_stages(samples, data.inputs, wf, o, lagged) : data.inputs;
+    const at::Tensor inputs = train ? shift_previous_stages(samples, data.inputs, wf, o, lagged, led) : data.inputs;
     const at::Tensor q = rag::embed_all(model, inputs, 256);
     std::vector<std::string> exclude;
     for (const auto& s : samples) exclude.push_back(s["subject"].get<std::string>());
@@ -179,7 +198,8 @@ IclSummary run_icl(const IclRequest& r) {
                       {"database_size", summary.database_size},
                       {"mean_top1_similarity", summary.mean_similarity},
                       {"top1_stage_match", summary.top1_stage_match},
-                      {"train_previous_lagged", lagged}};
+                      {"train_previous_lagged", lagged},
+                      {"train_previous_led", led}};
   write_file_atomic(r.out_dir / "icl.json", info.dump(2) + "\n");
   manifest.add_input(r.dataset_dir / "a.h5");
   manifest.add_input(c_train_file);

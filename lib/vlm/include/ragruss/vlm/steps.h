@@ -43,12 +43,21 @@ struct IclOptions {
   // transition in the closed loop never advances again. 0 = the paper's samples. Test samples keep
   // their previous stage.
   double train_previous_lag = 0.0;
-  std::uint64_t seed = 0;  // the per-sample k and lag draws
+  // (ours) Share of the other training samples that stay in one stage s whose previous stage is moved
+  // forward to s + 1, as the closed loop's previous prediction runs ahead of a transition it took too
+  // early: the question names s + 1, the contexts are retrieved with s + 1, the answers stay the truth
+  // (s). Only where s + 1 has s's motion phase and next API (the carotid workflow's stages 1-2): there
+  // the early answer moved the probe as s would, and the loop goes on in s; elsewhere it has turned,
+  // returned or rotated the probe. Without it no sample names a previous stage after its own, and one
+  // early answer is never taken back. 0 = the paper's samples. Test samples keep their previous stage.
+  double train_previous_lead = 0.0;
+  std::uint64_t seed = 0;  // the per-sample k, lag and lead draws
   template <class V>
   void fields(V& v) {
     v("k", k, config::between(1, 64));
     v("train_k_mix", train_k_mix);
     v("train_previous_lag", train_previous_lag, config::unit_interval());
+    v("train_previous_lead", train_previous_lead, config::unit_interval());
     v("seed", seed);
   }
   void validate() const;
