@@ -72,7 +72,8 @@ void setup(ragruss::app::Command& cmd) {
           "vlm-only+constrained / rag@K+constrained for the workflow-constrained answers, +consistent in its place for "
           "constrained answers whose explanation and API are the answered stage's; +confirm after any "
           "of them (ours): a new stage counts once two consecutive answers name it; +confirmN (N in 2..8): once two "
-          "of the last N answers do)")
+          "of the last N answers do; -motion after either (+confirm-motion): only a new stage with another next API "
+          "(a turn, rotation or stop) waits, one that moves the probe as the held stage does counts at once)")
       ->capture_default_str();
   cmd.app
       ->add_option("--bundle", args.bundle,

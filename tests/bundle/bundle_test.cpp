@@ -303,7 +303,8 @@ TEST(BundleRoundTrip, ConstrainedAnswersAreWorkflowNamesAfterThePreviousStage) {
 
 TEST(BundleModes, OneDecodingSuffixThenConfirm) {
   for (const char* m : {"rag@2", "rag@2+constrained", "rag@2+consistent", "rag@2+consistent+confirm",
-                        "vlm-only+consistent", "rag-only@8+confirm", "rag@2+confirm3", "rag-only@8+confirm8"})
+                        "vlm-only+consistent", "rag-only@8+confirm", "rag@2+confirm3", "rag-only@8+confirm8",
+                        "rag@2+confirm-motion", "rag@2+consistent+confirm3-motion"})
     EXPECT_TRUE(is_bundle_mode(m)) << m;
   // A serve request asks for it with "consistent": true.
   const auto wf = workflow::Workflow::load_default();
@@ -330,7 +331,8 @@ TEST(BundleModes, OneDecodingSuffixThenConfirm) {
   // rag-only answers no text to decode; one decoding at most; +confirm goes last.
   for (const char* m : {"rag-only+consistent", "rag@2+constrained+consistent", "rag@2+consistent+constrained",
                         "rag@2+confirm+consistent", "rag@0+consistent", "rag@2+confirm1", "rag@2+confirm9",
-                        "rag@2+confirm33", "rag@2+confirmx", "rag@2+confirm3+confirm"})
+                        "rag@2+confirm33", "rag@2+confirmx", "rag@2+confirm3+confirm", "rag@2+confirm-motion3",
+                        "rag@2+confirm1-motion", "rag@2+confirm-motio", "rag@2+confirm-motion-motion"})
     EXPECT_FALSE(is_bundle_mode(m)) << m;
 }
 

@@ -111,6 +111,36 @@ TEST(ClosedLoop, ConfirmHoldsAStageUntilTwoAnswersAgree) {
   EXPECT_EQ(changes, wf.stage_count() - 1);
 }
 
+// "+confirm-motion": only a change to a stage with another next API waits for a second answer; in the
+// carotid workflow 1 -> 2 -> 3 (tracking forward), 4 -> 5 (backward) and 6 -> 7 (rotation) are taken
+// at once; 3 -> 4 (forward -> backward), 5 -> 6 (backward -> rotation) and 7 -> 8 (stop) are confirmed.
+TEST(ClosedLoop, ConfirmMotionConfirmsOnlyAChangeOfMotion) {
+  const workflow::Workflow& wf = carotid();
+  const std::vector<int> answered{1, 2, 1, 3, 4, 3, 4, 4, 5, 6, 6, 7, 8, 8};
+  const std::vector<int> reported{1, 2, 1, 3, 3, 3, 3, 4, 5, 5, 6, 7, 7, 8};
+  const Policy policy = confirm_stage_changes(scripted_answers(wf, answered), wf, 2, true);
+  std::vector<int> got;
+  for (std::size_t t = 0; t < answered.size(); ++t) {
+    const Decision d = policy(Observation{});
+    EXPECT_EQ(d.api, demo::next_api_index(wf, d.stage)) << "step " << t;
+    got.push_back(d.stage);
+  }
+  EXPECT_EQ(got, reported);
+  // A same-motion answer is taken even back to an earlier stage (2 -> 1), as the plain loop would.
+  // In the loop: the oracle reaches the same-motion stages on time and the others one step late.
+  Case run;
+  const LoopResult r =
+      run_closed_loop(run.subject, wf, run.options,
+                      confirm_stage_changes(builtin("oracle", run.subject, run.regions, run.options), wf, 2, true));
+  ASSERT_EQ(r.outcome, "stop");
+  for (std::size_t t = 1; t < r.steps.size(); ++t) {
+    const int from = r.steps[t - 1].stage, to = r.steps[t].stage;
+    if (from == to) continue;
+    const bool same_motion = wf.stage(from).next_api == wf.stage(to).next_api;
+    EXPECT_EQ(r.steps[t - 1].decision.extra.contains("confirm"), !same_motion) << "step " << t;
+  }
+}
+
 // "+confirm3": a change of stage counts once two of the last three valid answers name it; answers
 // before the held stage was taken do not count, nor do invalid ones.
 TEST(ClosedLoop, ConfirmWithAWindowTakesTwoOfTheLastAnswers) {

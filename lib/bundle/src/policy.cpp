@@ -14,6 +14,7 @@ struct ModeSpec {
   int k = -1;  // -1 = not a bundle mode
   vlm::Decoding decoding = vlm::Decoding::free;
   int confirm = 0;  // the +confirm window (0: none)
+  bool confirm_motion_only = false;
 };
 
 // Removes `suffix` from the end of `name`; true when it was there.
@@ -24,25 +25,38 @@ bool strip_suffix(std::string& name, const std::string& suffix) {
   return true;
 }
 
-// The window of a last "+confirm" (2) or "+confirmN" (N in 2..eval::kMaxConfirmWindow), removed from
-// `name`; 0 without one, -1 for another N.
-int strip_confirm(std::string& name) {
+struct ConfirmSpec {
+  int window = 0;  // 0: none, -1: not a valid suffix
+  bool motion_only = false;
+};
+
+// The window of a last "+confirm" (2) or "+confirmN" (N in 2..eval::kMaxConfirmWindow), with an
+// optional "-motion" (only changes of the next API confirmed), removed from `name`; window 0 without
+// one, -1 for another N or tail.
+ConfirmSpec strip_confirm(std::string& name) {
   const std::size_t at = name.rfind("+confirm");
-  if (at == std::string::npos || at == 0) return 0;
-  const std::string digits = name.substr(at + 8);
-  int window = 2;
+  if (at == std::string::npos || at == 0) return {};
+  std::string digits = name.substr(at + 8);
+  ConfirmSpec c{2, false};
+  if (digits == "-motion") {
+    c.motion_only = true;
+    digits.clear();
+  } else {
+    c.motion_only = strip_suffix(digits, "-motion");
+  }
   if (!digits.empty()) {
-    if (digits.size() > 1 || digits[0] < '2' || digits[0] > '0' + eval::kMaxConfirmWindow) return -1;
-    window = digits[0] - '0';
+    if (digits.size() > 1 || digits[0] < '2' || digits[0] > '0' + eval::kMaxConfirmWindow) return {-1, false};
+    c.window = digits[0] - '0';
   }
   name.resize(at);
-  return window;
+  return c;
 }
 
 // The mode, k and decoding of a mode name: <base>[+constrained|+consistent][+confirm[N]].
 ModeSpec mode_of(std::string name) {
-  const int confirm = strip_confirm(name);
-  if (confirm < 0) return {};
+  const ConfirmSpec c = strip_confirm(name);
+  if (c.window < 0) return {};
+  const int confirm = c.window;
   const bool consistent = strip_suffix(name, "+consistent");
   const bool constrained = consistent || strip_suffix(name, "+constrained");
   const vlm::Decoding decoding = vlm::decoding_of(constrained, consistent);
@@ -59,11 +73,12 @@ ModeSpec mode_of(std::string name) {
     return used == name.size() - prefix.size() && k >= 1 && k <= 16 ? k : -1;
   };
   // rag-only answers no model text, so there is nothing to constrain.
-  if (name == "rag-only") return {Mode::rag_only, constrained ? -1 : 1, vlm::Decoding::free, confirm};
+  const bool motion = c.motion_only;
+  if (name == "rag-only") return {Mode::rag_only, constrained ? -1 : 1, vlm::Decoding::free, confirm, motion};
   if (const int k = k_after("rag-only@"); k > 0)
-    return {Mode::rag_only, constrained ? -1 : k, vlm::Decoding::free, confirm};
-  if (name == "vlm-only") return {Mode::vlm_only, 0, decoding, confirm};
-  if (const int k = k_after("rag@"); k > 0) return {Mode::rag, k, decoding, confirm};
+    return {Mode::rag_only, constrained ? -1 : k, vlm::Decoding::free, confirm, motion};
+  if (name == "vlm-only") return {Mode::vlm_only, 0, decoding, confirm, motion};
+  if (const int k = k_after("rag@"); k > 0) return {Mode::rag, k, decoding, confirm, motion};
   return {};
 }
 
@@ -80,7 +95,7 @@ eval::PolicyFactory bundle_policy_factory(std::shared_ptr<const Assistant> assis
                   "mode \"" << name
                             << "\": not a bundle mode (rag-only, rag-only@K, vlm-only, rag@K; vlm-only and rag@K take "
                                "+constrained or +consistent; any of them +confirm or +confirmN, N in 2.."
-                            << eval::kMaxConfirmWindow << ", last)");
+                            << eval::kMaxConfirmWindow << ", optionally with -motion, last)");
     eval::Policy plain = [assistant, m, max_new_tokens](const eval::Observation& o) {
       const auto wrap = [&](const std::uint8_t* p) {
         return torch::from_blob(const_cast<std::uint8_t*>(p), {o.rows, o.cols}, torch::kUInt8).clone();
@@ -96,7 +111,7 @@ eval::PolicyFactory bundle_policy_factory(std::shared_ptr<const Assistant> assis
     };
     if (m.confirm == 0) return plain;
     RAGRUSS_CHECK(context.workflow, "mode \"" << name << "\": +confirm needs the workflow");
-    return eval::confirm_stage_changes(std::move(plain), *context.workflow, m.confirm);
+    return eval::confirm_stage_changes(std::move(plain), *context.workflow, m.confirm, m.confirm_motion_only);
   };
 }
 

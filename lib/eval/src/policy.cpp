@@ -23,7 +23,7 @@ int phase_after_motion(int phase_index, const workflow::Workflow& wf, int api_in
   return std::max(phase_index, implied);
 }
 
-Policy confirm_stage_changes(Policy inner, const workflow::Workflow& wf, int window) {
+Policy confirm_stage_changes(Policy inner, const workflow::Workflow& wf, int window, bool motion_only) {
   RAGRUSS_CHECK(window >= 2 && window <= kMaxConfirmWindow,
                 "+confirm: a window of " << window << " answers (2.." << kMaxConfirmWindow << ")");
   struct State {
@@ -33,11 +33,13 @@ Policy confirm_stage_changes(Policy inner, const workflow::Workflow& wf, int win
   auto st = std::make_shared<State>();
   const workflow::Workflow* w = &wf;
   const std::size_t keep = static_cast<std::size_t>(window - 1);
-  return [inner = std::move(inner), st, w, keep](const Observation& o) {
+  return [inner = std::move(inner), st, w, keep, motion_only](const Observation& o) {
     Decision d = inner(o);
     if (d.stage < 1 || d.stage > w->stage_count()) return d;
     const bool named_before = std::find(st->earlier.begin(), st->earlier.end(), d.stage) != st->earlier.end();
-    if (st->held == 0 || (d.stage != st->held && named_before)) {  // a new stage, taken
+    // With motion_only, a stage that moves the probe as the held one does needs no second answer.
+    const bool same_motion = motion_only && st->held != 0 && w->stage(d.stage).next_api == w->stage(st->held).next_api;
+    if (st->held == 0 || (d.stage != st->held && (named_before || same_motion))) {  // a new stage, taken
       st->held = d.stage;
       st->earlier.clear();
       return d;

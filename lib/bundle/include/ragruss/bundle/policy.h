@@ -7,7 +7,8 @@
 // suffix (ours, last: "rag@2+constrained+confirm") accepts a change of stage only when two consecutive
 // answers name the same new stage (until then the step reports the held stage, executes its next API
 // and feeds it back as the previous stage): a temporal filter against a single early answer, which in
-// the plain loop becomes the next query's previous stage and is rarely taken back.
+// the plain loop becomes the next query's previous stage and is rarely taken back; "+confirm-motion"
+// confirms only the changes that change the next API (turn, rotate, stop) and takes the others at once.
 #include <memory>
 #include <string>
 #include <vector>

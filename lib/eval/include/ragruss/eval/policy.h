@@ -99,9 +99,12 @@ PolicyFactory builtin_policy_factory();
 // Invalid answers pass through unchanged (counted as invalid), leave the held stage as it is and do
 // not count in the window. Against a single early answer, which the plain loop feeds back as the
 // previous stage and rarely takes back. `wf` must outlive the returned policy; window in
-// 2..kMaxConfirmWindow.
+// 2..kMaxConfirmWindow. motion_only ("+confirm-motion", "+confirmN-motion"): only a change to a stage
+// whose next API differs from the held stage's waits for confirmation (the one that turns, rotates or
+// stops the probe and cannot be taken back); a stage that moves the probe as the held one does is
+// taken at its first answer.
 constexpr int kMaxConfirmWindow = 8;
-Policy confirm_stage_changes(Policy inner, const workflow::Workflow& wf, int window = 2);
+Policy confirm_stage_changes(Policy inner, const workflow::Workflow& wf, int window = 2, bool motion_only = false);
 
 // The text a reference policy answers for (stage, api): "<stage>; <explanation>; <api>".
 std::string answer_text(const workflow::Workflow& wf, int stage, int api);
