@@ -81,7 +81,7 @@ steps:
   evaluate:
     command: evaluate
     args: {bundle: "${export}/bundle", subjects: "${phantom}", subject_ids: "${dataset:info.subjects.test}",
-           modes: "rag-only,vlm-only,rag@1,rag@2,vlm-only+constrained,rag@2+constrained,rag@2+consistent,rag@2+confirm,rag@2+consistent+confirm,rag-only@8+confirm"}
+           modes: "rag-only,vlm-only,rag@1,rag@2,vlm-only+constrained,rag@2+constrained,rag@2+consistent,rag@2+confirm,rag@2+consistent+confirm,rag@2+confirm-motion,rag@2+consistent+confirm-motion,rag-only@8+confirm,rag-only@8+confirm-motion"}
   cross_validate:                        # the retriever over 4 folds of all 32 volunteers (8 test each)
     command: cross-validate
     config: configs/train/retriever_tiny.yaml

@@ -3,8 +3,9 @@
 #   phantom (32 volunteers, seed 0) -> demos -> dataset (28 train / 4 test) -> features -> train-retriever
 #   -> eval-topk -> icl -> pretrain-lm -> pretrain-projector -> finetune -> eval-answers -> export
 #   -> evaluate (closed loop on the 4 test volunteers: rag-only, vlm-only, rag@1, rag@2, and the ablations
-#      (ours) rag@2+constrained, rag@2+consistent, rag@2+confirm, rag@2+consistent+confirm and
-#      rag-only@8+confirm)
+#      (ours) rag@2+constrained, rag@2+consistent, rag@2+confirm, rag@2+consistent+confirm,
+#      rag@2+confirm-motion, rag@2+consistent+confirm-motion, rag-only@8+confirm and
+#      rag-only@8+confirm-motion)
 # The encoder is not trained here: like the paper's PubMedCLIP it is a pretrained model given as a
 # path, the shipped stand-in models/encoder_tiny (its MODEL_CARD.md names the recipe,
 # experiments/encoder_tiny.yaml, on its own cohort of phantom seed 1). The tiny language model is
@@ -83,6 +84,7 @@ steps:
     command: evaluate
     # (ours) +constrained: stage and API decoded over the workflow's allowed answers; +consistent: the
     # same, with the explanation and API the answered stage's; +confirm: a new stage counts at its second
-    # consecutive answer; rag-only@8: the stage most of the top 8 contexts name.
+    # consecutive answer; +confirm-motion: only a new stage that changes the next API (turn, rotate,
+    # stop) waits for the second; rag-only@8: the stage most of the top 8 contexts name.
     args: {bundle: "${export}/bundle", subjects: "${phantom}", subject_ids: "${dataset:info.subjects.test}",
-           modes: "rag-only,vlm-only,rag@1,rag@2,rag@2+constrained,rag@2+consistent,rag@2+confirm,rag@2+consistent+confirm,rag-only@8+confirm"}
+           modes: "rag-only,vlm-only,rag@1,rag@2,rag@2+constrained,rag@2+consistent,rag@2+confirm,rag@2+consistent+confirm,rag@2+confirm-motion,rag@2+consistent+confirm-motion,rag-only@8+confirm,rag-only@8+confirm-motion"}

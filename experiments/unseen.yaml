@@ -20,5 +20,6 @@ steps:
     path: runs/demo/export    # an export step's folder (it holds bundle/)
   evaluate:
     command: evaluate
-    # (ours) the paper's mode and the two-answer confirmation, the modes the recipes are ranked by.
-    args: {bundle: "${bundle}/bundle", subjects: "${phantom}", modes: "rag@2,rag@2+confirm"}
+    # (ours) the paper's mode, the two-answer confirmation, and stage-consistent answers with only the
+    # changes of motion confirmed: the modes the recipes are ranked by.
+    args: {bundle: "${bundle}/bundle", subjects: "${phantom}", modes: "rag@2,rag@2+confirm,rag@2+consistent+confirm-motion"}
