@@ -9,12 +9,16 @@ namespace ragruss::bundle {
 
 namespace {
 
+struct ConfirmSpec {
+  int window = 0;  // 0: none, -1: not a valid suffix
+  bool motion_only = false;
+};
+
 struct ModeSpec {
   Mode mode = Mode::rag;
   int k = -1;  // -1 = not a bundle mode
   vlm::Decoding decoding = vlm::Decoding::free;
-  int confirm = 0;  // the +confirm window (0: none)
-  bool confirm_motion_only = false;
+  ConfirmSpec confirm;  // the +confirm suffix (window 0: none)
 };
 
 // Removes `suffix` from the end of `name`; true when it was there.
@@ -25,11 +29,6 @@ bool strip_suffix(std::string& name, const std::string& suffix) {
   return true;
 }
 
-struct ConfirmSpec {
-  int window = 0;  // 0: none, -1: not a valid suffix
-  bool motion_only = false;
-};
-
 // The window of a last "+confirm" (2) or "+confirmN" (N in 2..eval::kMaxConfirmWindow), with an
 // optional "-motion" (only changes of the next API confirmed), removed from `name`; window 0 without
 // one, -1 for another N or tail.
@@ -38,12 +37,10 @@ ConfirmSpec strip_confirm(std::string& name) {
   if (at == std::string::npos || at == 0) return {};
   std::string digits = name.substr(at + 8);
   ConfirmSpec c{2, false};
-  if (digits == "-motion") {
-    c.motion_only = true;
-    digits.clear();
-  } else {
-    c.motion_only = strip_suffix(digits, "-motion");
-  }
+  const std::string motion = "-motion";
+  c.motion_only =
+      digits.size() >= motion.size() && digits.compare(digits.size() - motion.size(), motion.size(), motion) == 0;
+  if (c.motion_only) digits.resize(digits.size() - motion.size());
   if (!digits.empty()) {
     if (digits.size() > 1 || digits[0] < '2' || digits[0] > '0' + eval::kMaxConfirmWindow) return {-1, false};
     c.window = digits[0] - '0';
@@ -52,11 +49,10 @@ ConfirmSpec strip_confirm(std::string& name) {
   return c;
 }
 
-// The mode, k and decoding of a mode name: <base>[+constrained|+consistent][+confirm[N]].
+// The mode, k and decoding of a mode name: <base>[+constrained|+consistent][+confirm[N][-motion]].
 ModeSpec mode_of(std::string name) {
-  const ConfirmSpec c = strip_confirm(name);
-  if (c.window < 0) return {};
-  const int confirm = c.window;
+  const ConfirmSpec confirm = strip_confirm(name);
+  if (confirm.window < 0) return {};
   const bool consistent = strip_suffix(name, "+consistent");
   const bool constrained = consistent || strip_suffix(name, "+constrained");
   const vlm::Decoding decoding = vlm::decoding_of(constrained, consistent);
@@ -73,12 +69,11 @@ ModeSpec mode_of(std::string name) {
     return used == name.size() - prefix.size() && k >= 1 && k <= 16 ? k : -1;
   };
   // rag-only answers no model text, so there is nothing to constrain.
-  const bool motion = c.motion_only;
-  if (name == "rag-only") return {Mode::rag_only, constrained ? -1 : 1, vlm::Decoding::free, confirm, motion};
+  if (name == "rag-only") return {Mode::rag_only, constrained ? -1 : 1, vlm::Decoding::free, confirm};
   if (const int k = k_after("rag-only@"); k > 0)
-    return {Mode::rag_only, constrained ? -1 : k, vlm::Decoding::free, confirm, motion};
-  if (name == "vlm-only") return {Mode::vlm_only, 0, decoding, confirm, motion};
-  if (const int k = k_after("rag@"); k > 0) return {Mode::rag, k, decoding, confirm, motion};
+    return {Mode::rag_only, constrained ? -1 : k, vlm::Decoding::free, confirm};
+  if (name == "vlm-only") return {Mode::vlm_only, 0, decoding, confirm};
+  if (const int k = k_after("rag@"); k > 0) return {Mode::rag, k, decoding, confirm};
   return {};
 }
 
@@ -109,9 +104,9 @@ eval::PolicyFactory bundle_policy_factory(std::shared_ptr<const Assistant> assis
       d.extra = a.work_json();
       return d;
     };
-    if (m.confirm == 0) return plain;
+    if (m.confirm.window == 0) return plain;
     RAGRUSS_CHECK(context.workflow, "mode \"" << name << "\": +confirm needs the workflow");
-    return eval::confirm_stage_changes(std::move(plain), *context.workflow, m.confirm, m.confirm_motion_only);
+    return eval::confirm_stage_changes(std::move(plain), *context.workflow, m.confirm.window, m.confirm.motion_only);
   };
 }
 

@@ -51,6 +51,7 @@ void check_rows(const std::vector<nlohmann::ordered_json>& samples, std::int64_t
 // rotated the probe: the stage after it is s + 1's, and a sample that answers s there would teach a
 // retraction the probe cannot make.
 bool retractable(const workflow::Workflow& wf, int s) {
+  if (s < 1 || s >= wf.stage_count()) return false;
   const auto &here = wf.stage(s), &next = wf.stage(s + 1);
   return here.phase == next.phase && here.next_api == next.next_api;
 }
@@ -74,7 +75,7 @@ at::Tensor shift_previous_stages(std::vector<nlohmann::ordered_json>& samples, c
     int to_stage = 0;
     if (prev >= 2 && o.train_previous_lag > 0.0 && Rng(o.seed, {0x6c6167ULL, i}).bernoulli(o.train_previous_lag))
       to_stage = prev - 1;
-    else if (prev < wf.stage_count() && retractable(wf, prev) && o.train_previous_lead > 0.0 &&
+    else if (retractable(wf, prev) && o.train_previous_lead > 0.0 &&
              Rng(o.seed, {0x6c656164ULL, i}).bernoulli(o.train_previous_lead))
       to_stage = prev + 1;
     if (to_stage == 0) continue;
