@@ -1,16 +1,19 @@
 // `ragruss ask`: one query against a bundle, or a line-per-request JSON server on stdin/stdout.
 #include <iostream>
+#include <map>
+#include <memory>
 #include <string>
 
 #include "cli.h"
 #include "ragruss/bundle/bundle.h"
+#include "ragruss/bundle/policy.h"
 #include "ragruss/core/error.h"
 #include "ragruss/workflow/workflow.h"
 
 namespace {
 
 struct Args {
-  std::string bundle, previous_stage, mode = "rag";
+  std::string bundle, previous_stage, mode = "rag", policy;
   std::vector<std::string> images;
   int k = 2;
   std::int64_t max_new_tokens = 48;
@@ -18,6 +21,27 @@ struct Args {
        consistent = false;
 };
 
+// Examinations open at once in `--serve --policy` (each holds window_frames frames and its policy state).
+constexpr std::size_t kMaxSessions = 64;
+
+// Writes one reply line: the request's id (once known) and ok / error around what `answer` returns.
+template <class Answer>
+void reply_line(Answer&& answer) {
+  nlohmann::json reply;
+  nlohmann::json id(nlohmann::json::value_t::discarded);
+  try {
+    reply.update(answer(id));
+    reply["ok"] = true;
+  } catch (const ragruss::Error& e) {
+    reply = {{"ok", false}, {"error", e.what()}};
+  } catch (const std::exception& e) {
+    reply = {{"ok", false}, {"error", std::string("internal: ") + e.what()}};
+  }
+  if (!id.is_discarded()) reply["id"] = id;
+  std::cout << reply.dump() << std::endl;
+}
+
+// `--serve`: one independent query per line.
 void serve(const ragruss::bundle::Assistant& a, const Args& defaults) {
   ragruss::bundle::ServeDefaults serve_defaults;
   serve_defaults.k = defaults.k;
@@ -26,25 +50,46 @@ void serve(const ragruss::bundle::Assistant& a, const Args& defaults) {
   std::string line;
   while (std::getline(std::cin, line)) {
     if (line.empty()) continue;
-    nlohmann::json reply;
-    // The request's id, echoed in the reply (an error reply too) once the line is an object holding one.
-    nlohmann::json id(nlohmann::json::value_t::discarded);
-    try {
+    reply_line([&](nlohmann::json& id) {
       const auto r = ragruss::bundle::parse_serve_request(line, a.workflow(), serve_defaults, &id);
       const at::Tensor previous = ragruss::bundle::load_request_image(r.previous, "previous");
       const at::Tensor current = ragruss::bundle::load_request_image(r.current, "current");
       const auto answer = a.ask(current, previous, r.previous_stage, r.k, r.mode, defaults.max_new_tokens, r.decoding);
-      reply.update(answer.to_json(a.workflow()));
-      reply["ok"] = true;
-    } catch (const ragruss::Error& e) {
-      reply["ok"] = false;
-      reply["error"] = e.what();
-    } catch (const std::exception& e) {
-      reply["ok"] = false;
-      reply["error"] = std::string("internal: ") + e.what();
-    }
-    if (!id.is_discarded()) reply["id"] = id;
-    std::cout << reply.dump() << std::endl;
+      return answer.to_json(a.workflow());
+    });
+  }
+}
+
+// `--serve --policy MODE`: one examination per "session", stepped as evaluate steps MODE.
+void serve_examinations(const std::shared_ptr<const ragruss::bundle::Assistant>& a, const Args& args) {
+  ragruss::bundle::Examination(a, args.policy, args.max_new_tokens);  // an unknown mode fails here, once
+  std::map<std::string, std::unique_ptr<ragruss::bundle::Examination>> sessions;
+  std::string line;
+  while (std::getline(std::cin, line)) {
+    if (line.empty()) continue;
+    reply_line([&](nlohmann::json& id) {
+      const auto r = ragruss::bundle::parse_session_request(line, &id);
+      nlohmann::json reply;
+      if (!r.session.empty()) reply["session"] = nlohmann::json::parse(r.session);
+      auto it = sessions.find(r.session);
+      if (r.end) {
+        RAGRUSS_CHECK(it != sessions.end(), "session " << (r.session.empty() ? "\"\"" : r.session) << ": not open");
+        reply.update({{"ended", true}, {"steps", it->second->steps()}});
+        sessions.erase(it);
+        return reply;
+      }
+      const at::Tensor current = ragruss::bundle::load_request_image(r.current, "current");
+      if (it == sessions.end() || r.reset) {
+        RAGRUSS_CHECK(it != sessions.end() || sessions.size() < kMaxSessions,
+                      "session: " << kMaxSessions
+                                  << " examinations are open; end one with {\"session\": ..., "
+                                     "\"end\": true}");
+        auto exam = std::make_unique<ragruss::bundle::Examination>(a, args.policy, args.max_new_tokens);
+        it = sessions.insert_or_assign(r.session, std::move(exam)).first;
+      }
+      reply.update(it->second->reply(it->second->step(current)));
+      return reply;
+    });
   }
 }
 
@@ -81,11 +126,28 @@ void setup(ragruss::app::Command& cmd) {
       "\"previous_stage\": \"Examine CCA proximal\", \"k\": 2, \"mode\": \"rag\", \"constrained\": false, "
       "\"consistent\": false}\n"
       "a malformed request gets {\"ok\": false, \"error\": ...} and the server goes on");
+  cmd.app->add_option(
+      "--policy", args.policy,
+      "with --serve: run whole examinations as `evaluate --modes MODE` runs them (e.g. "
+      "rag@2+consistent+confirm-motion): one request per frame, {\"id\": 1, \"session\": \"left\", \"current\": "
+      "IMAGE, \"reset\": false}; the server pairs each frame with the one window_frames - 1 before it, feeds back "
+      "its own stage and keeps the mode's state (+confirm, +retract) per session; the robot executes the returned "
+      "next_api. {\"session\": ..., \"end\": true} closes a session (at most 64 open)");
   cmd.reads_options = false;  // every input is a flag
   cmd.run = [&cmd] {
+    if (!args.policy.empty()) {
+      RAGRUSS_CHECK(args.serve, "--policy: runs examinations through --serve; give --serve too");
+      for (const char* flag : {"--image", "--previous-stage", "--k", "--mode", "--constrained", "--consistent"})
+        RAGRUSS_CHECK(cmd.app->count(flag) == 0,
+                      flag << ": not taken with --policy (the mode \"" << args.policy << "\" decides the query)");
+    }
     auto assistant = ragruss::bundle::Assistant::load(args.bundle);
     assistant.set_prefix_cache(!args.no_prefix_cache);
     assistant.set_frame_cache(!args.no_frame_cache);
+    if (!args.policy.empty()) {
+      serve_examinations(std::make_shared<const ragruss::bundle::Assistant>(std::move(assistant)), args);
+      return;
+    }
     if (args.serve) {
       serve(assistant, args);
       return;

@@ -23,6 +23,7 @@ struct EvaluateArgs {
   std::int64_t max_new_tokens = 48;
   bool no_prefix_cache = false;
   bool no_frame_cache = false;
+  bool save_frames = false;
 };
 
 std::vector<std::string> split_list(const std::string& text) {
@@ -60,7 +61,8 @@ void add_policies(ragruss::eval::EvaluateRequest& request, const EvaluateArgs& a
 void setup(ragruss::app::Command& cmd) {
   static EvaluateArgs args;
   cmd.add_out(
-      "output folder: closed_loop.{json,md}, <mode>/<subject>/{steps.jsonl, trajectory.png, result.json}, config.yaml, "
+      "output folder: closed_loop.{json,md}, <mode>/<subject>/{steps.jsonl, trajectory.png, result.json, frames/ with "
+      "--save-frames}, config.yaml, "
       "manifest.json (a killed run resumes: finished subjects are skipped)");
   cmd.add_seed(0, "seed passed to the policies (the built-in ones are deterministic)");
   cmd.add_input_dir("--subjects", args.subjects, "folder of subject folders (e.g. `ragruss phantom` output)");
@@ -73,7 +75,10 @@ void setup(ragruss::app::Command& cmd) {
           "constrained answers whose explanation and API are the answered stage's; +confirm after any "
           "of them (ours): a new stage counts once two consecutive answers name it; +confirmN (N in 2..8): once two "
           "of the last N answers do; -motion after either (+confirm-motion): only a new stage with another next API "
-          "(a turn, rotation or stop) waits, one that moves the probe as the held stage does counts at once)")
+          "(a turn, rotation or stop) waits, one that moves the probe as the held stage does counts at once; "
+          "+retract before any +confirm (ours): on the step after a stage that moves the probe as the one before it "
+          "was entered (CCA distal, bifurcation), ask again with that earlier stage as the previous one and go back "
+          "to it if the answer names it; +retractN (N in 1..8): on the first N steps)")
       ->capture_default_str();
   cmd.app
       ->add_option("--bundle", args.bundle,
@@ -86,6 +91,9 @@ void setup(ragruss::app::Command& cmd) {
   cmd.app->add_flag("--no-frame-cache", args.no_frame_cache,
                     "project the contexts' frames again every step instead of keeping them by frame id (latency "
                     "ablation; answers are the same)");
+  cmd.app->add_flag("--save-frames", args.save_frames,
+                    "also write every step's frame I_t as <mode>/<subject>/frames/NNNN.png (to replay an examination "
+                    "through `ask --serve --policy`, or to look at it)");
   cmd.app->add_option("--subject-ids", args.subject_ids,
                       "comma-separated subject folder names (default: every subject)");
   cmd.run = [&cmd] {
@@ -93,6 +101,7 @@ void setup(ragruss::app::Command& cmd) {
     request.subjects_dir = args.subjects;
     request.out_dir = cmd.common.out;
     request.modes = split_list(args.modes);
+    request.save_frames = args.save_frames;
     request.subject_ids = split_list(args.subject_ids);
     // Options: struct defaults (= configs/eval/closed_loop.yaml) <- --config <- --set.
     request.options = cmd.options<ragruss::eval::EvaluateOptions>();

@@ -8,12 +8,15 @@
 
 #include <functional>
 
+#include "eval/fixture.h"
 #include "ragruss/bundle/policy.h"
 #include "ragruss/bundle/request.h"
 #include "ragruss/checkpoint/checkpoint.h"
 #include "ragruss/core/fileio.h"
 #include "ragruss/dataset/dataset.h"
 #include "ragruss/dataset/prompt.h"
+#include "ragruss/demo/stages.h"
+#include "ragruss/eval/closed_loop.h"
 #include "ragruss/features/features.h"
 #include "ragruss/rag/database.h"
 #include "ragruss/rag/retriever.h"
@@ -302,9 +305,11 @@ TEST(BundleRoundTrip, ConstrainedAnswersAreWorkflowNamesAfterThePreviousStage) {
 }
 
 TEST(BundleModes, OneDecodingSuffixThenConfirm) {
-  for (const char* m : {"rag@2", "rag@2+constrained", "rag@2+consistent", "rag@2+consistent+confirm",
-                        "vlm-only+consistent", "rag-only@8+confirm", "rag@2+confirm3", "rag-only@8+confirm8",
-                        "rag@2+confirm-motion", "rag@2+consistent+confirm3-motion"})
+  for (const char* m :
+       {"rag@2", "rag@2+constrained", "rag@2+consistent", "rag@2+consistent+confirm", "vlm-only+consistent",
+        "rag-only@8+confirm", "rag@2+confirm3", "rag-only@8+confirm8", "rag@2+confirm-motion",
+        "rag@2+consistent+confirm3-motion", "rag@2+retract", "rag@2+consistent+retract+confirm-motion",
+        "rag-only@8+retract+confirm", "rag@2+retract3", "rag@2+consistent+retract8+confirm3-motion"})
     EXPECT_TRUE(is_bundle_mode(m)) << m;
   // A serve request asks for it with "consistent": true.
   const auto wf = workflow::Workflow::load_default();
@@ -328,12 +333,107 @@ TEST(BundleModes, OneDecodingSuffixThenConfirm) {
               parse_serve_request(R"({"current": "a.png", "previous": "b.png", "consistent": 1})", wf, {});
             }).find("consistent: expected true or false"),
             std::string::npos);
-  // rag-only answers no text to decode; one decoding at most; +confirm goes last.
-  for (const char* m : {"rag-only+consistent", "rag@2+constrained+consistent", "rag@2+consistent+constrained",
-                        "rag@2+confirm+consistent", "rag@0+consistent", "rag@2+confirm1", "rag@2+confirm9",
-                        "rag@2+confirm33", "rag@2+confirmx", "rag@2+confirm3+confirm", "rag@2+confirm-motion3",
-                        "rag@2+confirm1-motion", "rag@2+confirm-motio", "rag@2+confirm-motion-motion"})
+  // rag-only answers no text to decode; one decoding at most; +retract after it; +confirm goes last.
+  for (const char* m : {"rag-only+consistent",
+                        "rag@2+constrained+consistent",
+                        "rag@2+consistent+constrained",
+                        "rag@2+confirm+consistent",
+                        "rag@0+consistent",
+                        "rag@2+confirm1",
+                        "rag@2+confirm9",
+                        "rag@2+confirm33",
+                        "rag@2+confirmx",
+                        "rag@2+confirm3+confirm",
+                        "rag@2+confirm-motion3",
+                        "rag@2+confirm1-motion",
+                        "rag@2+confirm-motio",
+                        "rag@2+confirm-motion-motion",
+                        "rag@2+retract+consistent",
+                        "rag@2+confirm+retract",
+                        "rag@2+retract+retract",
+                        "rag@2+retract0",
+                        "rag@2+retract9",
+                        "rag@2+retract12",
+                        "rag@2+retract-motion"})
     EXPECT_FALSE(is_bundle_mode(m)) << m;
+}
+
+// `ask --serve --policy` request lines: a frame per step; the keys of a single query are refused.
+TEST(BundleExamination, SessionRequestsTakeAFrameAndNoQueryKeys) {
+  const auto r = parse_session_request(R"({"id": 3, "session": "left", "current": "a.png", "reset": true})");
+  EXPECT_EQ(r.session, "\"left\"");
+  EXPECT_TRUE(r.reset);
+  EXPECT_FALSE(r.end);
+  EXPECT_EQ(r.current.path, "a.png");
+  EXPECT_EQ(parse_session_request(R"({"current": {"path": "a.png"}})").session, "");
+  EXPECT_EQ(parse_session_request(R"({"session": 7, "end": true})").session, "7");
+  nlohmann::json id;
+  for (const auto& [line, error] : std::vector<std::pair<std::string, std::string>>{
+           {R"({"id": 1, "current": "a.png", "previous": "b.png"})", "previous: not taken with --policy"},
+           {R"({"current": "a.png", "previous_stage": "Examine CCA proximal"})", "previous_stage: not taken"},
+           {R"({"current": "a.png", "k": 2})", "k: not taken"},
+           {R"({"current": "a.png", "consistent": true})", "consistent: not taken"},
+           {R"({"current": "a.png", "session": 1.5})", "session: expected a string or an integer"},
+           {R"({"current": "a.png", "reset": 1})", "reset: expected true or false"},
+           {R"({"session": "a", "end": true, "current": "a.png"})", "end: ends the session"},
+           {R"({"session": "a"})", "needs a \"current\" image"},
+           {R"([1])", "expected a JSON object"},
+       })
+    EXPECT_NE(error_of([&] { parse_session_request(line, &id); }).find(error), std::string::npos) << line;
+  EXPECT_EQ(id, 1);  // the id of the first refused line, for its error reply
+}
+
+// `ask --serve --policy`: an Examination fed the frames a closed loop rendered decides every step as
+// that loop's policy of the same mode did (frame pairing, fed-back stage and motion), and a new one
+// starts over. (The mini run's untrained model answers one stage throughout; vlm_e2e_test replays a
+// trained model's examination, whose stages change, through `ask --serve --policy`.)
+TEST(BundleExamination, StepsAsTheClosedLoopPolicyOfItsMode) {
+  const MiniRun& r = run();
+  const auto a = std::make_shared<const Assistant>(Assistant::load(r.merged));
+  const volume::Subject& subject = eval::test::subject(0);
+  eval::EvaluateOptions o;
+  o.probe.rows = a->image_rows();
+  o.probe.columns = a->image_cols();
+  o.loop.window_frames = a->window_frames();
+  o.loop.max_steps = 12;
+  eval::PolicyContext context;
+  context.workflow = &a->workflow();
+  for (const char* mode :
+       {"rag@2+retract+confirm-motion", "rag-only@3+confirm", "rag@1+retract", "rag-only@3+retract2"}) {
+    const eval::LoopResult loop =
+        eval::run_closed_loop(subject, a->workflow(), o, bundle_policy_factory(a, kMaxNewTokens)(mode, context));
+    ASSERT_EQ(loop.steps.size(), 12u) << mode << ": " << loop.outcome;  // the mini model never stops
+    Examination exam(a, mode, kMaxNewTokens);
+    const auto frame = [&](std::size_t t) {
+      return torch::from_blob(const_cast<std::uint8_t*>(loop.frames[t].data()), {o.probe.rows, o.probe.columns},
+                              torch::kUInt8)
+          .clone();
+    };
+    for (std::size_t t = 0; t < loop.steps.size(); ++t) {
+      const eval::Decision d = exam.step(frame(t));
+      const eval::Decision& want = loop.steps[t].decision;
+      EXPECT_EQ(d.stage, want.stage) << mode << " step " << t;
+      EXPECT_EQ(d.api, want.api) << mode << " step " << t;
+      EXPECT_EQ(d.text, want.text) << mode << " step " << t;
+      EXPECT_EQ(d.extra.value("contexts", nlohmann::json()), want.extra.value("contexts", nlohmann::json()))
+          << mode << " step " << t;
+      const nlohmann::json j = exam.reply(d);
+      EXPECT_EQ(j["step"], static_cast<int>(t));
+      EXPECT_EQ(j["stage_number"], d.stage);
+      if (d.stage > 0) EXPECT_EQ(j["stage"], a->workflow().stage(d.stage).name);
+    }
+    EXPECT_EQ(exam.steps(), static_cast<int>(loop.steps.size()));
+    // A new examination over the same first frame answers the loop's first step again.
+    Examination fresh(a, mode, kMaxNewTokens);
+    EXPECT_EQ(fresh.step(frame(0)).text, loop.steps[0].decision.text) << mode;
+  }
+  EXPECT_NE(error_of([&] { Examination(a, "rag@2+nope", kMaxNewTokens); }).find("rag@2+nope"), std::string::npos);
+  Examination exam(a, "rag@1", kMaxNewTokens);
+  EXPECT_NE(error_of([&] {
+              exam.step(torch::zeros({32, 64}, torch::kUInt8));
+            }).find("expected a 64 x 64"),
+            std::string::npos);
+  EXPECT_EQ(exam.steps(), 0);  // a refused frame is not a step
 }
 
 TEST(BundleRoundTrip, AdapterBundleReferencesTheBaseAndAnswersAsTheMergedOne) {

@@ -3,6 +3,7 @@
 
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cstring>
 #include <memory>
 
@@ -167,6 +168,65 @@ TEST(ClosedLoop, ConfirmWithAWindowTakesTwoOfTheLastAnswers) {
                 confirm_stage_changes([](const Observation&) { return Decision{}; }, wf, bad);
               }).find("+confirm: a window of " + std::to_string(bad)),
               std::string::npos);
+}
+
+// "+retract": on the step after a stage was entered with the same motion (carotid 2 and 3) from the
+// stage before, the filter first asks with that stage as the previous stage, and goes back to it when
+// that answer names it. The inner policy locks in as the plain loop does: it never answers below the
+// previous stage it is given, and it answers bifurcation early once, at step 3.
+TEST(ClosedLoop, RetractTakesBackAnEarlyAnswerOfTheSameMotion) {
+  const workflow::Workflow& wf = carotid();
+  EXPECT_TRUE(wf.same_motion_as_next(1));
+  EXPECT_TRUE(wf.same_motion_as_next(2));
+  for (int s : {0, 3, 4, 5, 6, 7, 8}) EXPECT_FALSE(wf.same_motion_as_next(s)) << s;
+  const std::vector<int> truth{1, 1, 2, 2, 2, 2, 3, 3, 4, 4};
+  std::vector<int> asked_with;  // the previous stage of every inner query
+  const Policy lock_in = [&](const Observation& o) {
+    asked_with.push_back(o.previous_stage);
+    Decision d;
+    d.stage = o.step == 3 ? 3 : std::max(truth.at(static_cast<std::size_t>(o.step)), o.previous_stage);
+    d.api = demo::next_api_index(wf, d.stage);
+    return d;
+  };
+  // The loop feeds each answer back as the next step's previous stage.
+  const auto run = [&](const Policy& policy, std::vector<Decision>& decisions) {
+    std::vector<int> stages;
+    asked_with.clear();
+    Observation o;
+    for (int t = 0; t < static_cast<int>(truth.size()); ++t) {
+      o.step = t;
+      decisions.push_back(policy(o));
+      EXPECT_EQ(decisions.back().api, demo::next_api_index(wf, decisions.back().stage)) << "step " << t;
+      stages.push_back(decisions.back().stage);
+      o.previous_stage = stages.back();
+    }
+    return stages;
+  };
+  std::vector<Decision> plain, retracting, wider;
+  EXPECT_EQ(run(lock_in, plain), (std::vector<int>{1, 1, 2, 3, 3, 3, 3, 3, 4, 4}));  // locked in
+  EXPECT_EQ(asked_with, (std::vector<int>{0, 1, 1, 2, 3, 3, 3, 3, 3, 4}));
+  EXPECT_EQ(run(retract_same_motion(lock_in, wf), retracting), (std::vector<int>{1, 1, 2, 3, 2, 2, 3, 3, 4, 4}));
+  // The first step in 2 and in 3 asks twice (the stage before first) unless that answer is taken;
+  // the 2 reached by taking 3 back is not retracted to 1.
+  EXPECT_EQ(asked_with, (std::vector<int>{0, 1, 1, 1, 2, 2, 2, 2, 2, 3, 3, 4}));
+  EXPECT_EQ(retracting[3].extra["retract"]["answered_stage"], wf.stage(3).name);
+  EXPECT_EQ(retracting[4].extra["retract"]["from_stage"], wf.stage(3).name);
+  EXPECT_EQ(retracting[7].extra["retract"]["answered_stage"], wf.stage(3).name);
+  for (int t : {0, 1, 2, 5, 6, 8, 9}) EXPECT_FALSE(retracting[t].extra.contains("retract")) << "step " << t;
+  // "+retract2": the second step in a stage asks twice as well.
+  EXPECT_EQ(run(retract_same_motion(lock_in, wf, 2), wider), (std::vector<int>{1, 1, 2, 3, 2, 2, 3, 3, 4, 4}));
+  EXPECT_EQ(asked_with, (std::vector<int>{0, 1, 1, 1, 2, 2, 2, 2, 2, 3, 2, 3, 4}));
+  for (int bad : {0, kMaxRetractWindow + 1})
+    EXPECT_NE(ragruss::test::error_of([&] {
+                retract_same_motion(lock_in, wf, bad);
+              }).find("+retract: a window of " + std::to_string(bad)),
+              std::string::npos);
+  // The oracle does not depend on the previous stage: with +retract it still scores 1.0.
+  Case c;
+  const LoopResult r = run_closed_loop(c.subject, wf, c.options,
+                                       retract_same_motion(builtin("oracle", c.subject, c.regions, c.options), wf));
+  ASSERT_EQ(r.outcome, "stop");
+  EXPECT_DOUBLE_EQ(score(r, wf, c.options.metrics)["average"].get<double>(), 1.0);
 }
 
 TEST(ClosedLoop, AlwaysWrongScoresWhatTheDefinitionsSay) {

@@ -4,6 +4,7 @@
 #include <gtest/gtest.h>
 
 #include <algorithm>
+#include <cstdio>
 #include <cstdlib>
 #include <fstream>
 #include <map>
@@ -246,6 +247,71 @@ TEST(VlmEndToEnd, MiniatureChainTrainsAndAnswers) {
   const auto cl = nlohmann::json::parse(read_text_file(fs::path(d) / "closed" / "closed_loop.json"));
   for (const char* m : {"rag-only", "vlm-only", "rag@2", "rag@2+confirm", "rag-only@3", "rag@2+consistent"})
     EXPECT_TRUE(cl["modes"].contains(m)) << m;
+  // `ask --serve --policy MODE` replays an examination: fed the frames evaluate rendered (--save-frames),
+  // a session decides every step as evaluate's policy of that mode did. Two sessions interleaved keep
+  // their own state; a refused request is not a step; "end" closes a session.
+  for (const std::string mode : {"rag@2+consistent+confirm-motion", "rag@2+retract"}) {
+    const fs::path out = fs::path(d) / ("replay_" + std::to_string(mode.size()));
+    must("evaluate --bundle " + d + "/bundle --subjects " + d + "/ph --subject-ids vol_000 --modes " + mode +
+         " --set loop.max_steps=8 --max-new-tokens 24 --save-frames --out " + out.string());
+    const auto steps = lines(out / mode / "vol_000" / "steps.jsonl");
+    ASSERT_FALSE(steps.empty()) << mode;
+    std::string req;
+    for (std::size_t t = 0; t < steps.size(); ++t) {
+      char name[16];
+      std::snprintf(name, sizeof name, "%04zu.png", t);
+      const std::string frame = (out / mode / "vol_000" / "frames" / name).string();
+      ASSERT_TRUE(fs::exists(frame)) << frame;
+      for (const char* session : {"\"a\"", "7"})
+        req += "{\"id\": " + std::to_string(t) + ", \"session\": " + session + ", \"current\": \"" + frame + "\"}\n";
+      if (t == 0)
+        req += "{\"id\": \"bad\", \"session\": \"a\", \"current\": \"" + frame +
+               "\", \"previous_stage\": \"Examine CCA proximal\"}\n";
+    }
+    req += "{\"id\": \"end\", \"session\": 7, \"end\": true}\n{\"id\": \"again\", \"session\": 7, \"end\": true}\n";
+    test::write_text(tmp / "session.jsonl", req);
+    const auto served = test::run_shell(std::string(std::getenv("RAGRUSS_BINARY")) + " ask --serve --policy " + mode +
+                                        " --bundle " + d + "/bundle --max-new-tokens 24 --quiet < " +
+                                        (tmp / "session.jsonl").string() + " 2>/dev/null");
+    ASSERT_EQ(served.exit_code, 0) << served.output;
+    std::map<std::string, std::vector<nlohmann::json>> by_session;
+    std::vector<nlohmann::json> others;
+    std::istringstream rs(served.output);
+    for (std::string line; std::getline(rs, line);) {
+      if (line.empty() || line[0] != '{') continue;
+      const auto j = nlohmann::json::parse(line);
+      if (j.contains("step"))
+        by_session[j.contains("session") ? j["session"].dump() : ""].push_back(j);
+      else
+        others.push_back(j);
+    }
+    ASSERT_EQ(others.size(), 3u) << served.output;
+    EXPECT_EQ(others[0]["id"], "bad");
+    EXPECT_NE(others[0]["error"].get<std::string>().find("previous_stage: not taken with --policy"), std::string::npos);
+    EXPECT_TRUE(others[1]["ok"].get<bool>());
+    EXPECT_EQ(others[1]["steps"], static_cast<int>(steps.size()));
+    EXPECT_FALSE(others[2]["ok"].get<bool>());  // already ended
+    for (const char* session : {"\"a\"", "7"}) {
+      const auto& replies = by_session[session];
+      ASSERT_EQ(replies.size(), steps.size()) << mode << " session " << session;
+      for (std::size_t t = 0; t < steps.size(); ++t) {
+        EXPECT_EQ(replies[t]["step"], static_cast<int>(t));
+        EXPECT_EQ(replies[t]["stage_number"], steps[t]["stage"]) << mode << " step " << t;
+        EXPECT_EQ(replies[t]["next_api"], steps[t]["api"]) << mode << " step " << t;
+        EXPECT_EQ(replies[t]["answer"], steps[t]["text"]) << mode << " step " << t;
+      }
+    }
+  }
+  const auto no_serve = test::run_ragruss("ask --bundle " + d + "/bundle --policy rag@2 --quiet");
+  EXPECT_NE(no_serve.exit_code, 0);
+  EXPECT_NE(no_serve.output.find("--policy: runs examinations through --serve"), std::string::npos) << no_serve.output;
+  const auto with_k = test::run_ragruss("ask --bundle " + d + "/bundle --serve --policy rag@2 --k 1 --quiet");
+  EXPECT_NE(with_k.output.find("--k: not taken with --policy"), std::string::npos) << with_k.output;
+  const auto bad_policy = test::run_shell(std::string(std::getenv("RAGRUSS_BINARY")) + " ask --bundle " + d +
+                                          "/bundle --serve --policy rag@2+nope --quiet < /dev/null 2>&1");
+  EXPECT_NE(bad_policy.exit_code, 0);
+  EXPECT_NE(bad_policy.output.find("rag@2+nope"), std::string::npos) << bad_policy.output;
+
   // The suffixes go in one order: +constrained, then +confirm.
   const auto bad_mode = test::run_ragruss("evaluate --bundle " + d + "/bundle --subjects " + d +
                                           "/ph --subject-ids vol_000 --modes rag@2+confirm+constrained --out " + d +

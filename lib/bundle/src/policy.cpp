@@ -19,6 +19,7 @@ struct ModeSpec {
   int k = -1;  // -1 = not a bundle mode
   vlm::Decoding decoding = vlm::Decoding::free;
   ConfirmSpec confirm;  // the +confirm suffix (window 0: none)
+  int retract = 0;      // the +retract suffix's window (0: none)
 };
 
 // Removes `suffix` from the end of `name`; true when it was there.
@@ -29,30 +30,46 @@ bool strip_suffix(std::string& name, const std::string& suffix) {
   return true;
 }
 
+// The N of `tail`, which starts with `word`: default_n for `word` alone, N for `word` and one digit
+// N in min_n..max_n, -1 for anything else.
+int count_of(const std::string& tail, const std::string& word, int default_n, int min_n, int max_n) {
+  const std::string digits = tail.substr(word.size());
+  if (digits.empty()) return default_n;
+  if (digits.size() > 1 || digits[0] < '0' + min_n || digits[0] > '0' + max_n) return -1;
+  return digits[0] - '0';
+}
+
 // The window of a last "+confirm" (2) or "+confirmN" (N in 2..eval::kMaxConfirmWindow), with an
 // optional "-motion" (only changes of the next API confirmed), removed from `name`; window 0 without
 // one, -1 for another N or tail.
 ConfirmSpec strip_confirm(std::string& name) {
   const std::size_t at = name.rfind("+confirm");
   if (at == std::string::npos || at == 0) return {};
-  std::string digits = name.substr(at + 8);
-  ConfirmSpec c{2, false};
-  const std::string motion = "-motion";
-  c.motion_only =
-      digits.size() >= motion.size() && digits.compare(digits.size() - motion.size(), motion.size(), motion) == 0;
-  if (c.motion_only) digits.resize(digits.size() - motion.size());
-  if (!digits.empty()) {
-    if (digits.size() > 1 || digits[0] < '2' || digits[0] > '0' + eval::kMaxConfirmWindow) return {-1, false};
-    c.window = digits[0] - '0';
-  }
-  name.resize(at);
+  std::string tail = name.substr(at);
+  ConfirmSpec c;
+  c.motion_only = strip_suffix(tail, "-motion");
+  c.window = count_of(tail, "+confirm", 2, 2, eval::kMaxConfirmWindow);
+  if (c.window > 0) name.resize(at);
   return c;
 }
 
-// The mode, k and decoding of a mode name: <base>[+constrained|+consistent][+confirm[N][-motion]].
+// The window of a last "+retract" (1) or "+retractN" (N in 1..eval::kMaxRetractWindow), removed from
+// `name`; 0 without one, -1 for another N or tail.
+int strip_retract(std::string& name) {
+  const std::size_t at = name.rfind("+retract");
+  if (at == std::string::npos || at == 0) return 0;
+  const int window = count_of(name.substr(at), "+retract", 1, 1, eval::kMaxRetractWindow);
+  if (window > 0) name.resize(at);
+  return window;
+}
+
+// The mode, k and decoding of a mode name:
+// <base>[+constrained|+consistent][+retract[N]][+confirm[N][-motion]].
 ModeSpec mode_of(std::string name) {
   const ConfirmSpec confirm = strip_confirm(name);
   if (confirm.window < 0) return {};
+  const int retract = strip_retract(name);
+  if (retract < 0) return {};
   const bool consistent = strip_suffix(name, "+consistent");
   const bool constrained = consistent || strip_suffix(name, "+constrained");
   const vlm::Decoding decoding = vlm::decoding_of(constrained, consistent);
@@ -69,11 +86,11 @@ ModeSpec mode_of(std::string name) {
     return used == name.size() - prefix.size() && k >= 1 && k <= 16 ? k : -1;
   };
   // rag-only answers no model text, so there is nothing to constrain.
-  if (name == "rag-only") return {Mode::rag_only, constrained ? -1 : 1, vlm::Decoding::free, confirm};
+  if (name == "rag-only") return {Mode::rag_only, constrained ? -1 : 1, vlm::Decoding::free, confirm, retract};
   if (const int k = k_after("rag-only@"); k > 0)
-    return {Mode::rag_only, constrained ? -1 : k, vlm::Decoding::free, confirm};
-  if (name == "vlm-only") return {Mode::vlm_only, 0, decoding, confirm};
-  if (const int k = k_after("rag@"); k > 0) return {Mode::rag, k, decoding, confirm};
+    return {Mode::rag_only, constrained ? -1 : k, vlm::Decoding::free, confirm, retract};
+  if (name == "vlm-only") return {Mode::vlm_only, 0, decoding, confirm, retract};
+  if (const int k = k_after("rag@"); k > 0) return {Mode::rag, k, decoding, confirm, retract};
   return {};
 }
 
@@ -89,7 +106,8 @@ eval::PolicyFactory bundle_policy_factory(std::shared_ptr<const Assistant> assis
     RAGRUSS_CHECK(m.k >= 0,
                   "mode \"" << name
                             << "\": not a bundle mode (rag-only, rag-only@K, vlm-only, rag@K; vlm-only and rag@K take "
-                               "+constrained or +consistent; any of them +confirm or +confirmN, N in 2.."
+                               "+constrained or +consistent; any of them +retract or +retractN, N in 1.."
+                            << eval::kMaxRetractWindow << ", then +confirm or +confirmN, N in 2.."
                             << eval::kMaxConfirmWindow << ", optionally with -motion, last)");
     eval::Policy plain = [assistant, m, max_new_tokens](const eval::Observation& o) {
       const auto wrap = [&](const std::uint8_t* p) {
@@ -104,10 +122,54 @@ eval::PolicyFactory bundle_policy_factory(std::shared_ptr<const Assistant> assis
       d.extra = a.work_json();
       return d;
     };
+    if (m.confirm.window == 0 && m.retract == 0) return plain;
+    RAGRUSS_CHECK(context.workflow, "mode \"" << name << "\": +retract and +confirm need the workflow");
+    if (m.retract > 0) plain = eval::retract_same_motion(std::move(plain), *context.workflow, m.retract);
     if (m.confirm.window == 0) return plain;
-    RAGRUSS_CHECK(context.workflow, "mode \"" << name << "\": +confirm needs the workflow");
     return eval::confirm_stage_changes(std::move(plain), *context.workflow, m.confirm.window, m.confirm.motion_only);
   };
+}
+
+Examination::Examination(std::shared_ptr<const Assistant> assistant, const std::string& mode,
+                         std::int64_t max_new_tokens)
+    : assistant_(std::move(assistant)) {
+  eval::PolicyContext context;
+  context.workflow = &assistant_->workflow();
+  policy_ = bundle_policy_factory(assistant_, max_new_tokens)(mode, context);
+}
+
+eval::Decision Examination::step(const at::Tensor& current) {
+  RAGRUSS_CHECK(current.dim() == 2 && current.scalar_type() == torch::kUInt8 &&
+                    current.size(0) == assistant_->image_rows() && current.size(1) == assistant_->image_cols(),
+                "current: expected a " << assistant_->image_rows() << " x " << assistant_->image_cols()
+                                       << " 8-bit image (the bundle's), got " << current.sizes());
+  frames_.push_back(current.contiguous());
+  if (static_cast<int>(frames_.size()) > std::max(1, assistant_->window_frames())) frames_.pop_front();
+  eval::Observation o;
+  o.current = frames_.back().data_ptr<std::uint8_t>();
+  o.previous = frames_.front().data_ptr<std::uint8_t>();
+  o.rows = assistant_->image_rows();
+  o.cols = assistant_->image_cols();
+  feedback_.fill(o);
+  eval::Decision d = policy_(o);
+  last_step_ = feedback_.step;
+  feedback_.record(d, assistant_->workflow());
+  return d;
+}
+
+nlohmann::json Examination::reply(const eval::Decision& d) const {
+  const workflow::Workflow& wf = assistant_->workflow();
+  const bool stage_ok = d.stage >= 1 && d.stage <= wf.stage_count();
+  const bool api_ok = d.api >= 0 && d.api < static_cast<int>(wf.apis().size());
+  nlohmann::json j{{"step", last_step_},
+                   {"stage", stage_ok ? wf.stage(d.stage).name : ""},
+                   {"stage_number", stage_ok ? d.stage : 0},
+                   {"next_api", api_ok ? wf.apis()[static_cast<std::size_t>(d.api)].name : ""},
+                   {"valid", stage_ok && api_ok},
+                   {"explanation", stage_ok ? wf.stage(d.stage).explanation : ""},
+                   {"answer", d.text}};
+  j.update(d.extra);
+  return j;
 }
 
 }  // namespace ragruss::bundle

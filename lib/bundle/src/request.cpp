@@ -37,6 +37,18 @@ RequestImage request_image(const nlohmann::json& v, const std::string& key) {
   return image;
 }
 
+nlohmann::json parse_request_object(std::string_view line, nlohmann::json* id) {
+  nlohmann::json req;
+  try {
+    req = nlohmann::json::parse(line);
+  } catch (const nlohmann::json::exception&) {
+    RAGRUSS_FAIL("request: not valid JSON");
+  }
+  RAGRUSS_CHECK(req.is_object(), "request: expected a JSON object");
+  if (id && req.contains("id")) *id = req["id"];
+  return req;
+}
+
 }  // namespace
 
 int previous_stage_number(const workflow::Workflow& wf, const std::string& name) {
@@ -107,14 +119,7 @@ std::string base64_decode(std::string_view in) {
 
 ServeRequest parse_serve_request(std::string_view line, const workflow::Workflow& wf, const ServeDefaults& defaults,
                                  nlohmann::json* id) {
-  nlohmann::json req;
-  try {
-    req = nlohmann::json::parse(line);
-  } catch (const nlohmann::json::exception&) {
-    RAGRUSS_FAIL("request: not valid JSON");
-  }
-  RAGRUSS_CHECK(req.is_object(), "request: expected a JSON object");
-  if (id && req.contains("id")) *id = req["id"];
+  const nlohmann::json req = parse_request_object(line, id);
   RAGRUSS_CHECK(req.contains("current") && req.contains("previous"),
                 "request: needs \"current\" and \"previous\" images");
   ServeRequest r;
@@ -141,6 +146,32 @@ ServeRequest parse_serve_request(std::string_view line, const workflow::Workflow
   r.mode = parse_mode(mode);
   r.previous_stage = previous_stage_number(wf, stage);
   r.previous = request_image(req["previous"], "previous");
+  r.current = request_image(req["current"], "current");
+  return r;
+}
+
+SessionRequest parse_session_request(std::string_view line, nlohmann::json* id) {
+  const nlohmann::json req = parse_request_object(line, id);
+  for (const char* key : {"previous", "previous_stage", "k", "mode", "constrained", "consistent"})
+    RAGRUSS_CHECK(!req.contains(key), key << ": not taken with --policy (the examination pairs its own frames and "
+                                             "feeds back its own stage; the policy's mode decides the rest)");
+  SessionRequest r;
+  if (req.contains("session")) {
+    const nlohmann::json& s = req["session"];
+    RAGRUSS_CHECK(s.is_string() || s.is_number_integer(), "session: expected a string or an integer");
+    r.session = s.dump();
+  }
+  const auto flag = [&req](const char* key) {
+    RAGRUSS_CHECK(!req.contains(key) || req[key].is_boolean(), key << ": expected true or false");
+    return req.value(key, false);
+  };
+  r.reset = flag("reset");
+  r.end = flag("end");
+  if (r.end) {
+    RAGRUSS_CHECK(!req.contains("current") && !r.reset, "end: ends the session; give no \"current\" or \"reset\"");
+    return r;
+  }
+  RAGRUSS_CHECK(req.contains("current"), "request: needs a \"current\" image (or \"end\": true)");
   r.current = request_image(req["current"], "current");
   return r;
 }

@@ -106,9 +106,7 @@ LoopResult run_closed_loop(const volume::Subject& subject, const workflow::Workf
   Eigen::Vector3d footprint = track.refined_waypoint(1);
   double along = regions.position_mm(footprint), rotation = 0.0;
   int phase = static_cast<int>(demo::MotionPhase::forward);
-  int last_api = -1;      // the last motion executed (holds do not change it)
-  int previous_api = -1;  // what was executed after the previous step (-1: held, or none)
-  int previous_stage = 0;
+  Feedback feedback;  // previous stage and executed motion, as every deployed policy is fed
   std::vector<std::uint8_t> labels(frame_bytes);
   for (int t = 0;; ++t) {
     if (t >= lo.max_steps) {
@@ -140,9 +138,7 @@ LoopResult run_closed_loop(const volume::Subject& subject, const workflow::Workf
     obs.previous = result.frames[static_cast<std::size_t>(std::max(0, t - gap))].data();
     obs.rows = probe.rows;
     obs.cols = probe.columns;
-    obs.previous_stage = previous_stage;
-    obs.previous_api = previous_api;
-    obs.step = t;
+    feedback.fill(obs);
     obs.probe_to_world = pose;
     obs.rotation_deg = rotation;
     obs.subject = result.subject;
@@ -150,14 +146,11 @@ LoopResult run_closed_loop(const volume::Subject& subject, const workflow::Workf
     rec.decision = with_context(who + ": step " + std::to_string(t), [&] { return policy(obs); });
     rec.latency_ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - start).count();
 
-    const bool stage_ok = rec.decision.stage >= 1 && rec.decision.stage <= wf.stage_count();
-    const bool api_ok = rec.decision.api >= 0 && rec.decision.api < n_apis;
-    rec.stage = stage_ok ? rec.decision.stage : 0;
-    rec.invalid = !stage_ok || !api_ok;
-    rec.executed_api = api_ok ? rec.decision.api : last_api;
+    const int last_api = feedback.previous_api;  // the last motion executed (holds do not change it)
+    rec.executed_api = feedback.record(rec.decision, wf);
+    rec.stage = feedback.previous_stage;
+    rec.invalid = rec.stage == 0 || rec.decision.api < 0 || rec.decision.api >= n_apis;
     result.steps.push_back(rec);
-    previous_stage = rec.stage;
-    previous_api = rec.executed_api;
     if (rec.executed_api < 0) continue;  // hold still
 
     const workflow::ApiSpec& api = wf.apis()[rec.executed_api];
@@ -172,7 +165,6 @@ LoopResult run_closed_loop(const volume::Subject& subject, const workflow::Workf
       rotation = std::min(api.max_deg, rotation + api.step_deg);
     }
     phase = phase_after_motion(phase, wf, rec.executed_api);
-    last_api = rec.executed_api;
   }
   return result;
 }

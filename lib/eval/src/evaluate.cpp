@@ -76,6 +76,19 @@ cv::Scalar light(const cv::Scalar& c) {
   return cv::Scalar(255 - (255 - c[0]) * 0.25, 255 - (255 - c[1]) * 0.25, 255 - (255 - c[2]) * 0.25);
 }
 
+// Every step's I_t as frames/0000.png, 0001.png, ...
+void write_frames(const fs::path& dir, const LoopResult& r, const sim::ProbeOptions& probe) {
+  fs::create_directories(dir);
+  for (std::size_t t = 0; t < r.frames.size(); ++t) {
+    const cv::Mat m(probe.rows, probe.columns, CV_8UC1, const_cast<std::uint8_t*>(r.frames[t].data()));
+    std::vector<std::uint8_t> png;
+    RAGRUSS_CHECK(cv::imencode(".png", m, png), dir.string() << ": PNG encoding failed");
+    char name[16];
+    std::snprintf(name, sizeof name, "%04zu.png", t);
+    write_file_atomic(dir / name, std::string_view(reinterpret_cast<const char*>(png.data()), png.size()));
+  }
+}
+
 void write_png(const fs::path& path, const LoopResult& r, const demo::StageRegions& regions,
                const workflow::Workflow& wf, const EvaluateOptions& o, const std::string& mode) {
   const int width = o.plot_width_px, height = o.plot_height_px, legend_w = 260, left = 60, top = 30, bottom = 40;
@@ -417,6 +430,7 @@ EvaluateSummary run_evaluate(const EvaluateRequest& request_in) {
           fs::create_directories(dir);
           write_file_atomic(dir / "steps.jsonl", steps_jsonl(r, wf));
           write_png(dir / "trajectory.png", r, regions, wf, o, mode);
+          if (request.save_frames) write_frames(dir / "frames", r, o.probe);
           s["format"] = kSubjectResultFormat;
           s["format_version"] = kResultFormatVersion;
           s["fingerprint"] = fingerprint;

@@ -23,6 +23,21 @@ int phase_after_motion(int phase_index, const workflow::Workflow& wf, int api_in
   return std::max(phase_index, implied);
 }
 
+int Feedback::record(const Decision& d, const workflow::Workflow& wf) {
+  const bool stage_ok = d.stage >= 1 && d.stage <= wf.stage_count();
+  const bool api_ok = d.api >= 0 && d.api < static_cast<int>(wf.apis().size());
+  previous_stage = stage_ok ? d.stage : 0;
+  if (api_ok) previous_api = d.api;
+  ++step;
+  return previous_api;
+}
+
+void Feedback::fill(Observation& o) const {
+  o.previous_stage = previous_stage;
+  o.previous_api = previous_api;
+  o.step = step;
+}
+
 Policy confirm_stage_changes(Policy inner, const workflow::Workflow& wf, int window, bool motion_only) {
   RAGRUSS_CHECK(window >= 2 && window <= kMaxConfirmWindow,
                 "+confirm: a window of " << window << " answers (2.." << kMaxConfirmWindow << ")");
@@ -50,6 +65,40 @@ Policy confirm_stage_changes(Policy inner, const workflow::Workflow& wf, int win
     d.extra["confirm"] = {{"answered_stage", w->stage(d.stage).name}, {"held_stage", w->stage(st->held).name}};
     d.stage = st->held;
     d.api = demo::next_api_index(*w, st->held);
+    return d;
+  };
+}
+
+Policy retract_same_motion(Policy inner, const workflow::Workflow& wf, int window) {
+  RAGRUSS_CHECK(window >= 1 && window <= kMaxRetractWindow,
+                "+retract: a window of " << window << " steps (1.." << kMaxRetractWindow << ")");
+  struct State {
+    int stage = 0;  // the previous stage of the last observation
+    int from = 0;   // the previous stage before that one
+    int steps = 0;  // observations in a row with `stage` as their previous stage
+  };
+  auto st = std::make_shared<State>();
+  const workflow::Workflow* w = &wf;
+  return [inner = std::move(inner), st, w, window](const Observation& o) {
+    const int s = o.previous_stage;
+    if (s != st->stage) {
+      st->from = st->stage;
+      st->stage = s;
+      st->steps = 0;
+    }
+    ++st->steps;
+    // Only a stage just entered from the one before it (not one reached by taking an answer back).
+    if (st->steps > window || st->from != s - 1 || !w->same_motion_as_next(s - 1)) return inner(o);
+    Observation before = o;
+    before.previous_stage = s - 1;
+    Decision back = inner(before);
+    if (back.stage == s - 1) {
+      back.extra["retract"] = {{"from_stage", w->stage(s).name}};
+      return back;
+    }
+    Decision d = inner(o);
+    const bool valid = back.stage >= 1 && back.stage <= w->stage_count();
+    d.extra["retract"] = {{"answered_stage", valid ? w->stage(back.stage).name : std::string("?")}};
     return d;
   };
 }

@@ -45,22 +45,13 @@ void check_rows(const std::vector<nlohmann::ordered_json>& samples, std::int64_t
                   file.string() << ":" << i + 1 << ": entry: expected " << i);
 }
 
-// True when a premature answer s + 1 in stage s moved the probe as s does (the same motion phase and
-// next API: stages 1 and 2 of the carotid workflow), so that the closed loop can go on in stage s
-// with s + 1 as its previous stage. Elsewhere the premature answer has already turned, returned or
-// rotated the probe: the stage after it is s + 1's, and a sample that answers s there would teach a
-// retraction the probe cannot make.
-bool retractable(const workflow::Workflow& wf, int s) {
-  if (s < 1 || s >= wf.stage_count()) return false;
-  const auto &here = wf.stage(s), &next = wf.stage(s + 1);
-  return here.phase == next.phase && here.next_api == next.next_api;
-}
-
 // Moves the previous stage of the training samples drawn for it back by one (IclOptions::
-// train_previous_lag) or, of the others in a retractable stage, forward by one (train_previous_lead):
-// the sample's previous_stage and its human turns, and the stage-embedding columns of its retriever
-// input (the last embedding_dim columns, retriever_input's layout). Only samples whose previous stage
-// is their own stage move. Returns the modified inputs and counts the samples moved each way.
+// train_previous_lag) or, of the others in a stage s with wf.same_motion_as_next(s), forward by one
+// (train_previous_lead: elsewhere a premature answer s + 1 has already turned, returned or rotated the probe, and a
+// sample that answers s there would teach a retraction the probe cannot make): the sample's previous_stage and its
+// human turns, and the stage-embedding columns of its retriever input (the last embedding_dim columns,
+// retriever_input's layout). Only samples whose previous stage is their own stage move. Returns the modified inputs and
+// counts the samples moved each way.
 at::Tensor shift_previous_stages(std::vector<nlohmann::ordered_json>& samples, const at::Tensor& inputs,
                                  const workflow::Workflow& wf, const IclOptions& o, std::int64_t& lagged,
                                  std::int64_t& led) {
@@ -75,7 +66,7 @@ at::Tensor shift_previous_stages(std::vector<nlohmann::ordered_json>& samples, c
     int to_stage = 0;
     if (prev >= 2 && o.train_previous_lag > 0.0 && Rng(o.seed, {0x6c6167ULL, i}).bernoulli(o.train_previous_lag))
       to_stage = prev - 1;
-    else if (retractable(wf, prev) && o.train_previous_lead > 0.0 &&
+    else if (wf.same_motion_as_next(prev) && o.train_previous_lead > 0.0 &&
              Rng(o.seed, {0x6c656164ULL, i}).bernoulli(o.train_previous_lead))
       to_stage = prev + 1;
     if (to_stage == 0) continue;

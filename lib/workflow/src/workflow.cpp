@@ -111,6 +111,12 @@ std::vector<float> Workflow::embedding(int stage_number) const {
   return std::vector<float>(spec_.embedding_dim, static_cast<float>(s.embedding_fill));
 }
 
+bool Workflow::same_motion_as_next(int s) const {
+  if (s < 1 || s >= stage_count()) return false;
+  const StageSpec &here = stage(s), &next = stage(s + 1);
+  return here.phase == next.phase && here.next_api == next.next_api;
+}
+
 std::string Workflow::stage_list() const {
   std::string out;
   for (int i = 0; i < stage_count(); ++i) out += (i ? ", " : "") + std::to_string(i + 1) + " " + spec_.stages[i].name;

@@ -9,6 +9,9 @@
 // and feeds it back as the previous stage): a temporal filter against a single early answer, which in
 // the plain loop becomes the next query's previous stage and is rarely taken back; "+confirm-motion"
 // confirms only the changes that change the next API (turn, rotate, stop) and takes the others at once.
+#include <ATen/core/Tensor.h>
+
+#include <deque>
 #include <memory>
 #include <string>
 #include <vector>
@@ -26,5 +29,31 @@ std::vector<std::string> bundle_modes();
 bool is_bundle_mode(const std::string& mode);
 // Policies over one loaded assistant (shared: the factory may be called from several threads).
 eval::PolicyFactory bundle_policy_factory(std::shared_ptr<const Assistant> assistant, std::int64_t max_new_tokens = 48);
+
+// One examination as a robot runs it (`ask --serve --policy MODE`): the evaluate mode's policy
+// (bundle_policy_factory, with its state: a held stage, a confirmation window, a retraction) stepped
+// as eval::run_closed_loop steps it. Each frame I_t is paired with the frame window_frames - 1 steps
+// before it (the first while fewer exist), and the previous stage and executed motion are the
+// policy's own decisions (eval::Feedback). The robot executes the returned API between steps. The
+// same frames give the same decisions as the closed loop's policy of that mode.
+class Examination {
+ public:
+  // Throws Error for a mode that is not a bundle mode.
+  Examination(std::shared_ptr<const Assistant> assistant, const std::string& mode, std::int64_t max_new_tokens = 48);
+  // The decision of the next step for frame I_t ((rows, cols) uint8, the bundle's image size).
+  eval::Decision step(const at::Tensor& current);
+  // The reply of a step: {"step", "stage", "stage_number", "next_api", "valid", "explanation" (the
+  // workflow's for the stage), "answer" (the raw text)} and the decision's extra (contexts, timings,
+  // confirm / retract).
+  nlohmann::json reply(const eval::Decision& d) const;
+  int steps() const { return feedback_.step; }
+
+ private:
+  std::shared_ptr<const Assistant> assistant_;
+  eval::Policy policy_;
+  eval::Feedback feedback_;
+  std::deque<at::Tensor> frames_;  // the last window_frames frames, oldest first
+  int last_step_ = -1;
+};
 
 }  // namespace ragruss::bundle

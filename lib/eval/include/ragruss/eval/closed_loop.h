@@ -149,6 +149,9 @@ struct EvaluateRequest {
   // The dataset window the policies were trained on (a bundle's ask.yaml window_frames); 0 = none.
   // options.loop.window_frames 0 takes it; another value is used as given, with a warning.
   int policy_window_frames = 0;
+  // Also write every step's I_t as <mode>/<subject>/frames/<step, 4 digits>.png (8-bit grayscale, the
+  // probe's size), to replay an examination elsewhere (`ask --serve --policy`) or inspect it.
+  bool save_frames = false;
   std::string policy_fingerprint;  // identifies the policies' weights (e.g. the bundle manifest's SHA-256): a
                                    // different value recomputes finished (mode, subject) runs
 };

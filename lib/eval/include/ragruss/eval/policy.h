@@ -76,6 +76,21 @@ using PolicyFactory = std::function<Policy(const std::string& mode, const Policy
 // phase_index: static_cast<int>(demo::MotionPhase).
 int phase_after_motion(int phase_index, const workflow::Workflow& wf, int api_index);
 
+// What a step feeds back to the next observation (DESIGN section 9): the decided stage when it is
+// valid (else 0, as "no previous stage"), and the motion executed after it: the decided API when it
+// is valid, else the last executed one repeated (-1: none yet, the probe holds still). One rule for
+// the closed loop (run_closed_loop) and a deployed examination (`ask --serve --policy`), so that a
+// robot's policy sees what evaluate's saw.
+struct Feedback {
+  int previous_stage = 0;  // for the next observation
+  int previous_api = -1;   // executed after the last step
+  int step = 0;            // the next observation's step
+  // Takes decision d of the current step and returns the API executed after it (-1: hold still).
+  int record(const Decision& d, const workflow::Workflow& wf);
+  // Sets o's previous_stage, previous_api and step.
+  void fill(Observation& o) const;
+};
+
 // Built-in reference policies (the names run_evaluate accepts without a factory):
 //  "oracle"        the stage rules (demo::stage_at) applied to the observed pose and the motion phase
 //                  implied by the executed motions, and the workflow's next API of that stage. It
@@ -105,6 +120,22 @@ PolicyFactory builtin_policy_factory();
 // taken at its first answer.
 constexpr int kMaxConfirmWindow = 8;
 Policy confirm_stage_changes(Policy inner, const workflow::Workflow& wf, int window = 2, bool motion_only = false);
+
+// The "+retract" filter (ours) around a policy of one (mode, subject), inside any +confirm: on the
+// first `window` steps after the previous stage became s from s - 1, where s moves the probe as s - 1
+// does (wf.same_motion_as_next(s - 1); carotid: stages 2 and 3), each step first asks `inner` with
+// s - 1 as the previous stage, as if s had not been answered. If that answer names s - 1, the step
+// takes it (the answer s is taken back; the probe moved as s - 1 moves, so nothing needs undoing) and
+// logs extra.retract ({from_stage}). Otherwise it asks again with the true previous stage s and returns
+// that answer, logging the first in extra.retract ({answered_stage}). A stage reached by taking an
+// answer back is not retracted further. Against an early answer that locks in: fed back as the
+// previous stage, it makes the retriever return contexts of the later stage, and no training sample
+// answers the earlier stage against them. Costs a second query on those steps. The window stays
+// short because later in s the second query is out of what training showed (a previous stage two
+// stages behind) and answers the earlier stage where the probe has already passed it.
+// "+retract" is window 1, "+retractN" window N (1..kMaxRetractWindow). `wf` must outlive the policy.
+constexpr int kMaxRetractWindow = 8;
+Policy retract_same_motion(Policy inner, const workflow::Workflow& wf, int window = 1);
 
 // The text a reference policy answers for (stage, api): "<stage>; <explanation>; <api>".
 std::string answer_text(const workflow::Workflow& wf, int stage, int api);

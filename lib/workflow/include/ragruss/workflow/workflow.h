@@ -62,6 +62,10 @@ class Workflow {
   int api_index(const std::string& name) const;       // -1 when unknown
   const std::vector<ApiSpec>& apis() const { return spec_.apis; }
   const ApiSpec& next_api(int stage_number) const { return api(stage(stage_number).next_api); }
+  // True when stage s + 1 has stage s's motion phase and next API (carotid: stages 1 and 2), so a
+  // premature answer s + 1 in stage s moved the probe as s does and the examination can go back to s.
+  // False for s outside 1..stage_count - 1.
+  bool same_motion_as_next(int s) const;
   // Embedding of a (previous) stage: 0 = no previous stage. embedding_dim floats.
   std::vector<float> embedding(int stage_number) const;
   int embedding_dim() const { return spec_.embedding_dim; }
