@@ -14,6 +14,11 @@ script runs experiments/mini.yaml into --work (skipped when done) and renders fr
 wrong types (k, mode, previous_stage, constrained, images), missing images, a corrupt PNG file,
 corrupt base64, an unknown stage, an unknown mode, no images. Prints one JSON summary line last; exits
 1 when a check fails. Standard library only.
+
+With --policy MODE the server runs examinations (`ask --serve --policy MODE`): the valid requests are
+frames of --sessions sessions in turn, with a "reset" now and then and an "end" followed by a new
+examination, and the malformed kinds are those of a session request (the keys of a single query,
+wrong types, "end" with an image or for a session that is not open, no image).
 """
 import argparse
 import base64
@@ -130,6 +135,57 @@ def corpus(frames, work, rng):
     }
 
 
+def session_corpus(frames, work, rng):
+    """Malformed `--serve --policy` request makers: kind -> f(id) -> line."""
+    base = corpus(frames, work, rng)
+    cur = frames[0]
+
+    def with_(**fields):
+        return lambda i: json.dumps({"id": i, "session": "s0", "current": cur} | fields)
+
+    return {
+        "truncated JSON": base["truncated JSON"],
+        "binary garbage": base["binary garbage"],
+        "not an object": base["not an object"],
+        "query key: previous": with_(previous=frames[1]),
+        "query key: previous_stage": with_(previous_stage="Examine CCA proximal"),
+        "query key: k": with_(k=2),
+        "query key: mode": with_(mode="rag"),
+        "wrong type: session": with_(session=[1]),
+        "wrong type: reset": with_(reset="yes"),
+        "end with an image": with_(end=True),
+        "end of a session not open": lambda i: json.dumps({"id": i, "session": "never opened", "end": True}),
+        "missing image file": with_(current=os.path.join(work, "no_such_frame.png")),
+        "corrupt base64": with_(current={"base64": "!!not base64!!"}),
+        "image of the wrong size": with_(current=os.path.join(work, "small.png")),
+        "no image": lambda i: json.dumps({"id": i, "session": "s1"}),
+    }
+
+
+def session_plan(args, frames, rng):
+    """(line bytes, expected ok, kind) for `--serve --policy`: frames of --sessions sessions in turn."""
+    kinds = session_corpus(frames, args.work, rng)
+    names = sorted(kinds)
+    plan, step = [], {}
+    for i in range(args.requests):
+        if rng.random() < args.malformed:
+            kind = rng.choice(names)
+            line = kinds[kind](i)
+            plan.append((line if isinstance(line, bytes) else line.encode(), False, kind))
+            continue
+        session = f"s{i % args.sessions}"
+        if step.get(session, 0) >= 200 and rng.random() < 0.02:  # an examination ends; the next starts anew
+            plan.append((json.dumps({"id": i, "session": session, "end": True}).encode(), True, "valid end"))
+            step[session] = 0
+            continue
+        req = {"id": i, "session": session, "current": frames[step.get(session, 0) % len(frames)]}
+        if rng.random() < 0.005:
+            req["reset"] = True
+        step[session] = step.get(session, 0) + 1
+        plan.append((json.dumps(req).encode(), True, "valid frame"))
+    return plan
+
+
 def main():
     here = os.path.dirname(os.path.abspath(__file__))
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
@@ -148,6 +204,8 @@ def main():
     p.add_argument("--max-drift", type=float, default=5.0, help="allowed RSS drift after warm-up, %%")
     p.add_argument("--seed", type=int, default=23)
     p.add_argument("--threads", type=int, default=1, help="--threads of the server")
+    p.add_argument("--policy", help="run examinations: `ask --serve --policy POLICY` (e.g. rag-only@2+confirm)")
+    p.add_argument("--sessions", type=int, default=8, help="with --policy: sessions open at once (at most 64)")
     args = p.parse_args()
 
     rng = random.Random(args.seed)
@@ -157,9 +215,9 @@ def main():
     kind_names = sorted(kinds)
 
     # The request stream: (line bytes, expected ok, kind).
-    plan = []
+    plan = session_plan(args, frames, rng) if args.policy else []
     n_valid = 0
-    for i in range(args.requests):
+    for i in range(0 if args.policy else args.requests):
         if rng.random() < args.malformed:
             kind = rng.choice(kind_names)
             line = kinds[kind](i)
@@ -177,7 +235,7 @@ def main():
             plan.append((json.dumps(req).encode(), True, "valid " + mode))
 
     cmd = [args.binary, "ask", "--serve", "--bundle", bundle, "--max-new-tokens", "8", "--quiet", "--threads",
-           str(args.threads)]
+           str(args.threads)] + (["--policy", args.policy] if args.policy else [])
     t0 = time.time()
     proc = subprocess.Popen(cmd, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL)
 
@@ -247,7 +305,8 @@ def main():
     summary = {"requests": len(plan), "replies": replies, "error_lines": errors, "malformed": expected_errors,
                "rss_warmup_kb": rss_warm, "rss_end_kb": rss_end, "rss_max_kb": max((r for _, r in samples), default=0),
                "drift_percent": round(drift, 3), "warmup_requests": args.warmup, "seconds": round(seconds, 1),
-               "requests_per_second": round(len(plan) / seconds, 1), "bundle": bundle, "ok": not failures}
+               "requests_per_second": round(len(plan) / seconds, 1), "bundle": bundle, "policy": args.policy,
+               "ok": not failures}
     for f in failures:
         print("FAIL:", f)
     print(json.dumps(summary))
