@@ -78,6 +78,9 @@ def main():
     ap.add_argument("--epochs", type=int, default=20)
     ap.add_argument("--boundary-triplets", type=float, default=0.0, metavar="P")
     ap.add_argument("--areas", help="a run of the same frames whose dataset/frames.h5 has lumen_area_mm2")
+    ap.add_argument("--ensemble", type=int, default=1, metavar="N",
+                    help="train N retrievers (seeds seed .. seed + N - 1) and rank by their mean cosine; each "
+                         "member's own Top@1 / Top@2 is printed too")
     args = ap.parse_args()
     variant = args.variant
     torch.set_num_threads(1)
@@ -143,47 +146,63 @@ def main():
         tsub = a["train/subject"][:]
         near = np.where(dist <= 2)[0]
         pools = {k: near[ytr.numpy()[near] == k] for k in range(1, 9)}
-    model = ResMlp(xtr.shape[1])
-    proxies = nn.Parameter(torch.randn(8, 256) * 0.1)
-    opt = torch.optim.AdamW(list(model.parameters()) + [proxies], lr=3e-4, weight_decay=1e-5)
-    n, bs = xtr.shape[0], 32
-    total = (n // bs) * args.epochs
-    warm = int(0.1 * total)
+    def train_member(member_seed):
+        torch.manual_seed(member_seed)
+        rng = np.random.default_rng(member_seed)
+        model = ResMlp(xtr.shape[1])
+        proxies = nn.Parameter(torch.randn(8, 256) * 0.1)
+        opt = torch.optim.AdamW(list(model.parameters()) + [proxies], lr=3e-4, weight_decay=1e-5)
+        n, bs = xtr.shape[0], 32
+        total = (n // bs) * args.epochs
+        warm = int(0.1 * total)
 
-    def lr_at(t):
-        if t < warm:
-            return 3e-4 * (t + 1) / warm
-        return 3e-4 * 0.5 * (1 + math.cos(math.pi * (t - warm) / max(1, total - warm)))
+        def lr_at(t):
+            if t < warm:
+                return 3e-4 * (t + 1) / warm
+            return 3e-4 * 0.5 * (1 + math.cos(math.pi * (t - warm) / max(1, total - warm)))
 
-    t = 0
-    for _ in range(args.epochs):
-        perm = torch.from_numpy(rng.permutation(n))
-        pick = torch.from_numpy(rng.integers(0, trip.shape[1], n))
-        for b in range(n // bs):
-            idx = perm[b * bs:(b + 1) * bs]
-            tp = trip[idx, pick[idx]].clone()
-            if args.boundary_triplets > 0:
-                for j, i in enumerate(idx.tolist()):
-                    if dist[i] > 2 or rng.random() >= args.boundary_triplets:
-                        continue
-                    st_i = int(ytr[i])
-                    pos = pools[st_i][tsub[pools[st_i]] != tsub[i]]
-                    neg = np.concatenate([pools.get(st_i - 1, near[:0]), pools.get(st_i + 1, near[:0])])
-                    neg = neg[tsub[neg] != tsub[i]]
-                    if len(pos) and len(neg):
-                        tp[j, 0] = int(rng.choice(pos))
-                        tp[j, 1] = int(rng.choice(neg))
-            ea, ep, en = model(xtr[idx]), model(xtr[tp[:, 0]]), model(xtr[tp[:, 1]])
-            loss = F.relu((ea - ep).norm(dim=1) - (ea - en).norm(dim=1) + 0.75).mean()
-            loss = loss + 0.25 * F.cross_entropy(16 * ea @ F.normalize(proxies, dim=1).t(), ytr[idx] - 1)
-            for group in opt.param_groups:
-                group["lr"] = lr_at(t)
-            opt.zero_grad()
-            loss.backward()
-            opt.step()
-            t += 1
-    with torch.no_grad():
-        st = ytr[(model(xte) @ model(xtr).t()).topk(2, dim=1).indices]
+        t = 0
+        for _ in range(args.epochs):
+            perm = torch.from_numpy(rng.permutation(n))
+            pick = torch.from_numpy(rng.integers(0, trip.shape[1], n))
+            for b in range(n // bs):
+                idx = perm[b * bs:(b + 1) * bs]
+                tp = trip[idx, pick[idx]].clone()
+                if args.boundary_triplets > 0:
+                    for j, i in enumerate(idx.tolist()):
+                        if dist[i] > 2 or rng.random() >= args.boundary_triplets:
+                            continue
+                        st_i = int(ytr[i])
+                        pos = pools[st_i][tsub[pools[st_i]] != tsub[i]]
+                        neg = np.concatenate([pools.get(st_i - 1, near[:0]), pools.get(st_i + 1, near[:0])])
+                        neg = neg[tsub[neg] != tsub[i]]
+                        if len(pos) and len(neg):
+                            tp[j, 0] = int(rng.choice(pos))
+                            tp[j, 1] = int(rng.choice(neg))
+                ea, ep, en = model(xtr[idx]), model(xtr[tp[:, 0]]), model(xtr[tp[:, 1]])
+                loss = F.relu((ea - ep).norm(dim=1) - (ea - en).norm(dim=1) + 0.75).mean()
+                loss = loss + 0.25 * F.cross_entropy(16 * ea @ F.normalize(proxies, dim=1).t(), ytr[idx] - 1)
+                for group in opt.param_groups:
+                    group["lr"] = lr_at(t)
+                opt.zero_grad()
+                loss.backward()
+                opt.step()
+                t += 1
+        model.eval()
+        with torch.no_grad():
+            return model(xte) @ model(xtr).t()
+
+    sims = []
+    for m in range(args.ensemble):
+        sims.append(train_member(args.seed + m))
+        if args.ensemble > 1:
+            one = ytr[sims[-1].topk(2, dim=1).indices]
+            p1 = np.mean([(one[:, 0] == yte)[yte == k].float().mean().item() * 100 for k in range(1, 9)])
+            p2 = np.mean([((one[:, 0] == yte) | (one[:, 1] == yte))[yte == k].float().mean().item() * 100
+                          for k in range(1, 9)])
+            print(f"  member seed {args.seed + m}: Top@1 {p1:.1f} Top@2 {p2:.1f}", flush=True)
+    sim = torch.stack(sims).mean(0)
+    st = ytr[sim.topk(2, dim=1).indices]
     top1 = st[:, 0] == yte
     top2 = top1 | (st[:, 1] == yte)
     per = [(top1[yte == k].float().mean().item() * 100, top2[yte == k].float().mean().item() * 100) for k in range(1, 9)]
@@ -191,7 +210,7 @@ def main():
     test_dist = np.minimum(boundary_distance(f"{args.run}/dataset/frames.h5")[a["test/last_frame"][:]], 3)
     near = " ".join(f"d{d}{'+' if d == 3 else ''} {top1[torch.from_numpy(test_dist == d)].float().mean().item() * 100:.1f}"
                     for d in (1, 2, 3))
-    print(f"{variant} seed {args.seed} epochs {args.epochs} boundary triplets {args.boundary_triplets}: "
+    print(f"{variant} seed {args.seed} ensemble {args.ensemble} epochs {args.epochs} boundary triplets {args.boundary_triplets}: "
           f"Top@1 {np.mean([p[0] for p in per]):.1f} Top@2 {np.mean([p[1] for p in per]):.1f} | " +
           " ".join(f"{name} {p[0]:.0f}/{p[1]:.0f}" for name, p in zip(SHORT, per)) +
           f" | Top@1 over windows by steps to a boundary: {near}", flush=True)
