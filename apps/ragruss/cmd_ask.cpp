@@ -22,7 +22,7 @@ struct Args {
 };
 
 // Examinations open at once in `--serve --policy` (each holds window_frames frames and its policy state).
-constexpr std::size_t kMaxSessions = 64;
+constexpr std::size_t kMaxExaminations = 64;
 
 // Writes one reply line: the request's id (once known) and ok / error around what `answer` returns.
 template <class Answer>
@@ -60,32 +60,33 @@ void serve(const ragruss::bundle::Assistant& a, const Args& defaults) {
   }
 }
 
-// `--serve --policy MODE`: one examination per "session", stepped as evaluate steps MODE.
+// `--serve --policy MODE`: one Examination per "examination" id, stepped as evaluate steps MODE.
 void serve_examinations(const std::shared_ptr<const ragruss::bundle::Assistant>& a, const Args& args) {
   ragruss::bundle::Examination(a, args.policy, args.max_new_tokens);  // an unknown mode fails here, once
-  std::map<std::string, std::unique_ptr<ragruss::bundle::Examination>> sessions;
+  std::map<std::string, std::unique_ptr<ragruss::bundle::Examination>> examinations;
   std::string line;
   while (std::getline(std::cin, line)) {
     if (line.empty()) continue;
     reply_line([&](nlohmann::json& id) {
-      const auto r = ragruss::bundle::parse_session_request(line, &id);
+      const auto r = ragruss::bundle::parse_examination_request(line, &id);
       nlohmann::json reply;
-      if (!r.session.empty()) reply["session"] = nlohmann::json::parse(r.session);
-      auto it = sessions.find(r.session);
+      if (!r.examination.empty()) reply["examination"] = nlohmann::json::parse(r.examination);
+      auto it = examinations.find(r.examination);
       if (r.end) {
-        RAGRUSS_CHECK(it != sessions.end(), "session " << (r.session.empty() ? "\"\"" : r.session) << ": not open");
+        RAGRUSS_CHECK(it != examinations.end(),
+                      "examination " << (r.examination.empty() ? "\"\"" : r.examination) << ": not open");
         reply.update({{"ended", true}, {"steps", it->second->steps()}});
-        sessions.erase(it);
+        examinations.erase(it);
         return reply;
       }
       const at::Tensor current = ragruss::bundle::load_request_image(r.current, "current");
-      if (it == sessions.end() || r.reset) {
-        RAGRUSS_CHECK(it != sessions.end() || sessions.size() < kMaxSessions,
-                      "session: " << kMaxSessions
-                                  << " examinations are open; end one with {\"session\": ..., "
-                                     "\"end\": true}");
+      if (it == examinations.end() || r.reset) {
+        RAGRUSS_CHECK(it != examinations.end() || examinations.size() < kMaxExaminations,
+                      "examination: " << kMaxExaminations
+                                      << " examinations are open; end one with {\"examination\": ..., "
+                                         "\"end\": true}");
         auto exam = std::make_unique<ragruss::bundle::Examination>(a, args.policy, args.max_new_tokens);
-        it = sessions.insert_or_assign(r.session, std::move(exam)).first;
+        it = examinations.insert_or_assign(r.examination, std::move(exam)).first;
       }
       reply.update(it->second->reply(it->second->step(current)));
       return reply;
@@ -129,10 +130,10 @@ void setup(ragruss::app::Command& cmd) {
   cmd.app->add_option(
       "--policy", args.policy,
       "with --serve: run whole examinations as `evaluate --modes MODE` runs them (e.g. "
-      "rag@2+consistent+confirm-motion): one request per frame, {\"id\": 1, \"session\": \"left\", \"current\": "
+      "rag@2+consistent+confirm-motion): one request per frame, {\"id\": 1, \"examination\": \"left\", \"current\": "
       "IMAGE, \"reset\": false}; the server pairs each frame with the one window_frames - 1 before it, feeds back "
-      "its own stage and keeps the mode's state (+confirm, +retract) per session; the robot executes the returned "
-      "next_api. {\"session\": ..., \"end\": true} closes a session (at most 64 open)");
+      "its own stage and keeps the mode's state (+confirm, +retract) per examination; the robot executes the returned "
+      "next_api. {\"examination\": ..., \"end\": true} closes an examination (at most 64 open)");
   cmd.reads_options = false;  // every input is a flag
   cmd.run = [&cmd] {
     if (!args.policy.empty()) {

@@ -3,7 +3,7 @@
 
 `ragruss evaluate --save-frames` writes each step's frame I_t as <out>/<mode>/<subject>/frames/NNNN.png
 beside steps.jsonl. This script starts one server with the same bundle and mode, sends those frames as
-one session, one request line per frame, the way a robot would, and checks that every reply names the
+one examination, one request line per frame, the way a robot would, and checks that every reply names the
 stage, the next API and the answer text evaluate logged for that step. It is also a small example of
 a robot-side client: write a request line, read one reply line, execute reply["next_api"].
 
@@ -56,7 +56,7 @@ def main():
     differing, round_trips = 0, []
     for t, frame in enumerate(frames):
         sent = time.time()
-        server.stdin.write(json.dumps({"id": t, "session": args.subject, "current": frame}) + "\n")
+        server.stdin.write(json.dumps({"id": t, "examination": args.subject, "current": frame}) + "\n")
         server.stdin.flush()
         line = server.stdout.readline()
         while line and not line.startswith("{"):

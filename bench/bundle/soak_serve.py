@@ -16,9 +16,9 @@ corrupt base64, an unknown stage, an unknown mode, no images. Prints one JSON su
 1 when a check fails. Standard library only.
 
 With --policy MODE the server runs examinations (`ask --serve --policy MODE`): the valid requests are
-frames of --sessions sessions in turn, with a "reset" now and then and an "end" followed by a new
-examination, and the malformed kinds are those of a session request (the keys of a single query,
-wrong types, "end" with an image or for a session that is not open, no image).
+frames of --examinations examinations in turn, with a "reset" now and then and an "end" followed by a new
+examination, and the malformed kinds are those of an examination request (the keys of a single query,
+wrong types, "end" with an image or for an examination that is not open, no image).
 """
 import argparse
 import base64
@@ -135,13 +135,13 @@ def corpus(frames, work, rng):
     }
 
 
-def session_corpus(frames, work, rng):
+def examination_corpus(frames, work, rng):
     """Malformed `--serve --policy` request makers: kind -> f(id) -> line."""
     base = corpus(frames, work, rng)
     cur = frames[0]
 
     def with_(**fields):
-        return lambda i: json.dumps({"id": i, "session": "s0", "current": cur} | fields)
+        return lambda i: json.dumps({"id": i, "examination": "s0", "current": cur} | fields)
 
     return {
         "truncated JSON": base["truncated JSON"],
@@ -151,20 +151,20 @@ def session_corpus(frames, work, rng):
         "query key: previous_stage": with_(previous_stage="Examine CCA proximal"),
         "query key: k": with_(k=2),
         "query key: mode": with_(mode="rag"),
-        "wrong type: session": with_(session=[1]),
+        "wrong type: examination": with_(examination=[1]),
         "wrong type: reset": with_(reset="yes"),
         "end with an image": with_(end=True),
-        "end of a session not open": lambda i: json.dumps({"id": i, "session": "never opened", "end": True}),
+        "end of an examination not open": lambda i: json.dumps({"id": i, "examination": "never opened", "end": True}),
         "missing image file": with_(current=os.path.join(work, "no_such_frame.png")),
         "corrupt base64": with_(current={"base64": "!!not base64!!"}),
         "image of the wrong size": with_(current=os.path.join(work, "small.png")),
-        "no image": lambda i: json.dumps({"id": i, "session": "s1"}),
+        "no image": lambda i: json.dumps({"id": i, "examination": "s1"}),
     }
 
 
-def session_plan(args, frames, rng):
-    """(line bytes, expected ok, kind) for `--serve --policy`: frames of --sessions sessions in turn."""
-    kinds = session_corpus(frames, args.work, rng)
+def examination_plan(args, frames, rng):
+    """(line bytes, expected ok, kind) for `--serve --policy`: frames of --examinations examinations in turn."""
+    kinds = examination_corpus(frames, args.work, rng)
     names = sorted(kinds)
     plan, step = [], {}
     for i in range(args.requests):
@@ -173,15 +173,15 @@ def session_plan(args, frames, rng):
             line = kinds[kind](i)
             plan.append((line if isinstance(line, bytes) else line.encode(), False, kind))
             continue
-        session = f"s{i % args.sessions}"
-        if step.get(session, 0) >= 200 and rng.random() < 0.02:  # an examination ends; the next starts anew
-            plan.append((json.dumps({"id": i, "session": session, "end": True}).encode(), True, "valid end"))
-            step[session] = 0
+        examination = f"s{i % args.examinations}"
+        if step.get(examination, 0) >= 200 and rng.random() < 0.02:  # an examination ends; the next starts anew
+            plan.append((json.dumps({"id": i, "examination": examination, "end": True}).encode(), True, "valid end"))
+            step[examination] = 0
             continue
-        req = {"id": i, "session": session, "current": frames[step.get(session, 0) % len(frames)]}
+        req = {"id": i, "examination": examination, "current": frames[step.get(examination, 0) % len(frames)]}
         if rng.random() < 0.005:
             req["reset"] = True
-        step[session] = step.get(session, 0) + 1
+        step[examination] = step.get(examination, 0) + 1
         plan.append((json.dumps(req).encode(), True, "valid frame"))
     return plan
 
@@ -205,7 +205,7 @@ def main():
     p.add_argument("--seed", type=int, default=23)
     p.add_argument("--threads", type=int, default=1, help="--threads of the server")
     p.add_argument("--policy", help="run examinations: `ask --serve --policy POLICY` (e.g. rag-only@2+confirm)")
-    p.add_argument("--sessions", type=int, default=8, help="with --policy: sessions open at once (at most 64)")
+    p.add_argument("--examinations", type=int, default=8, help="with --policy: examinations open at once (at most 64)")
     args = p.parse_args()
 
     rng = random.Random(args.seed)
@@ -215,7 +215,7 @@ def main():
     kind_names = sorted(kinds)
 
     # The request stream: (line bytes, expected ok, kind).
-    plan = session_plan(args, frames, rng) if args.policy else []
+    plan = examination_plan(args, frames, rng) if args.policy else []
     n_valid = 0
     for i in range(0 if args.policy else args.requests):
         if rng.random() < args.malformed:

@@ -359,27 +359,27 @@ TEST(BundleModes, OneDecodingSuffixThenConfirm) {
 }
 
 // `ask --serve --policy` request lines: a frame per step; the keys of a single query are refused.
-TEST(BundleExamination, SessionRequestsTakeAFrameAndNoQueryKeys) {
-  const auto r = parse_session_request(R"({"id": 3, "session": "left", "current": "a.png", "reset": true})");
-  EXPECT_EQ(r.session, "\"left\"");
+TEST(BundleExamination, ExaminationRequestsTakeAFrameAndNoQueryKeys) {
+  const auto r = parse_examination_request(R"({"id": 3, "examination": "left", "current": "a.png", "reset": true})");
+  EXPECT_EQ(r.examination, "\"left\"");
   EXPECT_TRUE(r.reset);
   EXPECT_FALSE(r.end);
   EXPECT_EQ(r.current.path, "a.png");
-  EXPECT_EQ(parse_session_request(R"({"current": {"path": "a.png"}})").session, "");
-  EXPECT_EQ(parse_session_request(R"({"session": 7, "end": true})").session, "7");
+  EXPECT_EQ(parse_examination_request(R"({"current": {"path": "a.png"}})").examination, "");
+  EXPECT_EQ(parse_examination_request(R"({"examination": 7, "end": true})").examination, "7");
   nlohmann::json id;
   for (const auto& [line, error] : std::vector<std::pair<std::string, std::string>>{
            {R"({"id": 1, "current": "a.png", "previous": "b.png"})", "previous: not taken with --policy"},
            {R"({"current": "a.png", "previous_stage": "Examine CCA proximal"})", "previous_stage: not taken"},
            {R"({"current": "a.png", "k": 2})", "k: not taken"},
            {R"({"current": "a.png", "consistent": true})", "consistent: not taken"},
-           {R"({"current": "a.png", "session": 1.5})", "session: expected a string or an integer"},
+           {R"({"current": "a.png", "examination": 1.5})", "examination: expected a string or an integer"},
            {R"({"current": "a.png", "reset": 1})", "reset: expected true or false"},
-           {R"({"session": "a", "end": true, "current": "a.png"})", "end: ends the session"},
-           {R"({"session": "a"})", "needs a \"current\" image"},
+           {R"({"examination": "a", "end": true, "current": "a.png"})", "end: ends the examination"},
+           {R"({"examination": "a"})", "needs a \"current\" image"},
            {R"([1])", "expected a JSON object"},
        })
-    EXPECT_NE(error_of([&] { parse_session_request(line, &id); }).find(error), std::string::npos) << line;
+    EXPECT_NE(error_of([&] { parse_examination_request(line, &id); }).find(error), std::string::npos) << line;
   EXPECT_EQ(id, 1);  // the id of the first refused line, for its error reply
 }
 

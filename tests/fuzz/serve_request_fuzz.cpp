@@ -1,5 +1,5 @@
 // `ragruss ask --serve` request lines: parse_serve_request against the default (carotid) workflow
-// and parse_session_request (`--serve --policy`), then the inline ({"base64"}) images through OpenCV's decoder (not
+// and parse_examination_request (`--serve --policy`), then the inline ({"base64"}) images through OpenCV's decoder (not
 // instrumented; a crash inside it is still reported). Image paths are not opened: the server reads the files a request
 // names by design.
 #include "fuzz_support.h"
@@ -40,8 +40,8 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
     if (r.current.is_inline) ragruss::bundle::load_request_image(r.current, "current");
   });
   parse_and_reply([&](nlohmann::json& reply, nlohmann::json& id) {
-    const auto r = ragruss::bundle::parse_session_request(line, &id);
-    if (!r.session.empty()) reply["session"] = nlohmann::json::parse(r.session);
+    const auto r = ragruss::bundle::parse_examination_request(line, &id);
+    if (!r.examination.empty()) reply["examination"] = nlohmann::json::parse(r.examination);
     if (!r.end && r.current.is_inline) ragruss::bundle::load_request_image(r.current, "current");
   });
   return 0;

@@ -248,8 +248,8 @@ TEST(VlmEndToEnd, MiniatureChainTrainsAndAnswers) {
   for (const char* m : {"rag-only", "vlm-only", "rag@2", "rag@2+confirm", "rag-only@3", "rag@2+consistent"})
     EXPECT_TRUE(cl["modes"].contains(m)) << m;
   // `ask --serve --policy MODE` replays an examination: fed the frames evaluate rendered (--save-frames),
-  // a session decides every step as evaluate's policy of that mode did. Two sessions interleaved keep
-  // their own state; a refused request is not a step; "end" closes a session.
+  // an examination decides every step as evaluate's policy of that mode did. Two examinations interleaved keep
+  // their own state; a refused request is not a step; "end" closes an examination.
   for (const std::string mode : {"rag@2+consistent+confirm-motion", "rag@2+retract"}) {
     const fs::path out = fs::path(d) / ("replay_" + std::to_string(mode.size()));
     must("evaluate --bundle " + d + "/bundle --subjects " + d + "/ph --subject-ids vol_000 --modes " + mode +
@@ -262,26 +262,29 @@ TEST(VlmEndToEnd, MiniatureChainTrainsAndAnswers) {
       std::snprintf(name, sizeof name, "%04zu.png", t);
       const std::string frame = (out / mode / "vol_000" / "frames" / name).string();
       ASSERT_TRUE(fs::exists(frame)) << frame;
-      for (const char* session : {"\"a\"", "7"})
-        req += "{\"id\": " + std::to_string(t) + ", \"session\": " + session + ", \"current\": \"" + frame + "\"}\n";
+      for (const char* examination : {"\"a\"", "7"})
+        req += "{\"id\": " + std::to_string(t) + ", \"examination\": " + examination + ", \"current\": \"" + frame +
+               "\"}\n";
       if (t == 0)
-        req += "{\"id\": \"bad\", \"session\": \"a\", \"current\": \"" + frame +
+        req += "{\"id\": \"bad\", \"examination\": \"a\", \"current\": \"" + frame +
                "\", \"previous_stage\": \"Examine CCA proximal\"}\n";
     }
-    req += "{\"id\": \"end\", \"session\": 7, \"end\": true}\n{\"id\": \"again\", \"session\": 7, \"end\": true}\n";
-    test::write_text(tmp / "session.jsonl", req);
+    req +=
+        "{\"id\": \"end\", \"examination\": 7, \"end\": true}\n{\"id\": \"again\", \"examination\": 7, \"end\": "
+        "true}\n";
+    test::write_text(tmp / "examination.jsonl", req);
     const auto served = test::run_shell(std::string(std::getenv("RAGRUSS_BINARY")) + " ask --serve --policy " + mode +
                                         " --bundle " + d + "/bundle --max-new-tokens 24 --quiet < " +
-                                        (tmp / "session.jsonl").string() + " 2>/dev/null");
+                                        (tmp / "examination.jsonl").string() + " 2>/dev/null");
     ASSERT_EQ(served.exit_code, 0) << served.output;
-    std::map<std::string, std::vector<nlohmann::json>> by_session;
+    std::map<std::string, std::vector<nlohmann::json>> by_examination;
     std::vector<nlohmann::json> others;
     std::istringstream rs(served.output);
     for (std::string line; std::getline(rs, line);) {
       if (line.empty() || line[0] != '{') continue;
       const auto j = nlohmann::json::parse(line);
       if (j.contains("step"))
-        by_session[j.contains("session") ? j["session"].dump() : ""].push_back(j);
+        by_examination[j.contains("examination") ? j["examination"].dump() : ""].push_back(j);
       else
         others.push_back(j);
     }
@@ -291,9 +294,9 @@ TEST(VlmEndToEnd, MiniatureChainTrainsAndAnswers) {
     EXPECT_TRUE(others[1]["ok"].get<bool>());
     EXPECT_EQ(others[1]["steps"], static_cast<int>(steps.size()));
     EXPECT_FALSE(others[2]["ok"].get<bool>());  // already ended
-    for (const char* session : {"\"a\"", "7"}) {
-      const auto& replies = by_session[session];
-      ASSERT_EQ(replies.size(), steps.size()) << mode << " session " << session;
+    for (const char* examination : {"\"a\"", "7"}) {
+      const auto& replies = by_examination[examination];
+      ASSERT_EQ(replies.size(), steps.size()) << mode << " examination " << examination;
       for (std::size_t t = 0; t < steps.size(); ++t) {
         EXPECT_EQ(replies[t]["step"], static_cast<int>(t));
         EXPECT_EQ(replies[t]["stage_number"], steps[t]["stage"]) << mode << " step " << t;

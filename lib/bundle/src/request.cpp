@@ -37,6 +37,12 @@ RequestImage request_image(const nlohmann::json& v, const std::string& key) {
   return image;
 }
 
+// A request's optional boolean `key`: `otherwise` when absent, else it must be true or false.
+bool optional_bool(const nlohmann::json& req, const char* key, bool otherwise) {
+  RAGRUSS_CHECK(!req.contains(key) || req[key].is_boolean(), key << ": expected true or false");
+  return req.value(key, otherwise);
+}
+
 nlohmann::json parse_request_object(std::string_view line, nlohmann::json* id) {
   nlohmann::json req;
   try {
@@ -138,10 +144,8 @@ ServeRequest parse_serve_request(std::string_view line, const workflow::Workflow
   const std::string stage = req.value("previous_stage", std::string());
   RAGRUSS_CHECK(!req.contains("mode") || req["mode"].is_string(), "mode: expected a string (rag, rag-only, vlm-only)");
   const std::string mode = req.value("mode", defaults.mode);
-  RAGRUSS_CHECK(!req.contains("constrained") || req["constrained"].is_boolean(), "constrained: expected true or false");
-  const bool constrained = req.value("constrained", defaults.decoding != vlm::Decoding::free);
-  RAGRUSS_CHECK(!req.contains("consistent") || req["consistent"].is_boolean(), "consistent: expected true or false");
-  const bool consistent = req.value("consistent", defaults.decoding == vlm::Decoding::consistent);
+  const bool constrained = optional_bool(req, "constrained", defaults.decoding != vlm::Decoding::free);
+  const bool consistent = optional_bool(req, "consistent", defaults.decoding == vlm::Decoding::consistent);
   r.decoding = vlm::decoding_of(constrained, consistent);
   r.mode = parse_mode(mode);
   r.previous_stage = previous_stage_number(wf, stage);
@@ -150,25 +154,21 @@ ServeRequest parse_serve_request(std::string_view line, const workflow::Workflow
   return r;
 }
 
-SessionRequest parse_session_request(std::string_view line, nlohmann::json* id) {
+ExaminationRequest parse_examination_request(std::string_view line, nlohmann::json* id) {
   const nlohmann::json req = parse_request_object(line, id);
   for (const char* key : {"previous", "previous_stage", "k", "mode", "constrained", "consistent"})
     RAGRUSS_CHECK(!req.contains(key), key << ": not taken with --policy (the examination pairs its own frames and "
                                              "feeds back its own stage; the policy's mode decides the rest)");
-  SessionRequest r;
-  if (req.contains("session")) {
-    const nlohmann::json& s = req["session"];
-    RAGRUSS_CHECK(s.is_string() || s.is_number_integer(), "session: expected a string or an integer");
-    r.session = s.dump();
+  ExaminationRequest r;
+  if (req.contains("examination")) {
+    const nlohmann::json& s = req["examination"];
+    RAGRUSS_CHECK(s.is_string() || s.is_number_integer(), "examination: expected a string or an integer");
+    r.examination = s.dump();
   }
-  const auto flag = [&req](const char* key) {
-    RAGRUSS_CHECK(!req.contains(key) || req[key].is_boolean(), key << ": expected true or false");
-    return req.value(key, false);
-  };
-  r.reset = flag("reset");
-  r.end = flag("end");
+  r.reset = optional_bool(req, "reset", false);
+  r.end = optional_bool(req, "end", false);
   if (r.end) {
-    RAGRUSS_CHECK(!req.contains("current") && !r.reset, "end: ends the session; give no \"current\" or \"reset\"");
+    RAGRUSS_CHECK(!req.contains("current") && !r.reset, "end: ends the examination; give no \"current\" or \"reset\"");
     return r;
   }
   RAGRUSS_CHECK(req.contains("current"), "request: needs a \"current\" image (or \"end\": true)");

@@ -72,18 +72,18 @@ ServeRequest parse_serve_request(std::string_view line, const workflow::Workflow
                                  nlohmann::json* id = nullptr);
 
 // One `ask --serve --policy MODE` request line, a step of an examination:
-//   {"id": any, "session": "any string or number", "current": IMAGE, "reset": false}
-//   {"id": any, "session": ..., "end": true}
+//   {"id": any, "examination": "any string or number", "current": IMAGE, "reset": false}
+//   {"id": any, "examination": ..., "end": true}
 // The server pairs the frames and feeds back the policy's own stage (bundle::Examination), so the
 // keys of a single query ("previous", "previous_stage", "k", "mode", "constrained", "consistent")
-// are refused, each with an error naming it. "session" defaults to "" (one examination at a time);
-// "reset": true starts the session's examination again before this frame; "end": true (no image)
+// are refused, each with an error naming it. "examination" defaults to "" (one examination at a time);
+// "reset": true starts that examination again before this frame; "end": true (no image)
 // forgets it. Other keys are ignored.
-struct SessionRequest {
-  std::string session;  // the "session" value as JSON text ("\"left\"", "3"; "" when absent)
+struct ExaminationRequest {
+  std::string examination;  // the "examination" value as JSON text ("\"left\"", "3"; "" when absent)
   bool reset = false, end = false;
   RequestImage current;  // unless end
 };
-SessionRequest parse_session_request(std::string_view line, nlohmann::json* id = nullptr);
+ExaminationRequest parse_examination_request(std::string_view line, nlohmann::json* id = nullptr);
 
 }  // namespace ragruss::bundle
