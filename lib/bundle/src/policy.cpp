@@ -152,16 +152,14 @@ eval::Decision Examination::step(const at::Tensor& current) {
   o.cols = assistant_->image_cols();
   feedback_.fill(o);
   eval::Decision d = policy_(o);
-  last_step_ = feedback_.step;
   feedback_.record(d, assistant_->workflow());
   return d;
 }
 
 nlohmann::json Examination::reply(const eval::Decision& d) const {
   const workflow::Workflow& wf = assistant_->workflow();
-  const bool stage_ok = d.stage >= 1 && d.stage <= wf.stage_count();
-  const bool api_ok = d.api >= 0 && d.api < static_cast<int>(wf.apis().size());
-  nlohmann::json j{{"step", last_step_},
+  const bool stage_ok = wf.valid_stage(d.stage), api_ok = wf.valid_api(d.api);
+  nlohmann::json j{{"step", feedback_.step - 1},
                    {"stage", stage_ok ? wf.stage(d.stage).name : ""},
                    {"stage_number", stage_ok ? d.stage : 0},
                    {"next_api", api_ok ? wf.apis()[static_cast<std::size_t>(d.api)].name : ""},

@@ -97,7 +97,6 @@ LoopResult run_closed_loop(const volume::Subject& subject, const workflow::Workf
   const demo::LumenTrack track(subject, regions, probe, extent_lo, extent_hi, lo.track_step_mm);
   const sim::Slicer slicer(subject.image, probe);
   const int lumen = subject.label_id("lumen");
-  const int n_apis = static_cast<int>(wf.apis().size());
   const int gap = resolved_window_frames(lo, 0) - 1;
   const std::size_t frame_bytes = static_cast<std::size_t>(probe.rows) * probe.columns;
 
@@ -149,7 +148,7 @@ LoopResult run_closed_loop(const volume::Subject& subject, const workflow::Workf
     const int last_api = feedback.previous_api;  // the last motion executed (holds do not change it)
     rec.executed_api = feedback.record(rec.decision, wf);
     rec.stage = feedback.previous_stage;
-    rec.invalid = rec.stage == 0 || rec.decision.api < 0 || rec.decision.api >= n_apis;
+    rec.invalid = rec.stage == 0 || !wf.valid_api(rec.decision.api);
     result.steps.push_back(rec);
     if (rec.executed_api < 0) continue;  // hold still
 

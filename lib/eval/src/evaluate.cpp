@@ -20,6 +20,7 @@
 #include "ragruss/core/resources.h"
 #include "ragruss/demo/palette.h"
 #include "ragruss/eval/closed_loop.h"
+#include "ragruss/sim/frame_png.h"
 #include "ragruss/volume/subject.h"
 #include "ragruss/workflow/workflow.h"
 
@@ -78,14 +79,10 @@ cv::Scalar light(const cv::Scalar& c) {
 
 // Every step's I_t as frames/0000.png, 0001.png, ...
 void write_frames(const fs::path& dir, const LoopResult& r, const sim::ProbeOptions& probe) {
-  fs::create_directories(dir);
   for (std::size_t t = 0; t < r.frames.size(); ++t) {
-    const cv::Mat m(probe.rows, probe.columns, CV_8UC1, const_cast<std::uint8_t*>(r.frames[t].data()));
-    std::vector<std::uint8_t> png;
-    RAGRUSS_CHECK(cv::imencode(".png", m, png), dir.string() << ": PNG encoding failed");
-    char name[16];
+    char name[32];
     std::snprintf(name, sizeof name, "%04zu.png", t);
-    write_file_atomic(dir / name, std::string_view(reinterpret_cast<const char*>(png.data()), png.size()));
+    sim::write_frame_png(dir / name, r.frames[t].data(), probe.rows, probe.columns);
   }
 }
 

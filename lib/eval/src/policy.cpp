@@ -24,10 +24,8 @@ int phase_after_motion(int phase_index, const workflow::Workflow& wf, int api_in
 }
 
 int Feedback::record(const Decision& d, const workflow::Workflow& wf) {
-  const bool stage_ok = d.stage >= 1 && d.stage <= wf.stage_count();
-  const bool api_ok = d.api >= 0 && d.api < static_cast<int>(wf.apis().size());
-  previous_stage = stage_ok ? d.stage : 0;
-  if (api_ok) previous_api = d.api;
+  previous_stage = wf.valid_stage(d.stage) ? d.stage : 0;
+  if (wf.valid_api(d.api)) previous_api = d.api;
   ++step;
   return previous_api;
 }
@@ -50,7 +48,7 @@ Policy confirm_stage_changes(Policy inner, const workflow::Workflow& wf, int win
   const std::size_t keep = static_cast<std::size_t>(window - 1);
   return [inner = std::move(inner), st, w, keep, motion_only](const Observation& o) {
     Decision d = inner(o);
-    if (d.stage < 1 || d.stage > w->stage_count()) return d;
+    if (!w->valid_stage(d.stage)) return d;
     const bool named_before = std::find(st->earlier.begin(), st->earlier.end(), d.stage) != st->earlier.end();
     // With motion_only, a stage that moves the probe as the held one does needs no second answer.
     const bool same_motion = motion_only && st->held != 0 && w->stage(d.stage).next_api == w->stage(st->held).next_api;
@@ -97,8 +95,8 @@ Policy retract_same_motion(Policy inner, const workflow::Workflow& wf, int windo
       return back;
     }
     Decision d = inner(o);
-    const bool valid = back.stage >= 1 && back.stage <= w->stage_count();
-    d.extra["retract"] = {{"answered_stage", valid ? w->stage(back.stage).name : std::string("?")}};
+    d.extra["retract"] = {
+        {"answered_stage", w->valid_stage(back.stage) ? w->stage(back.stage).name : std::string("?")}};
     return d;
   };
 }

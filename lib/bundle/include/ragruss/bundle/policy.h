@@ -42,7 +42,7 @@ class Examination {
   Examination(std::shared_ptr<const Assistant> assistant, const std::string& mode, std::int64_t max_new_tokens = 48);
   // The decision of the next step for frame I_t ((rows, cols) uint8, the bundle's image size).
   eval::Decision step(const at::Tensor& current);
-  // The reply of a step: {"step", "stage", "stage_number", "next_api", "valid", "explanation" (the
+  // The reply of the last step's decision d: {"step", "stage", "stage_number", "next_api", "valid", "explanation" (the
   // workflow's for the stage), "answer" (the raw text)} and the decision's extra (contexts, timings,
   // confirm / retract).
   nlohmann::json reply(const eval::Decision& d) const;
@@ -53,7 +53,6 @@ class Examination {
   eval::Policy policy_;
   eval::Feedback feedback_;
   std::deque<at::Tensor> frames_;  // the last window_frames frames, oldest first
-  int last_step_ = -1;
 };
 
 }  // namespace ragruss::bundle

@@ -55,6 +55,8 @@ class Workflow {
   static Workflow load_default();
 
   int stage_count() const { return static_cast<int>(spec_.stages.size()); }
+  bool valid_stage(int number) const { return number >= 1 && number <= stage_count(); }  // 1..stage_count
+  bool valid_api(int index) const { return index >= 0 && index < static_cast<int>(spec_.apis.size()); }
   const StageSpec& stage(int number) const;           // 1..stage_count
   int stage_number(const std::string& name) const;    // throws Error for unknown names
   int find_stage(const std::string& name) const;      // 0 when unknown
