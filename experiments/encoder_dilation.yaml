@@ -11,6 +11,12 @@
 #     --set steps.encoder.path=runs/encoder_dilation/encoder_finetune
 #   ragruss run experiments/demo.yaml --set name=demo_enc_dilation \
 #     --set steps.encoder.path=runs/encoder_dilation/encoder_dilation
+# Then the same term from random weights (experiments/README.md, "encoder_dilation", the from-scratch
+# rows): encoder_scratch_dilation is stage 1 of experiments/encoder_tiny.yaml (configs/train/encoder.yaml,
+# 3,500 steps, about 25 min on 2 cores) with dilation_weight 4, encoder_scratch_dilation_ft its stage 2
+# with the term (configs/train/encoder_dilation.yaml from it); the demo on each as above:
+#   ragruss run experiments/demo.yaml --set name=demo_enc_scratch_dilation \
+#     --set steps.encoder.path=runs/encoder_dilation/encoder_scratch_dilation
 format: ragruss.experiment
 format_version: 1
 name: encoder_dilation
@@ -36,4 +42,14 @@ steps:
     command: pretrain-encoder
     config: configs/train/encoder_dilation.yaml
     set: {init: models/encoder_tiny}
+    args: {dataset: "${dataset}"}
+  encoder_scratch_dilation:
+    command: pretrain-encoder
+    config: configs/train/encoder.yaml
+    set: {dilation_weight: 4.0}
+    args: {dataset: "${dataset}"}
+  encoder_scratch_dilation_ft:
+    command: pretrain-encoder
+    config: configs/train/encoder_dilation.yaml
+    set: {init: "${encoder_scratch_dilation}"}
     args: {dataset: "${dataset}"}
