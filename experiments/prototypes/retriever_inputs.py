@@ -30,6 +30,11 @@ scan (experiments/prototypes/answer_errors.py's distance), with probability P pe
 window of its stage and the negative one of an adjacent stage, both from other subjects and both at most
 2 steps from a boundary: hard pairs at the transitions, where the open-loop errors are.
 
+--aux-dilation W: a linear head on the retriever's embedding regresses the window's log2 lumen-area ratio
+(frames.h5 lumen_area_mm2, in units of 0.5 and clipped to [-1, 1], as pretrain-encoder's dilation term),
+weight W, over the training windows whose two frames show lumen: asks the embedding, and so the cosine,
+to keep the dilation that the features carry (experiments/history.md, the from-scratch dilation encoder).
+
 The oracle variants need frames.h5 with lumen_area_mm2 (`ragruss demos` since commit 6bf5180);
 --areas RUN takes it from another run of the same volunteers and demonstrations.
 
@@ -81,6 +86,7 @@ def main():
     ap.add_argument("--ensemble", type=int, default=1, metavar="N",
                     help="train N retrievers (seeds seed .. seed + N - 1) and rank by their mean cosine; each "
                          "member's own Top@1 / Top@2 is printed too")
+    ap.add_argument("--aux-dilation", type=float, default=0.0, metavar="W")
     args = ap.parse_args()
     variant = args.variant
     torch.set_num_threads(1)
@@ -138,6 +144,14 @@ def main():
         return torch.cat(parts, 1), torch.from_numpy(g["stage"][:]).long()
 
     xtr, ytr = inputs("train")
+    if args.aux_dilation > 0:
+        af = h5py.File(f"{args.areas or args.run}/dataset/frames.h5", "r")
+        area = af["lumen_area_mm2"][:].astype(np.float64)
+        lf, ff = a["train/last_frame"][:], a["train/first_frame"][:]
+        shown = (area[lf] > 0) & (area[ff] > 0)
+        ratio = np.log2(np.maximum(area[lf], 1e-6) / np.maximum(area[ff], 1e-6)) / 0.5
+        dil_target = torch.from_numpy(np.clip(ratio, -1, 1).astype(np.float32))
+        dil_mask = torch.from_numpy(shown.astype(np.float32))
     xte, yte = inputs("test")
     trip = torch.from_numpy(a["train/triplets"][:])
     if args.boundary_triplets > 0:
@@ -151,7 +165,9 @@ def main():
         rng = np.random.default_rng(member_seed)
         model = ResMlp(xtr.shape[1])
         proxies = nn.Parameter(torch.randn(8, 256) * 0.1)
-        opt = torch.optim.AdamW(list(model.parameters()) + [proxies], lr=3e-4, weight_decay=1e-5)
+        head = nn.Linear(256, 1, bias=False)
+        params = list(model.parameters()) + [proxies] + (list(head.parameters()) if args.aux_dilation > 0 else [])
+        opt = torch.optim.AdamW(params, lr=3e-4, weight_decay=1e-5)
         n, bs = xtr.shape[0], 32
         total = (n // bs) * args.epochs
         warm = int(0.1 * total)
@@ -182,6 +198,9 @@ def main():
                 ea, ep, en = model(xtr[idx]), model(xtr[tp[:, 0]]), model(xtr[tp[:, 1]])
                 loss = F.relu((ea - ep).norm(dim=1) - (ea - en).norm(dim=1) + 0.75).mean()
                 loss = loss + 0.25 * F.cross_entropy(16 * ea @ F.normalize(proxies, dim=1).t(), ytr[idx] - 1)
+                if args.aux_dilation > 0:
+                    err = F.smooth_l1_loss(head(ea).squeeze(1), dil_target[idx], reduction="none")
+                    loss = loss + args.aux_dilation * (err * dil_mask[idx]).sum() / dil_mask[idx].sum().clamp(min=1)
                 for group in opt.param_groups:
                     group["lr"] = lr_at(t)
                 opt.zero_grad()
@@ -210,7 +229,8 @@ def main():
     test_dist = np.minimum(boundary_distance(f"{args.run}/dataset/frames.h5")[a["test/last_frame"][:]], 3)
     near = " ".join(f"d{d}{'+' if d == 3 else ''} {top1[torch.from_numpy(test_dist == d)].float().mean().item() * 100:.1f}"
                     for d in (1, 2, 3))
-    print(f"{variant} seed {args.seed} ensemble {args.ensemble} epochs {args.epochs} boundary triplets {args.boundary_triplets}: "
+    print(f"{variant} seed {args.seed} ensemble {args.ensemble} epochs {args.epochs} boundary triplets {args.boundary_triplets} "
+          f"aux dilation {args.aux_dilation}: "
           f"Top@1 {np.mean([p[0] for p in per]):.1f} Top@2 {np.mean([p[1] for p in per]):.1f} | " +
           " ".join(f"{name} {p[0]:.0f}/{p[1]:.0f}" for name, p in zip(SHORT, per)) +
           f" | Top@1 over windows by steps to a boundary: {near}", flush=True)
