@@ -107,8 +107,9 @@ def main():
             extra = F.avg_pool2d(grid, 3, 2).mean(1).flatten(1)
         del patches
     subj, scan, step = fr["subject"][:], fr["scan"][:], fr["step"][:]
+    # frames.h5 with lumen_area_mm2 (the oracle variants, --aux-dilation)
+    af = h5py.File(f"{args.areas or args.run}/dataset/frames.h5", "r")
     if variant.startswith("oracle"):
-        af = h5py.File(f"{args.areas or args.run}/dataset/frames.h5", "r")
         assert af["lumen_area_mm2"].shape[0] == len(subj), "the areas are of other frames"
         log_area = torch.from_numpy(np.log(np.maximum(af["lumen_area_mm2"][:].astype(np.float32), 1e-3)))
         components = torch.from_numpy(af["lumen_components"][:].astype(np.float32))
@@ -145,7 +146,6 @@ def main():
 
     xtr, ytr = inputs("train")
     if args.aux_dilation > 0:
-        af = h5py.File(f"{args.areas or args.run}/dataset/frames.h5", "r")
         area = af["lumen_area_mm2"][:].astype(np.float64)
         lf, ff = a["train/last_frame"][:], a["train/first_frame"][:]
         shown = (area[lf] > 0) & (area[ff] > 0)

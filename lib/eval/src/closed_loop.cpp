@@ -245,7 +245,7 @@ nlohmann::json score(const LoopResult& r, const workflow::Workflow& wf, const Me
   for (const auto& st : r.steps) {
     invalid += st.invalid;
     invalid_stage += st.stage == 0;
-    invalid_api += !(st.decision.api >= 0 && st.decision.api < static_cast<int>(wf.apis().size()));
+    invalid_api += !wf.valid_api(st.decision.api);
     latencies.push_back(st.latency_ms);
   }
   std::vector<double> sorted = latencies;

@@ -188,9 +188,7 @@ std::string steps_jsonl(const LoopResult& r, const workflow::Workflow& wf) {
     j["truth"] = wf.stage(s.truth).name;
     j["text"] = s.decision.text;
     j["stage"] = s.stage;
-    j["api"] = s.decision.api >= 0 && s.decision.api < static_cast<int>(wf.apis().size())
-                   ? nlohmann::json(wf.apis()[s.decision.api].name)
-                   : nlohmann::json(nullptr);
+    j["api"] = wf.valid_api(s.decision.api) ? nlohmann::json(wf.apis()[s.decision.api].name) : nlohmann::json(nullptr);
     j["executed_api"] = s.executed_api >= 0 ? nlohmann::json(wf.apis()[s.executed_api].name) : nlohmann::json(nullptr);
     j["invalid"] = s.invalid;
     j["extra"] = s.decision.extra;

@@ -11,7 +11,7 @@
 namespace ragruss::eval {
 
 int phase_after_motion(int phase_index, const workflow::Workflow& wf, int api_index) {
-  if (api_index < 0 || api_index >= static_cast<int>(wf.apis().size())) return phase_index;
+  if (!wf.valid_api(api_index)) return phase_index;
   const workflow::ApiSpec& api = wf.apis()[api_index];
   int implied = phase_index;
   if (api.motion == "translate") {
@@ -102,10 +102,10 @@ Policy retract_same_motion(Policy inner, const workflow::Workflow& wf, int windo
 }
 
 std::string answer_text(const workflow::Workflow& wf, int stage, int api) {
-  std::string text = stage >= 1 && stage <= wf.stage_count() ? wf.stage(stage).name + "; " + wf.stage(stage).explanation
-                                                             : std::string("?");
+  std::string text =
+      wf.valid_stage(stage) ? wf.stage(stage).name + "; " + wf.stage(stage).explanation : std::string("?");
   text += "; ";
-  text += api >= 0 && api < static_cast<int>(wf.apis().size()) ? wf.apis()[api].name : std::string("?");
+  text += wf.valid_api(api) ? wf.apis()[api].name : std::string("?");
   return text;
 }
 

@@ -74,8 +74,7 @@ Workflow Workflow::load(const std::filesystem::path& file) {
 Workflow Workflow::load_default() { return load(find_resource("configs/workflow/carotid.yaml")); }
 
 const StageSpec& Workflow::stage(int number) const {
-  RAGRUSS_CHECK(number >= 1 && number <= stage_count(),
-                "stage number " << number << " is out of range 1.." << stage_count());
+  RAGRUSS_CHECK(valid_stage(number), "stage number " << number << " is out of range 1.." << stage_count());
   return spec_.stages[number - 1];
 }
 
