@@ -6,6 +6,7 @@
 
 #include <algorithm>
 #include <fstream>
+#include <functional>
 #include <iostream>
 #include <sstream>
 
@@ -128,7 +129,7 @@ TEST(Retriever, StandardizedInputsUseTrainingStatisticsAndSurviveSaveLoadAndResu
   auto train = synthetic(4, 4, 5);
   // One dimension on a tiny scale (like the stage embedding beside raw CLS features), one constant.
   train.inputs.select(1, 0).mul_(1e-3);
-  train.inputs.select(1, 1).fill_(0.25);
+  train.inputs.select(1, 1).fill_(0.1);
   auto o = small_options();
   o.model.standardize_input = true;
   train::ProcessGroup single(train::DistributedEnv{});
@@ -438,9 +439,11 @@ RetrieverData with_previous(const RetrieverData& base, double image_scale) {
 }
 
 // Top-1 stage accuracy of queries whose previous stage is one ahead of the truth (the closed loop
-// after a premature transition), against the training split as the database.
-double top1_with_previous_ahead(const std::filesystem::path& dir, const RetrieverData& train,
-                                const RetrieverData& val) {
+// after a premature transition), against the training split as the database; over the rows whose
+// recorded previous stage `keep` accepts.
+double top1_with_previous_ahead(
+    const std::filesystem::path& dir, const RetrieverData& train, const RetrieverData& val,
+    const std::function<bool(std::int64_t)>& keep = [](std::int64_t) { return true; }) {
   ResMlp m = load_retriever(dir);
   m->eval();
   at::Tensor q = val.inputs.clone();
@@ -450,8 +453,15 @@ double top1_with_previous_ahead(const std::filesystem::path& dir, const Retrieve
                                                          torch::nn::functional::NormalizeFuncOptions().dim(1));
   const at::Tensor e =
       torch::nn::functional::normalize(embed_all(m, q, 64), torch::nn::functional::NormalizeFuncOptions().dim(1));
-  const at::Tensor best = torch::matmul(e, db.t()).argmax(1);
-  return (train.stages.index_select(0, best) == val.stages).to(torch::kFloat).mean().item<double>();
+  const at::Tensor hit = train.stages.index_select(0, torch::matmul(e, db.t()).argmax(1)) == val.stages;
+  std::int64_t kept = 0, right = 0;
+  for (std::int64_t i = 0; i < val.size(); ++i)
+    if (keep(val.previous[i].item<std::int64_t>())) {
+      ++kept;
+      right += hit[i].item<bool>() ? 1 : 0;
+    }
+  EXPECT_GT(kept, 0);
+  return kept ? static_cast<double>(right) / static_cast<double>(kept) : 0.0;
 }
 
 TEST(Retriever, PreviousStageNoiseMakesTheImageDecideAndResumesExactly) {
@@ -480,6 +490,50 @@ TEST(Retriever, PreviousStageNoiseMakesTheImageDecideAndResumesExactly) {
   EXPECT_NE(
       test::error_of([&] { train_retriever(o, bare, nullptr, c / "bare", single); }).find("carries no previous stages"),
       std::string::npos);
+}
+
+// previous_stage_noise_scope same_motion swaps only between the stages RetrieverData::same_motion_next
+// marks (carotid: 1 <-> 2 <-> 3). With none marked nothing is swapped: the weights without noise, bit
+// for bit. With stages 1 and 2 marked (and faint images, so that the previous stage decides without
+// noise), the queries whose previous stage is one ahead within 1..3 are answered from the image, and
+// those of stages 6 and 7 are not; the split must carry the table.
+TEST(Retriever, SameMotionNoiseSwapsOnlyBetweenTheMarkedStages) {
+  torch::set_num_threads(1);
+  test::TempDir none, plain, marked, resumed;
+  auto train = with_previous(synthetic(5, 6, 1), 0.1);
+  const auto val = with_previous(synthetic(2, 6, 2, 100), 0.1);
+  auto o = small_options();
+  o.model.input_dim = static_cast<int>(train.inputs.size(1));
+  o.epochs = 12;
+  o.checkpoint_every_steps = 7;
+  o.previous_stage_noise = 0.5;
+  o.previous_stage_noise_scope = "same_motion";
+  train::ProcessGroup single(train::DistributedEnv{});
+  EXPECT_NE(test::error_of([&] {
+              train_retriever(o, train, nullptr, none / "bare", single);
+            }).find("same_motion: the training split carries no motion phases"),
+            std::string::npos);
+  train.same_motion_next = torch::zeros({kStages + 1}, torch::kBool);
+  train_retriever(o, train, &val, none.path(), single);
+  o.previous_stage_noise = 0.0;
+  train_retriever(o, train, &val, plain.path(), single);
+  const auto sn = checkpoint::state_of(*load_retriever(none.path())),
+             sp = checkpoint::state_of(*load_retriever(plain.path()));
+  for (const auto& [name, t] : sn) EXPECT_TRUE(torch::equal(t, sp.at(name))) << name;
+  train.same_motion_next.narrow(0, 1, 2).fill_(true);
+  o.previous_stage_noise = 0.5;
+  train_retriever(o, train, &val, marked.path(), single);
+  expect_resume_matches(o, train, val, marked.path(), resumed.path(), 22);
+  const auto forward = [](std::int64_t p) { return p == 1 || p == 2; };
+  const double with = top1_with_previous_ahead(marked.path(), train, val, forward),
+               without = top1_with_previous_ahead(plain.path(), train, val, forward);
+  std::cout << "top-1 with the previous stage one ahead within stages 1-3: same_motion noise " << with << ", none "
+            << without << "\n";
+  EXPECT_GT(with, without + 0.25);
+  // Far from the marked stages the previous stage still decides, as without noise.
+  const auto late = [](std::int64_t p) { return p == 5 || p == 6; };
+  EXPECT_LT(top1_with_previous_ahead(marked.path(), train, val, late),
+            top1_with_previous_ahead(plain.path(), train, val, late) + 0.1);
 }
 
 TEST(Retriever, UnsetInputWidthIsTakenFromTheInputs) {

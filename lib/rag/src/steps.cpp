@@ -34,6 +34,13 @@ at::Tensor stage_embedding_table(const workflow::Workflow& wf) {
 
 namespace {
 
+// (S + 1) bool, row s = wf.same_motion_as_next(s): RetrieverData::same_motion_next.
+at::Tensor same_motion_table(const workflow::Workflow& wf) {
+  at::Tensor t = torch::zeros({wf.stage_count() + 1}, torch::kBool);
+  for (int s = 1; s <= wf.stage_count(); ++s) t[s] = wf.same_motion_as_next(s);
+  return t;
+}
+
 workflow::Workflow load_workflow(const fs::path& file) {
   return file.empty() ? workflow::Workflow::load_default() : workflow::Workflow::load(file);
 }
@@ -111,6 +118,7 @@ RetrieverSplits load_retriever_splits(const fs::path& dataset_dir, const fs::pat
     const at::Tensor table = stage_embedding_table(wf);
     read_split(a, "train", cls, table, subjects, s.train, s.train_items);
     read_split(a, "test", cls, table, subjects, s.test, s.test_items);
+    s.train.same_motion_next = s.test.same_motion_next = same_motion_table(wf);
     std::vector<std::uint64_t> shape;
     const auto trip = a.read<std::int64_t>("train/triplets", &shape);
     RAGRUSS_CHECK(shape.size() == 3 && shape[0] == static_cast<std::uint64_t>(s.train.size()) && shape[2] == 2,

@@ -39,6 +39,7 @@ void RetrieverTrainOptions::fields(V& v) {
   v("proxy_weight", proxy_weight, config::non_negative());
   v("proxy_scale", proxy_scale, config::positive());
   v("previous_stage_noise", previous_stage_noise, config::between(0.0, 1.0));
+  v("previous_stage_noise_scope", previous_stage_noise_scope, config::one_of({"adjacent", "same_motion"}));
   v("checkpoint_every_steps", checkpoint_every_steps, config::between(1, 1 << 30));
   v("top_k", top_k, config::between(1, 64));
   v("backend", backend, config::one_of({"auto", "gloo", "nccl"}));
@@ -120,19 +121,28 @@ EpochPlan plan_epoch(std::uint64_t seed, std::int64_t epoch, const at::Tensor& s
 }
 
 // previous_stage_noise: row r of `anchors` (training row rows[r], global batch position first + r)
-// gets, with probability p, the embedding of the stage before or after its previous stage. A function
-// of (seed, step, batch position) only: the same on every rank and after a resume.
+// gets, with probability p, the embedding of the stage before or after its previous stage (scope
+// "same_motion": only one with the same motion phase and next API; neither: no swap). A function of (seed, step, batch
+// position) only: the same on every rank and after a resume.
 void swap_previous_stages(at::Tensor& anchors, const std::vector<std::int64_t>& rows, std::int64_t first,
-                          const RetrieverData& train, double p, std::uint64_t seed, std::int64_t step) {
+                          const RetrieverData& train, const RetrieverTrainOptions& o, std::int64_t step) {
   const std::int64_t last_stage = train.stage_table.size(0) - 1, width = train.stage_table.size(1);
   const std::int64_t* prev = train.previous.data_ptr<std::int64_t>();
+  const bool same_motion = o.previous_stage_noise_scope == "same_motion";
+  const bool* next_same = same_motion ? train.same_motion_next.data_ptr<bool>() : nullptr;
   for (std::size_t r = 0; r < rows.size(); ++r) {
-    const std::uint64_t h = mix64(mix64(seed ^ 0x9e5f1a7cULL) ^ (static_cast<std::uint64_t>(step) * 0x100000001b3ULL) ^
-                                  static_cast<std::uint64_t>(first + static_cast<std::int64_t>(r)));
-    if (static_cast<double>(h >> 11) * 0x1.0p-53 >= p) continue;
+    const std::uint64_t h =
+        mix64(mix64(o.seed ^ 0x9e5f1a7cULL) ^ (static_cast<std::uint64_t>(step) * 0x100000001b3ULL) ^
+              static_cast<std::uint64_t>(first + static_cast<std::int64_t>(r)));
+    if (static_cast<double>(h >> 11) * 0x1.0p-53 >= o.previous_stage_noise) continue;
     const std::int64_t was = prev[rows[r]];
-    std::int64_t now = (h & 1) ? was + 1 : was - 1;
-    if (now < 0 || now > last_stage) now = (h & 1) ? was - 1 : was + 1;  // the other neighbour at the ends
+    const auto allowed = [&](std::int64_t s) {
+      if (s < 0 || s > last_stage) return false;
+      return !same_motion || (was > 0 && s > 0 && next_same[std::min(s, was)]);
+    };
+    const std::int64_t preferred = (h & 1) ? was + 1 : was - 1, other = (h & 1) ? was - 1 : was + 1;
+    const std::int64_t now = allowed(preferred) ? preferred : other;  // the other neighbour at the ends
+    if (!allowed(now)) continue;
     anchors[static_cast<std::int64_t>(r)].narrow(0, anchors.size(1) - width, width).copy_(train.stage_table[now]);
   }
 }
@@ -233,8 +243,7 @@ at::Tensor shard_loss(ResMlp& model, const RetrieverTrainOptions& o, const Retri
     return x * static_cast<double>(t.anchors.size()) / static_cast<double>(t.global);
   };
   at::Tensor anchors = train.inputs.index_select(0, idx(t.anchors));
-  if (o.previous_stage_noise > 0)
-    swap_previous_stages(anchors, t.anchors, t.first, train, o.previous_stage_noise, o.seed, step);
+  if (o.previous_stage_noise > 0) swap_previous_stages(anchors, t.anchors, t.first, train, o, step);
   const at::Tensor ea = model->forward(anchors);
   const at::Tensor ep = model->forward(train.inputs.index_select(0, idx(t.positives)));
   const at::Tensor en = model->forward(train.inputs.index_select(0, idx(t.negatives)));
@@ -276,6 +285,11 @@ RetrieverTrainOptions resolved_options(const RetrieverTrainOptions& options, con
     RAGRUSS_CHECK(train.stage_table.size(1) < train.inputs.size(1),
                   "previous_stage_noise: stage embeddings of width " << train.stage_table.size(1)
                                                                      << " in inputs of width " << train.inputs.size(1));
+    if (o.previous_stage_noise_scope == "same_motion")
+      RAGRUSS_CHECK(train.same_motion_next.defined() && train.same_motion_next.dim() == 1 &&
+                        train.same_motion_next.scalar_type() == torch::kBool &&
+                        train.same_motion_next.size(0) == train.stage_table.size(0),
+                    "previous_stage_noise_scope same_motion: the training split carries no motion phases per stage");
   }
   return o;
 }

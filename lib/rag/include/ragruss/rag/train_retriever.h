@@ -58,10 +58,16 @@ struct RetrieverTrainOptions {
   // previous stage decides, and in the closed loop one premature "Examine bifurcation" retrieves
   // only bifurcation contexts from then on.
   double previous_stage_noise = 0.0;  // [0, 1]
-  int checkpoint_every_steps = 500;   // >= 1
-  int top_k = 2;                      // validation Top@k, >= 1
-  std::string backend = "auto";       // data-parallel c10d backend: auto | gloo | nccl (auto: nccl for CUDA tensors)
-  std::uint64_t seed = 0;             // batch order, triplet choice and dropout
+  // (ours) Which swaps previous_stage_noise makes. "adjacent": the stage before or after, whatever
+  // it is ("no previous stage" below the first). "same_motion": only between two adjacent stages
+  // with the same motion phase and next API (Workflow::same_motion_as_next; carotid: 1 <-> 2 <-> 3),
+  // the early or late answers after which the probe moved as the right one would, so that the loop
+  // can go on; elsewhere the previous stage still tells the forward pass from the return.
+  std::string previous_stage_noise_scope = "adjacent";
+  int checkpoint_every_steps = 500;  // >= 1
+  int top_k = 2;                     // validation Top@k, >= 1
+  std::string backend = "auto";      // data-parallel c10d backend: auto | gloo | nccl (auto: nccl for CUDA tensors)
+  std::uint64_t seed = 0;            // batch order, triplet choice and dropout
   template <class V>
   void fields(V& v);
 };
@@ -76,6 +82,9 @@ struct RetrieverData {
   // stage-embedding table whose rows end each input (retriever_input's layout).
   at::Tensor previous;
   at::Tensor stage_table;
+  // For previous_stage_noise_scope "same_motion": (S + 1) bool, row s = Workflow::same_motion_as_next(s)
+  // (row 0, no previous stage: false).
+  at::Tensor same_motion_next;
   std::int64_t size() const { return inputs.defined() ? inputs.size(0) : 0; }
   void validate(const std::string& name) const;
 };
