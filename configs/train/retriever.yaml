@@ -18,6 +18,11 @@ mining: none               # none | batch_hard | semi_hard (added to the dataset
 triplets_per_anchor: one   # (ours) the paper samples "20 per entry" and does not say how many an epoch uses: one (a random one per anchor per epoch) | all (every pair once per epoch: K x the steps)
 nearest_negatives: 0       # (ours) > 0: each epoch, negatives from the N nearest other-stage entries
 balance_stages: false      # (ours) true: every stage equally likely as an anchor
+previous_stage_noise: 0.0       # (ours) > 0: with that probability a training anchor's previous stage is swapped for an
+                                # adjacent one, the closed loop's early or late transition (measured: not adopted,
+                                # experiments/README.md "demo" and history.md "Previous-stage noise within the forward stages")
+previous_stage_noise_scope: adjacent   # adjacent (any neighbour) | same_motion (only between stages that move the
+                                       # probe alike: carotid 1 <-> 2 <-> 3)
 proxy_weight: 0.0          # (ours) > 0: add a normalised-softmax stage term (one learnt proxy per stage) to the triplet loss
 proxy_scale: 16.0          # (ours) inverse temperature of that term's cosine logits
 checkpoint_every_steps: 500

@@ -19,6 +19,11 @@ mining: none
 triplets_per_anchor: one   # (ours) the paper samples "20 per entry" and does not say how many an epoch uses: one (a random one per anchor per epoch) | all (every pair once per epoch: K x the steps)
 nearest_negatives: 0       # > 0: negatives mined from the N nearest other-stage entries each epoch
 balance_stages: false      # true: every stage equally likely as an anchor
+previous_stage_noise: 0.0       # > 0: with that probability a training anchor's previous stage is swapped for an
+                                # adjacent one, the closed loop's early or late transition (measured: not adopted,
+                                # experiments/README.md "demo" and history.md "Previous-stage noise within the forward stages")
+previous_stage_noise_scope: adjacent   # adjacent (any neighbour) | same_motion (only between stages that move the
+                                       # probe alike: carotid 1 <-> 2 <-> 3)
 # proxy_weight (ours): a normalised-softmax stage term beside the triplet loss (0 = off). Over four
 # test splits of the default experiment (16 subjects): 91.2 / 92.7 Top@1 / Top@2 and Return completed
 # 74.1 with 0.25, against 90.1 / 92.6 and 68.7 without (experiments/history.md, the stage-proxy term).
