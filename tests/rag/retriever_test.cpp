@@ -129,7 +129,7 @@ TEST(Retriever, StandardizedInputsUseTrainingStatisticsAndSurviveSaveLoadAndResu
   auto train = synthetic(4, 4, 5);
   // One dimension on a tiny scale (like the stage embedding beside raw CLS features), one constant.
   train.inputs.select(1, 0).mul_(1e-3);
-  train.inputs.select(1, 1).fill_(0.1);
+  train.inputs.select(1, 1).fill_(0.25);
   auto o = small_options();
   o.model.standardize_input = true;
   train::ProcessGroup single(train::DistributedEnv{});
@@ -454,11 +454,13 @@ double top1_with_previous_ahead(
   const at::Tensor e =
       torch::nn::functional::normalize(embed_all(m, q, 64), torch::nn::functional::NormalizeFuncOptions().dim(1));
   const at::Tensor hit = train.stages.index_select(0, torch::matmul(e, db.t()).argmax(1)) == val.stages;
+  const auto previous = val.previous.accessor<std::int64_t, 1>();
+  const auto hits = hit.accessor<bool, 1>();
   std::int64_t kept = 0, right = 0;
   for (std::int64_t i = 0; i < val.size(); ++i)
-    if (keep(val.previous[i].item<std::int64_t>())) {
+    if (keep(previous[i])) {
       ++kept;
-      right += hit[i].item<bool>() ? 1 : 0;
+      right += hits[i] ? 1 : 0;
     }
   EXPECT_GT(kept, 0);
   return kept ? static_cast<double>(right) / static_cast<double>(kept) : 0.0;

@@ -122,8 +122,8 @@ EpochPlan plan_epoch(std::uint64_t seed, std::int64_t epoch, const at::Tensor& s
 
 // previous_stage_noise: row r of `anchors` (training row rows[r], global batch position first + r)
 // gets, with probability p, the embedding of the stage before or after its previous stage (scope
-// "same_motion": only one with the same motion phase and next API; neither: no swap). A function of (seed, step, batch
-// position) only: the same on every rank and after a resume.
+// "same_motion": only one with the same motion phase and next API; neither: no swap). A function of
+// (seed, step, batch position) only: the same on every rank and after a resume.
 void swap_previous_stages(at::Tensor& anchors, const std::vector<std::int64_t>& rows, std::int64_t first,
                           const RetrieverData& train, const RetrieverTrainOptions& o, std::int64_t step) {
   const std::int64_t last_stage = train.stage_table.size(0) - 1, width = train.stage_table.size(1);
