@@ -28,6 +28,8 @@ void setup(ragruss::app::Command& cmd) {
       "(r, alpha, dropout, target_modules), train (lr, epochs, batch_size, micro_batch_size, clip_grad_norm, ...).\n"
       "With train.max_samples, sampling: even (every n-th window) or stratified (each stage's share exactly;\n"
       "min_per_stage N: at least N windows of every stage), e.g. --set sampling=stratified.\n"
+      "keep_first_queries: true keeps every sample without a previous stage (the closed loop's first query;\n"
+      "a dataset made with start_windows: true) and draws the rest of max_samples from the others.\n"
       "Each sample trains with its own k contexts (ragruss icl's train_k_mix). A killed run resumes from\n"
       "<out>/checkpoint to the same weights. Data-parallel: ragruss launch --nproc N -- finetune ...");
   cmd.run = [&cmd] {

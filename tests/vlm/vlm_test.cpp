@@ -327,6 +327,66 @@ TEST(VlmTraining, FinetuneStratifiedSamplingTrainsOnTheStratifiedWindows) {
   EXPECT_FALSE(fs::exists(out / "floors" / "manifest.json"));
 }
 
+TEST(VlmTraining, KeepFirstQueriesTrainsOnEveryFirstQueryAndDrawsTheRestAsBefore) {
+  const auto& w = world();
+  const fs::path file = w.dataset / "c_train.jsonl";
+  auto samples = dataset::read_conversations(file);
+  const auto n = static_cast<std::int64_t>(samples.size());
+  ASSERT_GT(n, 40);
+  FinetuneOptions o;
+  o.train.max_samples = 12;
+  EXPECT_EQ(finetune_rows(samples, w.wf, o, file), even_subset(n, 12));
+  // A file without first queries (the mini world's dataset has no start windows): one error naming it.
+  o.keep_first_queries = true;
+  EXPECT_NE(error_of([&] {
+              finetune_rows(samples, w.wf, o, file);
+            }).find(file.string() + ": finetune: keep_first_queries: no sample without a previous stage"),
+            std::string::npos);
+  // Five first queries, three of them in a row, which every n-th window steps over.
+  const std::vector<std::int64_t> first = {1, 2, 3, 17, 30};
+  for (auto i : first) samples[static_cast<std::size_t>(i)]["previous_stage"] = "No previous stage";
+  std::vector<std::int64_t> others;
+  for (std::int64_t i = 0; i < n; ++i)
+    if (std::find(first.begin(), first.end(), i) == first.end()) others.push_back(i);
+  const auto kept_in = [&](const std::vector<std::int64_t>& rows) {
+    return std::count_if(first.begin(), first.end(),
+                         [&](std::int64_t i) { return std::find(rows.begin(), rows.end(), i) != rows.end(); });
+  };
+  o.keep_first_queries = false;
+  EXPECT_EQ(finetune_rows(samples, w.wf, o, file), even_subset(n, 12));  // the switch off: the same rows
+  EXPECT_LT(kept_in(even_subset(n, 12)), 5);
+  o.keep_first_queries = true;
+  for (const std::string sampling : {"even", "stratified"}) {
+    o.sampling = sampling;
+    const auto rows = finetune_rows(samples, w.wf, o, file);
+    ASSERT_EQ(rows.size(), 12u) << sampling;
+    EXPECT_TRUE(std::is_sorted(rows.begin(), rows.end())) << sampling;
+    EXPECT_EQ(kept_in(rows), 5) << sampling;
+    if (sampling == "even") {  // the other 7: every n-th of the rest
+      std::vector<std::int64_t> expected = first;
+      for (auto j : even_subset(static_cast<std::int64_t>(others.size()), 7))
+        expected.push_back(others[static_cast<std::size_t>(j)]);
+      std::sort(expected.begin(), expected.end());
+      EXPECT_EQ(rows, expected);
+    }
+  }
+  // No budget: every sample once; a budget the first queries fill: one error.
+  o.train.max_samples = 0;
+  EXPECT_EQ(finetune_rows(samples, w.wf, o, file).size(), static_cast<std::size_t>(n));
+  o.train.max_samples = 5;
+  EXPECT_NE(error_of([&] {
+              finetune_rows(samples, w.wf, o, file);
+            }).find("the 5 samples without a previous stage fill train.max_samples 5"),
+            std::string::npos);
+  // finetune takes the option from its config and stops before training on a file without first queries.
+  test::TempDir out;
+  auto r = finetune_request(w, out / "first", 1);
+  r.options.keep_first_queries = true;
+  EXPECT_NE(error_of([&] { run_finetune(r, single_process()); }).find("keep_first_queries: no sample"),
+            std::string::npos);
+  EXPECT_FALSE(fs::exists(out / "first" / "manifest.json"));
+}
+
 TEST(VlmAnswers, EvalAnswersCountsUnparsableAnswersWithoutFailing) {
   const auto& w = world();
   test::TempDir out;

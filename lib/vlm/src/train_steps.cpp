@@ -93,43 +93,6 @@ std::vector<TokenizedSample> select(const std::vector<TokenizedSample>& all, std
   return out;
 }
 
-// finetune's `sampling: stratified`: train.max_samples windows, each stage's share (at least
-// min_per_stage of each), by the stage of each sample's first answer.
-std::vector<TokenizedSample> select_stratified(const std::vector<TokenizedSample>& all,
-                                               const std::vector<nlohmann::ordered_json>& json,
-                                               const workflow::Workflow& wf, const FinetuneOptions& o,
-                                               const fs::path& file) {
-  std::vector<int> stages;
-  for (std::size_t i = 0; i < json.size(); ++i) {
-    const auto& c = json[i]["conversations"];
-    const int s = c.is_array() && c.size() > 1 && c[1].contains("value") && c[1]["value"].is_string()
-                      ? wf.find_stage(c[1]["value"].get<std::string>())
-                      : 0;
-    RAGRUSS_CHECK(s > 0,
-                  file.string() << ":" << i + 1 << ": the first answer is not a workflow stage (sampling: stratified)");
-    stages.push_back(s);
-  }
-  const auto chosen =
-      with_context("finetune", [&] { return stratified_subset(stages, o.train.max_samples, o.min_per_stage); });
-  std::vector<TokenizedSample> out;
-  std::map<int, int> per_stage;
-  for (auto i : chosen) {
-    out.push_back(all[static_cast<std::size_t>(i)]);
-    ++per_stage[stages[static_cast<std::size_t>(i)]];
-  }
-  std::string counts;
-  for (const auto& [s, n] : per_stage)
-    counts += (counts.empty() ? "" : ", ") + wf.stage(s).name + " " + std::to_string(n);
-  RAGRUSS_LOG(info, "finetune: stratified samples per stage: " << counts);
-  return out;
-}
-
-// finetune's `sampling: even`: every n-th window (min_per_stage belongs to stratified sampling).
-std::vector<TokenizedSample> select_even(const std::vector<TokenizedSample>& all, const FinetuneOptions& o) {
-  RAGRUSS_CHECK(o.min_per_stage == 0, "finetune: min_per_stage " << o.min_per_stage << " needs sampling: stratified");
-  return select(all, o.train.max_samples);
-}
-
 // The trainable parameters of the model, named, in a fixed order.
 void collect_trainable(VlmModel& m, TrainingProblem& p) {
   for (auto& prm : m.projector->named_parameters()) {
@@ -195,6 +158,65 @@ TrainingProblem make_problem(const std::string& name, VlmModel& m, const StepDat
 }
 
 }  // namespace
+
+std::vector<std::int64_t> finetune_rows(const std::vector<nlohmann::ordered_json>& json, const workflow::Workflow& wf,
+                                        const FinetuneOptions& o, const fs::path& file) {
+  RAGRUSS_CHECK(o.sampling == "stratified" || o.min_per_stage == 0,
+                "finetune: min_per_stage " << o.min_per_stage << " needs sampling: stratified");
+  std::vector<std::int64_t> kept, pool;
+  for (std::size_t i = 0; i < json.size(); ++i) {
+    const auto prev = json[i].find("previous_stage");
+    const bool first = prev != json[i].end() && prev->is_string() && wf.find_stage(prev->get<std::string>()) == 0;
+    (o.keep_first_queries && first ? kept : pool).push_back(static_cast<std::int64_t>(i));
+  }
+  const auto max = o.train.max_samples;
+  if (o.keep_first_queries) {
+    RAGRUSS_CHECK(!kept.empty(), file.string() << ": finetune: keep_first_queries: no sample without a previous stage"
+                                               << " (the dataset's start_windows: true makes them)");
+    RAGRUSS_CHECK(max <= 0 || static_cast<std::int64_t>(kept.size()) < max,
+                  file.string() << ": finetune: keep_first_queries: the " << kept.size()
+                                << " samples without a previous stage fill train.max_samples " << max);
+  }
+  const std::int64_t budget = max > 0 ? max - static_cast<std::int64_t>(kept.size()) : 0;
+  // The stage of a sample's first answer (0: none of the workflow's).
+  const auto answer_stage = [&](std::int64_t i) {
+    const auto& s = json[static_cast<std::size_t>(i)];
+    const auto c = s.find("conversations");
+    if (c == s.end() || !c->is_array() || c->size() < 2) return 0;
+    const auto& answer = (*c)[1];
+    return answer.is_object() && answer.contains("value") && answer["value"].is_string()
+               ? wf.find_stage(answer["value"].get<std::string>())
+               : 0;
+  };
+  std::vector<std::int64_t> chosen;
+  if (o.sampling == "stratified") {
+    std::vector<int> stages;
+    for (auto i : pool) {
+      stages.push_back(answer_stage(i));
+      RAGRUSS_CHECK(stages.back() > 0, file.string()
+                                           << ":" << i + 1
+                                           << ": the first answer is not a workflow stage (sampling: stratified)");
+    }
+    chosen = with_context("finetune", [&] { return stratified_subset(stages, budget, o.min_per_stage); });
+  } else {
+    chosen = even_subset(static_cast<std::int64_t>(pool.size()), budget);
+  }
+  std::vector<std::int64_t> rows = kept;
+  for (auto j : chosen) rows.push_back(pool[static_cast<std::size_t>(j)]);
+  std::sort(rows.begin(), rows.end());
+  if (o.sampling == "stratified" || o.keep_first_queries) {
+    std::map<int, int> per_stage;
+    for (auto i : rows) ++per_stage[answer_stage(i)];
+    std::string counts;
+    for (const auto& [s, n] : per_stage)
+      counts +=
+          (counts.empty() ? "" : ", ") + (s > 0 ? wf.stage(s).name : std::string("other")) + " " + std::to_string(n);
+    RAGRUSS_LOG(info, "finetune: " << o.sampling << " samples per stage: " << counts
+                                   << (o.keep_first_queries ? "; first queries kept: " + std::to_string(kept.size())
+                                                            : std::string()));
+  }
+  return rows;
+}
 
 TrainSummary run_pretrain_projector(const PretrainProjectorRequest& r, train::ProcessGroup& group) {
   const ProjectorTrainOptions& o = r.options;
@@ -306,8 +328,7 @@ TrainSummary run_finetune(const FinetuneRequest& r, train::ProcessGroup& group) 
     }
   }
   StepData d;
-  d.train = o.sampling == "stratified" ? select_stratified(train_all, train_json, wf, o, train_file)
-                                       : select_even(train_all, o);
+  for (auto i : finetune_rows(train_json, wf, o, train_file)) d.train.push_back(train_all[static_cast<std::size_t>(i)]);
   d.val = std::move(val_all);
   load_patches(d, f, m, train_file, test_file);
   TrainingProblem p = make_problem("finetune", m, d, o.train.micro_batch_size);

@@ -20,6 +20,7 @@
 #include "ragruss/llm/tokenizer.h"
 #include "ragruss/vlm/trainer.h"
 #include "ragruss/vlm/vlm.h"
+#include "ragruss/workflow/workflow.h"
 
 namespace ragruss::train {
 class ProcessGroup;
@@ -154,6 +155,9 @@ struct FinetuneOptions {
   std::string sampling = "even";
   // (ours) with "stratified": at least this many windows of every stage (all of a smaller stage).
   std::int64_t min_per_stage = 0;
+  // (ours) keep every sample without a previous stage (the closed loop's first query, which the
+  // dataset's start_windows: true adds) whatever the sampling; max_samples less those are drawn from the rest.
+  bool keep_first_queries = false;
   template <class V>
   void fields(V& v) {
     v("lora", lora);
@@ -162,6 +166,7 @@ struct FinetuneOptions {
     v("projector", projector);
     v("sampling", sampling, config::one_of({"even", "stratified"}));
     v("min_per_stage", min_per_stage, config::at_least(0));
+    v("keep_first_queries", keep_first_queries);
   }
 };
 struct FinetuneRequest {
@@ -174,6 +179,12 @@ struct FinetuneRequest {
   std::int64_t stop_after_steps = -1;
 };
 TrainSummary run_finetune(const FinetuneRequest& request, train::ProcessGroup& group);
+// The rows of `samples` (c_train.jsonl, named `file` in errors) that finetune trains on, in file order:
+// with keep_first_queries every sample whose previous stage is none of the workflow's, then
+// train.max_samples less those from the others by `sampling` and min_per_stage.
+std::vector<std::int64_t> finetune_rows(const std::vector<nlohmann::ordered_json>& samples,
+                                        const workflow::Workflow& wf, const FinetuneOptions& options,
+                                        const std::filesystem::path& file);
 
 // ---- eval-answers -------------------------------------------------------------------------------
 struct EvalAnswersOptions {
