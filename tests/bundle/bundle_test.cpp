@@ -309,6 +309,7 @@ TEST(BundleModes, OneDecodingSuffixThenConfirm) {
        {"rag@2", "rag@2+constrained", "rag@2+consistent", "rag@2+consistent+confirm", "vlm-only+consistent",
         "rag-only@8+confirm", "rag@2+confirm3", "rag-only@8+confirm8", "rag@2+confirm-motion",
         "rag@2+consistent+confirm3-motion", "rag@2+retract", "rag@2+consistent+retract+confirm-motion",
+        "rag@2+consistent-back", "vlm-only+consistent-back", "rag@2+consistent-back+confirm-motion",
         "rag-only@8+retract+confirm", "rag@2+retract3", "rag@2+consistent+retract8+confirm3-motion"})
     EXPECT_TRUE(is_bundle_mode(m)) << m;
   // A serve request asks for it with "consistent": true.
@@ -335,6 +336,10 @@ TEST(BundleModes, OneDecodingSuffixThenConfirm) {
             std::string::npos);
   // rag-only answers no text to decode; one decoding at most; +retract after it; +confirm goes last.
   for (const char* m : {"rag-only+consistent",
+                        "rag-only@8+consistent-back",
+                        "rag@2+consistent+consistent-back",
+                        "rag@2+consistent-back+consistent",
+                        "rag@2+consistent-backward",
                         "rag@2+constrained+consistent",
                         "rag@2+consistent+constrained",
                         "rag@2+confirm+consistent",

@@ -609,6 +609,17 @@ TEST(VlmAnswers, WorkflowChoicesFollowTheStageOrder) {
   EXPECT_EQ(workflow_choices(wf, wf.stage_count())[0], (TurnChoices{wf.stage(wf.stage_count()).name}));
   EXPECT_NE(error_of([&] { workflow_choices(wf, wf.stage_count() + 1); }).find("not a stage of the workflow"),
             std::string::npos);
+  // same_motion_back (consistent-back): also the stage before where it moves the probe as the previous
+  // one does; the carotid workflow's CCA proximal -> distal -> bifurcation, and nowhere else.
+  ASSERT_TRUE(wf.same_motion_as_next(1) && wf.same_motion_as_next(2) && !wf.same_motion_as_next(3));
+  EXPECT_EQ(workflow_choices(wf, 1, true)[0], (TurnChoices{wf.stage(1).name, wf.stage(2).name}));
+  EXPECT_EQ(workflow_choices(wf, 2, true)[0], (TurnChoices{wf.stage(1).name, wf.stage(2).name, wf.stage(3).name}));
+  EXPECT_EQ(workflow_choices(wf, 3, true)[0], (TurnChoices{wf.stage(2).name, wf.stage(3).name, wf.stage(4).name}));
+  EXPECT_EQ(workflow_choices(wf, 4, true)[0], workflow_choices(wf, 4)[0]);
+  for (int s = 4; s <= wf.stage_count(); ++s)
+    EXPECT_EQ(workflow_choices(wf, s, true)[0], workflow_choices(wf, s)[0]) << s;
+  EXPECT_EQ(workflow_choices(wf, 0, true), none);
+  EXPECT_EQ(workflow_choices(wf, 2, true)[2], none[2]);
 }
 
 TEST(VlmAnswers, ConstrainedDecodingEndsOnAnAllowedAnswer) {
@@ -664,11 +675,24 @@ TEST(VlmAnswers, ConsistentDecodingGivesTheAnsweredStagesExplanationAndApi) {
         generate_answers(m, w.wf, prompt.conversations, visual, 2, nullptr, Decoding::constrained, previous);
     EXPECT_EQ(constrained.texts[0], gen.texts[0]);  // turn 0 is decoded the same way
     free_disagreements += constrained.texts[1] != w.wf.stage(stage).explanation;
+    // consistent-back: a stage of the wider set, and again the workflow's explanation and API for it.
+    const auto back =
+        generate_answers(m, w.wf, prompt.conversations, visual, 2, nullptr, Decoding::consistent_back, previous);
+    const int back_stage = parse_stage(back.texts[0], w.wf);
+    const auto wider = workflow_choices(w.wf, previous, true)[0];
+    EXPECT_NE(std::find(wider.begin(), wider.end(), back.texts[0]), wider.end()) << back.texts[0];
+    ASSERT_GT(back_stage, 0);
+    EXPECT_EQ(back.texts[1], w.wf.stage(back_stage).explanation);
+    EXPECT_EQ(back.texts[2], w.wf.stage(back_stage).next_api);
   }
   EXPECT_GT(free_disagreements, 0);
   EXPECT_EQ(parse_decoding("consistent"), Decoding::consistent);
   EXPECT_STREQ(decoding_name(parse_decoding("constrained")), "constrained");
-  EXPECT_NE(error_of([] { parse_decoding("greedy"); }).find("not a decoding (free, constrained, consistent)"),
+  EXPECT_EQ(parse_decoding("consistent-back"), Decoding::consistent_back);
+  EXPECT_STREQ(decoding_name(Decoding::consistent_back), "consistent-back");
+  EXPECT_NE(error_of([] {
+              parse_decoding("greedy");
+            }).find("not a decoding (free, constrained, consistent, consistent-back)"),
             std::string::npos);
 }
 

@@ -64,15 +64,16 @@ int strip_retract(std::string& name) {
 }
 
 // The mode, k and decoding of a mode name:
-// <base>[+constrained|+consistent][+retract[N]][+confirm[N][-motion]].
+// <base>[+constrained|+consistent|+consistent-back][+retract[N]][+confirm[N][-motion]].
 ModeSpec mode_of(std::string name) {
   const ConfirmSpec confirm = strip_confirm(name);
   if (confirm.window < 0) return {};
   const int retract = strip_retract(name);
   if (retract < 0) return {};
-  const bool consistent = strip_suffix(name, "+consistent");
+  const bool back = strip_suffix(name, "+consistent-back");
+  const bool consistent = back || strip_suffix(name, "+consistent");
   const bool constrained = consistent || strip_suffix(name, "+constrained");
-  const vlm::Decoding decoding = vlm::decoding_of(constrained, consistent);
+  const vlm::Decoding decoding = back ? vlm::Decoding::consistent_back : vlm::decoding_of(constrained, consistent);
   // K of "<prefix>K" in 1..16, or -1.
   const auto k_after = [&name](const std::string& prefix) {
     if (name.rfind(prefix, 0) != 0) return -1;
@@ -103,12 +104,13 @@ bool is_bundle_mode(const std::string& mode) { return mode_of(mode).k >= 0; }
 eval::PolicyFactory bundle_policy_factory(std::shared_ptr<const Assistant> assistant, std::int64_t max_new_tokens) {
   return [assistant, max_new_tokens](const std::string& name, const eval::PolicyContext& context) -> eval::Policy {
     const ModeSpec m = mode_of(name);
-    RAGRUSS_CHECK(m.k >= 0,
-                  "mode \"" << name
-                            << "\": not a bundle mode (rag-only, rag-only@K, vlm-only, rag@K; vlm-only and rag@K take "
-                               "+constrained or +consistent; any of them +retract or +retractN, N in 1.."
-                            << eval::kMaxRetractWindow << ", then +confirm or +confirmN, N in 2.."
-                            << eval::kMaxConfirmWindow << ", optionally with -motion, last)");
+    RAGRUSS_CHECK(
+        m.k >= 0,
+        "mode \"" << name
+                  << "\": not a bundle mode (rag-only, rag-only@K, vlm-only, rag@K; vlm-only and rag@K take "
+                     "+constrained, +consistent or +consistent-back; any of them +retract or +retractN, N in 1.."
+                  << eval::kMaxRetractWindow << ", then +confirm or +confirmN, N in 2.." << eval::kMaxConfirmWindow
+                  << ", optionally with -motion, last)");
     eval::Policy plain = [assistant, m, max_new_tokens](const eval::Observation& o) {
       const auto wrap = [&](const std::uint8_t* p) {
         return torch::from_blob(const_cast<std::uint8_t*>(p), {o.rows, o.cols}, torch::kUInt8).clone();

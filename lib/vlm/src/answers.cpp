@@ -94,15 +94,16 @@ std::vector<std::int64_t> decode_choice(VlmModel& m, at::Tensor logits, llm::KvC
 
 }  // namespace
 
-std::vector<TurnChoices> workflow_choices(const workflow::Workflow& wf, int previous_stage) {
+std::vector<TurnChoices> workflow_choices(const workflow::Workflow& wf, int previous_stage, bool same_motion_back) {
   RAGRUSS_CHECK(previous_stage >= 0 && previous_stage <= wf.stage_count(),
                 "previous stage " << previous_stage << " is not a stage of the workflow (" << wf.stage_list() << ")");
   std::vector<TurnChoices> c(3);
   if (previous_stage == 0)
     for (int s = 1; s <= wf.stage_count(); ++s) c[0].push_back(wf.stage(s).name);
   else
-    for (int s = previous_stage; s <= std::min(previous_stage + 1, wf.stage_count()); ++s)
-      c[0].push_back(wf.stage(s).name);
+    for (int s = previous_stage - 1; s <= std::min(previous_stage + 1, wf.stage_count()); ++s)
+      if (s >= previous_stage || (same_motion_back && s >= 1 && wf.same_motion_as_next(s)))
+        c[0].push_back(wf.stage(s).name);
   for (const auto& a : wf.apis()) c[2].push_back(a.name);
   return c;
 }
@@ -213,8 +214,8 @@ std::uint64_t ProjectedFrameCache::misses() const {
 DecodingChoices decoding_choices(const workflow::Workflow& wf, Decoding decoding, int previous_stage) {
   DecodingChoices c;
   if (decoding == Decoding::free) return c;
-  c.turns = workflow_choices(wf, previous_stage);
-  if (decoding == Decoding::consistent) c.consistent_with = &wf;
+  c.turns = workflow_choices(wf, previous_stage, decoding == Decoding::consistent_back);
+  if (decoding == Decoding::consistent || decoding == Decoding::consistent_back) c.consistent_with = &wf;
   return c;
 }
 
@@ -528,7 +529,9 @@ nlohmann::json run_eval_answers(const EvalAnswersRequest& r) {
         "); accuracy in %, macro average over stages; invalid = stage or API not a workflow name. "
         "\"+constrained\": stage and API decoded over the workflow's allowed answers only (the stage after the "
         "previous one: the same or the next); \"+consistent\": constrained, and the explanation and next API are "
-        "the ones the workflow gives the answered stage.\n\n";
+        "the ones the workflow gives the answered stage; \"+consistent-back\": consistent, and the stage may also step "
+        "back "
+        "to the one before the previous where the two move the probe alike.\n\n";
   md += "| k | stage | explanation | next API | invalid |\n|---|---|---|---|---|\n";
   for (const auto& row : rows) {
     const auto& a = result["k"][row.label]["average"];

@@ -91,9 +91,11 @@ struct GeneratedTurns {
 using TurnChoices = std::vector<std::string>;
 
 // Workflow-constrained answers: turn 0 (stage) the stages the workflow's order allows after
-// `previous_stage` (the same stage or the next one; every stage when there is none, 0); turn 1
+// `previous_stage` (the same stage or the next one; every stage when there is none, 0; with
+// `same_motion_back` also the one before where wf.same_motion_as_next(previous_stage - 1)); turn 1
 // (explanation) free; turn 2 (next API) the workflow's APIs.
-std::vector<TurnChoices> workflow_choices(const workflow::Workflow& wf, int previous_stage);
+std::vector<TurnChoices> workflow_choices(const workflow::Workflow& wf, int previous_stage,
+                                          bool same_motion_back = false);
 
 // Answers every human turn of `conversations` ([{from, value}], gpt values ignored) in order.
 // Images (placeholders) may appear in the first turn only; patches (N_img, P, Dv) float32.

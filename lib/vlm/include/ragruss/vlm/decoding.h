@@ -14,17 +14,22 @@ namespace ragruss::vlm {
 //   constrained (ours) the stage and the API restricted to workflow_choices;
 //   consistent  (ours) constrained, and once the stage is answered, the explanation and the next API
 //               are the ones the workflow gives that stage (turns 1 and 2 restricted to that one
-//               answer each), so the three answers cannot contradict each other.
-enum class Decoding { free, constrained, consistent };
+//               answer each), so the three answers cannot contradict each other;
+//   consistent-back (ours) consistent, and the stage may also step back from the previous stage s to
+//               s - 1 where the two move the probe alike (workflow::Workflow::same_motion_as_next(s - 1):
+//               carotid 1 <-> 2 <-> 3), so an early answer there can be taken back: it has executed the
+//               same motion the earlier stage would have.
+enum class Decoding { free, constrained, consistent, consistent_back };
 
-inline constexpr const char* kDecodingNames[] = {"free", "constrained", "consistent"};  // Decoding's order
+inline constexpr const char* kDecodingNames[] = {"free", "constrained", "consistent",
+                                                 "consistent-back"};  // Decoding's order
 inline const char* decoding_name(Decoding decoding) { return kDecodingNames[static_cast<int>(decoding)]; }
 
-// "free" | "constrained" | "consistent"; Error naming the accepted ones otherwise.
+// "free" | "constrained" | "consistent" | "consistent-back"; Error naming the accepted ones otherwise.
 inline Decoding parse_decoding(const std::string& name) {
-  for (Decoding d : {Decoding::free, Decoding::constrained, Decoding::consistent})
+  for (Decoding d : {Decoding::free, Decoding::constrained, Decoding::consistent, Decoding::consistent_back})
     if (name == decoding_name(d)) return d;
-  RAGRUSS_FAIL("\"" << name << "\" is not a decoding (free, constrained, consistent)");
+  RAGRUSS_FAIL("\"" << name << "\" is not a decoding (free, constrained, consistent, consistent-back)");
 }
 
 // The decoding two switches ask for (`--constrained`, `--consistent`; a request's "constrained",

@@ -198,8 +198,9 @@ struct EvalAnswersOptions {
   std::int64_t max_new_tokens = 48;  // per answer, >= 1
   // (ours) decodings to evaluate (vlm::Decoding): "free" (greedy over the vocabulary, the paper's),
   // "constrained" (stage and API restricted to the workflow's allowed answers, vlm::workflow_choices)
-  // and "consistent" (constrained, explanation and API those of the answered stage); rows other than
-  // free are keyed "<k>+<decoding>".
+  // "consistent" (constrained, explanation and API those of the answered stage) and "consistent-back"
+  // (consistent, and also the stage before the previous one where the two move the probe alike); rows
+  // other than free are keyed "<k>+<decoding>".
   std::vector<std::string> decodings = {"free", "constrained"};
   llm::LlamaLoadOptions llm;
   template <class V>
