@@ -29,7 +29,9 @@ steps:
   dataset:
     command: dataset
     args: {demos: "${demos}", recipe: datasets/carotid.yaml}
-    set: {split.train_count: 28, split.test_count: 4}
+    # (ours) start_windows: also the examinations' first N - 1 steps as the closed loop queries them, the
+    # very first with no previous stage (finetune's keep_first_queries trains on every one of those).
+    set: {split.train_count: 28, split.test_count: 4, start_windows: true}
   encoder:
     path: models/encoder_tiny
   features:
@@ -64,8 +66,10 @@ steps:
     config: configs/train/finetune_tiny.yaml
     # (ours) each stage's share of the 2,400 samples, and at least 150 of every stage: the small model
     # learns Return completed (2 % of the windows) from ~50 samples on some draws and not on others
-    # (experiments/history.md "How many Return-completed windows fine-tuning sees").
-    set: {sampling: stratified, min_per_stage: 150}
+    # (experiments/history.md "How many Return-completed windows fine-tuning sees"). keep_first_queries
+    # (ours): all 84 first queries (no previous stage) among them, so the closed loop's first prompt is
+    # one the model was tuned on whatever the draw (history.md "Training the first query").
+    set: {sampling: stratified, min_per_stage: 150, keep_first_queries: true}
     args: {dataset: "${icl}", features: "${features}/features.h5", init: "${pretrain_projector}"}
   eval_answers:
     command: eval-answers
