@@ -529,9 +529,8 @@ nlohmann::json run_eval_answers(const EvalAnswersRequest& r) {
         "); accuracy in %, macro average over stages; invalid = stage or API not a workflow name. "
         "\"+constrained\": stage and API decoded over the workflow's allowed answers only (the stage after the "
         "previous one: the same or the next); \"+consistent\": constrained, and the explanation and next API are "
-        "the ones the workflow gives the answered stage; \"+consistent-back\": consistent, and the stage may also step "
-        "back "
-        "to the one before the previous where the two move the probe alike.\n\n";
+        "the ones the workflow gives the answered stage; \"+consistent-back\": consistent, and the stage may also "
+        "step back to the one before the previous where the two move the probe alike.\n\n";
   md += "| k | stage | explanation | next API | invalid |\n|---|---|---|---|---|\n";
   for (const auto& row : rows) {
     const auto& a = result["k"][row.label]["average"];

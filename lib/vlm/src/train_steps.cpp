@@ -179,8 +179,7 @@ std::vector<std::int64_t> finetune_rows(const std::vector<nlohmann::ordered_json
   }
   const std::int64_t budget = max > 0 ? max - static_cast<std::int64_t>(kept.size()) : 0;
   // The stage of a sample's first answer (0: none of the workflow's).
-  const auto answer_stage = [&](std::int64_t i) {
-    const auto& s = json[static_cast<std::size_t>(i)];
+  const auto answer_stage = [&](const nlohmann::ordered_json& s) {
     const auto c = s.find("conversations");
     if (c == s.end() || !c->is_array() || c->size() < 2) return 0;
     const auto& answer = (*c)[1];
@@ -188,16 +187,18 @@ std::vector<std::int64_t> finetune_rows(const std::vector<nlohmann::ordered_json
                ? wf.find_stage(answer["value"].get<std::string>())
                : 0;
   };
+  std::vector<int> stages;  // of every sample
+  for (const auto& s : json) stages.push_back(answer_stage(s));
   std::vector<std::int64_t> chosen;
   if (o.sampling == "stratified") {
-    std::vector<int> stages;
+    std::vector<int> pool_stages;
     for (auto i : pool) {
-      stages.push_back(answer_stage(i));
-      RAGRUSS_CHECK(stages.back() > 0, file.string()
-                                           << ":" << i + 1
-                                           << ": the first answer is not a workflow stage (sampling: stratified)");
+      pool_stages.push_back(stages[static_cast<std::size_t>(i)]);
+      RAGRUSS_CHECK(pool_stages.back() > 0, file.string()
+                                                << ":" << i + 1
+                                                << ": the first answer is not a workflow stage (sampling: stratified)");
     }
-    chosen = with_context("finetune", [&] { return stratified_subset(stages, budget, o.min_per_stage); });
+    chosen = with_context("finetune", [&] { return stratified_subset(pool_stages, budget, o.min_per_stage); });
   } else {
     chosen = even_subset(static_cast<std::int64_t>(pool.size()), budget);
   }
@@ -206,7 +207,7 @@ std::vector<std::int64_t> finetune_rows(const std::vector<nlohmann::ordered_json
   std::sort(rows.begin(), rows.end());
   if (o.sampling == "stratified" || o.keep_first_queries) {
     std::map<int, int> per_stage;
-    for (auto i : rows) ++per_stage[answer_stage(i)];
+    for (auto i : rows) ++per_stage[stages[static_cast<std::size_t>(i)]];
     std::string counts;
     for (const auto& [s, n] : per_stage)
       counts +=
