@@ -77,6 +77,33 @@ TEST(Metrics, RecognitionStagesPassOnlyWhenTheFirstPredictionIsInsideTheRegion) 
   EXPECT_EQ(j["details"]["Return completed"]["truth_steps"], 1);
 }
 
+TEST(Metrics, RecognitionDetailsSayHowFarPastTheWaypointTheFirstAnswerWas) {
+  // Waypoints along the scan: stage 4 at 40 mm (forward, positions grow), stage 6 at 30 mm (return,
+  // positions shrink). Transverse completed first answered at 40.5 (0.5 mm past it); Return completed
+  // first answered at 30.4, 0.4 mm short of its waypoint (early), later at 29.0 inside.
+  auto r = make({{3, 3}, {4, 4}, {5, 5}, {5, 6}, {6, 6}, {7, 7}, {8, 8}});
+  const double along[] = {39.0, 40.5, 38.5, 30.4, 29.0, 29.0, 29.0};
+  for (std::size_t i = 0; i < r.steps.size(); ++i) r.steps[i].along_mm = along[i];
+  r.steps[5].rotation_deg = 40.0;
+  r.steps[6].rotation_deg = 90.0;
+  using demo::MotionPhase;
+  r.regions.stage_phase = {MotionPhase::forward,  MotionPhase::forward,     MotionPhase::forward,
+                           MotionPhase::forward,  MotionPhase::return_,     MotionPhase::return_,
+                           MotionPhase::rotation, MotionPhase::longitudinal};
+  r.regions.start_mm = {0.0, 10.0, 20.0, 40.0, 40.0, 30.0, 30.0, 30.0};
+  const auto d = score(r, wf(), MetricOptions{})["details"];
+  EXPECT_NEAR(d["Transverse scan completed"]["waypoint_margin_mm"].get<double>(), 0.5, 1e-12);
+  EXPECT_NEAR(d["Return completed"]["waypoint_margin_mm"].get<double>(), -0.4, 1e-12);
+  EXPECT_DOUBLE_EQ(d["Longitudinal scan completed"]["final_rotation_deg"].get<double>(), 90.0);
+  // Never answered, or no regions known: null.
+  auto never = make({{3, 3}, {4, 3}, {5, 5}});
+  never.regions = r.regions;
+  EXPECT_TRUE(
+      score(never, wf(), MetricOptions{})["details"]["Transverse scan completed"]["waypoint_margin_mm"].is_null());
+  EXPECT_TRUE(score(make({{4, 4}}), wf(), MetricOptions{})["details"]["Transverse scan completed"]["waypoint_margin_mm"]
+                  .is_null());
+}
+
 TEST(Metrics, FinalViewNeedsStopLongitudinalAndVisibleLumen) {
   const std::vector<std::pair<int, int>> steps = {{6, 6}, {7, 7}, {8, 3}};
   EXPECT_DOUBLE_EQ(col(score(make(steps), wf(), MetricOptions{}), "Longitudinal scan completed"),

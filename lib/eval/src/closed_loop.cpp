@@ -102,6 +102,7 @@ LoopResult run_closed_loop(const volume::Subject& subject, const workflow::Workf
 
   LoopResult result;
   result.subject = subject.annotation.subject;
+  result.regions = regions;
   Eigen::Vector3d footprint = track.refined_waypoint(1);
   double along = regions.position_mm(footprint), rotation = 0.0;
   int phase = static_cast<int>(demo::MotionPhase::forward);
@@ -214,11 +215,16 @@ nlohmann::json score(const LoopResult& r, const workflow::Workflow& wf, const Me
   }
   for (const auto& name : m.recognition_stages) {
     const int s = stage_of(name, "recognition_stages");
-    nlohmann::json d = {{"first_predicted_step", nullptr}, {"truth_there", nullptr}};
+    nlohmann::json d = {{"first_predicted_step", nullptr}, {"truth_there", nullptr}, {"waypoint_margin_mm", nullptr}};
     double x = 0.0;
     for (const auto& st : r.steps)
       if (st.stage == s) {
-        d = {{"first_predicted_step", st.step}, {"truth_there", st.truth}};
+        d["first_predicted_step"] = st.step;
+        d["truth_there"] = st.truth;
+        if (s <= r.regions.stage_count()) {
+          const int dir = r.regions.phase_direction[static_cast<int>(r.regions.stage_phase[s - 1])];
+          if (dir != 0) d["waypoint_margin_mm"] = dir * (st.along_mm - r.regions.start_mm[s - 1]);
+        }
         x = st.truth == s ? 1.0 : 0.0;
         break;
       }
@@ -235,8 +241,10 @@ nlohmann::json score(const LoopResult& r, const workflow::Workflow& wf, const Me
     const int last_truth = r.steps.empty() ? 0 : r.steps.back().truth;
     const bool pass = r.outcome == "stop" && last_truth == s && r.final_lumen_share >= m.min_lumen_share;
     per_stage[m.final_view_stage] = pass ? 1.0 : 0.0;
-    details[m.final_view_stage] = {
-        {"outcome", r.outcome}, {"final_truth", last_truth}, {"final_lumen_share", r.final_lumen_share}};
+    details[m.final_view_stage] = {{"outcome", r.outcome},
+                                   {"final_truth", last_truth},
+                                   {"final_lumen_share", r.final_lumen_share},
+                                   {"final_rotation_deg", r.steps.empty() ? 0.0 : r.steps.back().rotation_deg}};
     sum += pass ? 1.0 : 0.0;
     ++columns;
   }

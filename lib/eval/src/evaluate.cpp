@@ -281,16 +281,33 @@ std::string markdown(const nlohmann::json& table, const std::vector<std::string>
   // When each later duration stage was first answered against when the probe entered it.
   std::vector<std::string> entries;
   for (std::size_t i = 1; i < metrics.duration_stages.size(); ++i) entries.push_back(metrics.duration_stages[i]);
-  if (entries.empty()) return md.str();
-  md << "\nStage entries (first predicted minus first annotated step, per subject; negative: early; - : never):";
-  for (std::size_t i = 0; i < entries.size(); ++i) md << (i ? " / " : " ") << entries[i];
+  if (!entries.empty()) {
+    md << "\nStage entries (first predicted minus first annotated step, per subject; negative: early; - : never):";
+    for (std::size_t i = 0; i < entries.size(); ++i) md << (i ? " / " : " ") << entries[i];
+    per_subject([&](const nlohmann::json& r) {
+      std::string cell;
+      for (std::size_t i = 0; i < entries.size(); ++i) {
+        const auto& off = r["details"][entries[i]]["entry_offset_steps"];
+        cell += (i ? " / " : "") + (off.is_null() ? std::string("-") : signed_number(off.get<int>()));
+      }
+      return cell;
+    });
+  }
+  // How far past its waypoint each recognition stage was first answered (an early answer fails it
+  // however close it came), and the rotation of the final view.
+  md << "\nCompletion calls (mm past the waypoint at the first answer, per subject; negative: early; - : never):";
+  for (std::size_t i = 0; i < metrics.recognition_stages.size(); ++i)
+    md << (i ? " / " : " ") << metrics.recognition_stages[i];
+  md << "; the final view's rotation (degrees)";
   per_subject([&](const nlohmann::json& r) {
+    // A result written before these keys existed (a resumed run) shows "-".
+    auto detail = [&](const std::string& stage, const char* key, const char* fmt) {
+      const nlohmann::json d = r.value("details", nlohmann::json::object()).value(stage, nlohmann::json::object());
+      return d.contains(key) && d[key].is_number() ? number(d[key].get<double>(), fmt) : std::string("-");
+    };
     std::string cell;
-    for (std::size_t i = 0; i < entries.size(); ++i) {
-      const auto& off = r["details"][entries[i]]["entry_offset_steps"];
-      cell += (i ? " / " : "") + (off.is_null() ? std::string("-") : signed_number(off.get<int>()));
-    }
-    return cell;
+    for (const auto& name : metrics.recognition_stages) cell += detail(name, "waypoint_margin_mm", "%+.1f") + " / ";
+    return cell + detail(metrics.final_view_stage, "final_rotation_deg", "%.0f");
   });
   return md.str();
 }

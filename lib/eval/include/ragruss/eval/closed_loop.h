@@ -116,6 +116,7 @@ struct LoopResult {
   std::string outcome;  // "stop", "step_limit", "left_volume"
   std::vector<StepRecord> steps;
   double final_lumen_share = 0.0;                 // of the last shown frame
+  demo::StageRegions regions;                     // where the subject's stages begin (for the details' margins)
   std::vector<std::vector<std::uint8_t>> frames;  // I_t per step, (rows, cols) uint8
 };
 
@@ -128,7 +129,12 @@ LoopResult run_closed_loop(const volume::Subject& subject, const workflow::Workf
 // "outcome", "latency_ms": {"median", "p95"}, "details", ...}; fractions in [0, 1]. "details" per
 // duration stage: annotated_steps, recognised_steps, first_annotated_step, first_predicted_step and
 // entry_offset_steps (first predicted minus first annotated; negative: answered early; null when
-// either is missing).
+// either is missing). Per recognition stage: first_predicted_step, truth_there (the true stage at that
+// step), truth_steps (steps inside the region) and waypoint_margin_mm: how far the probe was past the
+// stage's waypoint, along its phase's motion, when the stage was first answered (negative: that many
+// mm short of it, an early answer; null when never answered, or for a stage of a phase that does not
+// translate, or when result.regions does not hold the stage). The final-view stage: outcome,
+// final_truth, final_lumen_share and final_rotation_deg (the probe's rotation at the last step).
 nlohmann::json score(const LoopResult& result, const workflow::Workflow& wf, const MetricOptions& metrics);
 // The table's columns: duration stages, recognition stages, the final-view stage.
 std::vector<std::string> metric_columns(const MetricOptions& metrics);
