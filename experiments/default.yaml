@@ -32,7 +32,9 @@ steps:
   dataset:
     command: dataset
     args: {demos: "${demos}", recipe: datasets/carotid.yaml}
-    set: {split.train_count: 28, split.test_count: 4}
+    # (ours) start_windows: also the examinations' first N - 1 steps as the closed loop queries them, the
+    # very first with no previous stage (finetune's keep_first_queries trains on every one of those).
+    set: {split.train_count: 28, split.test_count: 4, start_windows: true}
   encoder:
     path: models/encoder_tiny
   features:
@@ -66,7 +68,10 @@ steps:
   finetune:
     command: finetune
     config: configs/train/finetune_tiny.yaml
-    set: {train.max_samples: 6000, train.epochs: 2}
+    # (ours) keep_first_queries: all 84 first queries (no previous stage) among the 6,000 samples, so the
+    # closed loop's first prompt is one the model was tuned on (experiments/history.md "Training the
+    # first query").
+    set: {train.max_samples: 6000, train.epochs: 2, keep_first_queries: true}
     args: {dataset: "${icl}", features: "${features}/features.h5", init: "${pretrain_projector}"}
   eval_answers:
     command: eval-answers
