@@ -87,7 +87,7 @@ int stage_at(const StageRegions& regions, const ProbeState& state) {
   if (dir == 0) return first;
   int stage = first;
   for (int s = first + 1; s <= regions.stage_count() && regions.stage_phase[s - 1] == phase; ++s)
-    if (dir * (state.position_mm - regions.start_mm[s - 1]) >= 0.0) stage = s;
+    if (regions.past_start_mm(s, state.position_mm) >= 0.0) stage = s;
   return stage;
 }
 

@@ -221,10 +221,10 @@ nlohmann::json score(const LoopResult& r, const workflow::Workflow& wf, const Me
       if (st.stage == s) {
         d["first_predicted_step"] = st.step;
         d["truth_there"] = st.truth;
-        if (s <= r.regions.stage_count() && s <= static_cast<int>(r.regions.stage_phase.size())) {
-          const int dir = r.regions.phase_direction[static_cast<int>(r.regions.stage_phase[s - 1])];
-          if (dir != 0) d["waypoint_margin_mm"] = dir * (st.along_mm - r.regions.start_mm[s - 1]);
-        }
+        const auto& g = r.regions;
+        if (s <= g.stage_count() && s <= static_cast<int>(g.stage_phase.size()) &&
+            g.phase_direction[static_cast<int>(g.stage_phase[s - 1])] != 0)
+          d["waypoint_margin_mm"] = g.past_start_mm(s, st.along_mm);
         x = st.truth == s ? 1.0 : 0.0;
         break;
       }

@@ -48,6 +48,11 @@ struct StageRegions {
   // First stage (1-based) of a phase, 0 when the workflow has none.
   int first_stage(MotionPhase phase) const;
   double position_mm(const Eigen::Vector3d& p_world) const { return scan_axis.dot(p_world); }
+  // How far a position along the scan lies past stage s's start, along the motion of its phase
+  // (negative: short of it); 0 for a stage of a phase that does not translate. s in 1..stage_count().
+  double past_start_mm(int s, double position_mm) const {
+    return phase_direction[static_cast<int>(stage_phase[s - 1])] * (position_mm - start_mm[s - 1]);
+  }
 
   // From an annotation whose waypoints are in workflow order (volume::load_subject /
   // read_annotation order them). Throws Error naming the subject when a phase's waypoints are not
