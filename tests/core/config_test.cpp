@@ -124,6 +124,14 @@ TEST(Config, BadSetSyntax) {
   EXPECT_THROW(config::apply_set(doc, "=3"), Error);
   EXPECT_THROW(config::apply_set(doc, "a..b=3"), Error);
   EXPECT_THROW(config::apply_set(doc, "a.b=[1,"), Error);
+  EXPECT_THROW(config::apply_set(doc, "a. b=3"), Error);  // a name does not start or end with a space
+  EXPECT_THROW(config::apply_set(doc, "a.b .c=3"), Error);
+  // A name may hold inner spaces and hyphens: a mapping keyed by the workflow's stage names.
+  config::apply_set(doc, "delays.Return completed=2");
+  config::apply_set(doc, "delays.Examine CCA-distal=1");
+  EXPECT_EQ(doc.root["delays"]["Return completed"].as<int>(), 2);
+  EXPECT_EQ(doc.root["delays"]["Examine CCA-distal"].as<int>(), 1);
+  EXPECT_EQ(doc.where("delays.Return completed"), "--set delays.Return completed=2");
   try {
     config::apply_set(doc, "novalue");
   } catch (const Error& e) {

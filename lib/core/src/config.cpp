@@ -76,7 +76,10 @@ void apply_set(Document& doc, const std::string& assignment) {
     throw Error(origin + ": expected key.path=value (for example --set probe.depth_mm=40)");
   const std::string key = assignment.substr(0, eq);
   const std::string text = assignment.substr(eq + 1);
-  static const std::regex key_re("[A-Za-z_][A-Za-z0-9_]*(\\.[A-Za-z_][A-Za-z0-9_]*)*");
+  // Names joined by dots; a name may hold inner spaces and hyphens, as the workflow's stage names do
+  // where they key a mapping (--set "label_delay_steps.Return completed=1").
+  static const std::regex key_re(
+      "[A-Za-z_]([A-Za-z0-9_ -]*[A-Za-z0-9_])?(\\.[A-Za-z_]([A-Za-z0-9_ -]*[A-Za-z0-9_])?)*");
   if (!std::regex_match(key, key_re))
     throw Error(origin + ": malformed key \"" + key + "\" (expected names joined by dots)");
   YAML::Node value;
