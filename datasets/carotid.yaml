@@ -10,6 +10,9 @@ seed: 0                       # split, triplets and question choice; `--seed` ov
 window_frames: 5              # sliding window of N steps (ours: N = 5)
 start_windows: false          # (ours) true: also the examination's first N - 1 steps as the closed loop queries
                               # them (earlier frame clamped to the scan's first; no previous stage at step 0)
+label_delay_steps: {}         # (ours) stage name -> steps: in the training split, where a scan enters the stage its first
+                              # `steps` frames keep the label (stage, next API) of the frame before; for the stages whose
+                              # answer starts a motion that cannot be taken back, so the model calls them later, not early
 deflate_level: 1              # zlib level of the frame store images when not copied compressed from the demos
 split:                        # by subject; test subjects never reach training or the retrieval database
   train_count: 28

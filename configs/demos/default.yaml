@@ -12,6 +12,7 @@ probe:                                    # the virtual probe (as configs/probe/
 expert:
   complete_scans: 3          # per subject: forward, return, rotation, longitudinal
   forward_beyond_mm: 4.0     # the forward scan continues this far past the stage-4 waypoint, mm (the return then has a few stage-5 frames)
+  return_beyond_steps: 0      # (ours) the return goes on this many steps past its first converged frame before rotating (0: the paper's expert)
   longitudinal_frames: 4     # frames held at the longitudinal view after the rotation
   start_jitter_mm: 0.5       # each scan starts within +-0.5 mm of the first waypoint (along the scan)
   track_step_mm: 0.25        # the lumen-centroid track the probe follows is sampled every 0.25 mm

@@ -152,6 +152,79 @@ TEST(Index, StartWindowsAreTheClosedLoopsFirstQueries) {
   EXPECT_EQ(idx.triplets.size(), idx.train.size() * static_cast<std::size_t>(recipe.triplets.per_entry));
 }
 
+TEST(Index, LabelDelayHoldsTheStageBeforeAnEntryForItsFirstSteps) {
+  // One scan's labels: entering stage 4 holds 3's stage and API for two frames (the third frame of 4
+  // is a 4 again), entering 6 holds 5's for one; other entries are untouched.
+  std::vector<int> delay = {0, 0, 0, 0, 2, 0, 1, 0, 0};
+  std::vector<int> stages = {2, 3, 3, 4, 4, 4, 5, 5, 6, 6, 7, 8};
+  std::vector<int> apis = {0, 0, 0, 1, 1, 1, 1, 1, 2, 2, 2, 3};
+  apply_label_delay(delay, stages, apis);
+  EXPECT_EQ(stages, (std::vector<int>{2, 3, 3, 3, 3, 4, 5, 5, 5, 6, 7, 8}));
+  EXPECT_EQ(apis, (std::vector<int>{0, 0, 0, 0, 0, 1, 1, 1, 1, 2, 2, 3}));
+  // A stage shorter than its delay is held throughout, and the next entry holds what the frame before
+  // it is labelled.
+  std::vector<int> s2 = {3, 4, 5, 5}, a2 = {0, 1, 1, 1};
+  apply_label_delay({0, 0, 0, 0, 3, 1}, s2, a2);
+  EXPECT_EQ(s2, (std::vector<int>{3, 3, 3, 5}));
+  EXPECT_EQ(a2, (std::vector<int>{0, 0, 0, 1}));
+  // A scan that starts inside a delayed stage has no entry to hold.
+  std::vector<int> s3 = {4, 4, 5}, a3 = {1, 1, 1};
+  apply_label_delay({0, 0, 0, 0, 2}, s3, a3);
+  EXPECT_EQ(s3, (std::vector<int>{4, 4, 5}));
+
+  const auto wf = workflow::Workflow::load_default();
+  const auto demos = synthetic_demos(wf, 6);
+  Recipe recipe = test_recipe(4, 2);
+  const DatasetIndex plain = build_index(demos, recipe, wf, 3);
+  recipe.label_delay_steps = {{"Transverse scan completed", 1}, {"Return completed", 1}};
+  const DatasetIndex idx = build_index(demos, recipe, wf, 3);
+  ASSERT_EQ(idx.train.size(), plain.train.size());
+  ASSERT_EQ(idx.test.size(), plain.test.size());
+  for (std::size_t i = 0; i < idx.test.size(); ++i) {  // the test split keeps the stage rules
+    EXPECT_EQ(idx.test[i].stage, plain.test[i].stage);
+    EXPECT_EQ(idx.test[i].previous_stage, plain.test[i].previous_stage);
+  }
+  long held = 0;
+  for (std::size_t i = 0; i < idx.train.size(); ++i) {
+    const Window& w = idx.train[i];
+    const Window& p = plain.train[i];
+    const auto& f = idx.frames;
+    const bool enters = f[w.last_frame].record.scan == f[w.last_frame - 1].record.scan &&
+                        f[w.last_frame - 1].record.stage != f[w.last_frame].record.stage;
+    const int rule = f[w.last_frame].record.stage;
+    EXPECT_EQ(rule, p.stage);  // the frames keep their own labels
+    if (enters && (rule == 4 || rule == 6)) {
+      ++held;
+      EXPECT_EQ(w.stage, rule - 1);
+      EXPECT_EQ(idx.api_names[w.next_api], wf.stage(rule - 1).next_api);
+    } else {
+      EXPECT_EQ(w.stage, p.stage) << i;
+      EXPECT_EQ(w.next_api, p.next_api) << i;
+    }
+    if (p.previous_stage == 4 || p.previous_stage == 6) {
+      // The window after a held frame names the held label as its previous stage.
+      const bool prev_entered = f[w.last_frame - 2].record.stage != f[w.last_frame - 1].record.stage;
+      EXPECT_EQ(w.previous_stage, prev_entered ? p.previous_stage - 1 : p.previous_stage) << i;
+    }
+  }
+  EXPECT_GT(held, 0);
+  ASSERT_EQ(idx.triplets.size(), plain.triplets.size());
+
+  recipe.label_delay_steps = {{"Examine the heart", 1}};
+  EXPECT_NE(
+      error_of([&] { build_index(demos, recipe, wf, 3); }).find("label_delay_steps.Examine the heart: unknown stage"),
+      std::string::npos);
+  Recipe bad = load_recipe(test::source_dir() / "datasets/carotid.yaml", {"label_delay_steps.Return completed=-1"});
+  EXPECT_NE(error_of([&] {
+              bad.check_against(wf, "x.yaml");
+            }).find("x.yaml: label_delay_steps.Return completed: -1 steps, expected 0 to 100"),
+            std::string::npos);
+  EXPECT_NE(error_of([&] {
+              load_recipe(test::source_dir() / "datasets/carotid.yaml", {"label_delay_steps.Return completed=one"});
+            }).find("label_delay_steps.Return completed: expected an integer"),
+            std::string::npos);
+}
+
 TEST(Index, WorkflowMismatchIsAClearError) {
   const auto wf = workflow::Workflow::load_default();
   auto demos = synthetic_demos(wf, 6);

@@ -150,8 +150,10 @@ double lateral_error_mm(const LumenTrack& track, const PlannedStep& s) {
 
 // What every expert trajectory must show, whatever the perturbation mode: forward through stages
 // 1..4 in order, the return through 5 to its first stage-6 frame, rotation 7 and the longitudinal 8,
-// each label the stage rule applied to the actual pose.
-void expect_every_stage_in_order(const Fixture& fx, const std::vector<PlannedStep>& steps, const std::string& what) {
+// each label the stage rule applied to the actual pose. With return_beyond_steps the return goes on
+// past its first stage-6 frame: stage 6 has 1 + return_beyond_steps frames.
+void expect_every_stage_in_order(const Fixture& fx, const std::vector<PlannedStep>& steps, const std::string& what,
+                                 int return_beyond_steps = 0) {
   const MotionPhase phase_of_stage[9] = {MotionPhase::forward, MotionPhase::forward,  MotionPhase::forward,
                                          MotionPhase::forward, MotionPhase::forward,  MotionPhase::return_,
                                          MotionPhase::return_, MotionPhase::rotation, MotionPhase::longitudinal};
@@ -166,8 +168,8 @@ void expect_every_stage_in_order(const Fixture& fx, const std::vector<PlannedSte
     ++seen[s.stage];
   }
   for (int st = 1; st <= 8; ++st) EXPECT_GT(seen[st], 0) << what << ": stage " << st << " never reached";
-  // The return stops at its first converged frame.
-  EXPECT_EQ(seen[6], 1) << what;
+  // The return stops at its first converged frame (or return_beyond_steps steps past it).
+  EXPECT_EQ(seen[6], 1 + return_beyond_steps) << what;
 }
 
 TEST(Expert, AccumulatedPerturbationsAreARandomWalkOfTheMotionCommands) {
@@ -250,6 +252,34 @@ TEST(Expert, EveryTrajectoryReachesEveryStageInBothModes) {
   const SubjectFrames sf = make_subject_demos(fx.subject, fx.wf, fx.probe, fx.options, 7, 0);
   const auto counts = sf.stage_counts();
   for (int s = 0; s < 8; ++s) EXPECT_GT(counts[s], 0) << "stage " << s + 1;
+}
+
+TEST(Expert, ReturnBeyondStepsGoesOnPastTheConvergedBulbBeforeRotating) {
+  Fixture fx;
+  const LumenTrack track(fx.subject, fx.regions, fx.probe, -10.0, 75.0, 0.25);
+  auto return_completed = [](const std::vector<PlannedStep>& steps) {
+    std::vector<double> z;
+    for (const auto& s : steps)
+      if (s.phase == MotionPhase::return_ && s.stage == 6) z.push_back(s.position_mm.z());
+    return z;
+  };
+  const auto plain = plan_complete_scan(track, fx.regions, fx.wf, fx.options, 11, 2, 0);
+  ExpertOptions o = fx.options;
+  o.return_beyond_steps = 2;
+  const auto beyond = plan_complete_scan(track, fx.regions, fx.wf, o, 11, 2, 0);
+  expect_every_stage_in_order(fx, beyond, "return_beyond_steps 2", 2);
+  const auto z0 = return_completed(plain), z2 = return_completed(beyond);
+  ASSERT_EQ(z0.size(), 1u);  // the paper's expert: the first frame at the waypoint, then the rotation
+  ASSERT_EQ(z2.size(), 3u);
+  EXPECT_LE(z2[0], 48.0);
+  for (std::size_t i = 1; i < z2.size(); ++i)  // 1.5 mm further back each (+-0.3 mm perturbation either side)
+    EXPECT_NEAR(z2[i - 1] - z2[i], 1.5, 0.6 + 1e-9);
+  // The rotation starts where the return ended.
+  std::size_t r = 0;
+  while (beyond[r].phase != MotionPhase::rotation) ++r;
+  EXPECT_EQ(beyond[r - 1].stage, 6);
+  EXPECT_NEAR(beyond[r].position_mm.z(), z2.back(), 0.6 + 1e-9);
+  EXPECT_EQ(beyond.size(), plain.size() + 2);
 }
 
 TEST(Expert, PerPoseIsTheDefaultAndUnknownModesAreErrors) {

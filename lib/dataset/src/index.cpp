@@ -193,6 +193,23 @@ std::vector<Triplet> sample_triplets(const std::vector<TripletEntry>& entries, c
   return out;
 }
 
+void apply_label_delay(const std::vector<int>& delay_steps, std::vector<int>& stages, std::vector<int>& apis) {
+  RAGRUSS_CHECK(stages.size() == apis.size(),
+                "apply_label_delay: " << stages.size() << " stages, " << apis.size() << " APIs");
+  const std::vector<int> rule_stages = stages;
+  for (std::size_t k = 1; k < rule_stages.size(); ++k) {
+    const int s = rule_stages[k];
+    if (s == rule_stages[k - 1] || s < 0 || static_cast<std::size_t>(s) >= delay_steps.size()) continue;
+    // Frame k enters stage s: it and the next delay - 1 frames of s keep the label of frame k - 1.
+    const int from_stage = stages[k - 1], from_api = apis[k - 1];
+    for (std::size_t j = k;
+         j < rule_stages.size() && j < k + static_cast<std::size_t>(delay_steps[s]) && rule_stages[j] == s; ++j) {
+      stages[j] = from_stage;
+      apis[j] = from_api;
+    }
+  }
+}
+
 DatasetIndex build_index(const std::vector<demo::SubjectFrames>& demos_in, const Recipe& recipe,
                          const workflow::Workflow& wf, std::uint64_t seed) {
   RAGRUSS_CHECK(!demos_in.empty(), "dataset: no demonstrations");
@@ -217,6 +234,13 @@ DatasetIndex build_index(const std::vector<demo::SubjectFrames>& demos_in, const
   idx.subject_split = resolve_split(idx.subjects, recipe.split, seed);
   idx.window_frames = recipe.window_frames;
   const int n = recipe.window_frames;
+  std::vector<int> delay(static_cast<std::size_t>(wf.stage_count()) + 1, 0);  // Recipe::label_delay_steps by stage
+  for (const auto& [name, steps] : recipe.label_delay_steps) {
+    const int s = wf.find_stage(name);
+    RAGRUSS_CHECK(s > 0,
+                  "dataset: label_delay_steps." << name << ": unknown stage (known stages: " << wf.stage_list() << ")");
+    delay[static_cast<std::size_t>(s)] = steps;
+  }
   // Each stored frame's steps to a stage boundary of its scan (TripletEntry::boundary_distance).
   std::vector<int> boundary;
   for (std::size_t si = 0; si < demos.size(); ++si) {
@@ -228,15 +252,17 @@ DatasetIndex build_index(const std::vector<demo::SubjectFrames>& demos_in, const
                                                << d.subject << ": scan " << scan.id << " has " << scan.frame_count
                                                << " frames, shorter than the window (window_frames = " << n << ")");
       const std::int64_t base = static_cast<std::int64_t>(idx.frames.size());
-      std::vector<int> stages;
+      std::vector<int> stages, apis;  // the windows' labels of each frame of the scan
       for (int k = 0; k < scan.frame_count; ++k) {
         StoreFrame f;
         f.subject = static_cast<int>(si);
         f.source_row = scan.first_frame + k;
         f.record = d.frames[scan.first_frame + k];
         stages.push_back(f.record.stage);
+        apis.push_back(f.record.next_api);
         idx.frames.push_back(f);
       }
+      if (split == Split::train) apply_label_delay(delay, stages, apis);
       const auto distances = boundary_distances(stages);
       boundary.insert(boundary.end(), distances.begin(), distances.end());
       // The window [first, last] of this scan; previous_stage < 0: that of the frame before `last`.
@@ -244,9 +270,9 @@ DatasetIndex build_index(const std::vector<demo::SubjectFrames>& demos_in, const
         Window w;
         w.first_frame = first;
         w.last_frame = last;
-        w.previous_stage = previous_stage >= 0 ? previous_stage : idx.frames[last - 1].record.stage;
-        w.stage = idx.frames[last].record.stage;
-        w.next_api = idx.frames[last].record.next_api;
+        w.previous_stage = previous_stage >= 0 ? previous_stage : stages[static_cast<std::size_t>(last - 1 - base)];
+        w.stage = stages[static_cast<std::size_t>(last - base)];
+        w.next_api = apis[static_cast<std::size_t>(last - base)];
         w.subject = static_cast<int>(si);
         w.scan = scan.id;
         w.start_step = start_step;

@@ -51,6 +51,7 @@ void Recipe::fields(V& v) {
   v("seed", seed);
   v("window_frames", window_frames, between(2, 1000));
   v("start_windows", start_windows);
+  v("label_delay_steps", label_delay_steps);
   v("deflate_level", deflate_level, between(1, 9));
   v("split", split);
   v("triplets", triplets);
@@ -85,6 +86,12 @@ void Recipe::check_against(const workflow::Workflow& wf, const std::string& wher
     for (std::size_t i = 0; i < list.size(); ++i)
       RAGRUSS_CHECK(!list[i].empty(), where << ": dataset_c." << key << "[" << i << "]: empty");
   };
+  for (const auto& [name, steps] : label_delay_steps) {
+    RAGRUSS_CHECK(wf.find_stage(name) > 0, where << ": label_delay_steps." << name
+                                                 << ": unknown stage (known stages: " << wf.stage_list() << ")");
+    RAGRUSS_CHECK(steps >= 0 && steps <= 100,
+                  where << ": label_delay_steps." << name << ": " << steps << " steps, expected 0 to 100");
+  }
   check_list("stage_questions", dataset_c.stage_questions);
   check_list("explanation_questions", dataset_c.explanation_questions);
   check_list("api_questions", dataset_c.api_questions);

@@ -39,6 +39,7 @@ template <class V>
 void ExpertOptions::fields(V& v) {
   v("complete_scans", complete_scans, between(0, 100));
   v("forward_beyond_mm", forward_beyond_mm, non_negative());
+  v("return_beyond_steps", return_beyond_steps, between(0, 100));
   v("longitudinal_frames", longitudinal_frames, between(0, 1000));
   v("start_jitter_mm", start_jitter_mm, non_negative());
   v("track_step_mm", track_step_mm, positive());
@@ -302,6 +303,10 @@ std::vector<PlannedStep> plan_complete_scan(const LumenTrack& track, const Stage
                                        << o.max_steps << " without reaching the stage-" << last_ret << " waypoint");
     pos += back.direction * (k == 0 ? back.first_step_mm : back.step_mm);
     if (emit(pos, 0.0, MotionPhase::return_) == last_ret) break;
+  }
+  for (int k = 0; k < o.return_beyond_steps; ++k) {  // on past the converged bulb (ExpertOptions)
+    pos += back.direction * back.step_mm;
+    emit(pos, 0.0, MotionPhase::return_);
   }
 
   // Rotation: the return-completed stage's API (rotation clockwise) in steps to max_deg.

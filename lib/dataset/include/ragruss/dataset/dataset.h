@@ -72,6 +72,12 @@ struct Triplet {
 // (TripletEntry::boundary_distance).
 std::vector<int> boundary_distances(const std::vector<int>& stages);
 
+// Recipe::label_delay_steps on one scan's labels (per frame, in step order; changed in place):
+// where the stage rules' label enters a stage s (frame k's stage differs from frame k - 1's), frame k
+// and the next delay_steps[s] - 1 frames still of s take frame k - 1's stage and next API.
+// delay_steps is indexed by stage number (index 0 unused); stages beyond it have no delay.
+void apply_label_delay(const std::vector<int>& delay_steps, std::vector<int>& stages, std::vector<int>& apis);
+
 // per_entry triplets for every entry (entry i owns rows [i * per_entry, (i + 1) * per_entry)).
 // Throws Error when a stage has entries from only one subject, or every entry has one stage.
 std::vector<Triplet> sample_triplets(const std::vector<TripletEntry>& entries, const TripletOptions& options,

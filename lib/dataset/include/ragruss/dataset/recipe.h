@@ -78,6 +78,15 @@ struct Recipe {
   // stage. Without them the closed loop's first query ("No previous stage") is one no training sample
   // has (experiments/history.md, "The first step of the closed loop").
   bool start_windows = false;
+  // (ours) Later labels for the stages whose answer starts a motion the closed loop cannot take back
+  // (turn back, rotate, stop): stage name -> steps, [0, 100]. In the training split only, where a scan
+  // enters such a stage, its first `steps` frames keep the stage and next API of the frame before, as
+  // window labels (dataset A and its triplets, dataset C, the retrieval database, the previous stage
+  // of later windows). The frames' own labels (frames.h5, dataset B) and the test split keep the stage
+  // rules, so eval-topk and eval-answers still score against them. A model trained so calls such a
+  // stage one step later: an early call fails its closed-loop column, a late one costs a step
+  // (experiments/history.md, "Where the plain loop loses its completion columns").
+  std::map<std::string, int> label_delay_steps;
   int deflate_level = 1;  // zlib level of the frame store's images when they cannot be copied compressed, [1, 9]
   SplitOptions split;
   TripletOptions triplets;

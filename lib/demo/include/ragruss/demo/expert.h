@@ -57,7 +57,11 @@ struct ShortScanOptions {
 struct ExpertOptions {
   int complete_scans = 3;          // per subject, [0, 100]
   double forward_beyond_mm = 4.0;  // the forward scan continues this far past the stage-4 waypoint, mm, >= 0
-  int longitudinal_frames = 4;     // frames held at the longitudinal view after the rotation, [0, 1000]
+  // (ours) The return goes on this many `tracking backward` steps past its first frame at the Return
+  // completed waypoint before the rotation starts there, [0, 100]; 0 = the paper's expert. Gives the
+  // dataset's label_delay_steps frames of the stage to hold (datasets/README.md).
+  int return_beyond_steps = 0;
+  int longitudinal_frames = 4;   // frames held at the longitudinal view after the rotation, [0, 1000]
   double start_jitter_mm = 0.5;  // each scan starts uniformly within +-start_jitter_mm of the first waypoint, mm, >= 0
   double track_step_mm = 0.25;   // spacing of the lumen-centroid track the probe follows, mm, > 0
   int max_steps = 2000;          // safety limit per phase, [1, 100000]
