@@ -25,13 +25,21 @@ steps:
     args: {subjects: 32, preset: default, seed: "${params.seed}"}
   demos:
     command: demos
+    # (ours) the return goes on one 1.5 mm step past its first converged frame before rotating, so the
+    # dataset's label delay below has a Return completed frame to hold (demo::ExpertOptions).
+    set: {expert.return_beyond_steps: 1}
     args: {subjects: "${phantom}"}
   dataset:
     command: dataset
     args: {demos: "${demos}", recipe: datasets/carotid.yaml}
     # (ours) start_windows: also the examinations' first N - 1 steps as the closed loop queries them, the
     # very first with no previous stage (finetune's keep_first_queries trains on every one of those).
-    set: {split.train_count: 28, split.test_count: 4, start_windows: true}
+    # (ours) label_delay_steps: in the training split, the first frame of each stage whose answer starts a
+    # motion that cannot be taken back (turn back, rotate, stop) keeps the stage before, so the retriever's
+    # database and the model call those stages one step late rather than early; the test split keeps
+    # the stage rules (experiments/history.md "Calling the irreversible stages one step late").
+    set: {split.train_count: 28, split.test_count: 4, start_windows: true,
+          label_delay_steps: {Transverse scan completed: 1, Return completed: 1, Longitudinal scan completed: 1}}
   encoder:
     path: models/encoder_tiny
   features:
