@@ -43,7 +43,8 @@ struct StoreFrame {
   demo::FrameRecord record;
 };
 
-// A sliding window of window_frames consecutive steps of one scan.
+// A sliding window of window_frames consecutive steps of one scan. Its labels are the frames' stage
+// rules, except in the training split where Recipe::label_delay_steps holds a stage's first frames.
 struct Window {
   std::int64_t first_frame = 0;  // frame store id of the first frame (I_{t-D})
   std::int64_t last_frame = 0;   // frame store id of the last frame (I_t)
