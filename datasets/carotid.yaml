@@ -13,6 +13,8 @@ start_windows: false          # (ours) true: also the examination's first N - 1 
 label_delay_steps: {}         # (ours) stage name -> steps: in the training split, where a scan enters the stage its first
                               # `steps` frames keep the label (stage, next API) of the frame before; for the stages whose
                               # answer starts a motion that cannot be taken back, so the model calls them later, not early
+label_delay_rule_previous: 0.0  # (ours) share of the training windows after a held entry frame that name the rules'
+                              # previous stage (the held stage itself), as the test split and an on-time closed loop do
 deflate_level: 1              # zlib level of the frame store images when not copied compressed from the demos
 split:                        # by subject; test subjects never reach training or the retrieval database
   train_count: 28

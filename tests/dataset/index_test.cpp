@@ -210,6 +210,32 @@ TEST(Index, LabelDelayHoldsTheStageBeforeAnEntryForItsFirstSteps) {
   EXPECT_GT(held, 0);
   ASSERT_EQ(idx.triplets.size(), plain.triplets.size());
 
+  // label_delay_rule_previous: of the windows whose previous stage the delay moved, that share names the
+  // rules' previous stage (the held entry's own) instead; every other label stays the delayed one.
+  for (const double share : {1.0, 0.5}) {
+    Recipe r = recipe;
+    r.label_delay_rule_previous = share;
+    const DatasetIndex mixed = build_index(demos, r, wf, 3);
+    ASSERT_EQ(mixed.train.size(), idx.train.size());
+    long moved = 0, kept = 0;
+    for (std::size_t i = 0; i < idx.train.size(); ++i) {
+      EXPECT_EQ(mixed.train[i].stage, idx.train[i].stage) << i;
+      EXPECT_EQ(mixed.train[i].next_api, idx.train[i].next_api) << i;
+      if (idx.train[i].previous_stage == plain.train[i].previous_stage) {
+        EXPECT_EQ(mixed.train[i].previous_stage, idx.train[i].previous_stage) << i;
+        continue;
+      }
+      const int prev = mixed.train[i].previous_stage;
+      EXPECT_TRUE(prev == plain.train[i].previous_stage || prev == idx.train[i].previous_stage) << i;
+      ++(prev == plain.train[i].previous_stage ? moved : kept);
+    }
+    EXPECT_GT(moved, 0);
+    if (share == 1.0) EXPECT_EQ(kept, 0);
+    if (share == 0.5) EXPECT_GT(kept, 0);
+    for (std::size_t i = 0; i < idx.test.size(); ++i)
+      EXPECT_EQ(mixed.test[i].previous_stage, plain.test[i].previous_stage) << i;
+  }
+
   recipe.label_delay_steps = {{"Examine the heart", 1}};
   EXPECT_NE(
       error_of([&] { build_index(demos, recipe, wf, 3); }).find("label_delay_steps.Examine the heart: unknown stage"),
@@ -222,6 +248,10 @@ TEST(Index, LabelDelayHoldsTheStageBeforeAnEntryForItsFirstSteps) {
   EXPECT_NE(error_of([&] {
               load_recipe(test::source_dir() / "datasets/carotid.yaml", {"label_delay_steps.Return completed=one"});
             }).find("label_delay_steps.Return completed: expected an integer"),
+            std::string::npos);
+  EXPECT_NE(error_of([&] {
+              load_recipe(test::source_dir() / "datasets/carotid.yaml", {"label_delay_rule_previous=1.5"});
+            }).find("label_delay_rule_previous"),
             std::string::npos);
 }
 

@@ -12,9 +12,10 @@ namespace ragruss::dataset {
 
 namespace {
 // Stream keys: each random choice of the dataset step draws from its own stream.
-constexpr std::uint64_t kSplitKey = 0x5350'4c49'54ULL;    // "SPLIT"
-constexpr std::uint64_t kTripletKey = 0x5452'4950'4cULL;  // "TRIPL"
-constexpr std::uint64_t kBoundaryKey = 0x4244'5259ULL;    // "BDRY"
+constexpr std::uint64_t kSplitKey = 0x5350'4c49'54ULL;      // "SPLIT"
+constexpr std::uint64_t kTripletKey = 0x5452'4950'4cULL;    // "TRIPL"
+constexpr std::uint64_t kBoundaryKey = 0x4244'5259ULL;      // "BDRY"
+constexpr std::uint64_t kRulePreviousKey = 0x5250'5256ULL;  // "RPRV"
 
 std::string join(const std::vector<std::string>& v) {
   std::string s;
@@ -262,6 +263,7 @@ DatasetIndex build_index(const std::vector<demo::SubjectFrames>& demos_in, const
         apis.push_back(f.record.next_api);
         idx.frames.push_back(f);
       }
+      const std::vector<int> rule_stages = stages;
       if (split == Split::train) apply_label_delay(delay, stages, apis);
       const auto distances = boundary_distances(stages);
       boundary.insert(boundary.end(), distances.begin(), distances.end());
@@ -270,7 +272,15 @@ DatasetIndex build_index(const std::vector<demo::SubjectFrames>& demos_in, const
         Window w;
         w.first_frame = first;
         w.last_frame = last;
-        w.previous_stage = previous_stage >= 0 ? previous_stage : stages[static_cast<std::size_t>(last - 1 - base)];
+        if (previous_stage < 0) {
+          // Recipe::label_delay_rule_previous: where the delay moved the previous stage, the rules' one on a share.
+          const auto k = static_cast<std::size_t>(last - 1 - base);
+          previous_stage = stages[k];
+          if (rule_stages[k] != stages[k] && recipe.label_delay_rule_previous > 0.0 &&
+              Rng(seed, {kRulePreviousKey, idx.train.size()}).bernoulli(recipe.label_delay_rule_previous))
+            previous_stage = rule_stages[k];
+        }
+        w.previous_stage = previous_stage;
         w.stage = stages[static_cast<std::size_t>(last - base)];
         w.next_api = apis[static_cast<std::size_t>(last - base)];
         w.subject = static_cast<int>(si);

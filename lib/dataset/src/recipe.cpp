@@ -52,6 +52,7 @@ void Recipe::fields(V& v) {
   v("window_frames", window_frames, between(2, 1000));
   v("start_windows", start_windows);
   v("label_delay_steps", label_delay_steps);
+  v("label_delay_rule_previous", label_delay_rule_previous, config::unit_interval());
   v("deflate_level", deflate_level, between(1, 9));
   v("split", split);
   v("triplets", triplets);

@@ -87,6 +87,12 @@ struct Recipe {
   // stage one step later: an early call fails its closed-loop column, a late one costs a step
   // (experiments/history.md, "Where the plain loop loses its completion columns").
   std::map<std::string, int> label_delay_steps;
+  // (ours) Share of the training windows whose previous stage the delay changed (the frame before the
+  // window's last is one of a held entry) that name the stage rules' previous stage instead, [0, 1]:
+  // the test split's windows and a closed loop that called the stage on time ask with that one. At 0
+  // no training window pairs a delayed stage's second frame with that stage as previous, and the
+  // model answers there as if the stage were over (experiments/history.md, "Asking after a held entry").
+  double label_delay_rule_previous = 0.0;
   int deflate_level = 1;  // zlib level of the frame store's images when they cannot be copied compressed, [1, 9]
   SplitOptions split;
   TripletOptions triplets;
