@@ -25,7 +25,9 @@ void setup(ragruss::app::Command& cmd) {
       "max_samples / stages from each stage), decodings (free, constrained, consistent), max_new_tokens, llm.\n"
       "answers.md has per k and decoding the stage, explanation and next-API accuracy (macro over stages, and\n"
       "per stage), and for k >= 1 the answers against the top-1 retrieved context: how often the stage answer\n"
-      "is that context's, and how often it is right when the context is right and when it is wrong.");
+      "is that context's, and how often it is right when the context is right and when it is wrong. Where the\n"
+      "dataset's recipe sets label_delay_steps, also the accuracy without the test windows on a delayed stage's\n"
+      "first frame (the model was trained to answer the stage before there; the rules score it wrong).");
   cmd.run = [&cmd] {
     ragruss::vlm::EvalAnswersRequest r;
     r.model_dir = args.model;

@@ -495,6 +495,53 @@ TEST(VlmAnswers, EvalAnswersCountsUnparsableAnswersWithoutFailing) {
                      result["k"]["2+constrained"]["overall"]["stage"].get<double>());
     EXPECT_NE(read_text_file(c.out_dir / "generations.jsonl").find("\"decoding\":\"consistent\""), std::string::npos);
   }
+  // A dataset whose recipe holds back stage entries (label_delay_steps): beside the rule score, the
+  // accuracy without the test windows on such a stage's first frame (previous stage another), as the
+  // generated lines give it; a recipe without the delay has no such block.
+  {
+    EXPECT_FALSE(result["k"]["0"].contains("away_from_delayed_entries"));
+    const fs::path delayed = out / "delayed_dataset";
+    fs::copy(w.dataset, delayed, fs::copy_options::recursive);
+    const std::string recipe = read_text_file(delayed / "recipe.yaml");
+    const auto at = recipe.find("label_delay_steps: {}");
+    ASSERT_NE(at, std::string::npos);
+    write_file_atomic(delayed / "recipe.yaml",
+                      recipe.substr(0, at) + "label_delay_steps: {Examine CCA distal: 1, Examine bifurcation: 1}" +
+                          recipe.substr(at + std::string("label_delay_steps: {}").size()));
+    EvalAnswersRequest d = r;
+    d.dataset_dir = delayed;
+    d.out_dir = out / "answers_delayed";
+    d.options.k = {0};
+    d.options.decodings = {"free"};
+    d.options.max_samples = 0;
+    const auto res = run_eval_answers(d);
+    std::map<std::string, nlohmann::ordered_json> by_id;
+    for (const auto& t : dataset::read_conversations(delayed / "c_test.jsonl")) by_id[t["id"].get<std::string>()] = t;
+    std::int64_t entries = 0;
+    std::map<std::string, std::pair<std::int64_t, std::int64_t>> away;  // stage -> (right, n)
+    std::istringstream lines(read_text_file(d.out_dir / "generations.jsonl"));
+    for (std::string line; std::getline(lines, line);) {
+      const auto g = nlohmann::json::parse(line);
+      const auto& t = by_id.at(g["id"].get<std::string>());
+      const std::string stage = t["stage"];
+      if ((stage == "Examine CCA distal" || stage == "Examine bifurcation") && t["previous_stage"] != stage) {
+        ++entries;
+        continue;
+      }
+      away[stage].first += g["parsed_stage"] == stage;
+      ++away[stage].second;
+    }
+    ASSERT_GT(entries, 0);
+    double macro = 0.0;
+    for (const auto& [stage, c] : away) macro += static_cast<double>(c.first) / static_cast<double>(c.second);
+    macro /= static_cast<double>(away.size());
+    const auto& a = res["k"]["0"]["away_from_delayed_entries"];
+    EXPECT_EQ(a["excluded"].get<std::int64_t>(), entries);
+    EXPECT_NEAR(a["stage"].get<double>(), macro, 1e-12);
+    EXPECT_NE(
+        read_text_file(d.out_dir / "answers.md").find("hold back the entry of Examine CCA distal, Examine bifurcation"),
+        std::string::npos);
+  }
   // A first context whose stage the workflow lacks is one clear error naming the file and sample,
   // before anything is written.
   {

@@ -7,6 +7,7 @@
 #include <chrono>
 #include <cstdio>
 #include <map>
+#include <set>
 
 #include "data.h"
 #include "ragruss/core/error.h"
@@ -377,6 +378,12 @@ nlohmann::json run_eval_answers(const EvalAnswersRequest& r) {
   RunManifest manifest("eval-answers", r.out_dir, 0);
   manifest.write_config(config::to_yaml(o));
   const auto wf = dataset_workflow(r.dataset_dir, r.workflow_file);
+  // The stages whose training labels the dataset's recipe held back at their entry (label_delay_steps):
+  // a test window on such a stage's first frame is scored against the rules, which the model was trained
+  // not to answer there, so the report also gives the accuracy without those windows.
+  std::set<int> delayed;
+  for (const auto& [name, steps] : dataset_recipe(r.dataset_dir).label_delay_steps)
+    if (steps > 0 && wf.find_stage(name) > 0) delayed.insert(wf.find_stage(name));
   VlmModel m = load_vlm(r.model_dir, o.llm);
   const auto f = features::FeatureFile::open(r.features_file);
   RAGRUSS_CHECK(f.encoder_id() == m.spec.encoder_id, r.features_file.string()
@@ -458,8 +465,9 @@ nlohmann::json run_eval_answers(const EvalAnswersRequest& r) {
   double prefill_ms = 0.0, decode_ms = 0.0;
   for (const auto& row : rows) {
     const int k = row.k;
-    std::map<int, Tally> per_stage;
+    std::map<int, Tally> per_stage, per_stage_away;  // away: without the windows on a delayed stage's entry
     Tally total;
+    std::int64_t entries = 0;
     ContextTally against_context;
     for (std::size_t si = 0; si < samples.size(); ++si) {
       const auto& s = samples[si];
@@ -476,8 +484,12 @@ nlohmann::json run_eval_answers(const EvalAnswersRequest& r) {
       const int api = gen.texts.size() > 2 ? parse_api(gen.texts[2], wf) : -1;
       const int context_stage = k > 0 ? first_context_stage[si] : 0;
       if (k > 0) against_context.add(stage, context_stage, true_stage);
-      Tally& t = per_stage[true_stage];
-      for (Tally* x : {&t, &total}) {
+      const bool entry =
+          delayed.count(true_stage) && wf.find_stage(s.value("previous_stage", std::string())) != true_stage;
+      entries += entry;
+      std::vector<Tally*> tallies = {&per_stage[true_stage], &total};
+      if (!entry) tallies.push_back(&per_stage_away[true_stage]);
+      for (Tally* x : tallies) {
         ++x->n;
         x->stage += stage == true_stage;
         x->explanation += gen.texts.size() > 1 && normalize_answer(gen.texts[1]) == normalize_answer(true_expl);
@@ -517,6 +529,16 @@ nlohmann::json run_eval_answers(const EvalAnswersRequest& r) {
                         {"next_api", sum[2] / stages},
                         {"invalid", sum[3] / stages}};
     if (k > 0) block["top1_context"] = against_context.to_json();
+    if (!delayed.empty()) {
+      double away[2] = {0, 0};
+      for (const auto& [s, t] : per_stage_away) {
+        const auto j = t.to_json();
+        away[0] += j["stage"].get<double>();
+        away[1] += j["next_api"].get<double>();
+      }
+      const double n = per_stage_away.empty() ? 1.0 : static_cast<double>(per_stage_away.size());
+      block["away_from_delayed_entries"] = {{"excluded", entries}, {"stage", away[0] / n}, {"next_api", away[1] / n}};
+    }
     result["k"][row.label] = block;
   }
   progress.finish();
@@ -536,6 +558,19 @@ nlohmann::json run_eval_answers(const EvalAnswersRequest& r) {
     const auto& a = result["k"][row.label]["average"];
     md += "| " + row.label + " | " + pct(a["stage"]) + " | " + pct(a["explanation"]) + " | " + pct(a["next_api"]) +
           " | " + pct(a["invalid"]) + " |\n";
+  }
+  if (!delayed.empty()) {
+    std::string names;
+    for (int s : delayed) names += (names.empty() ? "" : ", ") + wf.stage(s).name;
+    md += "\nThe dataset's training labels hold back the entry of " + names +
+          " (label_delay_steps): on a window on such a stage's first frame the model was trained to answer the "
+          "stage before, and the rules score that wrong. Without those test windows (macro average over stages):\n\n"
+          "| k | stage | next API | windows left out |\n|---|---|---|---|\n";
+    for (const auto& row : rows) {
+      const auto& a = result["k"][row.label]["away_from_delayed_entries"];
+      md += "| " + row.label + " | " + pct(a["stage"]) + " | " + pct(a["next_api"]) + " | " +
+            std::to_string(a["excluded"].get<std::int64_t>()) + " |\n";
+    }
   }
   bool any_context = false;
   for (const auto& row : rows) any_context = any_context || row.k > 0;

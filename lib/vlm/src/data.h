@@ -9,6 +9,7 @@
 #include <unordered_map>
 #include <vector>
 
+#include "ragruss/dataset/recipe.h"
 #include "ragruss/llm/conversation.h"
 
 namespace ragruss::workflow {
@@ -46,7 +47,10 @@ at::Tensor batch_loss(VlmModel& model, const std::vector<const TokenizedSample*>
 double mean_loss(VlmModel& model, const std::vector<TokenizedSample>& samples, const PatchCache& patches,
                  int micro_batch);
 
-// The workflow a dataset folder was built with (its recipe.yaml), or `workflow_file` when given.
+// The recipe a dataset folder was built with: an icl folder's recipe.yaml, a dataset folder's config.yaml.
+dataset::Recipe dataset_recipe(const std::filesystem::path& dataset_dir);
+
+// The workflow a dataset folder was built with (its recipe), or `workflow_file` when given.
 workflow::Workflow dataset_workflow(const std::filesystem::path& dataset_dir,
                                     const std::filesystem::path& workflow_file);
 
