@@ -248,7 +248,7 @@ TEST(ClosedLoop, AlwaysWrongScoresWhatTheDefinitionsSay) {
   EXPECT_DOUBLE_EQ(j["average"].get<double>(), 1.0 / 6.0);
 }
 
-TEST(ClosedLoop, InvalidDecisionsAreCountedAndRepeatTheLastMotion) {
+TEST(ClosedLoop, InvalidDecisionsAreCountedAndRepeatTheLastMotionAndStage) {
   Case run;
   const Policy oracle = builtin("oracle", run.subject, run.regions, run.options);
   std::vector<int> previous_stages;
@@ -276,8 +276,10 @@ TEST(ClosedLoop, InvalidDecisionsAreCountedAndRepeatTheLastMotion) {
   }
   EXPECT_EQ(r.steps[4].stage, 0);
   EXPECT_EQ(r.steps[7].stage, 0);
-  EXPECT_EQ(previous_stages[5], 0);  // an invalid stage is "no previous stage" next time
-  EXPECT_EQ(previous_stages[8], 0);
+  // An invalid stage leaves the last valid one as the next step's previous stage (not "no previous stage").
+  ASSERT_GT(r.steps[3].stage, 0);
+  EXPECT_EQ(previous_stages[5], r.steps[3].stage);
+  EXPECT_EQ(previous_stages[8], r.steps[6].stage);
   EXPECT_EQ(previous_stages[6], r.steps[5].stage);
   const auto j = score(r, carotid(), run.options.metrics);
   EXPECT_EQ(j["invalid_answers"], expected_invalid);

@@ -148,7 +148,7 @@ LoopResult run_closed_loop(const volume::Subject& subject, const workflow::Workf
 
     const int last_api = feedback.previous_api;  // the last motion executed (holds do not change it)
     rec.executed_api = feedback.record(rec.decision, wf);
-    rec.stage = feedback.previous_stage;
+    rec.stage = wf.valid_stage(rec.decision.stage) ? rec.decision.stage : 0;
     rec.invalid = rec.stage == 0 || !wf.valid_api(rec.decision.api);
     result.steps.push_back(rec);
     if (rec.executed_api < 0) continue;  // hold still

@@ -24,7 +24,7 @@ int phase_after_motion(int phase_index, const workflow::Workflow& wf, int api_in
 }
 
 int Feedback::record(const Decision& d, const workflow::Workflow& wf) {
-  previous_stage = wf.valid_stage(d.stage) ? d.stage : 0;
+  if (wf.valid_stage(d.stage)) previous_stage = d.stage;
   if (wf.valid_api(d.api)) previous_api = d.api;
   ++step;
   return previous_api;

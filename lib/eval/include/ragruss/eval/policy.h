@@ -77,8 +77,10 @@ using PolicyFactory = std::function<Policy(const std::string& mode, const Policy
 int phase_after_motion(int phase_index, const workflow::Workflow& wf, int api_index);
 
 // What a step feeds back to the next observation (DESIGN section 9): the decided stage when it is
-// valid (else 0, as "no previous stage"), and the motion executed after it: the decided API when it
-// is valid, else the last executed one repeated (-1: none yet, the probe holds still). One rule for
+// valid, else the last valid one (ours: an unparsable answer does not reset the examination to "no
+// previous stage", which the model reads as its first step; 0 only before any valid answer), and the
+// motion executed after it: the decided API when it is valid, else the last executed one repeated
+// (-1: none yet, the probe holds still). One rule for
 // the closed loop (run_closed_loop) and a deployed examination (`ask --serve --policy`), so that a
 // robot's policy sees what evaluate's saw.
 struct Feedback {
