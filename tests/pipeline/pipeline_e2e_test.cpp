@@ -98,6 +98,41 @@ TEST(PipelineEndToEnd, FastPhantomsToTopkTable) {
   }
   EXPECT_GE(topk["average"]["top2"].get<double>(), topk["average"]["top1"].get<double>());
   EXPECT_TRUE(fs::exists(tmp / "topk/topk.md"));
+  EXPECT_FALSE(topk.contains("away_from_delayed_entries"));  // the recipe holds back no stage entry
+  // A dataset whose recipe holds back stage entries (label_delay_steps): Top@k also without the test
+  // queries on such a stage's first frame (previous stage another), as many as dataset C's test rows.
+  {
+    const fs::path delayed = tmp / "ds_delayed";
+    fs::copy(tmp / "ds", delayed, fs::copy_options::recursive);
+    YAML::Node recipe = YAML::LoadFile((delayed / "config.yaml").string());
+    recipe["label_delay_steps"] = YAML::Node(YAML::NodeType::Map);
+    recipe["label_delay_steps"]["Examine CCA distal"] = 1;
+    recipe["label_delay_steps"]["Examine bifurcation"] = 1;
+    YAML::Emitter out;
+    out << recipe;
+    write_file_atomic(delayed / "config.yaml", std::string(out.c_str()) + "\n");
+    must("eval-topk --retriever " + d + "/ret --dataset " + delayed.string() + " --features " + d +
+         "/feat/features.h5 --out " + d + "/topk_delayed");
+    const auto away = nlohmann::json::parse(read_text_file(tmp / "topk_delayed/topk.json"));
+    std::int64_t entries = 0;
+    std::istringstream c_test(read_text_file(delayed / "c_test.jsonl"));
+    for (std::string line; std::getline(c_test, line);) {
+      const auto c = nlohmann::json::parse(line);
+      const std::string stage = c["stage"];
+      entries += (stage == "Examine CCA distal" || stage == "Examine bifurcation") && c["previous_stage"] != stage;
+    }
+    ASSERT_GT(entries, 0);
+    ASSERT_TRUE(away.contains("away_from_delayed_entries")) << away.dump();
+    EXPECT_EQ(away["away_from_delayed_entries"]["excluded"].get<std::int64_t>(), entries);
+    EXPECT_EQ(away["average"], topk["average"]);  // the rule score is unchanged
+    for (const char* k : {"top1", "top2"}) {
+      const double v = away["away_from_delayed_entries"]["average"][k];
+      EXPECT_GE(v, 0.0);
+      EXPECT_LE(v, 1.0);
+    }
+    EXPECT_NE(read_text_file(tmp / "topk_delayed/topk.md").find("Without the queries on a delayed stage's first frame"),
+              std::string::npos);
+  }
   // queries.csv: one row per query; its top-1 hits, averaged per stage and then over the stages,
   // are the table's average.
   {

@@ -112,4 +112,20 @@ Recipe load_recipe(const std::filesystem::path& file, const std::vector<std::str
   return r;
 }
 
+Recipe load_dataset_recipe(const std::filesystem::path& dataset_dir) {
+  std::filesystem::path file = dataset_dir / "recipe.yaml";
+  if (!std::filesystem::exists(file)) file = dataset_dir / "config.yaml";
+  RAGRUSS_CHECK(std::filesystem::exists(file), dataset_dir.string()
+                                                   << ": holds neither recipe.yaml nor config.yaml (not a folder of "
+                                                   << "ragruss dataset or icl)");
+  return load_recipe(file);
+}
+
+bool on_delayed_entry(const Recipe& recipe, const workflow::Workflow& wf, int stage, int previous_stage) {
+  if (stage <= 0 || stage == previous_stage) return false;
+  for (const auto& [name, steps] : recipe.label_delay_steps)
+    if (steps > 0 && wf.find_stage(name) == stage) return true;
+  return false;
+}
+
 }  // namespace ragruss::dataset

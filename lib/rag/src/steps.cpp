@@ -243,9 +243,40 @@ eval::TopkReport evaluate_topk(const EvalTopkRequest& r) {
     query_subjects.push_back(splits.test_items[q].subject);
   }
   auto report = eval::topk_report(stages, retrieved, splits.stage_names, r.k, query_subjects);
+  nlohmann::json report_json = report.to_json();
+  std::string md = report.to_markdown("Retrieval Top@k (test subjects vs training database)");
+  // Where the dataset's recipe holds back stage entries in training (label_delay_steps), the
+  // database calls those stages one frame late by design: Top@k also without the test queries on a
+  // delayed stage's first frame.
+  if (fs::exists(r.dataset_dir / "config.yaml") || fs::exists(r.dataset_dir / "recipe.yaml")) {
+    const dataset::Recipe recipe = dataset::load_dataset_recipe(r.dataset_dir);
+    std::vector<int> kept_stages;
+    std::vector<std::vector<int>> kept_retrieved;
+    for (std::size_t q = 0; q < stages.size(); ++q) {
+      if (dataset::on_delayed_entry(recipe, wf, stages[q], splits.test_items[q].prev_stage)) continue;
+      kept_stages.push_back(stages[q]);
+      kept_retrieved.push_back(retrieved[q]);
+    }
+    const auto excluded = static_cast<std::int64_t>(stages.size() - kept_stages.size());
+    if (excluded > 0) {
+      const auto away = eval::topk_report(kept_stages, kept_retrieved, splits.stage_names, r.k);
+      report_json["away_from_delayed_entries"] = {{"excluded", excluded}, {"average", away.to_json()["average"]}};
+      char line[96];
+      md +=
+          "\n## Without the queries on a delayed stage's first frame\n\nThe dataset's training labels hold back the "
+          "entry of some stages (label_delay_steps), so the database names the stage before on their first "
+          "frames; without the " +
+          std::to_string(excluded) + " test queries there (average over stages):";
+      for (int k = 0; k < r.k; ++k) {
+        std::snprintf(line, sizeof line, " Top@%d %.1f %%%s", k + 1, 100.0 * away.average[static_cast<std::size_t>(k)],
+                      k + 1 < r.k ? "," : ".\n");
+        md += line;
+      }
+    }
+  }
   ensure_output_dir(r.out_dir);
-  write_file_atomic(r.out_dir / "topk.json", report.to_json().dump(2) + "\n");
-  write_file_atomic(r.out_dir / "topk.md", report.to_markdown("Retrieval Top@k (test subjects vs training database)"));
+  write_file_atomic(r.out_dir / "topk.json", report_json.dump(2) + "\n");
+  write_file_atomic(r.out_dir / "topk.md", md);
   write_file_atomic(r.out_dir / "confusion.csv", report.confusion_csv());
   // Every query and what it retrieved, for analyses the table does not make (misses per subject).
   std::string rows = "query,subject,last_frame,stage";

@@ -378,12 +378,13 @@ nlohmann::json run_eval_answers(const EvalAnswersRequest& r) {
   RunManifest manifest("eval-answers", r.out_dir, 0);
   manifest.write_config(config::to_yaml(o));
   const auto wf = dataset_workflow(r.dataset_dir, r.workflow_file);
-  // The stages whose training labels the dataset's recipe held back at their entry (label_delay_steps):
-  // a test window on such a stage's first frame is scored against the rules, which the model was trained
-  // not to answer there, so the report also gives the accuracy without those windows.
+  // A test window on the first frame of a stage whose training labels the dataset's recipe held back
+  // (label_delay_steps) is scored against the rules, which the model was trained not to answer there:
+  // the report also gives the accuracy without those windows.
+  const dataset::Recipe recipe = dataset::load_dataset_recipe(r.dataset_dir);
   std::set<int> delayed;
-  for (const auto& [name, steps] : dataset_recipe(r.dataset_dir).label_delay_steps)
-    if (steps > 0 && wf.find_stage(name) > 0) delayed.insert(wf.find_stage(name));
+  for (int st = 1; st <= wf.stage_count(); ++st)
+    if (dataset::on_delayed_entry(recipe, wf, st, 0)) delayed.insert(st);
   VlmModel m = load_vlm(r.model_dir, o.llm);
   const auto f = features::FeatureFile::open(r.features_file);
   RAGRUSS_CHECK(f.encoder_id() == m.spec.encoder_id, r.features_file.string()
@@ -485,7 +486,7 @@ nlohmann::json run_eval_answers(const EvalAnswersRequest& r) {
       const int context_stage = k > 0 ? first_context_stage[si] : 0;
       if (k > 0) against_context.add(stage, context_stage, true_stage);
       const bool entry =
-          delayed.count(true_stage) && wf.find_stage(s.value("previous_stage", std::string())) != true_stage;
+          dataset::on_delayed_entry(recipe, wf, true_stage, wf.find_stage(s.value("previous_stage", std::string())));
       entries += entry;
       std::vector<Tally*> tallies = {&per_stage[true_stage], &total};
       if (!entry) tallies.push_back(&per_stage_away[true_stage]);

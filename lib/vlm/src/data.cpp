@@ -77,20 +77,9 @@ double mean_loss(VlmModel& model, const std::vector<TokenizedSample>& samples, c
   return count ? sum / static_cast<double>(count) : 0.0;
 }
 
-dataset::Recipe dataset_recipe(const fs::path& dataset_dir) {
-  // An icl folder keeps the dataset's recipe as recipe.yaml; a dataset folder's config.yaml is its
-  // resolved recipe.
-  fs::path recipe_file = dataset_dir / "recipe.yaml";
-  if (!fs::exists(recipe_file)) recipe_file = dataset_dir / "config.yaml";
-  RAGRUSS_CHECK(fs::exists(recipe_file), dataset_dir.string()
-                                             << ": holds neither recipe.yaml nor config.yaml (not a folder of "
-                                             << "ragruss dataset or icl)");
-  return dataset::load_recipe(recipe_file);
-}
-
 workflow::Workflow dataset_workflow(const fs::path& dataset_dir, const fs::path& workflow_file) {
   if (!workflow_file.empty()) return workflow::Workflow::load(resolve_path(workflow_file.string()));
-  return workflow::Workflow::load(resolve_path(dataset_recipe(dataset_dir).workflow));
+  return workflow::Workflow::load(resolve_path(dataset::load_dataset_recipe(dataset_dir).workflow));
 }
 
 std::vector<std::int64_t> frames_of(const std::vector<TokenizedSample>& samples) {

@@ -9,7 +9,6 @@
 #include <unordered_map>
 #include <vector>
 
-#include "ragruss/dataset/recipe.h"
 #include "ragruss/llm/conversation.h"
 
 namespace ragruss::workflow {
@@ -46,9 +45,6 @@ at::Tensor batch_loss(VlmModel& model, const std::vector<const TokenizedSample*>
 // Mean loss over `samples` without autograd, in micro-batches.
 double mean_loss(VlmModel& model, const std::vector<TokenizedSample>& samples, const PatchCache& patches,
                  int micro_batch);
-
-// The recipe a dataset folder was built with: an icl folder's recipe.yaml, a dataset folder's config.yaml.
-dataset::Recipe dataset_recipe(const std::filesystem::path& dataset_dir);
 
 // The workflow a dataset folder was built with (its recipe), or `workflow_file` when given.
 workflow::Workflow dataset_workflow(const std::filesystem::path& dataset_dir,

@@ -113,4 +113,13 @@ struct Recipe {
 // Strict load: defaults <- file <- each --set assignment.
 Recipe load_recipe(const std::filesystem::path& file, const std::vector<std::string>& sets = {});
 
+// The recipe a dataset folder was built with: an icl folder's recipe.yaml, a dataset folder's
+// config.yaml (its resolved recipe). Throws Error naming the folder when it holds neither.
+Recipe load_dataset_recipe(const std::filesystem::path& dataset_dir);
+
+// Whether a test window of `stage` whose previous stage is `previous_stage` lies on the first frame of
+// a stage whose training labels the recipe holds back there (label_delay_steps > 0): the rules score
+// the stage before wrong there, and a model trained on the delayed labels answers it by design.
+bool on_delayed_entry(const Recipe& recipe, const workflow::Workflow& wf, int stage, int previous_stage);
+
 }  // namespace ragruss::dataset
