@@ -38,8 +38,12 @@ steps:
     # motion that cannot be taken back (turn back, rotate, stop) keeps the stage before, so the retriever's
     # database and the model call those stages one step late rather than early; the test split keeps
     # the stage rules (experiments/history.md "Calling the irreversible stages one step late").
+    # label_delay_rule_previous (ours): half the training windows right after a held frame name the
+    # rules' previous stage (the held stage), as the test windows and an on-time closed loop ask
+    # (history.md "Asking after a held entry").
     set: {split.train_count: 28, split.test_count: 4, start_windows: true,
-          label_delay_steps: {Transverse scan completed: 1, Return completed: 1, Longitudinal scan completed: 1}}
+          label_delay_steps: {Transverse scan completed: 1, Return completed: 1, Longitudinal scan completed: 1},
+          label_delay_rule_previous: 0.5}
   encoder:
     path: models/encoder_tiny
   features:
