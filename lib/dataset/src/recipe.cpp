@@ -112,12 +112,16 @@ Recipe load_recipe(const std::filesystem::path& file, const std::vector<std::str
   return r;
 }
 
+std::filesystem::path dataset_recipe_file(const std::filesystem::path& dataset_dir) {
+  for (const char* name : {"recipe.yaml", "config.yaml"})
+    if (std::filesystem::exists(dataset_dir / name)) return dataset_dir / name;
+  return {};
+}
+
 Recipe load_dataset_recipe(const std::filesystem::path& dataset_dir) {
-  std::filesystem::path file = dataset_dir / "recipe.yaml";
-  if (!std::filesystem::exists(file)) file = dataset_dir / "config.yaml";
-  RAGRUSS_CHECK(std::filesystem::exists(file), dataset_dir.string()
-                                                   << ": holds neither recipe.yaml nor config.yaml (not a folder of "
-                                                   << "ragruss dataset or icl)");
+  const std::filesystem::path file = dataset_recipe_file(dataset_dir);
+  RAGRUSS_CHECK(!file.empty(), dataset_dir.string() << ": holds neither recipe.yaml nor config.yaml (not a folder of "
+                                                    << "ragruss dataset or icl)");
   return load_recipe(file);
 }
 

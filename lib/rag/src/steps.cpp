@@ -248,8 +248,8 @@ eval::TopkReport evaluate_topk(const EvalTopkRequest& r) {
   // Where the dataset's recipe holds back stage entries in training (label_delay_steps), the
   // database calls those stages one frame late by design: Top@k also without the test queries on a
   // delayed stage's first frame.
-  if (fs::exists(r.dataset_dir / "config.yaml") || fs::exists(r.dataset_dir / "recipe.yaml")) {
-    const dataset::Recipe recipe = dataset::load_dataset_recipe(r.dataset_dir);
+  if (const fs::path recipe_file = dataset::dataset_recipe_file(r.dataset_dir); !recipe_file.empty()) {
+    const dataset::Recipe recipe = dataset::load_recipe(recipe_file);
     std::vector<int> kept_stages;
     std::vector<std::vector<int>> kept_retrieved;
     for (std::size_t q = 0; q < stages.size(); ++q) {

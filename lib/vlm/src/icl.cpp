@@ -176,9 +176,7 @@ IclSummary run_icl(const IclRequest& r) {
 
   write_file_atomic(r.out_dir / "c_train.jsonl", jsonl(train_out));
   write_file_atomic(r.out_dir / "c_test.jsonl", jsonl(test_out));
-  const fs::path recipe_file =
-      fs::exists(r.dataset_dir / "recipe.yaml") ? r.dataset_dir / "recipe.yaml" : r.dataset_dir / "config.yaml";
-  write_file_atomic(r.out_dir / "recipe.yaml", read_text_file(recipe_file));
+  write_file_atomic(r.out_dir / "recipe.yaml", read_text_file(dataset::dataset_recipe_file(r.dataset_dir)));
   nlohmann::json info{{"format", kIclFormat},
                       {"format_version", kIclFormatVersion},
                       {"source_dataset", fs::absolute(r.dataset_dir).lexically_normal().string()},

@@ -113,8 +113,11 @@ struct Recipe {
 // Strict load: defaults <- file <- each --set assignment.
 Recipe load_recipe(const std::filesystem::path& file, const std::vector<std::string>& sets = {});
 
-// The recipe a dataset folder was built with: an icl folder's recipe.yaml, a dataset folder's
-// config.yaml (its resolved recipe). Throws Error naming the folder when it holds neither.
+// The file holding the recipe a dataset folder was built with: an icl folder's recipe.yaml, a dataset
+// folder's config.yaml (its resolved recipe); empty when the folder holds neither.
+std::filesystem::path dataset_recipe_file(const std::filesystem::path& dataset_dir);
+
+// That recipe, loaded. Throws Error naming the folder when it holds neither file.
 Recipe load_dataset_recipe(const std::filesystem::path& dataset_dir);
 
 // Whether a test window of `stage` whose previous stage is `previous_stage` lies on the first frame of
