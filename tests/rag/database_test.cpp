@@ -11,6 +11,7 @@
 #include <cmath>
 #include <cstring>
 #include <limits>
+#include <set>
 
 #include "ragruss/core/error.h"
 #include "search_kernel.h"  // lib/rag/src: the kernels are internal
@@ -264,6 +265,69 @@ TEST(ContextDatabaseSearch, SubjectExclusionEqualsBruteForce) {
     if (db.item(top.indices[0][j].item<std::int64_t>()).subject == "s1")
       EXPECT_EQ(top.scores[0][j].item<float>(), -std::numeric_limits<float>::infinity());
   EXPECT_THROW(db.search(q, 2, {"s1"}), Error);
+}
+
+// The one-per-subject reference: the brute-force ranking of every row, each subject's first eligible
+// row in rank order, then the other rows in rank order (eligible ones, then the excluded at -inf).
+TopK brute_force_distinct(const ContextDatabase& db, const at::Tensor& queries, int k,
+                          const std::vector<std::string>& exclude) {
+  const auto all = brute_force(db, queries, static_cast<int>(db.size()), exclude);
+  auto idx = torch::empty({queries.size(0), k}, torch::kLong);
+  auto sc = torch::empty({queries.size(0), k}, torch::kFloat);
+  for (std::int64_t q = 0; q < queries.size(0); ++q) {
+    std::vector<std::int64_t> order, rest;
+    std::set<std::string> seen;
+    for (std::int64_t j = 0; j < db.size(); ++j) {
+      const bool eligible = std::isfinite(all.scores[q][j].item<float>());
+      const auto& subject = db.item(all.indices[q][j].item<std::int64_t>()).subject;
+      (eligible && seen.insert(subject).second ? order : rest).push_back(j);
+    }
+    order.insert(order.end(), rest.begin(), rest.end());
+    for (int j = 0; j < k; ++j) {
+      idx[q][j] = all.indices[q][order[static_cast<std::size_t>(j)]];
+      sc[q][j] = all.scores[q][order[static_cast<std::size_t>(j)]];
+    }
+  }
+  return {idx, sc};
+}
+
+TEST(ContextDatabaseSearch, DistinctSubjectsEqualBruteForce) {
+  torch::manual_seed(8);
+  const std::int64_t d = 32;
+  // Clustered rows (each subject's rows near one another, as neighbouring frames of one examination
+  // are), so a subject's rows crowd the plain top-k and the search must widen; and random rows.
+  const auto centers = torch::randn({9, d});
+  std::vector<at::Tensor> rows;
+  for (int i = 0; i < 450; ++i) rows.push_back(centers[i % 9] + 0.05 * torch::randn({d}));
+  const auto clustered = torch::stack(rows);
+  for (const auto& emb : {clustered, torch::randn({450, d})}) {
+    ContextDatabase db(emb, items_with_subjects(450, 9));
+    const auto q = torch::cat({centers.narrow(0, 0, 3), torch::randn({3, d})});
+    const std::vector<std::string> ex = {"s0", "", "s2", "s4", "", "no-such-subject"};
+    for (int k : {1, 2, 8, 9, 12, 450}) {  // 9: every subject; 12, 450: fewer subjects than k
+      SCOPED_TRACE("k=" + std::to_string(k));
+      for (const auto& exclude : {std::vector<std::string>{}, ex}) {
+        const auto ref = brute_force_distinct(db, q, k, exclude);
+        for (auto m : {SearchMethod::kAuto, SearchMethod::kExhaustive}) {
+          const auto top = db.search_distinct_subjects(q, k, exclude, m);
+          EXPECT_TRUE(torch::equal(top.indices, ref.indices)) << top.indices << "\nvs\n" << ref.indices;
+          EXPECT_TRUE(same_bits(top.scores, ref.scores));
+        }
+      }
+    }
+    // Where 8 subjects are eligible, the first 8 contexts come from 8 subjects.
+    const auto top = db.search_distinct_subjects(q, 8, ex);
+    for (std::int64_t i = 0; i < q.size(0); ++i) {
+      std::set<std::string> subjects;
+      for (int j = 0; j < 8; ++j) subjects.insert(db.item(top.indices[i][j].item<std::int64_t>()).subject);
+      EXPECT_EQ(subjects.size(), 8u);
+    }
+    // The top-1 is search()'s.
+    EXPECT_TRUE(torch::equal(db.search_distinct_subjects(q, 1, ex).indices, db.search(q, 1, ex).indices));
+  }
+  ContextDatabase db(torch::randn({20, d}), items_with_subjects(20, 2));
+  EXPECT_THROW(db.search_distinct_subjects(torch::randn({1, d}), 21), Error);
+  EXPECT_THROW(db.search_distinct_subjects(torch::randn({1, d + 1}), 2), Error);
 }
 
 TEST(ContextDatabaseSearch, DefaultSizeMatchesTheBlasGemvAndDoesNotDependOnThreads) {

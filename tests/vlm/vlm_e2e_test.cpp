@@ -182,6 +182,35 @@ TEST(VlmEndToEnd, MiniatureChainTrainsAndAnswers) {
     EXPECT_EQ(v["stage"], expected) << v.dump();
     if (k == 1) EXPECT_EQ(v["stage"], v["contexts"][0]["stage"]);
   }
+  // distinct_subjects: icl's k contexts come from k subjects, the first is the plain top-1; the bundle
+  // exported from that icl folder retrieves so (ask.yaml), the plain one does not.
+  must("icl --dataset " + d + "/ds --retriever " + d + "/ret --features " + d + "/feat/feat.h5 --out " + d +
+       "/icl_distinct --set distinct_subjects=true");
+  {
+    const auto plain = lines(fs::path(d) / "icl" / "c_test.jsonl");
+    const auto distinct = lines(fs::path(d) / "icl_distinct" / "c_test.jsonl");
+    ASSERT_EQ(plain.size(), distinct.size());
+    std::int64_t same_subject_pairs = 0;
+    for (std::size_t i = 0; i < plain.size(); ++i) {
+      same_subject_pairs += plain[i]["contexts"][0]["subject"] == plain[i]["contexts"][1]["subject"];
+      EXPECT_NE(distinct[i]["contexts"][0]["subject"], distinct[i]["contexts"][1]["subject"]) << distinct[i].dump();
+      EXPECT_EQ(distinct[i]["contexts"][0]["id"], plain[i]["contexts"][0]["id"]);
+    }
+    EXPECT_GT(same_subject_pairs, 0);  // the plain top-2 often holds two frames of one examination
+    EXPECT_TRUE(nlohmann::json::parse(read_text_file(fs::path(d) / "icl_distinct" / "icl.json"))["distinct_subjects"]);
+  }
+  must("export --encoder " + d + "/enc --features " + d + "/feat/feat.h5 --retriever " + d + "/ret --model " + d +
+       "/ft --dataset " + d + "/icl_distinct --out " + d + "/bundle_distinct");
+  EXPECT_NE(read_text_file(fs::path(d) / "bundle_distinct" / "ask.yaml").find("distinct_subjects: true"),
+            std::string::npos);
+  EXPECT_NE(read_text_file(fs::path(d) / "bundle" / "ask.yaml").find("distinct_subjects: false"), std::string::npos);
+  for (const auto& [bundle, distinct] : {std::pair<std::string, bool>{"bundle", false}, {"bundle_distinct", true}}) {
+    const auto r = test::run_ragruss("ask --bundle " + d + "/" + bundle + " --image " + d + "/cur.png --image " + d +
+                                     "/prev.png --mode rag-only --k 2 --json --quiet");
+    ASSERT_EQ(r.exit_code, 0) << r.output;
+    const auto v = nlohmann::json::parse(r.output.substr(r.output.find('{')));
+    if (distinct) EXPECT_NE(v["contexts"][0]["subject"], v["contexts"][1]["subject"]) << v.dump();
+  }
   // --serve: one JSON line per request; malformed requests get an error line and the server goes on.
   test::write_text(tmp / "requests.jsonl",
                    "{\"id\": 1, \"current\": \"" + d + "/cur.png\", \"previous\": {\"path\": \"" + d +

@@ -188,7 +188,7 @@ Answer Assistant::ask(const at::Tensor& current, const at::Tensor& previous, int
         rag::retriever_input(enc.cls.narrow(0, 1, 1), enc.cls.narrow(0, 0, 1),
                              torch::tensor({static_cast<std::int64_t>(previous_stage)}), im.stage_table);
     const at::Tensor q = im.retriever->forward(input);
-    const auto top = im.db.search(q, k);
+    const auto top = im.ask.distinct_subjects ? im.db.search_distinct_subjects(q, k) : im.db.search(q, k);
     for (int j = 0; j < k; ++j) {
       const auto& item = im.db.item(top.indices[0][j].item<std::int64_t>());
       nlohmann::ordered_json c = nlohmann::ordered_json::parse(item.qa.dump());

@@ -96,6 +96,14 @@ ExportSummary run_export(const ExportRequest& r) {
     ask.api_question = recipe.dataset_c.api_questions.front();
     ask.no_previous_stage = recipe.dataset_c.no_previous_stage;
     ask.window_frames = recipe.window_frames;
+    // How icl retrieved the contexts the model was tuned with (a dataset folder without icl.json: the
+    // paper's top-k).
+    if (const fs::path icl_info = r.dataset_dir / "icl.json"; fs::exists(icl_info)) {
+      const auto info = nlohmann::json::parse(read_text_file(icl_info), nullptr, false);
+      RAGRUSS_CHECK(info.is_object() && info.value("distinct_subjects", nlohmann::json(false)).is_boolean(),
+                    icl_info.string() << ": distinct_subjects: expected true or false");
+      ask.distinct_subjects = info.value("distinct_subjects", false);
+    }
     // The encoder options the features were made with (their config.yaml), so ask encodes alike.
     const fs::path features_config = r.features_file.parent_path() / "config.yaml";
     if (fs::exists(features_config)) {

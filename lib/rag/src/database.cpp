@@ -229,6 +229,57 @@ TopK ContextDatabase::search(const at::Tensor& queries, int k, const std::vector
   return search_with(queries, k, exclude_subject, method, stats, index_->projected);
 }
 
+TopK ContextDatabase::search_distinct_subjects(const at::Tensor& queries, int k,
+                                               const std::vector<std::string>& exclude_subject, SearchMethod method,
+                                               SearchStats* stats) const {
+  RAGRUSS_CHECK(k >= 1 && k <= size(), "k = " << k << " is out of range: the database holds " << size() << " contexts");
+  RAGRUSS_CHECK(queries.dim() == 2, "queries have shape " << queries.sizes() << ", expected (Q, " << dim() << ")");
+  const std::int64_t nq = queries.size(0), n = size();
+  auto indices = torch::empty({nq, k}, torch::kLong);
+  auto scores = torch::empty({nq, k}, torch::kFloat);
+  std::vector<std::int64_t> pending(static_cast<std::size_t>(nq));
+  for (std::int64_t q = 0; q < nq; ++q) pending[static_cast<std::size_t>(q)] = q;
+  // A subject's first row in the ranking is its best; k subjects among the first `wide` rows are the
+  // k best subjects (any other subject's best scores no higher than the wide-th row).
+  std::int64_t wide = std::min<std::int64_t>(n, std::max<std::int64_t>(4 * static_cast<std::int64_t>(k), 16));
+  while (!pending.empty()) {
+    std::vector<std::string> exclude;
+    if (!exclude_subject.empty())
+      for (auto q : pending) exclude.push_back(exclude_subject.at(static_cast<std::size_t>(q)));
+    const TopK top = search(queries.index_select(0, torch::tensor(pending, torch::kLong)), static_cast<int>(wide),
+                            exclude, method, stats);
+    const at::Tensor idx = top.indices.contiguous(), sc = top.scores.contiguous();
+    std::vector<std::int64_t> unresolved;
+    for (std::size_t i = 0; i < pending.size(); ++i) {
+      const std::int64_t* ri = idx.data_ptr<std::int64_t>() + static_cast<std::int64_t>(i) * wide;
+      const float* rs = sc.data_ptr<float>() + static_cast<std::int64_t>(i) * wide;
+      std::vector<std::int64_t> firsts, rest;  // ranks
+      std::vector<char> seen(subject_index_.size(), 0);
+      bool complete = wide == n;  // every row ranked, or every eligible one (the -inf tail reached)
+      for (std::int64_t j = 0; j < wide; ++j) {
+        if (!std::isfinite(rs[j])) complete = true;
+        char& s = seen[static_cast<std::size_t>(subject_id_[static_cast<std::size_t>(ri[j])])];
+        (std::isfinite(rs[j]) && !s ? firsts : rest).push_back(j);
+        if (std::isfinite(rs[j])) s = 1;
+      }
+      if (static_cast<std::int64_t>(firsts.size()) < k && !complete) {
+        unresolved.push_back(pending[i]);
+        continue;
+      }
+      firsts.insert(firsts.end(), rest.begin(), rest.end());  // rest keeps rank order: eligible, then -inf
+      std::int64_t* oi = indices.data_ptr<std::int64_t>() + pending[i] * k;
+      float* os = scores.data_ptr<float>() + pending[i] * k;
+      for (int j = 0; j < k; ++j) {
+        oi[j] = ri[firsts[static_cast<std::size_t>(j)]];
+        os[j] = rs[firsts[static_cast<std::size_t>(j)]];
+      }
+    }
+    pending = std::move(unresolved);
+    wide = std::min(n, 4 * wide);
+  }
+  return {indices, scores};
+}
+
 TopK ContextDatabase::search_with(const at::Tensor& queries, int k, const std::vector<std::string>& exclude_subject,
                                   SearchMethod method, SearchStats* stats,
                                   const kernel::ProjectedRows& projected) const {

@@ -141,7 +141,7 @@ IclSummary run_icl(const IclRequest& r) {
     const at::Tensor q = rag::embed_all(model, inputs, 256);
     std::vector<std::string> exclude;
     for (const auto& s : samples) exclude.push_back(s["subject"].get<std::string>());
-    const auto top = db.search(q, o.k, exclude);
+    const auto top = o.distinct_subjects ? db.search_distinct_subjects(q, o.k, exclude) : db.search(q, o.k, exclude);
     const at::Tensor idx = top.indices.contiguous(), sc = top.scores.contiguous();
     for (std::size_t i = 0; i < samples.size(); ++i) {
       auto& s = samples[i];
@@ -183,6 +183,7 @@ IclSummary run_icl(const IclRequest& r) {
                       {"retriever", fs::absolute(r.retriever_dir).lexically_normal().string()},
                       {"encoder_id", splits.features_encoder_id},
                       {"k", o.k},
+                      {"distinct_subjects", o.distinct_subjects},
                       {"train_samples", summary.train_samples},
                       {"test_samples", summary.test_samples},
                       {"database_size", summary.database_size},

@@ -52,6 +52,7 @@ struct AskSpec {
   std::string api_question;
   std::string no_previous_stage = "No previous stage";
   int window_frames = 5;           // I_{t-D} is window_frames - 1 steps back
+  bool distinct_subjects = false;  // contexts from k different subjects, as icl retrieved them (icl.json)
   vision::EncoderOptions encoder;  // as the features were encoded
   template <class V>
   void fields(V& v) {
@@ -60,6 +61,7 @@ struct AskSpec {
     v("api_question", api_question);
     v("no_previous_stage", no_previous_stage);
     v("window_frames", window_frames, config::at_least(2));
+    v("distinct_subjects", distinct_subjects);
     v("encoder", encoder);
   }
 };

@@ -93,6 +93,13 @@ class ContextDatabase {
   // Runs on at::get_num_threads() threads across queries; results do not depend on the thread count.
   TopK search(const at::Tensor& queries, int k, const std::vector<std::string>& exclude_subject = {},
               SearchMethod method = SearchMethod::kAuto, SearchStats* stats = nullptr) const;
+  // (ours) The top-k with one context per subject: each eligible subject's best row, the subjects
+  // ranked by it (score descending, then index ascending), so the k contexts are k independent
+  // examinations rather than neighbouring frames of one. When fewer than k subjects are eligible, the
+  // remaining eligible rows follow in rank order, then the excluded ones at -inf as search() fills
+  // them. Exact: search()'s ranking, widened until k subjects appear in it or every row is ranked.
+  TopK search_distinct_subjects(const at::Tensor& queries, int k, const std::vector<std::string>& exclude_subject = {},
+                                SearchMethod method = SearchMethod::kAuto, SearchStats* stats = nullptr) const;
   // The canonical exact scores of every row for each query: (Q, N) float32.
   at::Tensor exact_scores(const at::Tensor& queries) const;
   // Directions of the projected first pass the database chose or was given (0: the int8 scan).

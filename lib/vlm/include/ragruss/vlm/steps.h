@@ -52,6 +52,11 @@ struct IclOptions {
   // returned or rotated the probe. Without it no sample names a previous stage after its own, and one
   // early answer is never taken back. 0 = the paper's samples. Test samples keep their previous stage.
   double train_previous_lead = 0.0;
+  // (ours) The k contexts from k different subjects (rag::ContextDatabase::search_distinct_subjects):
+  // each subject's best entry, not the k nearest entries, which are mostly neighbouring frames of one
+  // examination. false = the paper's cosine top-k. Recorded in icl.json; `export` carries it into the
+  // bundle, so `ask` and `evaluate` retrieve as the model was tuned.
+  bool distinct_subjects = false;
   std::uint64_t seed = 0;  // the per-sample k, lag and lead draws
   template <class V>
   void fields(V& v) {
@@ -59,6 +64,7 @@ struct IclOptions {
     v("train_k_mix", train_k_mix);
     v("train_previous_lag", train_previous_lag, config::unit_interval());
     v("train_previous_lead", train_previous_lead, config::unit_interval());
+    v("distinct_subjects", distinct_subjects);
     v("seed", seed);
   }
   void validate() const;
