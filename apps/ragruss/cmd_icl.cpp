@@ -8,6 +8,7 @@ namespace {
 
 struct Args {
   std::string dataset, retriever, features, workflow;
+  std::vector<std::string> fold_retrievers;
   int k = 0;
 };
 
@@ -16,6 +17,11 @@ void setup(ragruss::app::Command& cmd) {
   cmd.add_input_dir("--dataset", args.dataset, "dataset folder (a.h5, c_train.jsonl, c_test.jsonl, recipe.yaml)");
   cmd.add_input_dir("--retriever", args.retriever, "train-retriever output folder (weights and database/)");
   cmd.add_input_file("--features", args.features, "features.h5 the retriever was trained on");
+  cmd.app
+      ->add_option("--fold-retriever", args.fold_retrievers,
+                   "(ours, repeatable) cross-fitting: train-retriever outputs with holdout_folds = K, one per fold; "
+                   "each training sample's contexts come from the one that held out its subject")
+      ->check(CLI::ExistingDirectory);
   cmd.add_workflow(args.workflow, "the dataset recipe's");
   cmd.app->add_option("--k", args.k, "contexts per sample (overrides the config's k; default 2)");
   cmd.add_out("output folder: c_train.jsonl, c_test.jsonl with contexts, recipe.yaml, icl.json");
@@ -25,14 +31,18 @@ void setup(ragruss::app::Command& cmd) {
       "with, e.g. [0, 1, 2], so one fine-tuned model serves every ablation), train_previous_lag and\n"
       "train_previous_lead (ours: the share of training samples staying in a stage whose previous stage is\n"
       "moved one stage back, or forward, as a closed loop's own lagging or premature answer names it; their\n"
-      "answers stay the truth), seed. Contexts come from the retriever's database entries of this dataset's\n"
-      "training split, never from the sample's own subject.");
+      "answers stay the truth), distinct_subjects (ours: the k contexts from k different subjects), seed.\n"
+      "Contexts come from the retriever's database entries of this dataset's training split, never from the\n"
+      "sample's own subject. With --fold-retriever (cross-fitting), a training sample's contexts come from the\n"
+      "fold retriever that never saw its subject, so that training contexts are as often wrong as a test\n"
+      "query's; e.g. for K = 4: train-retriever --set holdout_folds=4 --set holdout_fold=F (F = 0..3).");
   cmd.run = [&cmd] {
     ragruss::vlm::IclRequest r;
     r.dataset_dir = args.dataset;
     r.retriever_dir = args.retriever;
     r.features_file = args.features;
     r.workflow_file = args.workflow;
+    for (const auto& d : args.fold_retrievers) r.fold_retriever_dirs.emplace_back(d);
     r.out_dir = cmd.common.out;
     r.options = cmd.options<ragruss::vlm::IclOptions>();
     if (cmd.app->count("--k")) r.options.k = args.k;

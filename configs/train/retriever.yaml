@@ -25,6 +25,8 @@ previous_stage_noise_scope: adjacent   # adjacent (any neighbour) | same_motion 
                                        # probe alike: carotid 1 <-> 2 <-> 3)
 proxy_weight: 0.0          # (ours) > 0: add a normalised-softmax stage term (one learnt proxy per stage) to the triplet loss
 proxy_scale: 16.0          # (ours) inverse temperature of that term's cosine logits
+holdout_folds: 0          # (ours) >= 2: cross-fitting, the training subjects dealt into K folds (sorted by name)
+holdout_fold: 0           # and fold holdout_fold's left out (icl --fold-retriever: out-of-fold training contexts)
 checkpoint_every_steps: 500
 top_k: 2
 backend: auto             # data-parallel c10d backend: auto (nccl for CUDA tensors, else gloo) | gloo | nccl

@@ -29,6 +29,8 @@ previous_stage_noise_scope: adjacent   # adjacent (any neighbour) | same_motion 
 # 74.1 with 0.25, against 90.1 / 92.6 and 68.7 without (experiments/history.md, the stage-proxy term).
 proxy_weight: 0.25
 proxy_scale: 16.0          # (ours) inverse temperature of that term's cosine logits
+holdout_folds: 0          # (ours) >= 2: cross-fitting, the training subjects dealt into K folds (sorted by name)
+holdout_fold: 0           # and fold holdout_fold's left out (icl --fold-retriever: out-of-fold training contexts)
 checkpoint_every_steps: 500
 top_k: 2
 backend: auto

@@ -4,6 +4,9 @@
 #include <gtest/gtest.h>
 #include <torch/torch.h>
 
+#include <algorithm>
+#include <map>
+#include <set>
 #include <sstream>
 #include <string>
 
@@ -91,6 +94,64 @@ TEST(ExtraTrainingData, AppendedSplitKeepsTripletsInsideEachDatasetAndSubjectsAp
   RetrieverSplits empty = splits_of(synthetic(2, 2, 2), 2, "enc");
   empty.train = RetrieverData{};
   expect_error(empty, "training split is empty");
+}
+
+TEST(CrossFitting, FoldsDealTheSortedSubjectsAndEveryOneIsHeldOutOnce) {
+  const std::vector<std::string> subjects = {"vol_3", "vol_0", "vol_2", "vol_1", "vol_4", "vol_0"};
+  EXPECT_EQ(holdout_subjects(subjects, 2, 0), (std::vector<std::string>{"vol_0", "vol_2", "vol_4"}));
+  EXPECT_EQ(holdout_subjects(subjects, 2, 1), (std::vector<std::string>{"vol_1", "vol_3"}));
+  std::vector<std::string> all;
+  for (int f = 0; f < 4; ++f)
+    for (const auto& name : holdout_subjects(subjects, 4, f)) all.push_back(name);
+  std::sort(all.begin(), all.end());
+  EXPECT_EQ(all, (std::vector<std::string>{"vol_0", "vol_1", "vol_2", "vol_3", "vol_4"}));
+  EXPECT_THROW(holdout_subjects(subjects, 2, 2), Error);
+  EXPECT_THROW(holdout_subjects(subjects, 1, 0), Error);
+  EXPECT_THROW(holdout_subjects({"vol_0"}, 2, 0), Error);
+}
+
+TEST(CrossFitting, KeptRowsKeepTheirTripletsInsideTheKeptRows) {
+  auto splits = splits_of(synthetic(4, 3, 5), 4, "enc");
+  const std::int64_t n = splits.train.size(), k = splits.train.triplets.size(1);
+  std::vector<char> keep(static_cast<std::size_t>(n));
+  std::vector<std::int64_t> kept;
+  for (std::int64_t i = 0; i < n; ++i) {
+    keep[static_cast<std::size_t>(i)] = splits.train_items[static_cast<std::size_t>(i)].subject != "vol_1";
+    if (keep[static_cast<std::size_t>(i)]) kept.push_back(i);
+  }
+  const auto before = splits;
+  const std::int64_t orphaned = keep_training_rows(splits, keep);
+  ASSERT_EQ(splits.train.size() + orphaned, static_cast<std::int64_t>(kept.size()));
+  EXPECT_NO_THROW(splits.train.validate("kept"));
+  ASSERT_EQ(splits.train_items.size(), static_cast<std::size_t>(splits.train.size()));
+  for (const auto& it : splits.train_items) EXPECT_NE(it.subject, "vol_1");
+  // Row by row the inputs, stages and items are the kept rows', and every triplet of a kept anchor is
+  // one of its own triplets that names kept rows only, renumbered.
+  std::map<std::string, std::int64_t> new_row;
+  for (std::int64_t i = 0; i < splits.train.size(); ++i)
+    new_row[splits.train_items[static_cast<std::size_t>(i)].id] = i;
+  for (std::int64_t i = 0; i < splits.train.size(); ++i) {
+    const std::int64_t old = std::stoll(splits.train_items[static_cast<std::size_t>(i)].id.substr(6));
+    EXPECT_TRUE(torch::equal(splits.train.inputs[i], before.train.inputs[old]));
+    EXPECT_EQ(splits.train.stages[i].item<std::int64_t>(), before.train.stages[old].item<std::int64_t>());
+    std::set<std::pair<std::int64_t, std::int64_t>> own;
+    for (std::int64_t j = 0; j < k; ++j) {
+      const auto p = before.train.triplets[old][j][0].item<std::int64_t>();
+      const auto q = before.train.triplets[old][j][1].item<std::int64_t>();
+      const auto ip = new_row.find("train_" + std::to_string(p)), iq = new_row.find("train_" + std::to_string(q));
+      if (ip != new_row.end() && iq != new_row.end()) own.insert({ip->second, iq->second});
+    }
+    for (std::int64_t j = 0; j < k; ++j)
+      EXPECT_TRUE(own.count(
+          {splits.train.triplets[i][j][0].item<std::int64_t>(), splits.train.triplets[i][j][1].item<std::int64_t>()}))
+          << "row " << i << " triplet " << j;
+  }
+  // An anchor whose every triplet names a dropped row is dropped too.
+  auto lonely = splits_of(synthetic(2, 2, 6), 2, "enc");
+  std::vector<char> keep_first(static_cast<std::size_t>(lonely.train.size()), 0);
+  keep_first[0] = 1;
+  EXPECT_EQ(keep_training_rows(lonely, keep_first), 1);
+  EXPECT_EQ(lonely.train.size(), 0);
 }
 
 }  // namespace

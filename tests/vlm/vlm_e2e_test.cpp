@@ -109,6 +109,60 @@ TEST(VlmEndToEnd, MiniatureChainTrainsAndAnswers) {
     }
   EXPECT_EQ(ks, (std::set<int>{0, 1, 2}));
 
+  // Cross-fitting: three fold retrievers, each without one of the three training subjects (in training
+  // and in its database); icl then takes each training sample's contexts from the one that never saw
+  // its subject, the test samples' from the main retriever.
+  std::set<std::string> held_out;
+  std::string folds_flags;
+  for (int f = 0; f < 3; ++f) {
+    const std::string dir = d + "/ret_fold" + std::to_string(f);
+    must("train-retriever --dataset " + d + "/ds --features " + d +
+         "/feat/feat.h5 --config configs/train/retriever_tiny.yaml --set epochs=1 --set model.input_dim=80"
+         " --set holdout_folds=3 --set holdout_fold=" +
+         std::to_string(f) + " --out " + dir);
+    const auto holdout = nlohmann::json::parse(read_text_file(fs::path(dir) / "holdout.json"));
+    ASSERT_EQ(holdout["subjects"].size(), 1u);
+    const std::string subject = holdout["subjects"][0];
+    held_out.insert(subject);
+    for (const auto& item : lines(fs::path(dir) / "database" / "items.jsonl")) EXPECT_NE(item["subject"], subject);
+    folds_flags += " --fold-retriever " + dir;
+  }
+  EXPECT_EQ(held_out.size(), 3u);
+  must("icl --dataset " + d + "/ds --retriever " + d + "/ret --features " + d + "/feat/feat.h5 --out " + d +
+       "/icl_crossfit" + folds_flags);
+  {
+    const auto info = nlohmann::json::parse(read_text_file(fs::path(d) / "icl_crossfit" / "icl.json"));
+    ASSERT_EQ(info["fold_retrievers"].size(), 3u);
+    std::int64_t samples = 0;
+    for (const auto& fold : info["fold_retrievers"]) samples += fold["samples"].get<std::int64_t>();
+    EXPECT_EQ(samples, info["train_samples"].get<std::int64_t>());
+    const auto plain = lines(fs::path(d) / "icl" / "c_train.jsonl");
+    const auto crossfit = lines(fs::path(d) / "icl_crossfit" / "c_train.jsonl");
+    ASSERT_EQ(plain.size(), crossfit.size());
+    std::int64_t differ = 0;
+    for (std::size_t i = 0; i < plain.size(); ++i) {
+      for (const auto& c : crossfit[i]["contexts"]) EXPECT_NE(c["subject"], crossfit[i]["subject"]);
+      differ += plain[i]["contexts"] != crossfit[i]["contexts"];
+      EXPECT_EQ(plain[i]["k"], crossfit[i]["k"]);
+    }
+    EXPECT_GT(differ, 0);
+    EXPECT_EQ(read_text_file(fs::path(d) / "icl" / "c_test.jsonl"),
+              read_text_file(fs::path(d) / "icl_crossfit" / "c_test.jsonl"));
+  }
+  // Folds that leave a training subject out of every holdout, or hold one out twice: one clear error.
+  for (const auto& [flags, message] :
+       {std::pair<std::string, std::string>{
+            " --fold-retriever " + d + "/ret_fold0 --fold-retriever " + d + "/ret_fold1",
+            "no fold retriever holds out training subject"},
+        {" --fold-retriever " + d + "/ret_fold0 --fold-retriever " + d + "/ret_fold0", "is also held out by"},
+        {" --fold-retriever " + d + "/ret", "no holdout.json"}}) {
+    const auto bad = test::run_ragruss("icl --dataset " + d + "/ds --retriever " + d + "/ret --features " + d +
+                                       "/feat/feat.h5 --out " + d + "/icl_bad --quiet" + flags);
+    EXPECT_NE(bad.exit_code, 0) << flags;
+    EXPECT_NE(bad.output.find(message), std::string::npos) << bad.output;
+    EXPECT_FALSE(fs::exists(fs::path(d) / "icl_bad" / "c_train.jsonl"));
+  }
+
   // A narrow LLaMA keeps the test quick (the shipped configs/models/llm_tiny.yaml runs in make demo).
   test::write_text(tmp / "llm.yaml",
                    "vocab_size: 1000\nhidden_size: 64\nintermediate_size: 128\nnum_hidden_layers: 2\n"

@@ -157,6 +157,76 @@ void append_training_split(RetrieverSplits& into, const RetrieverSplits& extra, 
   }
 }
 
+std::vector<std::string> holdout_subjects(std::vector<std::string> subjects, int folds, int fold) {
+  RAGRUSS_CHECK(folds >= 2 && fold >= 0 && fold < folds,
+                "holdout_fold: " << fold << " is not a fold of holdout_folds = " << folds);
+  RAGRUSS_CHECK(static_cast<int>(subjects.size()) >= folds,
+                "holdout_folds: " << folds << " folds of " << subjects.size() << " training subjects");
+  std::sort(subjects.begin(), subjects.end());
+  subjects.erase(std::unique(subjects.begin(), subjects.end()), subjects.end());
+  std::vector<std::string> out;
+  for (std::size_t i = 0; i < subjects.size(); ++i)
+    if (static_cast<int>(i % static_cast<std::size_t>(folds)) == fold) out.push_back(subjects[i]);
+  return out;
+}
+
+std::int64_t keep_training_rows(RetrieverSplits& splits, std::vector<char> keep) {
+  auto& t = splits.train;
+  const std::int64_t n = t.size();
+  RAGRUSS_CHECK(static_cast<std::int64_t>(keep.size()) == n, "keep_training_rows: one flag per row");
+  const std::int64_t kk = t.triplets.size(1);
+  const at::Tensor trip = t.triplets.contiguous();
+  const std::int64_t* tp = trip.data_ptr<std::int64_t>();
+  std::vector<std::int64_t> replaced(static_cast<std::size_t>(n * kk * 2));
+  std::int64_t orphaned = 0;
+  for (bool changed = true; changed;) {  // dropping an anchor can orphan another
+    changed = false;
+    for (std::int64_t i = 0; i < n; ++i) {
+      if (!keep[static_cast<std::size_t>(i)]) continue;
+      auto valid = [&](std::int64_t j) {
+        const std::int64_t p = tp[(i * kk + j) * 2], q = tp[(i * kk + j) * 2 + 1];
+        return keep[static_cast<std::size_t>(p)] && keep[static_cast<std::size_t>(q)];
+      };
+      bool any = false;
+      for (std::int64_t j = 0; j < kk && !any; ++j) any = valid(j);
+      if (!any) {
+        keep[static_cast<std::size_t>(i)] = 0;
+        ++orphaned;
+        changed = true;
+        continue;
+      }
+      for (std::int64_t j = 0; j < kk; ++j) {
+        std::int64_t src = j;
+        while (!valid(src)) src = (src + 1) % kk;
+        replaced[static_cast<std::size_t>((i * kk + j) * 2)] = tp[(i * kk + src) * 2];
+        replaced[static_cast<std::size_t>((i * kk + j) * 2 + 1)] = tp[(i * kk + src) * 2 + 1];
+      }
+    }
+  }
+  std::vector<std::int64_t> rows, new_index(static_cast<std::size_t>(n), -1);
+  for (std::int64_t i = 0; i < n; ++i)
+    if (keep[static_cast<std::size_t>(i)]) {
+      new_index[static_cast<std::size_t>(i)] = static_cast<std::int64_t>(rows.size());
+      rows.push_back(i);
+    }
+  std::vector<std::int64_t> kept_trip;
+  kept_trip.reserve(rows.size() * static_cast<std::size_t>(kk) * 2);
+  std::vector<ContextItem> items;
+  for (auto i : rows) {
+    for (std::int64_t j = 0; j < 2 * kk; ++j)
+      kept_trip.push_back(new_index[static_cast<std::size_t>(replaced[static_cast<std::size_t>(i * kk * 2 + j)])]);
+    items.push_back(splits.train_items[static_cast<std::size_t>(i)]);
+  }
+  const at::Tensor idx = torch::tensor(rows, torch::kLong);
+  t.inputs = t.inputs.index_select(0, idx);
+  t.stages = t.stages.index_select(0, idx);
+  t.subjects = t.subjects.index_select(0, idx);
+  if (t.previous.defined()) t.previous = t.previous.index_select(0, idx);
+  t.triplets = torch::tensor(kept_trip, torch::kLong).view({static_cast<std::int64_t>(rows.size()), kk, 2});
+  splits.train_items = std::move(items);
+  return orphaned;
+}
+
 RetrieverTrainResult run_train_retriever(const TrainRetrieverRequest& r, train::ProcessGroup& group) {
   const bool writer = group.env().is_main();  // only rank 0 writes the run's records
   std::unique_ptr<RunManifest> manifest;
@@ -167,6 +237,28 @@ RetrieverTrainResult run_train_retriever(const TrainRetrieverRequest& r, train::
   const auto wf = load_workflow(r.workflow_file);
   auto splits = load_retriever_splits(r.dataset_dir, r.features_file, wf);
   RAGRUSS_CHECK(splits.train.size() > 0, r.dataset_dir.string() << "/a.h5: the training split is empty");
+  nlohmann::json holdout;  // cross-fitting: the fold's subjects leave training and the database
+  if (r.options.holdout_folds > 0) {
+    std::vector<std::string> names;
+    for (const auto& it : splits.train_items) names.push_back(it.subject);
+    const auto held = holdout_subjects(names, r.options.holdout_folds, r.options.holdout_fold);
+    std::vector<char> keep(static_cast<std::size_t>(splits.train.size()));
+    for (std::size_t i = 0; i < keep.size(); ++i)
+      keep[i] = std::find(held.begin(), held.end(), splits.train_items[i].subject) == held.end();
+    const std::int64_t before = splits.train.size();
+    const std::int64_t orphaned = keep_training_rows(splits, std::move(keep));
+    RAGRUSS_CHECK(splits.train.size() > 0, "holdout_fold " << r.options.holdout_fold << ": no training rows remain");
+    holdout = {{"folds", r.options.holdout_folds},
+               {"fold", r.options.holdout_fold},
+               {"subjects", held},
+               {"rows_held_out", before - splits.train.size() - orphaned},
+               {"rows_without_triplets", orphaned}};
+    RAGRUSS_LOG(info, "train-retriever: fold " << r.options.holdout_fold << " of " << r.options.holdout_folds
+                                               << " holds out " << held.size() << " subjects; " << splits.train.size()
+                                               << " of " << before << " training rows remain");
+  } else {
+    RAGRUSS_CHECK(r.options.holdout_fold == 0, "holdout_fold: set without holdout_folds");
+  }
   for (const auto& x : r.extra) {
     std::error_code ec;  // a missing folder is not equivalent; loading it names what is missing
     RAGRUSS_CHECK(!fs::equivalent(x.dataset_dir, r.dataset_dir, ec),
@@ -182,6 +274,7 @@ RetrieverTrainResult run_train_retriever(const TrainRetrieverRequest& r, train::
   save_only.projection = 0;
   ContextDatabase(emb, splits.train_items, save_only).save(r.out_dir / "database");
   write_file_atomic(r.out_dir / "features_encoder_id.txt", splits.features_encoder_id + "\n");
+  if (!holdout.is_null()) write_file_atomic(r.out_dir / kHoldoutFile, holdout.dump(2) + "\n");
 
   manifest->add_input(r.dataset_dir / "a.h5");
   manifest->add_input(r.features_file);
@@ -190,11 +283,13 @@ RetrieverTrainResult run_train_retriever(const TrainRetrieverRequest& r, train::
     manifest->add_input(x.features_file);
   }
   for (const char* f : {kRetrieverWeightsFile, kRetrieverOptionsFile, "database"}) manifest->add_output(r.out_dir / f);
+  if (!holdout.is_null()) manifest->add_output(r.out_dir / kHoldoutFile);
   manifest->info() = {{"steps", result.steps},
                       {"final_train_loss", result.final_train_loss},
                       {"last_validation", result.last_validation},
                       {"resumed", result.resumed},
                       {"world_size", group.env().world_size}};
+  if (!holdout.is_null()) manifest->info()["holdout"] = holdout;
   manifest->finish();
   return result;
 }

@@ -40,6 +40,8 @@ void RetrieverTrainOptions::fields(V& v) {
   v("proxy_scale", proxy_scale, config::positive());
   v("previous_stage_noise", previous_stage_noise, config::between(0.0, 1.0));
   v("previous_stage_noise_scope", previous_stage_noise_scope, config::one_of({"adjacent", "same_motion"}));
+  v("holdout_folds", holdout_folds, config::between(0, 64));
+  v("holdout_fold", holdout_fold, config::between(0, 63));
   v("checkpoint_every_steps", checkpoint_every_steps, config::between(1, 1 << 30));
   v("top_k", top_k, config::between(1, 64));
   v("backend", backend, config::one_of({"auto", "gloo", "nccl"}));

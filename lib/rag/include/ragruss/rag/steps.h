@@ -45,6 +45,17 @@ struct ExtraTrainingData {
 // Throws Error when the stage names, input widths, triplets per entry or encoders differ.
 void append_training_split(RetrieverSplits& into, const RetrieverSplits& extra, const std::string& source);
 
+// Cross-fitting (RetrieverTrainOptions::holdout_folds): the subjects fold `fold` of `folds` holds out
+// of `subjects` (sorted by name, the i-th in fold i mod folds).
+std::vector<std::string> holdout_subjects(std::vector<std::string> subjects, int folds, int fold);
+// Keeps the training rows whose `keep` is true: inputs, stages, subjects, previous stages and items
+// are subset and triplets renumbered. A triplet naming a dropped row is replaced by the anchor's next
+// triplet that names none (in order, cyclically); an anchor left without any is dropped as well, until
+// none is. Returns the rows dropped for that reason.
+std::int64_t keep_training_rows(RetrieverSplits& splits, std::vector<char> keep);
+// out_dir/holdout.json of a cross-fitting retriever: {"folds", "fold", "subjects": [held-out names]}.
+inline constexpr const char* kHoldoutFile = "holdout.json";
+
 struct TrainRetrieverRequest {
   std::filesystem::path dataset_dir, features_file, out_dir;
   std::vector<ExtraTrainingData> extra;  // training splits added to dataset_dir's (the test split stays its own)

@@ -64,6 +64,13 @@ struct RetrieverTrainOptions {
   // the early or late answers after which the probe moved as the right one would, so that the loop
   // can go on; elsewhere the previous stage still tells the forward pass from the return.
   std::string previous_stage_noise_scope = "adjacent";
+  // (ours) Cross-fitting: with holdout_folds = K >= 2, the dataset's training subjects (sorted by name)
+  // are dealt into K folds (the i-th to fold i mod K) and fold holdout_fold's subjects are left out
+  // of training and of the database (extra datasets' subjects stay in). icl's --fold-retriever takes
+  // the K such retrievers to retrieve each training sample's contexts with a retriever that never saw
+  // its subject, as a test query's are (rag/steps.h). 0 = off: every training subject.
+  int holdout_folds = 0;             // 0 or [2, 64]
+  int holdout_fold = 0;              // [0, holdout_folds)
   int checkpoint_every_steps = 500;  // >= 1
   int top_k = 2;                     // validation Top@k, >= 1
   std::string backend = "auto";      // data-parallel c10d backend: auto | gloo | nccl (auto: nccl for CUDA tensors)

@@ -76,12 +76,20 @@ struct IclRequest {
   std::filesystem::path features_file;  // the features the retriever was trained on
   std::filesystem::path out_dir;        // c_train.jsonl, c_test.jsonl with contexts, icl.json
   std::filesystem::path workflow_file;  // empty = the dataset recipe's workflow
+  // (ours) Cross-fitting: train-retriever runs with holdout_folds = K, one per fold (each holds out
+  // one fold of the training subjects, rag::kHoldoutFile). Each training sample's contexts are then
+  // retrieved by the retriever that never saw its subject, from that retriever's database (the other
+  // folds' entries), so they are as right or wrong as a test query's; test samples keep
+  // retriever_dir's. The folds must hold out every training subject exactly once. Empty = every
+  // sample from retriever_dir (whose training the training samples took part in).
+  std::vector<std::filesystem::path> fold_retriever_dirs;
   IclOptions options;
 };
 struct IclSummary {
   std::int64_t train_samples = 0, test_samples = 0, database_size = 0;
   double mean_similarity = 0.0;   // of the top-1 contexts
   double top1_stage_match = 0.0;  // share of samples whose top-1 context has the sample's stage
+  double train_top1_stage_match = 0.0, test_top1_stage_match = 0.0;  // the same per split
 };
 // Every sample's contexts: the retriever's top-k over the database's entries of the dataset's own
 // training split, never from the sample's own subject. Each context keeps its similarity.
