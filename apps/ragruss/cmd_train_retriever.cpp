@@ -22,7 +22,10 @@ void setup(ragruss::app::Command& cmd) {
   cmd.add_seed(0, "batch order, triplet choice, initial weights (overrides the config's seed)");
   cmd.app->footer(
       "Options (--config/--set): configs/train/retriever.yaml (the paper's) or configs/train/retriever_tiny.yaml.\n"
-      "A killed run resumes from <out>/checkpoint. Data-parallel: ragruss launch --nproc N -- train-retriever ...");
+      "A killed run resumes from <out>/checkpoint. Data-parallel: ragruss launch --nproc N -- train-retriever ...\n"
+      "Cross-fitting (ours): --set holdout_folds=K --set holdout_fold=F trains without fold F of the training\n"
+      "subjects (sorted by name, the i-th in fold i mod K; <out>/holdout.json names them); icl --fold-retriever\n"
+      "takes the K such folders.");
   cmd.run = [&cmd] {
     ragruss::rag::TrainRetrieverRequest r;
     r.dataset_dir = args.dataset;
