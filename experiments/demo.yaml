@@ -1,7 +1,8 @@
 # What `make demo` runs: the embedded default end to end on synthetic volunteers, paper protocol
 # (the retriever and the VLM train on the experiment's 28 training volunteers only), sized for 2 cores:
 #   phantom (32 volunteers, seed 0) -> demos -> dataset (28 train / 4 test) -> features -> train-retriever
-#   -> eval-topk -> icl -> pretrain-lm -> pretrain-projector -> finetune -> eval-answers -> export
+#   (and 4 cross-fitting retrievers for icl) -> eval-topk -> icl -> pretrain-lm -> pretrain-projector
+#   -> finetune -> eval-answers -> export
 #   -> evaluate (closed loop on the 4 test volunteers: rag-only, vlm-only, rag@1, rag@2, and the ablations
 #      (ours) rag@2+constrained, rag@2+consistent, rag@2+confirm, rag@2+consistent+confirm,
 #      rag@2+confirm-motion, rag@2+consistent+confirm-motion, rag-only@8+confirm and
@@ -55,6 +56,31 @@ steps:
     command: train-retriever
     config: configs/train/retriever_tiny.yaml
     args: {dataset: "${dataset}", features: "${features}/features.h5"}
+  # (ours) Cross-fitting: four retrievers, each trained without one quarter of the training subjects
+  # (sorted by name, the i-th in fold i mod 4), so that icl retrieves each training sample's contexts
+  # with a retriever that never saw its subject, as a test query's are: right for 92 % of the training
+  # samples instead of 98 % (the test samples': 90 %), and the model is tuned on contexts as reliable
+  # as those it will be given (experiments/history.md "Training contexts as a test query gets them").
+  train_retriever_fold0:
+    command: train-retriever
+    config: configs/train/retriever_tiny.yaml
+    set: {holdout_folds: 4, holdout_fold: 0}
+    args: {dataset: "${dataset}", features: "${features}/features.h5"}
+  train_retriever_fold1:
+    command: train-retriever
+    config: configs/train/retriever_tiny.yaml
+    set: {holdout_folds: 4, holdout_fold: 1}
+    args: {dataset: "${dataset}", features: "${features}/features.h5"}
+  train_retriever_fold2:
+    command: train-retriever
+    config: configs/train/retriever_tiny.yaml
+    set: {holdout_folds: 4, holdout_fold: 2}
+    args: {dataset: "${dataset}", features: "${features}/features.h5"}
+  train_retriever_fold3:
+    command: train-retriever
+    config: configs/train/retriever_tiny.yaml
+    set: {holdout_folds: 4, holdout_fold: 3}
+    args: {dataset: "${dataset}", features: "${features}/features.h5"}
   eval_topk:
     command: eval-topk
     args: {retriever: "${train_retriever}", dataset: "${dataset}", features: "${features}/features.h5"}
@@ -64,7 +90,9 @@ steps:
     # as the closed loop's own lagging prediction does (vlm::IclOptions::train_previous_lag); without
     # it the fine-tuned model copies the previous stage and never advances in the closed loop.
     set: {train_previous_lag: 0.3}
-    args: {dataset: "${dataset}", retriever: "${train_retriever}", features: "${features}/features.h5"}
+    args: {dataset: "${dataset}", retriever: "${train_retriever}", features: "${features}/features.h5",
+           fold-retriever: ["${train_retriever_fold0}", "${train_retriever_fold1}", "${train_retriever_fold2}",
+                            "${train_retriever_fold3}"]}
   pretrain_lm:
     command: pretrain-lm
     config: configs/train/lm_tiny.yaml
