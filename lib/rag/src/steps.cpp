@@ -157,6 +157,16 @@ void append_training_split(RetrieverSplits& into, const RetrieverSplits& extra, 
   }
 }
 
+void check_retriever_encoder(const fs::path& retriever_dir, const fs::path& features_file,
+                             const std::string& encoder_id) {
+  const fs::path id_file = retriever_dir / "features_encoder_id.txt";
+  if (!fs::exists(id_file)) return;
+  std::string id = read_text_file(id_file);
+  while (!id.empty() && (id.back() == '\n' || id.back() == '\r')) id.pop_back();
+  RAGRUSS_CHECK(id == encoder_id, features_file.string() << ": features come from another encoder than the retriever "
+                                                         << retriever_dir.string() << " was trained on");
+}
+
 std::vector<std::string> holdout_subjects(std::vector<std::string> subjects, int folds, int fold) {
   RAGRUSS_CHECK(folds >= 2 && fold >= 0 && fold < folds,
                 "holdout_fold: " << fold << " is not a fold of holdout_folds = " << folds);
@@ -301,13 +311,7 @@ eval::TopkReport evaluate_topk(const EvalTopkRequest& r) {
   const auto wf = load_workflow(r.workflow_file);
   auto splits = load_retriever_splits(r.dataset_dir, r.features_file, wf);
   RAGRUSS_CHECK(splits.test.size() > 0, r.dataset_dir.string() << "/a.h5: the test split is empty: nothing to query");
-  const fs::path id_file = r.retriever_dir / "features_encoder_id.txt";
-  if (fs::exists(id_file)) {
-    std::string id = read_text_file(id_file);
-    while (!id.empty() && (id.back() == '\n' || id.back() == '\r')) id.pop_back();
-    RAGRUSS_CHECK(id == splits.features_encoder_id,
-                  r.features_file.string() << ": features come from another encoder than the retriever was trained on");
-  }
+  check_retriever_encoder(r.retriever_dir, r.features_file, splits.features_encoder_id);
   ResMlp model = load_retriever(r.retriever_dir);
   const auto db = ContextDatabase::load(r.retriever_dir / "database");
   RAGRUSS_CHECK(r.k >= 1 && r.k <= db.size(),

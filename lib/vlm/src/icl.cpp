@@ -108,14 +108,7 @@ IclSummary run_icl(const IclRequest& r) {
     rag::ResMlp model{nullptr};
   };
   auto load_source = [&](const fs::path& dir) {
-    const fs::path id_file = dir / "features_encoder_id.txt";
-    if (fs::exists(id_file)) {
-      std::string id = read_text_file(id_file);
-      while (!id.empty() && (id.back() == '\n' || id.back() == '\r')) id.pop_back();
-      RAGRUSS_CHECK(id == splits.features_encoder_id, r.features_file.string()
-                                                          << ": features come from another encoder than the retriever "
-                                                          << dir.string() << " was trained on");
-    }
+    rag::check_retriever_encoder(dir, r.features_file, splits.features_encoder_id);
     const auto full = rag::ContextDatabase::load(dir / "database");
     std::vector<std::int64_t> rows;
     std::vector<rag::ContextItem> items;
@@ -221,7 +214,7 @@ IclSummary run_icl(const IclRequest& r) {
     for (const auto& [dir, subjects] : held) {
       std::vector<std::int64_t> rows;
       for (std::size_t i = 0; i < train_out.size(); ++i)
-        if (std::find(subjects.begin(), subjects.end(), train_out[i]["subject"].get<std::string>()) != subjects.end())
+        if (fold_of.at(train_out[i]["subject"].get<std::string>()) == dir.string())
           rows.push_back(static_cast<std::int64_t>(i));
       Source src = load_source(dir);
       fill(train_out, train_inputs, rows, src, true);

@@ -45,6 +45,11 @@ struct ExtraTrainingData {
 // Throws Error when the stage names, input widths, triplets per entry or encoders differ.
 void append_training_split(RetrieverSplits& into, const RetrieverSplits& extra, const std::string& source);
 
+// Throws when <retriever_dir>/features_encoder_id.txt (written by train-retriever) names another
+// encoder than `encoder_id`, the encoder of features_file; a retriever folder without it passes.
+void check_retriever_encoder(const std::filesystem::path& retriever_dir, const std::filesystem::path& features_file,
+                             const std::string& encoder_id);
+
 // Cross-fitting (RetrieverTrainOptions::holdout_folds): the subjects fold `fold` of `folds` holds out
 // of `subjects` (sorted by name, the i-th in fold i mod folds).
 std::vector<std::string> holdout_subjects(std::vector<std::string> subjects, int folds, int fold);
