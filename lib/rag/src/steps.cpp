@@ -170,10 +170,10 @@ void check_retriever_encoder(const fs::path& retriever_dir, const fs::path& feat
 std::vector<std::string> holdout_subjects(std::vector<std::string> subjects, int folds, int fold) {
   RAGRUSS_CHECK(folds >= 2 && fold >= 0 && fold < folds,
                 "holdout_fold: " << fold << " is not a fold of holdout_folds = " << folds);
-  RAGRUSS_CHECK(static_cast<int>(subjects.size()) >= folds,
-                "holdout_folds: " << folds << " folds of " << subjects.size() << " training subjects");
   std::sort(subjects.begin(), subjects.end());
   subjects.erase(std::unique(subjects.begin(), subjects.end()), subjects.end());
+  RAGRUSS_CHECK(static_cast<int>(subjects.size()) >= folds,
+                "holdout_folds: " << folds << " folds of " << subjects.size() << " training subjects");
   std::vector<std::string> out;
   for (std::size_t i = 0; i < subjects.size(); ++i)
     if (static_cast<int>(i % static_cast<std::size_t>(folds)) == fold) out.push_back(subjects[i]);
